@@ -1,0 +1,431 @@
+//! Writing the baked scene: the input document with lightmap UVs on every baked primitive and a
+//! MOZ_lightmap reference on every baked material, everything else carried over unchanged.
+//!
+//! The document is edited as JSON (the input's own JSON, not a re-serialized model), so fields and
+//! extensions that no Rust type knows survive byte-for-byte in meaning.
+
+use crate::accessor::{read_raw, RawAccessor};
+use crate::scene::Scene;
+use crate::unwrap::Unwrap;
+use serde_json::{json, Value};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+/// glTF componentType codes.
+fn component_code(t: gltf::accessor::DataType) -> u32 {
+    use gltf::accessor::DataType::*;
+    match t {
+        I8 => 5120,
+        U8 => 5121,
+        I16 => 5122,
+        U16 => 5123,
+        U32 => 5125,
+        F32 => 5126,
+    }
+}
+
+fn type_name(d: gltf::accessor::Dimensions) -> &'static str {
+    use gltf::accessor::Dimensions::*;
+    match d {
+        Scalar => "SCALAR",
+        Vec2 => "VEC2",
+        Vec3 => "VEC3",
+        Vec4 => "VEC4",
+        Mat2 => "MAT2",
+        Mat3 => "MAT3",
+        Mat4 => "MAT4",
+    }
+}
+
+/// Percent-encodes a relative file path (segment by segment) for use as a glTF URI.
+pub fn uri_encode(path: &str) -> String {
+    path.split('/')
+        .map(|seg| urlencoding::encode(seg).into_owned())
+        .collect::<Vec<_>>()
+        .join("/")
+}
+
+struct Writer {
+    bin: Vec<u8>,
+    views: Vec<Value>,
+    accessors: Vec<Value>,
+}
+
+impl Writer {
+    fn align(&mut self) {
+        while self.bin.len() % 4 != 0 {
+            self.bin.push(0);
+        }
+    }
+
+    fn view(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
+        self.align();
+        let mut v = json!({"buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len()});
+        if let Some(t) = target {
+            v["target"] = json!(t);
+        }
+        self.bin.extend_from_slice(bytes);
+        self.views.push(v);
+        self.views.len() - 1
+    }
+
+    /// Appends an accessor; returns its index relative to the new ones.
+    fn accessor(&mut self, raw: &RawAccessor, target: Option<u32>, with_bounds: bool) -> usize {
+        let view = self.view(&raw.data, target);
+        let mut a = json!({
+            "bufferView": view,
+            "componentType": component_code(raw.data_type),
+            "count": raw.count,
+            "type": type_name(raw.dimensions),
+        });
+        if raw.normalized {
+            a["normalized"] = json!(true);
+        }
+        if with_bounds && raw.count > 0 {
+            // min/max are in the accessor's own component values (before normalization).
+            let vals = RawAccessor {
+                normalized: false,
+                ..raw.clone()
+            }
+            .to_f32();
+            let n = raw.components();
+            let mut lo = vec![f64::INFINITY; n];
+            let mut hi = vec![f64::NEG_INFINITY; n];
+            for e in vals.chunks_exact(n) {
+                for k in 0..n {
+                    lo[k] = lo[k].min(e[k] as f64);
+                    hi[k] = hi[k].max(e[k] as f64);
+                }
+            }
+            a["min"] = json!(lo);
+            a["max"] = json!(hi);
+        }
+        self.accessors.push(a);
+        self.accessors.len() - 1
+    }
+}
+
+fn f32_accessor(values: &[f32], dims: gltf::accessor::Dimensions) -> RawAccessor {
+    let n = match dims {
+        gltf::accessor::Dimensions::Vec2 => 2,
+        _ => 3,
+    };
+    RawAccessor {
+        elem_size: 4 * n,
+        count: values.len() / n,
+        data: bytemuck::cast_slice(values).to_vec(),
+        data_type: gltf::accessor::DataType::F32,
+        dimensions: dims,
+        normalized: false,
+    }
+}
+
+fn index_accessor(indices: &[u32], vertex_count: usize) -> RawAccessor {
+    let (data, t, size) = if vertex_count <= u16::MAX as usize {
+        let v: Vec<u16> = indices.iter().map(|&i| i as u16).collect();
+        (
+            bytemuck::cast_slice(&v).to_vec(),
+            gltf::accessor::DataType::U16,
+            2,
+        )
+    } else {
+        (
+            bytemuck::cast_slice(indices).to_vec(),
+            gltf::accessor::DataType::U32,
+            4,
+        )
+    };
+    RawAccessor {
+        elem_size: size,
+        count: indices.len(),
+        data,
+        data_type: t,
+        dimensions: gltf::accessor::Dimensions::Scalar,
+        normalized: false,
+    }
+}
+
+/// Texture coordinate sets that a material's textures read (including KHR_texture_transform overrides).
+fn texcoords_used(material: &Value, out: &mut BTreeSet<u64>) {
+    match material {
+        Value::Object(map) => {
+            // Inside a material, an object with an "index" is a textureInfo.
+            if map.contains_key("index") {
+                out.insert(map.get("texCoord").and_then(Value::as_u64).unwrap_or(0));
+            }
+            for (k, v) in map {
+                if k == "KHR_texture_transform" {
+                    if let Some(t) = v.get("texCoord").and_then(Value::as_u64) {
+                        out.insert(t);
+                    }
+                }
+                if k != "MOZ_lightmap" {
+                    texcoords_used(v, out);
+                }
+            }
+        }
+        Value::Array(a) => a.iter().for_each(|v| texcoords_used(v, out)),
+        _ => {}
+    }
+}
+
+/// What `write` needs besides the scene.
+pub struct ExportPlan<'a> {
+    /// The unwrap.
+    pub unwrap: &'a Unwrap,
+    /// Lightmap file name (relative to the output folder) per atlas.
+    pub lightmap_files: &'a [String],
+    /// Output file stem.
+    pub stem: &'a str,
+}
+
+/// The lightmap UV set index per atlas, as written into MOZ_lightmap.texCoord.
+pub fn lightmap_sets(scene: &Scene, unwrap: &Unwrap) -> Vec<usize> {
+    unwrap
+        .atlases
+        .iter()
+        .map(|a| {
+            if a.kept_existing_uvs {
+                return 1;
+            }
+            let m = &scene.materials[a.material];
+            let mut used = BTreeSet::new();
+            if let Some(gi) = m.gltf_index {
+                texcoords_used(&scene.json["materials"][gi], &mut used);
+            }
+            if used.contains(&1) {
+                // TEXCOORD_1 carries texture UVs: the lightmap takes the first free set.
+                a.instances
+                    .iter()
+                    .map(|&i| scene.instances[i].texcoords.len())
+                    .max()
+                    .unwrap_or(1)
+                    .max(2)
+            } else {
+                1
+            }
+        })
+        .collect()
+}
+
+/// Writes `<stem>.gltf` and `<stem>.bin` into `dir` and copies external images the document uses.
+pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String> {
+    let unwrap = plan.unwrap;
+    let mut root = scene.json.clone();
+    let original = &scene.json;
+    let mut w = Writer {
+        bin: Vec::new(),
+        views: Vec::new(),
+        accessors: Vec::new(),
+    };
+
+    // All input buffers become one, so every existing bufferView keeps its bytes.
+    let mut base = Vec::new();
+    for b in &scene.buffers {
+        w.align();
+        base.push(w.bin.len());
+        w.bin.extend_from_slice(b);
+    }
+    let n_views = root["bufferViews"].as_array().map_or(0, Vec::len);
+    let n_accessors = root["accessors"].as_array().map_or(0, Vec::len);
+    if let Some(views) = root["bufferViews"].as_array_mut() {
+        for v in views {
+            let bi = v["buffer"].as_u64().unwrap_or(0) as usize;
+            let off = v["byteOffset"].as_u64().unwrap_or(0) as usize;
+            v["buffer"] = json!(0);
+            v["byteOffset"] = json!(base.get(bi).copied().unwrap_or(0) + off);
+        }
+    }
+
+    // External images travel with the document.
+    let base_dir = scene.path.parent().unwrap_or(Path::new("."));
+    if let Some(images) = root["images"].as_array_mut() {
+        for (i, img) in images.iter_mut().enumerate() {
+            let Some(uri) = img["uri"].as_str().map(str::to_string) else {
+                continue;
+            };
+            if uri.starts_with("data:") {
+                continue;
+            }
+            let rel = urlencoding::decode(&uri)
+                .map(|c| c.into_owned())
+                .unwrap_or_else(|_| uri.clone());
+            let src = base_dir.join(&rel);
+            let safe = !rel.contains("..") && !Path::new(&rel).is_absolute();
+            let dest_rel = if safe {
+                rel.clone()
+            } else {
+                format!(
+                    "images/{i}_{}",
+                    Path::new(&rel)
+                        .file_name()
+                        .map(|f| f.to_string_lossy().to_string())
+                        .unwrap_or_default()
+                )
+            };
+            if !safe {
+                img["uri"] = json!(uri_encode(&dest_rel));
+            }
+            if src.is_file() {
+                let dest = dir.join(&dest_rel);
+                if let Some(p) = dest.parent() {
+                    std::fs::create_dir_all(p).map_err(|e| e.to_string())?;
+                }
+                std::fs::copy(&src, &dest)
+                    .map_err(|e| format!("cannot copy image {}: {e}", src.display()))?;
+            }
+        }
+    }
+
+    let sets = lightmap_sets(scene, unwrap);
+    let mut by_node: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for (ii, inst) in scene.instances.iter().enumerate() {
+        by_node.entry(inst.node).or_default().push(ii);
+    }
+    let mut claimed = BTreeSet::new();
+    let mut new_meshes = Vec::new();
+    let n_meshes = root["meshes"].as_array().map_or(0, Vec::len);
+    let accessors: Vec<gltf::Accessor> = scene.document.accessors().collect();
+    // The mesh (index into root.meshes or new_meshes) each node writes into.
+    for (&node, insts) in &by_node {
+        let mesh = scene.instances[insts[0]].mesh;
+        let target = if claimed.insert(mesh) {
+            mesh
+        } else {
+            new_meshes.push(original["meshes"][mesh].clone());
+            root["nodes"][node]["mesh"] = json!(n_meshes + new_meshes.len() - 1);
+            n_meshes + new_meshes.len() - 1
+        };
+        for &ii in insts {
+            let inst = &scene.instances[ii];
+            let ai = unwrap.atlas_of_instance[ii];
+            let atlas = &unwrap.atlases[ai];
+            let u = &unwrap.uvs[ii];
+            let set = sets[ai];
+            let prim: &mut Value = if target < n_meshes {
+                &mut root["meshes"][target]["primitives"][inst.primitive]
+            } else {
+                &mut new_meshes[target - n_meshes]["primitives"][inst.primitive]
+            };
+            if atlas.kept_existing_uvs {
+                continue;
+            }
+            let mut regather = |acc_index: &Value, is_position: bool| -> Result<Value, String> {
+                let i = acc_index
+                    .as_u64()
+                    .ok_or("attribute is not an accessor index")? as usize;
+                let acc = accessors
+                    .get(i)
+                    .ok_or(format!("accessor {i} does not exist"))?;
+                let raw = read_raw(&scene.buffers, acc)?;
+                let g = raw.gather(&u.xref);
+                Ok(json!(
+                    n_accessors + w.accessor(&g, Some(34962), is_position)
+                ))
+            };
+            if let Some(attrs) = prim["attributes"].as_object_mut() {
+                for (name, v) in attrs.iter_mut() {
+                    *v = regather(v, name == "POSITION")?;
+                }
+            }
+            if let Some(targets) = prim["targets"].as_array_mut() {
+                for t in targets {
+                    if let Some(attrs) = t.as_object_mut() {
+                        for (name, v) in attrs.iter_mut() {
+                            *v = regather(v, name == "POSITION")?;
+                        }
+                    }
+                }
+            }
+            let flat: Vec<f32> = u.uv.iter().flat_map(|p| [p.x, p.y]).collect();
+            let lm = n_accessors
+                + w.accessor(
+                    &f32_accessor(&flat, gltf::accessor::Dimensions::Vec2),
+                    Some(34962),
+                    false,
+                );
+            for s in 0..=set {
+                let key = format!("TEXCOORD_{s}");
+                if s == set || prim["attributes"].get(&key).is_none() {
+                    prim["attributes"][key] = json!(lm);
+                }
+            }
+            let idx = n_accessors
+                + w.accessor(&index_accessor(&u.indices, u.uv.len()), Some(34963), false);
+            prim["indices"] = json!(idx);
+            if let Some(o) = prim.as_object_mut() {
+                o.remove("mode");
+            }
+        }
+    }
+    if !new_meshes.is_empty() {
+        root["meshes"]
+            .as_array_mut()
+            .ok_or("meshes is not an array")?
+            .extend(new_meshes);
+    }
+
+    // Lightmap textures and material references.
+    let mut images = root["images"].as_array().cloned().unwrap_or_default();
+    let mut textures = root["textures"].as_array().cloned().unwrap_or_default();
+    let mut samplers = root["samplers"].as_array().cloned().unwrap_or_default();
+    let mut materials = root["materials"].as_array().cloned().unwrap_or_default();
+    samplers.push(json!({"magFilter": 9729, "minFilter": 9729, "wrapS": 33071, "wrapT": 33071, "name": "lightmap"}));
+    let sampler = samplers.len() - 1;
+    for (ai, atlas) in unwrap.atlases.iter().enumerate() {
+        let m = &scene.materials[atlas.material];
+        images.push(json!({"uri": uri_encode(&plan.lightmap_files[ai]), "name": format!("lightmap {}", m.name)}));
+        textures.push(json!({"source": images.len() - 1, "sampler": sampler, "name": format!("lightmap {}", m.name)}));
+        let tex = textures.len() - 1;
+        let mi = match m.gltf_index {
+            Some(i) => i,
+            None => {
+                // Primitives without a material use the spec's default; they need one to carry the lightmap.
+                materials.push(json!({"name": m.name, "pbrMetallicRoughness": {}}));
+                let mi = materials.len() - 1;
+                for &ii in &atlas.instances {
+                    let inst = &scene.instances[ii];
+                    let mesh = root["nodes"][inst.node]["mesh"].as_u64().unwrap_or(0) as usize;
+                    root["meshes"][mesh]["primitives"][inst.primitive]["material"] = json!(mi);
+                }
+                mi
+            }
+        };
+        let mat = &mut materials[mi];
+        if mat.get("extensions").is_none() {
+            mat["extensions"] = json!({});
+        }
+        mat["extensions"]["MOZ_lightmap"] =
+            json!({"index": tex, "texCoord": sets[ai], "intensity": 1.0});
+    }
+    root["images"] = json!(images);
+    root["textures"] = json!(textures);
+    root["samplers"] = json!(samplers);
+    root["materials"] = json!(materials);
+    let mut used: Vec<Value> = root["extensionsUsed"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
+    if !used.iter().any(|v| v == "MOZ_lightmap") {
+        used.push(json!("MOZ_lightmap"));
+    }
+    root["extensionsUsed"] = json!(used);
+
+    w.align();
+    let bin_name = format!("{}.bin", plan.stem);
+    root["buffers"] = json!([{"byteLength": w.bin.len(), "uri": uri_encode(&bin_name)}]);
+    let mut views = root["bufferViews"].as_array().cloned().unwrap_or_default();
+    debug_assert_eq!(views.len(), n_views);
+    views.extend(w.views);
+    root["bufferViews"] = json!(views);
+    let mut accs = root["accessors"].as_array().cloned().unwrap_or_default();
+    accs.extend(w.accessors);
+    root["accessors"] = json!(accs);
+
+    std::fs::write(dir.join(&bin_name), &w.bin)
+        .map_err(|e| format!("cannot write {bin_name}: {e}"))?;
+    let text = serde_json::to_string_pretty(&root).map_err(|e| e.to_string())?;
+    std::fs::write(dir.join(format!("{}.gltf", plan.stem)), text)
+        .map_err(|e| format!("cannot write {}.gltf: {e}", plan.stem))?;
+    Ok(())
+}

@@ -1,0 +1,171 @@
+//! Form factors by ray-cast hemicubes: from each element, one ray per hemicube pixel; the pixel's
+//! delta form factor goes to the patch the ray hits ("sum the pixels per patch"). Rows are sparse:
+//! an element sees few patches compared with all of them.
+
+use crate::hemicube::{frame, Hemicube};
+use crate::raster::Texels;
+use crate::trace::{Hit, Tracer};
+use crate::unwrap::Unwrap;
+use glam::Vec2;
+use rayon::prelude::*;
+
+/// Sparse rows F[element → patch] (compressed sparse rows).
+#[derive(Clone, Debug, Default)]
+pub struct Rows {
+    /// Row `e` is `patch[start[e]..start[e+1]]` with weights `weight[..]`.
+    pub start: Vec<usize>,
+    /// Patch indices, ascending within a row.
+    pub patch: Vec<u32>,
+    /// Form factors.
+    pub weight: Vec<f32>,
+    /// Per element: fraction of its hemicube that escapes the scene.
+    pub escaped: Vec<f32>,
+    /// Per element: fraction that lands on back faces, or on surface the lightmap does not cover;
+    /// that light is absorbed there.
+    pub absorbed_unmapped: Vec<f32>,
+    /// Rays cast.
+    pub rays: u64,
+}
+
+fn hash(mut x: u64) -> u64 {
+    // splitmix64: a fixed, per-texel pseudo-random rotation, independent of thread scheduling.
+    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}
+
+/// Settings for the form-factor pass.
+#[derive(Clone, Debug)]
+pub struct FormFactorSettings {
+    /// Ray origin offset along the face normal (world units).
+    pub offset: f32,
+    /// Rotate each element's hemicube about its normal by a per-texel angle, turning the grid's
+    /// aliasing into fine noise instead of coherent bands.
+    pub rotate: bool,
+}
+
+/// Maps a hit on a triangle to the element whose texel holds that point.
+pub fn element_at_hit(hit: &Hit, tracer: &Tracer, unwrap: &Unwrap, texels: &Texels) -> Option<u32> {
+    let r = tracer.tris[hit.tri as usize];
+    let ii = r.instance as usize;
+    let u = &unwrap.uvs[ii];
+    let atlas = &unwrap.atlases[unwrap.atlas_of_instance[ii]];
+    let size = Vec2::new(atlas.width as f32, atlas.height as f32);
+    let t = r.triangle as usize;
+    let c = [0, 1, 2].map(|k| u.uv[u.indices[3 * t + k] as usize] * size);
+    let p = c[0] * (1.0 - hit.u - hit.v) + c[1] * hit.u + c[2] * hit.v;
+    let grid = &texels.grids[unwrap.atlas_of_instance[ii]];
+    let (w, h) = (atlas.width as i64, atlas.height as i64);
+    let (x, y) = (
+        (p.x.floor() as i64).clamp(0, w - 1),
+        (p.y.floor() as i64).clamp(0, h - 1),
+    );
+    let chart = u.chart[t];
+    let e = grid[(y * w + x) as usize];
+    if e != u32::MAX && texels.elements[e as usize].chart == chart {
+        return Some(e);
+    }
+    // The point's texel belongs to another chart's padding claim or is empty (a sliver texel):
+    // take the nearest texel of the same chart.
+    let mut best: Option<(f32, u32)> = None;
+    for dy in -1..=1 {
+        for dx in -1..=1 {
+            let (xx, yy) = (x + dx, y + dy);
+            if xx < 0 || yy < 0 || xx >= w || yy >= h {
+                continue;
+            }
+            let e = grid[(yy * w + xx) as usize];
+            if e != u32::MAX && texels.elements[e as usize].chart == chart {
+                let d = (Vec2::new(xx as f32 + 0.5, yy as f32 + 0.5) - p).length_squared();
+                if best.is_none_or(|(bd, _)| d < bd) {
+                    best = Some((d, e));
+                }
+            }
+        }
+    }
+    best.map(|b| b.1)
+}
+
+/// Casts every element's hemicube and accumulates its row.
+pub fn compute(
+    texels: &Texels,
+    unwrap: &Unwrap,
+    tracer: &Tracer,
+    cube: &Hemicube,
+    s: &FormFactorSettings,
+) -> Rows {
+    let rows: Vec<(Vec<(u32, f32)>, f32, f32)> = texels
+        .elements
+        .par_iter()
+        .with_min_len(16)
+        .map_init(Vec::new, |scratch: &mut Vec<(u32, f32)>, e| {
+            scratch.clear();
+            let n = e.normal;
+            let ng = e.face_normal;
+            let (mut t, mut b) = frame(n);
+            if s.rotate {
+                let key = ((e.atlas as u64) << 42) | ((e.y as u64) << 21) | e.x as u64;
+                let phi = (hash(key) >> 40) as f32 / (1u64 << 24) as f32 * std::f32::consts::TAU;
+                let (sn, cs) = phi.sin_cos();
+                (t, b) = (t * cs + b * sn, b * cs - t * sn);
+            }
+            let origin = e.position + ng * s.offset;
+            let (mut escaped, mut lost) = (0.0f64, 0.0f64);
+            for (d, &w) in cube.directions.iter().zip(&cube.weights) {
+                let mut dir = t * d.x + b * d.y + n * d.z;
+                let below = dir.dot(ng);
+                if below <= 0.0 {
+                    // A shading normal tilts part of the hemicube under the surface: mirror those
+                    // rays back above it rather than letting them hit the surface itself.
+                    dir -= ng * (2.0 * below);
+                }
+                match tracer.closest(origin, dir) {
+                    None => escaped += w as f64,
+                    Some(hit) => {
+                        let tri = hit.tri as usize;
+                        // An element is one-sided: it gathers through its front hemisphere and sends
+                        // from its front face only. A back face (double-sided or not) therefore
+                        // absorbs and emits nothing; treating it as the front texel would let a
+                        // double-sided emitter light what lies behind it without paying for it.
+                        if dir.dot(tracer.face_normals[tri]) >= 0.0 {
+                            lost += w as f64;
+                            continue;
+                        }
+                        match element_at_hit(&hit, tracer, unwrap, texels) {
+                            Some(el) => scratch.push((texels.elements[el as usize].patch, w)),
+                            None => lost += w as f64,
+                        }
+                    }
+                }
+            }
+            scratch.sort_unstable_by_key(|p| p.0);
+            let mut row: Vec<(u32, f32)> = Vec::new();
+            let mut acc = 0.0f64;
+            for (i, &(p, w)) in scratch.iter().enumerate() {
+                acc += w as f64;
+                if i + 1 == scratch.len() || scratch[i + 1].0 != p {
+                    row.push((p, acc as f32));
+                    acc = 0.0;
+                }
+            }
+            (row, escaped as f32, lost as f32)
+        })
+        .collect();
+    let mut out = Rows {
+        start: Vec::with_capacity(rows.len() + 1),
+        ..Default::default()
+    };
+    out.start.push(0);
+    for (row, esc, lost) in rows {
+        for (p, w) in row {
+            out.patch.push(p);
+            out.weight.push(w);
+        }
+        out.start.push(out.patch.len());
+        out.escaped.push(esc);
+        out.absorbed_unmapped.push(lost);
+    }
+    out.rays = texels.elements.len() as u64 * cube.len() as u64;
+    out
+}

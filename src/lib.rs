@@ -1,0 +1,90 @@
+//! # bake — radiosity lightmaps for glTF 2.0 scenes
+//!
+//! `bake in.gltf --out baked/` reads a scene, gives every triangle primitive lightmap UVs, turns
+//! every lightmap texel into a radiosity element, computes form factors by ray-cast hemicubes over
+//! a BVH, solves B = E + ρ·F·B in R, G and B, and writes the scene back with one EXR lightmap per
+//! material.
+//!
+//! ## Pipeline (one module per stage, plain data between them)
+//!
+//! | stage | module | in → out |
+//! |---|---|---|
+//! | load | [`scene`] | glTF file → world-space triangles per node, materials |
+//! | unwrap | [`unwrap`] | instances → lightmap UVs, one atlas per material |
+//! | texels | [`raster`] | atlases → elements (texels) and patches |
+//! | BVH | [`trace`] | triangles → obvhs CWBVH |
+//! | form factors | [`formfactor`] with [`hemicube`] | elements × hemicube rays → sparse rows F[element → patch] |
+//! | solve | [`solve`] | rows, E, ρ → radiosity B and irradiance H per element |
+//! | lightmap | [`lightmap`] | H per element → dilated images |
+//! | write | [`export`] | images + document → `baked/` |
+//!
+//! ## Output contract
+//!
+//! * `baked/<stem>.gltf` + `<stem>.bin`, `baked/lightmaps/<material>.exr`, `baked/report.json`.
+//! * Every baked primitive has lightmap UVs in `TEXCOORD_1` (glTF convention: (0,0) is the image's
+//!   top-left corner, texel (col, row) has its centre at ((col+0.5)/W, (row+0.5)/H), EXR row 0 is the
+//!   top row).
+//! * Every baked material has `extensions.MOZ_lightmap = {index, texCoord, intensity: 1}`, listed
+//!   in `extensionsUsed` only; the texture's image is the EXR by relative `uri`, no `mimeType`.
+//! * EXR values are linear irradiance H (W/m² for emitted radiance in W/(m²·sr)): exitance of an
+//!   emitter is π·L with L = emissiveFactor × emissiveStrength.
+#![deny(missing_docs)]
+
+pub mod accessor;
+pub mod export;
+pub mod formfactor;
+pub mod hemicube;
+pub mod lightmap;
+pub mod raster;
+pub mod report;
+pub mod scene;
+pub mod solve;
+pub mod texture;
+pub mod trace;
+pub mod unwrap;
+mod xatlas;
+
+mod bake;
+pub use bake::{bake, bake_in_memory, Baked, Settings};
+
+use std::path::PathBuf;
+
+/// Why a bake did not produce output.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// The input file cannot be used.
+    #[error("{}: {message}", path.display())]
+    Input {
+        /// The input file.
+        path: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The scene is valid but there is nothing to bake (no light, no surfaces).
+    #[error("{}: {message}", path.display())]
+    NothingToBake {
+        /// The input file.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// The output could not be written.
+    #[error("{}: {message}", path.display())]
+    Output {
+        /// The output folder.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
+}
+
+impl Error {
+    /// The process exit code for this error (documented in the README).
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            Error::Input { .. } => 1,
+            Error::NothingToBake { .. } => 3,
+            Error::Output { .. } => 4,
+        }
+    }
+}

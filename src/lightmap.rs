@@ -1,0 +1,155 @@
+//! Per-element values → lightmap images, with dilation so bilinear filtering and the first mip
+//! levels never read an empty texel.
+
+use crate::raster::Texels;
+use crate::unwrap::AtlasInfo;
+use glam::Vec3;
+
+/// One lightmap image (row 0 at the top, like the glTF UV convention).
+#[derive(Clone, Debug)]
+pub struct Lightmap {
+    /// Width in texels.
+    pub width: u32,
+    /// Height in texels.
+    pub height: u32,
+    /// Linear RGB per texel.
+    pub texels: Vec<[f32; 3]>,
+    /// Whether a surface element owns the texel (false: padding filled by dilation, or empty).
+    pub covered: Vec<bool>,
+}
+
+/// Writes element values into their atlas's image and dilates `passes` texels outward.
+pub fn build(
+    atlas_index: usize,
+    atlas: &AtlasInfo,
+    texels: &Texels,
+    values: &[Vec3],
+    passes: u32,
+) -> Lightmap {
+    let (w, h) = (atlas.width, atlas.height);
+    let mut lm = Lightmap {
+        width: w,
+        height: h,
+        texels: vec![[0.0; 3]; (w * h) as usize],
+        covered: vec![false; (w * h) as usize],
+    };
+    for (i, &e) in texels.grids[atlas_index].iter().enumerate() {
+        if e != u32::MAX {
+            lm.texels[i] = values[e as usize].to_array();
+            lm.covered[i] = true;
+        }
+    }
+    dilate(&mut lm, passes);
+    lm
+}
+
+/// Fills empty texels from the mean of their filled 8-neighbours, one ring per pass.
+pub fn dilate(lm: &mut Lightmap, passes: u32) {
+    let (w, h) = (lm.width as i64, lm.height as i64);
+    let mut filled = lm.covered.clone();
+    for _ in 0..passes {
+        let mut next = filled.clone();
+        let mut out = lm.texels.clone();
+        let mut changed = false;
+        for y in 0..h {
+            for x in 0..w {
+                let i = (y * w + x) as usize;
+                if filled[i] {
+                    continue;
+                }
+                let (mut acc, mut n) = ([0.0f32; 3], 0);
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let (xx, yy) = (x + dx, y + dy);
+                        if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w || yy >= h {
+                            continue;
+                        }
+                        let j = (yy * w + xx) as usize;
+                        if filled[j] {
+                            for k in 0..3 {
+                                acc[k] += lm.texels[j][k];
+                            }
+                            n += 1;
+                        }
+                    }
+                }
+                if n > 0 {
+                    out[i] = acc.map(|a| a / n as f32);
+                    next[i] = true;
+                    changed = true;
+                }
+            }
+        }
+        lm.texels = out;
+        filled = next;
+        if !changed {
+            break;
+        }
+    }
+}
+
+/// Writes an RGB float EXR (ZIP-compressed scanlines, row 0 = top).
+pub fn write_exr(lm: &Lightmap, path: &std::path::Path) -> Result<(), String> {
+    use exr::prelude::*;
+    let w = lm.width as usize;
+    let channels = SpecificChannels::rgb(|Vec2(x, y): Vec2<usize>| {
+        let p = lm.texels[y * w + x];
+        (p[0], p[1], p[2])
+    });
+    let enc = Encoding {
+        compression: Compression::ZIP16,
+        blocks: Blocks::ScanLines,
+        line_order: LineOrder::Increasing,
+    };
+    let layer = Layer::new(
+        (w, lm.height as usize),
+        LayerAttributes::named("lightmap"),
+        enc,
+        channels,
+    );
+    Image::from_layer(layer)
+        .write()
+        .non_parallel()
+        .to_file(path)
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+/// Reads an RGB(A) EXR back as (width, height, rgb texels).
+pub fn read_exr(path: &std::path::Path) -> Result<(usize, usize, Vec<[f32; 3]>), String> {
+    use exr::prelude::*;
+    let img = read_first_rgba_layer_from_file(
+        path,
+        |r: Vec2<usize>, _| (r.0, r.1, vec![[0f32; 3]; r.0 * r.1]),
+        |(w, _, px): &mut (usize, usize, Vec<[f32; 3]>),
+         Vec2(x, y),
+         (r, g, b, _a): (f32, f32, f32, f32)| px[y * *w + x] = [r, g, b],
+    )
+    .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    Ok(img.layer_data.channel_data.pixels)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dilation_fills_a_ring_around_covered_texels_and_keeps_covered_ones() {
+        let mut lm = Lightmap {
+            width: 5,
+            height: 5,
+            texels: vec![[0.0; 3]; 25],
+            covered: vec![false; 25],
+        };
+        lm.texels[12] = [2.0, 4.0, 6.0];
+        lm.covered[12] = true;
+        dilate(&mut lm, 1);
+        for y in 1..4 {
+            for x in 1..4 {
+                assert_eq!(lm.texels[y * 5 + x], [2.0, 4.0, 6.0]);
+            }
+        }
+        assert_eq!(lm.texels[0], [0.0; 3]);
+        dilate(&mut lm, 1);
+        assert_eq!(lm.texels[0], [2.0, 4.0, 6.0]);
+    }
+}

@@ -1,0 +1,93 @@
+//! The `bake` command line: flags → settings → [`bake::bake`] → exit code.
+
+use bake::unwrap::UnwrapMode;
+use bake::Settings;
+use clap::Parser;
+use std::path::PathBuf;
+
+/// Bake diffuse global illumination (hemicube radiosity) into lightmaps for a glTF 2.0 scene.
+///
+/// Writes OUT/<stem>.gltf + .bin with lightmap UVs in TEXCOORD_1 and MOZ_lightmap on every baked
+/// material, OUT/lightmaps/<material>.exr (linear irradiance) and OUT/report.json.
+///
+/// Example: bake fixtures/cornell_box/CornellBox.glb --out baked/
+#[derive(Parser, Debug)]
+#[command(version, about, long_about)]
+struct Args {
+    /// Input scene (.gltf or .glb). It is never modified.
+    input: PathBuf,
+    /// Output folder; replaced as a whole once the bake has succeeded.
+    #[arg(long, short, default_value = "baked")]
+    out: PathBuf,
+    /// Lightmap texels for the whole scene, spread evenly over its surface area (independent of the
+    /// scene's units).
+    #[arg(long, default_value_t = 16384)]
+    texel_budget: u32,
+    /// Fixed texel density in texels per world unit; overrides --texel-budget.
+    #[arg(long)]
+    texels_per_unit: Option<f32>,
+    /// Largest lightmap side in texels; the density is lowered until every atlas fits.
+    #[arg(long, default_value_t = 1024)]
+    max_resolution: u32,
+    /// `auto` keeps a valid TEXCOORD_1 lightmap layout from the input; `always` unwraps anew.
+    #[arg(long, value_enum, default_value_t = UnwrapMode::Auto)]
+    unwrap: UnwrapMode,
+    /// Hemicube resolution N (N×N top face; 3·N² rays per texel). Higher is smoother and slower.
+    #[arg(long, default_value_t = 32)]
+    hemicube: u32,
+    /// Patch side in texels: texels receive light individually, patches of N×N texels send it.
+    #[arg(long, default_value_t = 2)]
+    patch_size: u32,
+    /// Stop the solve when the estimated remaining relative error falls below this.
+    #[arg(long, default_value_t = 1e-4)]
+    tolerance: f64,
+    /// Worker threads (default: all cores). The output does not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn main() {
+    let args = Args::parse();
+    if let Some(n) = args.threads {
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global();
+    }
+    let mut s = Settings::default();
+    s.unwrap.texel_budget = args.texel_budget;
+    s.unwrap.texels_per_unit = args.texels_per_unit;
+    s.unwrap.max_resolution = args.max_resolution;
+    s.unwrap.mode = args.unwrap;
+    s.hemicube_resolution = args.hemicube;
+    s.patch_size = args.patch_size;
+    s.solve.tolerance = args.tolerance;
+    match bake::bake(&args.input, &args.out, &s) {
+        Ok(r) => {
+            if !args.quiet {
+                for w in &r.warnings {
+                    eprintln!("warning: {w}");
+                }
+                let t = &r.timings;
+                let total =
+                    t.load + t.unwrap + t.texels + t.bvh + t.form_factors + t.solve + t.write;
+                println!(
+                    "baked {} → {}: {} texels, {} rays, {} sweeps, {:.2} s, energy balance {:.2} %",
+                    args.input.display(),
+                    args.out.display(),
+                    r.elements,
+                    r.rays,
+                    r.solver.sweeps,
+                    total,
+                    100.0 * r.energy.balance_error
+                );
+            }
+        }
+        Err(e) => {
+            eprintln!("bake: {e}");
+            std::process::exit(e.exit_code());
+        }
+    }
+}

@@ -1,0 +1,317 @@
+//! Texels → elements: every lightmap texel that a triangle covers becomes a radiosity element with
+//! a sample point inside the surface, and neighbouring elements of one chart group into patches.
+//!
+//! Coverage is exact: each triangle is clipped against each texel square, so partly covered edge
+//! texels get the centroid of their covered part as sample point (always inside the triangle) and
+//! the element's area is the true surface area that the texel holds.
+
+use crate::scene::Scene;
+use crate::unwrap::Unwrap;
+use glam::{Vec2, Vec3};
+use std::collections::HashMap;
+
+/// Overlaps smaller than this fraction of a texel are numerical noise from shared edges.
+const MIN_OVERLAP: f32 = 1e-6;
+
+fn clip(poly: &[Vec2], keep: impl Fn(Vec2) -> f32) -> Vec<Vec2> {
+    // Sutherland–Hodgman against one half-plane given by a signed distance (≥ 0 inside).
+    let mut out = Vec::with_capacity(poly.len() + 2);
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+        let (da, db) = (keep(a), keep(b));
+        if da >= 0.0 {
+            out.push(a);
+        }
+        if (da >= 0.0) != (db >= 0.0) {
+            let t = da / (da - db);
+            out.push(a + (b - a) * t);
+        }
+    }
+    out
+}
+
+/// Area and centroid of the part of triangle `tri` (texel units) inside texel (x, y).
+pub fn texel_overlap(tri: [Vec2; 3], x: u32, y: u32) -> (f32, Vec2) {
+    let (x0, y0) = (x as f32, y as f32);
+    let mut p = tri.to_vec();
+    p = clip(&p, |q| q.x - x0);
+    p = clip(&p, |q| x0 + 1.0 - q.x);
+    p = clip(&p, |q| q.y - y0);
+    p = clip(&p, |q| y0 + 1.0 - q.y);
+    if p.len() < 3 {
+        return (0.0, Vec2::ZERO);
+    }
+    let (mut a2, mut c) = (0.0f32, Vec2::ZERO);
+    for i in 0..p.len() {
+        let (u, v) = (p[i] - p[0], p[(i + 1) % p.len()] - p[0]);
+        let cross = u.perp_dot(v);
+        a2 += cross;
+        c += (u + v) * cross;
+    }
+    if a2.abs() < 1e-12 {
+        return (0.0, Vec2::ZERO);
+    }
+    (0.5 * a2.abs(), p[0] + c / (3.0 * a2))
+}
+
+/// Calls `f(x, y, covered_area, centroid)` for every texel of a `w`×`h` grid that the triangle
+/// (in texel units) covers by more than a numerical sliver.
+pub fn for_each_covered(tri: [Vec2; 3], w: u32, h: u32, mut f: impl FnMut(u32, u32, f32, Vec2)) {
+    if tri.iter().any(|p| !p.is_finite()) {
+        return;
+    }
+    let lo = tri[0].min(tri[1]).min(tri[2]).floor().max(Vec2::ZERO);
+    let hi = tri[0]
+        .max(tri[1])
+        .max(tri[2])
+        .ceil()
+        .min(Vec2::new(w as f32, h as f32));
+    for y in lo.y as u32..hi.y as u32 {
+        for x in lo.x as u32..hi.x as u32 {
+            let (a, c) = texel_overlap(tri, x, y);
+            if a > MIN_OVERLAP {
+                f(x, y, a, c);
+            }
+        }
+    }
+}
+
+/// A radiosity element: one lightmap texel's piece of surface.
+#[derive(Clone, Debug)]
+pub struct Element {
+    /// Atlas index.
+    pub atlas: u32,
+    /// Texel column.
+    pub x: u32,
+    /// Texel row (row 0 is the top of the image).
+    pub y: u32,
+    /// World-space sample point, inside the surface.
+    pub position: Vec3,
+    /// Orientation of the hemicube: interpolated shading normal, or the face normal.
+    pub normal: Vec3,
+    /// Geometric normal of the triangle holding the sample point.
+    pub face_normal: Vec3,
+    /// Surface area held by this texel (world units²).
+    pub area: f32,
+    /// Diffuse reflectance.
+    pub albedo: Vec3,
+    /// Emitted radiance.
+    pub emission: Vec3,
+    /// Scene instance.
+    pub instance: u32,
+    /// Triangle within the instance.
+    pub triangle: u32,
+    /// Chart id within the atlas.
+    pub chart: u32,
+    /// Patch this element belongs to.
+    pub patch: u32,
+}
+
+/// All elements and patches of a scene.
+#[derive(Clone, Debug, Default)]
+pub struct Texels {
+    /// Elements in atlas-major, row-major order.
+    pub elements: Vec<Element>,
+    /// Per atlas: element index per texel, `u32::MAX` where the texel is empty.
+    pub grids: Vec<Vec<u32>>,
+    /// Per patch: total area.
+    pub patch_area: Vec<f32>,
+    /// Per patch: its elements, contiguous: `patch_elements[patch_start[p]..patch_start[p+1]]`.
+    pub patch_start: Vec<u32>,
+    /// Element indices grouped by patch.
+    pub patch_elements: Vec<u32>,
+}
+
+struct Claim {
+    best: f32,
+    area: f32,
+    instance: u32,
+    triangle: u32,
+    centroid: Vec2,
+}
+
+/// Barycentric coordinates of `p` in the 2D triangle `t`.
+pub fn barycentric(t: [Vec2; 3], p: Vec2) -> Vec3 {
+    let (v0, v1, v2) = (t[1] - t[0], t[2] - t[0], p - t[0]);
+    let d = v0.perp_dot(v1);
+    if d.abs() < 1e-20 {
+        return Vec3::new(1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0);
+    }
+    let b1 = v2.perp_dot(v1) / d;
+    let b2 = v0.perp_dot(v2) / d;
+    let b = Vec3::new(1.0 - b1 - b2, b1, b2).max(Vec3::ZERO);
+    b / (b.x + b.y + b.z)
+}
+
+/// Rasterizes every triangle into its atlas and builds elements and patches of
+/// `patch_size`×`patch_size` texels.
+pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
+    let mut t = Texels::default();
+    let mut patch_of: HashMap<(u32, u32, u32, u32), u32> = HashMap::new();
+    let mut patch_members: Vec<Vec<u32>> = Vec::new();
+    for (ai, atlas) in unwrap.atlases.iter().enumerate() {
+        let (w, h) = (atlas.width, atlas.height);
+        let size = Vec2::new(w as f32, h as f32);
+        let mut claims: Vec<Option<Claim>> = (0..w * h).map(|_| None).collect();
+        for &ii in &atlas.instances {
+            let inst = &scene.instances[ii];
+            let u = &unwrap.uvs[ii];
+            for tri in 0..inst.triangle_count() {
+                let px = [0, 1, 2].map(|k| u.uv[u.indices[3 * tri + k] as usize] * size);
+                let uv_area = 0.5 * (px[1] - px[0]).perp_dot(px[2] - px[0]).abs();
+                let [a, b, c] = inst.triangle(tri);
+                let world_area = 0.5 * (b - a).cross(c - a).length();
+                if uv_area <= 1e-12 || world_area <= 0.0 || !world_area.is_finite() {
+                    continue;
+                }
+                let scale = world_area / uv_area;
+                for_each_covered(px, w, h, |x, y, cov, centroid| {
+                    let slot = &mut claims[(y * w + x) as usize];
+                    match slot {
+                        Some(cl) => {
+                            cl.area += cov * scale;
+                            if cov > cl.best {
+                                cl.best = cov;
+                                cl.instance = ii as u32;
+                                cl.triangle = tri as u32;
+                                cl.centroid = centroid;
+                            }
+                        }
+                        None => {
+                            *slot = Some(Claim {
+                                best: cov,
+                                area: cov * scale,
+                                instance: ii as u32,
+                                triangle: tri as u32,
+                                centroid,
+                            })
+                        }
+                    }
+                });
+            }
+        }
+        let mut grid = vec![u32::MAX; (w * h) as usize];
+        for y in 0..h {
+            for x in 0..w {
+                let Some(cl) = &claims[(y * w + x) as usize] else {
+                    continue;
+                };
+                let inst = &scene.instances[cl.instance as usize];
+                let u = &unwrap.uvs[cl.instance as usize];
+                let tri = cl.triangle as usize;
+                let vi = [0, 1, 2].map(|k| u.indices[3 * tri + k] as usize);
+                let px = vi.map(|v| u.uv[v] * size);
+                let bary = barycentric(px, cl.centroid);
+                let src = vi.map(|v| u.xref[v] as usize);
+                let corners = inst.triangle(tri);
+                let position = corners[0] * bary.x + corners[1] * bary.y + corners[2] * bary.z;
+                let face_normal = inst.face_normal(tri);
+                let normal = match &inst.normals {
+                    Some(n) => {
+                        let s = (n[src[0]] * bary.x + n[src[1]] * bary.y + n[src[2]] * bary.z)
+                            .normalize_or_zero();
+                        // A shading normal far from the surface would aim the hemicube into it.
+                        if s.dot(face_normal) > 0.2 {
+                            s
+                        } else {
+                            face_normal
+                        }
+                    }
+                    None => face_normal,
+                };
+                let m = &scene.materials[inst.material];
+                let texcoord = |set: u32| -> Vec2 {
+                    match inst.texcoords.get(set as usize) {
+                        Some(tc) => tc[src[0]] * bary.x + tc[src[1]] * bary.y + tc[src[2]] * bary.z,
+                        None => Vec2::ZERO,
+                    }
+                };
+                let mut albedo = m.albedo;
+                if let Some(tr) = &m.albedo_texture {
+                    let s = tr.sample(&scene.images, texcoord(tr.tex_coord));
+                    albedo *= Vec3::new(s[0], s[1], s[2]);
+                }
+                let mut emission = m.emission;
+                if let Some(tr) = &m.emission_texture {
+                    let s = tr.sample(&scene.images, texcoord(tr.tex_coord));
+                    emission *= Vec3::new(s[0], s[1], s[2]);
+                }
+                let chart = u.chart[tri];
+                let key = (
+                    ai as u32,
+                    chart,
+                    x / patch_size.max(1),
+                    y / patch_size.max(1),
+                );
+                let next = patch_of.len() as u32;
+                let patch = *patch_of.entry(key).or_insert(next);
+                if patch as usize == patch_members.len() {
+                    patch_members.push(Vec::new());
+                }
+                let ei = t.elements.len() as u32;
+                patch_members[patch as usize].push(ei);
+                grid[(y * w + x) as usize] = ei;
+                t.elements.push(Element {
+                    atlas: ai as u32,
+                    x,
+                    y,
+                    position,
+                    normal,
+                    face_normal,
+                    area: cl.area,
+                    albedo: albedo.clamp(Vec3::ZERO, Vec3::ONE),
+                    emission: emission.max(Vec3::ZERO),
+                    instance: cl.instance,
+                    triangle: cl.triangle,
+                    chart,
+                    patch,
+                });
+            }
+        }
+        t.grids.push(grid);
+    }
+    t.patch_start.push(0);
+    for members in &patch_members {
+        t.patch_area
+            .push(members.iter().map(|&e| t.elements[e as usize].area).sum());
+        t.patch_elements.extend_from_slice(members);
+        t.patch_start.push(t.patch_elements.len() as u32);
+    }
+    t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clipped_coverage_of_a_triangle_sums_to_its_area() {
+        let tri = [
+            Vec2::new(0.3, 0.2),
+            Vec2::new(7.6, 1.1),
+            Vec2::new(2.2, 5.9),
+        ];
+        let exact = 0.5 * (tri[1] - tri[0]).perp_dot(tri[2] - tri[0]).abs();
+        let mut sum = 0.0;
+        for_each_covered(tri, 16, 16, |_, _, a, c| {
+            sum += a;
+            // The centroid of the covered part lies inside the triangle.
+            let b = barycentric(tri, c);
+            assert!(b.min_element() >= 0.0);
+        });
+        assert!((sum - exact).abs() < 1e-4 * exact, "{sum} vs {exact}");
+    }
+
+    #[test]
+    fn partly_covered_texel_gets_a_sample_point_inside_the_triangle() {
+        // A thin sliver through the corner of texel (1,1): its centre (1.5,1.5) is outside.
+        let tri = [
+            Vec2::new(1.0, 1.0),
+            Vec2::new(1.4, 1.0),
+            Vec2::new(1.0, 1.4),
+        ];
+        let (a, c) = texel_overlap(tri, 1, 1);
+        assert!((a - 0.08).abs() < 1e-6);
+        assert!(c.x + c.y < 2.4 && c.x > 1.0 && c.y > 1.0);
+    }
+}

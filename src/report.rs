@@ -1,0 +1,116 @@
+//! `report.json`: what the bake did, what it cost, and where the energy went.
+
+use serde::Serialize;
+
+/// Seconds per stage.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Timings {
+    /// Reading and decoding the glTF.
+    pub load: f64,
+    /// Lightmap UVs.
+    pub unwrap: f64,
+    /// Rasterizing texels into elements.
+    pub texels: f64,
+    /// Building the BVH.
+    pub bvh: f64,
+    /// Casting hemicubes.
+    pub form_factors: f64,
+    /// The radiosity solve.
+    pub solve: f64,
+    /// Lightmaps, glTF and report.
+    pub write: f64,
+}
+
+/// The energy audit, in the scene's power units (W if lengths are metres and radiance is W/(m²·sr)).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Energy {
+    /// Σ E·A over emitters, per channel.
+    pub emitted: [f64; 3],
+    /// Σ (1 − ρ)·H·A: absorbed by surfaces.
+    pub absorbed: [f64; 3],
+    /// Σ B·A·(escaping fraction): left the scene.
+    pub escaped: [f64; 3],
+    /// Σ B·A·(fraction onto back faces of single-sided surfaces): absorbed there.
+    pub absorbed_back_faces: [f64; 3],
+    /// |emitted − absorbed − escaped − back faces| / emitted, over all channels.
+    pub balance_error: f64,
+}
+
+/// Per-material lightmap figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct MaterialReport {
+    /// Material name.
+    pub name: String,
+    /// glTF material index (null for the default material, which the output adds).
+    pub gltf_index: Option<usize>,
+    /// Lightmap file, relative to the output folder.
+    pub lightmap: String,
+    /// Image size.
+    pub width: u32,
+    /// Image size.
+    pub height: u32,
+    /// TEXCOORD set holding the lightmap UVs.
+    pub tex_coord: usize,
+    /// Whether the input's own TEXCOORD_1 was kept.
+    pub kept_existing_uvs: bool,
+    /// Why existing UVs were not kept, if present.
+    pub unwrap_note: Option<String>,
+    /// Texels covered by surface.
+    pub texels: usize,
+    /// Surface area (world units²).
+    pub area: f64,
+    /// Σ H over covered texels, per channel (what an image viewer sums).
+    pub texel_sum: [f64; 3],
+    /// Σ H·A over covered texels, per channel: the texel energy sum (incident power).
+    pub energy: [f64; 3],
+}
+
+/// The solver's outcome.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SolverReport {
+    /// Sweeps (sparse matrix–vector products) run.
+    pub sweeps: u32,
+    /// Relative change in radiosity power of the last sweep.
+    pub last_change: f64,
+    /// Estimated remaining relative error.
+    pub residual: f64,
+    /// Whether the tolerance was reached.
+    pub converged: bool,
+}
+
+/// The whole report.
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    /// bake's version.
+    pub version: String,
+    /// Input file.
+    pub input: String,
+    /// Settings used.
+    pub settings: serde_json::Value,
+    /// Triangles in the scene (all instances).
+    pub triangles: usize,
+    /// Triangle primitives per node.
+    pub instances: usize,
+    /// Texel density used (texels per world unit).
+    pub texels_per_unit: f32,
+    /// Radiosity elements (covered texels).
+    pub elements: usize,
+    /// Patches.
+    pub patches: usize,
+    /// Non-zero form factors stored.
+    pub form_factors: usize,
+    /// Hemicube rays cast.
+    pub rays: u64,
+    /// Fraction of all hemicube weight that escaped the scene (area-weighted).
+    pub escaped_fraction: f64,
+    /// Seconds per stage.
+    pub timings: Timings,
+    /// Solver outcome.
+    pub solver: SolverReport,
+    /// Energy audit.
+    pub energy: Energy,
+    /// Per material.
+    pub materials: Vec<MaterialReport>,
+    /// Warnings.
+    pub warnings: Vec<String>,
+}

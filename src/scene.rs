@@ -1,0 +1,586 @@
+//! Scene loading: a glTF file → world-space triangles per node instance, materials and textures.
+//!
+//! Only what a bake needs is decoded: buffers always, images only when a material's albedo or
+//! emission reads them (our own EXR lightmaps in a re-baked file are never decoded).
+
+use crate::accessor::{read_raw, RawAccessor};
+use crate::texture::{texture_transform, Image, TextureRef};
+use crate::Error;
+use glam::{Mat4, Vec2, Vec3};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// Extensions the loader understands well enough to honour when they are required.
+pub const SUPPORTED_REQUIRED: &[&str] = &[
+    "KHR_lights_punctual",
+    "KHR_materials_emissive_strength",
+    "KHR_texture_transform",
+    "KHR_materials_unlit",
+    "KHR_mesh_quantization",
+];
+
+/// A Lambertian view of a glTF material.
+#[derive(Clone, Debug)]
+pub struct Material {
+    /// The glTF material index, `None` for the glTF default material.
+    pub gltf_index: Option<usize>,
+    /// Name for file names and reports (unique within the scene).
+    pub name: String,
+    /// Diffuse reflectance factor: baseColorFactor.rgb × (1 − metallicFactor), clamped to [0, 1].
+    pub albedo: Vec3,
+    /// Base colour texture (sRGB), multiplied into `albedo`.
+    pub albedo_texture: Option<TextureRef>,
+    /// Emitted radiance: emissiveFactor × emissiveStrength.
+    pub emission: Vec3,
+    /// Emissive texture (sRGB), multiplied into `emission`.
+    pub emission_texture: Option<TextureRef>,
+    /// Whether both faces are visible.
+    pub double_sided: bool,
+}
+
+/// One triangle primitive of one node: its own lightmap owner.
+#[derive(Clone, Debug)]
+pub struct Instance {
+    /// glTF node index.
+    pub node: usize,
+    /// glTF mesh index.
+    pub mesh: usize,
+    /// Primitive index within the mesh.
+    pub primitive: usize,
+    /// Index into `Scene::materials`.
+    pub material: usize,
+    /// World-space vertex positions.
+    pub positions: Vec<Vec3>,
+    /// World-space unit vertex normals, if the primitive has them.
+    pub normals: Option<Vec<Vec3>>,
+    /// All TEXCOORD_n sets, in the primitive's own space.
+    pub texcoords: Vec<Vec<Vec2>>,
+    /// Triangle list into the vertices, in file winding order (strips and fans expanded).
+    pub indices: Vec<u32>,
+    /// True when the node's transform mirrors (negative determinant): front faces wind clockwise.
+    pub mirrored: bool,
+}
+
+impl Instance {
+    /// Geometric unit normal of triangle `t` (front side), or zero for a degenerate triangle.
+    pub fn face_normal(&self, t: usize) -> Vec3 {
+        let [a, b, c] = self.triangle(t);
+        let n = (b - a).cross(c - a);
+        let n = if self.mirrored { -n } else { n };
+        n.normalize_or_zero()
+    }
+
+    /// World-space corners of triangle `t`.
+    pub fn triangle(&self, t: usize) -> [Vec3; 3] {
+        let i = &self.indices[3 * t..3 * t + 3];
+        [
+            self.positions[i[0] as usize],
+            self.positions[i[1] as usize],
+            self.positions[i[2] as usize],
+        ]
+    }
+
+    /// Number of triangles.
+    pub fn triangle_count(&self) -> usize {
+        self.indices.len() / 3
+    }
+}
+
+/// Everything the bake reads from the input file.
+pub struct Scene {
+    /// The input file.
+    pub path: PathBuf,
+    /// The parsed document.
+    pub document: gltf::Document,
+    /// The document's own JSON, as written in the file (the export edits a copy of it).
+    pub json: serde_json::Value,
+    /// Buffer contents, one per glTF buffer.
+    pub buffers: Vec<Vec<u8>>,
+    /// Materials; the glTF default material, when used, is the last.
+    pub materials: Vec<Material>,
+    /// Decoded textures (only those the bake reads).
+    pub images: Vec<Image>,
+    /// Triangle primitives per node.
+    pub instances: Vec<Instance>,
+    /// World-space bounds (min, max) of all triangles.
+    pub bounds: (Vec3, Vec3),
+    /// Problems that did not stop the load.
+    pub warnings: Vec<String>,
+    /// Number of KHR_lights_punctual lights placed in the scene.
+    pub punctual_lights: usize,
+}
+
+impl Scene {
+    /// Length of the bounds' diagonal: the scene's own length scale.
+    pub fn extent(&self) -> f32 {
+        (self.bounds.1 - self.bounds.0).length()
+    }
+}
+
+fn err(path: &Path, msg: impl Into<String>) -> Error {
+    Error::Input {
+        path: path.to_path_buf(),
+        message: msg.into(),
+    }
+}
+
+/// Loads a .gltf or .glb file.
+pub fn load(path: &Path) -> Result<Scene, Error> {
+    let bytes = std::fs::read(path).map_err(|e| err(path, format!("cannot read: {e}")))?;
+    let gltf = gltf::Gltf::from_slice(&bytes).map_err(|e| err(path, describe_gltf_error(e)))?;
+    let json_bytes: Vec<u8> = if bytes.starts_with(b"glTF") {
+        gltf::binary::Glb::from_slice(&bytes)
+            .map_err(|e| err(path, format!("{e}")))?
+            .json
+            .into_owned()
+    } else {
+        bytes.clone()
+    };
+    let json: serde_json::Value = serde_json::from_slice(&json_bytes)
+        .map_err(|e| err(path, format!("is not valid glTF JSON: {e}")))?;
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let document = gltf.document;
+    for ext in document.extensions_required() {
+        if !SUPPORTED_REQUIRED.contains(&ext) {
+            return Err(err(
+                path,
+                format!("requires the extension {ext}, which bake cannot read"),
+            ));
+        }
+    }
+    let buffers = gltf::import_buffers(&document, Some(&base), gltf.blob)
+        .map_err(|e| {
+            err(
+                path,
+                format!("cannot load buffers: {}", describe_gltf_error(e)),
+            )
+        })?
+        .into_iter()
+        .map(|d| d.0)
+        .collect::<Vec<_>>();
+    let mut warnings = Vec::new();
+
+    // Materials, with the default material appended lazily.
+    let mut materials = Vec::new();
+    let mut images: Vec<Image> = Vec::new();
+    let mut image_slot: HashMap<(usize, bool), usize> = HashMap::new();
+    let mut used_names: HashMap<String, usize> = HashMap::new();
+    for m in document.materials() {
+        materials.push(load_material(
+            path,
+            &base,
+            &buffers,
+            &m,
+            &mut images,
+            &mut image_slot,
+            &mut used_names,
+        )?);
+    }
+    let mut default_material: Option<usize> = None;
+
+    let scene = document
+        .default_scene()
+        .or_else(|| document.scenes().next())
+        .ok_or_else(|| err(path, "has no scene"))?;
+
+    let mut instances = Vec::new();
+    let mut punctual_lights = 0usize;
+    let mut visited = vec![false; document.nodes().len()];
+    let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
+    stack.reverse();
+    while let Some((node, parent)) = stack.pop() {
+        if std::mem::replace(&mut visited[node.index()], true) {
+            return Err(err(
+                path,
+                format!(
+                    "node {} is reached twice: the node hierarchy has a cycle or a shared child",
+                    node.index()
+                ),
+            ));
+        }
+        let local = Mat4::from_cols_array_2d(&node.transform().matrix());
+        let world = parent * local;
+        if !world.is_finite() {
+            return Err(err(
+                path,
+                format!("node {} has a transform that is not finite", node.index()),
+            ));
+        }
+        if node.light().is_some() {
+            punctual_lights += 1;
+        }
+        if let Some(mesh) = node.mesh() {
+            for prim in mesh.primitives() {
+                use gltf::mesh::Mode;
+                match prim.mode() {
+                    Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan => {}
+                    _ => continue,
+                }
+                let material = match prim.material().index() {
+                    Some(i) => i,
+                    None => *default_material.get_or_insert_with(|| {
+                        materials.push(default_gltf_material(&mut used_names));
+                        materials.len() - 1
+                    }),
+                };
+                let what = format!("mesh {} primitive {}", mesh.index(), prim.index());
+                let inst = load_primitive(&buffers, &node, &mesh, &prim, world, material)
+                    .map_err(|m| err(path, format!("{what}: {m}")))?;
+                if inst.indices.is_empty() {
+                    warnings.push(format!("{what} has no triangles; skipped"));
+                    continue;
+                }
+                instances.push(inst);
+            }
+        }
+        let mut kids: Vec<_> = node.children().map(|c| (c, world)).collect();
+        kids.reverse();
+        stack.extend(kids);
+    }
+    for m in &mut materials {
+        let a = m.albedo;
+        if a.max_element() > 1.0 {
+            warnings.push(format!(
+                "material {} has reflectance {a:?} above 1; clamped",
+                m.name
+            ));
+        }
+        m.albedo = a.clamp(Vec3::ZERO, Vec3::ONE);
+    }
+
+    let mut lo = Vec3::splat(f32::INFINITY);
+    let mut hi = Vec3::splat(f32::NEG_INFINITY);
+    for inst in &instances {
+        for &i in &inst.indices {
+            let p = inst.positions[i as usize];
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+    }
+    if instances.is_empty() {
+        lo = Vec3::ZERO;
+        hi = Vec3::ZERO;
+    }
+    Ok(Scene {
+        path: path.to_path_buf(),
+        document,
+        json,
+        buffers,
+        materials,
+        images,
+        instances,
+        bounds: (lo, hi),
+        warnings,
+        punctual_lights,
+    })
+}
+
+fn describe_gltf_error(e: gltf::Error) -> String {
+    match e {
+        gltf::Error::Validation(v) => {
+            let list: Vec<String> = v
+                .iter()
+                .take(3)
+                .map(|(p, e)| format!("{}: {e}", p.as_str()))
+                .collect();
+            let more = if v.len() > 3 {
+                format!(" (and {} more)", v.len() - 3)
+            } else {
+                String::new()
+            };
+            format!("is not valid glTF: {}{more}", list.join("; "))
+        }
+        gltf::Error::Deserialize(e) => format!("is not valid glTF JSON: {e}"),
+        gltf::Error::Io(e) => format!("cannot read a referenced file: {e}"),
+        other => format!("{other}"),
+    }
+}
+
+fn unique_name(base: &str, used: &mut HashMap<String, usize>) -> String {
+    // Keep names file-system safe: they become lightmap file names.
+    let mut clean: String = base
+        .chars()
+        .map(|c| {
+            if c.is_alphanumeric() || c == '-' || c == '_' || c == '.' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if clean.is_empty() || clean.starts_with('.') {
+        clean = format!("material{clean}");
+    }
+    let n = used.entry(clean.clone()).or_insert(0);
+    *n += 1;
+    if *n == 1 {
+        clean
+    } else {
+        format!("{clean}_{}", *n - 1)
+    }
+}
+
+fn default_gltf_material(used: &mut HashMap<String, usize>) -> Material {
+    // The spec's default material is baseColor 1 with metallicFactor 1: a Lambertian reading gives
+    // diffuse reflectance 1 × (1 − 1) = 0. It still receives light (its lightmap is not black),
+    // it just reflects none, exactly as a renderer that follows the spec shows it.
+    Material {
+        gltf_index: None,
+        name: unique_name("default", used),
+        albedo: Vec3::ZERO,
+        albedo_texture: None,
+        emission: Vec3::ZERO,
+        emission_texture: None,
+        double_sided: false,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn load_material(
+    path: &Path,
+    base: &Path,
+    buffers: &[Vec<u8>],
+    m: &gltf::Material,
+    images: &mut Vec<Image>,
+    slots: &mut HashMap<(usize, bool), usize>,
+    used: &mut HashMap<String, usize>,
+) -> Result<Material, Error> {
+    let idx = m.index().unwrap_or(0);
+    let pbr = m.pbr_metallic_roughness();
+    let bc = pbr.base_color_factor();
+    let metallic = pbr.metallic_factor().clamp(0.0, 1.0);
+    let albedo = Vec3::new(bc[0], bc[1], bc[2]) * (1.0 - metallic);
+    let emission = Vec3::from(m.emissive_factor()) * m.emissive_strength().unwrap_or(1.0);
+    for (what, v) in [("albedo", albedo), ("emission", emission)] {
+        if !v.is_finite() || v.min_element() < 0.0 {
+            return Err(err(
+                path,
+                format!("material {idx} has an invalid {what} {v:?}"),
+            ));
+        }
+    }
+    let mut tex =
+        |info: Option<gltf::texture::Info>, wanted: bool| -> Result<Option<TextureRef>, Error> {
+            let Some(info) = info else { return Ok(None) };
+            if !wanted {
+                return Ok(None);
+            }
+            let texture = info.texture();
+            let source = texture.source();
+            let key = (source.index(), true);
+            let image = match slots.get(&key) {
+                Some(&s) => s,
+                None => {
+                    let data = decode_image(&source, base, buffers).map_err(|e| {
+                        err(
+                            path,
+                            format!(
+                                "material {idx}: cannot decode image {}: {e}",
+                                source.index()
+                            ),
+                        )
+                    })?;
+                    images.push(Image::from_rgba8(&data, true));
+                    slots.insert(key, images.len() - 1);
+                    images.len() - 1
+                }
+            };
+            let (uv_from_texcoord, tex_coord) = match info.texture_transform() {
+                Some(t) => (
+                    texture_transform(t.offset(), t.rotation(), t.scale()),
+                    t.tex_coord().unwrap_or(info.tex_coord()),
+                ),
+                None => (glam::Mat3::IDENTITY, info.tex_coord()),
+            };
+            let sampler = texture.sampler();
+            Ok(Some(TextureRef {
+                image,
+                tex_coord,
+                uv_from_texcoord,
+                wrap_s: sampler.wrap_s().into(),
+                wrap_t: sampler.wrap_t().into(),
+            }))
+        };
+    // A texture multiplied into a zero factor carries nothing: do not decode it.
+    let albedo_texture = tex(pbr.base_color_texture(), albedo.max_element() > 0.0)?;
+    let emission_texture = tex(m.emissive_texture(), emission.max_element() > 0.0)?;
+    let name = unique_name(m.name().unwrap_or(&format!("material{idx}")), used);
+    Ok(Material {
+        gltf_index: m.index(),
+        name,
+        albedo,
+        albedo_texture,
+        emission,
+        emission_texture,
+        double_sided: m.double_sided(),
+    })
+}
+
+fn read_vec(
+    buffers: &[Vec<u8>],
+    acc: &gltf::Accessor,
+    n: usize,
+    what: &str,
+) -> Result<Vec<f32>, String> {
+    let raw: RawAccessor = read_raw(buffers, acc).map_err(|e| format!("{what}: {e}"))?;
+    if raw.components() != n {
+        return Err(format!(
+            "{what} has {} components, expected {n}",
+            raw.components()
+        ));
+    }
+    Ok(raw.to_f32())
+}
+
+fn load_primitive(
+    buffers: &[Vec<u8>],
+    node: &gltf::Node,
+    mesh: &gltf::Mesh,
+    prim: &gltf::Primitive,
+    world: Mat4,
+    material: usize,
+) -> Result<Instance, String> {
+    use gltf::mesh::Semantic;
+    let pos_acc = prim
+        .get(&Semantic::Positions)
+        .ok_or("has no POSITION attribute")?;
+    let pos = read_vec(buffers, &pos_acc, 3, "POSITION")?;
+    let count = pos_acc.count();
+    if let Some(i) = pos.iter().position(|v| !v.is_finite()) {
+        return Err(format!(
+            "POSITION of vertex {} is not finite ({})",
+            i / 3,
+            pos[i]
+        ));
+    }
+    let positions: Vec<Vec3> = pos
+        .chunks_exact(3)
+        .map(|p| world.transform_point3(Vec3::new(p[0], p[1], p[2])))
+        .collect();
+    let normal_from_local = glam::Mat3::from_mat4(world).inverse().transpose();
+    let normals = match prim.get(&Semantic::Normals) {
+        Some(acc) if acc.count() == count => {
+            let n = read_vec(buffers, &acc, 3, "NORMAL")?;
+            Some(
+                n.chunks_exact(3)
+                    .map(|v| {
+                        let w = normal_from_local * Vec3::new(v[0], v[1], v[2]);
+                        if w.is_finite() {
+                            w.normalize_or_zero()
+                        } else {
+                            Vec3::ZERO
+                        }
+                    })
+                    .collect(),
+            )
+        }
+        _ => None,
+    };
+    let mut texcoords = Vec::new();
+    for set in 0.. {
+        let Some(acc) = prim.get(&Semantic::TexCoords(set)) else {
+            break;
+        };
+        if acc.count() != count {
+            return Err(format!(
+                "TEXCOORD_{set} has {} elements but POSITION has {count}",
+                acc.count()
+            ));
+        }
+        let t = read_vec(buffers, &acc, 2, &format!("TEXCOORD_{set}"))?;
+        texcoords.push(
+            t.chunks_exact(2)
+                .map(|v| {
+                    if v[0].is_finite() && v[1].is_finite() {
+                        Vec2::new(v[0], v[1])
+                    } else {
+                        Vec2::ZERO
+                    }
+                })
+                .collect(),
+        );
+    }
+    let raw_indices: Vec<u32> = match prim.indices() {
+        Some(acc) => read_raw(buffers, &acc)
+            .map_err(|e| format!("indices: {e}"))?
+            .to_u32()?,
+        None => (0..count as u32).collect(),
+    };
+    if let Some(&bad) = raw_indices.iter().find(|&&i| i as usize >= count) {
+        return Err(format!(
+            "index {bad} is out of range: the primitive has {count} vertices"
+        ));
+    }
+    use gltf::mesh::Mode;
+    let indices = match prim.mode() {
+        Mode::Triangles => raw_indices[..raw_indices.len() / 3 * 3].to_vec(),
+        Mode::TriangleStrip => {
+            let mut out = Vec::new();
+            for i in 2..raw_indices.len() {
+                let (a, b, c) = (raw_indices[i - 2], raw_indices[i - 1], raw_indices[i]);
+                // Every other strip triangle is wound backwards; the spec fixes the order like this.
+                if i % 2 == 0 {
+                    out.extend([a, b, c])
+                } else {
+                    out.extend([b, a, c])
+                }
+            }
+            out
+        }
+        Mode::TriangleFan => {
+            let mut out = Vec::new();
+            for i in 2..raw_indices.len() {
+                out.extend([raw_indices[i - 1], raw_indices[i], raw_indices[0]]);
+            }
+            out
+        }
+        _ => Vec::new(),
+    };
+    Ok(Instance {
+        node: node.index(),
+        mesh: mesh.index(),
+        primitive: prim.index(),
+        material,
+        positions,
+        normals,
+        texcoords,
+        indices,
+        mirrored: world.determinant() < 0.0,
+    })
+}
+
+/// The encoded bytes of an image: a data URI, a file next to the glTF, or a buffer view.
+fn image_bytes(image: &gltf::Image, base: &Path, buffers: &[Vec<u8>]) -> Result<Vec<u8>, String> {
+    use base64::Engine;
+    match image.source() {
+        gltf::image::Source::Uri { uri, .. } => {
+            if let Some(rest) = uri.strip_prefix("data:") {
+                let (_, payload) = rest
+                    .split_once(";base64,")
+                    .ok_or("data URI is not base64")?;
+                base64::engine::general_purpose::STANDARD
+                    .decode(payload)
+                    .map_err(|e| format!("bad base64: {e}"))
+            } else {
+                let rel = urlencoding::decode(uri).map_err(|e| format!("bad URI {uri}: {e}"))?;
+                std::fs::read(base.join(&*rel)).map_err(|e| format!("{rel}: {e}"))
+            }
+        }
+        gltf::image::Source::View { view, .. } => {
+            let b = buffers.get(view.buffer().index()).ok_or("missing buffer")?;
+            b.get(view.offset()..view.offset() + view.length())
+                .map(<[u8]>::to_vec)
+                .ok_or_else(|| "bufferView runs past its buffer".into())
+        }
+    }
+}
+
+fn decode_image(
+    image: &gltf::Image,
+    base: &Path,
+    buffers: &[Vec<u8>],
+) -> Result<image::RgbaImage, String> {
+    let bytes = image_bytes(image, base, buffers)?;
+    let img = image::load_from_memory(&bytes).map_err(|e| e.to_string())?;
+    Ok(img.to_rgba8())
+}
