@@ -127,34 +127,43 @@ fn err(path: &Path, msg: impl Into<String>) -> Error {
 /// Loads a .gltf or .glb file.
 pub fn load(path: &Path) -> Result<Scene, Error> {
     let bytes = std::fs::read(path).map_err(|e| err(path, format!("cannot read: {e}")))?;
-    let gltf = gltf::Gltf::from_slice(&bytes).map_err(|e| err(path, describe_gltf_error(e)))?;
-    let json_bytes: Vec<u8> = if bytes.starts_with(b"glTF") {
-        gltf::binary::Glb::from_slice(&bytes)
-            .map_err(|e| err(path, format!("{e}")))?
-            .json
-            .into_owned()
+    let (json_bytes, blob): (Vec<u8>, Option<Vec<u8>>) = if bytes.starts_with(b"glTF") {
+        let glb = gltf::binary::Glb::from_slice(&bytes).map_err(|e| err(path, format!("is not a valid .glb: {e}")))?;
+        (glb.json.into_owned(), glb.bin.map(|b| b.into_owned()))
     } else {
-        bytes.clone()
+        (bytes, None)
     };
-    let json: serde_json::Value = serde_json::from_slice(&json_bytes)
-        .map_err(|e| err(path, format!("is not valid glTF JSON: {e}")))?;
-    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    let document = gltf.document;
-    for ext in document.extensions_required() {
-        if !SUPPORTED_REQUIRED.contains(&ext) {
-            return Err(err(
-                path,
-                format!("requires the extension {ext}, which bake cannot read"),
-            ));
+    let json: serde_json::Value =
+        serde_json::from_slice(&json_bytes).map_err(|e| err(path, format!("is not valid JSON: {e}")))?;
+    // Refuse what cannot be read before anything else complains about its consequences
+    // (a Draco mesh has accessors without buffer views, for one).
+    if let Some(req) = json.get("extensionsRequired").and_then(|v| v.as_array()) {
+        for ext in req.iter().filter_map(|v| v.as_str()) {
+            if !SUPPORTED_REQUIRED.contains(&ext) {
+                return Err(err(path, format!("requires the extension {ext}, which bake cannot read")));
+            }
         }
     }
-    let buffers = gltf::import_buffers(&document, Some(&base), gltf.blob)
-        .map_err(|e| {
-            err(
-                path,
-                format!("cannot load buffers: {}", describe_gltf_error(e)),
-            )
-        })?
+    // What the gltf crate validates: the same document, with the required extensions it does not
+    // know itself (but this loader reads) taken off the list, and empty scenes given their empty
+    // node list (glTF allows a scene without "nodes").
+    let mut for_gltf = json.clone();
+    if let Some(req) = for_gltf.get_mut("extensionsRequired").and_then(|v| v.as_array_mut()) {
+        req.retain(|v| v.as_str() != Some("KHR_mesh_quantization"));
+    }
+    if let Some(scenes) = for_gltf.get_mut("scenes").and_then(|v| v.as_array_mut()) {
+        for sc in scenes.iter_mut().filter(|s| s.is_object()) {
+            if sc.get("nodes").is_none() {
+                sc["nodes"] = serde_json::json!([]);
+            }
+        }
+    }
+    let root: gltf::json::Root =
+        serde_json::from_value(for_gltf).map_err(|e| err(path, format!("is not valid glTF JSON: {e}")))?;
+    let document = gltf::Document::from_json(root).map_err(|e| err(path, describe_gltf_error(e)))?;
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let buffers = gltf::import_buffers(&document, Some(&base), blob)
+        .map_err(|e| err(path, format!("cannot load buffers: {}", describe_gltf_error(e))))?
         .into_iter()
         .map(|d| d.0)
         .collect::<Vec<_>>();

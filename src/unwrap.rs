@@ -307,6 +307,9 @@ fn xatlas_unwrap(
     s: &UnwrapSettings,
 ) -> Result<(Vec<InstanceUv>, u32, u32), String> {
     let atlas = xatlas::AtlasHandle::new();
+    // xatlas prints to stdout by default; a bake's output is its own.
+    // SAFETY: a null print function is checked for before every call.
+    unsafe { xatlas::SetPrint(None, false) };
     let mut positions: Vec<Vec<[f32; 3]>> = Vec::new();
     for &ii in insts {
         let inst = &scene.instances[ii];

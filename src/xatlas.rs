@@ -150,6 +150,8 @@ unsafe extern "C" {
         progress: ProgressFunc,
         user: *mut c_void,
     );
+    #[link_name = "_ZN6xatlas8SetPrintEPFiPKczEb"]
+    pub fn SetPrint(print: Option<unsafe extern "C" fn()>, verbose: bool);
     #[link_name = "_ZN6xatlas10PackChartsEPNS_5AtlasENS_11PackOptionsEPFvNS_16ProgressCategory4EnumEiPvES5_"]
     pub fn PackCharts(
         atlas: *mut Atlas,

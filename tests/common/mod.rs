@@ -1,0 +1,174 @@
+//! Test harness: small glTF scenes written to a temporary folder, and helpers to read bakes back.
+#![allow(dead_code)]
+
+use base64::Engine;
+use glam::Vec3;
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+
+/// A material for generated scenes.
+#[derive(Clone, Copy)]
+pub struct Mat {
+    pub albedo: [f32; 3],
+    pub emission: [f32; 3],
+    pub strength: f32,
+}
+
+impl Mat {
+    pub fn diffuse(r: f32) -> Mat {
+        Mat { albedo: [r; 3], emission: [0.0; 3], strength: 1.0 }
+    }
+    pub fn emitter(l: f32, albedo: f32) -> Mat {
+        Mat { albedo: [albedo; 3], emission: [1.0; 3], strength: l }
+    }
+}
+
+/// Builds a glTF with one node per quad (each quad split into n×n cells).
+#[derive(Default)]
+pub struct SceneBuilder {
+    materials: Vec<Mat>,
+    meshes: Vec<(Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<u32>, usize)>,
+}
+
+impl SceneBuilder {
+    pub fn material(&mut self, m: Mat) -> usize {
+        self.materials.push(m);
+        self.materials.len() - 1
+    }
+
+    /// A planar quad with corners in counter-clockwise order seen from its front side.
+    pub fn quad(&mut self, c: [Vec3; 4], material: usize, cells: u32) {
+        let n = (c[1] - c[0]).cross(c[3] - c[0]).normalize();
+        let mut pos = Vec::new();
+        let mut nor = Vec::new();
+        let mut idx = Vec::new();
+        let k = cells.max(1);
+        for j in 0..=k {
+            for i in 0..=k {
+                let (u, v) = (i as f32 / k as f32, j as f32 / k as f32);
+                let p = c[0] + (c[1] - c[0]) * u + (c[3] - c[0]) * v;
+                pos.push(p.to_array());
+                nor.push(n.to_array());
+            }
+        }
+        for j in 0..k {
+            for i in 0..k {
+                let a = j * (k + 1) + i;
+                let (b, d) = (a + 1, a + k + 1);
+                idx.extend([a, b, d + 1, a, d + 1, d]);
+            }
+        }
+        self.meshes.push((pos, nor, idx, material));
+    }
+
+    /// An axis-aligned box [lo, hi] whose faces point inward (a closed room) or outward.
+    pub fn cube(&mut self, lo: Vec3, hi: Vec3, material: usize, inward: bool, cells: u32) {
+        let p = |x: f32, y: f32, z: f32| Vec3::new(if x > 0.0 { hi.x } else { lo.x }, if y > 0.0 { hi.y } else { lo.y }, if z > 0.0 { hi.z } else { lo.z });
+        // Outward-facing faces, counter-clockwise from outside.
+        let faces = [
+            [p(0., 0., 0.), p(0., 1., 0.), p(1., 1., 0.), p(1., 0., 0.)], // -z
+            [p(0., 0., 1.), p(1., 0., 1.), p(1., 1., 1.), p(0., 1., 1.)], // +z
+            [p(0., 0., 0.), p(1., 0., 0.), p(1., 0., 1.), p(0., 0., 1.)], // -y
+            [p(0., 1., 0.), p(0., 1., 1.), p(1., 1., 1.), p(1., 1., 0.)], // +y
+            [p(0., 0., 0.), p(0., 0., 1.), p(0., 1., 1.), p(0., 1., 0.)], // -x
+            [p(1., 0., 0.), p(1., 1., 0.), p(1., 1., 1.), p(1., 0., 1.)], // +x
+        ];
+        for mut f in faces {
+            if inward {
+                f.reverse();
+            }
+            self.quad(f, material, cells);
+        }
+    }
+
+    pub fn json(&self) -> Value {
+        let mut bin: Vec<u8> = Vec::new();
+        let mut views = Vec::new();
+        let mut accessors = Vec::new();
+        let mut meshes = Vec::new();
+        let mut nodes = Vec::new();
+        for (mi, (pos, nor, idx, mat)) in self.meshes.iter().enumerate() {
+            let mut push = |bytes: &[u8], target: u32| {
+                while bin.len() % 4 != 0 {
+                    bin.push(0);
+                }
+                views.push(json!({"buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len(), "target": target}));
+                bin.extend_from_slice(bytes);
+                views.len() - 1
+            };
+            let pv = push(bytemuck::cast_slice(pos), 34962);
+            let nv = push(bytemuck::cast_slice(nor), 34962);
+            let iv = push(bytemuck::cast_slice(idx), 34963);
+            let mut lo = [f32::INFINITY; 3];
+            let mut hi = [f32::NEG_INFINITY; 3];
+            for p in pos {
+                for k in 0..3 {
+                    lo[k] = lo[k].min(p[k]);
+                    hi[k] = hi[k].max(p[k]);
+                }
+            }
+            let a = accessors.len();
+            accessors.push(json!({"bufferView": pv, "componentType": 5126, "count": pos.len(), "type": "VEC3", "min": lo, "max": hi}));
+            accessors.push(json!({"bufferView": nv, "componentType": 5126, "count": nor.len(), "type": "VEC3"}));
+            accessors.push(json!({"bufferView": iv, "componentType": 5125, "count": idx.len(), "type": "SCALAR"}));
+            meshes.push(json!({"name": format!("quad{mi}"), "primitives": [{"attributes": {"POSITION": a, "NORMAL": a + 1}, "indices": a + 2, "material": mat}]}));
+            nodes.push(json!({"name": format!("quad{mi}"), "mesh": mi}));
+        }
+        let materials: Vec<Value> = self
+            .materials
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let mut v = json!({"name": format!("m{i}"), "pbrMetallicRoughness": {"baseColorFactor": [m.albedo[0], m.albedo[1], m.albedo[2], 1.0], "metallicFactor": 0.0}});
+                if m.emission.iter().any(|&e| e > 0.0) {
+                    v["emissiveFactor"] = json!(m.emission);
+                    v["extensions"] = json!({"KHR_materials_emissive_strength": {"emissiveStrength": m.strength}});
+                }
+                v
+            })
+            .collect();
+        let uri = format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bin));
+        json!({
+            "asset": {"version": "2.0"},
+            "extensionsUsed": ["KHR_materials_emissive_strength"],
+            "scene": 0,
+            "scenes": [{"nodes": (0..nodes.len()).collect::<Vec<_>>()}],
+            "nodes": nodes,
+            "meshes": meshes,
+            "materials": materials,
+            "accessors": accessors,
+            "bufferViews": views,
+            "buffers": [{"byteLength": bin.len(), "uri": uri}],
+        })
+    }
+
+    pub fn write(&self, dir: &Path, name: &str) -> PathBuf {
+        let p = dir.join(name);
+        std::fs::write(&p, serde_json::to_string_pretty(&self.json()).unwrap()).unwrap();
+        p
+    }
+}
+
+/// The shared scene corpus (next to the repository).
+pub fn shared_scenes() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes")
+}
+
+/// The repository's fixtures.
+pub fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures")
+}
+
+/// Form factor from a differential area at `p` with normal `n` to a planar polygon (Lambert's
+/// contour formula): F = (1/2π) Σ θ_i (n · γ_i), γ_i the unit normal of the triangle (p, v_i, v_i+1).
+pub fn point_to_polygon(p: Vec3, n: Vec3, poly: &[Vec3]) -> f64 {
+    let mut f = 0.0f64;
+    for i in 0..poly.len() {
+        let a = (poly[i] - p).as_dvec3();
+        let b = (poly[(i + 1) % poly.len()] - p).as_dvec3();
+        let theta = a.normalize().dot(b.normalize()).clamp(-1.0, 1.0).acos();
+        let g = a.cross(b).normalize();
+        f += theta * n.as_dvec3().dot(g);
+    }
+    (f / (2.0 * std::f64::consts::PI)).abs()
+}

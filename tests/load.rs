@@ -1,0 +1,127 @@
+//! Loading facts: what the loader reads from real glTF files in the shared corpus.
+
+mod common;
+
+use bake::scene::load;
+use common::shared_scenes;
+use glam::Vec3;
+
+fn triangles(s: &bake::scene::Scene) -> usize {
+    s.instances.iter().map(|i| i.triangle_count()).sum()
+}
+
+#[test]
+fn strips_and_fans_expand_to_triangles_and_points_and_lines_are_skipped() {
+    let s = load(&shared_scenes().join("khronos_MeshPrimitiveModes_glTF-Embedded/MeshPrimitiveModes.gltf")).unwrap();
+    // TRIANGLES 18 indices → 6, TRIANGLE_STRIP 6 → 4, TRIANGLE_FAN 8 → 6; points and lines give none.
+    assert_eq!(triangles(&s), 16);
+    assert_eq!(s.instances.len(), 3);
+    // Every expanded strip and fan triangle keeps the strip's facing: all face +z like the list.
+    for inst in &s.instances {
+        for t in 0..inst.triangle_count() {
+            let n = inst.face_normal(t);
+            assert!(n.dot(Vec3::Z) > 0.99, "mesh {} triangle {t} faces {n:?}", inst.mesh);
+        }
+    }
+}
+
+#[test]
+fn non_indexed_primitive_is_read_in_vertex_order() {
+    let s = load(&shared_scenes().join("khronos_TriangleWithoutIndices_glTF-Embedded/TriangleWithoutIndices.gltf")).unwrap();
+    assert_eq!(s.instances.len(), 1);
+    assert_eq!(s.instances[0].indices, vec![0, 1, 2]);
+}
+
+#[test]
+fn sparse_accessor_values_replace_the_base_positions() {
+    let path = shared_scenes().join("khronos_SimpleSparseAccessor_glTF/SimpleSparseAccessor.gltf");
+    let s = load(&path).unwrap();
+    // An independent reader: the gltf crate's own iterator, which applies sparse substitution.
+    let (doc, buffers, _) = gltf::import(&path).unwrap();
+    let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
+    let theirs: Vec<[f32; 3]> = prim.reader(|b| Some(&buffers[b.index()])).read_positions().unwrap().collect();
+    let ours = &s.instances[0].positions;
+    assert_eq!(ours.len(), theirs.len());
+    for (a, b) in ours.iter().zip(&theirs) {
+        assert!((*a - Vec3::from(*b)).length() < 1e-6);
+    }
+    // The sparse part lifts some vertices: the base grid alone is flat.
+    assert!(ours.iter().any(|p| p.y > 0.5));
+}
+
+#[test]
+fn mirrored_nodes_flip_winding_so_spheres_still_face_outward() {
+    let s = load(&shared_scenes().join("khronos_NegativeScaleTest_glTF/NegativeScaleTest.gltf")).unwrap();
+    let mut mirrored_spheres = 0;
+    for inst in s.instances.iter().filter(|i| i.triangle_count() == 1280) {
+        let c = inst.positions.iter().copied().sum::<Vec3>() / inst.positions.len() as f32;
+        let outward = (0..inst.triangle_count())
+            .filter(|&t| {
+                let [a, b, cc] = inst.triangle(t);
+                inst.face_normal(t).dot((a + b + cc) / 3.0 - c) > 0.0
+            })
+            .count();
+        assert_eq!(outward, inst.triangle_count(), "node {} (mirrored: {})", inst.node, inst.mirrored);
+        mirrored_spheres += inst.mirrored as usize;
+    }
+    assert!(mirrored_spheres >= 2, "the test scene has mirrored spheres");
+}
+
+#[test]
+fn quantized_positions_decode_to_the_same_world_geometry_as_float_positions() {
+    let q = load(&shared_scenes().join("khronos_Duck_glTF-Quantized/Duck.gltf")).unwrap();
+    let f = load(&shared_scenes().join("khronos_Duck_glTF-Binary/Duck.glb")).unwrap();
+    assert_eq!(triangles(&q), triangles(&f));
+    let size = (f.bounds.1 - f.bounds.0).length();
+    assert!((q.bounds.0 - f.bounds.0).length() < 0.01 * size, "{:?} vs {:?}", q.bounds, f.bounds);
+    assert!((q.bounds.1 - f.bounds.1).length() < 0.01 * size, "{:?} vs {:?}", q.bounds, f.bounds);
+}
+
+#[test]
+fn default_scene_is_walked_when_several_exist() {
+    // MultipleScenes.gltf sets "scene": 1, whose only node holds mesh 1 (a square of two
+    // triangles); scene 0's triangle is not part of the bake.
+    let s = load(&shared_scenes().join("khronos_MultipleScenes_glTF-Embedded/MultipleScenes.gltf")).unwrap();
+    assert_eq!(s.instances.len(), 1);
+    assert_eq!(s.instances[0].mesh, 1);
+    assert_eq!(triangles(&s), 2);
+}
+
+#[test]
+fn percent_encoded_and_unicode_file_names_load() {
+    let s = load(&shared_scenes().join("khronos_BoxWithSpaces_glTF/Box With Spaces.gltf")).unwrap();
+    assert_eq!(triangles(&s), 12);
+    let u = load(&shared_scenes().join("khronos_Unicode__Test_glTF/Unicode❤♻Test.gltf")).unwrap();
+    assert!(triangles(&u) > 0);
+}
+
+#[test]
+fn instanced_mesh_gives_each_node_its_own_instance() {
+    let s = load(&shared_scenes().join("khronos_2CylinderEngine/2CylinderEngine.gltf")).unwrap();
+    let nodes: std::collections::BTreeSet<usize> = s.instances.iter().map(|i| i.node).collect();
+    let meshes: std::collections::BTreeSet<usize> = s.instances.iter().map(|i| i.mesh).collect();
+    assert!(nodes.len() > meshes.len(), "{} nodes share {} meshes", nodes.len(), meshes.len());
+}
+
+#[test]
+fn textures_are_decoded_only_when_a_bake_reads_them() {
+    // BoxTextured has a base colour texture that albedo reads.
+    let s = load(&shared_scenes().join("khronos_BoxTextured_glTF/BoxTextured.gltf")).unwrap();
+    assert_eq!(s.images.len(), 1);
+    assert!(s.materials[0].albedo_texture.is_some());
+    // MultiUVTest's emissive texture multiplies an emissive factor; its base colour texture too.
+    let m = load(&shared_scenes().join("khronos_MultiUVTest_glTF-Binary/MultiUVTest.glb")).unwrap();
+    assert!(m.images.len() <= 2);
+}
+
+#[test]
+fn srgb_base_colour_texture_is_decoded_to_linear() {
+    let s = load(&shared_scenes().join("khronos_BoxTextured_glTF/BoxTextured.gltf")).unwrap();
+    let img = &s.images[0];
+    let raw = image::open(shared_scenes().join("khronos_BoxTextured_glTF/CesiumLogoFlat.png")).unwrap().to_rgba8();
+    let p = raw.get_pixel(7, 3);
+    let lin = img.pixels[3 * img.width + 7];
+    for k in 0..3 {
+        assert!((lin[k] - bake::texture::srgb_to_linear(p[k] as f32 / 255.0)).abs() < 1e-6);
+    }
+}

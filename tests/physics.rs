@@ -1,0 +1,116 @@
+//! Physical facts the bake must reproduce: closed-form answers of radiosity.
+
+mod common;
+
+use bake::{bake_in_memory, Baked, Settings};
+use common::{point_to_polygon, Mat, SceneBuilder};
+use glam::Vec3;
+use std::f64::consts::PI;
+
+fn settings(budget: u32, hemicube: u32) -> Settings {
+    let mut s = Settings::default();
+    s.unwrap.texel_budget = budget;
+    s.hemicube_resolution = hemicube;
+    s
+}
+
+/// Area-weighted mean irradiance (luminance-free: channel 0) over the elements of one material.
+fn mean_irradiance(b: &Baked, material: usize) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for (i, e) in b.texels.elements.iter().enumerate() {
+        if b.scene.instances[e.instance as usize].material == material {
+            num += b.solution.irradiance[i].x as f64 * e.area as f64;
+            den += e.area as f64;
+        }
+    }
+    num / den
+}
+
+fn furnace(rho: f32) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let l = 2.0f32;
+    let m = sb.material(Mat::emitter(l, rho));
+    sb.cube(Vec3::ZERO, Vec3::ONE, m, true, 2);
+    let path = sb.write(dir.path(), "furnace.gltf");
+    let b = bake_in_memory(&path, &settings(1536, 16)).unwrap();
+    let expected = PI * l as f64 / (1.0 - rho as f64);
+    let mut worst = 0.0f64;
+    for h in &b.solution.irradiance {
+        for c in h.to_array() {
+            worst = worst.max((c as f64 - expected).abs() / expected);
+        }
+    }
+    eprintln!("furnace rho {rho}: worst {worst:.2e} sweeps {} elements {}", b.solution.sweeps, b.texels.elements.len());
+    assert!(b.solution.converged, "solver did not converge: {:?}", b.report.solver);
+    assert!(worst < 1e-3, "rho {rho}: worst texel off by {:.4} % (expected H = {expected})", worst * 100.0);
+}
+
+#[test]
+fn white_furnace_irradiance_is_pi_l_over_one_minus_rho_at_rho_0_5() {
+    furnace(0.5);
+}
+
+#[test]
+fn white_furnace_irradiance_is_pi_l_over_one_minus_rho_at_rho_0_9() {
+    furnace(0.9);
+}
+
+/// A black receiver (unit square at z = 0, facing +z) under one emitting unit square.
+fn plate_scene(perpendicular: bool) -> (tempfile::TempDir, std::path::PathBuf, Vec<Vec3>) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let black = sb.material(Mat::diffuse(0.0));
+    let light = sb.material(Mat::emitter(1.0, 0.0));
+    sb.quad([Vec3::new(0., 0., 0.), Vec3::new(1., 0., 0.), Vec3::new(1., 1., 0.), Vec3::new(0., 1., 0.)], black, 1);
+    let emitter = if perpendicular {
+        // The plane x = 0, facing +x, sharing the receiver's edge x = 0.
+        vec![Vec3::new(0., 0., 0.), Vec3::new(0., 1., 0.), Vec3::new(0., 1., 1.), Vec3::new(0., 0., 1.)]
+    } else {
+        // z = 1, facing −z.
+        vec![Vec3::new(0., 0., 1.), Vec3::new(0., 1., 1.), Vec3::new(1., 1., 1.), Vec3::new(1., 0., 1.)]
+    };
+    sb.quad([emitter[0], emitter[1], emitter[2], emitter[3]], light, 1);
+    let p = sb.write(dir.path(), "plates.gltf");
+    (dir, p, emitter)
+}
+
+fn check_plates(perpendicular: bool, f_analytic: f64) {
+    let (_dir, path, emitter) = plate_scene(perpendicular);
+    let b = bake_in_memory(&path, &settings(2048, 64)).unwrap();
+    // Material 0 is the receiver.
+    let mean = mean_irradiance(&b, 0);
+    let expected = PI * f_analytic;
+    assert!((mean - expected).abs() / expected < 5e-3, "mean H {mean} vs πLF = {expected}");
+    // Each texel against Lambert's formula at its sample point.
+    let mut worst = 0.0f64;
+    for (i, e) in b.texels.elements.iter().enumerate() {
+        if b.scene.instances[e.instance as usize].material != 0 {
+            continue;
+        }
+        let f = point_to_polygon(e.position, e.face_normal, &emitter);
+        let err = (b.solution.irradiance[i].x as f64 - PI * f).abs() / (PI * f_analytic);
+        worst = worst.max(err);
+    }
+    eprintln!("plates perp={perpendicular}: mean {mean} expected {expected} worst {worst:.4} elements {}", b.texels.elements.len());
+    // Stated per-texel tolerance at hemicube resolution 64: 3 % of the mean irradiance.
+    assert!(worst < 0.03, "worst texel deviates {:.2} % of the mean from Lambert's formula", worst * 100.0);
+}
+
+#[test]
+fn parallel_unit_squares_at_distance_one_exchange_form_factor_0_199825() {
+    check_plates(false, 0.199825);
+}
+
+#[test]
+fn perpendicular_unit_squares_sharing_an_edge_exchange_form_factor_0_200044() {
+    check_plates(true, 0.200044);
+}
+
+#[test]
+fn lambert_contour_formula_reproduces_the_unit_disc_like_limit() {
+    // Sanity of the reference itself: a huge square right above a point gives F → 1.
+    let big = [Vec3::new(-1e4, -1e4, 1.0), Vec3::new(1e4, -1e4, 1.0), Vec3::new(1e4, 1e4, 1.0), Vec3::new(-1e4, 1e4, 1.0)];
+    let f = point_to_polygon(Vec3::ZERO, Vec3::Z, &big);
+    assert!((f - 1.0).abs() < 1e-3, "{f}");
+}
