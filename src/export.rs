@@ -46,6 +46,8 @@ pub fn uri_encode(path: &str) -> String {
 }
 
 struct Writer {
+    /// Index of the first new bufferView in the output document.
+    view_base: usize,
     bin: Vec<u8>,
     views: Vec<Value>,
     accessors: Vec<Value>,
@@ -66,7 +68,7 @@ impl Writer {
         }
         self.bin.extend_from_slice(bytes);
         self.views.push(v);
-        self.views.len() - 1
+        self.view_base + self.views.len() - 1
     }
 
     /// Appends an accessor; returns its index relative to the new ones.
@@ -213,7 +215,9 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
     let unwrap = plan.unwrap;
     let mut root = scene.json.clone();
     let original = &scene.json;
+    let n_views = root["bufferViews"].as_array().map_or(0, Vec::len);
     let mut w = Writer {
+        view_base: n_views,
         bin: Vec::new(),
         views: Vec::new(),
         accessors: Vec::new(),
@@ -226,7 +230,6 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
         base.push(w.bin.len());
         w.bin.extend_from_slice(b);
     }
-    let n_views = root["bufferViews"].as_array().map_or(0, Vec::len);
     let n_accessors = root["accessors"].as_array().map_or(0, Vec::len);
     if let Some(views) = root["bufferViews"].as_array_mut() {
         for v in views {
