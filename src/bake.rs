@@ -97,6 +97,17 @@ fn load_guarded(path: &Path) -> Result<Scene, Error> {
     })
 }
 
+/// The form-factor pass's settings for a scene: the ray offset is relative to the scene's size,
+/// and never below the float spacing of its coordinates.
+pub fn form_factor_settings(scene: &Scene, settings: &Settings) -> FormFactorSettings {
+    let max_coord = scene.bounds.0.abs().max(scene.bounds.1.abs()).max_element();
+    let offset = (settings.ray_offset * scene.extent()).max(max_coord * 64.0 * f32::EPSILON);
+    FormFactorSettings {
+        offset,
+        rotate: settings.rotate_hemicubes,
+    }
+}
+
 /// Runs every stage except writing.
 pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error> {
     let mut timings = Timings::default();

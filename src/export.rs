@@ -55,7 +55,7 @@ struct Writer {
 
 impl Writer {
     fn align(&mut self) {
-        while self.bin.len() % 4 != 0 {
+        while !self.bin.len().is_multiple_of(4) {
             self.bin.push(0);
         }
     }
@@ -231,7 +231,7 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
         w.bin.extend_from_slice(b);
     }
     let n_accessors = root["accessors"].as_array().map_or(0, Vec::len);
-    if let Some(views) = root["bufferViews"].as_array_mut() {
+    if let Some(views) = root.get_mut("bufferViews").and_then(Value::as_array_mut) {
         for v in views {
             let bi = v["buffer"].as_u64().unwrap_or(0) as usize;
             let off = v["byteOffset"].as_u64().unwrap_or(0) as usize;
@@ -242,7 +242,7 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
 
     // External images travel with the document.
     let base_dir = scene.path.parent().unwrap_or(Path::new("."));
-    if let Some(images) = root["images"].as_array_mut() {
+    if let Some(images) = root.get_mut("images").and_then(Value::as_array_mut) {
         for (i, img) in images.iter_mut().enumerate() {
             let Some(uri) = img["uri"].as_str().map(str::to_string) else {
                 continue;
@@ -326,12 +326,12 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
                     n_accessors + w.accessor(&g, Some(34962), is_position)
                 ))
             };
-            if let Some(attrs) = prim["attributes"].as_object_mut() {
+            if let Some(attrs) = prim.get_mut("attributes").and_then(Value::as_object_mut) {
                 for (name, v) in attrs.iter_mut() {
                     *v = regather(v, name == "POSITION")?;
                 }
             }
-            if let Some(targets) = prim["targets"].as_array_mut() {
+            if let Some(targets) = prim.get_mut("targets").and_then(Value::as_array_mut) {
                 for t in targets {
                     if let Some(attrs) = t.as_object_mut() {
                         for (name, v) in attrs.iter_mut() {

@@ -3,10 +3,10 @@
 //! an element sees few patches compared with all of them.
 
 use crate::hemicube::{frame, Hemicube};
-use crate::raster::Texels;
+use crate::raster::{Element, Texels};
 use crate::trace::{Hit, Tracer};
 use crate::unwrap::Unwrap;
-use glam::Vec2;
+use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
 /// Sparse rows F[element → patch] (compressed sparse rows).
@@ -87,6 +87,55 @@ pub fn element_at_hit(hit: &Hit, tracer: &Tracer, unwrap: &Unwrap, texels: &Texe
     best.map(|b| b.1)
 }
 
+/// An element's hemicube placement: ray origin and the frame that maps hemicube directions to world.
+#[derive(Clone, Copy, Debug)]
+pub struct ElementFrame {
+    /// Ray origin: the sample point lifted off the surface along the face normal.
+    pub origin: Vec3,
+    t: Vec3,
+    b: Vec3,
+    n: Vec3,
+    ng: Vec3,
+}
+
+impl ElementFrame {
+    /// The frame of element `e`.
+    pub fn new(e: &Element, s: &FormFactorSettings) -> ElementFrame {
+        let n = e.normal;
+        let ng = e.face_normal;
+        let (mut t, mut b) = frame(n);
+        if s.rotate {
+            let key = ((e.atlas as u64) << 42) | ((e.y as u64) << 21) | e.x as u64;
+            let phi = (hash(key) >> 40) as f32 / (1u64 << 24) as f32 * std::f32::consts::TAU;
+            let (sn, cs) = phi.sin_cos();
+            (t, b) = (t * cs + b * sn, b * cs - t * sn);
+        }
+        ElementFrame {
+            origin: e.position + ng * s.offset,
+            t,
+            b,
+            n,
+            ng,
+        }
+    }
+
+    /// World direction of hemicube direction `d` (element frame, +z = normal).
+    #[inline]
+    pub fn direction(&self, d: Vec3) -> Vec3 {
+        let mut dir = self.t * d.x + self.b * d.y + self.n * d.z;
+        let below = dir.dot(self.ng);
+        if below <= 0.0 {
+            // A shading normal tilts part of the hemicube under the surface: mirror those rays
+            // back above it rather than letting them hit the surface itself.
+            dir -= self.ng * (2.0 * below);
+        }
+        dir
+    }
+}
+
+/// One element's row before packing: (patch, form factor) pairs, escaped and lost weight.
+type RowParts = (Vec<(u32, f32)>, f32, f32);
+
 /// Casts every element's hemicube and accumulates its row.
 pub fn compute(
     texels: &Texels,
@@ -95,31 +144,17 @@ pub fn compute(
     cube: &Hemicube,
     s: &FormFactorSettings,
 ) -> Rows {
-    let rows: Vec<(Vec<(u32, f32)>, f32, f32)> = texels
+    let rows: Vec<RowParts> = texels
         .elements
         .par_iter()
         .with_min_len(16)
         .map_init(Vec::new, |scratch: &mut Vec<(u32, f32)>, e| {
             scratch.clear();
-            let n = e.normal;
-            let ng = e.face_normal;
-            let (mut t, mut b) = frame(n);
-            if s.rotate {
-                let key = ((e.atlas as u64) << 42) | ((e.y as u64) << 21) | e.x as u64;
-                let phi = (hash(key) >> 40) as f32 / (1u64 << 24) as f32 * std::f32::consts::TAU;
-                let (sn, cs) = phi.sin_cos();
-                (t, b) = (t * cs + b * sn, b * cs - t * sn);
-            }
-            let origin = e.position + ng * s.offset;
+            let frame = ElementFrame::new(e, s);
+            let origin = frame.origin;
             let (mut escaped, mut lost) = (0.0f64, 0.0f64);
             for (d, &w) in cube.directions.iter().zip(&cube.weights) {
-                let mut dir = t * d.x + b * d.y + n * d.z;
-                let below = dir.dot(ng);
-                if below <= 0.0 {
-                    // A shading normal tilts part of the hemicube under the surface: mirror those
-                    // rays back above it rather than letting them hit the surface itself.
-                    dir -= ng * (2.0 * below);
-                }
+                let dir = frame.direction(*d);
                 match tracer.closest(origin, dir) {
                     None => escaped += w as f64,
                     Some(hit) => {

@@ -45,7 +45,7 @@ pub mod unwrap;
 mod xatlas;
 
 mod bake;
-pub use bake::{bake, bake_in_memory, Baked, Settings};
+pub use bake::{bake, bake_in_memory, form_factor_settings, Baked, Settings};
 
 use std::path::PathBuf;
 

@@ -66,8 +66,8 @@ pub fn dilate(lm: &mut Lightmap, passes: u32) {
                         }
                         let j = (yy * w + xx) as usize;
                         if filled[j] {
-                            for k in 0..3 {
-                                acc[k] += lm.texels[j][k];
+                            for (a, v) in acc.iter_mut().zip(lm.texels[j]) {
+                                *a += v;
                             }
                             n += 1;
                         }

@@ -128,19 +128,23 @@ fn err(path: &Path, msg: impl Into<String>) -> Error {
 pub fn load(path: &Path) -> Result<Scene, Error> {
     let bytes = std::fs::read(path).map_err(|e| err(path, format!("cannot read: {e}")))?;
     let (json_bytes, blob): (Vec<u8>, Option<Vec<u8>>) = if bytes.starts_with(b"glTF") {
-        let glb = gltf::binary::Glb::from_slice(&bytes).map_err(|e| err(path, format!("is not a valid .glb: {e}")))?;
+        let glb = gltf::binary::Glb::from_slice(&bytes)
+            .map_err(|e| err(path, format!("is not a valid .glb: {e}")))?;
         (glb.json.into_owned(), glb.bin.map(|b| b.into_owned()))
     } else {
         (bytes, None)
     };
-    let json: serde_json::Value =
-        serde_json::from_slice(&json_bytes).map_err(|e| err(path, format!("is not valid JSON: {e}")))?;
+    let json: serde_json::Value = serde_json::from_slice(&json_bytes)
+        .map_err(|e| err(path, format!("is not valid JSON: {e}")))?;
     // Refuse what cannot be read before anything else complains about its consequences
     // (a Draco mesh has accessors without buffer views, for one).
     if let Some(req) = json.get("extensionsRequired").and_then(|v| v.as_array()) {
         for ext in req.iter().filter_map(|v| v.as_str()) {
             if !SUPPORTED_REQUIRED.contains(&ext) {
-                return Err(err(path, format!("requires the extension {ext}, which bake cannot read")));
+                return Err(err(
+                    path,
+                    format!("requires the extension {ext}, which bake cannot read"),
+                ));
             }
         }
     }
@@ -148,7 +152,10 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
     // know itself (but this loader reads) taken off the list, and empty scenes given their empty
     // node list (glTF allows a scene without "nodes").
     let mut for_gltf = json.clone();
-    if let Some(req) = for_gltf.get_mut("extensionsRequired").and_then(|v| v.as_array_mut()) {
+    if let Some(req) = for_gltf
+        .get_mut("extensionsRequired")
+        .and_then(|v| v.as_array_mut())
+    {
         req.retain(|v| v.as_str() != Some("KHR_mesh_quantization"));
     }
     if let Some(scenes) = for_gltf.get_mut("scenes").and_then(|v| v.as_array_mut()) {
@@ -158,12 +165,18 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
             }
         }
     }
-    let root: gltf::json::Root =
-        serde_json::from_value(for_gltf).map_err(|e| err(path, format!("is not valid glTF JSON: {e}")))?;
-    let document = gltf::Document::from_json(root).map_err(|e| err(path, describe_gltf_error(e)))?;
+    let root: gltf::json::Root = serde_json::from_value(for_gltf)
+        .map_err(|e| err(path, format!("is not valid glTF JSON: {e}")))?;
+    let document =
+        gltf::Document::from_json(root).map_err(|e| err(path, describe_gltf_error(e)))?;
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let buffers = gltf::import_buffers(&document, Some(&base), blob)
-        .map_err(|e| err(path, format!("cannot load buffers: {}", describe_gltf_error(e))))?
+        .map_err(|e| {
+            err(
+                path,
+                format!("cannot load buffers: {}", describe_gltf_error(e)),
+            )
+        })?
         .into_iter()
         .map(|d| d.0)
         .collect::<Vec<_>>();

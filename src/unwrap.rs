@@ -125,16 +125,16 @@ pub fn charts_by_shared_vertices(indices: &[u32], uv: &[Vec2], first_id: u32) ->
     }
     let mut id = vec![u32::MAX; nt];
     let mut next = first_id;
-    let mut out = vec![0; nt];
-    for t in 0..nt {
-        let r = find(&mut parent, t as u32) as usize;
-        if id[r] == u32::MAX {
-            id[r] = next;
-            next += 1;
-        }
-        out[t] = id[r];
-    }
-    out
+    (0..nt)
+        .map(|t| {
+            let r = find(&mut parent, t as u32) as usize;
+            if id[r] == u32::MAX {
+                id[r] = next;
+                next += 1;
+            }
+            id[r]
+        })
+        .collect()
 }
 
 /// Checks that `uvs` are a usable lightmap layout at `w`×`h`: inside [0,1], no zero-area triangle
@@ -199,7 +199,7 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
         .flat_map(|inst| (0..inst.triangle_count()).map(move |t| inst.triangle(t)))
         .map(|[a, b, c]| tri_area(a, b, c) as f64)
         .sum();
-    if !(total_area > 0.0) || !total_area.is_finite() {
+    if total_area.is_nan() || total_area <= 0.0 || !total_area.is_finite() {
         return Err("the scene's triangles have no surface area".into());
     }
     let tpu = s

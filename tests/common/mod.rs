@@ -16,18 +16,29 @@ pub struct Mat {
 
 impl Mat {
     pub fn diffuse(r: f32) -> Mat {
-        Mat { albedo: [r; 3], emission: [0.0; 3], strength: 1.0 }
+        Mat {
+            albedo: [r; 3],
+            emission: [0.0; 3],
+            strength: 1.0,
+        }
     }
     pub fn emitter(l: f32, albedo: f32) -> Mat {
-        Mat { albedo: [albedo; 3], emission: [1.0; 3], strength: l }
+        Mat {
+            albedo: [albedo; 3],
+            emission: [1.0; 3],
+            strength: l,
+        }
     }
 }
+
+/// Positions, normals, indices and material of one generated mesh.
+type QuadMesh = (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<u32>, usize);
 
 /// Builds a glTF with one node per quad (each quad split into n×n cells).
 #[derive(Default)]
 pub struct SceneBuilder {
     materials: Vec<Mat>,
-    meshes: Vec<(Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<u32>, usize)>,
+    meshes: Vec<QuadMesh>,
 }
 
 impl SceneBuilder {
@@ -63,7 +74,13 @@ impl SceneBuilder {
 
     /// An axis-aligned box [lo, hi] whose faces point inward (a closed room) or outward.
     pub fn cube(&mut self, lo: Vec3, hi: Vec3, material: usize, inward: bool, cells: u32) {
-        let p = |x: f32, y: f32, z: f32| Vec3::new(if x > 0.0 { hi.x } else { lo.x }, if y > 0.0 { hi.y } else { lo.y }, if z > 0.0 { hi.z } else { lo.z });
+        let p = |x: f32, y: f32, z: f32| {
+            Vec3::new(
+                if x > 0.0 { hi.x } else { lo.x },
+                if y > 0.0 { hi.y } else { lo.y },
+                if z > 0.0 { hi.z } else { lo.z },
+            )
+        };
         // Outward-facing faces, counter-clockwise from outside.
         let faces = [
             [p(0., 0., 0.), p(0., 1., 0.), p(1., 1., 0.), p(1., 0., 0.)], // -z
@@ -89,7 +106,7 @@ impl SceneBuilder {
         let mut nodes = Vec::new();
         for (mi, (pos, nor, idx, mat)) in self.meshes.iter().enumerate() {
             let mut push = |bytes: &[u8], target: u32| {
-                while bin.len() % 4 != 0 {
+                while !bin.len().is_multiple_of(4) {
                     bin.push(0);
                 }
                 views.push(json!({"buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len(), "target": target}));
@@ -127,7 +144,10 @@ impl SceneBuilder {
                 v
             })
             .collect();
-        let uri = format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bin));
+        let uri = format!(
+            "data:application/octet-stream;base64,{}",
+            base64::engine::general_purpose::STANDARD.encode(&bin)
+        );
         json!({
             "asset": {"version": "2.0"},
             "extensionsUsed": ["KHR_materials_emissive_strength"],

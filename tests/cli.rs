@@ -1,0 +1,100 @@
+//! The command line: exit codes, one-line errors, and what is (not) written.
+
+mod common;
+
+use common::{fixtures, shared_scenes};
+use std::process::Command;
+
+fn bake() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_bake"))
+}
+
+#[test]
+fn broken_file_exits_with_code_1_and_one_line_naming_it_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("baked");
+    let input = shared_scenes().join("assimp_gltf2_tests/IndexOutOfRange/IndexOutOfRange.gltf");
+    let o = bake().arg(&input).arg("--out").arg(&out).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("IndexOutOfRange.gltf") && err.contains("out of range"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    assert!(
+        std::fs::read_dir(dir.path()).unwrap().next().is_none(),
+        "no temporary leftovers"
+    );
+}
+
+#[test]
+fn failed_bake_leaves_an_existing_output_folder_as_it_was() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("baked");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("keep.txt"), "previous bake").unwrap();
+    let o = bake()
+        .arg(shared_scenes().join("assimp_gltf2_tests/RecursiveNodes/RecursiveNodes.gltf"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(
+        std::fs::read_to_string(out.join("keep.txt")).unwrap(),
+        "previous bake"
+    );
+}
+
+#[test]
+fn scene_without_emitters_exits_with_code_3_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = bake()
+        .arg(shared_scenes().join("khronos_Box_glTF-Binary/Box.glb"))
+        .arg("--out")
+        .arg(dir.path().join("b"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nothing in the scene emits light"));
+}
+
+#[test]
+fn output_folder_holding_the_input_is_refused_and_the_input_is_untouched() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("CornellBox.glb");
+    std::fs::copy(fixtures().join("cornell_box/CornellBox.glb"), &input).unwrap();
+    let before = std::fs::read(&input).unwrap();
+    let o = bake()
+        .arg(&input)
+        .arg("--out")
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(4));
+    assert_eq!(std::fs::read(&input).unwrap(), before);
+}
+
+#[test]
+fn successful_bake_writes_gltf_bin_lightmaps_and_report_and_keeps_the_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = fixtures().join("cornell_box/CornellBox.glb");
+    let before = std::fs::read(&input).unwrap();
+    let out = dir.path().join("baked");
+    let o = bake()
+        .arg(&input)
+        .args(["--texel-budget", "1024", "--hemicube", "8", "--quiet"])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(o.stdout.is_empty(), "--quiet prints nothing");
+    for f in ["CornellBox.gltf", "CornellBox.bin", "report.json"] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    assert_eq!(std::fs::read_dir(out.join("lightmaps")).unwrap().count(), 5);
+    assert_eq!(std::fs::read(&input).unwrap(), before);
+}

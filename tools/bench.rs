@@ -1,0 +1,89 @@
+//! `cargo run --release --bin bench`: throughput of the form-factor pass against raw obvhs
+//! traversal of the very same rays, and wall time per stage, for the Cornell box and a larger
+//! shared scene. Prints a markdown table; medians of 5 interleaved runs.
+
+use bake::formfactor::{self, ElementFrame};
+use bake::hemicube::Hemicube;
+use bake::trace::Tracer;
+use bake::{bake_in_memory, form_factor_settings, raster, scene, unwrap, Settings};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[v.len() / 2]
+}
+
+fn main() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let scenes: Vec<PathBuf> = vec![
+        root.join("fixtures/cornell_box/CornellBox.glb"),
+        root.join("../shared/scenes/khronos_LightsPunctualLamp_glTF/LightsPunctualLamp.gltf"),
+    ];
+    let settings = Settings::default();
+    println!(
+        "threads: {}, hemicube {}, texel budget {}\n",
+        rayon::current_num_threads(),
+        settings.hemicube_resolution,
+        settings.unwrap.texel_budget
+    );
+    println!(
+        "| scene | triangles | texels | rays | form-factor pass | raw traversal | pass / raw |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    let mut stage_rows = Vec::new();
+    for path in &scenes {
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        let sc = scene::load(path).expect("scene loads");
+        let uw = unwrap::unwrap(&sc, &settings.unwrap).expect("unwraps");
+        let tx = raster::build(&sc, &uw, settings.patch_size);
+        let tracer = Tracer::build(&sc);
+        let cube = Hemicube::new(settings.hemicube_resolution);
+        let ff = form_factor_settings(&sc, &settings);
+        let (mut pass, mut raw) = (Vec::new(), Vec::new());
+        let mut rays = 0u64;
+        for _ in 0..5 {
+            let t = Instant::now();
+            let rows = formfactor::compute(&tx, &uw, &tracer, &cube, &ff);
+            pass.push(t.elapsed().as_secs_f64());
+            rays = rows.rays;
+            let t = Instant::now();
+            let hits: u64 = tx
+                .elements
+                .par_iter()
+                .with_min_len(16)
+                .map(|e| {
+                    let f = ElementFrame::new(e, &ff);
+                    cube.directions
+                        .iter()
+                        .filter(|d| tracer.closest(f.origin, f.direction(**d)).is_some())
+                        .count() as u64
+                })
+                .sum();
+            raw.push(t.elapsed().as_secs_f64());
+            assert!(hits <= rays);
+        }
+        let (p, r) = (median(pass), median(raw));
+        println!(
+            "| {name} | {} | {} | {rays} | {:.3} s, {:.2} Mray/s | {:.3} s, {:.2} Mray/s | {:.0} % |",
+            tracer.tris.len(),
+            tx.elements.len(),
+            p,
+            rays as f64 / p / 1e6,
+            r,
+            rays as f64 / r / 1e6,
+            100.0 * r / p
+        );
+        let b = bake_in_memory(path, &settings).expect("bakes");
+        stage_rows.push((name, b.report.timings));
+    }
+    println!("\n| scene | load | unwrap | texels | BVH | form factors | solve |");
+    println!("|---|---|---|---|---|---|---|");
+    for (name, t) in stage_rows {
+        println!(
+            "| {name} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+            t.load, t.unwrap, t.texels, t.bvh, t.form_factors, t.solve
+        );
+    }
+}
