@@ -54,27 +54,21 @@ fn gather_view(
     let buffer = buffers
         .get(view.buffer().index())
         .ok_or_else(|| format!("{what}: buffer {} is missing", view.buffer().index()))?;
-    let view_end = view
-        .offset()
-        .checked_add(view.length())
-        .filter(|&e| e <= buffer.len())
-        .ok_or_else(|| {
-            format!(
-                "{what}: bufferView {} (offset {}, length {}) runs past the end of buffer {} ({} bytes)",
-                view.index(),
-                view.offset(),
-                view.length(),
-                view.buffer().index(),
-                buffer.len()
-            )
-        })?;
+    let view_end = view.offset().checked_add(view.length()).filter(|&e| e <= buffer.len()).ok_or_else(|| {
+        format!(
+            "{what}: bufferView {} (offset {}, length {}) runs past the end of buffer {} ({} bytes)",
+            view.index(),
+            view.offset(),
+            view.length(),
+            view.buffer().index(),
+            buffer.len()
+        )
+    })?;
     let bytes = &buffer[view.offset()..view_end];
     let stride = view.stride().unwrap_or(elem_size).max(elem_size);
     if count > 0 {
-        let need = stride
-            .checked_mul(count - 1)
-            .and_then(|x| x.checked_add(offset))
-            .and_then(|x| x.checked_add(elem_size));
+        let need =
+            stride.checked_mul(count - 1).and_then(|x| x.checked_add(offset)).and_then(|x| x.checked_add(elem_size));
         if need.is_none_or(|n| n > bytes.len()) {
             return Err(format!(
                 "{what}: {count} elements of {elem_size} bytes (stride {stride}, offset {offset}) do not fit in bufferView {} ({} bytes)",
@@ -98,12 +92,7 @@ pub fn read_raw(buffers: &[Vec<u8>], acc: &gltf::Accessor) -> Result<RawAccessor
     let count = acc.count();
     let mut data = match acc.view() {
         Some(view) => gather_view(buffers, &view, acc.offset(), count, elem_size, &what)?,
-        None => vec![
-            0u8;
-            count
-                .checked_mul(elem_size)
-                .ok_or(format!("{what}: too large"))?
-        ],
+        None => vec![0u8; count.checked_mul(elem_size).ok_or(format!("{what}: too large"))?],
     };
     if let Some(sparse) = acc.sparse() {
         let n = sparse.count();
@@ -123,12 +112,9 @@ pub fn read_raw(buffers: &[Vec<u8>], acc: &gltf::Accessor) -> Result<RawAccessor
                 _ => u32::from_le_bytes(ibytes[4 * k..4 * k + 4].try_into().unwrap()) as usize,
             };
             if i >= count {
-                return Err(format!(
-                    "{what}: sparse index {i} is out of range (count {count})"
-                ));
+                return Err(format!("{what}: sparse index {i} is out of range (count {count})"));
             }
-            data[i * elem_size..(i + 1) * elem_size]
-                .copy_from_slice(&vbytes[k * elem_size..(k + 1) * elem_size]);
+            data[i * elem_size..(i + 1) * elem_size].copy_from_slice(&vbytes[k * elem_size..(k + 1) * elem_size]);
         }
     }
     Ok(RawAccessor {
@@ -199,19 +185,9 @@ impl RawAccessor {
         let d = &self.data;
         Ok(match self.data_type {
             DataType::U8 => d.iter().map(|&x| x as u32).collect(),
-            DataType::U16 => d
-                .chunks_exact(2)
-                .map(|c| u16::from_le_bytes([c[0], c[1]]) as u32)
-                .collect(),
-            DataType::U32 => d
-                .chunks_exact(4)
-                .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect(),
-            t => {
-                return Err(format!(
-                    "indices have component type {t:?}; glTF allows only unsigned integers"
-                ))
-            }
+            DataType::U16 => d.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]) as u32).collect(),
+            DataType::U32 => d.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
+            t => return Err(format!("indices have component type {t:?}; glTF allows only unsigned integers")),
         })
     }
 
@@ -222,10 +198,6 @@ impl RawAccessor {
             let s = r as usize * self.elem_size;
             data.extend_from_slice(&self.data[s..s + self.elem_size]);
         }
-        RawAccessor {
-            count: remap.len(),
-            data,
-            ..self.clone()
-        }
+        RawAccessor { count: remap.len(), data, ..self.clone() }
     }
 }

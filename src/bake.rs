@@ -45,10 +45,7 @@ impl Default for Settings {
             },
             hemicube_resolution: 32,
             patch_size: 2,
-            solve: SolveSettings {
-                tolerance: 1e-4,
-                max_sweeps: 10_000,
-            },
+            solve: SolveSettings { tolerance: 1e-4, max_sweeps: 10_000 },
             dilate: 4,
             ray_offset: 1e-5,
             rotate_hemicubes: true,
@@ -83,16 +80,10 @@ fn load_guarded(path: &Path) -> Result<Scene, Error> {
     let r = std::panic::catch_unwind(|| scene::load(path));
     std::panic::set_hook(prev);
     r.unwrap_or_else(|p| {
-        let msg = p
-            .downcast_ref::<String>()
-            .cloned()
-            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()));
+        let msg = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()));
         Err(Error::Input {
             path: path.to_path_buf(),
-            message: format!(
-                "is malformed ({})",
-                msg.unwrap_or_else(|| "unreadable data".into())
-            ),
+            message: format!("is malformed ({})", msg.unwrap_or_else(|| "unreadable data".into())),
         })
     })
 }
@@ -102,10 +93,7 @@ fn load_guarded(path: &Path) -> Result<Scene, Error> {
 pub fn form_factor_settings(scene: &Scene, settings: &Settings) -> FormFactorSettings {
     let max_coord = scene.bounds.0.abs().max(scene.bounds.1.abs()).max_element();
     let offset = (settings.ray_offset * scene.extent()).max(max_coord * 64.0 * f32::EPSILON);
-    FormFactorSettings {
-        offset,
-        rotate: settings.rotate_hemicubes,
-    }
+    FormFactorSettings { offset, rotate: settings.rotate_hemicubes }
 }
 
 /// Runs every stage except writing.
@@ -114,43 +102,31 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
     let t0 = Instant::now();
     let scene = load_guarded(input)?;
     timings.load = t0.elapsed().as_secs_f64();
-    let nothing = |message: String| Error::NothingToBake {
-        path: input.to_path_buf(),
-        message,
-    };
+    let nothing = |message: String| Error::NothingToBake { path: input.to_path_buf(), message };
     if scene.instances.is_empty() {
         return Err(nothing("has no triangles to bake".into()));
     }
-    let emitting = scene
-        .instances
-        .iter()
-        .any(|i| scene.materials[i.material].emission.max_element() > 0.0);
+    let emitting = scene.instances.iter().any(|i| scene.materials[i.material].emission.max_element() > 0.0);
     if !emitting {
         let lights = match scene.punctual_lights {
             0 => String::new(),
             n => format!(" ({n} KHR_lights_punctual light(s) are present; bake simulates emissive surfaces only)"),
         };
-        return Err(nothing(format!(
-            "nothing in the scene emits light: no material has an emissive factor{lights}"
-        )));
+        return Err(nothing(format!("nothing in the scene emits light: no material has an emissive factor{lights}")));
     }
 
     let t = Instant::now();
-    let unwrap = unwrap::unwrap(&scene, &settings.unwrap).map_err(|m| Error::Input {
-        path: input.to_path_buf(),
-        message: m,
-    })?;
+    let unwrap =
+        unwrap::unwrap(&scene, &settings.unwrap).map_err(|m| Error::Input { path: input.to_path_buf(), message: m })?;
     timings.unwrap = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
     let texels = raster::build(&scene, &unwrap, settings.patch_size);
     timings.texels = t.elapsed().as_secs_f64();
-    if !texels
-        .elements
-        .iter()
-        .any(|e| e.emission.max_element() > 0.0)
-    {
-        return Err(nothing("the emissive surfaces cover no lightmap texel (all-black emissive texture or zero area)".into()));
+    if !texels.elements.iter().any(|e| e.emission.max_element() > 0.0) {
+        return Err(nothing(
+            "the emissive surfaces cover no lightmap texel (all-black emissive texture or zero area)".into(),
+        ));
     }
 
     let t = Instant::now();
@@ -163,10 +139,7 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
     let max_coord = scene.bounds.0.abs().max(scene.bounds.1.abs()).max_element();
     // Relative to the scene, and never below the float spacing of its coordinates.
     let offset = (settings.ray_offset * extent).max(max_coord * 64.0 * f32::EPSILON);
-    let ff = FormFactorSettings {
-        offset,
-        rotate: settings.rotate_hemicubes,
-    };
+    let ff = FormFactorSettings { offset, rotate: settings.rotate_hemicubes };
     let rows = formfactor::compute(&texels, &unwrap, &tracer, &cube, &ff);
     timings.form_factors = t.elapsed().as_secs_f64();
 
@@ -189,11 +162,8 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
         .enumerate()
         .map(|(ai, a)| lightmap::build(ai, a, &texels, &solution.irradiance, settings.dilate))
         .collect();
-    let lightmap_files: Vec<String> = unwrap
-        .atlases
-        .iter()
-        .map(|a| format!("lightmaps/{}.exr", scene.materials[a.material].name))
-        .collect();
+    let lightmap_files: Vec<String> =
+        unwrap.atlases.iter().map(|a| format!("lightmaps/{}.exr", scene.materials[a.material].name)).collect();
     let sets = crate::export::lightmap_sets(&scene, &unwrap);
     let mut materials: Vec<MaterialReport> = unwrap
         .atlases
@@ -228,19 +198,10 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
         let a = e.area as f64;
         let h = solution.irradiance[i].as_dvec3();
         let b = solution.radiosity[i].as_dvec3();
-        add(
-            &mut energy.emitted,
-            (e.emission * std::f32::consts::PI).as_dvec3() * a,
-        );
-        add(
-            &mut energy.absorbed,
-            (Vec3::ONE - e.albedo).as_dvec3() * h * a,
-        );
+        add(&mut energy.emitted, (e.emission * std::f32::consts::PI).as_dvec3() * a);
+        add(&mut energy.absorbed, (Vec3::ONE - e.albedo).as_dvec3() * h * a);
         add(&mut energy.escaped, b * a * rows.escaped[i] as f64);
-        add(
-            &mut energy.absorbed_back_faces,
-            b * a * rows.absorbed_unmapped[i] as f64,
-        );
+        add(&mut energy.absorbed_back_faces, b * a * rows.absorbed_unmapped[i] as f64);
         esc_w += rows.escaped[i] as f64 * a;
         area_total += a;
         let m = &mut materials[e.atlas as usize];
@@ -251,8 +212,7 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
     }
     let sum3 = |x: [f64; 3]| x[0] + x[1] + x[2];
     let out = sum3(energy.absorbed) + sum3(energy.escaped) + sum3(energy.absorbed_back_faces);
-    energy.balance_error =
-        (sum3(energy.emitted) - out).abs() / sum3(energy.emitted).max(f64::MIN_POSITIVE);
+    energy.balance_error = (sum3(energy.emitted) - out).abs() / sum3(energy.emitted).max(f64::MIN_POSITIVE);
 
     let report = Report {
         version: env!("CARGO_PKG_VERSION").into(),
@@ -277,48 +237,33 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
         materials,
         warnings,
     };
-    Ok(Baked {
-        scene,
-        unwrap,
-        texels,
-        rows,
-        solution,
-        lightmaps,
-        lightmap_files,
-        report,
-    })
+    Ok(Baked { scene, unwrap, texels, rows, solution, lightmaps, lightmap_files, report })
 }
 
 fn out_err(out: &Path, message: String) -> Error {
-    Error::Output {
-        path: out.to_path_buf(),
-        message,
-    }
+    Error::Output { path: out.to_path_buf(), message }
 }
 
 /// Bakes `input` and writes the result into the folder `out`, replacing it only once everything
 /// has been written (a failed or interrupted bake leaves an existing `out` as it was).
 pub fn bake(input: &Path, out: &Path, settings: &Settings) -> Result<Report, Error> {
-    let input_abs = std::fs::canonicalize(input).map_err(|e| Error::Input {
-        path: input.to_path_buf(),
-        message: format!("cannot read: {e}"),
-    })?;
+    let input_abs = std::fs::canonicalize(input)
+        .map_err(|e| Error::Input { path: input.to_path_buf(), message: format!("cannot read: {e}") })?;
     let out_abs = absolute(out);
     if input_abs.starts_with(&out_abs) {
-        return Err(out_err(out, format!("is or contains the input's folder; choose another --out so {} is never overwritten", input.display())));
+        return Err(out_err(
+            out,
+            format!(
+                "is or contains the input's folder; choose another --out so {} is never overwritten",
+                input.display()
+            ),
+        ));
     }
     let mut baked = bake_in_memory(input, settings)?;
     let t = Instant::now();
-    let parent = out_abs
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| PathBuf::from("."));
-    std::fs::create_dir_all(&parent)
-        .map_err(|e| out_err(out, format!("cannot create {}: {e}", parent.display())))?;
-    let name = out_abs
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_else(|| "baked".into());
+    let parent = out_abs.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
+    std::fs::create_dir_all(&parent).map_err(|e| out_err(out, format!("cannot create {}: {e}", parent.display())))?;
+    let name = out_abs.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "baked".into());
     let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     let result = write_all(&mut baked, &tmp, t);
@@ -336,46 +281,29 @@ pub fn bake(input: &Path, out: &Path, settings: &Settings) -> Result<Report, Err
     if let Err(e) = std::fs::rename(&tmp, &out_abs) {
         let _ = std::fs::rename(&old, &out_abs);
         let _ = std::fs::remove_dir_all(&tmp);
-        return Err(out_err(
-            out,
-            format!("cannot move the bake into place: {e}"),
-        ));
+        return Err(out_err(out, format!("cannot move the bake into place: {e}")));
     }
     let _ = std::fs::remove_dir_all(&old);
     Ok(baked.report)
 }
 
 fn absolute(p: &Path) -> PathBuf {
-    let abs = if p.is_absolute() {
-        p.to_path_buf()
-    } else {
-        std::env::current_dir().unwrap_or_default().join(p)
-    };
+    let abs = if p.is_absolute() { p.to_path_buf() } else { std::env::current_dir().unwrap_or_default().join(p) };
     // Resolve what exists (symlinks, ..) so the input-inside-output check cannot be fooled.
     std::fs::canonicalize(&abs).unwrap_or(abs)
 }
 
 fn write_all(baked: &mut Baked, dir: &Path, t: Instant) -> Result<(), String> {
-    std::fs::create_dir_all(dir.join("lightmaps"))
-        .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    std::fs::create_dir_all(dir.join("lightmaps")).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let stem = baked.scene.path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "scene".into());
+    let plan = crate::export::ExportPlan { unwrap: &baked.unwrap, lightmap_files: &baked.lightmap_files, stem: &stem };
+    crate::export::write(&baked.scene, &plan, dir)?;
+    // After the document: a re-baked input's old lightmaps are copied with it and must be replaced.
     for (lm, file) in baked.lightmaps.iter().zip(&baked.lightmap_files) {
         lightmap::write_exr(lm, &dir.join(file))?;
     }
-    let stem = baked
-        .scene
-        .path
-        .file_stem()
-        .map(|s| s.to_string_lossy().to_string())
-        .unwrap_or_else(|| "scene".into());
-    let plan = crate::export::ExportPlan {
-        unwrap: &baked.unwrap,
-        lightmap_files: &baked.lightmap_files,
-        stem: &stem,
-    };
-    crate::export::write(&baked.scene, &plan, dir)?;
     baked.report.timings.write = t.elapsed().as_secs_f64();
     let text = serde_json::to_string_pretty(&baked.report).map_err(|e| e.to_string())?;
-    std::fs::write(dir.join("report.json"), text)
-        .map_err(|e| format!("cannot write report.json: {e}"))?;
+    std::fs::write(dir.join("report.json"), text).map_err(|e| format!("cannot write report.json: {e}"))?;
     Ok(())
 }

@@ -39,10 +39,7 @@ fn type_name(d: gltf::accessor::Dimensions) -> &'static str {
 
 /// Percent-encodes a relative file path (segment by segment) for use as a glTF URI.
 pub fn uri_encode(path: &str) -> String {
-    path.split('/')
-        .map(|seg| urlencoding::encode(seg).into_owned())
-        .collect::<Vec<_>>()
-        .join("/")
+    path.split('/').map(|seg| urlencoding::encode(seg).into_owned()).collect::<Vec<_>>().join("/")
 }
 
 struct Writer {
@@ -85,11 +82,7 @@ impl Writer {
         }
         if with_bounds && raw.count > 0 {
             // min/max are in the accessor's own component values (before normalization).
-            let vals = RawAccessor {
-                normalized: false,
-                ..raw.clone()
-            }
-            .to_f32();
+            let vals = RawAccessor { normalized: false, ..raw.clone() }.to_f32();
             let n = raw.components();
             let mut lo = vec![f64::INFINITY; n];
             let mut hi = vec![f64::NEG_INFINITY; n];
@@ -125,17 +118,9 @@ fn f32_accessor(values: &[f32], dims: gltf::accessor::Dimensions) -> RawAccessor
 fn index_accessor(indices: &[u32], vertex_count: usize) -> RawAccessor {
     let (data, t, size) = if vertex_count <= u16::MAX as usize {
         let v: Vec<u16> = indices.iter().map(|&i| i as u16).collect();
-        (
-            bytemuck::cast_slice(&v).to_vec(),
-            gltf::accessor::DataType::U16,
-            2,
-        )
+        (bytemuck::cast_slice(&v).to_vec(), gltf::accessor::DataType::U16, 2)
     } else {
-        (
-            bytemuck::cast_slice(indices).to_vec(),
-            gltf::accessor::DataType::U32,
-            4,
-        )
+        (bytemuck::cast_slice(indices).to_vec(), gltf::accessor::DataType::U32, 4)
     };
     RawAccessor {
         elem_size: size,
@@ -197,12 +182,7 @@ pub fn lightmap_sets(scene: &Scene, unwrap: &Unwrap) -> Vec<usize> {
             }
             if used.contains(&1) {
                 // TEXCOORD_1 carries texture UVs: the lightmap takes the first free set.
-                a.instances
-                    .iter()
-                    .map(|&i| scene.instances[i].texcoords.len())
-                    .max()
-                    .unwrap_or(1)
-                    .max(2)
+                a.instances.iter().map(|&i| scene.instances[i].texcoords.len()).max().unwrap_or(1).max(2)
             } else {
                 1
             }
@@ -216,12 +196,7 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
     let mut root = scene.json.clone();
     let original = &scene.json;
     let n_views = root["bufferViews"].as_array().map_or(0, Vec::len);
-    let mut w = Writer {
-        view_base: n_views,
-        bin: Vec::new(),
-        views: Vec::new(),
-        accessors: Vec::new(),
-    };
+    let mut w = Writer { view_base: n_views, bin: Vec::new(), views: Vec::new(), accessors: Vec::new() };
 
     // All input buffers become one, so every existing bufferView keeps its bytes.
     let mut base = Vec::new();
@@ -250,9 +225,7 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
             if uri.starts_with("data:") {
                 continue;
             }
-            let rel = urlencoding::decode(&uri)
-                .map(|c| c.into_owned())
-                .unwrap_or_else(|_| uri.clone());
+            let rel = urlencoding::decode(&uri).map(|c| c.into_owned()).unwrap_or_else(|_| uri.clone());
             let src = base_dir.join(&rel);
             let safe = !rel.contains("..") && !Path::new(&rel).is_absolute();
             let dest_rel = if safe {
@@ -260,10 +233,7 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
             } else {
                 format!(
                     "images/{i}_{}",
-                    Path::new(&rel)
-                        .file_name()
-                        .map(|f| f.to_string_lossy().to_string())
-                        .unwrap_or_default()
+                    Path::new(&rel).file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default()
                 )
             };
             if !safe {
@@ -274,8 +244,7 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
                 if let Some(p) = dest.parent() {
                     std::fs::create_dir_all(p).map_err(|e| e.to_string())?;
                 }
-                std::fs::copy(&src, &dest)
-                    .map_err(|e| format!("cannot copy image {}: {e}", src.display()))?;
+                std::fs::copy(&src, &dest).map_err(|e| format!("cannot copy image {}: {e}", src.display()))?;
             }
         }
     }
@@ -314,17 +283,11 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
                 continue;
             }
             let mut regather = |acc_index: &Value, is_position: bool| -> Result<Value, String> {
-                let i = acc_index
-                    .as_u64()
-                    .ok_or("attribute is not an accessor index")? as usize;
-                let acc = accessors
-                    .get(i)
-                    .ok_or(format!("accessor {i} does not exist"))?;
+                let i = acc_index.as_u64().ok_or("attribute is not an accessor index")? as usize;
+                let acc = accessors.get(i).ok_or(format!("accessor {i} does not exist"))?;
                 let raw = read_raw(&scene.buffers, acc)?;
                 let g = raw.gather(&u.xref);
-                Ok(json!(
-                    n_accessors + w.accessor(&g, Some(34962), is_position)
-                ))
+                Ok(json!(n_accessors + w.accessor(&g, Some(34962), is_position)))
             };
             if let Some(attrs) = prim.get_mut("attributes").and_then(Value::as_object_mut) {
                 for (name, v) in attrs.iter_mut() {
@@ -341,20 +304,15 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
                 }
             }
             let flat: Vec<f32> = u.uv.iter().flat_map(|p| [p.x, p.y]).collect();
-            let lm = n_accessors
-                + w.accessor(
-                    &f32_accessor(&flat, gltf::accessor::Dimensions::Vec2),
-                    Some(34962),
-                    false,
-                );
+            let lm =
+                n_accessors + w.accessor(&f32_accessor(&flat, gltf::accessor::Dimensions::Vec2), Some(34962), false);
             for s in 0..=set {
                 let key = format!("TEXCOORD_{s}");
                 if s == set || prim["attributes"].get(&key).is_none() {
                     prim["attributes"][key] = json!(lm);
                 }
             }
-            let idx = n_accessors
-                + w.accessor(&index_accessor(&u.indices, u.uv.len()), Some(34963), false);
+            let idx = n_accessors + w.accessor(&index_accessor(&u.indices, u.uv.len()), Some(34963), false);
             prim["indices"] = json!(idx);
             if let Some(o) = prim.as_object_mut() {
                 o.remove("mode");
@@ -362,10 +320,7 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
         }
     }
     if !new_meshes.is_empty() {
-        root["meshes"]
-            .as_array_mut()
-            .ok_or("meshes is not an array")?
-            .extend(new_meshes);
+        root["meshes"].as_array_mut().ok_or("meshes is not an array")?.extend(new_meshes);
     }
 
     // Lightmap textures and material references.
@@ -398,17 +353,13 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
         if mat.get("extensions").is_none() {
             mat["extensions"] = json!({});
         }
-        mat["extensions"]["MOZ_lightmap"] =
-            json!({"index": tex, "texCoord": sets[ai], "intensity": 1.0});
+        mat["extensions"]["MOZ_lightmap"] = json!({"index": tex, "texCoord": sets[ai], "intensity": 1.0});
     }
     root["images"] = json!(images);
     root["textures"] = json!(textures);
     root["samplers"] = json!(samplers);
     root["materials"] = json!(materials);
-    let mut used: Vec<Value> = root["extensionsUsed"]
-        .as_array()
-        .cloned()
-        .unwrap_or_default();
+    let mut used: Vec<Value> = root["extensionsUsed"].as_array().cloned().unwrap_or_default();
     if !used.iter().any(|v| v == "MOZ_lightmap") {
         used.push(json!("MOZ_lightmap"));
     }
@@ -425,8 +376,7 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
     accs.extend(w.accessors);
     root["accessors"] = json!(accs);
 
-    std::fs::write(dir.join(&bin_name), &w.bin)
-        .map_err(|e| format!("cannot write {bin_name}: {e}"))?;
+    std::fs::write(dir.join(&bin_name), &w.bin).map_err(|e| format!("cannot write {bin_name}: {e}"))?;
     let text = serde_json::to_string_pretty(&root).map_err(|e| e.to_string())?;
     std::fs::write(dir.join(format!("{}.gltf", plan.stem)), text)
         .map_err(|e| format!("cannot write {}.gltf: {e}", plan.stem))?;

@@ -57,10 +57,7 @@ pub fn element_at_hit(hit: &Hit, tracer: &Tracer, unwrap: &Unwrap, texels: &Texe
     let p = c[0] * (1.0 - hit.u - hit.v) + c[1] * hit.u + c[2] * hit.v;
     let grid = &texels.grids[unwrap.atlas_of_instance[ii]];
     let (w, h) = (atlas.width as i64, atlas.height as i64);
-    let (x, y) = (
-        (p.x.floor() as i64).clamp(0, w - 1),
-        (p.y.floor() as i64).clamp(0, h - 1),
-    );
+    let (x, y) = ((p.x.floor() as i64).clamp(0, w - 1), (p.y.floor() as i64).clamp(0, h - 1));
     let chart = u.chart[t];
     let e = grid[(y * w + x) as usize];
     if e != u32::MAX && texels.elements[e as usize].chart == chart {
@@ -110,13 +107,7 @@ impl ElementFrame {
             let (sn, cs) = phi.sin_cos();
             (t, b) = (t * cs + b * sn, b * cs - t * sn);
         }
-        ElementFrame {
-            origin: e.position + ng * s.offset,
-            t,
-            b,
-            n,
-            ng,
-        }
+        ElementFrame { origin: e.position + ng * s.offset, t, b, n, ng }
     }
 
     /// World direction of hemicube direction `d` (element frame, +z = normal).
@@ -137,13 +128,7 @@ impl ElementFrame {
 type RowParts = (Vec<(u32, f32)>, f32, f32);
 
 /// Casts every element's hemicube and accumulates its row.
-pub fn compute(
-    texels: &Texels,
-    unwrap: &Unwrap,
-    tracer: &Tracer,
-    cube: &Hemicube,
-    s: &FormFactorSettings,
-) -> Rows {
+pub fn compute(texels: &Texels, unwrap: &Unwrap, tracer: &Tracer, cube: &Hemicube, s: &FormFactorSettings) -> Rows {
     let rows: Vec<RowParts> = texels
         .elements
         .par_iter()
@@ -187,10 +172,7 @@ pub fn compute(
             (row, escaped as f32, lost as f32)
         })
         .collect();
-    let mut out = Rows {
-        start: Vec::with_capacity(rows.len() + 1),
-        ..Default::default()
-    };
+    let mut out = Rows { start: Vec::with_capacity(rows.len() + 1), ..Default::default() };
     out.start.push(0);
     for (row, esc, lost) in rows {
         for (p, w) in row {

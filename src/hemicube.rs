@@ -59,12 +59,7 @@ impl Hemicube {
                 let x = -1.0 + (i as f32 + 0.5) * px;
                 let y = -1.0 + (j as f32 + 0.5) * px;
                 directions.push(Vec3::new(x, y, 1.0).normalize());
-                raw.push(top_pixel_delta_form_factor(
-                    x - 0.5 * px,
-                    y - 0.5 * px,
-                    x + 0.5 * px,
-                    y + 0.5 * px,
-                ) as f64);
+                raw.push(top_pixel_delta_form_factor(x - 0.5 * px, y - 0.5 * px, x + 0.5 * px, y + 0.5 * px) as f64);
             }
         }
         for side in 0..4 {
@@ -85,12 +80,7 @@ impl Hemicube {
         }
         let raw_sum: f64 = raw.iter().sum();
         let weights = raw.iter().map(|w| (w / raw_sum) as f32).collect();
-        Hemicube {
-            resolution: n,
-            directions,
-            weights,
-            raw_sum,
-        }
+        Hemicube { resolution: n, directions, weights, raw_sum }
     }
 
     /// Number of rays (pixels): N² on top plus 4 × N²/2 on the sides.
@@ -109,10 +99,7 @@ pub fn frame(n: Vec3) -> (Vec3, Vec3) {
     let s = 1.0f32.copysign(n.z);
     let a = -1.0 / (s + n.z);
     let b = n.x * n.y * a;
-    (
-        Vec3::new(1.0 + s * n.x * n.x * a, s * b, -s * n.x),
-        Vec3::new(b, s + n.y * n.y * a, -n.y),
-    )
+    (Vec3::new(1.0 + s * n.x * n.x * a, s * b, -s * n.x), Vec3::new(b, s + n.y * n.y * a, -n.y))
 }
 
 #[cfg(test)]
@@ -140,11 +127,7 @@ mod tests {
             let s: f64 = h.weights.iter().map(|&w| w as f64).sum();
             assert!((s - 1.0).abs() < 1e-5, "normalized sum {s} at N={n}");
             // Before normalization the quadrature already converges on 1 (midpoint rule).
-            assert!(
-                (h.raw_sum - 1.0).abs() < 2.0 / (n * n) as f64,
-                "raw sum {} at N={n}",
-                h.raw_sum
-            );
+            assert!((h.raw_sum - 1.0).abs() < 2.0 / (n * n) as f64, "raw sum {} at N={n}", h.raw_sum);
             assert_eq!(h.len(), (3 * n * n) as usize);
         }
     }
@@ -154,25 +137,15 @@ mod tests {
         // Form factor to the cone of half-angle θ around the normal is sin²θ.
         let h = Hemicube::new(128);
         let theta = 0.6f32;
-        let f: f32 = h
-            .directions
-            .iter()
-            .zip(&h.weights)
-            .filter(|(d, _)| d.z > theta.cos())
-            .map(|(_, w)| w)
-            .sum();
+        let f: f32 = h.directions.iter().zip(&h.weights).filter(|(d, _)| d.z > theta.cos()).map(|(_, w)| w).sum();
         assert!((f - theta.sin().powi(2)).abs() < 5e-3, "{f}");
     }
 
     #[test]
     fn frame_is_orthonormal_for_any_normal() {
-        for n in [
-            Vec3::Z,
-            -Vec3::Z,
-            Vec3::X,
-            Vec3::new(0.3, -0.5, 0.81).normalize(),
-            Vec3::new(1e-8, 0.0, -1.0).normalize(),
-        ] {
+        for n in
+            [Vec3::Z, -Vec3::Z, Vec3::X, Vec3::new(0.3, -0.5, 0.81).normalize(), Vec3::new(1e-8, 0.0, -1.0).normalize()]
+        {
             let (t, b) = frame(n);
             assert!(t.dot(b).abs() < 1e-5 && t.dot(n).abs() < 1e-5 && b.dot(n).abs() < 1e-5);
             assert!((t.length() - 1.0).abs() < 1e-5 && (b.length() - 1.0).abs() < 1e-5);

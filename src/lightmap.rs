@@ -19,13 +19,7 @@ pub struct Lightmap {
 }
 
 /// Writes element values into their atlas's image and dilates `passes` texels outward.
-pub fn build(
-    atlas_index: usize,
-    atlas: &AtlasInfo,
-    texels: &Texels,
-    values: &[Vec3],
-    passes: u32,
-) -> Lightmap {
+pub fn build(atlas_index: usize, atlas: &AtlasInfo, texels: &Texels, values: &[Vec3], passes: u32) -> Lightmap {
     let (w, h) = (atlas.width, atlas.height);
     let mut lm = Lightmap {
         width: w,
@@ -96,17 +90,9 @@ pub fn write_exr(lm: &Lightmap, path: &std::path::Path) -> Result<(), String> {
         let p = lm.texels[y * w + x];
         (p[0], p[1], p[2])
     });
-    let enc = Encoding {
-        compression: Compression::ZIP16,
-        blocks: Blocks::ScanLines,
-        line_order: LineOrder::Increasing,
-    };
-    let layer = Layer::new(
-        (w, lm.height as usize),
-        LayerAttributes::named("lightmap"),
-        enc,
-        channels,
-    );
+    let enc =
+        Encoding { compression: Compression::ZIP16, blocks: Blocks::ScanLines, line_order: LineOrder::Increasing };
+    let layer = Layer::new((w, lm.height as usize), LayerAttributes::named("lightmap"), enc, channels);
     Image::from_layer(layer)
         .write()
         .non_parallel()
@@ -120,9 +106,9 @@ pub fn read_exr(path: &std::path::Path) -> Result<(usize, usize, Vec<[f32; 3]>),
     let img = read_first_rgba_layer_from_file(
         path,
         |r: Vec2<usize>, _| (r.0, r.1, vec![[0f32; 3]; r.0 * r.1]),
-        |(w, _, px): &mut (usize, usize, Vec<[f32; 3]>),
-         Vec2(x, y),
-         (r, g, b, _a): (f32, f32, f32, f32)| px[y * *w + x] = [r, g, b],
+        |(w, _, px): &mut (usize, usize, Vec<[f32; 3]>), Vec2(x, y), (r, g, b, _a): (f32, f32, f32, f32)| {
+            px[y * *w + x] = [r, g, b]
+        },
     )
     .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     Ok(img.layer_data.channel_data.pixels)
@@ -134,12 +120,7 @@ mod tests {
 
     #[test]
     fn dilation_fills_a_ring_around_covered_texels_and_keeps_covered_ones() {
-        let mut lm = Lightmap {
-            width: 5,
-            height: 5,
-            texels: vec![[0.0; 3]; 25],
-            covered: vec![false; 25],
-        };
+        let mut lm = Lightmap { width: 5, height: 5, texels: vec![[0.0; 3]; 25], covered: vec![false; 25] };
         lm.texels[12] = [2.0, 4.0, 6.0];
         lm.covered[12] = true;
         dilate(&mut lm, 1);

@@ -52,9 +52,7 @@ struct Args {
 fn main() {
     let args = Args::parse();
     if let Some(n) = args.threads {
-        let _ = rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global();
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
     }
     let mut s = Settings::default();
     s.unwrap.texel_budget = args.texel_budget;
@@ -71,8 +69,7 @@ fn main() {
                     eprintln!("warning: {w}");
                 }
                 let t = &r.timings;
-                let total =
-                    t.load + t.unwrap + t.texels + t.bvh + t.form_factors + t.solve + t.write;
+                let total = t.load + t.unwrap + t.texels + t.bvh + t.form_factors + t.solve + t.write;
                 println!(
                     "baked {} → {}: {} texels, {} rays, {} sweeps, {:.2} s, energy balance {:.2} %",
                     args.input.display(),

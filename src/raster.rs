@@ -61,11 +61,7 @@ pub fn for_each_covered(tri: [Vec2; 3], w: u32, h: u32, mut f: impl FnMut(u32, u
         return;
     }
     let lo = tri[0].min(tri[1]).min(tri[2]).floor().max(Vec2::ZERO);
-    let hi = tri[0]
-        .max(tri[1])
-        .max(tri[2])
-        .ceil()
-        .min(Vec2::new(w as f32, h as f32));
+    let hi = tri[0].max(tri[1]).max(tri[2]).ceil().min(Vec2::new(w as f32, h as f32));
     for y in lo.y as u32..hi.y as u32 {
         for x in lo.x as u32..hi.x as u32 {
             let (a, c) = texel_overlap(tri, x, y);
@@ -208,8 +204,7 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
                 let face_normal = inst.face_normal(tri);
                 let normal = match &inst.normals {
                     Some(n) => {
-                        let s = (n[src[0]] * bary.x + n[src[1]] * bary.y + n[src[2]] * bary.z)
-                            .normalize_or_zero();
+                        let s = (n[src[0]] * bary.x + n[src[1]] * bary.y + n[src[2]] * bary.z).normalize_or_zero();
                         // A shading normal far from the surface would aim the hemicube into it.
                         if s.dot(face_normal) > 0.2 {
                             s
@@ -237,12 +232,7 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
                     emission *= Vec3::new(s[0], s[1], s[2]);
                 }
                 let chart = u.chart[tri];
-                let key = (
-                    ai as u32,
-                    chart,
-                    x / patch_size.max(1),
-                    y / patch_size.max(1),
-                );
+                let key = (ai as u32, chart, x / patch_size.max(1), y / patch_size.max(1));
                 let next = patch_of.len() as u32;
                 let patch = *patch_of.entry(key).or_insert(next);
                 if patch as usize == patch_members.len() {
@@ -272,8 +262,7 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
     }
     t.patch_start.push(0);
     for members in &patch_members {
-        t.patch_area
-            .push(members.iter().map(|&e| t.elements[e as usize].area).sum());
+        t.patch_area.push(members.iter().map(|&e| t.elements[e as usize].area).sum());
         t.patch_elements.extend_from_slice(members);
         t.patch_start.push(t.patch_elements.len() as u32);
     }
@@ -286,11 +275,7 @@ mod tests {
 
     #[test]
     fn clipped_coverage_of_a_triangle_sums_to_its_area() {
-        let tri = [
-            Vec2::new(0.3, 0.2),
-            Vec2::new(7.6, 1.1),
-            Vec2::new(2.2, 5.9),
-        ];
+        let tri = [Vec2::new(0.3, 0.2), Vec2::new(7.6, 1.1), Vec2::new(2.2, 5.9)];
         let exact = 0.5 * (tri[1] - tri[0]).perp_dot(tri[2] - tri[0]).abs();
         let mut sum = 0.0;
         for_each_covered(tri, 16, 16, |_, _, a, c| {
@@ -305,11 +290,7 @@ mod tests {
     #[test]
     fn partly_covered_texel_gets_a_sample_point_inside_the_triangle() {
         // A thin sliver through the corner of texel (1,1): its centre (1.5,1.5) is outside.
-        let tri = [
-            Vec2::new(1.0, 1.0),
-            Vec2::new(1.4, 1.0),
-            Vec2::new(1.0, 1.4),
-        ];
+        let tri = [Vec2::new(1.0, 1.0), Vec2::new(1.4, 1.0), Vec2::new(1.0, 1.4)];
         let (a, c) = texel_overlap(tri, 1, 1);
         assert!((a - 0.08).abs() < 1e-6);
         assert!(c.x + c.y < 2.4 && c.x > 1.0 && c.y > 1.0);

@@ -73,11 +73,7 @@ impl Instance {
     /// World-space corners of triangle `t`.
     pub fn triangle(&self, t: usize) -> [Vec3; 3] {
         let i = &self.indices[3 * t..3 * t + 3];
-        [
-            self.positions[i[0] as usize],
-            self.positions[i[1] as usize],
-            self.positions[i[2] as usize],
-        ]
+        [self.positions[i[0] as usize], self.positions[i[1] as usize], self.positions[i[2] as usize]]
     }
 
     /// Number of triangles.
@@ -118,33 +114,26 @@ impl Scene {
 }
 
 fn err(path: &Path, msg: impl Into<String>) -> Error {
-    Error::Input {
-        path: path.to_path_buf(),
-        message: msg.into(),
-    }
+    Error::Input { path: path.to_path_buf(), message: msg.into() }
 }
 
 /// Loads a .gltf or .glb file.
 pub fn load(path: &Path) -> Result<Scene, Error> {
     let bytes = std::fs::read(path).map_err(|e| err(path, format!("cannot read: {e}")))?;
     let (json_bytes, blob): (Vec<u8>, Option<Vec<u8>>) = if bytes.starts_with(b"glTF") {
-        let glb = gltf::binary::Glb::from_slice(&bytes)
-            .map_err(|e| err(path, format!("is not a valid .glb: {e}")))?;
+        let glb = gltf::binary::Glb::from_slice(&bytes).map_err(|e| err(path, format!("is not a valid .glb: {e}")))?;
         (glb.json.into_owned(), glb.bin.map(|b| b.into_owned()))
     } else {
         (bytes, None)
     };
-    let json: serde_json::Value = serde_json::from_slice(&json_bytes)
-        .map_err(|e| err(path, format!("is not valid JSON: {e}")))?;
+    let json: serde_json::Value =
+        serde_json::from_slice(&json_bytes).map_err(|e| err(path, format!("is not valid JSON: {e}")))?;
     // Refuse what cannot be read before anything else complains about its consequences
     // (a Draco mesh has accessors without buffer views, for one).
     if let Some(req) = json.get("extensionsRequired").and_then(|v| v.as_array()) {
         for ext in req.iter().filter_map(|v| v.as_str()) {
             if !SUPPORTED_REQUIRED.contains(&ext) {
-                return Err(err(
-                    path,
-                    format!("requires the extension {ext}, which bake cannot read"),
-                ));
+                return Err(err(path, format!("requires the extension {ext}, which bake cannot read")));
             }
         }
     }
@@ -152,10 +141,7 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
     // know itself (but this loader reads) taken off the list, and empty scenes given their empty
     // node list (glTF allows a scene without "nodes").
     let mut for_gltf = json.clone();
-    if let Some(req) = for_gltf
-        .get_mut("extensionsRequired")
-        .and_then(|v| v.as_array_mut())
-    {
+    if let Some(req) = for_gltf.get_mut("extensionsRequired").and_then(|v| v.as_array_mut()) {
         req.retain(|v| v.as_str() != Some("KHR_mesh_quantization"));
     }
     if let Some(scenes) = for_gltf.get_mut("scenes").and_then(|v| v.as_array_mut()) {
@@ -165,18 +151,12 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
             }
         }
     }
-    let root: gltf::json::Root = serde_json::from_value(for_gltf)
-        .map_err(|e| err(path, format!("is not valid glTF JSON: {e}")))?;
-    let document =
-        gltf::Document::from_json(root).map_err(|e| err(path, describe_gltf_error(e)))?;
+    let root: gltf::json::Root =
+        serde_json::from_value(for_gltf).map_err(|e| err(path, format!("is not valid glTF JSON: {e}")))?;
+    let document = gltf::Document::from_json(root).map_err(|e| err(path, describe_gltf_error(e)))?;
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let buffers = gltf::import_buffers(&document, Some(&base), blob)
-        .map_err(|e| {
-            err(
-                path,
-                format!("cannot load buffers: {}", describe_gltf_error(e)),
-            )
-        })?
+        .map_err(|e| err(path, format!("cannot load buffers: {}", describe_gltf_error(e))))?
         .into_iter()
         .map(|d| d.0)
         .collect::<Vec<_>>();
@@ -188,22 +168,12 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
     let mut image_slot: HashMap<(usize, bool), usize> = HashMap::new();
     let mut used_names: HashMap<String, usize> = HashMap::new();
     for m in document.materials() {
-        materials.push(load_material(
-            path,
-            &base,
-            &buffers,
-            &m,
-            &mut images,
-            &mut image_slot,
-            &mut used_names,
-        )?);
+        materials.push(load_material(path, &base, &buffers, &m, &mut images, &mut image_slot, &mut used_names)?);
     }
     let mut default_material: Option<usize> = None;
 
-    let scene = document
-        .default_scene()
-        .or_else(|| document.scenes().next())
-        .ok_or_else(|| err(path, "has no scene"))?;
+    let scene =
+        document.default_scene().or_else(|| document.scenes().next()).ok_or_else(|| err(path, "has no scene"))?;
 
     let mut instances = Vec::new();
     let mut punctual_lights = 0usize;
@@ -214,19 +184,13 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
         if std::mem::replace(&mut visited[node.index()], true) {
             return Err(err(
                 path,
-                format!(
-                    "node {} is reached twice: the node hierarchy has a cycle or a shared child",
-                    node.index()
-                ),
+                format!("node {} is reached twice: the node hierarchy has a cycle or a shared child", node.index()),
             ));
         }
         let local = Mat4::from_cols_array_2d(&node.transform().matrix());
         let world = parent * local;
         if !world.is_finite() {
-            return Err(err(
-                path,
-                format!("node {} has a transform that is not finite", node.index()),
-            ));
+            return Err(err(path, format!("node {} has a transform that is not finite", node.index())));
         }
         if node.light().is_some() {
             punctual_lights += 1;
@@ -262,10 +226,7 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
     for m in &mut materials {
         let a = m.albedo;
         if a.max_element() > 1.0 {
-            warnings.push(format!(
-                "material {} has reflectance {a:?} above 1; clamped",
-                m.name
-            ));
+            warnings.push(format!("material {} has reflectance {a:?} above 1; clamped", m.name));
         }
         m.albedo = a.clamp(Vec3::ZERO, Vec3::ONE);
     }
@@ -300,16 +261,8 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
 fn describe_gltf_error(e: gltf::Error) -> String {
     match e {
         gltf::Error::Validation(v) => {
-            let list: Vec<String> = v
-                .iter()
-                .take(3)
-                .map(|(p, e)| format!("{}: {e}", p.as_str()))
-                .collect();
-            let more = if v.len() > 3 {
-                format!(" (and {} more)", v.len() - 3)
-            } else {
-                String::new()
-            };
+            let list: Vec<String> = v.iter().take(3).map(|(p, e)| format!("{}: {e}", p.as_str())).collect();
+            let more = if v.len() > 3 { format!(" (and {} more)", v.len() - 3) } else { String::new() };
             format!("is not valid glTF: {}{more}", list.join("; "))
         }
         gltf::Error::Deserialize(e) => format!("is not valid glTF JSON: {e}"),
@@ -320,16 +273,8 @@ fn describe_gltf_error(e: gltf::Error) -> String {
 
 fn unique_name(base: &str, used: &mut HashMap<String, usize>) -> String {
     // Keep names file-system safe: they become lightmap file names.
-    let mut clean: String = base
-        .chars()
-        .map(|c| {
-            if c.is_alphanumeric() || c == '-' || c == '_' || c == '.' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
+    let mut clean: String =
+        base.chars().map(|c| if c.is_alphanumeric() || c == '-' || c == '_' || c == '.' { c } else { '_' }).collect();
     if clean.is_empty() || clean.starts_with('.') {
         clean = format!("material{clean}");
     }
@@ -375,54 +320,42 @@ fn load_material(
     let emission = Vec3::from(m.emissive_factor()) * m.emissive_strength().unwrap_or(1.0);
     for (what, v) in [("albedo", albedo), ("emission", emission)] {
         if !v.is_finite() || v.min_element() < 0.0 {
-            return Err(err(
-                path,
-                format!("material {idx} has an invalid {what} {v:?}"),
-            ));
+            return Err(err(path, format!("material {idx} has an invalid {what} {v:?}")));
         }
     }
-    let mut tex =
-        |info: Option<gltf::texture::Info>, wanted: bool| -> Result<Option<TextureRef>, Error> {
-            let Some(info) = info else { return Ok(None) };
-            if !wanted {
-                return Ok(None);
+    let mut tex = |info: Option<gltf::texture::Info>, wanted: bool| -> Result<Option<TextureRef>, Error> {
+        let Some(info) = info else { return Ok(None) };
+        if !wanted {
+            return Ok(None);
+        }
+        let texture = info.texture();
+        let source = texture.source();
+        let key = (source.index(), true);
+        let image = match slots.get(&key) {
+            Some(&s) => s,
+            None => {
+                let data = decode_image(&source, base, buffers)
+                    .map_err(|e| err(path, format!("material {idx}: cannot decode image {}: {e}", source.index())))?;
+                images.push(Image::from_rgba8(&data, true));
+                slots.insert(key, images.len() - 1);
+                images.len() - 1
             }
-            let texture = info.texture();
-            let source = texture.source();
-            let key = (source.index(), true);
-            let image = match slots.get(&key) {
-                Some(&s) => s,
-                None => {
-                    let data = decode_image(&source, base, buffers).map_err(|e| {
-                        err(
-                            path,
-                            format!(
-                                "material {idx}: cannot decode image {}: {e}",
-                                source.index()
-                            ),
-                        )
-                    })?;
-                    images.push(Image::from_rgba8(&data, true));
-                    slots.insert(key, images.len() - 1);
-                    images.len() - 1
-                }
-            };
-            let (uv_from_texcoord, tex_coord) = match info.texture_transform() {
-                Some(t) => (
-                    texture_transform(t.offset(), t.rotation(), t.scale()),
-                    t.tex_coord().unwrap_or(info.tex_coord()),
-                ),
-                None => (glam::Mat3::IDENTITY, info.tex_coord()),
-            };
-            let sampler = texture.sampler();
-            Ok(Some(TextureRef {
-                image,
-                tex_coord,
-                uv_from_texcoord,
-                wrap_s: sampler.wrap_s().into(),
-                wrap_t: sampler.wrap_t().into(),
-            }))
         };
+        let (uv_from_texcoord, tex_coord) = match info.texture_transform() {
+            Some(t) => {
+                (texture_transform(t.offset(), t.rotation(), t.scale()), t.tex_coord().unwrap_or(info.tex_coord()))
+            }
+            None => (glam::Mat3::IDENTITY, info.tex_coord()),
+        };
+        let sampler = texture.sampler();
+        Ok(Some(TextureRef {
+            image,
+            tex_coord,
+            uv_from_texcoord,
+            wrap_s: sampler.wrap_s().into(),
+            wrap_t: sampler.wrap_t().into(),
+        }))
+    };
     // A texture multiplied into a zero factor carries nothing: do not decode it.
     let albedo_texture = tex(pbr.base_color_texture(), albedo.max_element() > 0.0)?;
     let emission_texture = tex(m.emissive_texture(), emission.max_element() > 0.0)?;
@@ -438,18 +371,10 @@ fn load_material(
     })
 }
 
-fn read_vec(
-    buffers: &[Vec<u8>],
-    acc: &gltf::Accessor,
-    n: usize,
-    what: &str,
-) -> Result<Vec<f32>, String> {
+fn read_vec(buffers: &[Vec<u8>], acc: &gltf::Accessor, n: usize, what: &str) -> Result<Vec<f32>, String> {
     let raw: RawAccessor = read_raw(buffers, acc).map_err(|e| format!("{what}: {e}"))?;
     if raw.components() != n {
-        return Err(format!(
-            "{what} has {} components, expected {n}",
-            raw.components()
-        ));
+        return Err(format!("{what} has {} components, expected {n}", raw.components()));
     }
     Ok(raw.to_f32())
 }
@@ -463,22 +388,14 @@ fn load_primitive(
     material: usize,
 ) -> Result<Instance, String> {
     use gltf::mesh::Semantic;
-    let pos_acc = prim
-        .get(&Semantic::Positions)
-        .ok_or("has no POSITION attribute")?;
+    let pos_acc = prim.get(&Semantic::Positions).ok_or("has no POSITION attribute")?;
     let pos = read_vec(buffers, &pos_acc, 3, "POSITION")?;
     let count = pos_acc.count();
     if let Some(i) = pos.iter().position(|v| !v.is_finite()) {
-        return Err(format!(
-            "POSITION of vertex {} is not finite ({})",
-            i / 3,
-            pos[i]
-        ));
+        return Err(format!("POSITION of vertex {} is not finite ({})", i / 3, pos[i]));
     }
-    let positions: Vec<Vec3> = pos
-        .chunks_exact(3)
-        .map(|p| world.transform_point3(Vec3::new(p[0], p[1], p[2])))
-        .collect();
+    let positions: Vec<Vec3> =
+        pos.chunks_exact(3).map(|p| world.transform_point3(Vec3::new(p[0], p[1], p[2]))).collect();
     let normal_from_local = glam::Mat3::from_mat4(world).inverse().transpose();
     let normals = match prim.get(&Semantic::Normals) {
         Some(acc) if acc.count() == count => {
@@ -504,34 +421,21 @@ fn load_primitive(
             break;
         };
         if acc.count() != count {
-            return Err(format!(
-                "TEXCOORD_{set} has {} elements but POSITION has {count}",
-                acc.count()
-            ));
+            return Err(format!("TEXCOORD_{set} has {} elements but POSITION has {count}", acc.count()));
         }
         let t = read_vec(buffers, &acc, 2, &format!("TEXCOORD_{set}"))?;
         texcoords.push(
             t.chunks_exact(2)
-                .map(|v| {
-                    if v[0].is_finite() && v[1].is_finite() {
-                        Vec2::new(v[0], v[1])
-                    } else {
-                        Vec2::ZERO
-                    }
-                })
+                .map(|v| if v[0].is_finite() && v[1].is_finite() { Vec2::new(v[0], v[1]) } else { Vec2::ZERO })
                 .collect(),
         );
     }
     let raw_indices: Vec<u32> = match prim.indices() {
-        Some(acc) => read_raw(buffers, &acc)
-            .map_err(|e| format!("indices: {e}"))?
-            .to_u32()?,
+        Some(acc) => read_raw(buffers, &acc).map_err(|e| format!("indices: {e}"))?.to_u32()?,
         None => (0..count as u32).collect(),
     };
     if let Some(&bad) = raw_indices.iter().find(|&&i| i as usize >= count) {
-        return Err(format!(
-            "index {bad} is out of range: the primitive has {count} vertices"
-        ));
+        return Err(format!("index {bad} is out of range: the primitive has {count} vertices"));
     }
     use gltf::mesh::Mode;
     let indices = match prim.mode() {
@@ -577,12 +481,8 @@ fn image_bytes(image: &gltf::Image, base: &Path, buffers: &[Vec<u8>]) -> Result<
     match image.source() {
         gltf::image::Source::Uri { uri, .. } => {
             if let Some(rest) = uri.strip_prefix("data:") {
-                let (_, payload) = rest
-                    .split_once(";base64,")
-                    .ok_or("data URI is not base64")?;
-                base64::engine::general_purpose::STANDARD
-                    .decode(payload)
-                    .map_err(|e| format!("bad base64: {e}"))
+                let (_, payload) = rest.split_once(";base64,").ok_or("data URI is not base64")?;
+                base64::engine::general_purpose::STANDARD.decode(payload).map_err(|e| format!("bad base64: {e}"))
             } else {
                 let rel = urlencoding::decode(uri).map_err(|e| format!("bad URI {uri}: {e}"))?;
                 std::fs::read(base.join(&*rel)).map_err(|e| format!("{rel}: {e}"))
@@ -597,11 +497,7 @@ fn image_bytes(image: &gltf::Image, base: &Path, buffers: &[Vec<u8>]) -> Result<
     }
 }
 
-fn decode_image(
-    image: &gltf::Image,
-    base: &Path,
-    buffers: &[Vec<u8>],
-) -> Result<image::RgbaImage, String> {
+fn decode_image(image: &gltf::Image, base: &Path, buffers: &[Vec<u8>]) -> Result<image::RgbaImage, String> {
     let bytes = image_bytes(image, base, buffers)?;
     let img = image::load_from_memory(&bytes).map_err(|e| e.to_string())?;
     Ok(img.to_rgba8())

@@ -50,10 +50,7 @@ fn patch_means(texels: &Texels, b: &[Vec3]) -> Vec<Vec3> {
     (0..texels.patch_area.len())
         .into_par_iter()
         .map(|p| {
-            let (s, e) = (
-                texels.patch_start[p] as usize,
-                texels.patch_start[p + 1] as usize,
-            );
+            let (s, e) = (texels.patch_start[p] as usize, texels.patch_start[p + 1] as usize);
             let mut acc = DVec3::ZERO;
             for &el in &texels.patch_elements[s..e] {
                 acc += b[el as usize].as_dvec3() * texels.elements[el as usize].area as f64;
@@ -69,22 +66,13 @@ fn patch_means(texels: &Texels, b: &[Vec3]) -> Vec<Vec3> {
 }
 
 fn power(texels: &Texels, b: &[Vec3]) -> f64 {
-    texels
-        .elements
-        .iter()
-        .zip(b)
-        .map(|(e, b)| (b.x + b.y + b.z) as f64 * e.area as f64)
-        .sum()
+    texels.elements.iter().zip(b).map(|(e, b)| (b.x + b.y + b.z) as f64 * e.area as f64).sum()
 }
 
 /// Iterates to the tolerance.
 pub fn solve(texels: &Texels, rows: &Rows, s: &SolveSettings) -> Solution {
     let n = texels.elements.len();
-    let exitance: Vec<Vec3> = texels
-        .elements
-        .iter()
-        .map(|e| e.emission * std::f32::consts::PI)
-        .collect();
+    let exitance: Vec<Vec3> = texels.elements.iter().map(|e| e.emission * std::f32::consts::PI).collect();
     let mut b = exitance.clone();
     let mut h = vec![Vec3::ZERO; n];
     let mut sweeps = 0u32;
@@ -93,16 +81,9 @@ pub fn solve(texels: &Texels, rows: &Rows, s: &SolveSettings) -> Solution {
     let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
     loop {
         let pb = patch_means(texels, &b);
-        h = (0..n)
-            .into_par_iter()
-            .with_min_len(256)
-            .map(|e| gather(rows, &pb, e))
-            .collect();
-        let nb: Vec<Vec3> = (0..n)
-            .into_par_iter()
-            .with_min_len(256)
-            .map(|e| exitance[e] + texels.elements[e].albedo * h[e])
-            .collect();
+        h = (0..n).into_par_iter().with_min_len(256).map(|e| gather(rows, &pb, e)).collect();
+        let nb: Vec<Vec3> =
+            (0..n).into_par_iter().with_min_len(256).map(|e| exitance[e] + texels.elements[e].albedo * h[e]).collect();
         sweeps += 1;
         let total = power(texels, &nb).max(f64::MIN_POSITIVE);
         let change: f64 = texels
@@ -121,17 +102,9 @@ pub fn solve(texels: &Texels, rows: &Rows, s: &SolveSettings) -> Solution {
             (last_change, residual, converged) = (0.0, 0.0, true);
             break;
         }
-        let q = if prev_change.is_finite() && prev_change > 0.0 {
-            (change / prev_change).min(0.999_999)
-        } else {
-            0.5
-        };
+        let q = if prev_change.is_finite() && prev_change > 0.0 { (change / prev_change).min(0.999_999) } else { 0.5 };
         last_change = change;
-        residual = if change == 0.0 {
-            0.0
-        } else {
-            change * q / (1.0 - q)
-        };
+        residual = if change == 0.0 { 0.0 } else { change * q / (1.0 - q) };
         prev_change = change;
         if !residual.is_finite() || b.iter().any(|v| !v.is_finite()) {
             converged = false;
@@ -146,12 +119,5 @@ pub fn solve(texels: &Texels, rows: &Rows, s: &SolveSettings) -> Solution {
             break;
         }
     }
-    Solution {
-        radiosity: b,
-        irradiance: h,
-        sweeps,
-        last_change,
-        residual,
-        converged,
-    }
+    Solution { radiosity: b, irradiance: h, sweeps, last_change, residual, converged }
 }

@@ -101,20 +101,9 @@ impl Image {
             .collect();
         let pixels = data
             .pixels()
-            .map(|p| {
-                [
-                    lut[p[0] as usize],
-                    lut[p[1] as usize],
-                    lut[p[2] as usize],
-                    p[3] as f32 / 255.0,
-                ]
-            })
+            .map(|p| [lut[p[0] as usize], lut[p[1] as usize], lut[p[2] as usize], p[3] as f32 / 255.0])
             .collect();
-        Image {
-            width: data.width() as usize,
-            height: data.height() as usize,
-            pixels,
-        }
+        Image { width: data.width() as usize, height: data.height() as usize, pixels }
     }
 
     /// Bilinear lookup at texture coordinate `uv` (glTF convention: (0,0) is the top-left corner).
@@ -130,15 +119,9 @@ impl Image {
         let (x0, y0) = (x.floor(), y.floor());
         let (fx, fy) = (x - x0, y - y0);
         let (x0, y0) = (x0 as i64, y0 as i64);
-        let at = |xi: i64, yi: i64| {
-            self.pixels[wrap(yi, self.height, wrap_t) * self.width + wrap(xi, self.width, wrap_s)]
-        };
-        let (a, b, c, d) = (
-            at(x0, y0),
-            at(x0 + 1, y0),
-            at(x0, y0 + 1),
-            at(x0 + 1, y0 + 1),
-        );
+        let at =
+            |xi: i64, yi: i64| self.pixels[wrap(yi, self.height, wrap_t) * self.width + wrap(xi, self.width, wrap_s)];
+        let (a, b, c, d) = (at(x0, y0), at(x0 + 1, y0), at(x0, y0 + 1), at(x0 + 1, y0 + 1));
         let mut out = [0.0; 4];
         for k in 0..4 {
             let top = a[k] + (b[k] - a[k]) * fx;
@@ -172,10 +155,7 @@ mod tests {
         let m = texture_transform([0.5, 0.25], std::f32::consts::FRAC_PI_2, [2.0, 1.0]);
         // (1,0) scaled → (2,0); rotated by the extension's matrix → (0,-2); offset → (0.5,-1.75).
         let p = m * Vec3::new(1.0, 0.0, 1.0);
-        assert!(
-            (p.x - 0.5).abs() < 1e-5 && (p.y + 1.75).abs() < 1e-5,
-            "{p:?}"
-        );
+        assert!((p.x - 0.5).abs() < 1e-5 && (p.y + 1.75).abs() < 1e-5, "{p:?}");
     }
 
     #[test]

@@ -59,45 +59,18 @@ impl Tracer {
                     continue;
                 }
                 let [a, b, c] = inst.triangle(t);
-                tris.push(TriRef {
-                    instance: ii as u32,
-                    triangle: t as u32,
-                });
-                prims.push(Triangle {
-                    v0: a.into(),
-                    v1: b.into(),
-                    v2: c.into(),
-                });
+                tris.push(TriRef { instance: ii as u32, triangle: t as u32 });
+                prims.push(Triangle { v0: a.into(), v1: b.into(), v2: c.into() });
                 face_normals.push(n);
             }
         }
         if prims.is_empty() {
-            return Tracer {
-                bvh: None,
-                slots: Vec::new(),
-                slot_to_tri: Vec::new(),
-                tris,
-                face_normals,
-            };
+            return Tracer { bvh: None, slots: Vec::new(), slot_to_tri: Vec::new(), tris, face_normals };
         }
-        let bvh = build_cwbvh_from_tris(
-            &prims,
-            BvhBuildParams::fast_build(),
-            &mut Duration::default(),
-        );
-        let slots = bvh
-            .primitive_indices
-            .iter()
-            .map(|&i| RtTriangle::from(&prims[i as usize]))
-            .collect();
+        let bvh = build_cwbvh_from_tris(&prims, BvhBuildParams::fast_build(), &mut Duration::default());
+        let slots = bvh.primitive_indices.iter().map(|&i| RtTriangle::from(&prims[i as usize])).collect();
         let slot_to_tri = bvh.primitive_indices.clone();
-        Tracer {
-            bvh: Some(bvh),
-            slots,
-            slot_to_tri,
-            tris,
-            face_normals,
-        }
+        Tracer { bvh: Some(bvh), slots, slot_to_tri, tris, face_normals }
     }
 
     /// The closest triangle along `origin + t·dir`, t ∈ (0, ∞).
@@ -109,12 +82,7 @@ impl Tracer {
         if bvh.ray_traverse(ray, &mut hit, |r, id| self.slots[id].intersect(r)) {
             let slot = hit.primitive_id as usize;
             let uv = self.slots[slot].compute_barycentric(&ray);
-            Some(Hit {
-                tri: self.slot_to_tri[slot],
-                t: hit.t,
-                u: uv.x,
-                v: uv.y,
-            })
+            Some(Hit { tri: self.slot_to_tri[slot], t: hit.t, u: uv.x, v: uv.y })
         } else {
             None
         }

@@ -91,15 +91,8 @@ pub fn charts_by_shared_vertices(indices: &[u32], uv: &[Vec2], first_id: u32) ->
     let nt = indices.len() / 3;
     // Weld vertices with identical UVs so that unwelded meshes still form one chart per island.
     let mut weld: HashMap<(u32, u32), u32> = HashMap::new();
-    let canon: Vec<u32> = uv
-        .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            *weld
-                .entry((p.x.to_bits(), p.y.to_bits()))
-                .or_insert(i as u32)
-        })
-        .collect();
+    let canon: Vec<u32> =
+        uv.iter().enumerate().map(|(i, p)| *weld.entry((p.x.to_bits(), p.y.to_bits())).or_insert(i as u32)).collect();
     let vertex_count = uv.len();
     let mut parent: Vec<u32> = (0..nt as u32).collect();
     fn find(p: &mut [u32], mut x: u32) -> u32 {
@@ -139,13 +132,7 @@ pub fn charts_by_shared_vertices(indices: &[u32], uv: &[Vec2], first_id: u32) ->
 
 /// Checks that `uvs` are a usable lightmap layout at `w`×`h`: inside [0,1], no zero-area triangle
 /// where the surface has area, and no texel covered by two different charts.
-pub fn validate_layout(
-    scene: &Scene,
-    insts: &[usize],
-    uvs: &[InstanceUv],
-    w: u32,
-    h: u32,
-) -> Result<(), String> {
+pub fn validate_layout(scene: &Scene, insts: &[usize], uvs: &[InstanceUv], w: u32, h: u32) -> Result<(), String> {
     let mut owner = vec![u32::MAX; (w * h) as usize];
     let size = Vec2::new(w as f32, h as f32);
     for (k, &ii) in insts.iter().enumerate() {
@@ -153,36 +140,23 @@ pub fn validate_layout(
         let u = &uvs[k];
         for t in 0..u.indices.len() / 3 {
             let c = [0, 1, 2].map(|j| u.uv[u.indices[3 * t + j] as usize]);
-            if c.iter()
-                .any(|p| !(0.0..=1.0).contains(&p.x) || !(0.0..=1.0).contains(&p.y))
-            {
-                return Err(format!(
-                    "node {} has lightmap UVs outside [0, 1]",
-                    inst.node
-                ));
+            if c.iter().any(|p| !(0.0..=1.0).contains(&p.x) || !(0.0..=1.0).contains(&p.y)) {
+                return Err(format!("node {} has lightmap UVs outside [0, 1]", inst.node));
             }
             let [a, b, cc] = inst.triangle(t);
             if uv_area(c[0], c[1], c[2]) <= 0.0 && tri_area(a, b, cc) > 0.0 {
-                return Err(format!(
-                    "node {} has a triangle with zero lightmap UV area",
-                    inst.node
-                ));
+                return Err(format!("node {} has a triangle with zero lightmap UV area", inst.node));
             }
             let chart = u.chart[t];
             let mut clash = false;
-            for_each_covered(
-                [c[0] * size, c[1] * size, c[2] * size],
-                w,
-                h,
-                |x, y, _, _| {
-                    let o = &mut owner[(y * w + x) as usize];
-                    if *o == u32::MAX {
-                        *o = chart;
-                    } else if *o != chart {
-                        clash = true;
-                    }
-                },
-            );
+            for_each_covered([c[0] * size, c[1] * size, c[2] * size], w, h, |x, y, _, _| {
+                let o = &mut owner[(y * w + x) as usize];
+                if *o == u32::MAX {
+                    *o = chart;
+                } else if *o != chart {
+                    clash = true;
+                }
+            });
             if clash {
                 return Err(format!("charts overlap at {w}×{h} (node {})", inst.node));
             }
@@ -202,16 +176,12 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
     if total_area.is_nan() || total_area <= 0.0 || !total_area.is_finite() {
         return Err("the scene's triangles have no surface area".into());
     }
-    let tpu = s
-        .texels_per_unit
-        .unwrap_or_else(|| (s.texel_budget as f64 / total_area).sqrt() as f32);
+    let tpu = s.texels_per_unit.unwrap_or_else(|| (s.texel_budget as f64 / total_area).sqrt() as f32);
     let mut uvs: Vec<Option<InstanceUv>> = vec![None; scene.instances.len()];
     let mut atlas_of_instance = vec![usize::MAX; scene.instances.len()];
     let mut atlases = Vec::new();
     for (mi, _m) in scene.materials.iter().enumerate() {
-        let insts: Vec<usize> = (0..scene.instances.len())
-            .filter(|&i| scene.instances[i].material == mi)
-            .collect();
+        let insts: Vec<usize> = (0..scene.instances.len()).filter(|&i| scene.instances[i].material == mi).collect();
         if insts.is_empty() {
             continue;
         }
@@ -243,21 +213,11 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
             uvs[ii] = Some(list[k].clone());
             atlas_of_instance[ii] = ai;
         }
-        atlases.push(AtlasInfo {
-            material: mi,
-            width: w,
-            height: h,
-            instances: insts,
-            kept_existing_uvs: kept,
-            note,
-        });
+        atlases.push(AtlasInfo { material: mi, width: w, height: h, instances: insts, kept_existing_uvs: kept, note });
     }
     Ok(Unwrap {
         atlases,
-        uvs: uvs
-            .into_iter()
-            .map(|u| u.expect("every instance has a material"))
-            .collect(),
+        uvs: uvs.into_iter().map(|u| u.expect("every instance has a material")).collect(),
         atlas_of_instance,
         texels_per_unit: tpu,
     })
@@ -335,10 +295,7 @@ fn xatlas_unwrap(
         }
     }
     // Bounding chart area keeps xatlas's 2019 chart growth fast on big flat meshes.
-    let chart_opts = xatlas::ChartOptions {
-        maxChartArea: 256.0 * 256.0 / (tpu * tpu),
-        ..Default::default()
-    };
+    let chart_opts = xatlas::ChartOptions { maxChartArea: 256.0 * 256.0 / (tpu * tpu), ..Default::default() };
     // SAFETY: atlas is valid; null callbacks are allowed.
     unsafe {
         xatlas::ComputeCharts(atlas.0, chart_opts, None, std::ptr::null_mut());
@@ -379,23 +336,12 @@ fn xatlas_unwrap(
         }
         let uv = verts
             .iter()
-            .map(|v| {
-                if v.atlasIndex < 0 {
-                    Vec2::ZERO
-                } else {
-                    Vec2::new(v.uv[0], v.uv[1]) / size
-                }
-            })
+            .map(|v| if v.atlasIndex < 0 { Vec2::ZERO } else { Vec2::new(v.uv[0], v.uv[1]) / size })
             .collect::<Vec<_>>();
         let xref = verts.iter().map(|v| v.xref).collect::<Vec<_>>();
         let chart = charts_by_shared_vertices(&idx, &uv, next_chart);
         next_chart = chart.iter().max().map_or(next_chart, |m| m + 1);
-        out.push(InstanceUv {
-            uv,
-            xref,
-            indices: idx,
-            chart,
-        });
+        out.push(InstanceUv { uv, xref, indices: idx, chart });
     }
     Ok((out, w, h))
 }

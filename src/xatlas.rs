@@ -126,8 +126,7 @@ impl Default for PackOptions {
 }
 
 pub type ProgressFunc = Option<unsafe extern "C" fn(i32, i32, *mut c_void)>;
-pub type ParameterizeFunc =
-    Option<unsafe extern "C" fn(*const f32, *mut f32, u32, *const u32, u32, bool)>;
+pub type ParameterizeFunc = Option<unsafe extern "C" fn(*const f32, *mut f32, u32, *const u32, u32, bool)>;
 
 unsafe extern "C" {
     #[link_name = "_ZN6xatlas6CreateEv"]
@@ -137,28 +136,13 @@ unsafe extern "C" {
     #[link_name = "_ZN6xatlas7AddMeshEPNS_5AtlasERKNS_8MeshDeclE"]
     pub fn AddMesh(atlas: *mut Atlas, decl: *const MeshDecl) -> i32;
     #[link_name = "_ZN6xatlas13ComputeChartsEPNS_5AtlasENS_12ChartOptionsEPFvNS_16ProgressCategory4EnumEiPvES5_"]
-    pub fn ComputeCharts(
-        atlas: *mut Atlas,
-        options: ChartOptions,
-        progress: ProgressFunc,
-        user: *mut c_void,
-    );
+    pub fn ComputeCharts(atlas: *mut Atlas, options: ChartOptions, progress: ProgressFunc, user: *mut c_void);
     #[link_name = "_ZN6xatlas18ParameterizeChartsEPNS_5AtlasEPFvPKfPfjPKjjbEPFvNS_16ProgressCategory4EnumEiPvESB_"]
-    pub fn ParameterizeCharts(
-        atlas: *mut Atlas,
-        func: ParameterizeFunc,
-        progress: ProgressFunc,
-        user: *mut c_void,
-    );
+    pub fn ParameterizeCharts(atlas: *mut Atlas, func: ParameterizeFunc, progress: ProgressFunc, user: *mut c_void);
     #[link_name = "_ZN6xatlas8SetPrintEPFiPKczEb"]
     pub fn SetPrint(print: Option<unsafe extern "C" fn()>, verbose: bool);
     #[link_name = "_ZN6xatlas10PackChartsEPNS_5AtlasENS_11PackOptionsEPFvNS_16ProgressCategory4EnumEiPvES5_"]
-    pub fn PackCharts(
-        atlas: *mut Atlas,
-        options: PackOptions,
-        progress: ProgressFunc,
-        user: *mut c_void,
-    );
+    pub fn PackCharts(atlas: *mut Atlas, options: PackOptions, progress: ProgressFunc, user: *mut c_void);
 }
 
 /// Owns an `xatlas::Atlas` and destroys it on drop.
@@ -185,10 +169,8 @@ impl AtlasHandle {
             // SAFETY: xatlas fills meshCount meshes with vertexCount vertices and indexCount indices.
             unsafe {
                 let mesh = &*a.meshes.add(m);
-                let v = std::slice::from_raw_parts(mesh.vertexArray, mesh.vertexCount as usize)
-                    .to_vec();
-                let i =
-                    std::slice::from_raw_parts(mesh.indexArray, mesh.indexCount as usize).to_vec();
+                let v = std::slice::from_raw_parts(mesh.vertexArray, mesh.vertexCount as usize).to_vec();
+                let i = std::slice::from_raw_parts(mesh.indexArray, mesh.indexCount as usize).to_vec();
                 out.push((v, i));
             }
         }

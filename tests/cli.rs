@@ -18,15 +18,9 @@ fn broken_file_exits_with_code_1_and_one_line_naming_it_and_writes_nothing() {
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-    assert!(
-        err.contains("IndexOutOfRange.gltf") && err.contains("out of range"),
-        "{err}"
-    );
+    assert!(err.contains("IndexOutOfRange.gltf") && err.contains("out of range"), "{err}");
     assert!(!out.exists());
-    assert!(
-        std::fs::read_dir(dir.path()).unwrap().next().is_none(),
-        "no temporary leftovers"
-    );
+    assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none(), "no temporary leftovers");
 }
 
 #[test]
@@ -42,10 +36,7 @@ fn failed_bake_leaves_an_existing_output_folder_as_it_was() {
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(1));
-    assert_eq!(
-        std::fs::read_to_string(out.join("keep.txt")).unwrap(),
-        "previous bake"
-    );
+    assert_eq!(std::fs::read_to_string(out.join("keep.txt")).unwrap(), "previous bake");
 }
 
 #[test]
@@ -67,12 +58,7 @@ fn output_folder_holding_the_input_is_refused_and_the_input_is_untouched() {
     let input = dir.path().join("CornellBox.glb");
     std::fs::copy(fixtures().join("cornell_box/CornellBox.glb"), &input).unwrap();
     let before = std::fs::read(&input).unwrap();
-    let o = bake()
-        .arg(&input)
-        .arg("--out")
-        .arg(dir.path())
-        .output()
-        .unwrap();
+    let o = bake().arg(&input).arg("--out").arg(dir.path()).output().unwrap();
     assert_eq!(o.status.code(), Some(4));
     assert_eq!(std::fs::read(&input).unwrap(), before);
 }

@@ -9,10 +9,7 @@ use std::path::PathBuf;
 
 fn scenes() -> Vec<PathBuf> {
     fn walk(dir: &std::path::Path, out: &mut Vec<PathBuf>) {
-        let mut entries: Vec<_> = std::fs::read_dir(dir)
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .collect();
+        let mut entries: Vec<_> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).collect();
         entries.sort();
         for p in entries {
             if p.is_dir() {
@@ -54,16 +51,11 @@ fn every_corpus_scene_bakes_or_fails_with_one_line_naming_the_file() {
     s.hemicube_resolution = 8;
     let dir = tempfile::tempdir().unwrap();
     let all = scenes();
-    assert!(
-        all.len() > 50,
-        "the shared corpus is present ({} files)",
-        all.len()
-    );
+    assert!(all.len() > 50, "the shared corpus is present ({} files)", all.len());
     let (mut baked, mut refused) = (0, 0);
     for (i, p) in all.iter().enumerate() {
         let out = dir.path().join(format!("out{i}"));
-        let r = std::panic::catch_unwind(|| bake(p, &out, &s))
-            .unwrap_or_else(|_| panic!("{} panicked", p.display()));
+        let r = std::panic::catch_unwind(|| bake(p, &out, &s)).unwrap_or_else(|_| panic!("{} panicked", p.display()));
         let broken = BROKEN.iter().any(|b| p.to_string_lossy().ends_with(b));
         match r {
             Ok(report) => {
@@ -74,23 +66,13 @@ fn every_corpus_scene_bakes_or_fails_with_one_line_naming_the_file() {
             }
             Err(e) => {
                 let msg = e.to_string();
-                assert!(
-                    msg.starts_with(&p.display().to_string()),
-                    "message names the file: {msg}"
-                );
+                assert!(msg.starts_with(&p.display().to_string()), "message names the file: {msg}");
                 assert!(!msg.contains('\n'), "one line: {msg}");
-                assert!(
-                    msg.len() > p.display().to_string().len() + 10,
-                    "says what is wrong: {msg}"
-                );
+                assert!(msg.len() > p.display().to_string().len() + 10, "says what is wrong: {msg}");
                 if broken {
                     assert!(matches!(e, Error::Input { .. }), "{msg}");
                 }
-                assert!(
-                    !out.exists(),
-                    "a failed bake leaves no output folder ({})",
-                    p.display()
-                );
+                assert!(!out.exists(), "a failed bake leaves no output folder ({})", p.display());
                 refused += 1;
             }
         }

@@ -12,10 +12,7 @@ fn triangles(s: &bake::scene::Scene) -> usize {
 
 #[test]
 fn strips_and_fans_expand_to_triangles_and_points_and_lines_are_skipped() {
-    let s = load(
-        &shared_scenes().join("khronos_MeshPrimitiveModes_glTF-Embedded/MeshPrimitiveModes.gltf"),
-    )
-    .unwrap();
+    let s = load(&shared_scenes().join("khronos_MeshPrimitiveModes_glTF-Embedded/MeshPrimitiveModes.gltf")).unwrap();
     // TRIANGLES 18 indices → 6, TRIANGLE_STRIP 6 → 4, TRIANGLE_FAN 8 → 6; points and lines give none.
     assert_eq!(triangles(&s), 16);
     assert_eq!(s.instances.len(), 3);
@@ -23,22 +20,15 @@ fn strips_and_fans_expand_to_triangles_and_points_and_lines_are_skipped() {
     for inst in &s.instances {
         for t in 0..inst.triangle_count() {
             let n = inst.face_normal(t);
-            assert!(
-                n.dot(Vec3::Z) > 0.99,
-                "mesh {} triangle {t} faces {n:?}",
-                inst.mesh
-            );
+            assert!(n.dot(Vec3::Z) > 0.99, "mesh {} triangle {t} faces {n:?}", inst.mesh);
         }
     }
 }
 
 #[test]
 fn non_indexed_primitive_is_read_in_vertex_order() {
-    let s = load(
-        &shared_scenes()
-            .join("khronos_TriangleWithoutIndices_glTF-Embedded/TriangleWithoutIndices.gltf"),
-    )
-    .unwrap();
+    let s = load(&shared_scenes().join("khronos_TriangleWithoutIndices_glTF-Embedded/TriangleWithoutIndices.gltf"))
+        .unwrap();
     assert_eq!(s.instances.len(), 1);
     assert_eq!(s.instances[0].indices, vec![0, 1, 2]);
 }
@@ -50,11 +40,7 @@ fn sparse_accessor_values_replace_the_base_positions() {
     // An independent reader: the gltf crate's own iterator, which applies sparse substitution.
     let (doc, buffers, _) = gltf::import(&path).unwrap();
     let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
-    let theirs: Vec<[f32; 3]> = prim
-        .reader(|b| Some(&buffers[b.index()]))
-        .read_positions()
-        .unwrap()
-        .collect();
+    let theirs: Vec<[f32; 3]> = prim.reader(|b| Some(&buffers[b.index()])).read_positions().unwrap().collect();
     let ours = &s.instances[0].positions;
     assert_eq!(ours.len(), theirs.len());
     for (a, b) in ours.iter().zip(&theirs) {
@@ -66,8 +52,7 @@ fn sparse_accessor_values_replace_the_base_positions() {
 
 #[test]
 fn mirrored_nodes_flip_winding_so_spheres_still_face_outward() {
-    let s = load(&shared_scenes().join("khronos_NegativeScaleTest_glTF/NegativeScaleTest.gltf"))
-        .unwrap();
+    let s = load(&shared_scenes().join("khronos_NegativeScaleTest_glTF/NegativeScaleTest.gltf")).unwrap();
     let mut mirrored_spheres = 0;
     for inst in s.instances.iter().filter(|i| i.triangle_count() == 1280) {
         let c = inst.positions.iter().copied().sum::<Vec3>() / inst.positions.len() as f32;
@@ -77,13 +62,7 @@ fn mirrored_nodes_flip_winding_so_spheres_still_face_outward() {
                 inst.face_normal(t).dot((a + b + cc) / 3.0 - c) > 0.0
             })
             .count();
-        assert_eq!(
-            outward,
-            inst.triangle_count(),
-            "node {} (mirrored: {})",
-            inst.node,
-            inst.mirrored
-        );
+        assert_eq!(outward, inst.triangle_count(), "node {} (mirrored: {})", inst.node, inst.mirrored);
         mirrored_spheres += inst.mirrored as usize;
     }
     assert!(mirrored_spheres >= 2, "the test scene has mirrored spheres");
@@ -95,26 +74,15 @@ fn quantized_positions_decode_to_the_same_world_geometry_as_float_positions() {
     let f = load(&shared_scenes().join("khronos_Duck_glTF-Binary/Duck.glb")).unwrap();
     assert_eq!(triangles(&q), triangles(&f));
     let size = (f.bounds.1 - f.bounds.0).length();
-    assert!(
-        (q.bounds.0 - f.bounds.0).length() < 0.01 * size,
-        "{:?} vs {:?}",
-        q.bounds,
-        f.bounds
-    );
-    assert!(
-        (q.bounds.1 - f.bounds.1).length() < 0.01 * size,
-        "{:?} vs {:?}",
-        q.bounds,
-        f.bounds
-    );
+    assert!((q.bounds.0 - f.bounds.0).length() < 0.01 * size, "{:?} vs {:?}", q.bounds, f.bounds);
+    assert!((q.bounds.1 - f.bounds.1).length() < 0.01 * size, "{:?} vs {:?}", q.bounds, f.bounds);
 }
 
 #[test]
 fn default_scene_is_walked_when_several_exist() {
     // MultipleScenes.gltf sets "scene": 1, whose only node holds mesh 1 (a square of two
     // triangles); scene 0's triangle is not part of the bake.
-    let s = load(&shared_scenes().join("khronos_MultipleScenes_glTF-Embedded/MultipleScenes.gltf"))
-        .unwrap();
+    let s = load(&shared_scenes().join("khronos_MultipleScenes_glTF-Embedded/MultipleScenes.gltf")).unwrap();
     assert_eq!(s.instances.len(), 1);
     assert_eq!(s.instances[0].mesh, 1);
     assert_eq!(triangles(&s), 2);
@@ -133,12 +101,7 @@ fn instanced_mesh_gives_each_node_its_own_instance() {
     let s = load(&shared_scenes().join("khronos_2CylinderEngine/2CylinderEngine.gltf")).unwrap();
     let nodes: std::collections::BTreeSet<usize> = s.instances.iter().map(|i| i.node).collect();
     let meshes: std::collections::BTreeSet<usize> = s.instances.iter().map(|i| i.mesh).collect();
-    assert!(
-        nodes.len() > meshes.len(),
-        "{} nodes share {} meshes",
-        nodes.len(),
-        meshes.len()
-    );
+    assert!(nodes.len() > meshes.len(), "{} nodes share {} meshes", nodes.len(), meshes.len());
 }
 
 #[test]
@@ -156,9 +119,7 @@ fn textures_are_decoded_only_when_a_bake_reads_them() {
 fn srgb_base_colour_texture_is_decoded_to_linear() {
     let s = load(&shared_scenes().join("khronos_BoxTextured_glTF/BoxTextured.gltf")).unwrap();
     let img = &s.images[0];
-    let raw = image::open(shared_scenes().join("khronos_BoxTextured_glTF/CesiumLogoFlat.png"))
-        .unwrap()
-        .to_rgba8();
+    let raw = image::open(shared_scenes().join("khronos_BoxTextured_glTF/CesiumLogoFlat.png")).unwrap().to_rgba8();
     let p = raw.get_pixel(7, 3);
     let lin = img.pixels[3 * img.width + 7];
     for k in 0..3 {

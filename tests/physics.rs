@@ -41,21 +41,9 @@ fn furnace(rho: f32) {
             worst = worst.max((c as f64 - expected).abs() / expected);
         }
     }
-    eprintln!(
-        "furnace rho {rho}: worst {worst:.2e} sweeps {} elements {}",
-        b.solution.sweeps,
-        b.texels.elements.len()
-    );
-    assert!(
-        b.solution.converged,
-        "solver did not converge: {:?}",
-        b.report.solver
-    );
-    assert!(
-        worst < 1e-3,
-        "rho {rho}: worst texel off by {:.4} % (expected H = {expected})",
-        worst * 100.0
-    );
+    eprintln!("furnace rho {rho}: worst {worst:.2e} sweeps {} elements {}", b.solution.sweeps, b.texels.elements.len());
+    assert!(b.solution.converged, "solver did not converge: {:?}", b.report.solver);
+    assert!(worst < 1e-3, "rho {rho}: worst texel off by {:.4} % (expected H = {expected})", worst * 100.0);
 }
 
 #[test]
@@ -74,32 +62,13 @@ fn plate_scene(perpendicular: bool) -> (tempfile::TempDir, std::path::PathBuf, V
     let mut sb = SceneBuilder::default();
     let black = sb.material(Mat::diffuse(0.0));
     let light = sb.material(Mat::emitter(1.0, 0.0));
-    sb.quad(
-        [
-            Vec3::new(0., 0., 0.),
-            Vec3::new(1., 0., 0.),
-            Vec3::new(1., 1., 0.),
-            Vec3::new(0., 1., 0.),
-        ],
-        black,
-        1,
-    );
+    sb.quad([Vec3::new(0., 0., 0.), Vec3::new(1., 0., 0.), Vec3::new(1., 1., 0.), Vec3::new(0., 1., 0.)], black, 1);
     let emitter = if perpendicular {
         // The plane x = 0, facing +x, sharing the receiver's edge x = 0.
-        vec![
-            Vec3::new(0., 0., 0.),
-            Vec3::new(0., 1., 0.),
-            Vec3::new(0., 1., 1.),
-            Vec3::new(0., 0., 1.),
-        ]
+        vec![Vec3::new(0., 0., 0.), Vec3::new(0., 1., 0.), Vec3::new(0., 1., 1.), Vec3::new(0., 0., 1.)]
     } else {
         // z = 1, facing −z.
-        vec![
-            Vec3::new(0., 0., 1.),
-            Vec3::new(0., 1., 1.),
-            Vec3::new(1., 1., 1.),
-            Vec3::new(1., 0., 1.),
-        ]
+        vec![Vec3::new(0., 0., 1.), Vec3::new(0., 1., 1.), Vec3::new(1., 1., 1.), Vec3::new(1., 0., 1.)]
     };
     sb.quad([emitter[0], emitter[1], emitter[2], emitter[3]], light, 1);
     let p = sb.write(dir.path(), "plates.gltf");
@@ -112,10 +81,7 @@ fn check_plates(perpendicular: bool, f_analytic: f64) {
     // Material 0 is the receiver.
     let mean = mean_irradiance(&b, 0);
     let expected = PI * f_analytic;
-    assert!(
-        (mean - expected).abs() / expected < 5e-3,
-        "mean H {mean} vs πLF = {expected}"
-    );
+    assert!((mean - expected).abs() / expected < 5e-3, "mean H {mean} vs πLF = {expected}");
     // Each texel against Lambert's formula at its sample point.
     let mut worst = 0.0f64;
     for (i, e) in b.texels.elements.iter().enumerate() {
@@ -131,11 +97,7 @@ fn check_plates(perpendicular: bool, f_analytic: f64) {
         b.texels.elements.len()
     );
     // Stated per-texel tolerance at hemicube resolution 64: 3 % of the mean irradiance.
-    assert!(
-        worst < 0.03,
-        "worst texel deviates {:.2} % of the mean from Lambert's formula",
-        worst * 100.0
-    );
+    assert!(worst < 0.03, "worst texel deviates {:.2} % of the mean from Lambert's formula", worst * 100.0);
 }
 
 #[test]
@@ -151,12 +113,8 @@ fn perpendicular_unit_squares_sharing_an_edge_exchange_form_factor_0_200044() {
 #[test]
 fn lambert_contour_formula_reproduces_the_unit_disc_like_limit() {
     // Sanity of the reference itself: a huge square right above a point gives F → 1.
-    let big = [
-        Vec3::new(-1e4, -1e4, 1.0),
-        Vec3::new(1e4, -1e4, 1.0),
-        Vec3::new(1e4, 1e4, 1.0),
-        Vec3::new(-1e4, 1e4, 1.0),
-    ];
+    let big =
+        [Vec3::new(-1e4, -1e4, 1.0), Vec3::new(1e4, -1e4, 1.0), Vec3::new(1e4, 1e4, 1.0), Vec3::new(-1e4, 1e4, 1.0)];
     let f = point_to_polygon(Vec3::ZERO, Vec3::Z, &big);
     assert!((f - 1.0).abs() < 1e-3, "{f}");
 }

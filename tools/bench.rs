@@ -28,9 +28,7 @@ fn main() {
         settings.hemicube_resolution,
         settings.unwrap.texel_budget
     );
-    println!(
-        "| scene | triangles | texels | rays | form-factor pass | raw traversal | pass / raw |"
-    );
+    println!("| scene | triangles | texels | rays | form-factor pass | raw traversal | pass / raw |");
     println!("|---|---|---|---|---|---|---|");
     let mut stage_rows = Vec::new();
     for path in &scenes {
@@ -55,10 +53,8 @@ fn main() {
                 .with_min_len(16)
                 .map(|e| {
                     let f = ElementFrame::new(e, &ff);
-                    cube.directions
-                        .iter()
-                        .filter(|d| tracer.closest(f.origin, f.direction(**d)).is_some())
-                        .count() as u64
+                    cube.directions.iter().filter(|d| tracer.closest(f.origin, f.direction(**d)).is_some()).count()
+                        as u64
                 })
                 .sum();
             raw.push(t.elapsed().as_secs_f64());

@@ -16,29 +16,23 @@ pub struct Mat {
 
 impl Mat {
     pub fn diffuse(r: f32) -> Mat {
-        Mat {
-            albedo: [r; 3],
-            emission: [0.0; 3],
-            strength: 1.0,
-        }
+        Mat { albedo: [r; 3], emission: [0.0; 3], strength: 1.0 }
     }
     pub fn emitter(l: f32, albedo: f32) -> Mat {
-        Mat {
-            albedo: [albedo; 3],
-            emission: [1.0; 3],
-            strength: l,
-        }
+        Mat { albedo: [albedo; 3], emission: [1.0; 3], strength: l }
     }
 }
 
 /// Positions, normals, indices and material of one generated mesh.
-type QuadMesh = (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<u32>, usize);
+type QuadMesh = (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<u32>, Option<usize>);
 
 /// Builds a glTF with one node per quad (each quad split into n×n cells).
 #[derive(Default)]
 pub struct SceneBuilder {
     materials: Vec<Mat>,
     meshes: Vec<QuadMesh>,
+    /// Extra nodes: (mesh, translation).
+    instances: Vec<(usize, [f32; 3])>,
 }
 
 impl SceneBuilder {
@@ -49,6 +43,16 @@ impl SceneBuilder {
 
     /// A planar quad with corners in counter-clockwise order seen from its front side.
     pub fn quad(&mut self, c: [Vec3; 4], material: usize, cells: u32) {
+        self.quad_with(c, Some(material), cells);
+    }
+
+    /// Another node showing mesh `mesh` (0-based, in creation order) moved by `t`.
+    pub fn instance(&mut self, mesh: usize, t: Vec3) {
+        self.instances.push((mesh, t.to_array()));
+    }
+
+    /// A quad with an optional material (`None`: the glTF default material).
+    pub fn quad_with(&mut self, c: [Vec3; 4], material: Option<usize>, cells: u32) {
         let n = (c[1] - c[0]).cross(c[3] - c[0]).normalize();
         let mut pos = Vec::new();
         let mut nor = Vec::new();
@@ -128,8 +132,15 @@ impl SceneBuilder {
             accessors.push(json!({"bufferView": pv, "componentType": 5126, "count": pos.len(), "type": "VEC3", "min": lo, "max": hi}));
             accessors.push(json!({"bufferView": nv, "componentType": 5126, "count": nor.len(), "type": "VEC3"}));
             accessors.push(json!({"bufferView": iv, "componentType": 5125, "count": idx.len(), "type": "SCALAR"}));
-            meshes.push(json!({"name": format!("quad{mi}"), "primitives": [{"attributes": {"POSITION": a, "NORMAL": a + 1}, "indices": a + 2, "material": mat}]}));
+            let mut prim = json!({"attributes": {"POSITION": a, "NORMAL": a + 1}, "indices": a + 2});
+            if let Some(m) = mat {
+                prim["material"] = json!(m);
+            }
+            meshes.push(json!({"name": format!("quad{mi}"), "primitives": [prim]}));
             nodes.push(json!({"name": format!("quad{mi}"), "mesh": mi}));
+        }
+        for (k, (mesh, t)) in self.instances.iter().enumerate() {
+            nodes.push(json!({"name": format!("instance{k}"), "mesh": mesh, "translation": t}));
         }
         let materials: Vec<Value> = self
             .materials
@@ -144,10 +155,8 @@ impl SceneBuilder {
                 v
             })
             .collect();
-        let uri = format!(
-            "data:application/octet-stream;base64,{}",
-            base64::engine::general_purpose::STANDARD.encode(&bin)
-        );
+        let uri =
+            format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bin));
         json!({
             "asset": {"version": "2.0"},
             "extensionsUsed": ["KHR_materials_emissive_strength"],
