@@ -129,8 +129,10 @@ mod tests {
                 assert_eq!(lm.texels[y * 5 + x], [2.0, 4.0, 6.0]);
             }
         }
-        assert_eq!(lm.texels[0], [0.0; 3]);
-        dilate(&mut lm, 1);
+        assert_eq!(lm.texels[0], [0.0; 3], "one pass reaches one ring only");
+        // Passes count from the covered texels: two reach the corner of the 5×5 image.
+        dilate(&mut lm, 2);
         assert_eq!(lm.texels[0], [2.0, 4.0, 6.0]);
+        assert!(!lm.covered[0], "dilated texels stay marked as padding");
     }
 }
