@@ -367,7 +367,6 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
 
     w.align();
     let bin_name = format!("{}.bin", plan.stem);
-    root["buffers"] = json!([{"byteLength": w.bin.len(), "uri": uri_encode(&bin_name)}]);
     let mut views = root["bufferViews"].as_array().cloned().unwrap_or_default();
     debug_assert_eq!(views.len(), n_views);
     views.extend(w.views);
@@ -376,7 +375,9 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
     accs.extend(w.accessors);
     root["accessors"] = json!(accs);
 
-    std::fs::write(dir.join(&bin_name), &w.bin).map_err(|e| format!("cannot write {bin_name}: {e}"))?;
+    let bin = crate::compact::compact(&mut root, std::mem::take(&mut w.bin));
+    root["buffers"] = json!([{"byteLength": bin.len(), "uri": uri_encode(&bin_name)}]);
+    std::fs::write(dir.join(&bin_name), &bin).map_err(|e| format!("cannot write {bin_name}: {e}"))?;
     let text = serde_json::to_string_pretty(&root).map_err(|e| e.to_string())?;
     std::fs::write(dir.join(format!("{}.gltf", plan.stem)), text)
         .map_err(|e| format!("cannot write {}.gltf: {e}", plan.stem))?;

@@ -31,6 +31,7 @@
 #![deny(missing_docs)]
 
 pub mod accessor;
+pub mod compact;
 pub mod export;
 pub mod formfactor;
 pub mod hemicube;
