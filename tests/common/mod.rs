@@ -1,6 +1,8 @@
 //! Test harness: small glTF scenes written to a temporary folder, and helpers to read bakes back.
 #![allow(dead_code)]
 
+pub mod bakeable;
+
 use base64::Engine;
 use glam::Vec3;
 use serde_json::{json, Value};

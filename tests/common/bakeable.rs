@@ -1,0 +1,51 @@
+//! The scenes every end-to-end check runs on: the shared corpus scenes that bake, the fixture,
+//! and a generated scene with an instanced mesh and a material-less primitive.
+
+use super::{fixtures, shared_scenes, Mat, SceneBuilder};
+use bake::Settings;
+use glam::Vec3;
+use std::path::{Path, PathBuf};
+
+/// Cheap settings: the checks are about structure, not accuracy.
+pub fn quick() -> Settings {
+    let mut s = Settings::default();
+    s.unwrap.texel_budget = 2048;
+    s.hemicube_resolution = 8;
+    s
+}
+
+/// Writes the generated scene into `dir` and returns all inputs.
+pub fn inputs(dir: &Path) -> Vec<PathBuf> {
+    let mut sb = SceneBuilder::default();
+    let floor = sb.material(Mat::diffuse(0.5));
+    let light = sb.material(Mat::emitter(5.0, 0.0));
+    sb.quad([Vec3::new(-2., 0., -2.), Vec3::new(-2., 0., 2.), Vec3::new(2., 0., 2.), Vec3::new(2., 0., -2.)], floor, 2);
+    sb.quad(
+        [Vec3::new(-0.5, 2., -0.5), Vec3::new(0.5, 2., -0.5), Vec3::new(0.5, 2., 0.5), Vec3::new(-0.5, 2., 0.5)],
+        light,
+        1,
+    );
+    sb.quad_with(
+        [Vec3::new(0., 0.5, 0.), Vec3::new(0., 0.5, 0.3), Vec3::new(0.3, 0.5, 0.3), Vec3::new(0.3, 0.5, 0.)],
+        None,
+        1,
+    );
+    sb.instance(2, Vec3::new(-1.0, 0.0, 0.0));
+    let generated = sb.write(dir, "instanced.gltf");
+    let s = shared_scenes();
+    vec![
+        fixtures().join("cornell_box/CornellBox.glb"),
+        s.join("dust_EmissiveTest/EmissiveTest.glb"),
+        s.join("khronos_EmissiveStrengthTest_glTF/EmissiveStrengthTest.gltf"),
+        s.join("khronos_LightsPunctualLamp_glTF/LightsPunctualLamp.gltf"),
+        s.join("khronos_MultiUVTest_glTF-Binary/MultiUVTest.glb"),
+        generated,
+    ]
+}
+
+/// Bakes `input` into `dir/<i>` and returns the output glTF path.
+pub fn bake_into(input: &Path, dir: &Path, i: usize) -> PathBuf {
+    let out = dir.join(format!("out{i}"));
+    bake::bake(input, &out, &quick()).unwrap_or_else(|e| panic!("{e}"));
+    out.join(format!("{}.gltf", input.file_stem().unwrap().to_string_lossy()))
+}

@@ -1,0 +1,297 @@
+//! The bake checked by the real tools users judge it with: the Khronos glTF-Validator, Blender 3.4
+//! (Debian's `blender`) and Blender 5 (pip `bpy` 5.0.1 in tools/.venv-bpy). `.ci/run` installs all
+//! three; in CI a missing tool fails the test, elsewhere the test says why it skips.
+
+mod common;
+
+use bake::raster::for_each_covered;
+use common::bakeable::{bake_into, inputs};
+use glam::Vec2;
+use serde_json::Value;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Fails in CI, skips with a printed reason elsewhere.
+fn require(found: bool, what: &str) -> bool {
+    if !found {
+        if std::env::var_os("CI").is_some() {
+            panic!("{what} is required in CI (.ci/run installs it)");
+        }
+        eprintln!("skipping: {what} not installed (see .ci/run)");
+    }
+    found
+}
+
+fn validate(file: &Path) -> Value {
+    let o = Command::new("node")
+        .arg(repo().join("tools/validate.mjs"))
+        .arg(file)
+        .current_dir(repo().join("tools"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "validator failed on {}: {}", file.display(), String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+fn issues(report: &Value) -> Vec<(String, i64, String)> {
+    report["issues"]["messages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            (
+                m["code"].as_str().unwrap().to_string(),
+                m["severity"].as_i64().unwrap(),
+                m["pointer"].as_str().unwrap_or("").to_string(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn validator_finds_nothing_the_bake_introduced_beyond_the_expected_exr_and_lightmap_notes() {
+    if !require(repo().join("tools/node_modules/gltf-validator").is_dir(), "gltf-validator (npm, in tools/)") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for (i, input) in inputs(dir.path()).iter().enumerate() {
+        let out = bake_into(input, dir.path(), i);
+        let before: BTreeSet<(String, i64, String)> = issues(&validate(input)).into_iter().collect();
+        let after = validate(&out);
+        let doc: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        let errors_in = before.iter().filter(|i| i.1 == 0).count();
+        assert!(after["issues"]["numErrors"].as_u64().unwrap() as usize <= errors_in, "{}: new errors", out.display());
+        // What only MOZ_lightmap uses: its textures, and the lightmap UV sets of baked primitives.
+        let mut lightmap_textures = BTreeSet::new();
+        let mut lightmap_sets = BTreeMap::new();
+        for (mi, m) in doc["materials"].as_array().unwrap().iter().enumerate() {
+            if let Some(moz) = m["extensions"].get("MOZ_lightmap") {
+                lightmap_textures.insert(format!("/textures/{}", moz["index"]));
+                lightmap_sets.insert(mi as u64, moz["texCoord"].as_u64().unwrap());
+            }
+        }
+        for (code, sev, ptr) in issues(&after) {
+            if before.contains(&(code.clone(), sev, ptr.clone())) {
+                continue;
+            }
+            let ok = match (code.as_str(), sev) {
+                ("IMAGE_UNRECOGNIZED_FORMAT", 1) => ptr.starts_with("/images/"),
+                ("UNSUPPORTED_EXTENSION", 2) => true,
+                ("UNUSED_OBJECT", 2) => {
+                    lightmap_textures.contains(&ptr) || {
+                        // /meshes/M/primitives/P/attributes/TEXCOORD_n with n ≤ the lightmap set
+                        let parts: Vec<&str> = ptr.split('/').collect();
+                        parts.len() == 7 && parts[6].starts_with("TEXCOORD_") && {
+                            let p = &doc["meshes"][parts[2].parse::<usize>().unwrap()]["primitives"]
+                                [parts[4].parse::<usize>().unwrap()];
+                            let set = lightmap_sets[&p["material"].as_u64().unwrap()];
+                            parts[6][9..].parse::<u64>().unwrap() <= set
+                        }
+                    }
+                }
+                _ => false,
+            };
+            assert!(ok, "{}: the bake introduced {code} (severity {sev}) at {ptr}", out.display());
+        }
+    }
+}
+
+/// Runs tools/blender_check.py with a Blender and returns its JSON.
+fn blender(cmd: &mut Command, scene: &Path, dir: &Path, tag: &str) -> Value {
+    let out = dir.join(format!("{tag}.json"));
+    let o = cmd.arg(scene).arg(&out).output().unwrap();
+    assert!(
+        o.status.success() && out.is_file(),
+        "Blender failed on {}: {}",
+        scene.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap()
+}
+
+fn base_name(n: &str) -> &str {
+    // Blender makes names unique with ".001"-style suffixes.
+    match n.rsplit_once('.') {
+        Some((b, s)) if s.len() == 3 && s.chars().all(|c| c.is_ascii_digit()) => b,
+        _ => n,
+    }
+}
+
+fn check_in_blender(make: &dyn Fn() -> Command, name: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    for (i, input) in inputs(dir.path()).iter().enumerate() {
+        let out = bake_into(input, dir.path(), i);
+        let a = blender(&mut make(), input, dir.path(), &format!("in{i}"));
+        let b = blender(&mut make(), &out, dir.path(), &format!("out{i}"));
+        assert_eq!(b["import"], serde_json::json!(["FINISHED"]), "{name}: import of {}", out.display());
+        let objects = |r: &Value| -> Vec<(String, Option<String>)> {
+            let mut v: Vec<_> = r["objects"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|o| {
+                    (o["name"].as_str().unwrap().to_string(), o["mesh"].as_str().map(|m| base_name(m).to_string()))
+                })
+                .collect();
+            v.sort();
+            v
+        };
+        assert_eq!(objects(&a), objects(&b), "{name}: object and mesh names of {}", input.display());
+        let mats = |r: &Value| -> BTreeSet<String> {
+            r["materials"].as_array().unwrap().iter().map(|m| m.as_str().unwrap().to_string()).collect()
+        };
+        let (ma, mb) = (mats(&a), mats(&b));
+        assert!(
+            ma.is_subset(&mb) && mb.difference(&ma).all(|m| m.starts_with("default")),
+            "{name}: materials {ma:?} → {mb:?}"
+        );
+
+        // UVMap.001 equals TEXCOORD_1 with V flipped, per object (as sorted corner multisets).
+        let report: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.parent().unwrap().join("report.json")).unwrap()).unwrap();
+        let scene = bake::scene::load(&out).unwrap();
+        let doc = &scene.json;
+        let mut claimed = BTreeSet::new();
+        for o in b["objects"].as_array().unwrap().iter().filter(|o| o["type"] == "MESH") {
+            // Blender names an object after its node, or after its mesh (Mesh_<index> when unnamed)
+            // when the node has no name.
+            let nodes = doc["nodes"].as_array().unwrap();
+            let node = nodes
+                .iter()
+                .position(|n| n["name"] == o["name"])
+                .or_else(|| {
+                    (0..nodes.len()).find(|&i| {
+                        nodes[i].get("name").is_none()
+                            && !claimed.contains(&i)
+                            && nodes[i].get("mesh").is_some_and(|m| {
+                                let mi = m.as_u64().unwrap() as usize;
+                                let mesh_name = doc["meshes"][mi]["name"]
+                                    .as_str()
+                                    .map(str::to_string)
+                                    .unwrap_or(format!("Mesh_{mi}"));
+                                mesh_name == base_name(o["name"].as_str().unwrap())
+                            })
+                    })
+                })
+                .unwrap_or_else(|| panic!("{name}: no node for object {} in {}", o["name"], out.display()));
+            claimed.insert(node);
+            let mut want: Vec<[f64; 2]> = Vec::new();
+            for inst in scene.instances.iter().filter(|inst| inst.node == node) {
+                let m = scene.materials[inst.material].gltf_index.unwrap();
+                assert_eq!(
+                    doc["materials"][m]["extensions"]["MOZ_lightmap"]["texCoord"], 1,
+                    "lightmap set of node {node}"
+                );
+                for &k in &inst.indices {
+                    let p = inst.texcoords[1][k as usize];
+                    want.push([p.x as f64, 1.0 - p.y as f64]);
+                }
+            }
+            let got: Vec<[f64; 2]> = o["uv_maps"]["UVMap.001"]
+                .as_array()
+                .unwrap_or_else(|| panic!("{name}: {} has no UVMap.001", o["name"]))
+                .iter()
+                .map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()])
+                .collect();
+            // Blender's loops follow the glTF triangle corners in order.
+            assert_eq!(want.len(), got.len(), "{name}: loops of {}", o["name"]);
+            for (i, (w, g)) in want.iter().zip(&got).enumerate() {
+                assert!(
+                    (w[0] - g[0]).abs() < 1e-5 && (w[1] - g[1]).abs() < 1e-5,
+                    "{name}: {} loop {i}: {g:?} vs TEXCOORD_1 {w:?}",
+                    o["name"]
+                );
+            }
+        }
+
+        // Each lightmap opens as a float image of the reported size; its covered texels sum to the
+        // report's texel sum.
+        for img in b["images"].as_array().unwrap() {
+            let m = report["materials"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|m| m["lightmap"].as_str().unwrap() == urlencoding::decode(img["uri"].as_str().unwrap()).unwrap())
+                .unwrap();
+            let (w, h) = (m["width"].as_u64().unwrap() as usize, m["height"].as_u64().unwrap() as usize);
+            assert_eq!((img["width"].as_u64().unwrap() as usize, img["height"].as_u64().unwrap() as usize), (w, h));
+            assert_eq!(img["float"], true, "{name}: {} loads as float", img["uri"]);
+            let bytes = std::fs::read(PathBuf::from(img["pixels"].as_str().unwrap())).unwrap();
+            let px: &[f32] = bytemuck::cast_slice(&bytes);
+            let mi = scene.materials.iter().position(|x| x.name == m["name"].as_str().unwrap()).unwrap();
+            let set = m["tex_coord"].as_u64().unwrap() as usize;
+            let mut covered = vec![false; w * h];
+            for inst in scene.instances.iter().filter(|i| i.material == mi) {
+                for t in 0..inst.triangle_count() {
+                    let c = [0, 1, 2]
+                        .map(|k| inst.texcoords[set][inst.indices[3 * t + k] as usize] * Vec2::new(w as f32, h as f32));
+                    let [p0, p1, p2] = inst.triangle(t);
+                    if (p1 - p0).cross(p2 - p0).length() > 0.0 {
+                        for_each_covered(c, w as u32, h as u32, |x, y, _, _| {
+                            covered[y as usize * w + x as usize] = true
+                        });
+                    }
+                }
+            }
+            let mut sum = [0.0f64; 3];
+            for y in 0..h {
+                for x in 0..w {
+                    if covered[y * w + x] {
+                        let j = ((h - 1 - y) * w + x) * 4;
+                        for k in 0..3 {
+                            sum[k] += px[j + k] as f64;
+                        }
+                    }
+                }
+            }
+            for k in 0..3 {
+                let want = m["texel_sum"][k].as_f64().unwrap();
+                assert!(
+                    (sum[k] - want).abs() <= 1e-3 * want.abs().max(1e-9),
+                    "{name}: {} channel {k}: {} vs report {want}",
+                    img["uri"],
+                    sum[k]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn blender_3_4_imports_the_bake_with_lightmap_uvs_and_float_lightmaps() {
+    let found = Command::new("blender").arg("--version").output().is_ok_and(|o| o.status.success());
+    if !require(found, "Blender 3.4 (apt package blender)") {
+        return;
+    }
+    let script = repo().join("tools/blender_check.py");
+    check_in_blender(
+        &|| {
+            let mut c = Command::new("blender");
+            c.args(["-b", "--factory-startup", "--python"]).arg(&script).arg("--");
+            c
+        },
+        "Blender 3.4",
+    );
+}
+
+#[test]
+fn blender_5_imports_the_bake_with_lightmap_uvs_and_float_lightmaps() {
+    let py = repo().join("tools/.venv-bpy/bin/python");
+    if !require(py.is_file(), "Blender 5 (pip bpy==5.0.1 in tools/.venv-bpy)") {
+        return;
+    }
+    let script = repo().join("tools/blender_check.py");
+    check_in_blender(
+        &|| {
+            let mut c = Command::new(&py);
+            c.arg(&script);
+            c
+        },
+        "Blender 5",
+    );
+}
