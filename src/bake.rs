@@ -31,6 +31,10 @@ pub struct Settings {
     pub ray_offset: f32,
     /// Per-texel hemicube rotation (see `FormFactorSettings::rotate`).
     pub rotate_hemicubes: bool,
+    /// Uniform sky radiance seen by rays that escape the scene (zero: no sky, glTF has none).
+    pub sky: [f32; 3],
+    /// Write `<stem>.glb` instead of `<stem>.gltf` + `.bin` (lightmaps stay EXR files beside it).
+    pub glb: bool,
 }
 
 impl Default for Settings {
@@ -49,6 +53,8 @@ impl Default for Settings {
             dilate: 4,
             ray_offset: 1e-5,
             rotate_hemicubes: true,
+            glb: false,
+            sky: [0.0; 3],
         }
     }
 }
@@ -106,13 +112,22 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
     if scene.instances.is_empty() {
         return Err(nothing("has no triangles to bake".into()));
     }
+    let sky = Vec3::from(settings.sky);
+    if !sky.is_finite() || sky.min_element() < 0.0 {
+        return Err(Error::Input {
+            path: input.to_path_buf(),
+            message: format!("--sky {sky:?} is not a valid radiance"),
+        });
+    }
     let emitting = scene.instances.iter().any(|i| scene.materials[i.material].emission.max_element() > 0.0);
-    if !emitting {
+    if !emitting && sky.max_element() <= 0.0 {
         let lights = match scene.punctual_lights {
             0 => String::new(),
             n => format!(" ({n} KHR_lights_punctual light(s) are present; bake simulates emissive surfaces only)"),
         };
-        return Err(nothing(format!("nothing in the scene emits light: no material has an emissive factor{lights}")));
+        return Err(nothing(format!(
+            "nothing in the scene emits light: no material has an emissive factor and there is no --sky{lights}"
+        )));
     }
 
     let t = Instant::now();
@@ -123,7 +138,7 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
     let t = Instant::now();
     let texels = raster::build(&scene, &unwrap, settings.patch_size);
     timings.texels = t.elapsed().as_secs_f64();
-    if !texels.elements.iter().any(|e| e.emission.max_element() > 0.0) {
+    if sky.max_element() <= 0.0 && !texels.elements.iter().any(|e| e.emission.max_element() > 0.0) {
         return Err(nothing(
             "the emissive surfaces cover no lightmap texel (all-black emissive texture or zero area)".into(),
         ));
@@ -144,7 +159,10 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
     timings.form_factors = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
-    let solution = solve::solve(&texels, &rows, &settings.solve);
+    // A uniform sky of radiance L gives irradiance π·L through the whole hemisphere, so π·L times
+    // the escaping fraction through each element's hemicube.
+    let incident: Vec<Vec3> = rows.escaped.iter().map(|&f| sky * (std::f32::consts::PI * f)).collect();
+    let solution = solve::solve(&texels, &rows, &incident, &settings.solve);
     timings.solve = t.elapsed().as_secs_f64();
 
     let mut warnings = scene.warnings.clone();
@@ -199,6 +217,7 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
         let h = solution.irradiance[i].as_dvec3();
         let b = solution.radiosity[i].as_dvec3();
         add(&mut energy.emitted, (e.emission * std::f32::consts::PI).as_dvec3() * a);
+        add(&mut energy.sky, incident[i].as_dvec3() * a);
         add(&mut energy.absorbed, (Vec3::ONE - e.albedo).as_dvec3() * h * a);
         add(&mut energy.escaped, b * a * rows.escaped[i] as f64);
         add(&mut energy.absorbed_back_faces, b * a * rows.absorbed_unmapped[i] as f64);
@@ -212,7 +231,8 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
     }
     let sum3 = |x: [f64; 3]| x[0] + x[1] + x[2];
     let out = sum3(energy.absorbed) + sum3(energy.escaped) + sum3(energy.absorbed_back_faces);
-    energy.balance_error = (sum3(energy.emitted) - out).abs() / sum3(energy.emitted).max(f64::MIN_POSITIVE);
+    let power_in = sum3(energy.emitted) + sum3(energy.sky);
+    energy.balance_error = (power_in - out).abs() / power_in.max(f64::MIN_POSITIVE);
 
     let report = Report {
         version: env!("CARGO_PKG_VERSION").into(),
@@ -266,7 +286,7 @@ pub fn bake(input: &Path, out: &Path, settings: &Settings) -> Result<Report, Err
     let name = out_abs.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "baked".into());
     let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    let result = write_all(&mut baked, &tmp, t);
+    let result = write_all(&mut baked, &tmp, settings.glb, t);
     if let Err(m) = result {
         let _ = std::fs::remove_dir_all(&tmp);
         return Err(out_err(out, m));
@@ -293,10 +313,11 @@ fn absolute(p: &Path) -> PathBuf {
     std::fs::canonicalize(&abs).unwrap_or(abs)
 }
 
-fn write_all(baked: &mut Baked, dir: &Path, t: Instant) -> Result<(), String> {
+fn write_all(baked: &mut Baked, dir: &Path, glb: bool, t: Instant) -> Result<(), String> {
     std::fs::create_dir_all(dir.join("lightmaps")).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let stem = baked.scene.path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "scene".into());
-    let plan = crate::export::ExportPlan { unwrap: &baked.unwrap, lightmap_files: &baked.lightmap_files, stem: &stem };
+    let plan =
+        crate::export::ExportPlan { unwrap: &baked.unwrap, lightmap_files: &baked.lightmap_files, stem: &stem, glb };
     crate::export::write(&baked.scene, &plan, dir)?;
     // After the document: a re-baked input's old lightmaps are copied with it and must be replaced.
     for (lm, file) in baked.lightmaps.iter().zip(&baked.lightmap_files) {

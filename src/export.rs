@@ -68,9 +68,23 @@ impl Writer {
         self.view_base + self.views.len() - 1
     }
 
-    /// Appends an accessor; returns its index relative to the new ones.
+    /// Appends an accessor; returns its index in the output document.
     fn accessor(&mut self, raw: &RawAccessor, target: Option<u32>, with_bounds: bool) -> usize {
-        let view = self.view(&raw.data, target);
+        // Vertex attributes must start every element on a 4-byte boundary (glTF 3.6.2.4): elements
+        // of 6 bytes (a quantized VEC3 of i16) get a stride of 8.
+        let stride = raw.elem_size.next_multiple_of(4);
+        let view = if target == Some(34962) && stride != raw.elem_size {
+            let mut padded = Vec::with_capacity(raw.count * stride);
+            for e in raw.data.chunks_exact(raw.elem_size) {
+                padded.extend_from_slice(e);
+                padded.resize(padded.len() + stride - raw.elem_size, 0);
+            }
+            let v = self.view(&padded, target);
+            self.views.last_mut().expect("just pushed")["byteStride"] = json!(stride);
+            v
+        } else {
+            self.view(&raw.data, target)
+        };
         let mut a = json!({
             "bufferView": view,
             "componentType": component_code(raw.data_type),
@@ -164,6 +178,8 @@ pub struct ExportPlan<'a> {
     pub lightmap_files: &'a [String],
     /// Output file stem.
     pub stem: &'a str,
+    /// Write one `<stem>.glb` (JSON and buffer in one file) instead of `<stem>.gltf` + `.bin`.
+    pub glb: bool,
 }
 
 /// The lightmap UV set index per atlas, as written into MOZ_lightmap.texCoord.
@@ -376,10 +392,43 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
     root["accessors"] = json!(accs);
 
     let bin = crate::compact::compact(&mut root, std::mem::take(&mut w.bin));
+    if plan.glb {
+        // The GLB's BIN chunk is buffer 0, which then has no uri.
+        root["buffers"] = json!([{"byteLength": bin.len()}]);
+        let name = format!("{}.glb", plan.stem);
+        let bytes = glb_bytes(&root, &bin)?;
+        std::fs::write(dir.join(&name), bytes).map_err(|e| format!("cannot write {name}: {e}"))?;
+        return Ok(());
+    }
     root["buffers"] = json!([{"byteLength": bin.len(), "uri": uri_encode(&bin_name)}]);
     std::fs::write(dir.join(&bin_name), &bin).map_err(|e| format!("cannot write {bin_name}: {e}"))?;
     let text = serde_json::to_string_pretty(&root).map_err(|e| e.to_string())?;
     std::fs::write(dir.join(format!("{}.gltf", plan.stem)), text)
         .map_err(|e| format!("cannot write {}.gltf: {e}", plan.stem))?;
     Ok(())
+}
+
+/// A binary glTF: header, JSON chunk (space-padded), BIN chunk (zero-padded).
+fn glb_bytes(root: &Value, bin: &[u8]) -> Result<Vec<u8>, String> {
+    let mut json = serde_json::to_vec(root).map_err(|e| e.to_string())?;
+    while !json.len().is_multiple_of(4) {
+        json.push(b' ');
+    }
+    let mut bin = bin.to_vec();
+    while !bin.len().is_multiple_of(4) {
+        bin.push(0);
+    }
+    let total = 12 + 8 + json.len() + 8 + bin.len();
+    let total = u32::try_from(total).map_err(|_| "the scene is too large for a .glb (4 GiB)".to_string())?;
+    let mut out = Vec::with_capacity(total as usize);
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&total.to_le_bytes());
+    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&json);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"BIN\0");
+    out.extend_from_slice(&bin);
+    Ok(out)
 }

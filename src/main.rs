@@ -44,6 +44,14 @@ struct Args {
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
+    /// Uniform sky radiance R,G,B seen by rays that leave the scene (for open and outdoor scenes;
+    /// off by default since glTF has no sky). Example: --sky 1,1,1
+    #[arg(long, value_parser = parse_rgb)]
+    sky: Option<[f32; 3]>,
+    /// Write OUT/<stem>.glb (JSON and buffer in one file) instead of .gltf + .bin; the EXR lightmaps
+    /// stay files beside it, referenced by relative uri.
+    #[arg(long)]
+    glb: bool,
     /// Print nothing but errors.
     #[arg(long, short)]
     quiet: bool,
@@ -62,6 +70,10 @@ fn main() {
     s.hemicube_resolution = args.hemicube;
     s.patch_size = args.patch_size;
     s.solve.tolerance = args.tolerance;
+    s.glb = args.glb;
+    if let Some(sky) = args.sky {
+        s.sky = sky;
+    }
     match bake::bake(&args.input, &args.out, &s) {
         Ok(r) => {
             if !args.quiet {
@@ -86,5 +98,15 @@ fn main() {
             eprintln!("bake: {e}");
             std::process::exit(e.exit_code());
         }
+    }
+}
+
+fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
+    let v: Vec<f32> =
+        s.split(',').map(|x| x.trim().parse::<f32>().map_err(|e| format!("{x:?}: {e}"))).collect::<Result<_, _>>()?;
+    match v[..] {
+        [r, g, b] if v.iter().all(|x| x.is_finite() && *x >= 0.0) => Ok([r, g, b]),
+        [x] if x.is_finite() && x >= 0.0 => Ok([x; 3]),
+        _ => Err("expected R,G,B (three non-negative numbers) or one number".into()),
     }
 }

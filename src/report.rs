@@ -26,13 +26,15 @@ pub struct Timings {
 pub struct Energy {
     /// Σ E·A over emitters, per channel.
     pub emitted: [f64; 3],
+    /// Σ (sky irradiance)·A: power arriving from the sky, per channel.
+    pub sky: [f64; 3],
     /// Σ (1 − ρ)·H·A: absorbed by surfaces.
     pub absorbed: [f64; 3],
     /// Σ B·A·(escaping fraction): left the scene.
     pub escaped: [f64; 3],
     /// Σ B·A·(fraction onto back faces of single-sided surfaces): absorbed there.
     pub absorbed_back_faces: [f64; 3],
-    /// |emitted − absorbed − escaped − back faces| / emitted, over all channels.
+    /// |emitted + sky − absorbed − escaped − back faces| / (emitted + sky), over all channels.
     pub balance_error: f64,
 }
 

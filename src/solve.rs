@@ -70,7 +70,9 @@ fn power(texels: &Texels, b: &[Vec3]) -> f64 {
 }
 
 /// Iterates to the tolerance.
-pub fn solve(texels: &Texels, rows: &Rows, s: &SolveSettings) -> Solution {
+/// `incident` is irradiance that does not depend on B (the sky through each element's escaping
+/// hemicube fraction); it is added to every gather.
+pub fn solve(texels: &Texels, rows: &Rows, incident: &[Vec3], s: &SolveSettings) -> Solution {
     let n = texels.elements.len();
     let exitance: Vec<Vec3> = texels.elements.iter().map(|e| e.emission * std::f32::consts::PI).collect();
     let mut b = exitance.clone();
@@ -81,7 +83,7 @@ pub fn solve(texels: &Texels, rows: &Rows, s: &SolveSettings) -> Solution {
     let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
     loop {
         let pb = patch_means(texels, &b);
-        h = (0..n).into_par_iter().with_min_len(256).map(|e| gather(rows, &pb, e)).collect();
+        h = (0..n).into_par_iter().with_min_len(256).map(|e| gather(rows, &pb, e) + incident[e]).collect();
         let nb: Vec<Vec3> =
             (0..n).into_par_iter().with_min_len(256).map(|e| exitance[e] + texels.elements[e].albedo * h[e]).collect();
         sweeps += 1;

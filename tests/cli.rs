@@ -84,3 +84,27 @@ fn successful_bake_writes_gltf_bin_lightmaps_and_report_and_keeps_the_input() {
     assert_eq!(std::fs::read_dir(out.join("lightmaps")).unwrap().count(), 5);
     assert_eq!(std::fs::read(&input).unwrap(), before);
 }
+
+#[test]
+fn glb_flag_writes_one_binary_gltf_with_the_exr_lightmaps_beside_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("baked");
+    let o = bake()
+        .arg(fixtures().join("cornell_box/CornellBox.glb"))
+        .args(["--texel-budget", "1024", "--hemicube", "8", "--glb", "-q", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("CornellBox.glb").is_file());
+    assert!(!out.join("CornellBox.gltf").exists() && !out.join("CornellBox.bin").exists());
+    let g = gltf::Gltf::open(out.join("CornellBox.glb")).expect("a valid .glb");
+    assert!(g.blob.is_some());
+    let scene = bake::scene::load(&out.join("CornellBox.glb")).expect("loads back");
+    let uris: Vec<String> =
+        scene.json["images"].as_array().unwrap().iter().filter_map(|i| i["uri"].as_str().map(str::to_string)).collect();
+    assert_eq!(uris.len(), 5);
+    for u in uris {
+        assert!(out.join(&u).is_file(), "{u} beside the .glb");
+    }
+}

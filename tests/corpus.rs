@@ -4,45 +4,7 @@
 mod common;
 
 use bake::{bake, Error, Settings};
-use common::shared_scenes;
-use std::path::PathBuf;
-
-fn scenes() -> Vec<PathBuf> {
-    fn walk(dir: &std::path::Path, out: &mut Vec<PathBuf>) {
-        let mut entries: Vec<_> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).collect();
-        entries.sort();
-        for p in entries {
-            if p.is_dir() {
-                walk(&p, out);
-            } else if matches!(p.extension().and_then(|e| e.to_str()), Some("gltf" | "glb")) {
-                out.push(p);
-            }
-        }
-    }
-    let mut v = Vec::new();
-    walk(&shared_scenes(), &mut v);
-    v
-}
-
-/// Files the corpus README lists as broken: out-of-range indices, missing .bin, node cycles,
-/// NaN/Inf positions, wrong JSON types, no scene, required compression.
-const BROKEN: &[&str] = &[
-    "BoxWithInfinites.glb",
-    "IncorrectVertexArrays/Cube.gltf",
-    "AllIndicesOutOfRange.gltf",
-    "IndexOutOfRange/IndexOutOfRange.gltf",
-    "MissingBin/BoxTextured.gltf",
-    "RecursiveNodes.gltf",
-    "NoScene.gltf",
-    "draco/2CylinderEngine.gltf",
-    "badArray.gltf",
-    "badExtension.gltf",
-    "badNumber.gltf",
-    "badObject.gltf",
-    "badString.gltf",
-    "badUint.gltf",
-    "khronos_Duck_glTF-Draco/Duck.gltf",
-];
+use common::corpus_files;
 
 #[test]
 fn every_corpus_scene_bakes_or_fails_with_one_line_naming_the_file() {
@@ -50,13 +12,13 @@ fn every_corpus_scene_bakes_or_fails_with_one_line_naming_the_file() {
     s.unwrap.texel_budget = 2048;
     s.hemicube_resolution = 8;
     let dir = tempfile::tempdir().unwrap();
-    let all = scenes();
+    let all = corpus_files();
     assert!(all.len() > 50, "the shared corpus is present ({} files)", all.len());
     let (mut baked, mut refused) = (0, 0);
     for (i, p) in all.iter().enumerate() {
         let out = dir.path().join(format!("out{i}"));
         let r = std::panic::catch_unwind(|| bake(p, &out, &s)).unwrap_or_else(|_| panic!("{} panicked", p.display()));
-        let broken = BROKEN.iter().any(|b| p.to_string_lossy().ends_with(b));
+        let broken = common::is_broken(p);
         match r {
             Ok(report) => {
                 assert!(!broken, "{} is broken but baked", p.display());

@@ -68,10 +68,24 @@ fn compare(input: &Scene, output: &Scene) {
     assert_eq!(used_out[used_in.len()..].iter().filter(|v| **v != "MOZ_lightmap").count(), 0);
 
     // Nodes: identical but for the mesh a split instance now points to.
+    let baked_nodes: std::collections::BTreeSet<usize> = input.instances.iter().map(|i| i.node).collect();
     let (na, nb) = (a["nodes"].as_array().unwrap(), b["nodes"].as_array().unwrap());
     assert_eq!(na.len(), nb.len());
     for (x, y) in na.iter().zip(nb) {
-        assert_eq!(without(x, &["mesh"]), without(y, &["mesh"]));
+        let gpu = "/extensions/EXT_mesh_gpu_instancing/attributes";
+        let strip_gpu = |n: &Value| {
+            let mut n = without(n, &["mesh"]);
+            if let Some(a) = n.pointer_mut(gpu) {
+                *a = Value::Null;
+            }
+            n
+        };
+        assert_eq!(strip_gpu(x), strip_gpu(y));
+        if let (Some(ia), Some(ib)) = (x.pointer(gpu), y.pointer(gpu)) {
+            for (k, v) in ia.as_object().unwrap() {
+                assert_eq!(accessor_bytes(input, v), accessor_bytes(output, &ib[k]), "instancing {k}");
+            }
+        }
         let (Some(mx), Some(my)) = (x.get("mesh"), y.get("mesh")) else {
             assert_eq!(x.get("mesh"), y.get("mesh"));
             continue;
@@ -81,16 +95,28 @@ fn compare(input: &Scene, output: &Scene) {
         let (pa, pb) = (ma["primitives"].as_array().unwrap(), mb["primitives"].as_array().unwrap());
         assert_eq!(pa.len(), pb.len());
         for (p, q) in pa.iter().zip(pb) {
+            let node_index = na.iter().position(|n| std::ptr::eq(n, x)).unwrap();
+            let mode = p.get("mode").and_then(Value::as_u64).unwrap_or(4);
+            if !baked_nodes.contains(&node_index) || !(4..=6).contains(&mode) {
+                // Not baked (points, lines, a node of another scene): the same primitive, its
+                // accessors renumbered at most.
+                assert_eq!(
+                    without(p, &["attributes", "indices", "targets"]),
+                    without(q, &["attributes", "indices", "targets"])
+                );
+                for (sem, acc) in p["attributes"].as_object().unwrap() {
+                    assert_eq!(accessor_bytes(input, acc), accessor_bytes(output, &q["attributes"][sem]), "{sem}");
+                }
+                if let Some(i) = p.get("indices") {
+                    assert_eq!(accessor_bytes(input, i), accessor_bytes(output, &q["indices"]));
+                }
+                continue;
+            }
             let strip = ["attributes", "indices", "mode", "targets", "material"];
             assert_eq!(without(p, &strip), without(q, &strip), "primitive properties");
             match p.get("material") {
                 Some(m) => assert_eq!(Some(m), q.get("material")),
                 None => assert!(q.get("material").is_some(), "the default material is made explicit"),
-            }
-            let mode = p.get("mode").and_then(Value::as_u64).unwrap_or(4);
-            if !(4..=6).contains(&mode) {
-                assert_eq!(p, q, "non-triangle primitives are untouched");
-                continue;
             }
             let set = b["materials"][q["material"].as_u64().unwrap() as usize]["extensions"]["MOZ_lightmap"]
                 ["texCoord"]
@@ -168,6 +194,7 @@ fn output_documents_differ_from_their_inputs_only_by_the_intended_changes() {
     for (i, input) in inputs(dir.path()).iter().enumerate() {
         let out = bake_into(input, dir.path(), i);
         let (a, b) = (load(input).unwrap(), load(&out).unwrap());
-        compare(&a, &b);
+        let r = std::panic::catch_unwind(|| compare(&a, &b));
+        assert!(r.is_ok(), "{} → {}: see the message above", input.display(), out.display());
     }
 }

@@ -118,3 +118,37 @@ fn lambert_contour_formula_reproduces_the_unit_disc_like_limit() {
     let f = point_to_polygon(Vec3::ZERO, Vec3::Z, &big);
     assert!((f - 1.0).abs() < 1e-3, "{f}");
 }
+
+#[test]
+fn open_plate_under_a_uniform_sky_receives_pi_times_the_sky_radiance() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let grey = sb.material(Mat::diffuse(0.5));
+    sb.quad([Vec3::new(0., 0., 0.), Vec3::new(1., 0., 0.), Vec3::new(1., 1., 0.), Vec3::new(0., 1., 0.)], grey, 1);
+    let path = sb.write(dir.path(), "plate.gltf");
+    let mut s = settings(256, 8);
+    s.sky = [0.5, 1.0, 2.0];
+    let b = bake_in_memory(&path, &s).unwrap();
+    for h in &b.solution.irradiance {
+        for (c, l) in h.to_array().iter().zip(s.sky) {
+            assert!((*c as f64 - PI * l as f64).abs() < 1e-5 * PI * l as f64, "{h:?}");
+        }
+    }
+    // Everything that arrives is absorbed or leaves again: the audit balances.
+    assert!(b.report.energy.balance_error < 1e-5, "{:?}", b.report.energy);
+}
+
+#[test]
+fn closed_box_sees_none_of_the_sky() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let m = sb.material(Mat::emitter(1.0, 0.5));
+    sb.cube(Vec3::ZERO, Vec3::ONE, m, true, 1);
+    let path = sb.write(dir.path(), "box.gltf");
+    let mut s = settings(384, 8);
+    let dark = bake_in_memory(&path, &s).unwrap();
+    s.sky = [100.0; 3];
+    let sky = bake_in_memory(&path, &s).unwrap();
+    assert_eq!(dark.solution.irradiance, sky.solution.irradiance);
+    assert_eq!(sky.report.energy.sky, [0.0; 3]);
+}

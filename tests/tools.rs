@@ -61,10 +61,11 @@ fn validator_finds_nothing_the_bake_introduced_beyond_the_expected_exr_and_light
     let dir = tempfile::tempdir().unwrap();
     for (i, input) in inputs(dir.path()).iter().enumerate() {
         let out = bake_into(input, dir.path(), i);
-        let before: BTreeSet<(String, i64, String)> = issues(&validate(input)).into_iter().collect();
+        let report_in = validate(input);
+        let before: BTreeSet<(String, i64, String)> = issues(&report_in).into_iter().collect();
         let after = validate(&out);
         let doc: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-        let errors_in = before.iter().filter(|i| i.1 == 0).count();
+        let errors_in = report_in["issues"]["numErrors"].as_u64().unwrap() as usize;
         assert!(after["issues"]["numErrors"].as_u64().unwrap() as usize <= errors_in, "{}: new errors", out.display());
         // What only MOZ_lightmap uses: its textures, and the lightmap UV sets of baked primitives.
         let mut lightmap_textures = BTreeSet::new();
@@ -75,8 +76,20 @@ fn validator_finds_nothing_the_bake_introduced_beyond_the_expected_exr_and_light
                 lightmap_sets.insert(mi as u64, moz["texCoord"].as_u64().unwrap());
             }
         }
-        for (code, sev, ptr) in issues(&after) {
-            if before.contains(&(code.clone(), sev, ptr.clone())) {
+        // Accessors and buffer views are renumbered: unused ones are compared by count.
+        let renumbered = |list: &[(String, i64, String)]| {
+            list.iter()
+                .filter(|i| {
+                    i.0 == "UNUSED_OBJECT" && (i.2.starts_with("/accessors/") || i.2.starts_with("/bufferViews/"))
+                })
+                .count()
+        };
+        let after_list = issues(&after);
+        assert!(renumbered(&after_list) <= renumbered(&issues(&report_in)), "{}: more unused accessors", out.display());
+        for (code, sev, ptr) in after_list {
+            if before.contains(&(code.clone(), sev, ptr.clone()))
+                || code == "UNUSED_OBJECT" && (ptr.starts_with("/accessors/") || ptr.starts_with("/bufferViews/"))
+            {
                 continue;
             }
             let ok = match (code.as_str(), sev) {
@@ -161,25 +174,29 @@ fn check_in_blender(make: &dyn Fn() -> Command, name: &str) {
             // Blender names an object after its node, or after its mesh (Mesh_<index> when unnamed)
             // when the node has no name.
             let nodes = doc["nodes"].as_array().unwrap();
-            let node = nodes
-                .iter()
-                .position(|n| n["name"] == o["name"])
-                .or_else(|| {
-                    (0..nodes.len()).find(|&i| {
-                        nodes[i].get("name").is_none()
-                            && !claimed.contains(&i)
-                            && nodes[i].get("mesh").is_some_and(|m| {
-                                let mi = m.as_u64().unwrap() as usize;
-                                let mesh_name = doc["meshes"][mi]["name"]
-                                    .as_str()
-                                    .map(str::to_string)
-                                    .unwrap_or(format!("Mesh_{mi}"));
-                                mesh_name == base_name(o["name"].as_str().unwrap())
-                            })
-                    })
+            let node = nodes.iter().position(|n| n["name"] == o["name"]).or_else(|| {
+                (0..nodes.len()).find(|&i| {
+                    nodes[i].get("name").is_none()
+                        && !claimed.contains(&i)
+                        && nodes[i].get("mesh").is_some_and(|m| {
+                            let mi = m.as_u64().unwrap() as usize;
+                            let mesh_name =
+                                doc["meshes"][mi]["name"].as_str().map(str::to_string).unwrap_or(format!("Mesh_{mi}"));
+                            mesh_name == base_name(o["name"].as_str().unwrap())
+                        })
                 })
-                .unwrap_or_else(|| panic!("{name}: no node for object {} in {}", o["name"], out.display()));
+            });
+            let gpu_instancing =
+                doc["extensionsUsed"].as_array().is_some_and(|u| u.iter().any(|e| e == "EXT_mesh_gpu_instancing"));
+            let Some(node) = node else {
+                // Blender 5 expands EXT_mesh_gpu_instancing into objects that no node names.
+                assert!(gpu_instancing, "{name}: no node for object {} in {}", o["name"], out.display());
+                continue;
+            };
             claimed.insert(node);
+            if !scene.instances.iter().any(|inst| inst.node == node) {
+                continue; // points and lines carry no lightmap
+            }
             let mut want: Vec<[f64; 2]> = Vec::new();
             for inst in scene.instances.iter().filter(|inst| inst.node == node) {
                 let m = scene.materials[inst.material].gltf_index.unwrap();

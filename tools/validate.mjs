@@ -1,11 +1,11 @@
 // Runs the Khronos glTF-Validator on a .gltf/.glb and prints its report as JSON.
-// Usage: node tools/validate.mjs baked/Scene.gltf   (needs `npm install gltf-validator`)
+// Usage: node tools/validate.mjs baked/Scene.gltf   (after `cd tools && npm install gltf-validator`)
 import { readFile } from 'node:fs/promises';
 import path from 'node:path';
 import { createRequire } from 'node:module';
 
 const require = createRequire(import.meta.url);
-const validator = require(process.env.GLTF_VALIDATOR || 'gltf-validator');
+const validator = require('gltf-validator');
 
 const file = process.argv[2];
 if (!file) {

@@ -1,16 +1,21 @@
-//! The scenes every end-to-end check runs on: the shared corpus scenes that bake, the fixture,
-//! and a generated scene with an instanced mesh and a material-less primitive.
+//! The scenes every end-to-end check runs on: every corpus scene that bakes (emitter-less ones
+//! under a uniform sky), the fixture, and a generated scene with an instanced mesh and a
+//! material-less primitive.
 
-use super::{fixtures, shared_scenes, Mat, SceneBuilder};
+use super::{corpus_files, fixtures, is_broken, Mat, SceneBuilder};
 use bake::Settings;
 use glam::Vec3;
 use std::path::{Path, PathBuf};
 
-/// Cheap settings: the checks are about structure, not accuracy.
+/// Scenes above this many triangles are performance cases (issue of its own), not structure checks.
+pub const MAX_TRIANGLES: usize = 20_000;
+
+/// Cheap settings with a sky: the checks are about structure, not accuracy.
 pub fn quick() -> Settings {
     let mut s = Settings::default();
     s.unwrap.texel_budget = 2048;
     s.hemicube_resolution = 8;
+    s.sky = [1.0; 3];
     s
 }
 
@@ -31,19 +36,21 @@ pub fn inputs(dir: &Path) -> Vec<PathBuf> {
         1,
     );
     sb.instance(2, Vec3::new(-1.0, 0.0, 0.0));
-    let generated = sb.write(dir, "instanced.gltf");
-    let s = shared_scenes();
-    vec![
-        fixtures().join("cornell_box/CornellBox.glb"),
-        s.join("dust_EmissiveTest/EmissiveTest.glb"),
-        s.join("khronos_EmissiveStrengthTest_glTF/EmissiveStrengthTest.gltf"),
-        s.join("khronos_LightsPunctualLamp_glTF/LightsPunctualLamp.gltf"),
-        s.join("khronos_MultiUVTest_glTF-Binary/MultiUVTest.glb"),
-        generated,
-    ]
+    let mut v = vec![fixtures().join("cornell_box/CornellBox.glb"), sb.write(dir, "instanced.gltf")];
+    for p in corpus_files() {
+        if is_broken(&p) {
+            continue;
+        }
+        let Ok(s) = bake::scene::load(&p) else { continue };
+        let tris: usize = s.instances.iter().map(|i| i.triangle_count()).sum();
+        if tris > 0 && tris <= MAX_TRIANGLES {
+            v.push(p);
+        }
+    }
+    v
 }
 
-/// Bakes `input` into `dir/<i>` and returns the output glTF path.
+/// Bakes `input` into `dir/out<i>` and returns the output glTF path.
 pub fn bake_into(input: &Path, dir: &Path, i: usize) -> PathBuf {
     let out = dir.join(format!("out{i}"));
     bake::bake(input, &out, &quick()).unwrap_or_else(|e| panic!("{e}"));

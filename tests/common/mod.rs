@@ -203,3 +203,46 @@ pub fn point_to_polygon(p: Vec3, n: Vec3, poly: &[Vec3]) -> f64 {
     }
     (f / (2.0 * std::f64::consts::PI)).abs()
 }
+
+/// Every .gltf and .glb under ../shared/scenes, sorted.
+pub fn corpus_files() -> Vec<PathBuf> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        let mut entries: Vec<_> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).collect();
+        entries.sort();
+        for p in entries {
+            if p.is_dir() {
+                walk(&p, out);
+            } else if matches!(p.extension().and_then(|e| e.to_str()), Some("gltf" | "glb")) {
+                out.push(p);
+            }
+        }
+    }
+    let mut v = Vec::new();
+    walk(&shared_scenes(), &mut v);
+    v
+}
+
+/// Files the corpus README lists as broken: out-of-range indices, missing .bin, node cycles,
+/// NaN/Inf positions, wrong JSON types, no scene, required compression.
+pub const BROKEN: &[&str] = &[
+    "BoxWithInfinites.glb",
+    "IncorrectVertexArrays/Cube.gltf",
+    "AllIndicesOutOfRange.gltf",
+    "IndexOutOfRange/IndexOutOfRange.gltf",
+    "MissingBin/BoxTextured.gltf",
+    "RecursiveNodes.gltf",
+    "NoScene.gltf",
+    "draco/2CylinderEngine.gltf",
+    "badArray.gltf",
+    "badExtension.gltf",
+    "badNumber.gltf",
+    "badObject.gltf",
+    "badString.gltf",
+    "badUint.gltf",
+    "khronos_Duck_glTF-Draco/Duck.gltf",
+];
+
+/// Whether `p` is one of the [`BROKEN`] files.
+pub fn is_broken(p: &Path) -> bool {
+    BROKEN.iter().any(|b| p.to_string_lossy().ends_with(b))
+}

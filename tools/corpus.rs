@@ -1,0 +1,42 @@
+//! `cargo run --release --bin corpus`: bakes every scene in ../shared/scenes at the default
+//! settings and prints the README's corpus table (baked or refused, why, triangles, texels, time).
+
+use bake::{bake, Settings};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+    let mut entries: Vec<_> = std::fs::read_dir(dir).expect("readable").map(|e| e.unwrap().path()).collect();
+    entries.sort();
+    for p in entries {
+        if p.is_dir() {
+            walk(&p, out);
+        } else if matches!(p.extension().and_then(|e| e.to_str()), Some("gltf" | "glb")) {
+            out.push(p);
+        }
+    }
+}
+
+fn main() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes");
+    let mut files = Vec::new();
+    walk(&root, &mut files);
+    let tmp = std::env::temp_dir().join(format!("bake-corpus-{}", std::process::id()));
+    println!("| scene | result | triangles | texels | time |");
+    println!("|---|---|---|---|---|");
+    for (i, f) in files.iter().enumerate() {
+        let name = f.strip_prefix(&root).unwrap_or(f).display().to_string();
+        let t = Instant::now();
+        let r = bake(f, &tmp.join(i.to_string()), &Settings::default());
+        let secs = t.elapsed().as_secs_f64();
+        match r {
+            Ok(rep) => println!("| `{name}` | baked | {} | {} | {secs:.2} s |", rep.triangles, rep.elements),
+            Err(e) => {
+                let why = e.to_string();
+                let why = why.strip_prefix(&format!("{}: ", f.display())).unwrap_or(&why).replace('|', "\\|");
+                println!("| `{name}` | refused: {why} | | | {secs:.2} s |");
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+}
