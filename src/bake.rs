@@ -168,8 +168,10 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
     let mut warnings = scene.warnings.clone();
     if !solution.converged {
         warnings.push(format!(
-            "the solve did not converge in {} sweeps (estimated remaining error {:.3e}); values are finite but not final",
-            solution.sweeps, solution.residual
+            "the solve did not converge in {} sweeps ({}; estimated remaining error {:.3e}); values are finite but not final",
+            solution.sweeps,
+            solution.note.as_deref().unwrap_or("unknown reason"),
+            solution.residual
         ));
     }
 

@@ -36,90 +36,155 @@ pub struct Solution {
     pub residual: f64,
     /// Whether the tolerance was met.
     pub converged: bool,
+    /// Why the solve stopped without converging.
+    pub note: Option<String>,
 }
 
-fn gather(rows: &Rows, patch_b: &[Vec3], e: usize) -> Vec3 {
+fn gather(rows: &Rows, patch_b: &[DVec3], e: usize) -> DVec3 {
     let mut h = DVec3::ZERO;
     for k in rows.start[e]..rows.start[e + 1] {
-        h += patch_b[rows.patch[k] as usize].as_dvec3() * rows.weight[k] as f64;
+        h += patch_b[rows.patch[k] as usize] * rows.weight[k] as f64;
     }
-    h.as_vec3()
+    h
 }
 
-fn patch_means(texels: &Texels, b: &[Vec3]) -> Vec<Vec3> {
+fn patch_means(texels: &Texels, b: &[DVec3]) -> Vec<DVec3> {
     (0..texels.patch_area.len())
         .into_par_iter()
         .map(|p| {
             let (s, e) = (texels.patch_start[p] as usize, texels.patch_start[p + 1] as usize);
             let mut acc = DVec3::ZERO;
             for &el in &texels.patch_elements[s..e] {
-                acc += b[el as usize].as_dvec3() * texels.elements[el as usize].area as f64;
+                acc += b[el as usize] * texels.elements[el as usize].area as f64;
             }
             let a = texels.patch_area[p] as f64;
             if a > 0.0 {
-                (acc / a).as_vec3()
+                acc / a
             } else {
-                Vec3::ZERO
+                DVec3::ZERO
             }
         })
         .collect()
 }
 
-fn power(texels: &Texels, b: &[Vec3]) -> f64 {
-    texels.elements.iter().zip(b).map(|(e, b)| (b.x + b.y + b.z) as f64 * e.area as f64).sum()
+/// Iterates to the tolerance.
+/// Per-channel Σ A·|x − y| and Σ A·x.
+fn change_and_power(texels: &Texels, x: &[DVec3], y: &[DVec3]) -> (DVec3, DVec3) {
+    let (mut c, mut p) = (DVec3::ZERO, DVec3::ZERO);
+    for (e, (a, b)) in texels.elements.iter().zip(x.iter().zip(y)) {
+        let w = e.area as f64;
+        c += (*a - *b).abs() * w;
+        p += *a * w;
+    }
+    (c, p)
 }
 
-/// Iterates to the tolerance.
 /// `incident` is irradiance that does not depend on B (the sky through each element's escaping
 /// hemicube fraction); it is added to every gather.
+///
+/// Near ρ = 1 the plain iteration needs about ln(tol)/ln(ρ) sweeps (≈ 7000 at 0.999). Once the
+/// per-channel ratio q of successive changes has settled, the remaining geometric tail
+/// Δ·q/(1 − q) is added at once (Aitken extrapolation along the dominant mode, the role of the
+/// "ambient" or overshooting term of progressive radiosity), and plain sweeps continue from
+/// there; the tolerance is only tested after a plain sweep. When q stays at 1 (a closed scene that
+/// reflects everything has no finite solution) the solve stops with `converged: false` and
+/// finite values instead of iterating forever.
 pub fn solve(texels: &Texels, rows: &Rows, incident: &[Vec3], s: &SolveSettings) -> Solution {
     let n = texels.elements.len();
-    let exitance: Vec<Vec3> = texels.elements.iter().map(|e| e.emission * std::f32::consts::PI).collect();
+    // The iteration runs in f64: near ρ = 1 the changes it must measure fall below f32 precision.
+    let exitance: Vec<DVec3> = texels.elements.iter().map(|e| (e.emission * std::f32::consts::PI).as_dvec3()).collect();
+    let albedo: Vec<DVec3> = texels.elements.iter().map(|e| e.albedo.as_dvec3()).collect();
     let mut b = exitance.clone();
-    let mut h = vec![Vec3::ZERO; n];
+    let mut h = vec![DVec3::ZERO; n];
     let mut sweeps = 0u32;
-    let (mut last_change, mut residual, converged);
-    let mut prev_change = f64::NAN;
+    let mut note = None;
+    let (mut last_change, mut residual);
+    let mut converged = false;
+    // Per-channel relative change of the previous two sweeps and ratio estimates.
+    let mut hist: Vec<DVec3> = Vec::new();
+    let mut since_extrapolation = 0u32;
+    let mut stuck_at_one = 0u32;
+    let mut q_floor = DVec3::ZERO;
     let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
     loop {
         let pb = patch_means(texels, &b);
-        h = (0..n).into_par_iter().with_min_len(256).map(|e| gather(rows, &pb, e) + incident[e]).collect();
-        let nb: Vec<Vec3> =
-            (0..n).into_par_iter().with_min_len(256).map(|e| exitance[e] + texels.elements[e].albedo * h[e]).collect();
+        h = (0..n).into_par_iter().with_min_len(256).map(|e| gather(rows, &pb, e) + incident[e].as_dvec3()).collect();
+        let mut nb: Vec<DVec3> = (0..n).into_par_iter().with_min_len(256).map(|e| exitance[e] + albedo[e] * h[e]).collect();
         sweeps += 1;
-        let total = power(texels, &nb).max(f64::MIN_POSITIVE);
-        let change: f64 = texels
-            .elements
-            .iter()
-            .zip(nb.iter().zip(&b))
-            .map(|(e, (x, y))| {
-                let d = (*x - *y).abs();
-                (d.x + d.y + d.z) as f64 * e.area as f64
-            })
-            .sum::<f64>()
-            / total;
-        b = nb;
+        since_extrapolation += 1;
         if !reflects {
             // Nothing reflects: the first gather is the answer, no bounce carries energy.
+            b = nb;
             (last_change, residual, converged) = (0.0, 0.0, true);
             break;
         }
-        let q = if prev_change.is_finite() && prev_change > 0.0 { (change / prev_change).min(0.999_999) } else { 0.5 };
-        last_change = change;
-        residual = if change == 0.0 { 0.0 } else { change * q / (1.0 - q) };
-        prev_change = change;
+        let (c, p) = change_and_power(texels, &nb, &b);
+        let rel = DVec3::new(
+            if p.x > 0.0 { c.x / p.x } else { 0.0 },
+            if p.y > 0.0 { c.y / p.y } else { 0.0 },
+            if p.z > 0.0 { c.z / p.z } else { 0.0 },
+        );
+        // Ratios come from absolute changes: they fall geometrically at rate q in an absorbing
+        // scene and stay constant (q = 1) when light is never absorbed.
+        hist.push(c);
+        let k = hist.len();
+        let ratio = |a: DVec3, b: DVec3| -> DVec3 {
+            let r = |x: f64, y: f64| if y > 0.0 { (x / y).min(0.999_999) } else { 0.0 };
+            DVec3::new(r(a.x, b.x), r(a.y, b.y), r(a.z, b.z))
+        };
+        let q = if k >= 2 { ratio(hist[k - 1], hist[k - 2]) } else { DVec3::splat(0.5) };
+        // After an extrapolation other modes dominate the first changes; the settled rate of the
+        // dominant mode stays a bound on the rate of what is left.
+        let q = q.max(q_floor);
+        let tail = |x: f64, q: f64| if x == 0.0 { 0.0 } else { x * q / (1.0 - q) };
+        residual = tail(rel.x, q.x).max(tail(rel.y, q.y)).max(tail(rel.z, q.z));
+        last_change = rel.max_element();
+        if q.max_element() >= 0.999_99 && rel.max_element() > 1e-9 {
+            stuck_at_one += 1;
+        } else {
+            stuck_at_one = 0;
+        }
+        // Extrapolate a channel whose ratio has settled (two estimates within 0.2 %) and converges slowly.
+        if k >= 3 && since_extrapolation >= 3 {
+            let q_prev = ratio(hist[k - 2], hist[k - 3]);
+            let settled = |a: f64, b: f64| a > 0.5 && a < 0.999_9 && (a - b).abs() < 2e-3 * a;
+            let f = DVec3::new(
+                if settled(q.x, q_prev.x) { q.x / (1.0 - q.x) } else { 0.0 },
+                if settled(q.y, q_prev.y) { q.y / (1.0 - q.y) } else { 0.0 },
+                if settled(q.z, q_prev.z) { q.z / (1.0 - q.z) } else { 0.0 },
+            );
+            if f.max_element() > 0.0 {
+                q_floor = q_floor.max(DVec3::new(
+                    if f.x > 0.0 { q.x } else { 0.0 },
+                    if f.y > 0.0 { q.y } else { 0.0 },
+                    if f.z > 0.0 { q.z } else { 0.0 },
+                ));
+                nb.par_iter_mut().zip(&b).for_each(|(x, y)| *x = (*x + (*x - *y) * f).max(DVec3::ZERO));
+                since_extrapolation = 0;
+                hist.clear();
+            }
+        }
+        b = nb;
         if !residual.is_finite() || b.iter().any(|v| !v.is_finite()) {
-            converged = false;
+            note = Some("the iteration diverged".to_string());
             break;
         }
-        if residual < s.tolerance && sweeps >= 2 {
+        if since_extrapolation > 0 && k >= 2 && residual < s.tolerance {
             converged = true;
             break;
         }
+        if stuck_at_one >= 50 {
+            note = Some(
+                "light is not absorbed anywhere (a closed scene with reflectance 1 has no finite solution)".to_string(),
+            );
+            break;
+        }
         if sweeps >= s.max_sweeps {
-            converged = false;
+            note = Some(format!("the sweep limit {} was reached", s.max_sweeps));
             break;
         }
     }
-    Solution { radiosity: b, irradiance: h, sweeps, last_change, residual, converged }
+    let radiosity = b.iter().map(|v| v.as_vec3()).collect();
+    let irradiance = h.iter().map(|v| v.as_vec3()).collect();
+    Solution { radiosity, irradiance, sweeps, last_change, residual, converged, note }
 }

@@ -1,5 +1,7 @@
 //! `cargo run --release --bin corpus`: bakes every scene in ../shared/scenes at the default
 //! settings and prints the README's corpus table (baked or refused, why, triangles, texels, time).
+//! A scene with nothing that emits light is baked again under a uniform white sky (`--sky 1`),
+//! the way such a scene is meant to be baked.
 
 use bake::{bake, Settings};
 use std::path::{Path, PathBuf};
@@ -27,10 +29,16 @@ fn main() {
     for (i, f) in files.iter().enumerate() {
         let name = f.strip_prefix(&root).unwrap_or(f).display().to_string();
         let t = Instant::now();
-        let r = bake(f, &tmp.join(i.to_string()), &Settings::default());
+        let mut r = bake(f, &tmp.join(i.to_string()), &Settings::default());
+        let mut how = "baked";
+        if matches!(&r, Err(bake::Error::NothingToBake { message, .. }) if message.contains("emits light")) {
+            let sky = Settings { sky: [1.0; 3], ..Settings::default() };
+            r = bake(f, &tmp.join(i.to_string()), &sky);
+            how = "no light in the scene: baked under `--sky 1`";
+        }
         let secs = t.elapsed().as_secs_f64();
         match r {
-            Ok(rep) => println!("| `{name}` | baked | {} | {} | {secs:.2} s |", rep.triangles, rep.elements),
+            Ok(rep) => println!("| `{name}` | {how} | {} | {} | {secs:.2} s |", rep.triangles, rep.elements),
             Err(e) => {
                 let why = e.to_string();
                 let why = why.strip_prefix(&format!("{}: ", f.display())).unwrap_or(&why).replace('|', "\\|");

@@ -1,0 +1,150 @@
+//! Hard cases stay numerically stable: reflectance near and at 1, tiny and huge scales, surfaces
+//! touching or nearly touching, degenerate triangles.
+
+mod common;
+
+use bake::{bake_in_memory, Baked, Settings};
+use common::{Mat, SceneBuilder};
+use glam::Vec3;
+use std::f64::consts::PI;
+
+fn settings(budget: u32, hemicube: u32) -> Settings {
+    let mut s = Settings::default();
+    s.unwrap.texel_budget = budget;
+    s.hemicube_resolution = hemicube;
+    s
+}
+
+fn all_finite(b: &Baked) -> bool {
+    b.solution.irradiance.iter().chain(&b.solution.radiosity).all(|v| v.is_finite())
+        && b.lightmaps.iter().all(|l| l.texels.iter().flatten().all(|x| x.is_finite()))
+}
+
+fn furnace(rho: f32) -> (Baked, f64) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let m = sb.material(Mat { albedo: [rho; 3], emission: [1.0; 3], strength: 2.0 });
+    sb.cube(Vec3::ZERO, Vec3::ONE, m, true, 2);
+    let path = sb.write(dir.path(), "furnace.gltf");
+    let b = bake_in_memory(&path, &settings(1536, 16)).unwrap();
+    let expected = PI * 2.0 / (1.0 - rho.min(1.0) as f64);
+    let worst = b
+        .solution
+        .irradiance
+        .iter()
+        .flat_map(|h| h.to_array())
+        .map(|c| (c as f64 - expected).abs() / expected)
+        .fold(0.0, f64::max);
+    (b, worst)
+}
+
+#[test]
+fn white_furnace_at_rho_0_99_is_within_a_tenth_of_a_percent_in_few_sweeps() {
+    let (b, worst) = furnace(0.99);
+    eprintln!("rho 0.99: worst {worst:.2e}, {} sweeps", b.solution.sweeps);
+    assert!(b.solution.converged && worst < 1e-3, "worst {worst}");
+    // The plain iteration would need ln(1e-4)/ln(0.99) ≈ 900 sweeps.
+    assert!(b.solution.sweeps < 100, "{} sweeps", b.solution.sweeps);
+}
+
+#[test]
+fn white_furnace_at_rho_0_999_is_within_a_tenth_of_a_percent_in_few_sweeps() {
+    let (b, worst) = furnace(0.999);
+    eprintln!("rho 0.999: worst {worst:.2e}, {} sweeps, {:?} {:?}", b.solution.sweeps, b.solution.note, b.report.solver);
+    assert!(b.solution.converged && worst < 1e-3, "worst {worst}");
+    assert!(b.solution.sweeps < 100, "{} sweeps (plain iteration ≈ 9200)", b.solution.sweeps);
+}
+
+#[test]
+fn closed_scene_with_reflectance_one_stops_finite_and_unconverged_with_a_warning() {
+    let (b, _) = furnace(1.0);
+    assert!(!b.solution.converged);
+    assert!(all_finite(&b));
+    assert!(b.solution.sweeps < 1000, "stops early: {} sweeps", b.solution.sweeps);
+    assert!(b.report.warnings.iter().any(|w| w.contains("no finite solution")), "{:?}", b.report.warnings);
+    assert!(!b.report.solver.converged);
+}
+
+#[test]
+fn reflectance_above_one_is_clamped_with_a_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let light = sb.material(Mat::emitter(1.0, 0.0));
+    let hot = sb.material(Mat::diffuse(1.5));
+    sb.quad([Vec3::new(0., 0., 1.), Vec3::new(0., 1., 1.), Vec3::new(1., 1., 1.), Vec3::new(1., 0., 1.)], light, 1);
+    sb.quad([Vec3::new(0., 0., 0.), Vec3::new(1., 0., 0.), Vec3::new(1., 1., 0.), Vec3::new(0., 1., 0.)], hot, 1);
+    let path = sb.write(dir.path(), "hot.gltf");
+    let b = bake_in_memory(&path, &settings(512, 8)).unwrap();
+    assert!(b.report.warnings.iter().any(|w| w.contains("above 1") && w.contains("clamped")), "{:?}", b.report.warnings);
+    assert!(b.texels.elements.iter().all(|e| e.albedo.max_element() <= 1.0));
+}
+
+/// A lit room (box with a ceiling light and a grey block on the floor) scaled by `s`.
+fn room(s: f32) -> std::path::PathBuf {
+    let dir = tempfile::tempdir().unwrap().keep();
+    let mut sb = SceneBuilder::default();
+    let wall = sb.material(Mat::diffuse(0.6));
+    let light = sb.material(Mat::emitter(10.0, 0.0));
+    let block = sb.material(Mat::diffuse(0.3));
+    sb.cube(Vec3::ZERO, Vec3::splat(s), wall, true, 2);
+    let (a, b) = (0.4 * s, 0.6 * s);
+    let y = 0.999 * s;
+    sb.quad([Vec3::new(a, y, a), Vec3::new(b, y, a), Vec3::new(b, y, b), Vec3::new(a, y, b)], light, 1);
+    sb.cube(Vec3::new(0.2 * s, 0.0, 0.2 * s), Vec3::new(0.4 * s, 0.3 * s, 0.4 * s), block, false, 1);
+    sb.write(&dir, "room.gltf")
+}
+
+fn mean_h(b: &Baked, material: usize) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for (i, e) in b.texels.elements.iter().enumerate() {
+        if b.scene.instances[e.instance as usize].material == material {
+            num += b.solution.irradiance[i].x as f64 * e.area as f64;
+            den += e.area as f64;
+        }
+    }
+    num / den
+}
+
+#[test]
+fn the_same_room_at_scale_0_001_1_and_1000_gets_the_same_irradiance_within_one_percent() {
+    let bakes: Vec<Baked> = [0.001f32, 1.0, 1000.0].iter().map(|&s| bake_in_memory(&room(s), &settings(2048, 16)).unwrap()).collect();
+    for m in 0..3 {
+        let reference = mean_h(&bakes[1], m);
+        for b in [&bakes[0], &bakes[2]] {
+            let h = mean_h(b, m);
+            assert!((h - reference).abs() < 0.01 * reference, "material {m}: {h} vs {reference} at scale 1");
+        }
+    }
+    // The texel budget is relative: the same number of texels at every scale.
+    assert_eq!(bakes[0].texels.elements.len(), bakes[1].texels.elements.len());
+    assert_eq!(bakes[2].texels.elements.len(), bakes[1].texels.elements.len());
+}
+
+#[test]
+fn receiver_a_ten_thousandth_from_an_emitter_stays_finite_and_balanced() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let light = sb.material(Mat::emitter(1.0, 0.0));
+    let grey = sb.material(Mat::diffuse(0.5));
+    // Emitter at z = 1e-4 facing down onto a receiver at z = 0 facing up.
+    sb.quad([Vec3::new(0., 0., 1e-4), Vec3::new(0., 1., 1e-4), Vec3::new(1., 1., 1e-4), Vec3::new(1., 0., 1e-4)], light, 1);
+    sb.quad([Vec3::new(0., 0., 0.), Vec3::new(1., 0., 0.), Vec3::new(1., 1., 0.), Vec3::new(0., 1., 0.)], grey, 1);
+    let path = sb.write(dir.path(), "contact.gltf");
+    let b = bake_in_memory(&path, &settings(1024, 16)).unwrap();
+    assert!(all_finite(&b));
+    // Right under the emitter the receiver sees almost nothing else: H ≈ π·L (1 + ρ·…) bounded by
+    // the closed-gap value πL/(1 − ρ·ρ_emitter) = πL.
+    let centre = b
+        .texels
+        .elements
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| e.albedo.x > 0.0 && (e.position.x - 0.5).abs() < 0.2 && (e.position.y - 0.5).abs() < 0.2)
+        .map(|(i, _)| b.solution.irradiance[i].x as f64)
+        .collect::<Vec<_>>();
+    assert!(!centre.is_empty());
+    for h in centre {
+        assert!((h - PI).abs() < 0.02 * PI, "H = {h} under a touching emitter (πL = {PI})");
+    }
+    assert!(b.report.energy.balance_error < 0.01, "{:?}", b.report.energy);
+}
