@@ -109,7 +109,8 @@ pub fn solve(texels: &Texels, rows: &Rows, incident: &[Vec3], s: &SolveSettings)
     loop {
         let pb = patch_means(texels, &b);
         h = (0..n).into_par_iter().with_min_len(256).map(|e| gather(rows, &pb, e) + incident[e].as_dvec3()).collect();
-        let mut nb: Vec<DVec3> = (0..n).into_par_iter().with_min_len(256).map(|e| exitance[e] + albedo[e] * h[e]).collect();
+        let mut nb: Vec<DVec3> =
+            (0..n).into_par_iter().with_min_len(256).map(|e| exitance[e] + albedo[e] * h[e]).collect();
         sweeps += 1;
         since_extrapolation += 1;
         if !reflects {

@@ -3,7 +3,8 @@
 
 use crate::scene::Scene;
 use glam::{Vec3, Vec3A};
-use obvhs::cwbvh::builder::build_cwbvh_from_tris;
+use obvhs::aabb::Aabb;
+use obvhs::cwbvh::builder::build_cwbvh;
 use obvhs::cwbvh::CwBvh;
 use obvhs::ray::{Ray, RayHit};
 use obvhs::rt_triangle::RtTriangle;
@@ -34,8 +35,14 @@ pub struct Hit {
 }
 
 /// The scene's triangles in a BVH.
+///
+/// The BVH is built over the scene mapped into a unit box (`(p − origin) / scale`): obvhs has
+/// absolute epsilons, and a scene in millimetres lost 8 % of its hits to them. Rays are mapped the
+/// same way, so hits are scale-invariant by construction.
 pub struct Tracer {
     bvh: Option<CwBvh>,
+    origin: Vec3,
+    scale: f32,
     /// Triangles in BVH slot order.
     slots: Vec<RtTriangle>,
     /// BVH slot → index into `tris`.
@@ -49,6 +56,9 @@ pub struct Tracer {
 impl Tracer {
     /// Builds the BVH over every triangle with positive area.
     pub fn build(scene: &Scene) -> Tracer {
+        let origin = scene.bounds.0;
+        let scale = scene.extent().max(f32::MIN_POSITIVE);
+        let to_unit = |p: Vec3| Vec3A::from((p - origin) / scale);
         let mut tris = Vec::new();
         let mut prims = Vec::new();
         let mut face_normals = Vec::new();
@@ -60,29 +70,44 @@ impl Tracer {
                 }
                 let [a, b, c] = inst.triangle(t);
                 tris.push(TriRef { instance: ii as u32, triangle: t as u32 });
-                prims.push(Triangle { v0: a.into(), v1: b.into(), v2: c.into() });
+                prims.push(Triangle { v0: to_unit(a), v1: to_unit(b), v2: to_unit(c) });
                 face_normals.push(n);
             }
         }
         if prims.is_empty() {
-            return Tracer { bvh: None, slots: Vec::new(), slot_to_tri: Vec::new(), tris, face_normals };
+            return Tracer { bvh: None, origin, scale, slots: Vec::new(), slot_to_tri: Vec::new(), tris, face_normals };
         }
-        let bvh = build_cwbvh_from_tris(&prims, BvhBuildParams::fast_build(), &mut Duration::default());
+        // obvhs's compressed wide BVH misses hits inside nodes that are (nearly) flat along an axis
+        // when the ray starts within a tiny fraction of their extent (a receiver 1e-4 under an
+        // emitter lost 27 % of its hits). Leaf boxes padded by 1e-3 of each triangle's own size keep
+        // every node's extent away from zero; the triangle test itself stays exact.
+        let boxes: Vec<Aabb> = prims
+            .iter()
+            .map(|t| {
+                let b = t.aabb();
+                let pad = Vec3A::splat(
+                    (b.max - b.min).max_element() * 1e-3 + b.max.abs().max(b.min.abs()).max_element() * 1e-6,
+                );
+                Aabb::new(b.min - pad, b.max + pad)
+            })
+            .collect();
+        let bvh = build_cwbvh(&boxes, BvhBuildParams::fast_build(), &mut Duration::default());
         let slots = bvh.primitive_indices.iter().map(|&i| RtTriangle::from(&prims[i as usize])).collect();
         let slot_to_tri = bvh.primitive_indices.clone();
-        Tracer { bvh: Some(bvh), slots, slot_to_tri, tris, face_normals }
+        Tracer { bvh: Some(bvh), origin, scale, slots, slot_to_tri, tris, face_normals }
     }
 
     /// The closest triangle along `origin + t·dir`, t ∈ (0, ∞).
     #[inline]
     pub fn closest(&self, origin: Vec3, dir: Vec3) -> Option<Hit> {
         let bvh = self.bvh.as_ref()?;
-        let ray = Ray::new(Vec3A::from(origin), Vec3A::from(dir), 0.0, f32::INFINITY);
+        let o = Vec3A::from((origin - self.origin) / self.scale);
+        let ray = Ray::new(o, Vec3A::from(dir), 0.0, f32::INFINITY);
         let mut hit = RayHit::none();
         if bvh.ray_traverse(ray, &mut hit, |r, id| self.slots[id].intersect(r)) {
             let slot = hit.primitive_id as usize;
             let uv = self.slots[slot].compute_barycentric(&ray);
-            Some(Hit { tri: self.slot_to_tri[slot], t: hit.t, u: uv.x, v: uv.y })
+            Some(Hit { tri: self.slot_to_tri[slot], t: hit.t * self.scale, u: uv.x, v: uv.y })
         } else {
             None
         }
@@ -94,7 +119,8 @@ impl Tracer {
         let Some(bvh) = self.bvh.as_ref() else {
             return false;
         };
-        let ray = Ray::new(Vec3A::from(origin), Vec3A::from(dir), 0.0, tmax);
+        let o = Vec3A::from((origin - self.origin) / self.scale);
+        let ray = Ray::new(o, Vec3A::from(dir), 0.0, tmax / self.scale);
         !bvh.ray_traverse_miss(ray, |r, id| self.slots[id].intersect(r))
     }
 }

@@ -270,10 +270,15 @@ fn xatlas_unwrap(
     // xatlas prints to stdout by default; a bake's output is its own.
     // SAFETY: a null print function is checked for before every call.
     unsafe { xatlas::SetPrint(None, false) };
+    // xatlas has absolute epsilons (degenerate faces, chart areas): a millimetre-sized scene lost
+    // its small charts. It sees the scene scaled to a unit diagonal, with the density to match.
+    let extent = scene.extent().max(f32::MIN_POSITIVE);
+    let origin = scene.bounds.0;
+    let tpu = tpu * extent;
     let mut positions: Vec<Vec<[f32; 3]>> = Vec::new();
     for &ii in insts {
         let inst = &scene.instances[ii];
-        positions.push(inst.positions.iter().map(|p| p.to_array()).collect());
+        positions.push(inst.positions.iter().map(|p| ((*p - origin) / extent).to_array()).collect());
         let decl = xatlas::MeshDecl {
             vertexCount: inst.positions.len() as u32,
             vertexPositionData: positions.last().unwrap().as_ptr() as *const _,

@@ -50,7 +50,10 @@ fn white_furnace_at_rho_0_99_is_within_a_tenth_of_a_percent_in_few_sweeps() {
 #[test]
 fn white_furnace_at_rho_0_999_is_within_a_tenth_of_a_percent_in_few_sweeps() {
     let (b, worst) = furnace(0.999);
-    eprintln!("rho 0.999: worst {worst:.2e}, {} sweeps, {:?} {:?}", b.solution.sweeps, b.solution.note, b.report.solver);
+    eprintln!(
+        "rho 0.999: worst {worst:.2e}, {} sweeps, {:?} {:?}",
+        b.solution.sweeps, b.solution.note, b.report.solver
+    );
     assert!(b.solution.converged && worst < 1e-3, "worst {worst}");
     assert!(b.solution.sweeps < 100, "{} sweeps (plain iteration ≈ 9200)", b.solution.sweeps);
 }
@@ -75,7 +78,11 @@ fn reflectance_above_one_is_clamped_with_a_warning() {
     sb.quad([Vec3::new(0., 0., 0.), Vec3::new(1., 0., 0.), Vec3::new(1., 1., 0.), Vec3::new(0., 1., 0.)], hot, 1);
     let path = sb.write(dir.path(), "hot.gltf");
     let b = bake_in_memory(&path, &settings(512, 8)).unwrap();
-    assert!(b.report.warnings.iter().any(|w| w.contains("above 1") && w.contains("clamped")), "{:?}", b.report.warnings);
+    assert!(
+        b.report.warnings.iter().any(|w| w.contains("above 1") && w.contains("clamped")),
+        "{:?}",
+        b.report.warnings
+    );
     assert!(b.texels.elements.iter().all(|e| e.albedo.max_element() <= 1.0));
 }
 
@@ -107,8 +114,20 @@ fn mean_h(b: &Baked, material: usize) -> f64 {
 
 #[test]
 fn the_same_room_at_scale_0_001_1_and_1000_gets_the_same_irradiance_within_one_percent() {
-    let bakes: Vec<Baked> = [0.001f32, 1.0, 1000.0].iter().map(|&s| bake_in_memory(&room(s), &settings(2048, 16)).unwrap()).collect();
+    let bakes: Vec<Baked> =
+        [0.001f32, 1.0, 1000.0].iter().map(|&s| bake_in_memory(&room(s), &settings(2048, 16)).unwrap()).collect();
     for m in 0..3 {
+        eprintln!(
+            "material {m}: mean H {:?}, emitted {:?}",
+            bakes.iter().map(|b| mean_h(b, m)).collect::<Vec<_>>(),
+            bakes
+                .iter()
+                .map(|b| (
+                    b.report.escaped_fraction,
+                    b.report.energy.absorbed_back_faces[0] / b.report.energy.emitted[0]
+                ))
+                .collect::<Vec<_>>()
+        );
         let reference = mean_h(&bakes[1], m);
         for b in [&bakes[0], &bakes[2]] {
             let h = mean_h(b, m);
@@ -127,7 +146,11 @@ fn receiver_a_ten_thousandth_from_an_emitter_stays_finite_and_balanced() {
     let light = sb.material(Mat::emitter(1.0, 0.0));
     let grey = sb.material(Mat::diffuse(0.5));
     // Emitter at z = 1e-4 facing down onto a receiver at z = 0 facing up.
-    sb.quad([Vec3::new(0., 0., 1e-4), Vec3::new(0., 1., 1e-4), Vec3::new(1., 1., 1e-4), Vec3::new(1., 0., 1e-4)], light, 1);
+    sb.quad(
+        [Vec3::new(0., 0., 1e-4), Vec3::new(0., 1., 1e-4), Vec3::new(1., 1., 1e-4), Vec3::new(1., 0., 1e-4)],
+        light,
+        1,
+    );
     sb.quad([Vec3::new(0., 0., 0.), Vec3::new(1., 0., 0.), Vec3::new(1., 1., 0.), Vec3::new(0., 1., 0.)], grey, 1);
     let path = sb.write(dir.path(), "contact.gltf");
     let b = bake_in_memory(&path, &settings(1024, 16)).unwrap();
