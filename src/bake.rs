@@ -146,15 +146,14 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
 
     let t = Instant::now();
     let tracer = Tracer::build(&scene);
+    let ff = form_factor_settings(&scene, settings);
+    let mut texels = texels;
+    raster::split_patches_by_visibility(&mut texels, &tracer, ff.offset);
+    raster::mark_straddling(&mut texels, &scene, &unwrap, &tracer, ff.offset);
     timings.bvh = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
     let cube = Hemicube::new(settings.hemicube_resolution);
-    let extent = scene.extent();
-    let max_coord = scene.bounds.0.abs().max(scene.bounds.1.abs()).max_element();
-    // Relative to the scene, and never below the float spacing of its coordinates.
-    let offset = (settings.ray_offset * extent).max(max_coord * 64.0 * f32::EPSILON);
-    let ff = FormFactorSettings { offset, rotate: settings.rotate_hemicubes };
     let rows = formfactor::compute(&texels, &unwrap, &tracer, &cube, &ff);
     timings.form_factors = t.elapsed().as_secs_f64();
 

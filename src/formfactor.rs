@@ -46,7 +46,19 @@ pub struct FormFactorSettings {
 }
 
 /// Maps a hit on a triangle to the element whose texel holds that point.
-pub fn element_at_hit(hit: &Hit, tracer: &Tracer, unwrap: &Unwrap, texels: &Texels) -> Option<u32> {
+///
+/// `seen_from` is the hit point lifted off the surface: an element that straddles an occluder (its
+/// texel runs under a wall, say) is only taken when its sample point is visible from there;
+/// otherwise the nearest visible element of the same chart is, so a texel whose sample point lies
+/// beyond a thin wall cannot carry that side's light to this one.
+pub fn element_at_hit(
+    hit: &Hit,
+    tracer: &Tracer,
+    unwrap: &Unwrap,
+    texels: &Texels,
+    seen_from: Vec3,
+    offset: f32,
+) -> Option<u32> {
     let r = tracer.tris[hit.tri as usize];
     let ii = r.instance as usize;
     let u = &unwrap.uvs[ii];
@@ -59,29 +71,37 @@ pub fn element_at_hit(hit: &Hit, tracer: &Tracer, unwrap: &Unwrap, texels: &Texe
     let (w, h) = (atlas.width as i64, atlas.height as i64);
     let (x, y) = ((p.x.floor() as i64).clamp(0, w - 1), (p.y.floor() as i64).clamp(0, h - 1));
     let chart = u.chart[t];
+    let visible = |e: u32| {
+        let el = &texels.elements[e as usize];
+        if !el.straddles {
+            return true;
+        }
+        let target = el.position + el.face_normal * offset;
+        let d = target - seen_from;
+        let len = d.length();
+        len <= 0.0 || !tracer.any_hit(seen_from, d / len, len * (1.0 - 1e-4))
+    };
     let e = grid[(y * w + x) as usize];
-    if e != u32::MAX && texels.elements[e as usize].chart == chart {
+    if e != u32::MAX && texels.elements[e as usize].chart == chart && visible(e) {
         return Some(e);
     }
-    // The point's texel belongs to another chart's padding claim or is empty (a sliver texel):
-    // take the nearest texel of the same chart.
-    let mut best: Option<(f32, u32)> = None;
+    // The texel belongs to another chart's claim, is empty (a sliver), or its sample point is
+    // hidden from the hit: take the nearest usable texel of the same chart.
+    let mut candidates: Vec<(f32, u32)> = Vec::new();
     for dy in -1..=1 {
         for dx in -1..=1 {
             let (xx, yy) = (x + dx, y + dy);
-            if xx < 0 || yy < 0 || xx >= w || yy >= h {
+            if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w || yy >= h {
                 continue;
             }
             let e = grid[(yy * w + xx) as usize];
             if e != u32::MAX && texels.elements[e as usize].chart == chart {
-                let d = (Vec2::new(xx as f32 + 0.5, yy as f32 + 0.5) - p).length_squared();
-                if best.is_none_or(|(bd, _)| d < bd) {
-                    best = Some((d, e));
-                }
+                candidates.push(((Vec2::new(xx as f32 + 0.5, yy as f32 + 0.5) - p).length_squared(), e));
             }
         }
     }
-    best.map(|b| b.1)
+    candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    candidates.into_iter().map(|c| c.1).find(|&e| visible(e))
 }
 
 /// An element's hemicube placement: ray origin and the frame that maps hemicube directions to world.
@@ -152,7 +172,8 @@ pub fn compute(texels: &Texels, unwrap: &Unwrap, tracer: &Tracer, cube: &Hemicub
                             lost += w as f64;
                             continue;
                         }
-                        match element_at_hit(&hit, tracer, unwrap, texels) {
+                        let at = origin + dir * hit.t + tracer.face_normals[tri] * s.offset;
+                        match element_at_hit(&hit, tracer, unwrap, texels, at, s.offset) {
                             Some(el) => scratch.push((texels.elements[el as usize].patch, w)),
                             None => lost += w as f64,
                         }

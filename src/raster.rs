@@ -101,6 +101,9 @@ pub struct Element {
     pub chart: u32,
     /// Patch this element belongs to.
     pub patch: u32,
+    /// Whether part of the texel's surface is hidden from its sample point (it runs under or
+    /// through an occluder); see [`mark_straddling`].
+    pub straddles: bool,
 }
 
 /// All elements and patches of a scene.
@@ -255,6 +258,7 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
                     triangle: cl.triangle,
                     chart,
                     patch,
+                    straddles: false,
                 });
             }
         }
@@ -267,6 +271,85 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
         t.patch_start.push(t.patch_elements.len() as u32);
     }
     t
+}
+
+/// Marks the elements whose texel footprint is not all visible from their sample point: the texel
+/// corners (clamped into the triangle and lifted by `offset`) are tested with one ray each.
+pub fn mark_straddling(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
+    use rayon::prelude::*;
+    let flags: Vec<bool> = t
+        .elements
+        .par_iter()
+        .map(|e| {
+            let inst = &scene.instances[e.instance as usize];
+            let u = &unwrap.uvs[e.instance as usize];
+            let atlas = &unwrap.atlases[e.atlas as usize];
+            let size = Vec2::new(atlas.width as f32, atlas.height as f32);
+            let tri = e.triangle as usize;
+            let px = [0, 1, 2].map(|k| u.uv[u.indices[3 * tri + k] as usize] * size);
+            let corners = inst.triangle(tri);
+            let from = e.position + e.face_normal * offset;
+            [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].iter().any(|&(dx, dy)| {
+                let b = barycentric(px, Vec2::new(e.x as f32 + dx, e.y as f32 + dy));
+                let p = corners[0] * b.x + corners[1] * b.y + corners[2] * b.z + e.face_normal * offset;
+                let d = p - from;
+                let len = d.length();
+                len > 0.0 && tracer.any_hit(from, d / len, len * (1.0 - 1e-4))
+            })
+        })
+        .collect();
+    for (e, f) in t.elements.iter_mut().zip(flags) {
+        e.straddles = f;
+    }
+}
+
+/// Splits every patch into groups of elements that see each other, so that no patch spans an
+/// occluder: a floor patch running under a thin wall would otherwise average the lit side's
+/// radiosity into what the dark side gathers (light leaking through the wall).
+///
+/// Each element joins the first group whose first element it sees along the segment between their
+/// sample points (lifted by `offset` along their face normals); at most one ray per group.
+pub fn split_patches_by_visibility(t: &mut Texels, tracer: &crate::trace::Tracer, offset: f32) {
+    use rayon::prelude::*;
+    let n = t.patch_area.len();
+    let groups: Vec<Vec<Vec<u32>>> = (0..n)
+        .into_par_iter()
+        .map(|p| {
+            let members = &t.patch_elements[t.patch_start[p] as usize..t.patch_start[p + 1] as usize];
+            let mut groups: Vec<Vec<u32>> = Vec::new();
+            for &e in members {
+                let el = &t.elements[e as usize];
+                let a = el.position + el.face_normal * offset;
+                let joined = groups.iter_mut().find(|g| {
+                    let r = &t.elements[g[0] as usize];
+                    let b = r.position + r.face_normal * offset;
+                    let d = b - a;
+                    let len = d.length();
+                    len <= 0.0 || !tracer.any_hit(a, d / len, len * (1.0 - 1e-4))
+                });
+                match joined {
+                    Some(g) => g.push(e),
+                    None => groups.push(vec![e]),
+                }
+            }
+            groups
+        })
+        .collect();
+    t.patch_area.clear();
+    t.patch_start.clear();
+    t.patch_elements.clear();
+    t.patch_start.push(0);
+    for g in groups.into_iter().flatten() {
+        let id = t.patch_area.len() as u32;
+        let mut area = 0.0;
+        for &e in &g {
+            t.elements[e as usize].patch = id;
+            area += t.elements[e as usize].area;
+        }
+        t.patch_area.push(area);
+        t.patch_elements.extend_from_slice(&g);
+        t.patch_start.push(t.patch_elements.len() as u32);
+    }
 }
 
 #[cfg(test)]

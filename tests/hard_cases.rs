@@ -171,3 +171,69 @@ fn receiver_a_ten_thousandth_from_an_emitter_stays_finite_and_balanced() {
     }
     assert!(b.report.energy.balance_error < 0.01, "{:?}", b.report.energy);
 }
+
+/// Two sealed rooms x ∈ [0, 1] and [1.01, 2.01] share a 1 cm wall; floor and ceiling are single
+/// quads running under and over it; only the first room has a light.
+fn two_rooms() -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let white = sb.material(Mat::diffuse(0.7));
+    let light = sb.material(Mat::emitter(20.0, 0.0));
+    let v = Vec3::new;
+    let (x1, x2, w) = (2.01f32, 1.0f32, 0.01f32);
+    // Floor (up) and ceiling (down), both spanning the two rooms.
+    sb.quad([v(0., 0., 0.), v(0., 0., 1.), v(x1, 0., 1.), v(x1, 0., 0.)], white, 8);
+    sb.quad([v(0., 1., 0.), v(x1, 1., 0.), v(x1, 1., 1.), v(0., 1., 1.)], white, 8);
+    // Outer walls, facing in.
+    sb.quad([v(0., 0., 0.), v(0., 1., 0.), v(0., 1., 1.), v(0., 0., 1.)], white, 4);
+    sb.quad([v(x1, 0., 0.), v(x1, 0., 1.), v(x1, 1., 1.), v(x1, 1., 0.)], white, 4);
+    sb.quad([v(0., 0., 0.), v(x1, 0., 0.), v(x1, 1., 0.), v(0., 1., 0.)], white, 8);
+    sb.quad([v(0., 0., 1.), v(0., 1., 1.), v(x1, 1., 1.), v(x1, 0., 1.)], white, 8);
+    // The shared wall: a thin box from floor to ceiling.
+    sb.cube(v(x2, 0., 0.), v(x2 + w, 1., 1.), white, false, 4);
+    // The light, just under the ceiling of room 1.
+    sb.quad([v(0.3, 0.99, 0.3), v(0.7, 0.99, 0.3), v(0.7, 0.99, 0.7), v(0.3, 0.99, 0.7)], light, 1);
+    let p = sb.write(dir.path(), "rooms.gltf");
+    (dir, p)
+}
+
+#[test]
+fn light_does_not_leak_through_a_one_centimetre_wall_into_the_dark_room() {
+    let (_dir, path) = two_rooms();
+    let b = bake_in_memory(&path, &settings(16384, 16)).unwrap();
+    let (mut lit, mut n_lit, mut worst_dark) = (0.0f64, 0usize, 0.0f64);
+    let mut worst_at = Vec3::ZERO;
+    for (i, e) in b.texels.elements.iter().enumerate() {
+        let h = b.solution.irradiance[i].x as f64;
+        if e.position.x < 1.0 - 1e-4 {
+            lit += h;
+            n_lit += 1;
+        } else if e.position.x > 1.01 + 1e-4 && h > worst_dark {
+            worst_dark = h;
+            worst_at = e.position;
+        }
+    }
+    let mean_lit = lit / n_lit as f64;
+    if std::env::var_os("BAKE_DEBUG_LEAK").is_some() {
+        let (i, _) = b.texels.elements.iter().enumerate().find(|(_, e)| e.position == worst_at).unwrap();
+        for k in b.rows.start[i]..b.rows.start[i + 1] {
+            let p = b.rows.patch[k] as usize;
+            let els = &b.texels.patch_elements[b.texels.patch_start[p] as usize..b.texels.patch_start[p + 1] as usize];
+            let bsum: f32 = els.iter().map(|&e| b.solution.radiosity[e as usize].x).sum();
+            if bsum > 0.5 {
+                eprintln!(
+                    "  patch {p} w {} B {:?} at {:?}",
+                    b.rows.weight[k],
+                    els.iter().map(|&e| b.solution.radiosity[e as usize].x).collect::<Vec<_>>(),
+                    els.iter().map(|&e| b.texels.elements[e as usize].position).collect::<Vec<_>>()
+                );
+            }
+        }
+    }
+    eprintln!("lit room mean H {mean_lit}, darkest room's brightest texel {worst_dark} at {worst_at:?}");
+    assert!(
+        worst_dark < 0.01 * mean_lit,
+        "dark room texel at {worst_at:?} has H {worst_dark} ({:.2} % of the lit mean)",
+        100.0 * worst_dark / mean_lit
+    );
+}
