@@ -149,7 +149,7 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
     let ff = form_factor_settings(&scene, settings);
     let mut texels = texels;
     raster::split_patches_by_visibility(&mut texels, &tracer, ff.offset);
-    raster::mark_straddling(&mut texels, &scene, &unwrap, &tracer, ff.offset);
+    raster::mark_visibility(&mut texels, &scene, &unwrap, &tracer, ff.offset);
     timings.bvh = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
@@ -207,6 +207,7 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
         })
         .collect();
     let mut energy = Energy::default();
+    let mut hidden = 0usize;
     let (mut esc_w, mut area_total) = (0.0f64, 0.0f64);
     let add = |acc: &mut [f64; 3], v: DVec3| {
         acc[0] += v.x;
@@ -217,6 +218,16 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
         let a = e.area as f64;
         let h = solution.irradiance[i].as_dvec3();
         let b = solution.radiosity[i].as_dvec3();
+        let m = &mut materials[e.atlas as usize];
+        m.texels += 1;
+        add(&mut m.texel_sum, h);
+        if e.hidden {
+            // Covered by another surface: what arrives there lands on the cover.
+            hidden += 1;
+            continue;
+        }
+        m.area += a;
+        add(&mut m.energy, h * a);
         add(&mut energy.emitted, (e.emission * std::f32::consts::PI).as_dvec3() * a);
         add(&mut energy.sky, incident[i].as_dvec3() * a);
         add(&mut energy.absorbed, (Vec3::ONE - e.albedo).as_dvec3() * h * a);
@@ -224,11 +235,11 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
         add(&mut energy.absorbed_back_faces, b * a * rows.absorbed_unmapped[i] as f64);
         esc_w += rows.escaped[i] as f64 * a;
         area_total += a;
-        let m = &mut materials[e.atlas as usize];
-        m.texels += 1;
-        m.area += a;
-        add(&mut m.texel_sum, h);
-        add(&mut m.energy, h * a);
+    }
+    if hidden > 0 {
+        warnings.push(format!(
+            "{hidden} texel(s) lie under another surface (coplanar duplicates or touching faces); they are left out of the energy audit"
+        ));
     }
     let sum3 = |x: [f64; 3]| x[0] + x[1] + x[2];
     let out = sum3(energy.absorbed) + sum3(energy.escaped) + sum3(energy.absorbed_back_faces);

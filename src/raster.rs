@@ -102,8 +102,12 @@ pub struct Element {
     /// Patch this element belongs to.
     pub patch: u32,
     /// Whether part of the texel's surface is hidden from its sample point (it runs under or
-    /// through an occluder); see [`mark_straddling`].
+    /// through an occluder); see [`mark_visibility`].
     pub straddles: bool,
+    /// Whether another surface covers this one at its sample point (a coplanar duplicate, a tile
+    /// lying on a floor): light arriving there lands on the cover, so this element absorbs nothing
+    /// in the energy audit and sends nothing.
+    pub hidden: bool,
 }
 
 /// All elements and patches of a scene.
@@ -259,6 +263,7 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
                     chart,
                     patch,
                     straddles: false,
+                    hidden: false,
                 });
             }
         }
@@ -273,11 +278,12 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
     t
 }
 
-/// Marks the elements whose texel footprint is not all visible from their sample point: the texel
-/// corners (clamped into the triangle and lifted by `offset`) are tested with one ray each.
-pub fn mark_straddling(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
+/// Marks straddling and hidden elements. Straddling: the texel corners (clamped into the triangle
+/// and lifted by `offset`) are tested against the sample point, one ray each. Hidden: a ray from the
+/// lifted sample point back onto the surface meets another triangle first.
+pub fn mark_visibility(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
     use rayon::prelude::*;
-    let flags: Vec<bool> = t
+    let flags: Vec<(bool, bool)> = t
         .elements
         .par_iter()
         .map(|e| {
@@ -289,17 +295,35 @@ pub fn mark_straddling(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
             let px = [0, 1, 2].map(|k| u.uv[u.indices[3 * tri + k] as usize] * size);
             let corners = inst.triangle(tri);
             let from = e.position + e.face_normal * offset;
-            [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].iter().any(|&(dx, dy)| {
+            let hidden = match tracer.closest(from, -e.face_normal) {
+                Some(hit) => {
+                    let r = tracer.tris[hit.tri as usize];
+                    hit.t < 2.0 * offset
+                        && (r.instance != e.instance || r.triangle != e.triangle)
+                        && tracer.face_normals[hit.tri as usize].dot(e.face_normal) > 0.0
+                        && {
+                            // A neighbouring triangle of the same surface at the shared edge is not a cover.
+                            let own = inst.triangle(tri);
+                            let n = (own[1] - own[0]).cross(own[2] - own[0]);
+                            let p = from - e.face_normal * hit.t;
+                            r.instance != e.instance || (p - own[0]).dot(n).abs() > 1e-3 * offset * n.length()
+                        }
+                }
+                None => false,
+            };
+            let straddles = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].iter().any(|&(dx, dy)| {
                 let b = barycentric(px, Vec2::new(e.x as f32 + dx, e.y as f32 + dy));
                 let p = corners[0] * b.x + corners[1] * b.y + corners[2] * b.z + e.face_normal * offset;
                 let d = p - from;
                 let len = d.length();
                 len > 0.0 && tracer.any_hit(from, d / len, len * (1.0 - 1e-4))
-            })
+            });
+            (straddles, hidden)
         })
         .collect();
-    for (e, f) in t.elements.iter_mut().zip(flags) {
-        e.straddles = f;
+    for (e, (s, h)) in t.elements.iter_mut().zip(flags) {
+        e.straddles = s;
+        e.hidden = h;
     }
 }
 

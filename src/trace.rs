@@ -34,6 +34,14 @@ pub struct Hit {
     pub v: f32,
 }
 
+/// obvhs's traversal takes the octant from the direction's sign bits and loses every hit of a ray
+/// with a −0.0 component (straight down as (−0, −1, −0) hit nothing in a closed room); adding +0.0
+/// turns −0.0 into +0.0 and changes nothing else.
+#[inline]
+fn unsigned_zeros(d: Vec3) -> Vec3A {
+    Vec3A::from(d) + Vec3A::ZERO
+}
+
 /// The scene's triangles in a BVH.
 ///
 /// The BVH is built over the scene mapped into a unit box (`(p − origin) / scale`): obvhs has
@@ -102,7 +110,7 @@ impl Tracer {
     pub fn closest(&self, origin: Vec3, dir: Vec3) -> Option<Hit> {
         let bvh = self.bvh.as_ref()?;
         let o = Vec3A::from((origin - self.origin) / self.scale);
-        let ray = Ray::new(o, Vec3A::from(dir), 0.0, f32::INFINITY);
+        let ray = Ray::new(o, unsigned_zeros(dir), 0.0, f32::INFINITY);
         let mut hit = RayHit::none();
         if bvh.ray_traverse(ray, &mut hit, |r, id| self.slots[id].intersect(r)) {
             let slot = hit.primitive_id as usize;
@@ -120,7 +128,7 @@ impl Tracer {
             return false;
         };
         let o = Vec3A::from((origin - self.origin) / self.scale);
-        let ray = Ray::new(o, Vec3A::from(dir), 0.0, tmax / self.scale);
+        let ray = Ray::new(o, unsigned_zeros(dir), 0.0, tmax / self.scale);
         !bvh.ray_traverse_miss(ray, |r, id| self.slots[id].intersect(r))
     }
 }

@@ -237,3 +237,55 @@ fn light_does_not_leak_through_a_one_centimetre_wall_into_the_dark_room() {
         100.0 * worst_dark / mean_lit
     );
 }
+
+#[test]
+fn touching_overlapping_and_degenerate_geometry_bakes_finite_balanced_and_without_black_contact_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let white = sb.material(Mat::diffuse(0.6));
+    let light = sb.material(Mat::emitter(10.0, 0.0));
+    let v = Vec3::new;
+    // A closed room; the floor is a big quad with two small ones beside it (T-junctions).
+    sb.cube(v(0., 0., 0.), v(2., 1., 1.), white, true, 1);
+    sb.quad([v(0.2, 1e-6, 0.2), v(0.2, 1e-6, 0.8), v(0.8, 1e-6, 0.8), v(0.8, 1e-6, 0.2)], white, 3);
+    sb.quad([v(0.8, 1e-6, 0.2), v(0.8, 1e-6, 0.5), v(1.1, 1e-6, 0.5), v(1.1, 1e-6, 0.2)], white, 1);
+    sb.quad([v(0.8, 1e-6, 0.5), v(0.8, 1e-6, 0.8), v(1.1, 1e-6, 0.8), v(1.1, 1e-6, 0.5)], white, 1);
+    // A coplanar duplicate of one tile, and an exact duplicate of the room's back wall.
+    sb.quad([v(0.8, 1e-6, 0.2), v(0.8, 1e-6, 0.5), v(1.1, 1e-6, 0.5), v(1.1, 1e-6, 0.2)], white, 1);
+    sb.quad([v(0., 0., 1.), v(0., 1., 1.), v(2., 1., 1.), v(2., 0., 1.)], white, 1);
+    // A wall standing on the floor (touching along an edge), facing -x.
+    sb.quad([v(1.5, 0., 0.2), v(1.5, 0., 0.8), v(1.5, 0.6, 0.8), v(1.5, 0.6, 0.2)], white, 2);
+    // Needle and zero-area triangles.
+    sb.triangle([v(0.3, 0.3, 0.5), v(0.9, 0.3, 0.5), v(0.6, 0.300001, 0.5)], white);
+    sb.triangle([v(0.3, 0.4, 0.5), v(0.3, 0.4, 0.5), v(0.6, 0.4, 0.5)], white);
+    sb.triangle([v(0.3, 0.5, 0.5), v(0.6, 0.5, 0.5), v(0.9, 0.5, 0.5)], white);
+    sb.quad([v(0.8, 0.99, 0.3), v(1.2, 0.99, 0.3), v(1.2, 0.99, 0.7), v(0.8, 0.99, 0.7)], light, 1);
+    let path = sb.write(dir.path(), "messy.gltf");
+    let b = bake_in_memory(&path, &settings(8192, 16)).unwrap();
+    assert!(all_finite(&b));
+    assert!(b.report.energy.balance_error < 0.01, "{:?}", b.report.energy);
+    // Floor texels right in front of the standing wall (x ∈ [1.4, 1.5)) against those a little
+    // farther (x ∈ [1.2, 1.3)): darker from the wall's occlusion, never black.
+    let floor = |lo: f32, hi: f32| {
+        let v: Vec<f32> = b
+            .texels
+            .elements
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| {
+                e.position.y == 0.0
+                    && e.face_normal.y > 0.9
+                    && e.position.x >= lo
+                    && e.position.x < hi
+                    && (e.position.z - 0.5).abs() < 0.25
+            })
+            .map(|(i, _)| b.solution.irradiance[i].x)
+            .collect();
+        assert!(!v.is_empty());
+        (v.iter().copied().fold(f32::INFINITY, f32::min), v.iter().sum::<f32>() / v.len() as f32)
+    };
+    let (near_min, _) = floor(1.4, 1.5);
+    let (_, far_mean) = floor(1.2, 1.3);
+    eprintln!("floor at the wall: min {near_min}; a little farther: mean {far_mean}");
+    assert!(near_min > 0.3 * far_mean, "black line along the wall's base: {near_min} vs {far_mean}");
+}

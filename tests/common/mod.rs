@@ -53,6 +53,13 @@ impl SceneBuilder {
         self.instances.push((mesh, t.to_array()));
     }
 
+    /// One triangle (counter-clockwise from its front), possibly degenerate.
+    pub fn triangle(&mut self, c: [Vec3; 3], material: usize) {
+        let n = (c[1] - c[0]).cross(c[2] - c[0]).normalize_or_zero();
+        let n = if n == Vec3::ZERO { Vec3::Y } else { n };
+        self.meshes.push((c.map(|p| p.to_array()).to_vec(), vec![n.to_array(); 3], vec![0, 1, 2], Some(material)));
+    }
+
     /// A quad with an optional material (`None`: the glTF default material).
     pub fn quad_with(&mut self, c: [Vec3; 4], material: Option<usize>, cells: u32) {
         let n = (c[1] - c[0]).cross(c[3] - c[0]).normalize();
