@@ -174,12 +174,19 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
         ));
     }
 
+    // A texel whose hemicube mostly meets back faces has its sample point inside geometry.
+    let invalid: Vec<bool> = rows.absorbed_unmapped.iter().map(|&f| f > 0.5).collect();
+    let n_invalid = invalid.iter().filter(|&&x| x).count();
+    if n_invalid > 0 {
+        warnings
+            .push(format!("{n_invalid} texel(s) sample inside geometry; they are filled from their valid neighbours"));
+    }
     // Lightmaps and the energy audit.
     let lightmaps: Vec<Lightmap> = unwrap
         .atlases
         .iter()
         .enumerate()
-        .map(|(ai, a)| lightmap::build(ai, a, &texels, &solution.irradiance, settings.dilate))
+        .map(|(ai, a)| lightmap::build(ai, a, &texels, &solution.irradiance, &invalid, settings.dilate))
         .collect();
     let lightmap_files: Vec<String> =
         unwrap.atlases.iter().map(|a| format!("lightmaps/{}.exr", scene.materials[a.material].name)).collect();
@@ -220,7 +227,6 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
         let b = solution.radiosity[i].as_dvec3();
         let m = &mut materials[e.atlas as usize];
         m.texels += 1;
-        add(&mut m.texel_sum, h);
         if e.hidden {
             // Covered by another surface: what arrives there lands on the cover.
             hidden += 1;
@@ -235,6 +241,13 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
         add(&mut energy.absorbed_back_faces, b * a * rows.absorbed_unmapped[i] as f64);
         esc_w += rows.escaped[i] as f64 * a;
         area_total += a;
+    }
+    // What an image viewer sums: the covered texels of the written lightmap (invalid texels hold
+    // their neighbours' fill there, not their own gather).
+    for (m, lm) in materials.iter_mut().zip(&lightmaps) {
+        for (px, _) in lm.texels.iter().zip(&lm.covered).filter(|(_, c)| **c) {
+            add(&mut m.texel_sum, DVec3::from(px.map(f64::from)));
+        }
     }
     if hidden > 0 {
         warnings.push(format!(

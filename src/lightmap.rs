@@ -19,7 +19,18 @@ pub struct Lightmap {
 }
 
 /// Writes element values into their atlas's image and dilates `passes` texels outward.
-pub fn build(atlas_index: usize, atlas: &AtlasInfo, texels: &Texels, values: &[Vec3], passes: u32) -> Lightmap {
+///
+/// Elements marked invalid (their sample point lies inside geometry: most of their hemicube sees
+/// back faces) are first filled from their valid neighbours, so an object standing on a floor does
+/// not get a dark outline from the floor texels under its base.
+pub fn build(
+    atlas_index: usize,
+    atlas: &AtlasInfo,
+    texels: &Texels,
+    values: &[Vec3],
+    invalid: &[bool],
+    passes: u32,
+) -> Lightmap {
     let (w, h) = (atlas.width, atlas.height);
     let mut lm = Lightmap {
         width: w,
@@ -27,11 +38,17 @@ pub fn build(atlas_index: usize, atlas: &AtlasInfo, texels: &Texels, values: &[V
         texels: vec![[0.0; 3]; (w * h) as usize],
         covered: vec![false; (w * h) as usize],
     };
+    let mut fill_targets = vec![false; (w * h) as usize];
     for (i, &e) in texels.grids[atlas_index].iter().enumerate() {
         if e != u32::MAX {
             lm.texels[i] = values[e as usize].to_array();
             lm.covered[i] = true;
+            fill_targets[i] = invalid[e as usize];
         }
+    }
+    if fill_targets.iter().any(|&t| t) {
+        let sources: Vec<bool> = lm.covered.iter().zip(&fill_targets).map(|(&c, &t)| c && !t).collect();
+        grow(&mut lm, sources, Some(&fill_targets), 64);
     }
     dilate(&mut lm, passes);
     lm
@@ -39,8 +56,13 @@ pub fn build(atlas_index: usize, atlas: &AtlasInfo, texels: &Texels, values: &[V
 
 /// Fills empty texels from the mean of their filled 8-neighbours, one ring per pass.
 pub fn dilate(lm: &mut Lightmap, passes: u32) {
+    let filled = lm.covered.clone();
+    grow(lm, filled, None, passes);
+}
+
+/// Grows the `filled` texels outward, one ring per pass, into `targets` (or every texel).
+fn grow(lm: &mut Lightmap, mut filled: Vec<bool>, targets: Option<&[bool]>, passes: u32) {
     let (w, h) = (lm.width as i64, lm.height as i64);
-    let mut filled = lm.covered.clone();
     for _ in 0..passes {
         let mut next = filled.clone();
         let mut out = lm.texels.clone();
@@ -48,7 +70,7 @@ pub fn dilate(lm: &mut Lightmap, passes: u32) {
         for y in 0..h {
             for x in 0..w {
                 let i = (y * w + x) as usize;
-                if filled[i] {
+                if filled[i] || targets.is_some_and(|t| !t[i]) {
                     continue;
                 }
                 let (mut acc, mut n) = ([0.0f32; 3], 0);

@@ -61,7 +61,8 @@ pub struct MaterialReport {
     pub texels: usize,
     /// Surface area (world units²).
     pub area: f64,
-    /// Σ H over covered texels, per channel (what an image viewer sums).
+    /// Σ over the lightmap's covered texels, per channel (what an image viewer sums; texels that
+    /// sample inside geometry hold their neighbours' fill).
     pub texel_sum: [f64; 3],
     /// Σ H·A over covered texels, per channel: the texel energy sum (incident power).
     pub energy: [f64; 3],

@@ -339,11 +339,26 @@ fn xatlas_unwrap(
                 inst.indices.len()
             ));
         }
-        let uv = verts
+        let mut uv = verts
             .iter()
             .map(|v| if v.atlasIndex < 0 { Vec2::ZERO } else { Vec2::new(v.uv[0], v.uv[1]) / size })
             .collect::<Vec<_>>();
-        let xref = verts.iter().map(|v| v.xref).collect::<Vec<_>>();
+        let mut xref = verts.iter().map(|v| v.xref).collect::<Vec<_>>();
+        let mut idx = idx;
+        // xatlas merges the corners of the zero-area faces it ignores; the input's triangle had three
+        // distinct vertices and keeps them (a viewer drops index-degenerate triangles).
+        for t in 0..idx.len() / 3 {
+            let input = &inst.indices[3 * t..3 * t + 3];
+            for k in 0..3 {
+                for j in 0..k {
+                    if idx[3 * t + k] == idx[3 * t + j] && input[k] != input[j] {
+                        uv.push(uv[idx[3 * t + k] as usize]);
+                        xref.push(input[k]);
+                        idx[3 * t + k] = (uv.len() - 1) as u32;
+                    }
+                }
+            }
+        }
         let chart = charts_by_shared_vertices(&idx, &uv, next_chart);
         next_chart = chart.iter().max().map_or(next_chart, |m| m + 1);
         out.push(InstanceUv { uv, xref, indices: idx, chart });

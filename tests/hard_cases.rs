@@ -289,3 +289,40 @@ fn touching_overlapping_and_degenerate_geometry_bakes_finite_balanced_and_withou
     eprintln!("floor at the wall: min {near_min}; a little farther: mean {far_mean}");
     assert!(near_min > 0.3 * far_mean, "black line along the wall's base: {near_min} vs {far_mean}");
 }
+
+#[test]
+fn floor_texels_under_a_standing_block_are_filled_from_their_valid_neighbours() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let white = sb.material(Mat::diffuse(0.6));
+    let light = sb.material(Mat::emitter(10.0, 0.0));
+    let v = Vec3::new;
+    sb.cube(v(0., 0., 0.), v(2., 1., 2.), white, true, 1);
+    sb.cube(v(0.6, 0., 0.6), v(1.4, 0.4, 1.4), white, false, 1);
+    sb.quad([v(0.8, 0.99, 0.8), v(1.2, 0.99, 0.8), v(1.2, 0.99, 1.2), v(0.8, 0.99, 1.2)], light, 1);
+    let path = sb.write(dir.path(), "block.gltf");
+    let b = bake_in_memory(&path, &settings(8192, 16)).unwrap();
+    let floor: Vec<usize> = (0..b.texels.elements.len())
+        .filter(|&i| b.texels.elements[i].position.y == 0.0 && b.texels.elements[i].face_normal.y > 0.9)
+        .collect();
+    let inside: Vec<usize> = floor.iter().copied().filter(|&i| b.rows.absorbed_unmapped[i] > 0.5).collect();
+    assert!(!inside.is_empty(), "the block hides floor texels");
+    let visible_mean =
+        floor.iter().filter(|&&i| b.rows.absorbed_unmapped[i] < 0.1).map(|&i| b.solution.irradiance[i].x).sum::<f32>()
+            / floor.iter().filter(|&&i| b.rows.absorbed_unmapped[i] < 0.1).count() as f32;
+    let mut darkest = f32::INFINITY;
+    for &i in &inside {
+        let e = &b.texels.elements[i];
+        let lm = &b.lightmaps[e.atlas as usize];
+        let value = lm.texels[(e.y * lm.width + e.x) as usize][0];
+        // Their own gather saw only the block's inside; the image holds their neighbours' light.
+        assert!(b.solution.irradiance[i].x < 0.5 * visible_mean);
+        darkest = darkest.min(value);
+    }
+    eprintln!("{} texels inside the block; darkest filled {darkest}, visible floor mean {visible_mean}", inside.len());
+    assert!(
+        darkest > 0.2 * visible_mean,
+        "a texel under the block stays dark in the image: {darkest} vs {visible_mean}"
+    );
+    assert!(b.report.warnings.iter().any(|w| w.contains("inside geometry")));
+}

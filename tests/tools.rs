@@ -86,7 +86,21 @@ fn validator_finds_nothing_the_bake_introduced_beyond_the_expected_exr_and_light
         };
         let after_list = issues(&after);
         assert!(renumbered(&after_list) <= renumbered(&issues(&report_in)), "{}: more unused accessors", out.display());
+        // Split instances copy a mesh: a message the input had on the original applies to the copy.
+        let input_doc = &bake::scene::load(input).unwrap().json;
+        let mesh_key = |d: &Value, ptr: &str| -> Option<(String, String)> {
+            let parts: Vec<&str> = ptr.split('/').collect();
+            (parts.len() >= 3 && parts[1] == "meshes").then(|| {
+                let m = parts[2].parse::<usize>().unwrap();
+                (d["meshes"][m]["name"].to_string(), parts[3..].join("/"))
+            })
+        };
+        let before_by_mesh: BTreeSet<(String, (String, String))> =
+            before.iter().filter_map(|(c, _, p)| mesh_key(input_doc, p).map(|k| (c.clone(), k))).collect();
         for (code, sev, ptr) in after_list {
+            if mesh_key(&doc, &ptr).is_some_and(|k| before_by_mesh.contains(&(code.clone(), k))) {
+                continue;
+            }
             if before.contains(&(code.clone(), sev, ptr.clone()))
                 || code == "UNUSED_OBJECT" && (ptr.starts_with("/accessors/") || ptr.starts_with("/bufferViews/"))
             {

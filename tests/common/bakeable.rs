@@ -7,7 +7,8 @@ use bake::Settings;
 use glam::Vec3;
 use std::path::{Path, PathBuf};
 
-/// Scenes above this many triangles are performance cases (issue of its own), not structure checks.
+/// Scenes above this (2CylinderEngine, MetalRoughSpheres) are performance cases, not structure
+/// checks; they are kept out to bound the suite's time.
 pub const MAX_TRIANGLES: usize = 20_000;
 
 /// Cheap settings with a sky: the checks are about structure, not accuracy.
