@@ -191,7 +191,7 @@ fn compare(input: &Scene, output: &Scene) {
 #[test]
 fn output_documents_differ_from_their_inputs_only_by_the_intended_changes() {
     let dir = tempfile::tempdir().unwrap();
-    for (i, input) in inputs(dir.path()).iter().enumerate() {
+    for (i, input) in inputs(dir.path(), common::bakeable::MAX_TRIANGLES).iter().enumerate() {
         let out = bake_into(input, dir.path(), i);
         let (a, b) = (load(input).unwrap(), load(&out).unwrap());
         let r = std::panic::catch_unwind(|| compare(&a, &b));

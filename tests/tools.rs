@@ -59,7 +59,7 @@ fn validator_finds_nothing_the_bake_introduced_beyond_the_expected_exr_and_light
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    for (i, input) in inputs(dir.path()).iter().enumerate() {
+    for (i, input) in inputs(dir.path(), common::bakeable::MAX_TRIANGLES).iter().enumerate() {
         let out = bake_into(input, dir.path(), i);
         let report_in = validate(input);
         let before: BTreeSet<(String, i64, String)> = issues(&report_in).into_iter().collect();
@@ -151,7 +151,7 @@ fn base_name(n: &str) -> &str {
 
 fn check_in_blender(make: &dyn Fn() -> Command, name: &str) {
     let dir = tempfile::tempdir().unwrap();
-    for (i, input) in inputs(dir.path()).iter().enumerate() {
+    for (i, input) in inputs(dir.path(), common::bakeable::MAX_TRIANGLES_BLENDER).iter().enumerate() {
         let out = bake_into(input, dir.path(), i);
         let a = blender(&mut make(), input, dir.path(), &format!("in{i}"));
         let b = blender(&mut make(), &out, dir.path(), &format!("out{i}"));

@@ -7,9 +7,13 @@ use bake::Settings;
 use glam::Vec3;
 use std::path::{Path, PathBuf};
 
-/// Scenes above this (2CylinderEngine, MetalRoughSpheres) are performance cases, not structure
-/// checks; they are kept out to bound the suite's time.
-pub const MAX_TRIANGLES: usize = 20_000;
+/// Document-level checks (validator, structural comparison) take every scene up to this size: all
+/// that bake except the 1M-triangle MetalRoughSpheres, a performance case.
+pub const MAX_TRIANGLES: usize = 200_000;
+
+/// The Blender round trips stop at this size (2CylinderEngine's 121k triangles are left to the
+/// document-level checks) to bound the suite's time.
+pub const MAX_TRIANGLES_BLENDER: usize = 20_000;
 
 /// Cheap settings with a sky: the checks are about structure, not accuracy.
 pub fn quick() -> Settings {
@@ -20,8 +24,8 @@ pub fn quick() -> Settings {
     s
 }
 
-/// Writes the generated scene into `dir` and returns all inputs.
-pub fn inputs(dir: &Path) -> Vec<PathBuf> {
+/// Writes the generated scene into `dir` and returns all inputs of up to `max_triangles`.
+pub fn inputs(dir: &Path, max_triangles: usize) -> Vec<PathBuf> {
     let mut sb = SceneBuilder::default();
     let floor = sb.material(Mat::diffuse(0.5));
     let light = sb.material(Mat::emitter(5.0, 0.0));
@@ -44,7 +48,7 @@ pub fn inputs(dir: &Path) -> Vec<PathBuf> {
         }
         let Ok(s) = bake::scene::load(&p) else { continue };
         let tris: usize = s.instances.iter().map(|i| i.triangle_count()).sum();
-        if tris > 0 && tris <= MAX_TRIANGLES {
+        if tris > 0 && tris <= max_triangles {
             v.push(p);
         }
     }
