@@ -55,6 +55,10 @@ struct Args {
     /// Print nothing but errors.
     #[arg(long, short)]
     quiet: bool,
+    /// Also print a summary per stage (time, what it produced), the solver's outcome and the
+    /// energy audit.
+    #[arg(long, short, conflicts_with = "quiet")]
+    verbose: bool,
 }
 
 fn main() {
@@ -80,6 +84,9 @@ fn main() {
                 for w in &r.warnings {
                     eprintln!("warning: {w}");
                 }
+                if args.verbose {
+                    print_stages(&r);
+                }
                 let t = &r.timings;
                 let total = t.load + t.unwrap + t.texels + t.bvh + t.form_factors + t.solve + t.write;
                 println!(
@@ -99,6 +106,47 @@ fn main() {
             std::process::exit(e.exit_code());
         }
     }
+}
+
+fn print_stages(r: &bake::report::Report) {
+    let t = &r.timings;
+    println!("  load          {:>8.3} s  {} triangles in {} node primitives", t.load, r.triangles, r.instances);
+    let atlases: Vec<String> = r.materials.iter().map(|m| format!("{}×{}", m.width, m.height)).collect();
+    println!(
+        "  unwrap        {:>8.3} s  {} atlases ({}), {:.4} texels per unit",
+        t.unwrap,
+        atlases.len(),
+        atlases.join(", "),
+        r.texels_per_unit
+    );
+    println!("  texels        {:>8.3} s  {} elements in {} patches", t.texels, r.elements, r.patches);
+    println!("  bvh           {:>8.3} s  (with patch visibility and texel validity rays)", t.bvh);
+    println!(
+        "  form factors  {:>8.3} s  {} rays, {} form factors, {:.1} % escaped",
+        t.form_factors,
+        r.rays,
+        r.form_factors,
+        100.0 * r.escaped_fraction
+    );
+    let s = &r.solver;
+    println!(
+        "  solve         {:>8.3} s  {} sweeps, remaining error {:.2e}, {}",
+        t.solve,
+        s.sweeps,
+        s.residual,
+        if s.converged { "converged" } else { "NOT converged" }
+    );
+    println!("  write         {:>8.3} s", t.write);
+    let sum = |x: [f64; 3]| x.iter().sum::<f64>();
+    let e = &r.energy;
+    println!(
+        "  energy        emitted {:.4e} + sky {:.4e} = absorbed {:.4e} + escaped {:.4e} + back faces {:.4e}",
+        sum(e.emitted),
+        sum(e.sky),
+        sum(e.absorbed),
+        sum(e.escaped),
+        sum(e.absorbed_back_faces)
+    );
 }
 
 fn parse_rgb(s: &str) -> Result<[f32; 3], String> {

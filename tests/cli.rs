@@ -108,3 +108,20 @@ fn glb_flag_writes_one_binary_gltf_with_the_exr_lightmaps_beside_it() {
         assert!(out.join(&u).is_file(), "{u} beside the .glb");
     }
 }
+
+#[test]
+fn verbose_prints_one_line_per_stage_and_the_energy_audit() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = bake()
+        .arg(fixtures().join("cornell_box/CornellBox.glb"))
+        .args(["--texel-budget", "512", "--hemicube", "8", "--verbose", "--out"])
+        .arg(dir.path().join("b"))
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    for stage in ["load", "unwrap", "texels", "bvh", "form factors", "solve", "write", "energy"] {
+        assert!(out.lines().any(|l| l.trim_start().starts_with(stage)), "no {stage} line in:\n{out}");
+    }
+    assert!(out.lines().last().unwrap().starts_with("baked "), "the summary line comes last");
+}
