@@ -170,26 +170,8 @@ fn cornell_box_bake_meets_the_output_contract() {
 
 #[test]
 fn instanced_mesh_and_default_material_bake_into_separate_lightmap_regions() {
-    use common::{Mat, SceneBuilder};
-    use glam::Vec3;
     let dir = tempfile::tempdir().unwrap();
-    let mut sb = SceneBuilder::default();
-    let floor = sb.material(Mat::diffuse(0.5));
-    let light = sb.material(Mat::emitter(5.0, 0.0));
-    sb.quad([Vec3::new(-2., 0., -2.), Vec3::new(-2., 0., 2.), Vec3::new(2., 0., 2.), Vec3::new(2., 0., -2.)], floor, 2);
-    sb.quad(
-        [Vec3::new(-0.5, 2., -0.5), Vec3::new(0.5, 2., -0.5), Vec3::new(0.5, 2., 0.5), Vec3::new(-0.5, 2., 0.5)],
-        light,
-        1,
-    );
-    // A small tile without material, shown by two nodes.
-    sb.quad_with(
-        [Vec3::new(0., 0.5, 0.), Vec3::new(0., 0.5, 0.3), Vec3::new(0.3, 0.5, 0.3), Vec3::new(0.3, 0.5, 0.)],
-        None,
-        1,
-    );
-    sb.instance(2, Vec3::new(-1.0, 0.0, 0.0));
-    let input = sb.write(dir.path(), "instanced.gltf");
+    let input = common::bakeable::instanced_scene(dir.path());
     let out = dir.path().join("baked");
     let report = bake(&input, &out, &regression_settings()).unwrap();
     check_contract(&input, &out);

@@ -4,7 +4,7 @@
 mod common;
 
 use bake::{bake_in_memory, Baked, Settings};
-use common::{Mat, SceneBuilder};
+use common::{mean_irradiance, Mat, SceneBuilder};
 use glam::Vec3;
 use std::f64::consts::PI;
 
@@ -101,17 +101,6 @@ fn room(s: f32) -> std::path::PathBuf {
     sb.write(&dir, "room.gltf")
 }
 
-fn mean_h(b: &Baked, material: usize) -> f64 {
-    let (mut num, mut den) = (0.0, 0.0);
-    for (i, e) in b.texels.elements.iter().enumerate() {
-        if b.scene.instances[e.instance as usize].material == material {
-            num += b.solution.irradiance[i].x as f64 * e.area as f64;
-            den += e.area as f64;
-        }
-    }
-    num / den
-}
-
 #[test]
 fn the_same_room_at_scale_0_001_1_and_1000_gets_the_same_irradiance_within_one_percent() {
     let bakes: Vec<Baked> =
@@ -119,7 +108,7 @@ fn the_same_room_at_scale_0_001_1_and_1000_gets_the_same_irradiance_within_one_p
     for m in 0..3 {
         eprintln!(
             "material {m}: mean H {:?}, emitted {:?}",
-            bakes.iter().map(|b| mean_h(b, m)).collect::<Vec<_>>(),
+            bakes.iter().map(|b| mean_irradiance(b, m)).collect::<Vec<_>>(),
             bakes
                 .iter()
                 .map(|b| (
@@ -128,9 +117,9 @@ fn the_same_room_at_scale_0_001_1_and_1000_gets_the_same_irradiance_within_one_p
                 ))
                 .collect::<Vec<_>>()
         );
-        let reference = mean_h(&bakes[1], m);
+        let reference = mean_irradiance(&bakes[1], m);
         for b in [&bakes[0], &bakes[2]] {
-            let h = mean_h(b, m);
+            let h = mean_irradiance(b, m);
             assert!((h - reference).abs() < 0.01 * reference, "material {m}: {h} vs {reference} at scale 1");
         }
     }

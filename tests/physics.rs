@@ -2,8 +2,8 @@
 
 mod common;
 
-use bake::{bake_in_memory, Baked, Settings};
-use common::{point_to_polygon, Mat, SceneBuilder};
+use bake::{bake_in_memory, Settings};
+use common::{mean_irradiance, point_to_polygon, Mat, SceneBuilder};
 use glam::Vec3;
 use std::f64::consts::PI;
 
@@ -12,18 +12,6 @@ fn settings(budget: u32, hemicube: u32) -> Settings {
     s.unwrap.texel_budget = budget;
     s.hemicube_resolution = hemicube;
     s
-}
-
-/// Area-weighted mean irradiance (luminance-free: channel 0) over the elements of one material.
-fn mean_irradiance(b: &Baked, material: usize) -> f64 {
-    let (mut num, mut den) = (0.0, 0.0);
-    for (i, e) in b.texels.elements.iter().enumerate() {
-        if b.scene.instances[e.instance as usize].material == material {
-            num += b.solution.irradiance[i].x as f64 * e.area as f64;
-            den += e.area as f64;
-        }
-    }
-    num / den
 }
 
 fn furnace(rho: f32) {

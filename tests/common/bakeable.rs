@@ -24,8 +24,9 @@ pub fn quick() -> Settings {
     s
 }
 
-/// Writes the generated scene into `dir` and returns all inputs of up to `max_triangles`.
-pub fn inputs(dir: &Path, max_triangles: usize) -> Vec<PathBuf> {
+/// A lit floor, and a material-less tile shown by two nodes (node 2 and node 3), written to
+/// `dir/instanced.gltf`.
+pub fn instanced_scene(dir: &Path) -> PathBuf {
     let mut sb = SceneBuilder::default();
     let floor = sb.material(Mat::diffuse(0.5));
     let light = sb.material(Mat::emitter(5.0, 0.0));
@@ -41,7 +42,12 @@ pub fn inputs(dir: &Path, max_triangles: usize) -> Vec<PathBuf> {
         1,
     );
     sb.instance(2, Vec3::new(-1.0, 0.0, 0.0));
-    let mut v = vec![fixtures().join("cornell_box/CornellBox.glb"), sb.write(dir, "instanced.gltf")];
+    sb.write(dir, "instanced.gltf")
+}
+
+/// Writes the generated scene into `dir` and returns all inputs of up to `max_triangles`.
+pub fn inputs(dir: &Path, max_triangles: usize) -> Vec<PathBuf> {
+    let mut v = vec![fixtures().join("cornell_box/CornellBox.glb"), instanced_scene(dir)];
     for p in corpus_files() {
         if is_broken(&p) {
             continue;

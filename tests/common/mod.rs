@@ -253,3 +253,15 @@ pub const BROKEN: &[&str] = &[
 pub fn is_broken(p: &Path) -> bool {
     BROKEN.iter().any(|b| p.to_string_lossy().ends_with(b))
 }
+
+/// Area-weighted mean irradiance (channel 0) over the elements of one material.
+pub fn mean_irradiance(b: &bake::Baked, material: usize) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for (i, e) in b.texels.elements.iter().enumerate() {
+        if b.scene.instances[e.instance as usize].material == material {
+            num += b.solution.irradiance[i].x as f64 * e.area as f64;
+            den += e.area as f64;
+        }
+    }
+    num / den
+}
