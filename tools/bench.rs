@@ -35,10 +35,13 @@ fn main() {
         let name = path.file_name().unwrap().to_string_lossy().to_string();
         let sc = scene::load(path).expect("scene loads");
         let uw = unwrap::unwrap(&sc, &settings.unwrap).expect("unwraps");
-        let tx = raster::build(&sc, &uw, settings.patch_size);
+        let mut tx = raster::build(&sc, &uw, settings.patch_size);
         let tracer = Tracer::build(&sc);
         let cube = Hemicube::new(settings.hemicube_resolution);
         let ff = form_factor_settings(&sc, &settings);
+        // The same preparation as a bake: visibility-split patches, straddling texels marked.
+        raster::split_patches_by_visibility(&mut tx, &tracer, ff.offset);
+        raster::mark_visibility(&mut tx, &sc, &uw, &tracer, ff.offset);
         let (mut pass, mut raw) = (Vec::new(), Vec::new());
         let mut rays = 0u64;
         for _ in 0..5 {
