@@ -502,3 +502,22 @@ fn decode_image(image: &gltf::Image, base: &Path, buffers: &[Vec<u8>]) -> Result
     let img = image::load_from_memory(&bytes).map_err(|e| e.to_string())?;
     Ok(img.to_rgba8())
 }
+
+/// Every `.gltf` and `.glb` file under `dir`, recursively, in sorted order (unreadable folders are
+/// skipped).
+pub fn gltf_files(dir: &Path) -> Vec<PathBuf> {
+    let mut entries: Vec<PathBuf> = match std::fs::read_dir(dir) {
+        Ok(rd) => rd.filter_map(|e| e.ok().map(|e| e.path())).collect(),
+        Err(_) => return Vec::new(),
+    };
+    entries.sort();
+    let mut out = Vec::new();
+    for p in entries {
+        if p.is_dir() {
+            out.extend(gltf_files(&p));
+        } else if matches!(p.extension().and_then(|e| e.to_str()), Some("gltf" | "glb")) {
+            out.push(p);
+        }
+    }
+    out
+}

@@ -4,28 +4,15 @@
 //! the way such a scene is meant to be baked.
 
 use bake::{bake, Settings};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 /// Above this the table reports the scene without baking it.
 const MAX_TRIANGLES: usize = 200_000;
 
-fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
-    let mut entries: Vec<_> = std::fs::read_dir(dir).expect("readable").map(|e| e.unwrap().path()).collect();
-    entries.sort();
-    for p in entries {
-        if p.is_dir() {
-            walk(&p, out);
-        } else if matches!(p.extension().and_then(|e| e.to_str()), Some("gltf" | "glb")) {
-            out.push(p);
-        }
-    }
-}
-
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes");
-    let mut files = Vec::new();
-    walk(&root, &mut files);
+    let files = bake::scene::gltf_files(&root);
     let tmp = std::env::temp_dir().join(format!("bake-corpus-{}", std::process::id()));
     println!("| scene | result | triangles | texels | time |");
     println!("|---|---|---|---|---|");

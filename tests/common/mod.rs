@@ -213,20 +213,7 @@ pub fn point_to_polygon(p: Vec3, n: Vec3, poly: &[Vec3]) -> f64 {
 
 /// Every .gltf and .glb under ../shared/scenes, sorted.
 pub fn corpus_files() -> Vec<PathBuf> {
-    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
-        let mut entries: Vec<_> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).collect();
-        entries.sort();
-        for p in entries {
-            if p.is_dir() {
-                walk(&p, out);
-            } else if matches!(p.extension().and_then(|e| e.to_str()), Some("gltf" | "glb")) {
-                out.push(p);
-            }
-        }
-    }
-    let mut v = Vec::new();
-    walk(&shared_scenes(), &mut v);
-    v
+    bake::scene::gltf_files(&shared_scenes())
 }
 
 /// Files the corpus README lists as broken: out-of-range indices, missing .bin, node cycles,
