@@ -7,6 +7,7 @@ use crate::raster::for_each_covered;
 use crate::scene::Scene;
 use crate::xatlas;
 use glam::Vec2;
+use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// How to decide between existing lightmap UVs and a new unwrap.
@@ -180,40 +181,49 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
     let mut uvs: Vec<Option<InstanceUv>> = vec![None; scene.instances.len()];
     let mut atlas_of_instance = vec![usize::MAX; scene.instances.len()];
     let mut atlases = Vec::new();
-    for (mi, _m) in scene.materials.iter().enumerate() {
-        let insts: Vec<usize> = (0..scene.instances.len()).filter(|&i| scene.instances[i].material == mi).collect();
-        if insts.is_empty() {
-            continue;
-        }
-        let area: f64 = insts
-            .iter()
-            .flat_map(|&i| {
-                let inst = &scene.instances[i];
-                (0..inst.triangle_count()).map(move |t| inst.triangle(t))
-            })
-            .map(|[a, b, c]| tri_area(a, b, c) as f64)
-            .sum();
-        let mut note = None;
-        let mut chosen: Option<(Vec<InstanceUv>, u32, u32)> = None;
-        if s.mode == UnwrapMode::Auto {
-            match existing_layout(scene, &insts, area, tpu, s.max_resolution) {
-                Ok(v) => chosen = Some(v),
-                Err(why) => note = Some(why),
+    // Materials unwrap independently (xatlas is built single-threaded, see .cargo/config.toml);
+    // collecting in material order keeps the result the same whatever the thread count.
+    let groups: Vec<(usize, Vec<usize>)> = (0..scene.materials.len())
+        .map(|mi| (mi, (0..scene.instances.len()).filter(|&i| scene.instances[i].material == mi).collect()))
+        .filter(|(_, insts): &(usize, Vec<usize>)| !insts.is_empty())
+        .collect();
+    let results: Vec<Result<_, String>> = groups
+        .into_par_iter()
+        .map(|(mi, insts)| {
+            let area: f64 = insts
+                .iter()
+                .flat_map(|&i| {
+                    let inst = &scene.instances[i];
+                    (0..inst.triangle_count()).map(move |t| inst.triangle(t))
+                })
+                .map(|[a, b, c]| tri_area(a, b, c) as f64)
+                .sum();
+            let mut note = None;
+            let mut chosen: Option<(Vec<InstanceUv>, u32, u32)> = None;
+            if s.mode == UnwrapMode::Auto {
+                match existing_layout(scene, &insts, area, tpu, s.max_resolution) {
+                    Ok(v) => chosen = Some(v),
+                    Err(why) => note = Some(why),
+                }
             }
-        }
-        let (list, w, h, kept) = match chosen {
-            Some((list, w, h)) => (list, w, h, true),
-            None => {
-                let (list, w, h) = xatlas_unwrap(scene, &insts, tpu, s)?;
-                (list, w, h, false)
-            }
-        };
+            let (list, w, h, kept) = match chosen {
+                Some((list, w, h)) => (list, w, h, true),
+                None => {
+                    let (list, w, h) = xatlas_unwrap(scene, &insts, tpu, s)?;
+                    (list, w, h, false)
+                }
+            };
+            Ok((list, AtlasInfo { material: mi, width: w, height: h, instances: insts, kept_existing_uvs: kept, note }))
+        })
+        .collect();
+    for r in results {
+        let (list, info) = r?;
         let ai = atlases.len();
-        for (k, &ii) in insts.iter().enumerate() {
+        for (k, &ii) in info.instances.iter().enumerate() {
             uvs[ii] = Some(list[k].clone());
             atlas_of_instance[ii] = ai;
         }
-        atlases.push(AtlasInfo { material: mi, width: w, height: h, instances: insts, kept_existing_uvs: kept, note });
+        atlases.push(info);
     }
     Ok(Unwrap {
         atlases,
@@ -267,9 +277,11 @@ fn xatlas_unwrap(
     s: &UnwrapSettings,
 ) -> Result<(Vec<InstanceUv>, u32, u32), String> {
     let atlas = xatlas::AtlasHandle::new();
-    // xatlas prints to stdout by default; a bake's output is its own.
+    // xatlas prints to stdout by default; a bake's output is its own. The setting is a global, set
+    // once before any atlas exists so parallel unwraps never write it.
+    static QUIET: std::sync::Once = std::sync::Once::new();
     // SAFETY: a null print function is checked for before every call.
-    unsafe { xatlas::SetPrint(None, false) };
+    QUIET.call_once(|| unsafe { xatlas::SetPrint(None, false) });
     // xatlas has absolute epsilons (degenerate faces, chart areas): a millimetre-sized scene lost
     // its small charts. It sees the scene scaled to a unit diagonal, with the density to match.
     let extent = scene.extent().max(f32::MIN_POSITIVE);

@@ -10,7 +10,8 @@ use glam::Vec2;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -27,13 +28,45 @@ fn require(found: bool, what: &str) -> bool {
     found
 }
 
+/// Runs a tool with its output in files and a time limit: a tool that hangs fails the test naming
+/// what it ran instead of stalling the suite.
+fn run_limited(cmd: &mut Command, what: &str, limit: Duration) -> Output {
+    let logs = tempfile::tempdir().unwrap();
+    let (out, err) = (logs.path().join("stdout"), logs.path().join("stderr"));
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(&out).unwrap())
+        .stderr(std::fs::File::create(&err).unwrap())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{what}: cannot start: {e}"));
+    let start = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "{what}: still running after {} s; stderr: {}",
+                limit.as_secs(),
+                std::fs::read_to_string(&err).unwrap_or_default()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    Output { status, stdout: std::fs::read(&out).unwrap(), stderr: std::fs::read(&err).unwrap() }
+}
+
+/// Generous next to the few seconds each tool takes per scene here.
+const TOOL_LIMIT: Duration = Duration::from_secs(180);
+
 fn validate(file: &Path) -> Value {
-    let o = Command::new("node")
-        .arg(repo().join("tools/validate.mjs"))
-        .arg(file)
-        .current_dir(repo().join("tools"))
-        .output()
-        .unwrap();
+    let o = run_limited(
+        Command::new("node").arg(repo().join("tools/validate.mjs")).arg(file).current_dir(repo().join("tools")),
+        &format!("validator on {}", file.display()),
+        TOOL_LIMIT,
+    );
     assert!(o.status.success(), "validator failed on {}: {}", file.display(), String::from_utf8_lossy(&o.stderr));
     serde_json::from_slice(&o.stdout).unwrap()
 }
@@ -131,7 +164,7 @@ fn validator_finds_nothing_the_bake_introduced_beyond_the_expected_exr_and_light
 /// Runs tools/blender_check.py with a Blender and returns its JSON.
 fn blender(cmd: &mut Command, scene: &Path, dir: &Path, tag: &str) -> Value {
     let out = dir.join(format!("{tag}.json"));
-    let o = cmd.arg(scene).arg(&out).output().unwrap();
+    let o = run_limited(cmd.arg(scene).arg(&out), &format!("Blender on {}", scene.display()), TOOL_LIMIT);
     assert!(
         o.status.success() && out.is_file(),
         "Blender failed on {}: {}",
