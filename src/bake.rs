@@ -3,8 +3,10 @@
 use crate::formfactor::{self, FormFactorSettings, Rows};
 use crate::hemicube::Hemicube;
 use crate::lightmap::{self, Lightmap};
+use crate::lights;
+use crate::plan::{self, Plan};
 use crate::raster::{self, Texels};
-use crate::report::{Energy, MaterialReport, Report, SolverReport, Timings};
+use crate::report::{Counters, Energy, MaterialReport, Report, SolverReport, Timings};
 use crate::scene::{self, Scene};
 use crate::solve::{self, Solution, SolveSettings};
 use crate::trace::Tracer;
@@ -33,6 +35,8 @@ pub struct Settings {
     pub rotate_hemicubes: bool,
     /// Uniform sky radiance seen by rays that escape the scene (zero: no sky, glTF has none).
     pub sky: [f32; 3],
+    /// An equirectangular EXR sky instead of the uniform one (see [`crate::sky`]).
+    pub sky_map: Option<PathBuf>,
     /// Write `<stem>.glb` instead of `<stem>.gltf` + `.bin` (lightmaps stay EXR files beside it).
     pub glb: bool,
 }
@@ -55,6 +59,7 @@ impl Default for Settings {
             rotate_hemicubes: true,
             glb: false,
             sky: [0.0; 3],
+            sky_map: None,
         }
     }
 }
@@ -79,8 +84,9 @@ pub struct Baked {
     pub report: Report,
 }
 
-fn load_guarded(path: &Path) -> Result<Scene, Error> {
-    // The gltf crate can still panic deep inside on hostile input; that is a bad file, not a crash.
+/// Loads a scene as a bake does: a panic deep inside the gltf crate on hostile input is reported as
+/// a malformed file, not a crash.
+pub fn load_scene(path: &Path) -> Result<Scene, Error> {
     let prev = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
     let r = std::panic::catch_unwind(|| scene::load(path));
@@ -99,14 +105,20 @@ fn load_guarded(path: &Path) -> Result<Scene, Error> {
 pub fn form_factor_settings(scene: &Scene, settings: &Settings) -> FormFactorSettings {
     let max_coord = scene.bounds.0.abs().max(scene.bounds.1.abs()).max_element();
     let offset = (settings.ray_offset * scene.extent()).max(max_coord * 64.0 * f32::EPSILON);
-    FormFactorSettings { offset, rotate: settings.rotate_hemicubes }
+    FormFactorSettings { offset, rotate: settings.rotate_hemicubes, sky: None }
 }
 
 /// Runs every stage except writing.
 pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error> {
+    bake_in_memory_with(input, settings, &mut |_| {})
+}
+
+/// [`bake_in_memory`], handing the plan to `on_plan` before any heavy work (when there is
+/// something to bake).
+pub fn bake_in_memory_with(input: &Path, settings: &Settings, on_plan: &mut dyn FnMut(&Plan)) -> Result<Baked, Error> {
     let mut timings = Timings::default();
     let t0 = Instant::now();
-    let scene = load_guarded(input)?;
+    let scene = load_scene(input)?;
     timings.load = t0.elapsed().as_secs_f64();
     let nothing = |message: String| Error::NothingToBake { path: input.to_path_buf(), message };
     if scene.instances.is_empty() {
@@ -120,15 +132,27 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
         });
     }
     let emitting = scene.instances.iter().any(|i| scene.materials[i.material].emission.max_element() > 0.0);
-    if !emitting && sky.max_element() <= 0.0 {
-        let lights = match scene.punctual_lights {
+    let lit = scene.lights.iter().any(|l| l.intensity.max_element() > 0.0);
+    let sky_map = match &settings.sky_map {
+        Some(p) => Some(std::sync::Arc::new(
+            crate::sky::EnvMap::load(p, settings.hemicube_resolution)
+                .map_err(|message| Error::Input { path: p.clone(), message })?,
+        )),
+        None => None,
+    };
+    let has_sky = sky.max_element() > 0.0 || sky_map.is_some();
+    if !emitting && !lit && !has_sky {
+        let dark_lights = match scene.lights.len() {
             0 => String::new(),
-            n => format!(" ({n} KHR_lights_punctual light(s) are present; bake simulates emissive surfaces only)"),
+            n => format!(" ({n} KHR_lights_punctual light(s) have zero intensity)"),
         };
         return Err(nothing(format!(
-            "nothing in the scene emits light: no material has an emissive factor and there is no --sky{lights}"
+            "nothing in the scene emits light: no material has an emissive factor, no KHR_lights_punctual light shines and there is no --sky{dark_lights}"
         )));
     }
+
+    let plan = plan::analyse(&scene, settings);
+    on_plan(&plan);
 
     let t = Instant::now();
     let unwrap =
@@ -138,7 +162,8 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
     let t = Instant::now();
     let texels = raster::build(&scene, &unwrap, settings.patch_size);
     timings.texels = t.elapsed().as_secs_f64();
-    if sky.max_element() <= 0.0 && !texels.elements.iter().any(|e| e.emission.max_element() > 0.0) {
+    let emissive_texels = texels.elements.iter().any(|e| e.emission.max_element() > 0.0);
+    if !has_sky && !lit && !emissive_texels {
         return Err(nothing(
             "the emissive surfaces cover no lightmap texel (all-black emissive texture or zero area)".into(),
         ));
@@ -146,22 +171,45 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
 
     let t = Instant::now();
     let tracer = Tracer::build(&scene);
-    let ff = form_factor_settings(&scene, settings);
+    let mut ff = form_factor_settings(&scene, settings);
+    ff.sky = sky_map.clone();
     let mut texels = texels;
     raster::split_patches_by_visibility(&mut texels, &tracer, ff.offset);
     raster::mark_visibility(&mut texels, &scene, &unwrap, &tracer, ff.offset);
     timings.bvh = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
-    let cube = Hemicube::new(settings.hemicube_resolution);
-    let rows = formfactor::compute(&texels, &unwrap, &tracer, &cube, &ff);
+    let (direct, shadow_rays) = lights::direct(&scene.lights, &texels, &tracer, ff.offset);
+    timings.lights = t.elapsed().as_secs_f64();
+
+    // The hemicube gather carries light from emissive surfaces and the sky, and every bounce. With
+    // none of them (only punctual lights, on black surfaces) direct light is the whole answer.
+    let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
+    let directly_lit = direct.iter().any(|h| h.max_element() > 0.0);
+    let gather = plan.gather && (emissive_texels || has_sky || (reflects && directly_lit));
+    let t = Instant::now();
+    let rows = if gather {
+        let cube = Hemicube::new(settings.hemicube_resolution);
+        formfactor::compute(&texels, &unwrap, &tracer, &cube, &ff)
+    } else {
+        formfactor::Rows::empty(texels.elements.len())
+    };
     timings.form_factors = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
     // A uniform sky of radiance L gives irradiance π·L through the whole hemisphere, so π·L times
-    // the escaping fraction through each element's hemicube.
-    let incident: Vec<Vec3> = rows.escaped.iter().map(|&f| sky * (std::f32::consts::PI * f)).collect();
-    let solution = solve::solve(&texels, &rows, &incident, &settings.solve);
+    // the escaping fraction through each element's hemicube; punctual lights add their direct light.
+    let sky_in: Vec<Vec3> = if sky_map.is_some() && !rows.sky.is_empty() {
+        rows.sky.iter().map(|&l| l * std::f32::consts::PI).collect()
+    } else {
+        rows.escaped.iter().map(|&f| sky * (std::f32::consts::PI * f)).collect()
+    };
+    let incident: Vec<Vec3> = sky_in.iter().zip(&direct).map(|(s, d)| *s + *d).collect();
+    let solution = if gather {
+        solve::solve(&texels, &rows, &incident, &settings.solve)
+    } else {
+        solve::direct_only(&texels, &incident)
+    };
     timings.solve = t.elapsed().as_secs_f64();
 
     let mut warnings = scene.warnings.clone();
@@ -235,7 +283,8 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
         m.area += a;
         add(&mut m.energy, h * a);
         add(&mut energy.emitted, (e.emission * std::f32::consts::PI).as_dvec3() * a);
-        add(&mut energy.sky, incident[i].as_dvec3() * a);
+        add(&mut energy.sky, sky_in[i].as_dvec3() * a);
+        add(&mut energy.lights, direct[i].as_dvec3() * a);
         add(&mut energy.absorbed, (Vec3::ONE - e.albedo).as_dvec3() * h * a);
         add(&mut energy.escaped, b * a * rows.escaped[i] as f64);
         add(&mut energy.absorbed_back_faces, b * a * rows.absorbed_unmapped[i] as f64);
@@ -256,7 +305,7 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
     }
     let sum3 = |x: [f64; 3]| x[0] + x[1] + x[2];
     let out = sum3(energy.absorbed) + sum3(energy.escaped) + sum3(energy.absorbed_back_faces);
-    let power_in = sum3(energy.emitted) + sum3(energy.sky);
+    let power_in = sum3(energy.emitted) + sum3(energy.sky) + sum3(energy.lights);
     energy.balance_error = (power_in - out).abs() / power_in.max(f64::MIN_POSITIVE);
 
     let report = Report {
@@ -279,6 +328,15 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
             converged: solution.converged,
         },
         energy,
+        plan,
+        counters: Counters {
+            hemicube_rays: rows.rays,
+            shadow_rays,
+            textures_decoded: scene.images.len(),
+            solver_sweeps: solution.sweeps,
+            bounce_sweeps: solution.sweeps.saturating_sub(1),
+            alpha_tests: tracer.alpha_tests(),
+        },
         materials,
         warnings,
     };
@@ -292,6 +350,16 @@ fn out_err(out: &Path, message: String) -> Error {
 /// Bakes `input` and writes the result into the folder `out`, replacing it only once everything
 /// has been written (a failed or interrupted bake leaves an existing `out` as it was).
 pub fn bake(input: &Path, out: &Path, settings: &Settings) -> Result<Report, Error> {
+    bake_with(input, out, settings, &mut |_| {})
+}
+
+/// [`bake`], handing the plan to `on_plan` before any heavy work.
+pub fn bake_with(
+    input: &Path,
+    out: &Path,
+    settings: &Settings,
+    on_plan: &mut dyn FnMut(&Plan),
+) -> Result<Report, Error> {
     let input_abs = std::fs::canonicalize(input)
         .map_err(|e| Error::Input { path: input.to_path_buf(), message: format!("cannot read: {e}") })?;
     let out_abs = absolute(out);
@@ -304,11 +372,12 @@ pub fn bake(input: &Path, out: &Path, settings: &Settings) -> Result<Report, Err
             ),
         ));
     }
-    let mut baked = bake_in_memory(input, settings)?;
+    let mut baked = bake_in_memory_with(input, settings, on_plan)?;
     let t = Instant::now();
     let parent = out_abs.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
     std::fs::create_dir_all(&parent).map_err(|e| out_err(out, format!("cannot create {}: {e}", parent.display())))?;
     let name = out_abs.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "baked".into());
+    tidy_after_killed_bakes(&parent, &name, &out_abs);
     let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     let result = write_all(&mut baked, &tmp, settings.glb, t);
@@ -317,19 +386,79 @@ pub fn bake(input: &Path, out: &Path, settings: &Settings) -> Result<Report, Err
         return Err(out_err(out, m));
     }
     let old = parent.join(format!(".{name}.old-{}", std::process::id()));
-    if out_abs.exists() {
-        std::fs::rename(&out_abs, &old).map_err(|e| {
-            let _ = std::fs::remove_dir_all(&tmp);
-            out_err(out, format!("cannot replace the existing folder: {e}"))
-        })?;
-    }
-    if let Err(e) = std::fs::rename(&tmp, &out_abs) {
-        let _ = std::fs::rename(&old, &out_abs);
+    if let Err(e) = swap_into_place(&tmp, &out_abs, &old) {
         let _ = std::fs::remove_dir_all(&tmp);
         return Err(out_err(out, format!("cannot move the bake into place: {e}")));
     }
-    let _ = std::fs::remove_dir_all(&old);
     Ok(baked.report)
+}
+
+/// Moves the finished folder `tmp` to `out`. Where `out` exists, Linux swaps the two in one step
+/// (renameat2 with RENAME_EXCHANGE), so `out` is at every moment either the old bake or the new one,
+/// whenever the process is killed; elsewhere the old folder is first renamed to `old`, which a later
+/// bake puts back if the process died in between.
+fn swap_into_place(tmp: &Path, out: &Path, old: &Path) -> std::io::Result<()> {
+    if !out.exists() {
+        return std::fs::rename(tmp, out);
+    }
+    #[cfg(target_os = "linux")]
+    if exchange(tmp, out).is_ok() {
+        // `tmp` now holds the previous bake.
+        let _ = std::fs::remove_dir_all(tmp);
+        return Ok(());
+    }
+    std::fs::rename(out, old)?;
+    if let Err(e) = std::fs::rename(tmp, out) {
+        let _ = std::fs::rename(old, out);
+        return Err(e);
+    }
+    let _ = std::fs::remove_dir_all(old);
+    Ok(())
+}
+
+#[cfg(target_os = "linux")]
+fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = |p: &Path| std::ffi::CString::new(p.as_os_str().as_bytes()).map_err(std::io::Error::other);
+    let (a, b) = (c(a)?, c(b)?);
+    // SAFETY: both paths are NUL-terminated and outlive the call.
+    let r = unsafe { libc::renameat2(libc::AT_FDCWD, a.as_ptr(), libc::AT_FDCWD, b.as_ptr(), libc::RENAME_EXCHANGE) };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// Leftovers of bakes into `out` that were killed: a half-written `.NAME.tmp-PID` is deleted, and a
+/// `.NAME.old-PID` whose replacement never arrived is put back. Only folders of processes that no
+/// longer run are touched (known on Linux through /proc; elsewhere nothing is touched).
+fn tidy_after_killed_bakes(parent: &Path, name: &str, out: &Path) {
+    let Ok(entries) = std::fs::read_dir(parent) else { return };
+    let mut names: Vec<String> = entries.flatten().map(|e| e.file_name().to_string_lossy().to_string()).collect();
+    names.sort();
+    for n in names {
+        let Some(rest) = n.strip_prefix(&format!(".{name}.")) else { continue };
+        let Some((kind, pid)) = rest.split_once('-') else { continue };
+        let Ok(pid) = pid.parse::<u32>() else { continue };
+        let gone = cfg!(target_os = "linux") && !Path::new("/proc").join(pid.to_string()).exists();
+        if !gone || pid == std::process::id() {
+            continue;
+        }
+        let path = parent.join(&n);
+        match kind {
+            "tmp" => {
+                let _ = std::fs::remove_dir_all(&path);
+            }
+            "old" if !out.exists() => {
+                let _ = std::fs::rename(&path, out);
+            }
+            "old" => {
+                let _ = std::fs::remove_dir_all(&path);
+            }
+            _ => {}
+        }
+    }
 }
 
 fn absolute(p: &Path) -> PathBuf {

@@ -25,6 +25,24 @@ pub struct Rows {
     pub absorbed_unmapped: Vec<f32>,
     /// Rays cast.
     pub rays: u64,
+    /// Per element, with an environment sky: Σ over escaping rays of weight × sky radiance, so the
+    /// sky's irradiance is π times it (empty without one).
+    pub sky: Vec<Vec3>,
+}
+
+impl Rows {
+    /// No form factors: every element's hemicube went uncast.
+    pub fn empty(elements: usize) -> Rows {
+        Rows {
+            start: vec![0; elements + 1],
+            patch: Vec::new(),
+            weight: Vec::new(),
+            escaped: vec![0.0; elements],
+            absorbed_unmapped: vec![0.0; elements],
+            rays: 0,
+            sky: Vec::new(),
+        }
+    }
 }
 
 fn hash(mut x: u64) -> u64 {
@@ -43,6 +61,8 @@ pub struct FormFactorSettings {
     /// Rotate each element's hemicube about its normal by a per-texel angle, turning the grid's
     /// aliasing into fine noise instead of coherent bands.
     pub rotate: bool,
+    /// An environment sky: escaping rays gather its radiance by direction (`Rows::sky`).
+    pub sky: Option<std::sync::Arc<crate::sky::EnvMap>>,
 }
 
 /// Maps a hit on a triangle to the element whose texel holds that point.
@@ -144,8 +164,9 @@ impl ElementFrame {
     }
 }
 
-/// One element's row before packing: (patch, form factor) pairs, escaped and lost weight.
-type RowParts = (Vec<(u32, f32)>, f32, f32);
+/// One element's row before packing: (patch, form factor) pairs, escaped and lost weight, and the
+/// weighted sky radiance of its escaping rays.
+type RowParts = (Vec<(u32, f32)>, f32, f32, Vec3);
 
 /// Casts every element's hemicube and accumulates its row.
 pub fn compute(texels: &Texels, unwrap: &Unwrap, tracer: &Tracer, cube: &Hemicube, s: &FormFactorSettings) -> Rows {
@@ -158,10 +179,16 @@ pub fn compute(texels: &Texels, unwrap: &Unwrap, tracer: &Tracer, cube: &Hemicub
             let frame = ElementFrame::new(e, s);
             let origin = frame.origin;
             let (mut escaped, mut lost) = (0.0f64, 0.0f64);
+            let mut sky = glam::DVec3::ZERO;
             for (d, &w) in cube.directions.iter().zip(&cube.weights) {
                 let dir = frame.direction(*d);
                 match tracer.closest(origin, dir) {
-                    None => escaped += w as f64,
+                    None => {
+                        escaped += w as f64;
+                        if let Some(map) = &s.sky {
+                            sky += map.radiance(dir).as_dvec3() * w as f64;
+                        }
+                    }
                     Some(hit) => {
                         let tri = hit.tri as usize;
                         // An element is one-sided: it gathers through its front hemisphere and sends
@@ -190,12 +217,12 @@ pub fn compute(texels: &Texels, unwrap: &Unwrap, tracer: &Tracer, cube: &Hemicub
                     acc = 0.0;
                 }
             }
-            (row, escaped as f32, lost as f32)
+            (row, escaped as f32, lost as f32, sky.as_vec3())
         })
         .collect();
     let mut out = Rows { start: Vec::with_capacity(rows.len() + 1), ..Default::default() };
     out.start.push(0);
-    for (row, esc, lost) in rows {
+    for (row, esc, lost, sky) in rows {
         for (p, w) in row {
             out.patch.push(p);
             out.weight.push(w);
@@ -203,6 +230,9 @@ pub fn compute(texels: &Texels, unwrap: &Unwrap, tracer: &Tracer, cube: &Hemicub
         out.start.push(out.patch.len());
         out.escaped.push(esc);
         out.absorbed_unmapped.push(lost);
+        if s.sky.is_some() {
+            out.sky.push(sky);
+        }
     }
     out.rays = texels.elements.len() as u64 * cube.len() as u64;
     out

@@ -36,9 +36,12 @@ pub mod export;
 pub mod formfactor;
 pub mod hemicube;
 pub mod lightmap;
+pub mod lights;
+pub mod plan;
 pub mod raster;
 pub mod report;
 pub mod scene;
+pub mod sky;
 pub mod solve;
 pub mod texture;
 pub mod trace;
@@ -46,7 +49,9 @@ pub mod unwrap;
 mod xatlas;
 
 mod bake;
-pub use bake::{bake, bake_in_memory, form_factor_settings, Baked, Settings};
+pub use bake::{
+    bake, bake_in_memory, bake_in_memory_with, bake_with, form_factor_settings, load_scene, Baked, Settings,
+};
 
 use std::path::PathBuf;
 

@@ -46,12 +46,20 @@ struct Args {
     threads: Option<usize>,
     /// Uniform sky radiance R,G,B seen by rays that leave the scene (for open and outdoor scenes;
     /// off by default since glTF has no sky). Example: --sky 1,1,1
-    #[arg(long, value_parser = parse_rgb)]
+    #[arg(long, value_parser = parse_rgb, conflicts_with = "sky_exr")]
     sky: Option<[f32; 3]>,
+    /// An equirectangular EXR (linear radiance, top row straight up +Y, centre column looking
+    /// along −Z) seen by rays that leave the scene, instead of a uniform --sky.
+    #[arg(long)]
+    sky_exr: Option<PathBuf>,
     /// Write OUT/<stem>.glb (JSON and buffer in one file) instead of .gltf + .bin; the EXR lightmaps
     /// stay files beside it, referenced by relative uri.
     #[arg(long)]
     glb: bool,
+    /// Print the plan (what the scene calls for and what a bake would run, each with its reason)
+    /// and stop without baking.
+    #[arg(long)]
+    plan: bool,
     /// Print nothing but errors.
     #[arg(long, short)]
     quiet: bool,
@@ -78,7 +86,30 @@ fn main() {
     if let Some(sky) = args.sky {
         s.sky = sky;
     }
-    match bake::bake(&args.input, &args.out, &s) {
+    s.sky_map = args.sky_exr.clone();
+    if args.plan {
+        match bake::load_scene(&args.input) {
+            Ok(scene) => {
+                for line in bake::plan::analyse(&scene, &s).lines(&args.input.display().to_string()) {
+                    println!("{line}");
+                }
+                return;
+            }
+            Err(e) => {
+                eprintln!("bake: {e}");
+                std::process::exit(e.exit_code());
+            }
+        }
+    }
+    let input = args.input.display().to_string();
+    let mut print_plan = |p: &bake::plan::Plan| {
+        if !args.quiet {
+            for line in p.lines(&input) {
+                println!("{line}");
+            }
+        }
+    };
+    match bake::bake_with(&args.input, &args.out, &s, &mut print_plan) {
         Ok(r) => {
             if !args.quiet {
                 for w in &r.warnings {
@@ -121,6 +152,7 @@ fn print_stages(r: &bake::report::Report) {
     );
     println!("  texels        {:>8.3} s  {} elements in {} patches", t.texels, r.elements, r.patches);
     println!("  bvh           {:>8.3} s  (with patch visibility and texel validity rays)", t.bvh);
+    println!("  lights        {:>8.3} s  {} shadow rays", t.lights, r.counters.shadow_rays);
     println!(
         "  form factors  {:>8.3} s  {} rays, {} form factors, {:.1} % escaped",
         t.form_factors,
@@ -140,9 +172,10 @@ fn print_stages(r: &bake::report::Report) {
     let sum = |x: [f64; 3]| x.iter().sum::<f64>();
     let e = &r.energy;
     println!(
-        "  energy        emitted {:.4e} + sky {:.4e} = absorbed {:.4e} + escaped {:.4e} + back faces {:.4e}",
+        "  energy        emitted {:.4e} + sky {:.4e} + lights {:.4e} = absorbed {:.4e} + escaped {:.4e} + back faces {:.4e}",
         sum(e.emitted),
         sum(e.sky),
+        sum(e.lights),
         sum(e.absorbed),
         sum(e.escaped),
         sum(e.absorbed_back_faces)

@@ -13,6 +13,8 @@ pub struct Timings {
     pub texels: f64,
     /// Building the BVH.
     pub bvh: f64,
+    /// Shadow rays towards punctual lights.
+    pub lights: f64,
     /// Casting hemicubes.
     pub form_factors: f64,
     /// The radiosity solve.
@@ -21,20 +23,24 @@ pub struct Timings {
     pub write: f64,
 }
 
-/// The energy audit, in the scene's power units (W if lengths are metres and radiance is W/(m²·sr)).
+/// The energy audit, in lumens when lengths are metres, emission is luminance (cd/m²) and lights
+/// are in candela and lux (the glTF units).
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Energy {
     /// Σ E·A over emitters, per channel.
     pub emitted: [f64; 3],
     /// Σ (sky irradiance)·A: power arriving from the sky, per channel.
     pub sky: [f64; 3],
+    /// Σ (direct irradiance from punctual lights)·A: the lights' power that lands on surfaces.
+    pub lights: [f64; 3],
     /// Σ (1 − ρ)·H·A: absorbed by surfaces.
     pub absorbed: [f64; 3],
     /// Σ B·A·(escaping fraction): left the scene.
     pub escaped: [f64; 3],
     /// Σ B·A·(fraction onto back faces of single-sided surfaces): absorbed there.
     pub absorbed_back_faces: [f64; 3],
-    /// |emitted + sky − absorbed − escaped − back faces| / (emitted + sky), over all channels.
+    /// |emitted + sky + lights − absorbed − escaped − back faces| / (emitted + sky + lights), over all
+    /// channels.
     pub balance_error: f64,
 }
 
@@ -81,6 +87,23 @@ pub struct SolverReport {
     pub converged: bool,
 }
 
+/// What ran, counted: tests check that a bake does no work its scene does not call for.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Counters {
+    /// Rays cast by hemicubes (the form-factor pass).
+    pub hemicube_rays: u64,
+    /// Shadow rays towards punctual lights.
+    pub shadow_rays: u64,
+    /// Images decoded (base colour and emissive textures that a bake reads).
+    pub textures_decoded: usize,
+    /// Solver sweeps (gathers over the form factors).
+    pub solver_sweeps: u32,
+    /// Sweeps after the first gather: the bounces.
+    pub bounce_sweeps: u32,
+    /// Alpha tests (hits on MASK triangles looked up in their base colour alpha).
+    pub alpha_tests: u64,
+}
+
 /// The whole report.
 #[derive(Clone, Debug, Serialize)]
 pub struct Report {
@@ -112,6 +135,10 @@ pub struct Report {
     pub solver: SolverReport,
     /// Energy audit.
     pub energy: Energy,
+    /// What the scene called for, and what ran.
+    pub plan: crate::plan::Plan,
+    /// Work done.
+    pub counters: Counters,
     /// Per material.
     pub materials: Vec<MaterialReport>,
     /// Warnings.

@@ -36,6 +36,21 @@ pub struct Material {
     pub emission_texture: Option<TextureRef>,
     /// Whether both faces are visible.
     pub double_sided: bool,
+    /// The glTF alpha mode.
+    pub alpha: Alpha,
+    /// baseColorFactor's alpha (multiplied by the base colour texture's alpha).
+    pub alpha_factor: f32,
+}
+
+/// How a material's alpha is used (glTF alphaMode).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Alpha {
+    /// Alpha is ignored.
+    Opaque,
+    /// Cut out where alpha is below the cutoff.
+    Mask(f32),
+    /// Blended: partly transparent.
+    Blend,
 }
 
 /// One triangle primitive of one node: its own lightmap owner.
@@ -102,8 +117,44 @@ pub struct Scene {
     pub bounds: (Vec3, Vec3),
     /// Problems that did not stop the load.
     pub warnings: Vec<String>,
-    /// Number of KHR_lights_punctual lights placed in the scene.
-    pub punctual_lights: usize,
+    /// KHR_lights_punctual lights placed in the scene, in world space.
+    pub lights: Vec<PunctualLight>,
+}
+
+/// What kind of punctual light, with a spot's cone half-angles (radians).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LightKind {
+    /// Parallel light travelling along `direction`; intensity in lux.
+    Directional,
+    /// Light from `position` in all directions; intensity in candela.
+    Point,
+    /// A point light limited to a cone around `direction`; intensity in candela.
+    Spot {
+        /// Full intensity inside this angle from the axis.
+        inner_cone: f32,
+        /// No light beyond this angle.
+        outer_cone: f32,
+    },
+}
+
+/// A KHR_lights_punctual light placed by a node.
+#[derive(Clone, Debug)]
+pub struct PunctualLight {
+    /// The node that places it.
+    pub node: usize,
+    /// Index into the document's light list.
+    pub light: usize,
+    /// Kind and cone.
+    pub kind: LightKind,
+    /// World position (unused by directional lights).
+    pub position: Vec3,
+    /// Unit direction the light travels (the node's −Z; unused by point lights).
+    pub direction: Vec3,
+    /// Linear colour × intensity: candela for point and spot lights, lux for directional ones.
+    pub intensity: Vec3,
+    /// Distance at which the light reaches zero (world units; node scale does not change it).
+    pub range: Option<f32>,
 }
 
 impl Scene {
@@ -176,7 +227,7 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
         document.default_scene().or_else(|| document.scenes().next()).ok_or_else(|| err(path, "has no scene"))?;
 
     let mut instances = Vec::new();
-    let mut punctual_lights = 0usize;
+    let mut lights = Vec::new();
     let mut visited = vec![false; document.nodes().len()];
     let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
     stack.reverse();
@@ -192,8 +243,8 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
         if !world.is_finite() {
             return Err(err(path, format!("node {} has a transform that is not finite", node.index())));
         }
-        if node.light().is_some() {
-            punctual_lights += 1;
+        if let Some(light) = node.light() {
+            lights.push(punctual_light(path, &node, &light, world)?);
         }
         if let Some(mesh) = node.mesh() {
             for prim in mesh.primitives() {
@@ -254,7 +305,54 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
         instances,
         bounds: (lo, hi),
         warnings,
-        punctual_lights,
+        lights,
+    })
+}
+
+fn punctual_light(
+    path: &Path,
+    node: &gltf::Node,
+    light: &gltf::khr_lights_punctual::Light,
+    world: Mat4,
+) -> Result<PunctualLight, Error> {
+    use gltf::khr_lights_punctual::Kind;
+    let bad = |what: String| err(path, format!("light {} (node {}): {what}", light.index(), node.index()));
+    let intensity = Vec3::from(light.color()) * light.intensity();
+    if !intensity.is_finite() || intensity.min_element() < 0.0 {
+        return Err(bad(format!("colour × intensity {intensity:?} is not a valid intensity")));
+    }
+    let kind = match light.kind() {
+        Kind::Directional => LightKind::Directional,
+        Kind::Point => LightKind::Point,
+        Kind::Spot { inner_cone_angle, outer_cone_angle } => {
+            let ok = inner_cone_angle >= 0.0
+                && inner_cone_angle < outer_cone_angle
+                && outer_cone_angle <= std::f32::consts::FRAC_PI_2 + 1e-6;
+            if !ok {
+                return Err(bad(format!(
+                    "spot cone angles {inner_cone_angle} and {outer_cone_angle} are not 0 ≤ inner < outer ≤ π/2"
+                )));
+            }
+            LightKind::Spot { inner_cone: inner_cone_angle, outer_cone: outer_cone_angle }
+        }
+    };
+    if let Some(r) = light.range() {
+        if r.is_nan() || r <= 0.0 || r.is_infinite() {
+            return Err(bad(format!("range {r} is not positive")));
+        }
+    }
+    let direction = world.transform_vector3(-Vec3::Z).normalize_or_zero();
+    if direction == Vec3::ZERO && kind != LightKind::Point {
+        return Err(bad("its node's transform has no direction (zero scale)".into()));
+    }
+    Ok(PunctualLight {
+        node: node.index(),
+        light: light.index(),
+        kind,
+        position: world.transform_point3(Vec3::ZERO),
+        direction,
+        intensity,
+        range: light.range(),
     })
 }
 
@@ -299,6 +397,8 @@ fn default_gltf_material(used: &mut HashMap<String, usize>) -> Material {
         emission: Vec3::ZERO,
         emission_texture: None,
         double_sided: false,
+        alpha: Alpha::Opaque,
+        alpha_factor: 1.0,
     }
 }
 
@@ -357,7 +457,9 @@ fn load_material(
         }))
     };
     // A texture multiplied into a zero factor carries nothing: do not decode it.
-    let albedo_texture = tex(pbr.base_color_texture(), albedo.max_element() > 0.0)?;
+    // A MASK material's texture also carries its cut-outs.
+    let mask = m.alpha_mode() == gltf::material::AlphaMode::Mask;
+    let albedo_texture = tex(pbr.base_color_texture(), albedo.max_element() > 0.0 || mask)?;
     let emission_texture = tex(m.emissive_texture(), emission.max_element() > 0.0)?;
     let name = unique_name(m.name().unwrap_or(&format!("material{idx}")), used);
     Ok(Material {
@@ -368,6 +470,12 @@ fn load_material(
         emission,
         emission_texture,
         double_sided: m.double_sided(),
+        alpha: match m.alpha_mode() {
+            gltf::material::AlphaMode::Opaque => Alpha::Opaque,
+            gltf::material::AlphaMode::Mask => Alpha::Mask(m.alpha_cutoff().unwrap_or(0.5)),
+            gltf::material::AlphaMode::Blend => Alpha::Blend,
+        },
+        alpha_factor: bc[3],
     })
 }
 

@@ -40,6 +40,22 @@ pub struct Solution {
     pub note: Option<String>,
 }
 
+/// The answer when nothing is gathered (no emissive surface, no sky, nothing reflects): irradiance is
+/// the incident light, radiosity what surfaces emit and reflect of it. No sweep runs.
+pub fn direct_only(texels: &Texels, incident: &[Vec3]) -> Solution {
+    let radiosity =
+        texels.elements.iter().zip(incident).map(|(e, h)| e.emission * std::f32::consts::PI + e.albedo * *h).collect();
+    Solution {
+        radiosity,
+        irradiance: incident.to_vec(),
+        sweeps: 0,
+        last_change: 0.0,
+        residual: 0.0,
+        converged: true,
+        note: None,
+    }
+}
+
 fn gather(rows: &Rows, patch_b: &[DVec3], e: usize) -> DVec3 {
     let mut h = DVec3::ZERO;
     for k in rows.start[e]..rows.start[e + 1] {

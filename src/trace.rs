@@ -1,7 +1,9 @@
 //! Ray queries over the scene's world-space triangles: an obvhs compressed wide BVH, shared
 //! read-only by all rayon threads.
 
-use crate::scene::Scene;
+use crate::scene::{Alpha, Scene};
+use crate::texture::{Image, TextureRef};
+use glam::Vec2;
 use glam::{Vec3, Vec3A};
 use obvhs::aabb::Aabb;
 use obvhs::cwbvh::builder::build_cwbvh;
@@ -10,6 +12,7 @@ use obvhs::ray::{Ray, RayHit};
 use obvhs::rt_triangle::RtTriangle;
 use obvhs::triangle::Triangle;
 use obvhs::BvhBuildParams;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 /// Where a scene triangle came from.
@@ -59,6 +62,24 @@ pub struct Tracer {
     pub tris: Vec<TriRef>,
     /// Front-face unit normal per triangle.
     pub face_normals: Vec<Vec3>,
+    /// Per BVH slot: index into `masks`, `u32::MAX` for an opaque triangle (empty when the scene
+    /// has no MASK material).
+    slot_mask: Vec<u32>,
+    /// Alpha-masked triangles.
+    masks: Vec<MaskTri>,
+    /// The scene's decoded images (only when there are masks).
+    images: Vec<Image>,
+    /// Alpha tests done.
+    alpha_tests: AtomicU64,
+}
+
+/// A triangle of an alphaMode MASK material: rays pass where its alpha is below the cutoff.
+struct MaskTri {
+    /// Texture coordinates of its corners in the set the base colour texture reads.
+    uv: [Vec2; 3],
+    texture: Option<TextureRef>,
+    factor: f32,
+    cutoff: f32,
 }
 
 impl Tracer {
@@ -82,8 +103,21 @@ impl Tracer {
                 face_normals.push(n);
             }
         }
+        let empty = |tris, face_normals| Tracer {
+            bvh: None,
+            origin,
+            scale,
+            slots: Vec::new(),
+            slot_to_tri: Vec::new(),
+            tris,
+            face_normals,
+            slot_mask: Vec::new(),
+            masks: Vec::new(),
+            images: Vec::new(),
+            alpha_tests: AtomicU64::new(0),
+        };
         if prims.is_empty() {
-            return Tracer { bvh: None, origin, scale, slots: Vec::new(), slot_to_tri: Vec::new(), tris, face_normals };
+            return empty(tris, face_normals);
         }
         // obvhs's compressed wide BVH misses hits inside nodes that are (nearly) flat along an axis
         // when the ray starts within a tiny fraction of their extent (a receiver 1e-4 under an
@@ -101,8 +135,64 @@ impl Tracer {
             .collect();
         let bvh = build_cwbvh(&boxes, BvhBuildParams::fast_build(), &mut Duration::default());
         let slots = bvh.primitive_indices.iter().map(|&i| RtTriangle::from(&prims[i as usize])).collect();
-        let slot_to_tri = bvh.primitive_indices.clone();
-        Tracer { bvh: Some(bvh), origin, scale, slots, slot_to_tri, tris, face_normals }
+        let slot_to_tri: Vec<u32> = bvh.primitive_indices.clone();
+        let mut masks = Vec::new();
+        let mut slot_mask = Vec::new();
+        if scene.materials.iter().any(|m| matches!(m.alpha, Alpha::Mask(_))) {
+            slot_mask = slot_to_tri
+                .iter()
+                .map(|&ti| {
+                    let r = tris[ti as usize];
+                    let inst = &scene.instances[r.instance as usize];
+                    let m = &scene.materials[inst.material];
+                    let Alpha::Mask(cutoff) = m.alpha else { return u32::MAX };
+                    let set = m.albedo_texture.as_ref().map_or(0, |t| t.tex_coord as usize);
+                    let uv = match inst.texcoords.get(set) {
+                        Some(tc) => [0, 1, 2].map(|k| tc[inst.indices[3 * r.triangle as usize + k] as usize]),
+                        None => [Vec2::ZERO; 3],
+                    };
+                    let texture = m.albedo_texture.clone().filter(|_| inst.texcoords.len() > set);
+                    masks.push(MaskTri { uv, texture, factor: m.alpha_factor, cutoff });
+                    masks.len() as u32 - 1
+                })
+                .collect();
+        }
+        let images = if masks.is_empty() { Vec::new() } else { scene.images.clone() };
+        let mut t = empty(tris, face_normals);
+        t.bvh = Some(bvh);
+        t.slots = slots;
+        t.slot_to_tri = slot_to_tri;
+        t.slot_mask = slot_mask;
+        t.masks = masks;
+        t.images = images;
+        t
+    }
+
+    /// Distance to slot `id` along `r`, infinite on a miss or where an alpha mask cuts it out.
+    #[inline]
+    fn intersect(&self, r: &Ray, id: usize) -> f32 {
+        let t = self.slots[id].intersect(r);
+        if t == f32::INFINITY || self.slot_mask.is_empty() || self.slot_mask[id] == u32::MAX {
+            return t;
+        }
+        self.alpha_tests.fetch_add(1, Ordering::Relaxed);
+        let m = &self.masks[self.slot_mask[id] as usize];
+        let b = self.slots[id].compute_barycentric(r);
+        let alpha = m.factor
+            * m.texture.as_ref().map_or(1.0, |tex| {
+                let uv = m.uv[0] * (1.0 - b.x - b.y) + m.uv[1] * b.x + m.uv[2] * b.y;
+                tex.sample(&self.images, uv)[3]
+            });
+        if alpha < m.cutoff {
+            f32::INFINITY
+        } else {
+            t
+        }
+    }
+
+    /// Alpha tests done so far (hits on MASK triangles looked up in their texture).
+    pub fn alpha_tests(&self) -> u64 {
+        self.alpha_tests.load(Ordering::Relaxed)
     }
 
     /// The closest triangle along `origin + t·dir`, t ∈ (0, ∞).
@@ -112,7 +202,7 @@ impl Tracer {
         let o = Vec3A::from((origin - self.origin) / self.scale);
         let ray = Ray::new(o, unsigned_zeros(dir), 0.0, f32::INFINITY);
         let mut hit = RayHit::none();
-        if bvh.ray_traverse(ray, &mut hit, |r, id| self.slots[id].intersect(r)) {
+        if bvh.ray_traverse(ray, &mut hit, |r, id| self.intersect(r, id)) {
             let slot = hit.primitive_id as usize;
             let uv = self.slots[slot].compute_barycentric(&ray);
             Some(Hit { tri: self.slot_to_tri[slot], t: hit.t * self.scale, u: uv.x, v: uv.y })
@@ -129,6 +219,6 @@ impl Tracer {
         };
         let o = Vec3A::from((origin - self.origin) / self.scale);
         let ray = Ray::new(o, unsigned_zeros(dir), 0.0, tmax / self.scale);
-        !bvh.ray_traverse_miss(ray, |r, id| self.slots[id].intersect(r))
+        !bvh.ray_traverse_miss(ray, |r, id| self.intersect(r, id))
     }
 }

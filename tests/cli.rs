@@ -125,3 +125,115 @@ fn verbose_prints_one_line_per_stage_and_the_energy_audit() {
     }
     assert!(out.lines().last().unwrap().starts_with("baked "), "the summary line comes last");
 }
+
+/// Every file under `dir`, by relative path.
+fn snapshot(dir: &std::path::Path) -> std::collections::BTreeMap<std::path::PathBuf, Vec<u8>> {
+    let mut files = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                files.insert(p.strip_prefix(dir).unwrap().to_path_buf(), std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    files
+}
+
+fn leftovers(dir: &std::path::Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| n.starts_with(".baked."))
+        .collect()
+}
+
+#[test]
+fn bake_killed_while_writing_leaves_the_previous_output_intact_and_the_next_bake_tidies_up() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |hemicube: &str, out: &std::path::Path| {
+        let mut c = bake();
+        c.arg(fixtures().join("cornell_box/CornellBox.glb"))
+            .args(["--texel-budget", "1024", "--hemicube", hemicube, "--quiet", "--out"])
+            .arg(out);
+        c
+    };
+    // What each setting writes when left alone (report.json holds timings, so it is left out).
+    let without_report = |mut files: std::collections::BTreeMap<std::path::PathBuf, Vec<u8>>| {
+        files.remove(std::path::Path::new("report.json"));
+        files
+    };
+    let settings = ["8", "12"];
+    let complete: Vec<_> = settings
+        .iter()
+        .map(|h| {
+            let o = dir.path().join(format!("ref{h}"));
+            assert!(run(h, &o).status().unwrap().success());
+            without_report(snapshot(&o))
+        })
+        .collect();
+    let out = dir.path().join("baked");
+    assert!(run("8", &out).status().unwrap().success());
+    let mut previous = snapshot(&out);
+    // Kill the process the moment its temporary folder appears, i.e. while it writes or swaps.
+    let mut caught = 0;
+    for attempt in 0..40 {
+        let k = (attempt + 1) % 2;
+        let mut child = run(settings[k], &out).spawn().unwrap();
+        loop {
+            if !leftovers(dir.path()).is_empty() {
+                let _ = child.kill();
+                break;
+            }
+            if child.try_wait().unwrap().is_some() {
+                break;
+            }
+        }
+        child.wait().unwrap();
+        let now = snapshot(&out);
+        if now == previous {
+            // Killed before the swap: its half-written folder is all it left.
+            caught += 1;
+            assert!(!leftovers(dir.path()).is_empty(), "attempt {attempt}: no temporary folder");
+        } else {
+            assert_eq!(without_report(now.clone()), complete[k], "attempt {attempt}: baked/ is neither old nor new");
+            previous = now;
+        }
+        if caught >= 3 {
+            break;
+        }
+    }
+    assert!(caught >= 1, "never caught a bake while it wrote");
+    assert!(run("8", &out).status().unwrap().success());
+    assert_eq!(without_report(snapshot(&out)), complete[0]);
+    assert!(
+        leftovers(dir.path()).is_empty(),
+        "the next bake removes what killed bakes left: {:?}",
+        leftovers(dir.path())
+    );
+}
+
+#[test]
+fn sky_exr_that_is_not_an_exr_exits_with_code_1_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("sky.exr");
+    std::fs::write(&bad, "not an image").unwrap();
+    let out = dir.path().join("baked");
+    let o = bake()
+        .arg(fixtures().join("cornell_box/CornellBox.glb"))
+        .arg("--sky-exr")
+        .arg(&bad)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("sky.exr") && err.contains("EXR"), "{err}");
+    assert!(!out.exists());
+}

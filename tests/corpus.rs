@@ -41,4 +41,14 @@ fn every_corpus_scene_bakes_or_fails_with_one_line_naming_the_file() {
     }
     eprintln!("{baked} baked, {refused} refused");
     assert!(baked >= 5);
+    // Inputs that once crashed the loader under the fuzzer (tools/fuzz) load or fail cleanly.
+    let kept = common::fixtures().join("fuzz");
+    for p in std::fs::read_dir(&kept).into_iter().flatten().flatten().map(|e| e.path()) {
+        let r =
+            std::panic::catch_unwind(|| bake::load_scene(&p)).unwrap_or_else(|_| panic!("{} panicked", p.display()));
+        if let Err(e) = r {
+            let msg = e.to_string();
+            assert!(msg.starts_with(&p.display().to_string()) && !msg.contains('\n'), "{msg}");
+        }
+    }
 }

@@ -315,3 +315,108 @@ fn floor_texels_under_a_standing_block_are_filled_from_their_valid_neighbours() 
     );
     assert!(b.report.warnings.iter().any(|w| w.contains("inside geometry")));
 }
+
+/// Bilinear read of a lightmap at a glTF UV (v down, texel centres at half-integers).
+fn bilinear(lm: &bake::lightmap::Lightmap, uv: glam::Vec2) -> f32 {
+    let (w, h) = (lm.width as i64, lm.height as i64);
+    let (x, y) = (uv.x * w as f32 - 0.5, uv.y * h as f32 - 0.5);
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let at = |xi: i64, yi: i64| lm.texels[(yi.clamp(0, h - 1) * w + xi.clamp(0, w - 1)) as usize][0];
+    let (x0, y0) = (x0 as i64, y0 as i64);
+    (at(x0, y0) * (1.0 - fx) + at(x0 + 1, y0) * fx) * (1.0 - fy)
+        + (at(x0, y0 + 1) * (1.0 - fx) + at(x0 + 1, y0 + 1) * fx) * fy
+}
+
+/// A sphere lit by one square light above it, under a faint sky (so every texel has light); baked
+/// once for the tests that read it.
+fn lit_sphere() -> &'static Baked {
+    static BAKED: std::sync::OnceLock<Baked> = std::sync::OnceLock::new();
+    BAKED.get_or_init(bake_lit_sphere)
+}
+
+fn bake_lit_sphere() -> Baked {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let grey = sb.material(Mat::diffuse(0.5));
+    let light = sb.material(Mat::emitter(10.0, 0.0));
+    let v = Vec3::new;
+    sb.sphere(Vec3::ZERO, 1.0, grey, 48);
+    sb.quad([v(-2., 3., -2.), v(-2., 3., 2.), v(2., 3., 2.), v(2., 3., -2.)], light, 1);
+    let path = sb.write(dir.path(), "sphere.gltf");
+    let mut s = settings(8192, 16);
+    s.sky = [0.2; 3];
+    bake_in_memory(&path, &s).unwrap()
+}
+
+#[test]
+fn lightmap_texels_on_both_sides_of_a_uv_seam_agree_on_a_lit_sphere() {
+    let b = lit_sphere();
+    let inst = b.scene.instances.iter().position(|i| i.material == 0).unwrap();
+    let uv = &b.unwrap.uvs[inst];
+    let lm = &b.lightmaps[b.unwrap.atlas_of_instance[inst]];
+    // Edges by their two instance vertices → (triangle, its two output vertices in that order).
+    type Sides = Vec<(usize, u32, u32)>;
+    let mut edges: std::collections::HashMap<(u32, u32), Sides> = Default::default();
+    for t in 0..uv.indices.len() / 3 {
+        for k in 0..3 {
+            let (oa, ob) = (uv.indices[3 * t + k], uv.indices[3 * t + (k + 1) % 3]);
+            let (va, vb) = (uv.xref[oa as usize], uv.xref[ob as usize]);
+            let key = (va.min(vb), va.max(vb));
+            let (oa, ob) = if va < vb { (oa, ob) } else { (ob, oa) };
+            edges.entry(key).or_default().push((t, oa, ob));
+        }
+    }
+    let peak = b.lightmaps[b.unwrap.atlas_of_instance[inst]].texels.iter().map(|t| t[0]).fold(0.0, f32::max);
+    let (mut seams, mut worst, mut diffs) = (0, 0.0f32, Vec::new());
+    for sides in edges.values().filter(|s| s.len() == 2) {
+        let [(t1, a1, b1), (t2, a2, b2)] = [sides[0], sides[1]];
+        if uv.chart[t1] == uv.chart[t2] {
+            continue;
+        }
+        seams += 1;
+        for f in [0.25f32, 0.5, 0.75] {
+            let p1 = uv.uv[a1 as usize].lerp(uv.uv[b1 as usize], f);
+            let p2 = uv.uv[a2 as usize].lerp(uv.uv[b2 as usize], f);
+            let (h1, h2) = (bilinear(lm, p1), bilinear(lm, p2));
+            let d = (h1 - h2).abs() / peak;
+            diffs.push(d);
+            worst = worst.max(d);
+        }
+    }
+    diffs.sort_by(f32::total_cmp);
+    let median = diffs[diffs.len() / 2];
+    eprintln!("{seams} seam edges; |difference| / peak irradiance: median {median:.4}, worst {worst:.4}");
+    assert!(seams > 10, "the sphere's atlas has seams");
+    assert!(median < 0.005 && worst < 0.03, "median {median}, worst {worst}");
+}
+
+#[test]
+fn bilinear_filtering_and_mip_level_one_never_read_an_empty_texel() {
+    let b = lit_sphere();
+    for lm in &b.lightmaps {
+        let (w, h) = (lm.width as i64, lm.height as i64);
+        // Every covered texel has light here, so an exact zero is a texel nothing wrote.
+        assert!(lm.texels.iter().zip(&lm.covered).all(|(t, &c)| !c || t[0] > 0.0));
+        // Mip level 1 averages 2×2 blocks, and a bilinear read there touches the neighbouring
+        // blocks: every texel within 3 of a covered one is read by some filtered lookup of the chart.
+        for y in 0..h {
+            for x in 0..w {
+                if !lm.covered[(y * w + x) as usize] {
+                    continue;
+                }
+                for dy in -3..=3 {
+                    for dx in -3..=3 {
+                        let (xx, yy) = (x + dx, y + dy);
+                        if xx >= 0 && yy >= 0 && xx < w && yy < h {
+                            assert!(
+                                lm.texels[(yy * w + xx) as usize][0] > 0.0,
+                                "empty texel ({xx}, {yy}) next to ({x}, {y})"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+}

@@ -140,3 +140,70 @@ fn closed_box_sees_none_of_the_sky() {
     assert_eq!(dark.solution.irradiance, sky.solution.irradiance);
     assert_eq!(sky.report.energy.sky, [0.0; 3]);
 }
+
+/// Writes an equirectangular sky whose radiance depends on the direction's height y = cos θ.
+fn write_sky(path: &std::path::Path, radiance: impl Fn(f32) -> [f32; 3]) {
+    let (w, h) = (256u32, 128u32);
+    let texels = (0..w * h)
+        .map(|i| {
+            let theta = ((i / w) as f32 + 0.5) / h as f32 * std::f32::consts::PI;
+            radiance(theta.cos())
+        })
+        .collect();
+    let lm = bake::lightmap::Lightmap { width: w, height: h, texels, covered: vec![true; (w * h) as usize] };
+    bake::lightmap::write_exr(&lm, path).unwrap();
+}
+
+/// An upward and a downward facing unit plate, a metre apart, in open space.
+fn plates_up_and_down(dir: &std::path::Path) -> std::path::PathBuf {
+    let mut sb = SceneBuilder::default();
+    let grey = sb.material(Mat::diffuse(0.5));
+    let v = Vec3::new;
+    sb.quad([v(0., 0., 0.), v(0., 0., 1.), v(1., 0., 1.), v(1., 0., 0.)], grey, 1);
+    sb.quad([v(0., -1., 0.), v(1., -1., 0.), v(1., -1., 1.), v(0., -1., 1.)], grey, 1);
+    sb.write(dir, "plates.gltf")
+}
+
+#[test]
+fn a_uniform_sky_map_lights_like_the_uniform_sky_of_the_same_radiance() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = plates_up_and_down(dir.path());
+    let exr = dir.path().join("sky.exr");
+    write_sky(&exr, |_| [0.5, 1.0, 2.0]);
+    let mut s = settings(256, 8);
+    s.sky = [0.5, 1.0, 2.0];
+    let uniform = bake_in_memory(&path, &s).unwrap();
+    s.sky = [0.0; 3];
+    s.sky_map = Some(exr);
+    let mapped = bake_in_memory(&path, &s).unwrap();
+    for (a, b) in mapped.solution.irradiance.iter().zip(&uniform.solution.irradiance) {
+        assert!((*a - *b).abs().max_element() <= 1e-5 * b.max_element(), "{a} vs {b}");
+    }
+    assert!(mapped.report.energy.balance_error < 1e-5);
+}
+
+#[test]
+fn a_sky_map_bright_above_gives_two_thirds_pi_l_upward_and_nothing_downward() {
+    // L(θ) = L0·cos θ above the horizon, black below: an upward plate gets ∫ L0 cos²θ dω = 2π·L0/3.
+    let dir = tempfile::tempdir().unwrap();
+    let path = plates_up_and_down(dir.path());
+    let exr = dir.path().join("sky.exr");
+    write_sky(&exr, |y| [3.0 * y.max(0.0); 3]);
+    let mut s = settings(256, 16);
+    s.sky_map = Some(exr);
+    let b = bake_in_memory(&path, &s).unwrap();
+    let want = 2.0 * PI * 3.0 / 3.0;
+    let (mut up, mut down) = (Vec::new(), Vec::new());
+    for (e, h) in b.texels.elements.iter().zip(&b.solution.irradiance) {
+        if e.face_normal.y > 0.5 {
+            up.push(h.x as f64)
+        } else {
+            down.push(h.x as f64)
+        }
+    }
+    let worst_up = up.iter().map(|h| (h - want).abs() / want).fold(0.0, f64::max);
+    let brightest_down = down.iter().cloned().fold(0.0, f64::max);
+    eprintln!("upward plate worst {worst_up:.2e} off 2πL0/3; downward plate at most {brightest_down:.2e}");
+    assert!(worst_up < 0.01, "{worst_up}");
+    assert!(brightest_down < 1e-3 * want, "{brightest_down}");
+}

@@ -5,7 +5,7 @@
 mod common;
 
 use bake::raster::for_each_covered;
-use common::bakeable::{bake_into, inputs};
+use common::bakeable::{bake_into, inputs, MAX_TRIANGLES};
 use glam::Vec2;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
@@ -61,6 +61,25 @@ fn run_limited(cmd: &mut Command, what: &str, limit: Duration) -> Output {
 /// Generous next to the few seconds each tool takes per scene here.
 const TOOL_LIMIT: Duration = Duration::from_secs(180);
 
+/// Every input with its bake, baked once for all the tool tests (the first test to ask waits for
+/// the bakes; the others reuse them).
+fn bakes() -> &'static [(PathBuf, PathBuf)] {
+    static BAKES: std::sync::OnceLock<Vec<(PathBuf, PathBuf)>> = std::sync::OnceLock::new();
+    BAKES.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("tools");
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        inputs(&dir, MAX_TRIANGLES)
+            .into_iter()
+            .enumerate()
+            .map(|(i, input)| {
+                let out = bake_into(&input, &dir, i);
+                (input, out)
+            })
+            .collect()
+    })
+}
+
 fn validate(file: &Path) -> Value {
     let o = run_limited(
         Command::new("node").arg(repo().join("tools/validate.mjs")).arg(file).current_dir(repo().join("tools")),
@@ -91,13 +110,11 @@ fn validator_finds_nothing_the_bake_introduced_beyond_the_expected_exr_and_light
     if !require(repo().join("tools/node_modules/gltf-validator").is_dir(), "gltf-validator (npm, in tools/)") {
         return;
     }
-    let dir = tempfile::tempdir().unwrap();
-    for (i, input) in inputs(dir.path(), common::bakeable::MAX_TRIANGLES).iter().enumerate() {
-        let out = bake_into(input, dir.path(), i);
+    for (input, out) in bakes() {
         let report_in = validate(input);
         let before: BTreeSet<(String, i64, String)> = issues(&report_in).into_iter().collect();
-        let after = validate(&out);
-        let doc: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        let after = validate(out);
+        let doc: Value = serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap();
         let errors_in = report_in["issues"]["numErrors"].as_u64().unwrap() as usize;
         assert!(after["issues"]["numErrors"].as_u64().unwrap() as usize <= errors_in, "{}: new errors", out.display());
         // What only MOZ_lightmap uses: its textures, and the lightmap UV sets of baked primitives.
@@ -184,10 +201,9 @@ fn base_name(n: &str) -> &str {
 
 fn check_in_blender(make: &dyn Fn() -> Command, name: &str) {
     let dir = tempfile::tempdir().unwrap();
-    for (i, input) in inputs(dir.path(), common::bakeable::MAX_TRIANGLES_BLENDER).iter().enumerate() {
-        let out = bake_into(input, dir.path(), i);
+    for (i, (input, out)) in bakes().iter().enumerate() {
         let a = blender(&mut make(), input, dir.path(), &format!("in{i}"));
-        let b = blender(&mut make(), &out, dir.path(), &format!("out{i}"));
+        let b = blender(&mut make(), out, dir.path(), &format!("out{i}"));
         assert_eq!(b["import"], serde_json::json!(["FINISHED"]), "{name}: import of {}", out.display());
         let objects = |r: &Value| -> Vec<(String, Option<String>)> {
             let mut v: Vec<_> = r["objects"]
@@ -211,66 +227,85 @@ fn check_in_blender(make: &dyn Fn() -> Command, name: &str) {
             "{name}: materials {ma:?} → {mb:?}"
         );
 
-        // UVMap.001 equals TEXCOORD_1 with V flipped, per object (as sorted corner multisets).
+        // UVMap.001 equals TEXCOORD_1 with V flipped, per object, loop by loop.
         let report: Value =
             serde_json::from_str(&std::fs::read_to_string(out.parent().unwrap().join("report.json")).unwrap()).unwrap();
-        let scene = bake::scene::load(&out).unwrap();
+        let scene = bake::scene::load(out).unwrap();
         let doc = &scene.json;
         let mut claimed = BTreeSet::new();
         for o in b["objects"].as_array().unwrap().iter().filter(|o| o["type"] == "MESH") {
             // Blender names an object after its node, or after its mesh (Mesh_<index> when unnamed)
             // when the node has no name.
             let nodes = doc["nodes"].as_array().unwrap();
-            let node = nodes.iter().position(|n| n["name"] == o["name"]).or_else(|| {
-                (0..nodes.len()).find(|&i| {
-                    nodes[i].get("name").is_none()
-                        && !claimed.contains(&i)
-                        && nodes[i].get("mesh").is_some_and(|m| {
-                            let mi = m.as_u64().unwrap() as usize;
-                            let mesh_name =
-                                doc["meshes"][mi]["name"].as_str().map(str::to_string).unwrap_or(format!("Mesh_{mi}"));
-                            mesh_name == base_name(o["name"].as_str().unwrap())
-                        })
+            let mesh_named = |i: usize| {
+                nodes[i].get("mesh").is_some_and(|m| {
+                    let mi = m.as_u64().unwrap() as usize;
+                    let mesh_name =
+                        doc["meshes"][mi]["name"].as_str().map(str::to_string).unwrap_or(format!("Mesh_{mi}"));
+                    mesh_name == base_name(o["name"].as_str().unwrap())
                 })
-            });
+            };
+            // Several unnamed nodes may show meshes of one name ("body", "body.001", …): the
+            // candidates are tried in turn and the object must match one of them exactly.
+            let candidates: Vec<usize> = match nodes.iter().position(|n| n["name"] == o["name"]) {
+                Some(i) => vec![i],
+                None => (0..nodes.len())
+                    .filter(|&i| nodes[i].get("name").is_none() && !claimed.contains(&i) && mesh_named(i))
+                    .collect(),
+            };
             let gpu_instancing =
                 doc["extensionsUsed"].as_array().is_some_and(|u| u.iter().any(|e| e == "EXT_mesh_gpu_instancing"));
-            let Some(node) = node else {
+            if candidates.is_empty() {
                 // Blender 5 expands EXT_mesh_gpu_instancing into objects that no node names.
                 assert!(gpu_instancing, "{name}: no node for object {} in {}", o["name"], out.display());
                 continue;
-            };
-            claimed.insert(node);
-            if !scene.instances.iter().any(|inst| inst.node == node) {
-                continue; // points and lines carry no lightmap
             }
-            let mut want: Vec<[f64; 2]> = Vec::new();
-            for inst in scene.instances.iter().filter(|inst| inst.node == node) {
-                let m = scene.materials[inst.material].gltf_index.unwrap();
-                assert_eq!(
-                    doc["materials"][m]["extensions"]["MOZ_lightmap"]["texCoord"], 1,
-                    "lightmap set of node {node}"
-                );
-                for &k in &inst.indices {
-                    let p = inst.texcoords[1][k as usize];
-                    want.push([p.x as f64, 1.0 - p.y as f64]);
+            let got: Option<Vec<[f64; 2]>> = o["uv_maps"].get("UVMap.001").map(|m| {
+                m.as_array().unwrap().iter().map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()]).collect()
+            });
+            let mut mismatch = None;
+            let mut matched = None;
+            for &node in &candidates {
+                if !scene.instances.iter().any(|inst| inst.node == node) {
+                    matched = Some(node); // points and lines carry no lightmap
+                    break;
+                }
+                let mut want: Vec<[f64; 2]> = Vec::new();
+                for inst in scene.instances.iter().filter(|inst| inst.node == node) {
+                    let m = scene.materials[inst.material].gltf_index.unwrap();
+                    assert_eq!(
+                        doc["materials"][m]["extensions"]["MOZ_lightmap"]["texCoord"], 1,
+                        "lightmap set of node {node}"
+                    );
+                    // Blender drops a face that names one vertex twice (2CylinderEngine has some).
+                    for t in inst.indices.chunks(3).filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2]) {
+                        for &k in t {
+                            let p = inst.texcoords[1][k as usize];
+                            want.push([p.x as f64, 1.0 - p.y as f64]);
+                        }
+                    }
+                }
+                let got = got.as_ref().unwrap_or_else(|| panic!("{name}: {} has no UVMap.001", o["name"]));
+                // Blender's loops follow the glTF triangle corners in order.
+                let bad =
+                    (want.len() != got.len()).then(|| format!("{} loops vs {}", got.len(), want.len())).or_else(|| {
+                        want.iter()
+                            .zip(got)
+                            .position(|(w, g)| (w[0] - g[0]).abs() >= 1e-5 || (w[1] - g[1]).abs() >= 1e-5)
+                            .map(|i| format!("loop {i}: {:?} vs TEXCOORD_1 {:?}", got[i], want[i]))
+                    });
+                match bad {
+                    None => {
+                        matched = Some(node);
+                        break;
+                    }
+                    Some(b) => mismatch = mismatch.or(Some(format!("node {node}: {b}"))),
                 }
             }
-            let got: Vec<[f64; 2]> = o["uv_maps"]["UVMap.001"]
-                .as_array()
-                .unwrap_or_else(|| panic!("{name}: {} has no UVMap.001", o["name"]))
-                .iter()
-                .map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()])
-                .collect();
-            // Blender's loops follow the glTF triangle corners in order.
-            assert_eq!(want.len(), got.len(), "{name}: loops of {}", o["name"]);
-            for (i, (w, g)) in want.iter().zip(&got).enumerate() {
-                assert!(
-                    (w[0] - g[0]).abs() < 1e-5 && (w[1] - g[1]).abs() < 1e-5,
-                    "{name}: {} loop {i}: {g:?} vs TEXCOORD_1 {w:?}",
-                    o["name"]
-                );
-            }
+            let Some(node) = matched else {
+                panic!("{name}: UVMap.001 of {} matches no candidate node: {}", o["name"], mismatch.unwrap());
+            };
+            claimed.insert(node);
         }
 
         // Each lightmap opens as a float image of the reported size; its covered texels sum to the

@@ -11,10 +11,6 @@ use std::path::{Path, PathBuf};
 /// that bake except the 1M-triangle MetalRoughSpheres, a performance case.
 pub const MAX_TRIANGLES: usize = 200_000;
 
-/// The Blender round trips stop at this size (2CylinderEngine's 121k triangles are left to the
-/// document-level checks) to bound the suite's time.
-pub const MAX_TRIANGLES_BLENDER: usize = 20_000;
-
 /// Cheap settings with a sky: the checks are about structure, not accuracy.
 pub fn quick() -> Settings {
     let mut s = Settings::default();

@@ -35,6 +35,12 @@ pub struct SceneBuilder {
     meshes: Vec<QuadMesh>,
     /// Extra nodes: (mesh, translation).
     instances: Vec<(usize, [f32; 3])>,
+    /// KHR_lights_punctual lights: (light JSON, translation, rotation quaternion).
+    lights: Vec<(Value, [f32; 3], [f32; 4])>,
+    /// Per mesh: TEXCOORD_0 (a quad's own (u, v) grid), written for meshes of textured materials.
+    uvs: Vec<Vec<[f32; 2]>>,
+    /// alphaMode MASK materials: (material, PNG bytes of the base colour texture, alphaCutoff).
+    masks: Vec<(usize, Vec<u8>, f32)>,
 }
 
 impl SceneBuilder {
@@ -58,6 +64,7 @@ impl SceneBuilder {
         let n = (c[1] - c[0]).cross(c[2] - c[0]).normalize_or_zero();
         let n = if n == Vec3::ZERO { Vec3::Y } else { n };
         self.meshes.push((c.map(|p| p.to_array()).to_vec(), vec![n.to_array(); 3], vec![0, 1, 2], Some(material)));
+        self.uvs.push(vec![[0.0; 2]; 3]);
     }
 
     /// A quad with an optional material (`None`: the glTF default material).
@@ -66,6 +73,7 @@ impl SceneBuilder {
         let mut pos = Vec::new();
         let mut nor = Vec::new();
         let mut idx = Vec::new();
+        let mut uv = Vec::new();
         let k = cells.max(1);
         for j in 0..=k {
             for i in 0..=k {
@@ -73,8 +81,10 @@ impl SceneBuilder {
                 let p = c[0] + (c[1] - c[0]) * u + (c[3] - c[0]) * v;
                 pos.push(p.to_array());
                 nor.push(n.to_array());
+                uv.push([u, v]);
             }
         }
+        self.uvs.push(uv);
         for j in 0..k {
             for i in 0..k {
                 let a = j * (k + 1) + i;
@@ -111,6 +121,50 @@ impl SceneBuilder {
         }
     }
 
+    /// A UV sphere with shared vertices and radial normals (`segments` around, `segments / 2` rings).
+    pub fn sphere(&mut self, centre: Vec3, radius: f32, material: usize, segments: u32) {
+        let rings = (segments / 2).max(2);
+        let (mut pos, mut nor, mut idx) = (Vec::new(), Vec::new(), Vec::new());
+        // Poles are single vertices; ring vertices are shared around (no duplicated seam column).
+        pos.push((centre + Vec3::Y * radius).to_array());
+        nor.push([0.0, 1.0, 0.0]);
+        for r in 1..rings {
+            let theta = std::f32::consts::PI * r as f32 / rings as f32;
+            for s in 0..segments {
+                let phi = std::f32::consts::TAU * s as f32 / segments as f32;
+                let n = Vec3::new(theta.sin() * phi.cos(), theta.cos(), -theta.sin() * phi.sin());
+                pos.push((centre + n * radius).to_array());
+                nor.push(n.to_array());
+            }
+        }
+        pos.push((centre - Vec3::Y * radius).to_array());
+        nor.push([0.0, -1.0, 0.0]);
+        let ring = |r: u32, s: u32| 1 + (r - 1) * segments + s % segments;
+        let last = pos.len() as u32 - 1;
+        for s in 0..segments {
+            idx.extend([0, ring(1, s), ring(1, s + 1)]);
+            for r in 1..rings - 1 {
+                let (a, b, c, d) = (ring(r, s), ring(r + 1, s), ring(r + 1, s + 1), ring(r, s + 1));
+                idx.extend([a, b, c, a, c, d]);
+            }
+            idx.extend([ring(rings - 1, s), last, ring(rings - 1, s + 1)]);
+        }
+        self.uvs.push(vec![[0.0; 2]; pos.len()]);
+        self.meshes.push((pos, nor, idx, Some(material)));
+    }
+
+    /// A KHR_lights_punctual light (its JSON, e.g. `{"type": "point", "intensity": 100}`) on a
+    /// node at `t` turned by the quaternion `r` (lights shine along their node's −Z).
+    pub fn light(&mut self, light: Value, t: Vec3, r: glam::Quat) {
+        self.lights.push((light, t.to_array(), r.to_array()));
+    }
+
+    /// Makes `material` alphaMode MASK with `png` as its base colour texture (read through each
+    /// quad's own (u, v): corner 0 at (0, 0), corner 1 at (1, 0), corner 3 at (0, 1)).
+    pub fn mask(&mut self, material: usize, png: Vec<u8>, cutoff: f32) {
+        self.masks.push((material, png, cutoff));
+    }
+
     pub fn json(&self) -> Value {
         let mut bin: Vec<u8> = Vec::new();
         let mut views = Vec::new();
@@ -142,6 +196,12 @@ impl SceneBuilder {
             accessors.push(json!({"bufferView": nv, "componentType": 5126, "count": nor.len(), "type": "VEC3"}));
             accessors.push(json!({"bufferView": iv, "componentType": 5125, "count": idx.len(), "type": "SCALAR"}));
             let mut prim = json!({"attributes": {"POSITION": a, "NORMAL": a + 1}, "indices": a + 2});
+            if mat.is_some_and(|m| self.masks.iter().any(|k| k.0 == m)) {
+                let uv = &self.uvs[mi];
+                let tv = push(bytemuck::cast_slice(uv), 34962);
+                accessors.push(json!({"bufferView": tv, "componentType": 5126, "count": uv.len(), "type": "VEC2"}));
+                prim["attributes"]["TEXCOORD_0"] = json!(accessors.len() - 1);
+            }
             if let Some(m) = mat {
                 prim["material"] = json!(m);
             }
@@ -151,12 +211,21 @@ impl SceneBuilder {
         for (k, (mesh, t)) in self.instances.iter().enumerate() {
             nodes.push(json!({"name": format!("instance{k}"), "mesh": mesh, "translation": t}));
         }
+        for (k, (_, t, r)) in self.lights.iter().enumerate() {
+            nodes.push(json!({"name": format!("light{k}"), "translation": t, "rotation": r,
+                "extensions": {"KHR_lights_punctual": {"light": k}}}));
+        }
         let materials: Vec<Value> = self
             .materials
             .iter()
             .enumerate()
             .map(|(i, m)| {
                 let mut v = json!({"name": format!("m{i}"), "pbrMetallicRoughness": {"baseColorFactor": [m.albedo[0], m.albedo[1], m.albedo[2], 1.0], "metallicFactor": 0.0}});
+                if let Some(k) = self.masks.iter().position(|k| k.0 == i) {
+                    v["alphaMode"] = json!("MASK");
+                    v["alphaCutoff"] = json!(self.masks[k].2);
+                    v["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": k});
+                }
                 if m.emission.iter().any(|&e| e > 0.0) {
                     v["emissiveFactor"] = json!(m.emission);
                     v["extensions"] = json!({"KHR_materials_emissive_strength": {"emissiveStrength": m.strength}});
@@ -164,11 +233,22 @@ impl SceneBuilder {
                 v
             })
             .collect();
-        let uri =
-            format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bin));
-        json!({
+        let b64 = |bytes: &[u8]| base64::engine::general_purpose::STANDARD.encode(bytes);
+        let uri = format!("data:application/octet-stream;base64,{}", b64(&bin));
+        let images: Vec<Value> =
+            self.masks.iter().map(|k| json!({"uri": format!("data:image/png;base64,{}", b64(&k.1))})).collect();
+        let textures: Vec<Value> = (0..self.masks.len()).map(|k| json!({"source": k, "sampler": 0})).collect();
+        let mut used = vec!["KHR_materials_emissive_strength"];
+        let mut extensions = json!({});
+        if !self.lights.is_empty() {
+            used.push("KHR_lights_punctual");
+            extensions =
+                json!({"KHR_lights_punctual": {"lights": self.lights.iter().map(|l| l.0.clone()).collect::<Vec<_>>()}});
+        }
+        let mut doc = json!({
             "asset": {"version": "2.0"},
-            "extensionsUsed": ["KHR_materials_emissive_strength"],
+            "extensionsUsed": used,
+            "extensions": extensions,
             "scene": 0,
             "scenes": [{"nodes": (0..nodes.len()).collect::<Vec<_>>()}],
             "nodes": nodes,
@@ -177,7 +257,14 @@ impl SceneBuilder {
             "accessors": accessors,
             "bufferViews": views,
             "buffers": [{"byteLength": bin.len(), "uri": uri}],
-        })
+        });
+        if !images.is_empty() {
+            // Nearest filtering keeps a cut-out's edge where its texels change.
+            doc["images"] = json!(images);
+            doc["textures"] = json!(textures);
+            doc["samplers"] = json!([{"magFilter": 9728, "minFilter": 9728, "wrapS": 33071, "wrapT": 33071}]);
+        }
+        doc
     }
 
     pub fn write(&self, dir: &Path, name: &str) -> PathBuf {

@@ -1,0 +1,280 @@
+//! The plan: what the scene calls for, decided from the loaded scene before any heavy work. Each
+//! effect is on or off with its reason in one line; the bake runs only what is on.
+
+use crate::scene::{Alpha, LightKind, Scene};
+use crate::Settings;
+use serde::Serialize;
+
+/// One effect and the decision about it.
+#[derive(Clone, Debug, Serialize)]
+pub struct Effect {
+    /// Short name.
+    pub name: &'static str,
+    /// Whether the bake simulates it.
+    pub on: bool,
+    /// Why, in one line.
+    pub reason: String,
+}
+
+/// What the scene calls for.
+#[derive(Clone, Debug, Serialize)]
+pub struct Plan {
+    /// Materials with an emissive factor that some triangle uses.
+    pub emissive_materials: usize,
+    /// Their surface area (world units²).
+    pub emissive_area: f64,
+    /// Σ π·L·A over emitting triangles, per channel (before emissive textures).
+    pub emitted_power: [f64; 3],
+    /// KHR_lights_punctual lights by type: point, spot, directional.
+    pub lights: [usize; 3],
+    /// Images that must be decoded, with what reads them.
+    pub textures: Vec<String>,
+    /// Materials with alphaMode MASK.
+    pub mask_materials: usize,
+    /// Materials with alphaMode BLEND.
+    pub blend_materials: usize,
+    /// Double-sided materials.
+    pub double_sided_materials: usize,
+    /// Area-weighted mean reflectance (largest channel; base colour factor × the texture's mean).
+    pub mean_reflectance: f64,
+    /// Bounces that can still carry more than the tolerance: ⌈ln(tolerance) / ln(ρ̄)⌉ (an upper
+    /// bound; light escaping an open scene makes it fewer).
+    pub bounces: u32,
+    /// Whether the hemicube gather runs (emissive surfaces, sky, or bounces of lights).
+    pub gather: bool,
+    /// Whether anything emits light.
+    pub emits: bool,
+    /// The effects, each on or off with its reason.
+    pub effects: Vec<Effect>,
+}
+
+fn plural(n: usize, one: &str) -> String {
+    if n == 1 {
+        format!("1 {one}")
+    } else {
+        format!("{n} {one}s")
+    }
+}
+
+/// Looks at the scene and the settings and decides what to simulate.
+pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
+    let n_mat = scene.materials.len();
+    let mut used = vec![false; n_mat];
+    let mut area = vec![0.0f64; n_mat];
+    for inst in &scene.instances {
+        used[inst.material] = true;
+        for t in 0..inst.triangle_count() {
+            let [a, b, c] = inst.triangle(t);
+            area[inst.material] += 0.5 * (b - a).cross(c - a).length() as f64;
+        }
+    }
+    let mats = || (0..n_mat).filter(|&m| used[m]);
+    let emissive: Vec<usize> = mats().filter(|&m| scene.materials[m].emission.max_element() > 0.0).collect();
+    let emissive_area: f64 = emissive.iter().map(|&m| area[m]).sum();
+    let mut emitted_power = [0.0f64; 3];
+    for &m in &emissive {
+        let e = scene.materials[m].emission;
+        for (k, p) in emitted_power.iter_mut().enumerate() {
+            *p += std::f64::consts::PI * e[k] as f64 * area[m];
+        }
+    }
+    let mut lights = [0usize; 3];
+    let shining: Vec<_> = scene.lights.iter().filter(|l| l.intensity.max_element() > 0.0).collect();
+    for l in &shining {
+        lights[match l.kind {
+            LightKind::Point => 0,
+            LightKind::Spot { .. } => 1,
+            LightKind::Directional => 2,
+        }] += 1;
+    }
+    let mut textures = Vec::new();
+    for m in mats() {
+        let mat = &scene.materials[m];
+        if let Some(t) = &mat.albedo_texture {
+            textures.push(format!("base colour of {} (image {})", mat.name, t.image));
+        }
+        if let Some(t) = &mat.emission_texture {
+            textures.push(format!("emission of {} (image {})", mat.name, t.image));
+        }
+    }
+    let mask_materials = mats().filter(|&m| matches!(scene.materials[m].alpha, Alpha::Mask(_))).count();
+    let blend_materials = mats().filter(|&m| scene.materials[m].alpha == Alpha::Blend).count();
+    let double_sided_materials = mats().filter(|&m| scene.materials[m].double_sided).count();
+    let total_area: f64 = area.iter().sum();
+    // A base colour texture scales the factor by its mean (texel-weighted, not area-weighted).
+    let reflectance = |m: usize| -> [f64; 3] {
+        let mat = &scene.materials[m];
+        let mut r = mat.albedo.to_array().map(f64::from);
+        if let Some(t) = &mat.albedo_texture {
+            let img = &scene.images[t.image];
+            let n = img.pixels.len().max(1) as f64;
+            for (k, r) in r.iter_mut().enumerate() {
+                *r *= img.pixels.iter().map(|p| p[k] as f64).sum::<f64>() / n;
+            }
+        }
+        r
+    };
+    let mean_reflectance = if total_area > 0.0 {
+        let per: Vec<[f64; 3]> = (0..n_mat).map(|m| if used[m] { reflectance(m) } else { [0.0; 3] }).collect();
+        (0..3).map(|k| mats().map(|m| per[m][k] * area[m]).sum::<f64>() / total_area).fold(0.0, f64::max)
+    } else {
+        0.0
+    };
+    let reflects = mats().any(|m| scene.materials[m].albedo.max_element() > 0.0);
+    let tol = settings.solve.tolerance.clamp(1e-12, 0.5);
+    let bounces = if !reflects {
+        0
+    } else if mean_reflectance >= 1.0 {
+        u32::MAX
+    } else {
+        (tol.ln() / mean_reflectance.max(1e-12).ln()).ceil().max(1.0) as u32
+    };
+    let sky = settings.sky;
+    let has_sky = sky.iter().any(|&x| x > 0.0) || settings.sky_map.is_some();
+    let gather = !emissive.is_empty() || has_sky || (reflects && !shining.is_empty());
+    let emits = !emissive.is_empty() || !shining.is_empty() || has_sky;
+
+    let mut effects = Vec::new();
+    let mut effect = |name, on, reason: String| effects.push(Effect { name, on, reason });
+    effect(
+        "emissive surfaces",
+        !emissive.is_empty(),
+        if emissive.is_empty() {
+            "no material that a triangle uses has an emissive factor".into()
+        } else {
+            format!(
+                "{}, area {:.4}, emitting {:.4e} lm (π·L·A, before textures)",
+                plural(emissive.len(), "material"),
+                emissive_area,
+                emitted_power.iter().sum::<f64>() / 3.0
+            )
+        },
+    );
+    effect(
+        "punctual lights",
+        !shining.is_empty(),
+        if shining.is_empty() {
+            match scene.lights.len() {
+                0 => "the scene places no KHR_lights_punctual light".into(),
+                n => format!("{} placed, all of zero intensity", plural(n, "light")),
+            }
+        } else {
+            format!(
+                "{} point, {} spot, {} directional: one shadow ray per texel and light",
+                lights[0], lights[1], lights[2]
+            )
+        },
+    );
+    effect(
+        "sky",
+        has_sky,
+        if let Some(map) = &settings.sky_map {
+            format!("--sky-exr {}: rays that leave the scene gather it by direction", map.display())
+        } else if has_sky {
+            format!("--sky {},{},{}: rays that leave the scene gather it", sky[0], sky[1], sky[2])
+        } else {
+            "no --sky (glTF has none)".into()
+        },
+    );
+    effect(
+        "textures",
+        !textures.is_empty(),
+        if textures.is_empty() {
+            "no material reads a base colour or emissive texture (with a non-zero factor)".into()
+        } else {
+            format!("decoding {}: {}", plural(scene.images.len(), "image"), textures.join(", "))
+        },
+    );
+    effect(
+        "alpha mask",
+        mask_materials > 0,
+        if mask_materials == 0 {
+            "no MASK material: no alpha test".into()
+        } else {
+            format!(
+                "{}: rays pass where base colour alpha is below the cutoff (an alpha test per hit on them)",
+                plural(mask_materials, "MASK material")
+            )
+        },
+    );
+    if blend_materials > 0 {
+        effect(
+            "alpha blend",
+            false,
+            format!("{}: treated as opaque occluders", plural(blend_materials, "BLEND material")),
+        );
+    }
+    if double_sided_materials > 0 {
+        effect(
+            "double-sided",
+            false,
+            format!(
+                "{}: each face gathers through its front only; light reaching a back face is absorbed",
+                plural(double_sided_materials, "double-sided material")
+            ),
+        );
+    }
+    effect(
+        "hemicube gather",
+        gather,
+        if gather {
+            let mut why = Vec::new();
+            if !emissive.is_empty() {
+                why.push("emissive surfaces");
+            }
+            if has_sky {
+                why.push("the sky");
+            }
+            if reflects && !shining.is_empty() {
+                why.push("bounces of the lights");
+            }
+            format!("carries light from {}", why.join(", "))
+        } else if !emits {
+            "nothing emits light".into()
+        } else {
+            "only punctual lights on black surfaces: direct light is the whole answer".into()
+        },
+    );
+    effect(
+        "bounces",
+        gather && reflects,
+        if !reflects {
+            "every surface is black: direct light only".into()
+        } else if !gather {
+            "nothing to gather, so nothing to bounce".into()
+        } else if bounces == u32::MAX {
+            "mean reflectance 1: nothing is absorbed, the solve stops when it stalls".into()
+        } else {
+            format!(
+                "mean reflectance {mean_reflectance:.3}: at most {bounces} bounces carry more than the tolerance {:.0e}",
+                settings.solve.tolerance
+            )
+        },
+    );
+    Plan {
+        emissive_materials: emissive.len(),
+        emissive_area,
+        emitted_power,
+        lights,
+        textures,
+        mask_materials,
+        blend_materials,
+        double_sided_materials,
+        mean_reflectance,
+        bounces,
+        gather,
+        emits,
+        effects,
+    }
+}
+
+impl Plan {
+    /// The plan as printed: a heading and one line per effect.
+    pub fn lines(&self, input: &str) -> Vec<String> {
+        let mut v = vec![format!("plan for {input}:")];
+        for e in &self.effects {
+            v.push(format!("  {:<18} {:<4} {}", e.name, if e.on { "on" } else { "off" }, e.reason));
+        }
+        v
+    }
+}
