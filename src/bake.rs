@@ -308,6 +308,8 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, on_plan: &mut dyn 
     let power_in = sum3(energy.emitted) + sum3(energy.sky) + sum3(energy.lights);
     energy.balance_error = (power_in - out).abs() / power_in.max(f64::MIN_POSITIVE);
 
+    let mut plan = plan;
+    plan.note_openness(esc_w / area_total.max(f64::MIN_POSITIVE), gather, has_sky);
     let report = Report {
         version: env!("CARGO_PKG_VERSION").into(),
         input: input.display().to_string(),

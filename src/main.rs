@@ -115,6 +115,9 @@ fn main() {
                 for w in &r.warnings {
                     eprintln!("warning: {w}");
                 }
+                if let Some(o) = &r.plan.openness {
+                    println!("  {:<18}      {o}", "openness");
+                }
                 if args.verbose {
                     print_stages(&r);
                 }

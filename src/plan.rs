@@ -46,6 +46,9 @@ pub struct Plan {
     pub emits: bool,
     /// The effects, each on or off with its reason.
     pub effects: Vec<Effect>,
+    /// How closed the scene is, once the hemicubes have measured it: the share of what texels
+    /// see that leaves the scene, and what that means for a sky.
+    pub openness: Option<String>,
 }
 
 fn plural(n: usize, one: &str) -> String {
@@ -265,10 +268,25 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
         gather,
         emits,
         effects,
+        openness: None,
     }
 }
 
 impl Plan {
+    /// Records how much of what the texels see leaves the scene (area-weighted hemicube weight).
+    pub fn note_openness(&mut self, escaped: f64, gathered: bool, has_sky: bool) {
+        let pct = 100.0 * escaped;
+        self.openness = Some(if !gathered {
+            "not measured: no hemicube was cast".into()
+        } else if has_sky {
+            format!("{pct:.1} % of what the texels see is sky")
+        } else if escaped > 0.01 {
+            format!("{pct:.1} % of what the texels see leaves the scene: the scene is open, a --sky would light it")
+        } else {
+            format!("closed: {pct:.2} % of what the texels see leaves the scene, a sky would hardly matter")
+        });
+    }
+
     /// The plan as printed: a heading and one line per effect.
     pub fn lines(&self, input: &str) -> Vec<String> {
         let mut v = vec![format!("plan for {input}:")];

@@ -26,6 +26,21 @@ fn a_scene_without_lights_textures_or_masks_casts_no_shadow_ray_decodes_no_image
     assert!(!effect(&b, "punctual lights").on && !effect(&b, "textures").on);
     assert!(effect(&b, "emissive surfaces").on && effect(&b, "hemicube gather").on);
     assert!(c.hemicube_rays > 0 && c.bounce_sweeps > 0);
+    // The box is open at the front: once measured, the plan says a sky would matter.
+    let open = b.report.plan.openness.as_deref().unwrap();
+    assert!(open.contains("the scene is open, a --sky would light it"), "{open}");
+}
+
+#[test]
+fn a_closed_room_is_reported_closed_once_its_hemicubes_have_measured_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let m = sb.material(Mat::emitter(1.0, 0.5));
+    sb.cube(Vec3::ZERO, Vec3::ONE, m, true, 1);
+    let path = sb.write(dir.path(), "room.gltf");
+    let b = bake_in_memory(&path, &cheap()).unwrap();
+    let closed = b.report.plan.openness.as_deref().unwrap();
+    assert!(closed.starts_with("closed: 0.00 %"), "{closed}");
 }
 
 #[test]
