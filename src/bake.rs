@@ -39,6 +39,30 @@ pub struct Settings {
     pub sky_map: Option<PathBuf>,
     /// Write `<stem>.glb` instead of `<stem>.gltf` + `.bin` (lightmaps stay EXR files beside it).
     pub glb: bool,
+    /// What the lightmap texels hold.
+    pub units: Units,
+}
+
+/// What a lightmap texel holds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Units {
+    /// Irradiance H (lux): three.js and Hubs read `MOZ_lightmap` this way (intensity 1).
+    #[default]
+    Irradiance,
+    /// H/π, the outgoing radiance of a white surface: Bevy's `Lightmap`, Blender bakes
+    /// (`MOZ_lightmap` intensity π, so irradiance readers still get H).
+    Radiance,
+}
+
+impl Units {
+    /// Texel × intensity = irradiance.
+    pub fn intensity(self) -> f64 {
+        match self {
+            Units::Irradiance => 1.0,
+            Units::Radiance => std::f64::consts::PI,
+        }
+    }
 }
 
 impl Default for Settings {
@@ -60,6 +84,7 @@ impl Default for Settings {
             glb: false,
             sky: [0.0; 3],
             sky_map: None,
+            units: Units::Irradiance,
         }
     }
 }
@@ -230,11 +255,18 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, on_plan: &mut dyn 
             .push(format!("{n_invalid} texel(s) sample inside geometry; they are filled from their valid neighbours"));
     }
     // Lightmaps and the energy audit.
+    let scale = (1.0 / settings.units.intensity()) as f32;
     let lightmaps: Vec<Lightmap> = unwrap
         .atlases
         .iter()
         .enumerate()
-        .map(|(ai, a)| lightmap::build(ai, a, &texels, &solution.irradiance, &invalid, settings.dilate))
+        .map(|(ai, a)| {
+            let mut lm = lightmap::build(ai, a, &texels, &solution.irradiance, &invalid, settings.dilate);
+            if scale != 1.0 {
+                lm.texels.iter_mut().flatten().for_each(|x| *x *= scale);
+            }
+            lm
+        })
         .collect();
     let lightmap_files: Vec<String> =
         unwrap.atlases.iter().map(|a| format!("lightmaps/{}.exr", scene.materials[a.material].name)).collect();
@@ -330,6 +362,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, on_plan: &mut dyn 
             converged: solution.converged,
         },
         energy,
+        units: settings.units,
         plan,
         counters: Counters {
             hemicube_rays: rows.rays,
@@ -472,8 +505,13 @@ fn absolute(p: &Path) -> PathBuf {
 fn write_all(baked: &mut Baked, dir: &Path, glb: bool, t: Instant) -> Result<(), String> {
     std::fs::create_dir_all(dir.join("lightmaps")).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let stem = baked.scene.path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "scene".into());
-    let plan =
-        crate::export::ExportPlan { unwrap: &baked.unwrap, lightmap_files: &baked.lightmap_files, stem: &stem, glb };
+    let plan = crate::export::ExportPlan {
+        unwrap: &baked.unwrap,
+        lightmap_files: &baked.lightmap_files,
+        stem: &stem,
+        glb,
+        intensity: baked.report.units.intensity(),
+    };
     crate::export::write(&baked.scene, &plan, dir)?;
     // After the document: a re-baked input's old lightmaps are copied with it and must be replaced.
     for (lm, file) in baked.lightmaps.iter().zip(&baked.lightmap_files) {

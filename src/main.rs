@@ -56,6 +56,10 @@ struct Args {
     /// stay files beside it, referenced by relative uri.
     #[arg(long)]
     glb: bool,
+    /// What the lightmaps hold: `irradiance` (lux; three.js/Hubs MOZ_lightmap, intensity 1) or
+    /// `radiance` (irradiance/π; Bevy's Lightmap, Blender bakes; MOZ_lightmap intensity π).
+    #[arg(long, value_enum, default_value_t = bake::Units::Irradiance)]
+    units: bake::Units,
     /// Print the plan (what the scene calls for and what a bake would run, each with its reason)
     /// and stop without baking.
     #[arg(long)]
@@ -87,6 +91,7 @@ fn main() {
         s.sky = sky;
     }
     s.sky_map = args.sky_exr.clone();
+    s.units = args.units;
     if args.plan {
         match bake::load_scene(&args.input) {
             Ok(scene) => {

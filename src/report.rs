@@ -135,6 +135,8 @@ pub struct Report {
     pub solver: SolverReport,
     /// Energy audit.
     pub energy: Energy,
+    /// What the lightmap texels hold (irradiance, or radiance = irradiance/π).
+    pub units: crate::Units,
     /// What the scene called for, and what ran.
     pub plan: crate::plan::Plan,
     /// Work done.

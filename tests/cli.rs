@@ -237,3 +237,47 @@ fn sky_exr_that_is_not_an_exr_exits_with_code_1_naming_it() {
     assert!(err.contains("sky.exr") && err.contains("EXR"), "{err}");
     assert!(!out.exists());
 }
+
+#[test]
+fn units_radiance_writes_irradiance_over_pi_and_moz_lightmap_intensity_pi() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |units: &str| {
+        let out = dir.path().join(units);
+        let o = bake()
+            .arg(fixtures().join("cornell_box/CornellBox.glb"))
+            .args(["--texel-budget", "512", "--hemicube", "8", "--quiet", "--units", units, "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        out
+    };
+    let (irr, rad) = (run("irradiance"), run("radiance"));
+    let doc = |d: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("CornellBox.gltf")).unwrap()).unwrap()
+    };
+    let (di, dr) = (doc(&irr), doc(&rad));
+    let mut compared = 0;
+    for (mi, mr) in di["materials"].as_array().unwrap().iter().zip(dr["materials"].as_array().unwrap()) {
+        let Some(moz) = mi["extensions"].get("MOZ_lightmap") else { continue };
+        assert_eq!(moz["intensity"], 1.0);
+        let pi = mr["extensions"]["MOZ_lightmap"]["intensity"].as_f64().unwrap();
+        assert!((pi - std::f64::consts::PI).abs() < 1e-12);
+        let uri = di["images"]
+            [di["textures"][moz["index"].as_u64().unwrap() as usize]["source"].as_u64().unwrap() as usize]["uri"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        let uri = urlencoding::decode(&uri).unwrap().to_string();
+        let (_, _, a) = bake::lightmap::read_exr(&irr.join(&uri)).unwrap();
+        let (_, _, b) = bake::lightmap::read_exr(&rad.join(&uri)).unwrap();
+        for (x, y) in a.iter().flatten().zip(b.iter().flatten()) {
+            assert!((y * std::f32::consts::PI - x).abs() <= 1e-5 * x.abs().max(1e-6), "{x} vs π·{y}");
+        }
+        compared += 1;
+    }
+    assert!(compared >= 5);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(rad.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["units"], "radiance");
+}
