@@ -133,16 +133,30 @@ pub fn form_factor_settings(scene: &Scene, settings: &Settings) -> FormFactorSet
     FormFactorSettings { offset, rotate: settings.rotate_hemicubes, sky: None }
 }
 
-/// Runs every stage except writing.
-pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error> {
-    bake_in_memory_with(input, settings, &mut |_| {})
+/// What a caller sees of a bake while it runs: the plan before any heavy work, then each stage
+/// with its amount of work (0 when unknown) and its progress. Every method defaults to nothing;
+/// `()` observes nothing.
+pub trait Observer: Sync {
+    /// The plan, once the scene is loaded and there is something to bake.
+    fn plan(&self, _plan: &Plan) {}
+    /// A stage begins (`total` units of work, 0 when not known in advance).
+    fn stage(&self, _name: &'static str, _total: u64) {}
+    /// `n` more units of the current stage are done.
+    fn advance(&self, _n: u64) {}
 }
 
-/// [`bake_in_memory`], handing the plan to `on_plan` before any heavy work (when there is
-/// something to bake).
-pub fn bake_in_memory_with(input: &Path, settings: &Settings, on_plan: &mut dyn FnMut(&Plan)) -> Result<Baked, Error> {
+impl Observer for () {}
+
+/// Runs every stage except writing.
+pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error> {
+    bake_in_memory_with(input, settings, &())
+}
+
+/// [`bake_in_memory`], reporting the plan and each stage to `obs`.
+pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer) -> Result<Baked, Error> {
     let mut timings = Timings::default();
     let t0 = Instant::now();
+    obs.stage("load", 0);
     let scene = load_scene(input)?;
     timings.load = t0.elapsed().as_secs_f64();
     let nothing = |message: String| Error::NothingToBake { path: input.to_path_buf(), message };
@@ -177,13 +191,15 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, on_plan: &mut dyn 
     }
 
     let plan = plan::analyse(&scene, settings);
-    on_plan(&plan);
+    obs.plan(&plan);
 
+    obs.stage("unwrap", 0);
     let t = Instant::now();
     let unwrap =
         unwrap::unwrap(&scene, &settings.unwrap).map_err(|m| Error::Input { path: input.to_path_buf(), message: m })?;
     timings.unwrap = t.elapsed().as_secs_f64();
 
+    obs.stage("texels", 0);
     let t = Instant::now();
     let texels = raster::build(&scene, &unwrap, settings.patch_size);
     timings.texels = t.elapsed().as_secs_f64();
@@ -194,6 +210,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, on_plan: &mut dyn 
         ));
     }
 
+    obs.stage("bvh", 0);
     let t = Instant::now();
     let tracer = Tracer::build(&scene);
     let mut ff = form_factor_settings(&scene, settings);
@@ -203,6 +220,9 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, on_plan: &mut dyn 
     raster::mark_visibility(&mut texels, &scene, &unwrap, &tracer, ff.offset);
     timings.bvh = t.elapsed().as_secs_f64();
 
+    if !scene.lights.is_empty() {
+        obs.stage("lights", 0);
+    }
     let t = Instant::now();
     let (direct, shadow_rays) = lights::direct(&scene.lights, &texels, &tracer, ff.offset);
     timings.lights = t.elapsed().as_secs_f64();
@@ -215,12 +235,14 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, on_plan: &mut dyn 
     let t = Instant::now();
     let rows = if gather {
         let cube = Hemicube::new(settings.hemicube_resolution);
-        formfactor::compute(&texels, &unwrap, &tracer, &cube, &ff)
+        obs.stage("form factors", texels.elements.len() as u64);
+        formfactor::compute(&texels, &unwrap, &tracer, &cube, &ff, &|n| obs.advance(n))
     } else {
         formfactor::Rows::empty(texels.elements.len())
     };
     timings.form_factors = t.elapsed().as_secs_f64();
 
+    obs.stage("solve", 0);
     let t = Instant::now();
     // A uniform sky of radiance L gives irradiance π·L through the whole hemisphere, so π·L times
     // the escaping fraction through each element's hemicube; punctual lights add their direct light.
@@ -385,16 +407,11 @@ fn out_err(out: &Path, message: String) -> Error {
 /// Bakes `input` and writes the result into the folder `out`, replacing it only once everything
 /// has been written (a failed or interrupted bake leaves an existing `out` as it was).
 pub fn bake(input: &Path, out: &Path, settings: &Settings) -> Result<Report, Error> {
-    bake_with(input, out, settings, &mut |_| {})
+    bake_with(input, out, settings, &())
 }
 
-/// [`bake`], handing the plan to `on_plan` before any heavy work.
-pub fn bake_with(
-    input: &Path,
-    out: &Path,
-    settings: &Settings,
-    on_plan: &mut dyn FnMut(&Plan),
-) -> Result<Report, Error> {
+/// [`bake`], reporting the plan and each stage to `obs`.
+pub fn bake_with(input: &Path, out: &Path, settings: &Settings, obs: &dyn Observer) -> Result<Report, Error> {
     let input_abs = std::fs::canonicalize(input)
         .map_err(|e| Error::Input { path: input.to_path_buf(), message: format!("cannot read: {e}") })?;
     let out_abs = absolute(out);
@@ -407,7 +424,8 @@ pub fn bake_with(
             ),
         ));
     }
-    let mut baked = bake_in_memory_with(input, settings, on_plan)?;
+    let mut baked = bake_in_memory_with(input, settings, obs)?;
+    obs.stage("write", 0);
     let t = Instant::now();
     let parent = out_abs.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
     std::fs::create_dir_all(&parent).map_err(|e| out_err(out, format!("cannot create {}: {e}", parent.display())))?;

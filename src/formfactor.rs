@@ -169,7 +169,15 @@ impl ElementFrame {
 type RowParts = (Vec<(u32, f32)>, f32, f32, Vec3);
 
 /// Casts every element's hemicube and accumulates its row.
-pub fn compute(texels: &Texels, unwrap: &Unwrap, tracer: &Tracer, cube: &Hemicube, s: &FormFactorSettings) -> Rows {
+/// `done(n)` is told as elements finish (from any thread).
+pub fn compute(
+    texels: &Texels,
+    unwrap: &Unwrap,
+    tracer: &Tracer,
+    cube: &Hemicube,
+    s: &FormFactorSettings,
+    done: &(dyn Fn(u64) + Sync),
+) -> Rows {
     let rows: Vec<RowParts> = texels
         .elements
         .par_iter()
@@ -217,6 +225,7 @@ pub fn compute(texels: &Texels, unwrap: &Unwrap, tracer: &Tracer, cube: &Hemicub
                     acc = 0.0;
                 }
             }
+            done(1);
             (row, escaped as f32, lost as f32, sky.as_vec3())
         })
         .collect();

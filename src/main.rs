@@ -106,15 +106,10 @@ fn main() {
             }
         }
     }
-    let input = args.input.display().to_string();
-    let mut print_plan = |p: &bake::plan::Plan| {
-        if !args.quiet {
-            for line in p.lines(&input) {
-                println!("{line}");
-            }
-        }
-    };
-    match bake::bake_with(&args.input, &args.out, &s, &mut print_plan) {
+    let bars = Bars::new(args.input.display().to_string(), args.quiet);
+    let result = bake::bake_with(&args.input, &args.out, &s, &bars);
+    bars.finish();
+    match result {
         Ok(r) => {
             if !args.quiet {
                 for w in &r.warnings {
@@ -143,6 +138,80 @@ fn main() {
         Err(e) => {
             eprintln!("bake: {e}");
             std::process::exit(e.exit_code());
+        }
+    }
+}
+
+/// The plan on stdout and a progress bar per stage on stderr; the bars only when stderr is a
+/// terminal, nothing at all with --quiet.
+struct Bars {
+    input: String,
+    quiet: bool,
+    draw: bool,
+    current: std::sync::Mutex<Option<indicatif::ProgressBar>>,
+}
+
+impl Bars {
+    fn new(input: String, quiet: bool) -> Bars {
+        use std::io::IsTerminal;
+        let draw = !quiet && std::io::stderr().is_terminal() && std::io::stdout().is_terminal();
+        Bars { input, quiet, draw, current: std::sync::Mutex::new(None) }
+    }
+
+    fn finish(&self) {
+        if let Some(b) = self.current.lock().unwrap().take() {
+            b.finish_and_clear();
+        }
+    }
+}
+
+impl bake::Observer for Bars {
+    fn plan(&self, plan: &bake::plan::Plan) {
+        if self.quiet {
+            return;
+        }
+        let print = || {
+            for line in plan.lines(&self.input) {
+                println!("{line}");
+            }
+        };
+        match self.current.lock().unwrap().as_ref() {
+            Some(b) => b.suspend(print),
+            None => print(),
+        }
+    }
+
+    fn stage(&self, name: &'static str, total: u64) {
+        if !self.draw {
+            return;
+        }
+        use indicatif::{ProgressBar, ProgressStyle};
+        let bar = if total > 0 {
+            let b = ProgressBar::new(total);
+            b.set_style(
+                ProgressStyle::with_template("{prefix:>13} [{bar:32}] {pos}/{len} texels, {elapsed} (ETA {eta})")
+                    .unwrap()
+                    .progress_chars("=> "),
+            );
+            b
+        } else {
+            let b = ProgressBar::new_spinner();
+            b.set_style(ProgressStyle::with_template("{prefix:>13} {spinner} {elapsed}").unwrap());
+            b.enable_steady_tick(std::time::Duration::from_millis(120));
+            b
+        };
+        bar.set_prefix(name);
+        if let Some(old) = self.current.lock().unwrap().replace(bar) {
+            old.finish_and_clear();
+        }
+    }
+
+    fn advance(&self, n: u64) {
+        if !self.draw {
+            return;
+        }
+        if let Some(b) = self.current.lock().unwrap().as_ref() {
+            b.inc(n);
         }
     }
 }

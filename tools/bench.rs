@@ -46,7 +46,7 @@ fn main() {
         let mut rays = 0u64;
         for _ in 0..5 {
             let t = Instant::now();
-            let rows = formfactor::compute(&tx, &uw, &tracer, &cube, &ff);
+            let rows = formfactor::compute(&tx, &uw, &tracer, &cube, &ff, &|_| {});
             pass.push(t.elapsed().as_secs_f64());
             rays = rows.rays;
             let t = Instant::now();
