@@ -187,9 +187,17 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
         .map(|mi| (mi, (0..scene.instances.len()).filter(|&i| scene.instances[i].material == mi).collect()))
         .filter(|(_, insts): &(usize, Vec<usize>)| !insts.is_empty())
         .collect();
-    let results: Vec<Result<_, String>> = groups
-        .into_par_iter()
-        .map(|(mi, insts)| {
+    // Existing layouts first (cheap); what needs xatlas is unwrapped once per shape: materials whose
+    // instances are the same meshes up to a translation (a sample board of one sphere in 98
+    // materials) share one unwrap.
+    type Layout = (Vec<InstanceUv>, u32, u32);
+    type Chosen = (Option<Layout>, Option<String>);
+    let existing: Vec<Chosen> = groups
+        .par_iter()
+        .map(|(_, insts)| {
+            if s.mode != UnwrapMode::Auto {
+                return (None, None);
+            }
             let area: f64 = insts
                 .iter()
                 .flat_map(|&i| {
@@ -198,24 +206,41 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
                 })
                 .map(|[a, b, c]| tri_area(a, b, c) as f64)
                 .sum();
-            let mut note = None;
-            let mut chosen: Option<(Vec<InstanceUv>, u32, u32)> = None;
-            if s.mode == UnwrapMode::Auto {
-                match existing_layout(scene, &insts, area, tpu, s.max_resolution) {
-                    Ok(v) => chosen = Some(v),
-                    Err(why) => note = Some(why),
-                }
+            match existing_layout(scene, insts, area, tpu, s.max_resolution) {
+                Ok(v) => (Some(v), None),
+                Err(why) => (None, Some(why)),
             }
-            let (list, w, h, kept) = match chosen {
-                Some((list, w, h)) => (list, w, h, true),
-                None => {
-                    let (list, w, h) = xatlas_unwrap(scene, &insts, tpu, s)?;
-                    (list, w, h, false)
-                }
-            };
-            Ok((list, AtlasInfo { material: mi, width: w, height: h, instances: insts, kept_existing_uvs: kept, note }))
         })
         .collect();
+    let mut shape_of = vec![usize::MAX; groups.len()];
+    let mut shapes: Vec<usize> = Vec::new();
+    for g in (0..groups.len()).filter(|&g| existing[g].0.is_none()) {
+        shape_of[g] = match shapes.iter().position(|&r| congruent(scene, &groups[r].1, &groups[g].1)) {
+            Some(k) => k,
+            None => {
+                shapes.push(g);
+                shapes.len() - 1
+            }
+        };
+    }
+    let unwrapped: Vec<Result<Layout, String>> =
+        shapes.par_iter().map(|&g| xatlas_unwrap(scene, &groups[g].1, tpu, s)).collect();
+    let mut results: Vec<Result<(Vec<InstanceUv>, AtlasInfo), String>> = Vec::new();
+    for (g, ((mi, insts), (chosen, note))) in groups.into_iter().zip(existing).enumerate() {
+        results.push(match chosen {
+            Some((list, w, h)) => Ok((
+                list,
+                AtlasInfo { material: mi, width: w, height: h, instances: insts, kept_existing_uvs: true, note },
+            )),
+            None => match &unwrapped[shape_of[g]] {
+                Ok((list, w, h)) => Ok((
+                    list.clone(),
+                    AtlasInfo { material: mi, width: *w, height: *h, instances: insts, kept_existing_uvs: false, note },
+                )),
+                Err(e) => Err(e.clone()),
+            },
+        });
+    }
     for r in results {
         let (list, info) = r?;
         let ai = atlases.len();
@@ -231,6 +256,28 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
         atlas_of_instance,
         texels_per_unit: tpu,
     })
+}
+
+/// Whether two materials' instances are the same triangles up to one translation: same index
+/// lists and vertex positions that differ by a common offset (within 1e-6 of the scene's size), so
+/// one unwrap serves both.
+fn congruent(scene: &Scene, a: &[usize], b: &[usize]) -> bool {
+    if a.len() != b.len() {
+        return false;
+    }
+    let tol = 1e-6 * scene.extent();
+    let mut offset = None;
+    for (&ia, &ib) in a.iter().zip(b) {
+        let (x, y) = (&scene.instances[ia], &scene.instances[ib]);
+        if x.indices != y.indices || x.positions.len() != y.positions.len() || x.positions.is_empty() {
+            return false;
+        }
+        let d = *offset.get_or_insert(y.positions[0] - x.positions[0]);
+        if x.positions.iter().zip(&y.positions).any(|(p, q)| (*q - *p - d).abs().max_element() > tol) {
+            return false;
+        }
+    }
+    true
 }
 
 fn existing_layout(

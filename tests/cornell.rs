@@ -230,3 +230,28 @@ fn same_input_gives_identical_exr_and_gltf_bytes_with_one_or_two_threads() {
         assert_eq!(std::fs::read(a.join(&f)).unwrap(), std::fs::read(b.join(&f)).unwrap(), "{} differs", f.display());
     }
 }
+
+#[test]
+fn materials_holding_the_same_mesh_at_different_places_share_one_lightmap_layout() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = common::SceneBuilder::default();
+    let (a, b) = (sb.material(common::Mat::diffuse(0.3)), sb.material(common::Mat::diffuse(0.7)));
+    let light = sb.material(common::Mat::emitter(2.0, 0.0));
+    let v = glam::Vec3::new;
+    sb.cube(v(0., 0., 0.), v(1., 1., 1.), a, false, 3);
+    sb.cube(v(3., 0., 0.), v(4., 1., 1.), b, false, 3);
+    sb.quad([v(-1., 3., -1.), v(5., 3., -1.), v(5., 3., 2.), v(-1., 3., 2.)], light, 1);
+    let path = sb.write(dir.path(), "two_cubes.gltf");
+    let mut s = Settings::default();
+    s.unwrap.texel_budget = 2048;
+    s.hemicube_resolution = 8;
+    let baked = bake_in_memory(&path, &s).unwrap();
+    let atlas = |m: usize| baked.unwrap.atlases.iter().find(|x| x.material == m).unwrap();
+    let (aa, ab) = (atlas(a), atlas(b));
+    assert_eq!((aa.width, aa.height), (ab.width, ab.height));
+    assert_eq!(aa.instances.len(), ab.instances.len());
+    for (&ia, &ib) in aa.instances.iter().zip(&ab.instances) {
+        assert_eq!(baked.unwrap.uvs[ia].uv, baked.unwrap.uvs[ib].uv);
+        assert_eq!(baked.unwrap.uvs[ia].indices, baked.unwrap.uvs[ib].indices);
+    }
+}

@@ -7,9 +7,6 @@ use bake::{bake, Settings};
 use std::path::Path;
 use std::time::Instant;
 
-/// Above this the table reports the scene without baking it.
-const MAX_TRIANGLES: usize = 200_000;
-
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes");
     let files = bake::scene::gltf_files(&root);
@@ -18,15 +15,6 @@ fn main() {
     println!("|---|---|---|---|---|");
     for (i, f) in files.iter().enumerate() {
         let name = f.strip_prefix(&root).unwrap_or(f).display().to_string();
-        // The 1M-triangle scene is a performance case (unwrapping a million triangles with the
-        // 2019 xatlas takes far longer than the rest of the table); it is reported, not baked.
-        if let Ok(s) = bake::scene::load(f) {
-            let tris: usize = s.instances.iter().map(|i| i.triangle_count()).sum();
-            if tris > MAX_TRIANGLES {
-                println!("| `{name}` | not baked by this table: {tris} triangles (performance case) | {tris} | | |");
-                continue;
-            }
-        }
         let t = Instant::now();
         let mut r = bake(f, &tmp.join(i.to_string()), &Settings::default());
         let mut how = "baked";

@@ -7,9 +7,9 @@ use bake::Settings;
 use glam::Vec3;
 use std::path::{Path, PathBuf};
 
-/// Document-level checks (validator, structural comparison) take every scene up to this size: all
-/// that bake except the 1M-triangle MetalRoughSpheres, a performance case.
-pub const MAX_TRIANGLES: usize = 200_000;
+/// The end-to-end checks take every scene up to this size: all that bake, the 1M-triangle
+/// MetalRoughSpheres included.
+pub const MAX_TRIANGLES: usize = 2_000_000;
 
 /// Cheap settings with a sky: the checks are about structure, not accuracy.
 pub fn quick() -> Settings {
