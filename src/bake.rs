@@ -170,8 +170,6 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
             message: format!("--sky {sky:?} is not a valid radiance"),
         });
     }
-    let emitting = scene.instances.iter().any(|i| scene.materials[i.material].emission.max_element() > 0.0);
-    let lit = scene.lights.iter().any(|l| l.intensity.max_element() > 0.0);
     let sky_map = match &settings.sky_map {
         Some(p) => Some(std::sync::Arc::new(
             crate::sky::EnvMap::load(p, settings.hemicube_resolution)
@@ -179,8 +177,11 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
         )),
         None => None,
     };
+    // The plan decides what emits and what runs; the stages below follow it.
+    let plan = plan::analyse(&scene, settings);
     let has_sky = sky.max_element() > 0.0 || sky_map.is_some();
-    if !emitting && !lit && !has_sky {
+    let lit = plan.lights.iter().sum::<usize>() > 0;
+    if !plan.emits {
         let dark_lights = match scene.lights.len() {
             0 => String::new(),
             n => format!(" ({n} KHR_lights_punctual light(s) have zero intensity)"),
@@ -190,7 +191,6 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
         )));
     }
 
-    let plan = plan::analyse(&scene, settings);
     obs.plan(&plan);
 
     obs.stage("unwrap", 0);

@@ -122,7 +122,8 @@ pub fn write_exr(lm: &Lightmap, path: &std::path::Path) -> Result<(), String> {
         .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
-/// Reads an RGB(A) EXR back as (width, height, rgb texels).
+/// Reads an RGB(A) EXR back as (width, height, rgb texels). The error does not repeat the path:
+/// the caller names the file.
 pub fn read_exr(path: &std::path::Path) -> Result<(usize, usize, Vec<[f32; 3]>), String> {
     use exr::prelude::*;
     let img = read_first_rgba_layer_from_file(
@@ -132,7 +133,7 @@ pub fn read_exr(path: &std::path::Path) -> Result<(usize, usize, Vec<[f32; 3]>),
             px[y * *w + x] = [r, g, b]
         },
     )
-    .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    .map_err(|e| e.to_string())?;
     Ok(img.layer_data.channel_data.pixels)
 }
 

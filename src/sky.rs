@@ -26,9 +26,7 @@ impl EnvMap {
     /// a sun is integrated instead of hit or missed.
     pub fn load(path: &std::path::Path, hemicube: u32) -> Result<EnvMap, String> {
         // Messages follow the path they are reported with.
-        let prefix = format!("cannot read {}: ", path.display());
-        let (w, h, px) = crate::lightmap::read_exr(path)
-            .map_err(|e| format!("is not a readable EXR sky ({})", e.replacen(&prefix, "", 1)))?;
+        let (w, h, px) = crate::lightmap::read_exr(path).map_err(|e| format!("is not a readable EXR sky ({e})"))?;
         if w == 0 || h == 0 {
             return Err("is an empty EXR sky".into());
         }
