@@ -41,6 +41,12 @@ pub struct Settings {
     pub glb: bool,
     /// What the lightmap texels hold.
     pub units: Units,
+    /// Write `preview.png`.
+    pub preview: bool,
+    /// Width of `preview.png` in pixels (the height follows the camera's aspect ratio).
+    pub preview_width: u32,
+    /// Also write `<stem>.web.gltf` with 8-bit PNG lightmaps.
+    pub web: bool,
 }
 
 /// What a lightmap texel holds.
@@ -85,6 +91,9 @@ impl Default for Settings {
             sky: [0.0; 3],
             sky_map: None,
             units: Units::Irradiance,
+            preview: true,
+            preview_width: 640,
+            web: false,
         }
     }
 }
@@ -107,6 +116,12 @@ pub struct Baked {
     pub lightmap_files: Vec<String>,
     /// The report (timings of `write` are filled in by [`bake`]).
     pub report: Report,
+    /// The scene's BVH.
+    pub tracer: Tracer,
+    /// The sky map, when there is one.
+    pub sky_map: Option<std::sync::Arc<crate::sky::EnvMap>>,
+    /// The ray offset used (world units).
+    pub offset: f32,
 }
 
 /// Loads a scene as a bake does: a panic deep inside the gltf crate on hostile input is reported as
@@ -396,8 +411,11 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
         },
         materials,
         warnings,
+        pictures: None,
+        web: None,
     };
-    Ok(Baked { scene, unwrap, texels, rows, solution, lightmaps, lightmap_files, report })
+    let offset = ff.offset;
+    Ok(Baked { scene, unwrap, texels, rows, solution, lightmaps, lightmap_files, report, tracer, sky_map, offset })
 }
 
 fn out_err(out: &Path, message: String) -> Error {
@@ -433,7 +451,7 @@ pub fn bake_with(input: &Path, out: &Path, settings: &Settings, obs: &dyn Observ
     tidy_after_killed_bakes(&parent, &name, &out_abs);
     let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    let result = write_all(&mut baked, &tmp, settings.glb, t);
+    let result = write_all(&mut baked, &tmp, settings, t);
     if let Err(m) = result {
         let _ = std::fs::remove_dir_all(&tmp);
         return Err(out_err(out, m));
@@ -520,23 +538,87 @@ fn absolute(p: &Path) -> PathBuf {
     std::fs::canonicalize(&abs).unwrap_or(abs)
 }
 
-fn write_all(baked: &mut Baked, dir: &Path, glb: bool, t: Instant) -> Result<(), String> {
+fn write_all(baked: &mut Baked, dir: &Path, settings: &Settings, t: Instant) -> Result<(), String> {
     std::fs::create_dir_all(dir.join("lightmaps")).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let stem = baked.scene.path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "scene".into());
+    let intensity = baked.report.units.intensity();
     let plan = crate::export::ExportPlan {
         unwrap: &baked.unwrap,
         lightmap_files: &baked.lightmap_files,
         stem: &stem,
-        glb,
-        intensity: baked.report.units.intensity(),
+        glb: settings.glb,
+        intensity: vec![intensity; baked.lightmaps.len()],
     };
     crate::export::write(&baked.scene, &plan, dir)?;
     // After the document: a re-baked input's old lightmaps are copied with it and must be replaced.
     for (lm, file) in baked.lightmaps.iter().zip(&baked.lightmap_files) {
         lightmap::write_exr(lm, &dir.join(file))?;
     }
+    if settings.web {
+        baked.report.web = Some(write_web(baked, dir, &stem, settings.glb)?);
+    }
+    let tp = Instant::now();
+    baked.report.pictures = Some(write_pictures(baked, dir, settings)?);
+    baked.report.timings.preview = tp.elapsed().as_secs_f64();
     baked.report.timings.write = t.elapsed().as_secs_f64();
     let text = serde_json::to_string_pretty(&baked.report).map_err(|e| e.to_string())?;
     std::fs::write(dir.join("report.json"), text).map_err(|e| format!("cannot write report.json: {e}"))?;
     Ok(())
+}
+
+/// `<stem>.web.gltf` (or `.web.glb`) with one 8-bit sRGB PNG per lightmap, each scaled by its
+/// largest value, which its material's MOZ_lightmap `intensity` carries.
+fn write_web(baked: &Baked, dir: &Path, stem: &str, glb: bool) -> Result<crate::report::WebReport, String> {
+    let units = baked.report.units.intensity();
+    let mut files = Vec::new();
+    let mut intensities = Vec::new();
+    for (lm, exr) in baked.lightmaps.iter().zip(&baked.lightmap_files) {
+        let (img, scale) = crate::preview::lightmap_png(lm);
+        let file = format!("{}.png", exr.strip_suffix(".exr").unwrap_or(exr));
+        img.save(dir.join(&file)).map_err(|e| format!("cannot write {file}: {e}"))?;
+        files.push(file);
+        intensities.push(scale as f64 * units);
+    }
+    let web_stem = format!("{stem}.web");
+    let plan = crate::export::ExportPlan {
+        unwrap: &baked.unwrap,
+        lightmap_files: &files,
+        stem: &web_stem,
+        glb,
+        intensity: intensities.clone(),
+    };
+    crate::export::write(&baked.scene, &plan, dir)?;
+    let file = format!("{web_stem}.{}", if glb { "glb" } else { "gltf" });
+    Ok(crate::report::WebReport { file, lightmaps: files.into_iter().zip(intensities).collect() })
+}
+
+/// `preview.png` (unless turned off) and `lightmaps.png`.
+fn write_pictures(baked: &Baked, dir: &Path, settings: &Settings) -> Result<crate::report::Pictures, String> {
+    use crate::report::{PreviewReport, SheetReport};
+    let preview = if settings.preview {
+        let view = crate::preview::view(&baked.scene, settings.preview_width);
+        let inputs = crate::preview::Inputs {
+            scene: &baked.scene,
+            unwrap: &baked.unwrap,
+            lightmaps: &baked.lightmaps,
+            intensity: baked.report.units.intensity() as f32,
+            tracer: &baked.tracer,
+            sky: Vec3::from(settings.sky),
+            sky_map: baked.sky_map.as_deref(),
+            offset: baked.offset,
+        };
+        let picture = crate::preview::render(&inputs, &view);
+        let img = picture.to_image();
+        let mean_value = img.as_raw().iter().map(|&b| b as f64).sum::<f64>() / img.as_raw().len().max(1) as f64;
+        img.save(dir.join("preview.png")).map_err(|e| format!("cannot write preview.png: {e}"))?;
+        Some(PreviewReport { file: "preview.png".into(), view, exposure: picture.exposure, mean_value })
+    } else {
+        None
+    };
+    let sheet = crate::preview::contact_sheet(&baked.lightmaps, &baked.lightmap_files);
+    sheet.image.save(dir.join("lightmaps.png")).map_err(|e| format!("cannot write lightmaps.png: {e}"))?;
+    Ok(crate::report::Pictures {
+        preview,
+        sheet: SheetReport { file: "lightmaps.png".into(), exposure: sheet.exposure, tiles: sheet.tiles },
+    })
 }

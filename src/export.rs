@@ -180,9 +180,9 @@ pub struct ExportPlan<'a> {
     pub stem: &'a str,
     /// Write one `<stem>.glb` (JSON and buffer in one file) instead of `<stem>.gltf` + `.bin`.
     pub glb: bool,
-    /// MOZ_lightmap `intensity`: what a texel is multiplied by to give irradiance (1 for
-    /// irradiance lightmaps, π for radiance ones).
-    pub intensity: f64,
+    /// MOZ_lightmap `intensity` per atlas: what a texel is multiplied by to give irradiance (1 for
+    /// irradiance lightmaps, π for radiance ones, the PNG scale for web lightmaps).
+    pub intensity: Vec<f64>,
 }
 
 /// The lightmap UV set index per atlas, as written into MOZ_lightmap.texCoord.
@@ -372,7 +372,8 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
         if mat.get("extensions").is_none() {
             mat["extensions"] = json!({});
         }
-        mat["extensions"]["MOZ_lightmap"] = json!({"index": tex, "texCoord": sets[ai], "intensity": plan.intensity});
+        mat["extensions"]["MOZ_lightmap"] =
+            json!({"index": tex, "texCoord": sets[ai], "intensity": plan.intensity[ai]});
     }
     root["images"] = json!(images);
     root["textures"] = json!(textures);

@@ -38,6 +38,7 @@ pub mod hemicube;
 pub mod lightmap;
 pub mod lights;
 pub mod plan;
+pub mod preview;
 pub mod raster;
 pub mod report;
 pub mod scene;

@@ -8,11 +8,10 @@ use std::path::PathBuf;
 /// Bake diffuse global illumination (hemicube radiosity) into lightmaps for a glTF 2.0 scene.
 ///
 /// Writes OUT/<stem>.gltf + .bin with lightmap UVs in TEXCOORD_1 and MOZ_lightmap on every baked
-/// material, OUT/lightmaps/<material>.exr (linear irradiance) and OUT/report.json.
-///
-/// Example: bake fixtures/cornell_box/CornellBox.glb --out baked/
+/// material, OUT/lightmaps/<material>.exr (linear irradiance), OUT/preview.png (the baked scene
+/// from its first camera), OUT/lightmaps.png (every lightmap on one sheet) and OUT/report.json.
 #[derive(Parser, Debug)]
-#[command(version, about, long_about)]
+#[command(version, about, long_about, after_help = AFTER_HELP)]
 struct Args {
     /// Input scene (.gltf or .glb). It is never modified.
     input: PathBuf,
@@ -60,6 +59,18 @@ struct Args {
     /// `radiance` (irradiance/π; Bevy's Lightmap, Blender bakes; MOZ_lightmap intensity π).
     #[arg(long, value_enum, default_value_t = bake::Units::Irradiance)]
     units: bake::Units,
+    /// Do not write OUT/preview.png (the picture costs about a second per megapixel).
+    #[arg(long)]
+    no_preview: bool,
+    /// Width of OUT/preview.png in pixels; the height follows the camera's aspect ratio (16:9 for
+    /// the automatic camera used when the scene has none).
+    #[arg(long, default_value_t = 640, value_parser = clap::value_parser!(u32).range(16..=8192))]
+    preview_width: u32,
+    /// Also write OUT/<stem>.web.gltf (or .web.glb) for viewers that cannot decode EXR: 8-bit sRGB
+    /// PNG lightmaps (OUT/lightmaps/<material>.png), each scaled by its largest value, which its
+    /// MOZ_lightmap intensity carries.
+    #[arg(long)]
+    web: bool,
     /// Print the plan (what the scene calls for and what a bake would run, each with its reason)
     /// and stop without baking.
     #[arg(long)]
@@ -92,6 +103,9 @@ fn main() {
     }
     s.sky_map = args.sky_exr.clone();
     s.units = args.units;
+    s.preview = !args.no_preview;
+    s.preview_width = args.preview_width;
+    s.web = args.web;
     if args.plan {
         match bake::load_scene(&args.input) {
             Ok(scene) => {
@@ -122,7 +136,7 @@ fn main() {
                     print_stages(&r);
                 }
                 let t = &r.timings;
-                let total = t.load + t.unwrap + t.texels + t.bvh + t.form_factors + t.solve + t.write;
+                let total = t.load + t.unwrap + t.texels + t.bvh + t.lights + t.form_factors + t.solve + t.write;
                 println!(
                     "baked {} → {}: {} texels, {} rays, {} sweeps, {:.2} s, energy balance {:.2} %",
                     args.input.display(),
@@ -245,7 +259,7 @@ fn print_stages(r: &bake::report::Report) {
         s.residual,
         if s.converged { "converged" } else { "NOT converged" }
     );
-    println!("  write         {:>8.3} s", t.write);
+    println!("  write         {:>8.3} s  (pictures {:.3} s)", t.write, t.preview);
     let sum = |x: [f64; 3]| x.iter().sum::<f64>();
     let e = &r.energy;
     println!(
@@ -258,6 +272,20 @@ fn print_stages(r: &bake::report::Report) {
         sum(e.absorbed_back_faces)
     );
 }
+
+const AFTER_HELP: &str = "\
+Examples:
+  bake fixtures/cornell_box/CornellBox.glb --out baked/
+  bake room.gltf --out baked/ --texel-budget 65536 --hemicube 64     (finer, slower)
+  bake yard.glb --out baked/ --sky 0.8,0.9,1.0 --units radiance --web
+  bake room.gltf --plan                                            (what would run, and why)
+
+Exit codes:
+  0  baked
+  1  the input cannot be used (unreadable, malformed, unsupported required extension, bad values)
+  2  bad command line
+  3  nothing to bake (no triangles, or nothing emits light)
+  4  the output folder cannot be written (an existing one is left as it was)";
 
 fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
     let v: Vec<f32> =

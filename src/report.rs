@@ -21,6 +21,51 @@ pub struct Timings {
     pub solve: f64,
     /// Lightmaps, glTF and report.
     pub write: f64,
+    /// preview.png and lightmaps.png (part of `write`).
+    pub preview: f64,
+}
+
+/// The pictures written beside the bake.
+#[derive(Clone, Debug, Serialize)]
+pub struct Pictures {
+    /// `preview.png`, absent with `--no-preview`.
+    pub preview: Option<PreviewReport>,
+    /// `lightmaps.png`: the contact sheet.
+    pub sheet: SheetReport,
+}
+
+/// How `preview.png` was made: enough to render the same picture elsewhere.
+#[derive(Clone, Debug, Serialize)]
+pub struct PreviewReport {
+    /// File, relative to the output folder.
+    pub file: String,
+    /// Camera.
+    pub view: crate::preview::View,
+    /// Linear radiance × exposure is what was clipped to [0, 1] and sRGB encoded.
+    pub exposure: f32,
+    /// Mean of the picture's 8-bit values over all pixels and channels.
+    pub mean_value: f64,
+}
+
+/// The contact sheet.
+#[derive(Clone, Debug, Serialize)]
+pub struct SheetReport {
+    /// File, relative to the output folder.
+    pub file: String,
+    /// Irradiance × exposure is what was encoded.
+    pub exposure: f32,
+    /// Where each lightmap sits, in material order.
+    pub tiles: Vec<crate::preview::Tile>,
+}
+
+/// The web-ready variant (`--web`).
+#[derive(Clone, Debug, Serialize)]
+pub struct WebReport {
+    /// The variant's glTF, relative to the output folder.
+    pub file: String,
+    /// Per lightmap: the PNG and its MOZ_lightmap intensity (sRGB-decoded texel × intensity =
+    /// irradiance).
+    pub lightmaps: Vec<(String, f64)>,
 }
 
 /// The energy audit, in lumens when lengths are metres, emission is luminance (cd/m²) and lights
@@ -143,6 +188,10 @@ pub struct Report {
     pub counters: Counters,
     /// Per material.
     pub materials: Vec<MaterialReport>,
+    /// preview.png and lightmaps.png (filled in when the bake is written).
+    pub pictures: Option<Pictures>,
+    /// The web-ready variant, with `--web`.
+    pub web: Option<WebReport>,
     /// Warnings.
     pub warnings: Vec<String>,
 }

@@ -119,6 +119,41 @@ pub struct Scene {
     pub warnings: Vec<String>,
     /// KHR_lights_punctual lights placed in the scene, in world space.
     pub lights: Vec<PunctualLight>,
+    /// The document's first camera (lowest camera index) placed in the scene, if any.
+    pub camera: Option<SceneCamera>,
+}
+
+/// A glTF camera placed by a node.
+#[derive(Clone, Debug)]
+pub struct SceneCamera {
+    /// glTF camera index.
+    pub camera: usize,
+    /// The node that places it.
+    pub node: usize,
+    /// The node's world transform (the camera looks along its −Z, +Y up).
+    pub world: Mat4,
+    /// The projection.
+    pub projection: CameraProjection,
+}
+
+/// A glTF camera's projection.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CameraProjection {
+    /// Vertical field of view (radians) and aspect ratio (width / height), if the file gives one.
+    Perspective {
+        /// Vertical field of view in radians.
+        yfov: f32,
+        /// Width / height.
+        aspect: Option<f32>,
+    },
+    /// Half the view's width and height in world units.
+    Orthographic {
+        /// Half width.
+        xmag: f32,
+        /// Half height.
+        ymag: f32,
+    },
 }
 
 /// What kind of punctual light, with a spot's cone half-angles (radians).
@@ -228,6 +263,7 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
 
     let mut instances = Vec::new();
     let mut lights = Vec::new();
+    let mut camera: Option<SceneCamera> = None;
     let mut visited = vec![false; document.nodes().len()];
     let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
     stack.reverse();
@@ -245,6 +281,19 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
         }
         if let Some(light) = node.light() {
             lights.push(punctual_light(path, &node, &light, world)?);
+        }
+        if let Some(cam) = node.camera() {
+            if camera.as_ref().is_none_or(|c: &SceneCamera| cam.index() < c.camera) {
+                let projection = match cam.projection() {
+                    gltf::camera::Projection::Perspective(p) => {
+                        CameraProjection::Perspective { yfov: p.yfov(), aspect: p.aspect_ratio() }
+                    }
+                    gltf::camera::Projection::Orthographic(o) => {
+                        CameraProjection::Orthographic { xmag: o.xmag(), ymag: o.ymag() }
+                    }
+                };
+                camera = Some(SceneCamera { camera: cam.index(), node: node.index(), world, projection });
+            }
         }
         if let Some(mesh) = node.mesh() {
             for prim in mesh.primitives() {
@@ -306,6 +355,7 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
         bounds: (lo, hi),
         warnings,
         lights,
+        camera,
     })
 }
 

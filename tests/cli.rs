@@ -281,3 +281,27 @@ fn units_radiance_writes_irradiance_over_pi_and_moz_lightmap_intensity_pi() {
         serde_json::from_str(&std::fs::read_to_string(rad.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["units"], "radiance");
 }
+
+#[test]
+fn help_explains_every_flag_the_readme_lists_and_the_readme_lists_every_flag() {
+    let o = bake().arg("--help").output().unwrap();
+    assert!(o.status.success());
+    let help = String::from_utf8(o.stdout).unwrap();
+    let flags = |text: &str| -> std::collections::BTreeSet<String> {
+        text.split(|c: char| !(c.is_ascii_alphanumeric() || c == '-'))
+            .filter(|w| w.starts_with("--") && w.len() > 3 && w.as_bytes()[2].is_ascii_lowercase())
+            .map(str::to_string)
+            .collect()
+    };
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+    let section = &readme[readme.find("## Command line").unwrap()..readme.find("### Exit codes").unwrap()];
+    let mut in_help = flags(&help);
+    in_help.remove("--help");
+    in_help.remove("--version");
+    let mut in_readme = flags(section);
+    in_readme.remove("--help");
+    assert_eq!(in_help, in_readme, "flags in `bake --help` vs the README's command-line section");
+    for needle in ["Examples:", "Exit codes:", "3  nothing to bake"] {
+        assert!(help.contains(needle), "--help lacks {needle:?}");
+    }
+}

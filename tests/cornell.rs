@@ -212,7 +212,7 @@ fn rebaking_a_baked_scene_reproduces_its_lightmaps_within_one_percent() {
 }
 
 #[test]
-fn same_input_gives_identical_exr_and_gltf_bytes_with_one_or_two_threads() {
+fn same_input_gives_identical_exr_gltf_and_picture_bytes_with_one_or_two_threads() {
     let dir = tempfile::tempdir().unwrap();
     let run = |threads: usize| {
         let out = dir.path().join(format!("t{threads}"));
@@ -221,11 +221,12 @@ fn same_input_gives_identical_exr_and_gltf_bytes_with_one_or_two_threads() {
         out
     };
     let (a, b) = (run(1), run(2));
-    let mut files = vec![PathBuf::from("CornellBox.gltf"), PathBuf::from("CornellBox.bin")];
+    let mut files: Vec<PathBuf> =
+        ["CornellBox.gltf", "CornellBox.bin", "preview.png", "lightmaps.png"].iter().map(PathBuf::from).collect();
     for e in std::fs::read_dir(a.join("lightmaps")).unwrap() {
         files.push(Path::new("lightmaps").join(e.unwrap().file_name()));
     }
-    assert!(files.len() > 3);
+    assert!(files.len() > 5);
     for f in files {
         assert_eq!(std::fs::read(a.join(&f)).unwrap(), std::fs::read(b.join(&f)).unwrap(), "{} differs", f.display());
     }

@@ -394,3 +394,77 @@ fn blender_5_imports_the_bake_with_lightmap_uvs_and_float_lightmaps() {
         "Blender 5",
     );
 }
+
+/// Mean, median and 99th percentile of |a − b| over all 8-bit values, and a's and b's means.
+fn picture_difference(a: &image::RgbImage, b: &image::RgbImage) -> (f64, f64, u8, u8) {
+    let mean = |i: &image::RgbImage| i.as_raw().iter().map(|&c| c as f64).sum::<f64>() / i.as_raw().len() as f64;
+    let mut d: Vec<u8> = a.as_raw().iter().zip(b.as_raw()).map(|(x, y)| x.abs_diff(*y)).collect();
+    d.sort_unstable();
+    (mean(a), mean(b), d[d.len() / 2], d[d.len() * 99 / 100])
+}
+
+#[test]
+fn blender_3_4_renders_the_wired_lightmaps_like_preview_png() {
+    let found = Command::new("blender").arg("--version").output().is_ok_and(|o| o.status.success());
+    if !require(found, "Blender 3.4 (apt package blender)") {
+        return;
+    }
+    // Automatic camera, the file's camera (perspective with a parent, and an aspect ratio of 1),
+    // base colour and emissive textures, a fully metallic default material.
+    let wanted = ["CornellBox.glb", "Duck.glb", "MultiUVTest.glb", "Cameras.gltf", "BoxTextured.gltf"];
+    let dir = tempfile::tempdir().unwrap();
+    let mut seen = BTreeSet::new();
+    for (input, out) in bakes() {
+        let name = input.file_name().unwrap().to_string_lossy().to_string();
+        if !wanted.contains(&name.as_str()) {
+            continue;
+        }
+        seen.insert(name.clone());
+        let render = dir.path().join(format!("{}.png", out.parent().unwrap().file_name().unwrap().to_string_lossy()));
+        let o = run_limited(
+            Command::new("blender")
+                .args(["-b", "--factory-startup", "--python"])
+                .arg(repo().join("tools/blender_preview.py"))
+                .arg("--")
+                .arg(out)
+                .arg("--render")
+                .arg(&render),
+            &format!("Blender preview render of {name}"),
+            TOOL_LIMIT,
+        );
+        assert!(o.status.success() && render.is_file(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
+        let ours = image::open(out.parent().unwrap().join("preview.png")).unwrap().to_rgb8();
+        let theirs = image::open(&render).unwrap().to_rgb8();
+        assert_eq!(ours.dimensions(), theirs.dimensions(), "{name}");
+        let lit = theirs.pixels().filter(|p| p.0.iter().any(|&c| c > 10)).count();
+        assert!(lit * 10 > theirs.len() / 3, "{name}: Blender's render is black ({lit} lit pixels)");
+        let (m_ours, m_theirs, median, p99) = picture_difference(&ours, &theirs);
+        eprintln!(
+            "{name}: mean {m_ours:.2} vs Blender {m_theirs:.2}, |difference| median {median}, 99th percentile {p99}"
+        );
+        assert!((m_theirs - m_ours).abs() <= 0.03 * m_ours, "{name}: mean brightness {m_theirs} vs {m_ours}");
+        assert!(median <= 1 && p99 <= 3, "{name}: pictures differ (median {median}, 99th percentile {p99})");
+    }
+    assert_eq!(seen.len(), wanted.len(), "every wanted scene is among the bakes: {seen:?}");
+}
+
+#[test]
+fn validator_finds_no_error_and_recognises_every_image_of_the_web_variant() {
+    if !require(repo().join("tools/node_modules/gltf-validator").is_dir(), "gltf-validator (npm, in tools/)") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = common::bakeable::quick();
+    s.web = true;
+    let out = dir.path().join("baked");
+    bake::bake(&common::fixtures().join("cornell_box/CornellBox.glb"), &out, &s).unwrap();
+    let report = validate(&out.join("CornellBox.web.gltf"));
+    assert_eq!(report["issues"]["numErrors"].as_u64(), Some(0), "{report}");
+    let codes: Vec<(String, i64, String)> = issues(&report);
+    assert!(!codes.iter().any(|c| c.0 == "IMAGE_UNRECOGNIZED_FORMAT"), "{codes:?}");
+    assert_eq!(
+        report["info"]["resources"].as_array().map(|r| r.iter().filter(|x| x["mimeType"] == "image/png").count()),
+        Some(5),
+        "{report}"
+    );
+}

@@ -41,6 +41,10 @@ pub struct SceneBuilder {
     uvs: Vec<Vec<[f32; 2]>>,
     /// alphaMode MASK materials: (material, PNG bytes of the base colour texture, alphaCutoff).
     masks: Vec<(usize, Vec<u8>, f32)>,
+    /// Cameras: (camera JSON, translation, rotation quaternion).
+    cameras: Vec<(Value, [f32; 3], [f32; 4])>,
+    /// Double-sided materials.
+    double_sided: Vec<usize>,
 }
 
 impl SceneBuilder {
@@ -165,6 +169,17 @@ impl SceneBuilder {
         self.masks.push((material, png, cutoff));
     }
 
+    /// A glTF camera (its JSON, e.g. `{"type": "perspective", "perspective": {"yfov": 0.5, "znear": 0.01}}`)
+    /// on a node at `t` turned by `r` (cameras look along their node's −Z).
+    pub fn camera(&mut self, camera: Value, t: Vec3, r: glam::Quat) {
+        self.cameras.push((camera, t.to_array(), r.to_array()));
+    }
+
+    /// Makes `material` double-sided.
+    pub fn double_sided(&mut self, material: usize) {
+        self.double_sided.push(material);
+    }
+
     pub fn json(&self) -> Value {
         let mut bin: Vec<u8> = Vec::new();
         let mut views = Vec::new();
@@ -215,12 +230,18 @@ impl SceneBuilder {
             nodes.push(json!({"name": format!("light{k}"), "translation": t, "rotation": r,
                 "extensions": {"KHR_lights_punctual": {"light": k}}}));
         }
+        for (k, (_, t, r)) in self.cameras.iter().enumerate() {
+            nodes.push(json!({"name": format!("camera{k}"), "translation": t, "rotation": r, "camera": k}));
+        }
         let materials: Vec<Value> = self
             .materials
             .iter()
             .enumerate()
             .map(|(i, m)| {
                 let mut v = json!({"name": format!("m{i}"), "pbrMetallicRoughness": {"baseColorFactor": [m.albedo[0], m.albedo[1], m.albedo[2], 1.0], "metallicFactor": 0.0}});
+                if self.double_sided.contains(&i) {
+                    v["doubleSided"] = json!(true);
+                }
                 if let Some(k) = self.masks.iter().position(|k| k.0 == i) {
                     v["alphaMode"] = json!("MASK");
                     v["alphaCutoff"] = json!(self.masks[k].2);
@@ -258,6 +279,9 @@ impl SceneBuilder {
             "bufferViews": views,
             "buffers": [{"byteLength": bin.len(), "uri": uri}],
         });
+        if !self.cameras.is_empty() {
+            doc["cameras"] = json!(self.cameras.iter().map(|c| c.0.clone()).collect::<Vec<_>>());
+        }
         if !images.is_empty() {
             // Nearest filtering keeps a cut-out's edge where its texels change.
             doc["images"] = json!(images);

@@ -1,0 +1,235 @@
+//! preview.png, lightmaps.png and the web-ready variant: what they show is what the lightmaps hold.
+
+mod common;
+
+use bake::preview::{self, encode_8bit, luminance, Inputs};
+use bake::{bake, bake_in_memory, Baked, Settings};
+use common::{fixtures, Mat, SceneBuilder};
+use glam::{Quat, Vec3};
+use serde_json::Value;
+use std::path::Path;
+
+fn settings() -> Settings {
+    let mut s = Settings::default();
+    s.unwrap.texel_budget = 256;
+    s.hemicube_resolution = 8;
+    s
+}
+
+const SKY: [f32; 3] = [0.5, 1.0, 2.0];
+
+/// A 1×1 plate in z = 0 facing +Z (albedo 0.5, single- or double-sided) under the sky, and a camera
+/// on the axis through its centre at distance 3, in front (`front`) or behind it, looking at it.
+fn plate(dir: &Path, front: bool, double_sided: bool) -> std::path::PathBuf {
+    let mut sb = SceneBuilder::default();
+    let grey = sb.material(Mat::diffuse(0.5));
+    if double_sided {
+        sb.double_sided(grey);
+    }
+    sb.quad([Vec3::new(0., 0., 0.), Vec3::new(1., 0., 0.), Vec3::new(1., 1., 0.), Vec3::new(0., 1., 0.)], grey, 1);
+    let cam =
+        serde_json::json!({"type": "perspective", "perspective": {"yfov": 0.5, "aspectRatio": 1.0, "znear": 0.01}});
+    if front {
+        sb.camera(cam, Vec3::new(0.5, 0.5, 3.0), Quat::IDENTITY);
+    } else {
+        sb.camera(cam, Vec3::new(0.5, 0.5, -3.0), Quat::from_rotation_y(std::f32::consts::PI));
+    }
+    sb.write(dir, "plate.gltf")
+}
+
+fn render(b: &Baked, s: &Settings) -> (preview::View, preview::Picture) {
+    let view = preview::view(&b.scene, s.preview_width);
+    let inputs = Inputs {
+        scene: &b.scene,
+        unwrap: &b.unwrap,
+        lightmaps: &b.lightmaps,
+        intensity: b.report.units.intensity() as f32,
+        tracer: &b.tracer,
+        sky: Vec3::from(s.sky),
+        sky_map: b.sky_map.as_deref(),
+        offset: b.offset,
+    };
+    let pic = preview::render(&inputs, &view);
+    (view, pic)
+}
+
+fn centre(p: &preview::Picture) -> Vec3 {
+    p.pixels[(p.height / 2 * p.width + p.width / 2) as usize]
+}
+
+#[test]
+fn preview_of_a_plate_under_the_sky_shows_albedo_times_irradiance_over_pi_and_the_sky_around_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings();
+    s.sky = SKY;
+    let b = bake_in_memory(&plate(dir.path(), true, false), &s).unwrap();
+    let (view, pic) = render(&b, &s);
+    assert_eq!(view.source, "camera 0 (node 1)");
+    assert_eq!((pic.width, pic.height), (640, 640), "aspect ratio 1 from the camera");
+    // E = π·L on the plate, so the plate's radiance is ρ·L; around it the sky itself.
+    let expected = Vec3::from(SKY) * 0.5;
+    let c = centre(&pic);
+    assert!((c - expected).abs().max_element() < 1e-4 * expected.max_element(), "centre {c} vs {expected}");
+    let corner = pic.pixels[0];
+    assert!((corner - Vec3::from(SKY)).abs().max_element() < 1e-6, "corner {corner}");
+    // The plate spans ±0.5 at distance 3 with tan(yfov/2) = tan 0.25: a centred square of
+    // 0.5 / (3 tan 0.25) of the half-width.
+    let half = 0.5 / (3.0 * 0.25f32.tan());
+    let inside = pic.pixels.iter().filter(|p| (**p - expected).abs().max_element() < 1e-3).count() as f32;
+    let area = (half * pic.width as f32).powi(2);
+    assert!((inside - area).abs() < 0.01 * area, "plate covers {inside} pixels, expected {area}");
+    // Exposure: the 95th percentile of lit surfaces at 0.8.
+    assert!((pic.exposure - 0.8 / luminance(expected)).abs() < 1e-5 * pic.exposure);
+}
+
+#[test]
+fn a_single_sided_surface_seen_from_behind_is_culled_and_a_double_sided_one_shows_its_lightmap() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings();
+    s.sky = SKY;
+    let b = bake_in_memory(&plate(dir.path(), false, false), &s).unwrap();
+    let (_, pic) = render(&b, &s);
+    assert_eq!(centre(&pic), Vec3::from(SKY), "the back of a single-sided plate lets the sky through");
+    let b = bake_in_memory(&plate(dir.path(), false, true), &s).unwrap();
+    let (_, pic) = render(&b, &s);
+    let expected = Vec3::from(SKY) * 0.5;
+    assert!((centre(&pic) - expected).abs().max_element() < 1e-4, "{}", centre(&pic));
+}
+
+#[test]
+fn automatic_camera_frames_every_corner_of_the_scene_bounds() {
+    let path = fixtures().join("cornell_box/CornellBox.glb");
+    let scene = bake::load_scene(&path).unwrap();
+    assert!(scene.camera.is_none());
+    let v = preview::view(&scene, 640);
+    assert_eq!(v.source, "automatic");
+    assert_eq!((v.width, v.height), (640, 360));
+    let bake::scene::CameraProjection::Perspective { yfov, aspect } = v.projection else { panic!("perspective") };
+    let (pos, r, u, bk) = (Vec3::from(v.position), Vec3::from(v.right), Vec3::from(v.up), Vec3::from(v.back));
+    let (lo, hi) = scene.bounds;
+    for k in 0..8 {
+        let p = Vec3::new(
+            if k & 1 == 0 { lo.x } else { hi.x },
+            if k & 2 == 0 { lo.y } else { hi.y },
+            if k & 4 == 0 { lo.z } else { hi.z },
+        );
+        let d = p - pos;
+        let z = -d.dot(bk);
+        assert!(z > 0.0, "corner {p} behind the camera");
+        let x = d.dot(r) / (z * (yfov / 2.0).tan() * aspect.unwrap());
+        let y = d.dot(u) / (z * (yfov / 2.0).tan());
+        assert!(x.abs() < 1.0 && y.abs() < 1.0, "corner {p} outside the picture at ({x}, {y})");
+    }
+}
+
+fn png(path: &Path) -> image::RgbImage {
+    image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())).to_rgb8()
+}
+
+fn report(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn cornell_preview_is_not_black_and_the_contact_sheet_shows_every_covered_texel_and_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("baked");
+    let mut s = settings();
+    s.unwrap.texel_budget = 2048;
+    bake(&fixtures().join("cornell_box/CornellBox.glb"), &out, &s).unwrap();
+    let r = report(&out);
+    let img = png(&out.join("preview.png"));
+    assert_eq!(img.dimensions(), (640, 360));
+    let lit = img.pixels().filter(|p| p.0.iter().any(|&c| c > 10)).count();
+    assert!(lit > img.len() / 3 / 10, "only {lit} of {} pixels are lit", img.len() / 3);
+    let mean = img.as_raw().iter().map(|&c| c as f64).sum::<f64>() / img.as_raw().len() as f64;
+    assert!((mean - r["pictures"]["preview"]["mean_value"].as_f64().unwrap()).abs() < 1e-9);
+
+    let sheet = png(&out.join("lightmaps.png"));
+    let exposure = r["pictures"]["sheet"]["exposure"].as_f64().unwrap() as f32;
+    let tiles = r["pictures"]["sheet"]["tiles"].as_array().unwrap();
+    assert_eq!(tiles.len(), r["materials"].as_array().unwrap().len());
+    for (tile, m) in tiles.iter().zip(r["materials"].as_array().unwrap()) {
+        let file = tile["lightmap"].as_str().unwrap();
+        assert_eq!(file, m["lightmap"].as_str().unwrap());
+        let (w, h, texels) = bake::lightmap::read_exr(&out.join(file)).unwrap();
+        let scale = tile["scale"].as_f64().unwrap() as usize;
+        assert!(scale >= 1);
+        let (x0, y0) = (tile["x"].as_u64().unwrap() as u32, tile["y"].as_u64().unwrap() as u32);
+        assert_eq!(tile["width"].as_u64().unwrap() as usize, w * scale);
+        let mut covered = 0usize;
+        for ty in 0..(h * scale) as u32 {
+            for tx in 0..(w * scale) as u32 {
+                let px = sheet.get_pixel(x0 + tx, y0 + ty).0;
+                let t = texels[(ty as usize / scale) * w + tx as usize / scale];
+                let enc = t.map(|c| encode_8bit(c * exposure));
+                if px.iter().zip(enc).all(|(a, b)| a.abs_diff(b) <= 1) && ![[20, 24, 44], [32, 38, 66]].contains(&px) {
+                    covered += 1;
+                } else {
+                    assert!([[20, 24, 44], [32, 38, 66]].contains(&px), "{file} ({tx}, {ty}): {px:?} vs {enc:?}");
+                }
+            }
+        }
+        let expected = m["texels"].as_u64().unwrap() as usize * scale * scale;
+        assert_eq!(covered, expected, "{file}: covered sheet pixels");
+    }
+}
+
+#[test]
+fn no_preview_writes_no_preview_png_but_keeps_the_contact_sheet() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("baked");
+    let mut s = settings();
+    s.sky = SKY;
+    s.preview = false;
+    bake(&plate(dir.path(), true, false), &out, &s).unwrap();
+    assert!(!out.join("preview.png").exists());
+    assert!(out.join("lightmaps.png").is_file());
+    assert!(report(&out)["pictures"]["preview"].is_null());
+}
+
+#[test]
+fn web_variant_png_lightmaps_times_their_intensity_give_the_exr_irradiance() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("baked");
+    let mut s = settings();
+    s.unwrap.texel_budget = 2048;
+    s.web = true;
+    bake(&fixtures().join("cornell_box/CornellBox.glb"), &out, &s).unwrap();
+    let main: Value = serde_json::from_str(&std::fs::read_to_string(out.join("CornellBox.gltf")).unwrap()).unwrap();
+    let web: Value = serde_json::from_str(&std::fs::read_to_string(out.join("CornellBox.web.gltf")).unwrap()).unwrap();
+    // The same document but for the lightmap images and intensities.
+    assert_eq!(main["meshes"], web["meshes"]);
+    assert_eq!(main["nodes"], web["nodes"]);
+    assert_eq!(
+        std::fs::read(out.join("CornellBox.bin")).unwrap(),
+        std::fs::read(out.join("CornellBox.web.bin")).unwrap()
+    );
+    let mut checked = 0;
+    for m in web["materials"].as_array().unwrap() {
+        let moz = &m["extensions"]["MOZ_lightmap"];
+        let image = &web["images"]
+            [web["textures"][moz["index"].as_u64().unwrap() as usize]["source"].as_u64().unwrap() as usize];
+        let uri = image["uri"].as_str().unwrap();
+        assert!(uri.ends_with(".png"), "{uri}");
+        let intensity = moz["intensity"].as_f64().unwrap() as f32;
+        let png = png(&out.join(urlencoding::decode(uri).unwrap().as_ref()));
+        let (w, _, exr) = bake::lightmap::read_exr(&out.join(uri.replace(".png", ".exr"))).unwrap();
+        let max = exr.iter().flatten().fold(0.0f32, |a, &b| a.max(b));
+        assert!((intensity - max).abs() <= 1e-6 * max, "intensity {intensity} is the largest texel {max}");
+        for (i, t) in exr.iter().enumerate() {
+            let p = png.get_pixel((i % w) as u32, (i / w) as u32).0;
+            for (&c, &v) in p.iter().zip(t) {
+                // The value lies within half an 8-bit step of its code, on the sRGB curve.
+                let lin = |code: f32| bake::texture::srgb_to_linear((code / 255.0).clamp(0.0, 1.0)) * intensity;
+                let (lo, hi) = (lin(c as f32 - 0.5), lin(c as f32 + 0.5));
+                let slack = 1e-6 * max;
+                assert!(v >= lo - slack && v <= hi + slack, "{uri} texel {i}: {v} outside [{lo}, {hi}] of code {c}");
+            }
+        }
+        checked += 1;
+    }
+    assert_eq!(checked, 5);
+    let r = report(&out);
+    assert_eq!(r["web"]["file"], "CornellBox.web.gltf");
+}

@@ -1,0 +1,157 @@
+//! tools/reference.py (Mitsuba 3) checked against closed-form answers before it is trusted as the
+//! reference of the accuracy–time curve. `.ci/run` installs it (tools/.venv-ref); in CI a missing
+//! venv fails the test, elsewhere the test says why it skips.
+
+mod common;
+
+use bake::{bake, Settings};
+use common::{point_to_polygon, Mat, SceneBuilder};
+use glam::{Quat, Vec3};
+use serde_json::{json, Value};
+use std::f64::consts::PI;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn python() -> Option<PathBuf> {
+    let py = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/.venv-ref/bin/python");
+    if py.is_file() {
+        return Some(py);
+    }
+    if std::env::var_os("CI").is_some() {
+        panic!("tools/.venv-ref (pip mitsuba openexr numpy matplotlib) is required in CI (.ci/run installs it)");
+    }
+    eprintln!("skipping: tools/.venv-ref not installed (see .ci/run)");
+    None
+}
+
+struct Texel {
+    point: Vec3,
+    reference: f64,
+    error: f64,
+    bake: f64,
+}
+
+/// Bakes `scene`, runs the reference on it and returns its per-texel results (red channel).
+fn reference(py: &Path, scene: &Path, spp: u32, budget: u32) -> (Vec<Texel>, Value) {
+    let out = scene.parent().unwrap().join("baked");
+    let mut s = Settings::default();
+    s.unwrap.texel_budget = budget;
+    s.hemicube_resolution = 16;
+    s.preview = false;
+    bake(scene, &out, &s).unwrap();
+    let gltf = out.join(format!("{}.gltf", scene.file_stem().unwrap().to_string_lossy()));
+    let json_path = out.join("reference.json");
+    let o = Command::new(py)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/reference.py"))
+        .arg(&gltf)
+        .args(["--spp", &spp.to_string(), "--json"])
+        .arg(&json_path)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "reference.py failed: {}", String::from_utf8_lossy(&o.stderr));
+    eprintln!("{}", String::from_utf8_lossy(&o.stdout));
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
+    let t = &v["texels"];
+    let n = t["reference"].as_array().unwrap().len();
+    let texels = (0..n)
+        .map(|i| {
+            let p = &t["point"][i];
+            Texel {
+                point: Vec3::new(
+                    p[0].as_f64().unwrap() as f32,
+                    p[1].as_f64().unwrap() as f32,
+                    p[2].as_f64().unwrap() as f32,
+                ),
+                reference: t["reference"][i][0].as_f64().unwrap(),
+                error: t["standard_error"][i][0].as_f64().unwrap(),
+                bake: t["bake"][i][0].as_f64().unwrap(),
+            }
+        })
+        .collect();
+    (texels, v)
+}
+
+/// Every texel within 5 standard errors (plus `slack` × expected) of `expected(point)`, and the
+/// mean within `mean_tol`.
+fn check(texels: &[Texel], expected: impl Fn(Vec3) -> f64, slack: f64, mean_tol: f64, what: &str) {
+    assert!(texels.len() > 50, "{what}: only {} texels", texels.len());
+    let (mut sum_ref, mut sum_exp) = (0.0, 0.0);
+    let mut outside = 0;
+    for t in texels {
+        let e = expected(t.point);
+        sum_ref += t.reference;
+        sum_exp += e;
+        if (t.reference - e).abs() > 5.0 * t.error + slack * e.abs() {
+            outside += 1;
+        }
+    }
+    let mean_err = (sum_ref - sum_exp).abs() / sum_exp;
+    eprintln!("{what}: mean off by {:.3} %, {outside} of {} texels outside 5σ", 100.0 * mean_err, texels.len());
+    assert!(mean_err < mean_tol, "{what}: reference mean off by {:.3} %", 100.0 * mean_err);
+    // 5σ: a fair estimator leaves one texel in ~10⁶ outside; allow a handful for the σ estimate itself.
+    assert!(outside <= texels.len() / 200, "{what}: {outside} texels outside 5σ");
+}
+
+fn furnace(rho: f32) {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let l = 2.0f32;
+    let m = sb.material(Mat::emitter(l, rho));
+    sb.cube(Vec3::ZERO, Vec3::ONE, m, true, 2);
+    let path = sb.write(dir.path(), "furnace.gltf");
+    let (texels, _) = reference(&py, &path, 256, 384);
+    let exact = PI * l as f64 / (1.0 - rho as f64);
+    check(&texels, |_| exact, 1e-3, 0.01, &format!("furnace ρ = {rho}"));
+    // And what the tool is for: the bake (0.01 % off here) agrees with it.
+    let (b, r): (f64, f64) =
+        texels.iter().map(|t| (t.bake, t.reference)).fold((0.0, 0.0), |a, x| (a.0 + x.0, a.1 + x.1));
+    assert!((b / r - 1.0).abs() < 0.01, "bake / reference = {}", b / r);
+}
+
+#[test]
+fn reference_gives_the_white_furnace_pi_l_over_one_minus_rho_at_rho_0_5() {
+    furnace(0.5);
+}
+
+#[test]
+fn reference_gives_the_white_furnace_pi_l_over_one_minus_rho_at_rho_0_95_without_roulette_bias() {
+    furnace(0.95);
+}
+
+#[test]
+fn reference_gives_lamberts_contour_formula_under_an_emitting_square() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let black = sb.material(Mat::diffuse(0.0));
+    let light = sb.material(Mat::emitter(1.0, 0.0));
+    let v = Vec3::new;
+    sb.quad([v(0., 0., 0.), v(1., 0., 0.), v(1., 1., 0.), v(0., 1., 0.)], black, 1);
+    let emitter = [v(0., 0., 1.), v(0., 1., 1.), v(1., 1., 1.), v(1., 0., 1.)];
+    sb.quad(emitter, light, 1);
+    let path = sb.write(dir.path(), "plates.gltf");
+    let (texels, _) = reference(&py, &path, 256, 1024);
+    // The receiver's texels (the emitter's own face the black receiver and get nothing).
+    let receiver: Vec<Texel> = texels.into_iter().filter(|t| t.point.z.abs() < 1e-4).collect();
+    check(&receiver, |p| PI * point_to_polygon(p, Vec3::Z, &emitter), 1e-3, 0.005, "plates");
+}
+
+#[test]
+fn reference_gives_i_cos_over_d_squared_under_a_point_light() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let black = sb.material(Mat::diffuse(0.0));
+    let v = Vec3::new;
+    sb.quad([v(-2., 0., -2.), v(-2., 0., 2.), v(2., 0., 2.), v(2., 0., -2.)], black, 2);
+    let (i_cd, light) = (100.0f64, v(0.3, 1.5, -0.2));
+    sb.light(json!({"type": "point", "intensity": i_cd}), light, Quat::IDENTITY);
+    let path = sb.write(dir.path(), "point.gltf");
+    let (texels, _) = reference(&py, &path, 16, 1024);
+    let expected = |p: Vec3| {
+        let d = (light - p).as_dvec3();
+        i_cd * d.y / d.length().powi(3)
+    };
+    check(&texels, expected, 1e-4, 1e-4, "point light");
+}

@@ -1,0 +1,301 @@
+"""Shows a bake in Blender: imports the baked glTF, wires each material's MOZ_lightmap into it, and
+optionally renders the preview picture headless or saves a .blend.
+
+    blender -b --factory-startup --python tools/blender_preview.py -- baked/Scene.gltf \
+        [--render OUT.png] [--save OUT.blend] [--samples 16]
+    blender --python tools/blender_preview.py -- baked/Scene.gltf      (opens it to look around)
+
+Each baked material becomes what an engine draws with a lightmap and no other light:
+emission = base colour × (1 − metallic factor) × lightmap × intensity / π + the material's own
+emission, read through the
+lightmap UV map (TEXCOORD_1 is "UVMap.001" after Blender's import). Single-sided materials are
+see-through from behind, as glTF viewers cull back faces. EXR lightmaps are read as linear data,
+the PNG lightmaps of a --web variant as sRGB. The viewport's Material Preview and Rendered modes
+then show the bake.
+
+--render uses the camera and exposure that `bake` stored in report.json (beside the glTF) for
+preview.png, the "Standard" view transform, Cycles on the CPU with a 1-pixel box filter, and a
+world of the bake's uniform --sky (a --sky-exr map is not reproduced): the render is the same
+picture as preview.png, made by another renderer.
+"""
+import json
+import math
+import os
+import re
+import struct
+import sys
+import tempfile
+import urllib.parse
+import warnings
+
+import numpy
+
+# Blender 3.4's glTF importer still uses numpy.bool, removed in numpy 1.24.
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    if not hasattr(numpy, "bool"):
+        numpy.bool = bool
+
+import bpy
+from mathutils import Matrix
+
+
+def parse_args(argv):
+    args = argv[argv.index("--") + 1 :] if "--" in argv else argv[1:]
+    opts = {"scene": None, "render": None, "save": None, "samples": 16}
+    i = 0
+    while i < len(args):
+        a = args[i]
+        if a in ("--render", "--save", "--samples"):
+            if i + 1 >= len(args):
+                sys.exit(f"blender_preview: {a} needs a value")
+            opts[a[2:]] = args[i + 1]
+            i += 2
+        elif opts["scene"] is None:
+            opts["scene"] = os.path.abspath(a)
+            i += 1
+        else:
+            sys.exit(f"blender_preview: unexpected argument {a}")
+    if opts["scene"] is None:
+        sys.exit("blender_preview: give the baked .gltf or .glb")
+    opts["samples"] = int(opts["samples"])
+    return opts
+
+
+def read_document(path):
+    with open(path, "rb") as f:
+        raw = f.read()
+    if raw[:4] == b"glTF":
+        (json_len,) = struct.unpack_from("<I", raw, 12)
+        return json.loads(raw[20 : 20 + json_len]), raw
+    return json.loads(raw), None
+
+
+def tagged_copy(path, doc, raw, folder):
+    """A copy of the document whose materials are named by index (so each Blender material can be
+    told apart whatever the file names them) and whose relative uris point back at the originals."""
+    doc = json.loads(json.dumps(doc))
+    base = os.path.dirname(path)
+    for i, m in enumerate(doc.get("materials", [])):
+        m["name"] = f"__bake_material_{i}"
+    for key in ("buffers", "images"):
+        for item in doc.get(key, []):
+            uri = item.get("uri")
+            if uri and not uri.startswith("data:"):
+                item["uri"] = urllib.parse.quote(os.path.join(base, urllib.parse.unquote(uri)))
+    if raw is None:
+        out = os.path.join(folder, "scene.gltf")
+        with open(out, "w") as f:
+            json.dump(doc, f)
+        return out
+    (json_len,) = struct.unpack_from("<I", raw, 12)
+    rest = raw[20 + json_len :]
+    text = json.dumps(doc).encode()
+    text += b" " * (-len(text) % 4)
+    body = struct.pack("<I", len(text)) + b"JSON" + text + rest
+    out = os.path.join(folder, "scene.glb")
+    with open(out, "wb") as f:
+        f.write(b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body)
+    return out
+
+
+def source_of(tree, socket):
+    """(linked output socket, None) when `socket` is linked, else (None, its default value)."""
+    for link in tree.links:
+        if link.to_socket == socket:
+            return link.from_socket, None
+    return None, socket.default_value
+
+
+def feed(tree, value_socket, target):
+    src, val = value_socket
+    if src is not None:
+        tree.links.new(src, target)
+    else:
+        target.default_value = tuple(val)[:3] if hasattr(val, "__len__") else (val, val, val)
+
+
+def wire(mat, moz, image, uv_name, double_sided, diffuse):
+    tree = mat.node_tree
+    nodes, links = tree.nodes, tree.links
+    bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
+    output = next((n for n in nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    if output is None:
+        output = nodes.new("ShaderNodeOutputMaterial")
+    base = (None, (1.0, 1.0, 1.0, 1.0))
+    emission = (None, (0.0, 0.0, 0.0, 1.0))
+    strength = (None, 0.0)
+    if bsdf is not None:
+        base = source_of(tree, bsdf.inputs["Base Color"])
+        em_name = "Emission Color" if "Emission Color" in bsdf.inputs else "Emission"
+        emission = source_of(tree, bsdf.inputs[em_name])
+        if "Emission Strength" in bsdf.inputs:
+            strength = source_of(tree, bsdf.inputs["Emission Strength"])
+        else:
+            strength = (None, 1.0)
+
+    uv = nodes.new("ShaderNodeUVMap")
+    uv.uv_map = uv_name
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    tex.interpolation = "Linear"
+    tex.extension = "EXTEND"
+    tex.label = "lightmap"
+    links.new(uv.outputs["UV"], tex.inputs["Vector"])
+
+    albedo_times_light = nodes.new("ShaderNodeVectorMath")
+    albedo_times_light.operation = "MULTIPLY"
+    feed(tree, base, albedo_times_light.inputs[0])
+    links.new(tex.outputs["Color"], albedo_times_light.inputs[1])
+    scaled = nodes.new("ShaderNodeVectorMath")
+    scaled.operation = "SCALE"
+    links.new(albedo_times_light.outputs["Vector"], scaled.inputs[0])
+    # The bake's diffuse reflectance is base colour × (1 − metallicFactor).
+    scaled.inputs["Scale"].default_value = float(moz.get("intensity", 1.0)) * diffuse / math.pi
+
+    own = nodes.new("ShaderNodeVectorMath")
+    own.operation = "SCALE"
+    feed(tree, emission, own.inputs[0])
+    if strength[0] is not None:
+        links.new(strength[0], own.inputs["Scale"])
+    else:
+        own.inputs["Scale"].default_value = float(strength[1])
+    total = nodes.new("ShaderNodeVectorMath")
+    total.operation = "ADD"
+    links.new(scaled.outputs["Vector"], total.inputs[0])
+    links.new(own.outputs["Vector"], total.inputs[1])
+
+    shader = nodes.new("ShaderNodeEmission")
+    shader.inputs["Strength"].default_value = 1.0
+    links.new(total.outputs["Vector"], shader.inputs["Color"])
+    surface = shader.outputs["Emission"]
+    if not double_sided:
+        geometry = nodes.new("ShaderNodeNewGeometry")
+        clear = nodes.new("ShaderNodeBsdfTransparent")
+        mix = nodes.new("ShaderNodeMixShader")
+        links.new(geometry.outputs["Backfacing"], mix.inputs["Fac"])
+        links.new(surface, mix.inputs[1])
+        links.new(clear.outputs["BSDF"], mix.inputs[2])
+        surface = mix.outputs["Shader"]
+    for link in list(links):
+        if link.to_node == output and link.to_socket.name == "Surface":
+            links.remove(link)
+    links.new(surface, output.inputs["Surface"])
+    mat.use_backface_culling = not double_sided
+
+
+def uv_map_name(index):
+    return "UVMap" if index == 0 else f"UVMap.{index:03d}"
+
+
+def to_blender(v):
+    """glTF (+Y up) → Blender (+Z up), as Blender's importer converts."""
+    return (v[0], -v[2], v[1])
+
+
+def set_camera(view, scene, extent):
+    data = bpy.data.cameras.new("bake preview")
+    cam = bpy.data.objects.new("bake preview", data)
+    scene.collection.objects.link(cam)
+    r, u, b, p = (to_blender(view[k]) for k in ("right", "up", "back", "position"))
+    cam.matrix_world = Matrix(
+        ((r[0], u[0], b[0], p[0]), (r[1], u[1], b[1], p[1]), (r[2], u[2], b[2], p[2]), (0.0, 0.0, 0.0, 1.0))
+    )
+    data.sensor_fit = "VERTICAL"
+    proj = view["projection"]
+    if "perspective" in proj:
+        data.type = "PERSP"
+        data.angle_y = proj["perspective"]["yfov"]
+    else:
+        data.type = "ORTHO"
+        data.ortho_scale = 2.0 * proj["orthographic"]["ymag"]
+    distance = math.dist(p, (0.0, 0.0, 0.0))
+    data.clip_start = max(1e-6, extent * 1e-6)
+    data.clip_end = (distance + extent) * 4.0 + 1.0
+    scene.camera = cam
+    scene.render.resolution_x = view["width"]
+    scene.render.resolution_y = view["height"]
+    scene.render.resolution_percentage = 100
+    scene.render.pixel_aspect_x = scene.render.pixel_aspect_y = 1.0
+
+
+def main():
+    opts = parse_args(sys.argv)
+    path = opts["scene"]
+    doc, raw = read_document(path)
+    base = os.path.dirname(path)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        bpy.ops.import_scene.gltf(filepath=tagged_copy(path, doc, raw, tmp))
+        # Images are packed or loaded by now; nothing must keep pointing into the temporary folder.
+        materials = doc.get("materials", [])
+        wired = 0
+        for mat in list(bpy.data.materials):
+            found = re.match(r"^__bake_material_(\d+)(\.\d+)?$", mat.name)
+            if not found:
+                continue
+            gm = materials[int(found.group(1))]
+            mat.name = gm.get("name") or "Material"
+            moz = gm.get("extensions", {}).get("MOZ_lightmap")
+            if not moz or not mat.use_nodes:
+                continue
+            source = doc["textures"][moz["index"]]["source"]
+            uri = urllib.parse.unquote(doc["images"][source]["uri"])
+            image = bpy.data.images.load(os.path.join(base, uri), check_existing=True)
+            image.colorspace_settings.name = "sRGB" if uri.lower().endswith(".png") else "Non-Color"
+            metallic = float(gm.get("pbrMetallicRoughness", {}).get("metallicFactor", 1.0))
+            sided = bool(gm.get("doubleSided", False))
+            wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, min(max(1.0 - metallic, 0.0), 1.0))
+            wired += 1
+        for img in bpy.data.images:
+            if img.filepath and os.path.abspath(bpy.path.abspath(img.filepath)).startswith(tmp):
+                img.pack()
+    print(f"blender_preview: {wired} material(s) wired to their lightmaps")
+
+    scene = bpy.context.scene
+    if opts["render"]:
+        report_path = os.path.join(base, "report.json")
+        if not os.path.exists(report_path):
+            sys.exit(f"blender_preview: {report_path} not found (needed for the camera and exposure)")
+        with open(report_path) as f:
+            report = json.load(f)
+        preview = (report.get("pictures") or {}).get("preview")
+        if not preview:
+            sys.exit("blender_preview: the bake wrote no preview.png (--no-preview), so it stored no camera")
+        corners = [ob.matrix_world @ v.co for ob in scene.objects if ob.type == "MESH" for v in ob.data.vertices]
+        lo = [min(c[k] for c in corners) for k in range(3)] if corners else [0.0] * 3
+        hi = [max(c[k] for c in corners) for k in range(3)] if corners else [0.0] * 3
+        set_camera(preview["view"], scene, math.dist(lo, hi))
+        sky = report.get("settings", {}).get("sky", [0.0, 0.0, 0.0])
+        world = bpy.data.worlds.new("bake sky")
+        world.use_nodes = True
+        bg = world.node_tree.nodes["Background"]
+        bg.inputs["Color"].default_value = (sky[0], sky[1], sky[2], 1.0)
+        bg.inputs["Strength"].default_value = 1.0
+        scene.world = world
+        scene.render.engine = "CYCLES"
+        scene.cycles.device = "CPU"
+        scene.cycles.samples = opts["samples"]
+        scene.cycles.use_adaptive_sampling = False
+        scene.cycles.use_denoising = False
+        scene.cycles.max_bounces = 0
+        scene.cycles.transparent_max_bounces = 64
+        scene.cycles.pixel_filter_type = "BOX"
+        scene.cycles.filter_width = 1.0
+        scene.view_settings.view_transform = "Standard"
+        scene.view_settings.look = "None"
+        scene.view_settings.exposure = math.log2(preview["exposure"])
+        scene.view_settings.gamma = 1.0
+        scene.display_settings.display_device = "sRGB"
+        scene.render.image_settings.file_format = "PNG"
+        scene.render.image_settings.color_mode = "RGB"
+        scene.render.image_settings.color_depth = "8"
+        scene.render.filepath = os.path.abspath(opts["render"])
+        bpy.ops.render.render(write_still=True)
+        print(f"blender_preview: rendered {scene.render.filepath}")
+    if opts["save"]:
+        bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(opts["save"]))
+        print(f"blender_preview: saved {opts['save']}")
+
+
+main()
