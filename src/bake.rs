@@ -47,6 +47,48 @@ pub struct Settings {
     pub preview_width: u32,
     /// Also write `<stem>.web.gltf` with 8-bit PNG lightmaps.
     pub web: bool,
+    /// The preset the knobs came from (explicit flags may have changed some).
+    pub quality: Quality,
+}
+
+/// A quality preset: the knobs that trade accuracy for time, set together (see the README's
+/// accuracy–time curve, which the presets are chosen from).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Quality {
+    /// A quick look.
+    Draft,
+    /// The default.
+    #[default]
+    Medium,
+    /// Final bakes.
+    High,
+    /// Reference-grade.
+    Ultra,
+}
+
+impl Quality {
+    /// (texel budget, hemicube resolution, patch size, solver tolerance).
+    pub fn knobs(self) -> (u32, u32, u32, f64) {
+        match self {
+            Quality::Draft => (2048, 24, 4, 1e-3),
+            Quality::Medium => (8192, 48, 4, 1e-4),
+            Quality::High => (16384, 64, 4, 1e-4),
+            Quality::Ultra => (32768, 96, 4, 1e-5),
+        }
+    }
+
+    /// Settings at this quality, everything else at its default.
+    pub fn settings(self) -> Settings {
+        let mut s = Settings::default();
+        let (budget, hemicube, patch, tolerance) = self.knobs();
+        s.unwrap.texel_budget = budget;
+        s.hemicube_resolution = hemicube;
+        s.patch_size = patch;
+        s.solve.tolerance = tolerance;
+        s.quality = self;
+        s
+    }
 }
 
 /// What a lightmap texel holds.
@@ -75,14 +117,14 @@ impl Default for Settings {
     fn default() -> Self {
         Settings {
             unwrap: UnwrapSettings {
-                texel_budget: 16384,
+                texel_budget: 8192,
                 texels_per_unit: None,
                 max_resolution: 1024,
                 padding: 2,
                 mode: UnwrapMode::Auto,
             },
-            hemicube_resolution: 32,
-            patch_size: 2,
+            hemicube_resolution: 48,
+            patch_size: 4,
             solve: SolveSettings { tolerance: 1e-4, max_sweeps: 10_000 },
             dilate: 4,
             ray_offset: 1e-5,
@@ -94,6 +136,7 @@ impl Default for Settings {
             preview: true,
             preview_width: 640,
             web: false,
+            quality: Quality::Medium,
         }
     }
 }
@@ -411,6 +454,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
         },
         materials,
         warnings,
+        peak_memory_mib: crate::report::peak_memory_mib(),
         pictures: None,
         web: None,
     };
@@ -561,6 +605,7 @@ fn write_all(baked: &mut Baked, dir: &Path, settings: &Settings, t: Instant) -> 
     baked.report.pictures = Some(write_pictures(baked, dir, settings)?);
     baked.report.timings.preview = tp.elapsed().as_secs_f64();
     baked.report.timings.write = t.elapsed().as_secs_f64();
+    baked.report.peak_memory_mib = crate::report::peak_memory_mib();
     let text = serde_json::to_string_pretty(&baked.report).map_err(|e| e.to_string())?;
     std::fs::write(dir.join("report.json"), text).map_err(|e| format!("cannot write report.json: {e}"))?;
     Ok(())

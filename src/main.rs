@@ -1,7 +1,6 @@
 //! The `bake` command line: flags → settings → [`bake::bake`] → exit code.
 
 use bake::unwrap::UnwrapMode;
-use bake::Settings;
 use clap::Parser;
 use std::path::PathBuf;
 
@@ -18,10 +17,19 @@ struct Args {
     /// Output folder; replaced as a whole once the bake has succeeded.
     #[arg(long, short, default_value = "baked")]
     out: PathBuf,
+    /// Quality preset: sets --texel-budget, --hemicube, --patch-size and --tolerance together (each
+    /// flag given explicitly wins). Measured against an independent reference (README, "Accuracy and
+    /// time"); mean error and time on the Cornell box at 2 cores:
+    /// draft (2048 texels, hemicube 24, patch 4, tolerance 1e-3) PRESET_DRAFT;
+    /// medium (8192, 48, 4, 1e-4) PRESET_MEDIUM;
+    /// high (16384, 64, 4, 1e-4) PRESET_HIGH;
+    /// ultra (32768, 96, 4, 1e-5) PRESET_ULTRA.
+    #[arg(long, value_enum, default_value_t = bake::Quality::Medium)]
+    quality: bake::Quality,
     /// Lightmap texels for the whole scene, spread evenly over its surface area (independent of the
-    /// scene's units).
-    #[arg(long, default_value_t = 16384)]
-    texel_budget: u32,
+    /// scene's units). Default from --quality: 8192 at medium.
+    #[arg(long)]
+    texel_budget: Option<u32>,
     /// Fixed texel density in texels per world unit; overrides --texel-budget.
     #[arg(long)]
     texels_per_unit: Option<f32>,
@@ -32,14 +40,17 @@ struct Args {
     #[arg(long, value_enum, default_value_t = UnwrapMode::Auto)]
     unwrap: UnwrapMode,
     /// Hemicube resolution N (N×N top face; 3·N² rays per texel). Higher is smoother and slower.
-    #[arg(long, default_value_t = 32)]
-    hemicube: u32,
+    /// Default from --quality: 48 at medium.
+    #[arg(long)]
+    hemicube: Option<u32>,
     /// Patch side in texels: texels receive light individually, patches of N×N texels send it.
-    #[arg(long, default_value_t = 2)]
-    patch_size: u32,
-    /// Stop the solve when the estimated remaining relative error falls below this.
-    #[arg(long, default_value_t = 1e-4)]
-    tolerance: f64,
+    /// Default from --quality: 4 at medium.
+    #[arg(long)]
+    patch_size: Option<u32>,
+    /// Stop the solve when the estimated remaining relative error falls below this. Default from
+    /// --quality: 1e-4 at medium.
+    #[arg(long)]
+    tolerance: Option<f64>,
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -89,14 +100,22 @@ fn main() {
     if let Some(n) = args.threads {
         let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
     }
-    let mut s = Settings::default();
-    s.unwrap.texel_budget = args.texel_budget;
+    let mut s = args.quality.settings();
+    if let Some(v) = args.texel_budget {
+        s.unwrap.texel_budget = v;
+    }
+    if let Some(v) = args.hemicube {
+        s.hemicube_resolution = v;
+    }
+    if let Some(v) = args.patch_size {
+        s.patch_size = v;
+    }
+    if let Some(v) = args.tolerance {
+        s.solve.tolerance = v;
+    }
     s.unwrap.texels_per_unit = args.texels_per_unit;
     s.unwrap.max_resolution = args.max_resolution;
     s.unwrap.mode = args.unwrap;
-    s.hemicube_resolution = args.hemicube;
-    s.patch_size = args.patch_size;
-    s.solve.tolerance = args.tolerance;
     s.glb = args.glb;
     if let Some(sky) = args.sky {
         s.sky = sky;

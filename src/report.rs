@@ -188,10 +188,21 @@ pub struct Report {
     pub counters: Counters,
     /// Per material.
     pub materials: Vec<MaterialReport>,
+    /// Peak resident memory of the process in MiB (Linux: VmHWM when the bake finished; None
+    /// elsewhere).
+    pub peak_memory_mib: Option<f64>,
     /// preview.png and lightmaps.png (filled in when the bake is written).
     pub pictures: Option<Pictures>,
     /// The web-ready variant, with `--web`.
     pub web: Option<WebReport>,
     /// Warnings.
     pub warnings: Vec<String>,
+}
+
+/// Peak resident set size of this process (VmHWM) in MiB, where /proc tells it.
+pub fn peak_memory_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
 }

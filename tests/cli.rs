@@ -305,3 +305,41 @@ fn help_explains_every_flag_the_readme_lists_and_the_readme_lists_every_flag() {
         assert!(help.contains(needle), "--help lacks {needle:?}");
     }
 }
+
+#[test]
+fn quality_preset_sets_the_four_knobs_and_an_explicit_flag_wins() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, extra: &[&str]| -> serde_json::Value {
+        let out = dir.path().join(name);
+        let o = bake()
+            .arg(fixtures().join("cornell_box/CornellBox.glb"))
+            .args(["--quiet", "--no-preview", "--out"])
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
+    };
+    let knobs = |r: &serde_json::Value| {
+        let s = &r["settings"];
+        (
+            s["unwrap"]["texel_budget"].as_u64().unwrap() as u32,
+            s["hemicube_resolution"].as_u64().unwrap() as u32,
+            s["patch_size"].as_u64().unwrap() as u32,
+            s["solve"]["tolerance"].as_f64().unwrap(),
+        )
+    };
+    let draft = run("draft", &["--quality", "draft"]);
+    assert_eq!(knobs(&draft), bake::Quality::Draft.knobs());
+    assert_eq!(draft["settings"]["quality"], "draft");
+    // Cost follows the preset: 3·N² rays per texel.
+    let (budget, n, _, _) = bake::Quality::Draft.knobs();
+    assert!(draft["elements"].as_u64().unwrap() as u32 <= budget * 2);
+    assert_eq!(draft["rays"].as_u64().unwrap(), draft["elements"].as_u64().unwrap() * 3 * (n * n) as u64);
+    let mixed = run("mixed", &["--quality", "draft", "--hemicube", "12"]);
+    let (b, _, p, t) = bake::Quality::Draft.knobs();
+    assert_eq!(knobs(&mixed), (b, 12, p, t));
+    assert_eq!(bake::Quality::default(), bake::Quality::Medium);
+    assert_eq!(bake::Settings::default().hemicube_resolution, bake::Quality::Medium.knobs().1);
+}

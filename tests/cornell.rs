@@ -15,10 +15,14 @@ fn cornell() -> PathBuf {
     fixtures().join("cornell_box/CornellBox.glb")
 }
 
+/// The settings the stored expectation was made with, every knob pinned so a change of the
+/// defaults does not move it.
 fn regression_settings() -> Settings {
     let mut s = Settings::default();
     s.unwrap.texel_budget = 4096;
     s.hemicube_resolution = 16;
+    s.patch_size = 2;
+    s.solve.tolerance = 1e-4;
     s
 }
 

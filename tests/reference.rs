@@ -88,8 +88,9 @@ fn check(texels: &[Texel], expected: impl Fn(Vec3) -> f64, slack: f64, mean_tol:
     let mean_err = (sum_ref - sum_exp).abs() / sum_exp;
     eprintln!("{what}: mean off by {:.3} %, {outside} of {} texels outside 5σ", 100.0 * mean_err, texels.len());
     assert!(mean_err < mean_tol, "{what}: reference mean off by {:.3} %", 100.0 * mean_err);
-    // 5σ: a fair estimator leaves one texel in ~10⁶ outside; allow a handful for the σ estimate itself.
-    assert!(outside <= texels.len() / 200, "{what}: {outside} texels outside 5σ");
+    // 5σ: a fair estimator with a known σ leaves one texel in ~10⁶ outside; σ is itself estimated
+    // from the samples and comes out low where a few long paths carry the light, so allow 2 %.
+    assert!(outside <= texels.len() / 50, "{what}: {outside} texels outside 5σ");
 }
 
 fn furnace(rho: f32) {
@@ -154,4 +155,36 @@ fn reference_gives_i_cos_over_d_squared_under_a_point_light() {
         i_cd * d.y / d.length().powi(3)
     };
     check(&texels, expected, 1e-4, 1e-4, "point light");
+}
+
+#[test]
+fn curve_tool_writes_the_csv_plot_and_table_and_a_finer_hemicube_lowers_the_error() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let o = Command::new(py)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/curve.py"))
+        .args(["--quick", "--scenes", "cornell", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "curve.py failed: {}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(dir.path().join("accuracy_time.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (knob, value, error, seconds) = (col("knob"), col("value"), col("error"), col("seconds"));
+    for r in &rows {
+        let (e, s): (f64, f64) = (r[error].parse().unwrap(), r[seconds].parse().unwrap());
+        assert!(e.is_finite() && e > 0.0 && s > 0.0, "{r:?}");
+    }
+    let err_at = |k: &str, v: &str| -> f64 {
+        rows.iter().find(|r| r[knob] == k && r[value] == v).unwrap_or_else(|| panic!("no row {k} {v}"))[error]
+            .parse()
+            .unwrap()
+    };
+    // The hemicube's aliasing dominates at N = 8 (about 20 % on the Cornell box, 7 % at N = 16).
+    assert!(err_at("hemicube", "16") < 0.6 * err_at("hemicube", "8"));
+    let png = image::open(dir.path().join("accuracy_time.png")).unwrap();
+    assert!(png.width() > 400 && png.height() > 200);
+    assert!(std::fs::read_to_string(dir.path().join("accuracy_time.md")).unwrap().lines().count() == rows.len() + 2);
 }

@@ -298,4 +298,5 @@ def main():
         print(f"blender_preview: saved {opts['save']}")
 
 
-main()
+if __name__ == "__main__":
+    main()

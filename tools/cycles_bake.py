@@ -1,0 +1,59 @@
+"""Blender Cycles as the peer of the accuracy–time curve (tools/curve.py --cycles).
+
+Not yet trustworthy: on two unit squares at distance 1 (an emitter of L = 1 over a grey receiver)
+the Cycles DIFFUSE pass × π comes out 2.4 times the Lambert contour value with no spatial
+structure, while bake and the Mitsuba reference agree with it to 0.3 %; the cause (scene set-up
+in tools/cycles_bake_blender.py or the pass's definition) is not found yet, so the README quotes
+no Cycles figure.
+"""
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+sys.path.insert(0, HERE)
+import gltf_lite  # noqa: E402
+import reference  # noqa: E402
+
+
+def bake(scene_path, probe_list, samples, sky, work):
+    """(seconds in Cycles' bake operator, irradiance at each probe) for a Cycles bake of `scene_path`
+    on the lightmap UVs of bake's own medium-preset bake of it."""
+    import curve
+
+    base = os.path.join(work, "cycles-layout")
+    stem = os.path.splitext(os.path.basename(scene_path))[0]
+    gltf = os.path.join(base, f"{stem}.gltf")
+    if not os.path.exists(gltf):
+        flags = ["--sky", str(sky[0])] if max(sky) > 0 else []
+        curve.run_bake(os.path.join(REPO, "target", "release", "bake"), scene_path, base, flags)
+    out = os.path.join(work, f"cycles-{samples}")
+    shutil.rmtree(out, ignore_errors=True)
+    cmd = ["blender", "-b", "--factory-startup", "--python", os.path.join(HERE, "cycles_bake_blender.py"), "--",
+           gltf, out, str(samples)] + [str(x) for x in sky]
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if r.returncode != 0 or not os.path.exists(os.path.join(out, "timing.json")):
+        sys.exit(f"cycles: Blender failed: {r.stderr[-2000:]}")
+    with open(os.path.join(out, "timing.json")) as f:
+        seconds = json.load(f)["seconds"]
+    doc, prims, _ = gltf_lite.load(gltf)
+    by_key = {(p.node, p.primitive): p for p in prims}
+    images = {}
+    vals = []
+    for key, t, bary, _, _ in probe_list:
+        p = by_key[key]
+        moz = gltf_lite.material_model(doc, p.material)["lightmap"]
+        if p.material not in images:
+            images[p.material] = reference.read_exr(os.path.join(out, f"{p.material}.exr")) * np.pi
+        uv = bary @ p.texcoords[moz.get("texCoord", 1)][p.triangles[t]]
+        vals.append(curve.bilinear(images[p.material], uv))
+    print(f"    (Blender process {wall:.1f} s, bake operator {seconds:.1f} s)", flush=True)
+    return seconds, np.array(vals)
