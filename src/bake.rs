@@ -73,7 +73,7 @@ impl Quality {
         match self {
             Quality::Draft => (2048, 24, 4, 1e-3),
             Quality::Medium => (8192, 48, 4, 1e-4),
-            Quality::High => (16384, 64, 4, 1e-4),
+            Quality::High => (8192, 96, 4, 1e-4),
             Quality::Ultra => (32768, 96, 4, 1e-5),
         }
     }

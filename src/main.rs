@@ -20,10 +20,10 @@ struct Args {
     /// Quality preset: sets --texel-budget, --hemicube, --patch-size and --tolerance together (each
     /// flag given explicitly wins). Measured against an independent reference (README, "Accuracy and
     /// time"); mean error and time on the Cornell box at 2 cores:
-    /// draft (2048 texels, hemicube 24, patch 4, tolerance 1e-3) PRESET_DRAFT;
-    /// medium (8192, 48, 4, 1e-4) PRESET_MEDIUM;
-    /// high (16384, 64, 4, 1e-4) PRESET_HIGH;
-    /// ultra (32768, 96, 4, 1e-5) PRESET_ULTRA.
+    /// draft (2048 texels, hemicube 24, patch 4, tolerance 1e-3): 5.1 %, 0.5 s;
+    /// medium (8192, 48, 4, 1e-4): 2.0 %, 6.7 s;
+    /// high (8192, 96, 4, 1e-4): 1.2 %, 26 s;
+    /// ultra (32768, 96, 4, 1e-5): 0.9 %, 101 s.
     #[arg(long, value_enum, default_value_t = bake::Quality::Medium)]
     quality: bake::Quality,
     /// Lightmap texels for the whole scene, spread evenly over its surface area (independent of the

@@ -1,6 +1,8 @@
 //! `cargo run --release --bin bench`: throughput of the form-factor pass against raw obvhs
 //! traversal of the very same rays, and wall time per stage, for the Cornell box and a larger
-//! shared scene. Prints a markdown table; medians of 5 interleaved runs.
+//! shared scene; then how cost grows with texel count (four sizes of the Cornell box, the fitted
+//! exponent) and peak memory per texel (each size baked by the `bake` binary, which reports its
+//! own peak). Prints markdown tables; medians of 5 interleaved runs (3 for the sizes).
 
 use bake::formfactor::{self, ElementFrame};
 use bake::hemicube::Hemicube;
@@ -77,6 +79,7 @@ fn main() {
         let b = bake_in_memory(path, &settings).expect("bakes");
         stage_rows.push((name, b.report.timings));
     }
+    scaling(root);
     println!("\n| scene | load | unwrap | texels | BVH | form factors | solve |");
     println!("|---|---|---|---|---|---|---|");
     for (name, t) in stage_rows {
@@ -85,4 +88,46 @@ fn main() {
             t.load, t.unwrap, t.texels, t.bvh, t.form_factors, t.solve
         );
     }
+}
+
+/// Four sizes of the Cornell box at the default hemicube: bake time against texels (log-log slope)
+/// and the bake binary's own peak memory per texel.
+fn scaling(root: &Path) {
+    let input = root.join("fixtures/cornell_box/CornellBox.glb");
+    let exe = std::env::current_exe().expect("own path").with_file_name("bake");
+    let out = std::env::temp_dir().join(format!("bake-bench-{}", std::process::id()));
+    println!("\n| texel budget | texels | bake (median of 3) | form factors | peak memory | per texel |");
+    println!("|---|---|---|---|---|---|");
+    let mut points = Vec::new();
+    for budget in [2048u32, 4096, 8192, 16384] {
+        let mut walls = Vec::new();
+        let mut last = serde_json::Value::Null;
+        for _ in 0..3 {
+            let t = Instant::now();
+            let status = std::process::Command::new(&exe)
+                .arg(&input)
+                .args(["--quiet", "--no-preview", "--texel-budget", &budget.to_string(), "--out"])
+                .arg(&out)
+                .status()
+                .expect("bake runs");
+            walls.push(t.elapsed().as_secs_f64());
+            assert!(status.success(), "bake failed");
+            last = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+        }
+        let texels = last["elements"].as_f64().unwrap();
+        let ff = last["timings"]["form_factors"].as_f64().unwrap();
+        let peak = last["peak_memory_mib"].as_f64().unwrap_or(f64::NAN);
+        let wall = median(walls);
+        println!(
+            "| {budget} | {texels} | {wall:.2} s | {ff:.2} s | {peak:.1} MiB | {:.2} KiB |",
+            peak * 1024.0 / texels
+        );
+        points.push((texels.ln(), wall.ln()));
+    }
+    let _ = std::fs::remove_dir_all(&out);
+    let n = points.len() as f64;
+    let (mx, my) = (points.iter().map(|p| p.0).sum::<f64>() / n, points.iter().map(|p| p.1).sum::<f64>() / n);
+    let slope = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>()
+        / points.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
+    println!("\ncost grows as texels^{slope:.2} (least-squares slope of log time against log texels)");
 }
