@@ -107,7 +107,9 @@ pub fn element_at_hit(
     }
     // The texel belongs to another chart's claim, is empty (a sliver), or its sample point is
     // hidden from the hit: take the nearest usable texel of the same chart.
-    let mut candidates: Vec<(f32, u32)> = Vec::new();
+    // At most the 8 neighbours, on the stack (this runs for a good share of all hits).
+    let mut candidates = [(0.0f32, 0u32); 8];
+    let mut n = 0;
     for dy in -1..=1 {
         for dx in -1..=1 {
             let (xx, yy) = (x + dx, y + dy);
@@ -116,12 +118,14 @@ pub fn element_at_hit(
             }
             let e = grid[(yy * w + xx) as usize];
             if e != u32::MAX && texels.elements[e as usize].chart == chart {
-                candidates.push(((Vec2::new(xx as f32 + 0.5, yy as f32 + 0.5) - p).length_squared(), e));
+                candidates[n] = ((Vec2::new(xx as f32 + 0.5, yy as f32 + 0.5) - p).length_squared(), e);
+                n += 1;
             }
         }
     }
-    candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    candidates.into_iter().map(|c| c.1).find(|&e| visible(e))
+    let candidates = &mut candidates[..n];
+    candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    candidates.iter().map(|c| c.1).find(|&e| visible(e))
 }
 
 /// An element's hemicube placement: ray origin and the frame that maps hemicube directions to world.
@@ -178,56 +182,66 @@ pub fn compute(
     s: &FormFactorSettings,
     done: &(dyn Fn(u64) + Sync),
 ) -> Rows {
+    let n_patches = texels.patch_area.len();
     let rows: Vec<RowParts> = texels
         .elements
         .par_iter()
         .with_min_len(16)
-        .map_init(Vec::new, |scratch: &mut Vec<(u32, f32)>, e| {
-            scratch.clear();
-            let frame = ElementFrame::new(e, s);
-            let origin = frame.origin;
-            let (mut escaped, mut lost) = (0.0f64, 0.0f64);
-            let mut sky = glam::DVec3::ZERO;
-            for (d, &w) in cube.directions.iter().zip(&cube.weights) {
-                let dir = frame.direction(*d);
-                match tracer.closest(origin, dir) {
-                    None => {
-                        escaped += w as f64;
-                        if let Some(map) = &s.sky {
-                            sky += map.radiance(dir).as_dvec3() * w as f64;
+        .map_init(
+            || (vec![0.0f64; n_patches], Vec::new()),
+            |(acc, touched): &mut (Vec<f64>, Vec<u32>), e| {
+                let frame = ElementFrame::new(e, s);
+                let origin = frame.origin;
+                let (mut escaped, mut lost) = (0.0f64, 0.0f64);
+                let mut sky = glam::DVec3::ZERO;
+                for (d, &w) in cube.directions.iter().zip(&cube.weights) {
+                    let dir = frame.direction(*d);
+                    match tracer.closest(origin, dir) {
+                        None => {
+                            escaped += w as f64;
+                            if let Some(map) = &s.sky {
+                                sky += map.radiance(dir).as_dvec3() * w as f64;
+                            }
                         }
-                    }
-                    Some(hit) => {
-                        let tri = hit.tri as usize;
-                        // An element is one-sided: it gathers through its front hemisphere and sends
-                        // from its front face only. A back face (double-sided or not) therefore
-                        // absorbs and emits nothing; treating it as the front texel would let a
-                        // double-sided emitter light what lies behind it without paying for it.
-                        if dir.dot(tracer.face_normals[tri]) >= 0.0 {
-                            lost += w as f64;
-                            continue;
-                        }
-                        let at = origin + dir * hit.t + tracer.face_normals[tri] * s.offset;
-                        match element_at_hit(&hit, tracer, unwrap, texels, at, s.offset) {
-                            Some(el) => scratch.push((texels.elements[el as usize].patch, w)),
-                            None => lost += w as f64,
+                        Some(hit) => {
+                            let tri = hit.tri as usize;
+                            // An element is one-sided: it gathers through its front hemisphere and sends
+                            // from its front face only. A back face (double-sided or not) therefore
+                            // absorbs and emits nothing; treating it as the front texel would let a
+                            // double-sided emitter light what lies behind it without paying for it.
+                            if dir.dot(tracer.face_normals[tri]) >= 0.0 {
+                                lost += w as f64;
+                                continue;
+                            }
+                            let at = origin + dir * hit.t + tracer.face_normals[tri] * s.offset;
+                            match element_at_hit(&hit, tracer, unwrap, texels, at, s.offset) {
+                                Some(el) => {
+                                    // Summed per patch in ray order (a dense, per-thread accumulator:
+                                    // the same sums whatever the thread).
+                                    let p = texels.elements[el as usize].patch;
+                                    let slot = &mut acc[p as usize];
+                                    if *slot == 0.0 {
+                                        touched.push(p);
+                                    }
+                                    *slot += w as f64;
+                                }
+                                None => lost += w as f64,
+                            }
                         }
                     }
                 }
-            }
-            scratch.sort_unstable_by_key(|p| p.0);
-            let mut row: Vec<(u32, f32)> = Vec::new();
-            let mut acc = 0.0f64;
-            for (i, &(p, w)) in scratch.iter().enumerate() {
-                acc += w as f64;
-                if i + 1 == scratch.len() || scratch[i + 1].0 != p {
-                    row.push((p, acc as f32));
-                    acc = 0.0;
-                }
-            }
-            done(1);
-            (row, escaped as f32, lost as f32, sky.as_vec3())
-        })
+                touched.sort_unstable();
+                let row: Vec<(u32, f32)> = touched
+                    .drain(..)
+                    .map(|p| {
+                        let w = std::mem::take(&mut acc[p as usize]);
+                        (p, w as f32)
+                    })
+                    .collect();
+                done(1);
+                (row, escaped as f32, lost as f32, sky.as_vec3())
+            },
+        )
         .collect();
     let mut out = Rows { start: Vec::with_capacity(rows.len() + 1), ..Default::default() };
     out.start.push(0);

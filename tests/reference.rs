@@ -188,3 +188,18 @@ fn curve_tool_writes_the_csv_plot_and_table_and_a_finer_hemicube_lowers_the_erro
     assert!(png.width() > 400 && png.height() > 200);
     assert!(std::fs::read_to_string(dir.path().join("accuracy_time.md")).unwrap().lines().count() == rows.len() + 2);
 }
+
+#[test]
+fn curve_tool_sweeps_around_the_medium_preset_that_the_baker_uses() {
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/curve.py")).unwrap();
+    let line = text.lines().find(|l| l.starts_with("MEDIUM = {")).expect("MEDIUM in tools/curve.py");
+    let num = |key: &str| -> f64 {
+        let rest = &line[line.find(&format!("\"{key}\": ")).unwrap() + key.len() + 4..];
+        rest[..rest.find([',', '}']).unwrap()].trim().parse().unwrap()
+    };
+    let (budget, hemicube, patch, tolerance) = bake::Quality::Medium.knobs();
+    assert_eq!(num("texel-budget"), budget as f64);
+    assert_eq!(num("hemicube"), hemicube as f64);
+    assert_eq!(num("patch-size"), patch as f64);
+    assert_eq!(num("tolerance"), tolerance);
+}
