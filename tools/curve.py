@@ -16,8 +16,8 @@ reference finds unlit (under 1 % of the mean: inside or under geometry) are left
 The reference's own noise is printed; errors near it are not resolved.
 
 --cycles adds Blender Cycles bakes of the same scenes at the same lightmap resolution (DIFFUSE pass,
-DIRECT + INDIRECT, no COLOR, × π; adaptive sampling off) at increasing sample counts. Not yet
-trustworthy (see tools/cycles_bake.py): its numbers are not published.
+DIRECT + INDIRECT, no COLOR, × π; adaptive sampling off) at increasing sample counts, with Blender 5
+(tools/.venv-bpy). Not yet trustworthy (see tools/cycles_bake.py): its numbers are not published.
 """
 import argparse
 import csv

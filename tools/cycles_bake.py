@@ -1,10 +1,13 @@
-"""Blender Cycles as the peer of the accuracy–time curve (tools/curve.py --cycles).
+"""Blender Cycles as the peer of the accuracy–time curve (tools/curve.py --cycles), run with
+Blender 5's Python module in tools/.venv-bpy (Blender 3.4's Cycles mis-samples the one-sided
+emission this needs). Checked on two unit squares at distance 1: centre 0.747 and mean 0.621 of
+π × the pass against Lambert's 0.752 and bake's 0.621.
 
-Not yet trustworthy: on two unit squares at distance 1 (an emitter of L = 1 over a grey receiver)
-the Cycles DIFFUSE pass × π comes out 2.4 times the Lambert contour value with no spatial
-structure, while bake and the Mitsuba reference agree with it to 0.3 %; the cause (scene set-up
-in tools/cycles_bake_blender.py or the pass's definition) is not found yet, so the README quotes
-no Cycles figure.
+Not yet trustworthy on the Cornell box: there the mean over 1000 probes agrees with the reference
+within 0.5 %, but single probes differ by 32 % on average at 64 and at 256 samples alike (so it is
+not noise), and per material Cycles gets 0.74 (the boxes) to 1.35 (the emitter) of bake's light.
+Something in the set-up differs for that scene (its materials are double-sided; Cycles bakes the
+side its shading normal faces). The curve publishes no Cycles figure until that is found.
 """
 import json
 import os
@@ -35,7 +38,7 @@ def bake(scene_path, probe_list, samples, sky, work):
         curve.run_bake(os.path.join(REPO, "target", "release", "bake"), scene_path, base, flags)
     out = os.path.join(work, f"cycles-{samples}")
     shutil.rmtree(out, ignore_errors=True)
-    cmd = ["blender", "-b", "--factory-startup", "--python", os.path.join(HERE, "cycles_bake_blender.py"), "--",
+    cmd = [os.path.join(HERE, ".venv-bpy", "bin", "python"), os.path.join(HERE, "cycles_bake_blender.py"),
            gltf, out, str(samples)] + [str(x) for x in sky]
     t0 = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True)

@@ -1,8 +1,11 @@
-"""Run inside Blender by tools/cycles_bake.py: bakes Cycles' DIFFUSE pass (DIRECT + INDIRECT, no
+"""Run with Blender 5's Python module (tools/.venv-bpy) by tools/cycles_bake.py: bakes Cycles' DIFFUSE pass (DIRECT + INDIRECT, no
 COLOR: irradiance / π) of a baked glTF into images of its lightmaps' sizes on its lightmap UVs,
 with every material replaced by the Lambertian model bake and tools/reference.py use.
 
-    blender -b --factory-startup --python tools/cycles_bake_blender.py -- BAKED.gltf OUT_DIR SAMPLES SKY_R SKY_G SKY_B
+    tools/.venv-bpy/bin/python tools/cycles_bake_blender.py BAKED.gltf OUT_DIR SAMPLES SKY_R SKY_G SKY_B
+
+Blender 3.4's Cycles mis-samples an emission whose strength comes from the Geometry node's
+Backfacing output (two unit squares came out 2.4 times too bright); Blender 5 gets them right.
 
 Writes OUT_DIR/<material index>.exr per baked material and OUT_DIR/timing.json (seconds spent in
 the bake operator). Emitters are made one-sided (Cycles mesh emission is two-sided; bake's is
@@ -26,7 +29,7 @@ import bpy
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import blender_preview  # noqa: E402  (tagged import: Blender material ↔ glTF material)
 
-args = sys.argv[sys.argv.index("--") + 1 :]
+args = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else sys.argv[1:]
 path, out_dir, samples = os.path.abspath(args[0]), os.path.abspath(args[1]), int(args[2])
 sky = [float(x) for x in args[3:6]]
 os.makedirs(out_dir, exist_ok=True)
