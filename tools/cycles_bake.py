@@ -6,8 +6,9 @@ emission this needs). Checked on two unit squares at distance 1: centre 0.747 an
 Not yet trustworthy on the Cornell box: there the mean over 1000 probes agrees with the reference
 within 0.5 %, but single probes differ by 32 % on average at 64 and at 256 samples alike (so it is
 not noise), and per material Cycles gets 0.74 (the boxes) to 1.35 (the emitter) of bake's light.
-Something in the set-up differs for that scene (its materials are double-sided; Cycles bakes the
-side its shading normal faces). The curve publishes no Cycles figure until that is found.
+Something in the set-up differs for that scene (not the sides: its NORMAL attributes agree with
+the winding everywhere; the Cycles and bake lightmaps correlate 0.78–0.93 texel by texel). The
+curve publishes no Cycles figure until that is found.
 """
 import json
 import os
