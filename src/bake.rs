@@ -115,17 +115,18 @@ impl Units {
 
 impl Default for Settings {
     fn default() -> Self {
+        let (texel_budget, hemicube_resolution, patch_size, tolerance) = Quality::Medium.knobs();
         Settings {
             unwrap: UnwrapSettings {
-                texel_budget: 8192,
+                texel_budget,
                 texels_per_unit: None,
                 max_resolution: 1024,
                 padding: 2,
                 mode: UnwrapMode::Auto,
             },
-            hemicube_resolution: 48,
-            patch_size: 4,
-            solve: SolveSettings { tolerance: 1e-4, max_sweeps: 10_000 },
+            hemicube_resolution,
+            patch_size,
+            solve: SolveSettings { tolerance, max_sweeps: 10_000 },
             dilate: 4,
             ray_offset: 1e-5,
             rotate_hemicubes: true,
@@ -165,6 +166,25 @@ pub struct Baked {
     pub sky_map: Option<std::sync::Arc<crate::sky::EnvMap>>,
     /// The ray offset used (world units).
     pub offset: f32,
+}
+
+impl Baked {
+    /// The preview picture (linear) from the scene's camera, `settings.preview_width` wide.
+    pub fn preview(&self, settings: &Settings) -> (crate::preview::View, crate::preview::Picture) {
+        let view = crate::preview::view(&self.scene, settings.preview_width);
+        let inputs = crate::preview::Inputs {
+            scene: &self.scene,
+            unwrap: &self.unwrap,
+            lightmaps: &self.lightmaps,
+            intensity: self.report.units.intensity() as f32,
+            tracer: &self.tracer,
+            sky: Vec3::from(settings.sky),
+            sky_map: self.sky_map.as_deref(),
+            offset: self.offset,
+        };
+        let picture = crate::preview::render(&inputs, &view);
+        (view, picture)
+    }
 }
 
 /// Loads a scene as a bake does: a panic deep inside the gltf crate on hostile input is reported as
@@ -641,18 +661,7 @@ fn write_web(baked: &Baked, dir: &Path, stem: &str, glb: bool) -> Result<crate::
 fn write_pictures(baked: &Baked, dir: &Path, settings: &Settings) -> Result<crate::report::Pictures, String> {
     use crate::report::{PreviewReport, SheetReport};
     let preview = if settings.preview {
-        let view = crate::preview::view(&baked.scene, settings.preview_width);
-        let inputs = crate::preview::Inputs {
-            scene: &baked.scene,
-            unwrap: &baked.unwrap,
-            lightmaps: &baked.lightmaps,
-            intensity: baked.report.units.intensity() as f32,
-            tracer: &baked.tracer,
-            sky: Vec3::from(settings.sky),
-            sky_map: baked.sky_map.as_deref(),
-            offset: baked.offset,
-        };
-        let picture = crate::preview::render(&inputs, &view);
+        let (view, picture) = baked.preview(settings);
         let img = picture.to_image();
         let mean_value = img.as_raw().iter().map(|&b| b as f64).sum::<f64>() / img.as_raw().len().max(1) as f64;
         img.save(dir.join("preview.png")).map_err(|e| format!("cannot write preview.png: {e}"))?;

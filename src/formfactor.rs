@@ -172,6 +172,11 @@ impl ElementFrame {
 /// weighted sky radiance of its escaping rays.
 type RowParts = (Vec<(u32, f32)>, f32, f32, Vec3);
 
+thread_local! {
+    /// Per thread: a weight per patch (all zero between rows) and the patches a row touched.
+    static ROW_SUMS: std::cell::RefCell<(Vec<f64>, Vec<u32>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+}
+
 /// Casts every element's hemicube and accumulates its row.
 /// `done(n)` is told as elements finish (from any thread).
 pub fn compute(
@@ -187,9 +192,12 @@ pub fn compute(
         .elements
         .par_iter()
         .with_min_len(16)
-        .map_init(
-            || (vec![0.0f64; n_patches], Vec::new()),
-            |(acc, touched): &mut (Vec<f64>, Vec<u32>), e| {
+        .map(|e| {
+            ROW_SUMS.with_borrow_mut(|(acc, touched)| {
+                // All zero since the previous row; grown once per thread, not zeroed per rayon job.
+                if acc.len() < n_patches {
+                    acc.resize(n_patches, 0.0);
+                }
                 let frame = ElementFrame::new(e, s);
                 let origin = frame.origin;
                 let (mut escaped, mut lost) = (0.0f64, 0.0f64);
@@ -240,8 +248,8 @@ pub fn compute(
                     .collect();
                 done(1);
                 (row, escaped as f32, lost as f32, sky.as_vec3())
-            },
-        )
+            })
+        })
         .collect();
     let mut out = Rows { start: Vec::with_capacity(rows.len() + 1), ..Default::default() };
     out.start.push(0);

@@ -185,18 +185,8 @@ fn shade(inp: &Inputs, mut origin: Vec3, dir: Vec3) -> (Vec3, bool) {
                 None => Vec2::ZERO,
             }
         };
-        let mut albedo = m.albedo;
-        if let Some(tr) = &m.albedo_texture {
-            let s = tr.sample(&inp.scene.images, texcoord(tr.tex_coord));
-            albedo *= Vec3::new(s[0], s[1], s[2]);
-        }
-        let mut emission = m.emission;
-        if let Some(tr) = &m.emission_texture {
-            let s = tr.sample(&inp.scene.images, texcoord(tr.tex_coord));
-            emission *= Vec3::new(s[0], s[1], s[2]);
-        }
-        let l =
-            albedo.clamp(Vec3::ZERO, Vec3::ONE) * irradiance * std::f32::consts::FRAC_1_PI + emission.max(Vec3::ZERO);
+        let (albedo, emission) = m.at(&inp.scene.images, texcoord);
+        let l = albedo * irradiance * std::f32::consts::FRAC_1_PI + emission;
         return (l, emission.max_element() <= 0.0);
     }
     (Vec3::ZERO, false)

@@ -228,16 +228,7 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
                         None => Vec2::ZERO,
                     }
                 };
-                let mut albedo = m.albedo;
-                if let Some(tr) = &m.albedo_texture {
-                    let s = tr.sample(&scene.images, texcoord(tr.tex_coord));
-                    albedo *= Vec3::new(s[0], s[1], s[2]);
-                }
-                let mut emission = m.emission;
-                if let Some(tr) = &m.emission_texture {
-                    let s = tr.sample(&scene.images, texcoord(tr.tex_coord));
-                    emission *= Vec3::new(s[0], s[1], s[2]);
-                }
+                let (albedo, emission) = m.at(&scene.images, texcoord);
                 let chart = u.chart[tri];
                 let key = (ai as u32, chart, x / patch_size.max(1), y / patch_size.max(1));
                 let next = patch_of.len() as u32;
@@ -256,8 +247,8 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
                     normal,
                     face_normal,
                     area: cl.area,
-                    albedo: albedo.clamp(Vec3::ZERO, Vec3::ONE),
-                    emission: emission.max(Vec3::ZERO),
+                    albedo,
+                    emission,
                     instance: cl.instance,
                     triangle: cl.triangle,
                     chart,

@@ -42,6 +42,20 @@ pub struct Material {
     pub alpha_factor: f32,
 }
 
+impl Material {
+    /// Diffuse reflectance and emitted radiance at a surface point whose TEXCOORD_n is
+    /// `texcoord(n)` (factors × textures, clamped to [0, 1] and to ≥ 0).
+    pub fn at(&self, images: &[Image], texcoord: impl Fn(u32) -> Vec2) -> (Vec3, Vec3) {
+        let sample = |t: &TextureRef| {
+            let s = t.sample(images, texcoord(t.tex_coord));
+            Vec3::new(s[0], s[1], s[2])
+        };
+        let albedo = self.albedo * self.albedo_texture.as_ref().map_or(Vec3::ONE, sample);
+        let emission = self.emission * self.emission_texture.as_ref().map_or(Vec3::ONE, sample);
+        (albedo.clamp(Vec3::ZERO, Vec3::ONE), emission.max(Vec3::ZERO))
+    }
+}
+
 /// How a material's alpha is used (glTF alphaMode).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Alpha {

@@ -2,8 +2,8 @@
 
 mod common;
 
-use bake::preview::{self, encode_8bit, luminance, Inputs};
-use bake::{bake, bake_in_memory, Baked, Settings};
+use bake::preview::{self, encode_8bit, luminance};
+use bake::{bake, bake_in_memory, Settings};
 use common::{fixtures, Mat, SceneBuilder};
 use glam::{Quat, Vec3};
 use serde_json::Value;
@@ -37,22 +37,6 @@ fn plate(dir: &Path, front: bool, double_sided: bool) -> std::path::PathBuf {
     sb.write(dir, "plate.gltf")
 }
 
-fn render(b: &Baked, s: &Settings) -> (preview::View, preview::Picture) {
-    let view = preview::view(&b.scene, s.preview_width);
-    let inputs = Inputs {
-        scene: &b.scene,
-        unwrap: &b.unwrap,
-        lightmaps: &b.lightmaps,
-        intensity: b.report.units.intensity() as f32,
-        tracer: &b.tracer,
-        sky: Vec3::from(s.sky),
-        sky_map: b.sky_map.as_deref(),
-        offset: b.offset,
-    };
-    let pic = preview::render(&inputs, &view);
-    (view, pic)
-}
-
 fn centre(p: &preview::Picture) -> Vec3 {
     p.pixels[(p.height / 2 * p.width + p.width / 2) as usize]
 }
@@ -63,7 +47,7 @@ fn preview_of_a_plate_under_the_sky_shows_albedo_times_irradiance_over_pi_and_th
     let mut s = settings();
     s.sky = SKY;
     let b = bake_in_memory(&plate(dir.path(), true, false), &s).unwrap();
-    let (view, pic) = render(&b, &s);
+    let (view, pic) = b.preview(&s);
     assert_eq!(view.source, "camera 0 (node 1)");
     assert_eq!((pic.width, pic.height), (640, 640), "aspect ratio 1 from the camera");
     // E = π·L on the plate, so the plate's radiance is ρ·L; around it the sky itself.
@@ -88,10 +72,10 @@ fn a_single_sided_surface_seen_from_behind_is_culled_and_a_double_sided_one_show
     let mut s = settings();
     s.sky = SKY;
     let b = bake_in_memory(&plate(dir.path(), false, false), &s).unwrap();
-    let (_, pic) = render(&b, &s);
+    let (_, pic) = b.preview(&s);
     assert_eq!(centre(&pic), Vec3::from(SKY), "the back of a single-sided plate lets the sky through");
     let b = bake_in_memory(&plate(dir.path(), false, true), &s).unwrap();
-    let (_, pic) = render(&b, &s);
+    let (_, pic) = b.preview(&s);
     let expected = Vec3::from(SKY) * 0.5;
     assert!((centre(&pic) - expected).abs().max_element() < 1e-4, "{}", centre(&pic));
 }

@@ -99,6 +99,36 @@ def tagged_copy(path, doc, raw, folder):
     return out
 
 
+def import_tagged(path, doc, raw):
+    """Imports the glTF at `path` into an empty Blender and returns {Blender material: glTF
+    material index} (Blender may make several materials of one glTF material, and glTF names
+    need not be unique, so the import reads a copy whose materials are named by index). Images
+    the import read from the temporary copy are packed."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        bpy.ops.import_scene.gltf(filepath=tagged_copy(path, doc, raw, tmp))
+        for img in bpy.data.images:
+            if img.filepath and os.path.abspath(bpy.path.abspath(img.filepath)).startswith(tmp):
+                img.pack()
+    found = {}
+    for mat in bpy.data.materials:
+        m = re.match(r"^__bake_material_(\d+)(\.\d+)?$", mat.name)
+        if m:
+            found[mat] = int(m.group(1))
+    return found
+
+
+def set_surface(tree, socket):
+    """Makes `socket` the active material output's surface, replacing what was linked there."""
+    output = next((n for n in tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    if output is None:
+        output = tree.nodes.new("ShaderNodeOutputMaterial")
+    for link in list(tree.links):
+        if link.to_node == output and link.to_socket.name == "Surface":
+            tree.links.remove(link)
+    tree.links.new(socket, output.inputs["Surface"])
+
+
 def source_of(tree, socket):
     """(linked output socket, None) when `socket` is linked, else (None, its default value)."""
     for link in tree.links:
@@ -119,9 +149,6 @@ def wire(mat, moz, image, uv_name, double_sided, diffuse):
     tree = mat.node_tree
     nodes, links = tree.nodes, tree.links
     bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
-    output = next((n for n in nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
-    if output is None:
-        output = nodes.new("ShaderNodeOutputMaterial")
     base = (None, (1.0, 1.0, 1.0, 1.0))
     emission = (None, (0.0, 0.0, 0.0, 1.0))
     strength = (None, 0.0)
@@ -177,10 +204,7 @@ def wire(mat, moz, image, uv_name, double_sided, diffuse):
         links.new(surface, mix.inputs[1])
         links.new(clear.outputs["BSDF"], mix.inputs[2])
         surface = mix.outputs["Shader"]
-    for link in list(links):
-        if link.to_node == output and link.to_socket.name == "Surface":
-            links.remove(link)
-    links.new(surface, output.inputs["Surface"])
+    set_surface(tree, surface)
     mat.use_backface_culling = not double_sided
 
 
@@ -224,32 +248,22 @@ def main():
     path = opts["scene"]
     doc, raw = read_document(path)
     base = os.path.dirname(path)
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        bpy.ops.import_scene.gltf(filepath=tagged_copy(path, doc, raw, tmp))
-        # Images are packed or loaded by now; nothing must keep pointing into the temporary folder.
-        materials = doc.get("materials", [])
-        wired = 0
-        for mat in list(bpy.data.materials):
-            found = re.match(r"^__bake_material_(\d+)(\.\d+)?$", mat.name)
-            if not found:
-                continue
-            gm = materials[int(found.group(1))]
-            mat.name = gm.get("name") or "Material"
-            moz = gm.get("extensions", {}).get("MOZ_lightmap")
-            if not moz or not mat.use_nodes:
-                continue
-            source = doc["textures"][moz["index"]]["source"]
-            uri = urllib.parse.unquote(doc["images"][source]["uri"])
-            image = bpy.data.images.load(os.path.join(base, uri), check_existing=True)
-            image.colorspace_settings.name = "sRGB" if uri.lower().endswith(".png") else "Non-Color"
-            metallic = float(gm.get("pbrMetallicRoughness", {}).get("metallicFactor", 1.0))
-            sided = bool(gm.get("doubleSided", False))
-            wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, min(max(1.0 - metallic, 0.0), 1.0))
-            wired += 1
-        for img in bpy.data.images:
-            if img.filepath and os.path.abspath(bpy.path.abspath(img.filepath)).startswith(tmp):
-                img.pack()
+    materials = doc.get("materials", [])
+    wired = 0
+    for mat, gi in import_tagged(path, doc, raw).items():
+        gm = materials[gi]
+        mat.name = gm.get("name") or "Material"
+        moz = gm.get("extensions", {}).get("MOZ_lightmap")
+        if not moz or not mat.use_nodes:
+            continue
+        source = doc["textures"][moz["index"]]["source"]
+        uri = urllib.parse.unquote(doc["images"][source]["uri"])
+        image = bpy.data.images.load(os.path.join(base, uri), check_existing=True)
+        image.colorspace_settings.name = "sRGB" if uri.lower().endswith(".png") else "Non-Color"
+        metallic = float(gm.get("pbrMetallicRoughness", {}).get("metallicFactor", 1.0))
+        sided = bool(gm.get("doubleSided", False))
+        wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, min(max(1.0 - metallic, 0.0), 1.0))
+        wired += 1
     print(f"blender_preview: {wired} material(s) wired to their lightmaps")
 
     scene = bpy.context.scene

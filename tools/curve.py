@@ -17,7 +17,7 @@ The reference's own noise is printed; errors near it are not resolved.
 
 --cycles adds Blender Cycles bakes of the same scenes at the same lightmap resolution (DIFFUSE pass,
 DIRECT + INDIRECT, no COLOR, × π; adaptive sampling off) at increasing sample counts, with Blender 5
-(tools/.venv-bpy). Not yet trustworthy (see tools/cycles_bake.py): its numbers are not published.
+(tools/.venv-bpy); its time is the bake operator's alone (Blender's start and import excluded).
 """
 import argparse
 import csv
@@ -172,21 +172,21 @@ def bilinear(img, uv):
     return (at(x0, y0) * (1 - fx) + at(x0 + 1, y0) * fx) * (1 - fy) + (at(x0, y0 + 1) * (1 - fx) + at(x0 + 1, y0 + 1) * fx) * fy
 
 
-def read_bake(gltf, probe_list):
-    """The lightmap irradiance a viewer reads at each probe of a baked scene."""
+def read_bake(gltf, probe_list, image_of=None):
+    """The lightmap irradiance a viewer reads at each probe of a baked scene: bilinear, at the
+    probe's lightmap UV, in the image `image_of(material index, MOZ_lightmap)` (default: the
+    material's own lightmap × intensity)."""
     doc, prims, _ = gltf_lite.load(gltf)
     by_key = {(p.node, p.primitive): p for p in prims}
     base = os.path.dirname(gltf)
+    image_of = image_of or (lambda material, moz: reference.read_lightmap(doc, moz, base))
     images = {}
     out = []
     for key, t, bary, _, _ in probe_list:
         p = by_key[key]
         moz = gltf_lite.material_model(doc, p.material)["lightmap"]
         if p.material not in images:
-            uri = doc["images"][doc["textures"][moz["index"]]["source"]]["uri"]
-            import urllib.parse
-
-            images[p.material] = reference.read_exr(os.path.join(base, urllib.parse.unquote(uri))) * float(moz.get("intensity", 1.0))
+            images[p.material] = image_of(p.material, moz)
         uv = bary @ p.texcoords[moz.get("texCoord", 1)][p.triangles[t]]
         out.append(bilinear(images[p.material], uv))
     return np.array(out)
@@ -210,15 +210,11 @@ def reference_at(path, probe_list, spp, sky, cache):
     import mitsuba as mi
 
     mi.set_variant("llvm_ad_rgb")
-    doc, prims, lights = gltf_lite.load(path)
-    lo, hi = gltf_lite.bounds(prims)
-    scale = float(np.linalg.norm(hi - lo))
-    scene, rho_max = reference.build_scene(mi, doc, prims, lights, sky, lo, scale)
-    depth = min(4096, max(2, math.ceil(math.log(1e-4) / math.log(min(rho_max, 0.9999))) + 1)) if rho_max > 0 else 1
+    ref = reference.Reference(mi, dr, *gltf_lite.load(path), sky)
     pts = np.array([p[3] for p in probe_list])
     nrm = np.array([p[4] for p in probe_list])
     t0 = time.time()
-    mean, err = reference.irradiance(mi, dr, scene, (pts - lo) / scale, nrm, spp, depth, 7)
+    mean, err = ref.at(pts, nrm, spp, 7)
     seconds = time.time() - t0
     np.savez(cache, mean=mean, err=err, seconds=seconds)
     return mean, err, seconds
@@ -231,17 +227,14 @@ def run_bake(binary, scene, out, flags):
         shutil.rmtree(out)
     cmd = [binary, scene, "--out", out, "--quiet", "--no-preview"] + flags
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
+    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     wall = time.perf_counter() - t0
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    err = proc.stderr.read().decode()
     if proc.returncode != 0:
-        sys.exit(f"curve: {' '.join(cmd)} failed: {err}")
+        sys.exit(f"curve: {' '.join(cmd)} failed: {proc.stderr.decode()}")
     with open(os.path.join(out, "report.json")) as f:
         report = json.load(f)
-    # The child's ru_maxrss starts from the parent's size at fork; the bake reports its own VmHWM.
-    return wall, report.get("peak_memory_mib") or usage.ru_maxrss / 1024.0, report
+    # The bake's own VmHWM: a child's ru_maxrss would start from this process's size at fork.
+    return wall, report.get("peak_memory_mib"), report
 
 
 def flags_for(knobs):

@@ -49,6 +49,30 @@ def read_exr(path):
         return np.stack([np.asarray(ch[c].pixels, dtype=np.float64) for c in "RGB"], axis=-1)
 
 
+def read_lightmap(doc, moz, base):
+    """A material's lightmap as irradiance: its MOZ_lightmap image (relative to `base`) × intensity."""
+    import urllib.parse
+
+    uri = doc["images"][doc["textures"][moz["index"]]["source"]]["uri"]
+    return read_exr(os.path.join(base, urllib.parse.unquote(uri))) * float(moz.get("intensity", 1.0))
+
+
+class Reference:
+    """A glTF scene in Mitsuba, mapped into the unit box, answering irradiance at world points."""
+
+    def __init__(self, mi, dr, doc, prims, lights, sky):
+        self.mi, self.dr = mi, dr
+        lo, hi = gltf_lite.bounds(prims)
+        self.lo, self.scale = lo, max(float(np.linalg.norm(hi - lo)), 1e-30)
+        self.scene, rho_max = build_scene(mi, doc, prims, lights, sky, lo, self.scale)
+        # Roulette off: paths end where ρ_max^depth < 1e-4.
+        self.depth = 1 if rho_max <= 0 else min(4096, max(2, math.ceil(math.log(1e-4) / math.log(min(rho_max, 0.9999))) + 1))
+
+    def at(self, points, normals, spp, seed):
+        """Mean and standard error of H (RGB) at world-space points with unit normals."""
+        return irradiance(self.mi, self.dr, self.scene, (points - self.lo) / self.scale, normals, spp, self.depth, seed)
+
+
 def texel_points(doc, prims, base):
     """Every lightmap texel centre inside a triangle: (material, x, y, point, normal, bake value)."""
     out = {"material": [], "x": [], "y": [], "p": [], "n": [], "bake": []}
@@ -60,11 +84,7 @@ def texel_points(doc, prims, base):
             continue
         key = prim.material
         if key not in images:
-            tex = doc["textures"][moz["index"]]
-            uri = doc["images"][tex["source"]]["uri"]
-            import urllib.parse
-
-            images[key] = (read_exr(os.path.join(base, urllib.parse.unquote(uri))) * float(moz.get("intensity", 1.0)))
+            images[key] = read_lightmap(doc, moz, base)
         img = images[key]
         h, w, _ = img.shape
         uv = prim.texcoords[moz.get("texCoord", 1)] * np.array([w, h])
@@ -239,17 +259,15 @@ def main():
         sky = settings.get("sky", sky)
         if settings.get("sky_map"):
             fail("the bake used --sky-exr, which the reference does not model")
-    lo, hi = gltf_lite.bounds(prims)
-    scale = max(float(np.linalg.norm(hi - lo)), 1e-30)
     t0 = time.time()
-    scene, rho_max = build_scene(mi, doc, prims, lights, sky, lo, scale)
-    depth = 1 if rho_max <= 0 else min(4096, max(2, math.ceil(math.log(1e-4) / math.log(min(rho_max, 0.9999))) + 1))
+    ref = Reference(mi, dr, doc, prims, lights, sky)
+    depth = ref.depth
 
     if args.points:
         with open(args.points) as f:
             q = json.load(f)
         pts, nrm = np.array(q["points"], dtype=np.float64), np.array(q["normals"], dtype=np.float64)
-        mean, err = irradiance(mi, dr, scene, (pts - lo) / scale, nrm, args.spp, depth, args.seed)
+        mean, err = ref.at(pts, nrm, args.spp, args.seed)
         result = {"reference": mean.tolist(), "standard_error": err.tolist(), "spp": args.spp, "depth": depth,
                   "seconds": time.time() - t0}
         if args.json:
@@ -259,7 +277,7 @@ def main():
         return
 
     tx = texel_points(doc, prims, base)
-    mean, err = irradiance(mi, dr, scene, (tx["p"] - lo) / scale, tx["n"], args.spp, depth, args.seed)
+    mean, err = ref.at(tx["p"], tx["n"], args.spp, args.seed)
     seconds = time.time() - t0
     ref_l, bake_l, err_l = luminance(mean), luminance(tx["bake"]), luminance(err)
     names = np.array(tx["material"])
