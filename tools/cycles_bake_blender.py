@@ -4,10 +4,7 @@ with every material replaced by the Lambertian model bake and tools/reference.py
 
     tools/.venv-bpy/bin/python tools/cycles_bake_blender.py BAKED.gltf OUT_DIR SAMPLES SKY_R SKY_G SKY_B
 
-Blender 3.4's Cycles mis-samples an emission whose strength comes from the Geometry node's
-Backfacing output (two unit squares came out 2.4 times too bright); Blender 5 gets them right.
-
-Writes OUT_DIR/<material index>.exr per baked material and OUT_DIR/timing.json (seconds spent in
+Writes OUT_DIR/<material index>.npy (H×W×3 float32, top row first) per baked material and OUT_DIR/timing.json (seconds spent in
 the bake operator). Emitters are made one-sided (Cycles mesh emission is two-sided; bake's is
 front-only).
 """
@@ -34,22 +31,12 @@ path, out_dir, samples = os.path.abspath(args[0]), os.path.abspath(args[1]), int
 sky = [float(x) for x in args[3:6]]
 os.makedirs(out_dir, exist_ok=True)
 doc, raw = blender_preview.read_document(path)
-import re
-import tempfile
-
-bpy.ops.wm.read_factory_settings(use_empty=True)
-with tempfile.TemporaryDirectory() as tmp:
-    bpy.ops.import_scene.gltf(filepath=blender_preview.tagged_copy(path, doc, raw, tmp))
-    for img in bpy.data.images:
-        if img.filepath and os.path.abspath(bpy.path.abspath(img.filepath)).startswith(tmp):
-            img.pack()
+index_of = blender_preview.import_tagged(path, doc, raw)
 
 images = {}
-for mat in bpy.data.materials:
-    m = re.match(r"^__bake_material_(\d+)(\.\d+)?$", mat.name)
-    if not m or not mat.use_nodes:
+for mat, gi in index_of.items():
+    if not mat.use_nodes:
         continue
-    gi = int(m.group(1))
     moz = doc["materials"][gi].get("extensions", {}).get("MOZ_lightmap")
     if not moz:
         continue
@@ -73,7 +60,6 @@ for mat in bpy.data.materials:
     rho = [c * (1.0 - float(pbr.get("metallicFactor", 1.0))) for c in pbr.get("baseColorFactor", [1, 1, 1, 1])[:3]]
     strength = gm.get("extensions", {}).get("KHR_materials_emissive_strength", {}).get("emissiveStrength", 1.0)
     emission = [c * strength for c in gm.get("emissiveFactor", [0, 0, 0])]
-    output = next(n for n in nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output)
     diffuse = nodes.new("ShaderNodeBsdfDiffuse")
     # A channel of reflectance 0 would make the pass 0/0 (Cycles divides the colour out): 1e-3
     # there adds under 0.1 % of that channel's light and keeps the pass defined.
@@ -93,21 +79,16 @@ for mat in bpy.data.materials:
         links.new(surface, add.inputs[0])
         links.new(light.outputs["Emission"], add.inputs[1])
         surface = add.outputs["Shader"]
-    for link in list(links):
-        if link.to_node == output and link.to_socket.name == "Surface":
-            links.remove(link)
-    links.new(surface, output.inputs["Surface"])
+    blender_preview.set_surface(mat.node_tree, surface)
 
-uv_names = {}
 for ob in bpy.context.scene.objects:
     if ob.type != "MESH":
         continue
     ob.select_set(True)
     bpy.context.view_layer.objects.active = ob
     for slot in ob.material_slots:
-        m = re.match(r"^__bake_material_(\d+)", slot.material.name if slot.material else "")
-        if m:
-            moz = doc["materials"][int(m.group(1))].get("extensions", {}).get("MOZ_lightmap", {})
+        if slot.material in index_of:
+            moz = doc["materials"][index_of[slot.material]].get("extensions", {}).get("MOZ_lightmap", {})
             name = blender_preview.uv_map_name(moz.get("texCoord", 1))
             if name in ob.data.uv_layers:
                 ob.data.uv_layers.active = ob.data.uv_layers[name]
@@ -133,9 +114,11 @@ scene.render.bake.margin = 4
 t0 = time.perf_counter()
 bpy.ops.object.bake(type="DIFFUSE", pass_filter={"DIRECT", "INDIRECT"}, margin=4, use_clear=True, target="IMAGE_TEXTURES")
 seconds = time.perf_counter() - t0
+# The pixels themselves, not Image.save(): that writes the float buffer through the image's
+# colour space (sRGB-encoded values in the EXR: two unit squares read back 2.4 times too bright).
 for gi, img in images.items():
-    img.filepath_raw = os.path.join(out_dir, f"{gi}.exr")
-    img.file_format = "OPEN_EXR"
-    img.save()
+    w, h = img.size
+    px = numpy.array(img.pixels[:], dtype=numpy.float32).reshape(h, w, 4)[::-1, :, :3]
+    numpy.save(os.path.join(out_dir, f"{gi}.npy"), numpy.ascontiguousarray(px))
 with open(os.path.join(out_dir, "timing.json"), "w") as f:
     json.dump({"seconds": seconds, "samples": samples}, f)
