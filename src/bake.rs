@@ -6,7 +6,7 @@ use crate::lightmap::{self, Lightmap};
 use crate::lights;
 use crate::plan::{self, Plan};
 use crate::raster::{self, Texels};
-use crate::report::{Counters, Energy, MaterialReport, Report, SolverReport, Timings};
+use crate::report::{Counters, Energy, MaterialReport, Report, RowsReport, SolverReport, Timings};
 use crate::scene::{self, Scene};
 use crate::solve::{self, Solution, SolveSettings};
 use crate::trace::Tracer;
@@ -49,6 +49,9 @@ pub struct Settings {
     pub web: bool,
     /// The preset the knobs came from (explicit flags may have changed some).
     pub quality: Quality,
+    /// Peak memory limit in MiB: form-factor rows beyond it are not kept but cast again at every
+    /// sweep (slower, same answer to the half-float rounding of kept rows).
+    pub max_memory: Option<u64>,
 }
 
 /// A quality preset: the knobs that trade accuracy for time, set together (see the README's
@@ -138,6 +141,7 @@ impl Default for Settings {
             preview_width: 640,
             web: false,
             quality: Quality::Medium,
+            max_memory: None,
         }
     }
 }
@@ -233,10 +237,12 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
 /// [`bake_in_memory`], reporting the plan and each stage to `obs`.
 pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer) -> Result<Baked, Error> {
     let mut timings = Timings::default();
+    let mut peaks = crate::report::StagePeaks::default();
     let t0 = Instant::now();
     obs.stage("load", 0);
     let scene = load_scene(input)?;
     timings.load = t0.elapsed().as_secs_f64();
+    peaks.load = crate::report::peak_memory_mib();
     let nothing = |message: String| Error::NothingToBake { path: input.to_path_buf(), message };
     if scene.instances.is_empty() {
         return Err(nothing("has no triangles to bake".into()));
@@ -276,11 +282,13 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     let unwrap =
         unwrap::unwrap(&scene, &settings.unwrap).map_err(|m| Error::Input { path: input.to_path_buf(), message: m })?;
     timings.unwrap = t.elapsed().as_secs_f64();
+    peaks.unwrap = crate::report::peak_memory_mib();
 
     obs.stage("texels", 0);
     let t = Instant::now();
     let texels = raster::build(&scene, &unwrap, settings.patch_size);
     timings.texels = t.elapsed().as_secs_f64();
+    peaks.texels = crate::report::peak_memory_mib();
     let emissive_texels = texels.elements.iter().any(|e| e.emission.max_element() > 0.0);
     if !has_sky && !lit && !emissive_texels {
         return Err(nothing(
@@ -297,6 +305,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     raster::split_patches_by_visibility(&mut texels, &tracer, ff.offset);
     raster::mark_visibility(&mut texels, &scene, &unwrap, &tracer, ff.offset);
     timings.bvh = t.elapsed().as_secs_f64();
+    peaks.bvh = crate::report::peak_memory_mib();
 
     if !scene.lights.is_empty() {
         obs.stage("lights", 0);
@@ -304,6 +313,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     let t = Instant::now();
     let (direct, shadow_rays) = lights::direct(&scene.lights, &texels, &tracer, ff.offset);
     timings.lights = t.elapsed().as_secs_f64();
+    peaks.lights = crate::report::peak_memory_mib();
 
     // The hemicube gather carries light from emissive surfaces and the sky, and every bounce. With
     // none of them (only punctual lights, on black surfaces) direct light is the whole answer.
@@ -311,14 +321,18 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     let directly_lit = direct.iter().any(|h| h.max_element() > 0.0);
     let gather = plan.gather && (emissive_texels || has_sky || (reflects && directly_lit));
     let t = Instant::now();
+    let cube = Hemicube::new(if gather { settings.hemicube_resolution } else { 2 });
+    let caster = formfactor::Caster { texels: &texels, unwrap: &unwrap, tracer: &tracer, cube: &cube, settings: &ff };
+    let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
     let rows = if gather {
-        let cube = Hemicube::new(settings.hemicube_resolution);
         obs.stage("form factors", texels.elements.len() as u64);
-        formfactor::compute(&texels, &unwrap, &tracer, &cube, &ff, &|n| obs.advance(n))
+        formfactor::compute(&caster, budget, &|n| obs.advance(n))
     } else {
         formfactor::Rows::empty(texels.elements.len())
     };
     timings.form_factors = t.elapsed().as_secs_f64();
+    peaks.form_factors = crate::report::peak_memory_mib();
+    let memory = RowsReport::new(&rows, texels.elements.len(), settings.max_memory, budget);
 
     obs.stage("solve", 0);
     let t = Instant::now();
@@ -331,11 +345,12 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     };
     let incident: Vec<Vec3> = sky_in.iter().zip(&direct).map(|(s, d)| *s + *d).collect();
     let solution = if gather {
-        solve::solve(&texels, &rows, &incident, &settings.solve)
+        solve::solve(&texels, &|e, pb| caster.gather(&rows, e, pb), &incident, &settings.solve)
     } else {
         solve::direct_only(&texels, &incident)
     };
     timings.solve = t.elapsed().as_secs_f64();
+    peaks.solve = crate::report::peak_memory_mib();
 
     let mut warnings = scene.warnings.clone();
     if !solution.converged {
@@ -451,10 +466,12 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
         texels_per_unit: unwrap.texels_per_unit,
         elements: texels.elements.len(),
         patches: texels.patch_area.len(),
-        form_factors: rows.patch.len(),
+        form_factors: rows.entries,
+        rows: memory,
         rays: rows.rays,
         escaped_fraction: esc_w / area_total.max(f64::MIN_POSITIVE),
         timings,
+        stage_peak_mib: peaks,
         solver: SolverReport {
             sweeps: solution.sweeps,
             last_change: solution.last_change,
@@ -480,6 +497,37 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     };
     let offset = ff.offset;
     Ok(Baked { scene, unwrap, texels, rows, solution, lightmaps, lightmap_files, report, tracer, sky_map, offset })
+}
+
+/// Bytes the kept form-factor rows may take under a peak limit of `max_mib`: what is left after the
+/// memory in use now and what the solve and the writer need per element (the solve's six f64
+/// vectors take 144 bytes; with the lightmaps and their encoding about 200 bytes measured; 384
+/// allowed).
+fn rows_budget(max_mib: u64, elements: usize) -> usize {
+    let now = crate::report::current_memory_mib().unwrap_or(0.0);
+    let left = max_mib as f64 * 1048576.0 - now * 1048576.0 - elements as f64 * 384.0;
+    left.max(0.0) as usize
+}
+
+impl crate::report::RowsReport {
+    fn new(rows: &Rows, elements: usize, max_mib: Option<u64>, budget: Option<usize>) -> RowsReport {
+        let mib = rows.bytes as f64 / 1048576.0;
+        let kept = elements - rows.recast;
+        let decision = match max_mib {
+            _ if rows.rays == 0 => "no hemicube was cast".to_string(),
+            Some(m) if rows.recast > 0 => format!(
+                "{kept} of {elements} rows kept ({mib:.1} MiB, {:.1} MiB allowed under --max-memory {m}); {} cast again at every sweep",
+                budget.unwrap_or(0) as f64 / 1048576.0,
+                rows.recast
+            ),
+            _ => format!(
+                "all {elements} rows kept: {mib:.1} MiB, {:.1} bytes per texel, {:.2} bytes per form factor",
+                rows.bytes as f64 / elements.max(1) as f64,
+                rows.bytes as f64 / rows.entries.max(1) as f64
+            ),
+        };
+        RowsReport { kept, recast: rows.recast, mib, budget_mib: budget.map(|b| b as f64 / 1048576.0), decision }
+    }
 }
 
 fn out_err(out: &Path, message: String) -> Error {
@@ -626,6 +674,15 @@ fn write_all(baked: &mut Baked, dir: &Path, settings: &Settings, t: Instant) -> 
     baked.report.timings.preview = tp.elapsed().as_secs_f64();
     baked.report.timings.write = t.elapsed().as_secs_f64();
     baked.report.peak_memory_mib = crate::report::peak_memory_mib();
+    baked.report.stage_peak_mib.write = baked.report.peak_memory_mib;
+    if let (Some(limit), Some(peak)) = (settings.max_memory, baked.report.peak_memory_mib) {
+        if peak > limit as f64 {
+            baked.report.warnings.push(format!(
+                "peak memory {peak:.1} MiB is over --max-memory {limit}: the scene, its BVH and texels alone need more than the limit (form-factor rows: {})",
+                baked.report.rows.decision
+            ));
+        }
+    }
     let text = serde_json::to_string_pretty(&baked.report).map_err(|e| e.to_string())?;
     std::fs::write(dir.join("report.json"), text).map_err(|e| format!("cannot write report.json: {e}"))?;
     Ok(())

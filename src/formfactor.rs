@@ -6,24 +6,29 @@ use crate::hemicube::{frame, Hemicube};
 use crate::raster::{Element, Texels};
 use crate::trace::{Hit, Tracer};
 use crate::unwrap::Unwrap;
-use glam::{Vec2, Vec3};
+use glam::{DVec3, Vec2, Vec3};
 use rayon::prelude::*;
 
-/// Sparse rows F[element → patch] (compressed sparse rows).
+/// Form-factor rows F[element → patch], one per element, each encoded on its own (see
+/// [`encode_row`]): runs of consecutive patches with one half-float form factor each, a little over
+/// 2 bytes an entry instead of 8. A row may be left out to keep
+/// under a memory limit; it is then cast again at every sweep ([`Caster::gather`]).
 #[derive(Clone, Debug, Default)]
 pub struct Rows {
-    /// Row `e` is `patch[start[e]..start[e+1]]` with weights `weight[..]`.
-    pub start: Vec<usize>,
-    /// Patch indices, ascending within a row.
-    pub patch: Vec<u32>,
-    /// Form factors.
-    pub weight: Vec<f32>,
+    /// Per element: its encoded row, or `None` where it is cast again at every sweep.
+    rows: Vec<Option<Row>>,
+    /// (patch, form factor) entries kept.
+    pub entries: usize,
+    /// Bytes the kept rows take, allocation overhead included.
+    pub bytes: usize,
+    /// Elements whose rows were not kept (cast again at every sweep).
+    pub recast: usize,
     /// Per element: fraction of its hemicube that escapes the scene.
     pub escaped: Vec<f32>,
     /// Per element: fraction that lands on back faces, or on surface the lightmap does not cover;
     /// that light is absorbed there.
     pub absorbed_unmapped: Vec<f32>,
-    /// Rays cast.
+    /// Rays cast by the form-factor pass (not counting the casts again during the solve).
     pub rays: u64,
     /// Per element, with an environment sky: Σ over escaping rays of weight × sky radiance, so the
     /// sky's irradiance is π times it (empty without one).
@@ -34,14 +39,120 @@ impl Rows {
     /// No form factors: every element's hemicube went uncast.
     pub fn empty(elements: usize) -> Rows {
         Rows {
-            start: vec![0; elements + 1],
-            patch: Vec::new(),
-            weight: Vec::new(),
+            rows: (0..elements).map(|_| Some(Box::default())).collect(),
             escaped: vec![0.0; elements],
             absorbed_unmapped: vec![0.0; elements],
-            rays: 0,
-            sky: Vec::new(),
+            ..Default::default()
         }
+    }
+
+    /// Element `e`'s row as (patch, form factor) pairs in ascending patch order, or `None` where
+    /// the row was not kept.
+    pub fn row(&self, e: usize) -> Option<RowEntries<'_>> {
+        self.rows[e].as_deref().map(|bytes| RowEntries { bytes, patch: 0, left: 0 })
+    }
+}
+
+/// Form factors are stored as half floats times this (2¹⁵): a whole hemicube (1) stays below the
+/// half range's top (65504) and weights down to 2⁻²⁹ keep full half precision.
+const WEIGHT_SCALE: f64 = 32768.0;
+
+/// Heap bytes a kept row costs beyond its encoding (the box and the allocator's header).
+const ROW_OVERHEAD: usize = 32;
+
+fn push_varint(out: &mut Vec<u8>, mut d: u32) {
+    loop {
+        let byte = (d & 0x7f) as u8;
+        d >>= 7;
+        if d == 0 {
+            out.push(byte);
+            return;
+        }
+        out.push(byte | 0x80);
+    }
+}
+
+#[inline]
+fn read_varint(bytes: &[u8], i: &mut usize) -> u32 {
+    let (mut d, mut shift) = (0u32, 0);
+    loop {
+        let b = bytes[*i];
+        *i += 1;
+        d |= ((b & 0x7f) as u32) << shift;
+        if b & 0x80 == 0 {
+            return d;
+        }
+        shift += 7;
+    }
+}
+
+/// Encodes a row (ascending patches) into `out` as runs of consecutive patches (an element sees
+/// whole stretches of a wall): per run the gap from the previous run's end and the run's length
+/// as LEB128 varints, then one half float per patch.
+///
+/// Weights are rounded largest first, each with the rounding error of the one before carried into
+/// it, so what is left over at the end is a fraction of the smallest weights' rounding: the row's
+/// sum (the element's mapped hemicube fraction, which energy conservation rests on — a scene of
+/// reflectance 0.999 multiplies a bias in it by a thousand) is kept to about 10⁻⁸, and each entry is
+/// off by at most its own and its next larger neighbour's rounding (2⁻¹¹ of each).
+pub fn encode_row(row: &[(u32, f64)], out: &mut Vec<u8>) {
+    out.clear();
+    let mut order: Vec<usize> = (0..row.len()).collect();
+    order.sort_unstable_by(|&a, &b| row[b].1.total_cmp(&row[a].1).then(a.cmp(&b)));
+    let mut q = vec![0u16; row.len()];
+    let mut carry = 0.0f64;
+    for &k in &order {
+        let target = row[k].1 * WEIGHT_SCALE + carry;
+        let h = half::f16::from_f64(target.max(0.0));
+        carry = target - h.to_f64();
+        q[k] = h.to_bits();
+    }
+    let (mut next, mut k) = (0u32, 0);
+    while k < row.len() {
+        let first = row[k].0;
+        let mut len = 1;
+        while k + len < row.len() && row[k + len].0 == first + len as u32 {
+            len += 1;
+        }
+        push_varint(out, first - next);
+        push_varint(out, len as u32 - 1);
+        for bits in &q[k..k + len] {
+            out.extend_from_slice(&bits.to_le_bytes());
+        }
+        next = first + len as u32;
+        k += len;
+    }
+}
+
+/// The entries of an encoded row.
+#[derive(Clone, Debug)]
+pub struct RowEntries<'a> {
+    bytes: &'a [u8],
+    /// Next patch, and how many of the current run are left.
+    patch: u32,
+    left: u32,
+}
+
+impl Iterator for RowEntries<'_> {
+    type Item = (u32, f32);
+
+    #[inline]
+    fn next(&mut self) -> Option<(u32, f32)> {
+        if self.left == 0 {
+            if self.bytes.is_empty() {
+                return None;
+            }
+            let mut i = 0;
+            self.patch += read_varint(self.bytes, &mut i);
+            self.left = read_varint(self.bytes, &mut i) + 1;
+            self.bytes = &self.bytes[i..];
+        }
+        let w = half::f16::from_bits(u16::from_le_bytes([self.bytes[0], self.bytes[1]]));
+        self.bytes = &self.bytes[2..];
+        let p = self.patch;
+        self.patch += 1;
+        self.left -= 1;
+        Some((p, (w.to_f64() / WEIGHT_SCALE) as f32))
     }
 }
 
@@ -168,103 +279,221 @@ impl ElementFrame {
     }
 }
 
-/// One element's row before packing: (patch, form factor) pairs, escaped and lost weight, and the
-/// weighted sky radiance of its escaping rays.
-type RowParts = (Vec<(u32, f32)>, f32, f32, Vec3);
-
-thread_local! {
-    /// Per thread: a weight per patch (all zero between rows) and the patches a row touched.
-    static ROW_SUMS: std::cell::RefCell<(Vec<f64>, Vec<u32>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+/// What one element's hemicube saw besides the patches it hit: the escaping and lost fractions and
+/// the weighted sky radiance of the escaping rays.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Seen {
+    /// Fraction that escapes the scene.
+    pub escaped: f64,
+    /// Fraction absorbed by back faces and unmapped surface.
+    pub lost: f64,
+    /// Σ weight × sky radiance over escaping rays.
+    pub sky: DVec3,
 }
 
-/// Casts every element's hemicube and accumulates its row.
-/// `done(n)` is told as elements finish (from any thread).
-pub fn compute(
-    texels: &Texels,
-    unwrap: &Unwrap,
-    tracer: &Tracer,
-    cube: &Hemicube,
-    s: &FormFactorSettings,
-    done: &(dyn Fn(u64) + Sync),
-) -> Rows {
-    let n_patches = texels.patch_area.len();
-    let rows: Vec<RowParts> = texels
-        .elements
-        .par_iter()
-        .with_min_len(16)
-        .map(|e| {
-            ROW_SUMS.with_borrow_mut(|(acc, touched)| {
-                // All zero since the previous row; grown once per thread, not zeroed per rayon job.
-                if acc.len() < n_patches {
-                    acc.resize(n_patches, 0.0);
-                }
-                let frame = ElementFrame::new(e, s);
-                let origin = frame.origin;
-                let (mut escaped, mut lost) = (0.0f64, 0.0f64);
-                let mut sky = glam::DVec3::ZERO;
-                for (d, &w) in cube.directions.iter().zip(&cube.weights) {
-                    let dir = frame.direction(*d);
-                    match tracer.closest(origin, dir) {
-                        None => {
-                            escaped += w as f64;
-                            if let Some(map) = &s.sky {
-                                sky += map.radiance(dir).as_dvec3() * w as f64;
-                            }
-                        }
-                        Some(hit) => {
-                            let tri = hit.tri as usize;
-                            // An element is one-sided: it gathers through its front hemisphere and sends
-                            // from its front face only. A back face (double-sided or not) therefore
-                            // absorbs and emits nothing; treating it as the front texel would let a
-                            // double-sided emitter light what lies behind it without paying for it.
-                            if dir.dot(tracer.face_normals[tri]) >= 0.0 {
-                                lost += w as f64;
-                                continue;
-                            }
-                            let at = origin + dir * hit.t + tracer.face_normals[tri] * s.offset;
-                            match element_at_hit(&hit, tracer, unwrap, texels, at, s.offset) {
-                                Some(el) => {
-                                    // Summed per patch in ray order (a dense, per-thread accumulator:
-                                    // the same sums whatever the thread).
-                                    let p = texels.elements[el as usize].patch;
-                                    let slot = &mut acc[p as usize];
-                                    if *slot == 0.0 {
-                                        touched.push(p);
-                                    }
-                                    *slot += w as f64;
-                                }
-                                None => lost += w as f64,
-                            }
-                        }
+/// Everything a hemicube cast needs: the form-factor pass builds rows with it, the solve casts again
+/// the rows that were not kept.
+#[derive(Clone, Copy)]
+pub struct Caster<'a> {
+    /// Elements and patches.
+    pub texels: &'a Texels,
+    /// Lightmap UVs (hit → texel).
+    pub unwrap: &'a Unwrap,
+    /// The scene's BVH.
+    pub tracer: &'a Tracer,
+    /// Directions and weights.
+    pub cube: &'a Hemicube,
+    /// Offset, rotation, sky.
+    pub settings: &'a FormFactorSettings,
+}
+
+thread_local! {
+    /// Per thread: a weight per patch (all zero between rows), the patches a row touched, and the
+    /// row being encoded.
+    static ROW_SUMS: std::cell::RefCell<(Vec<f64>, Vec<u32>, Vec<u8>)> =
+        const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new())) };
+}
+
+impl Caster<'_> {
+    /// Casts element `e`'s hemicube; `hit(patch, weight)` is told every ray that lands on a patch,
+    /// in ray order.
+    pub fn cast(&self, e: usize, mut hit: impl FnMut(u32, f64)) -> Seen {
+        let (texels, tracer, s) = (self.texels, self.tracer, self.settings);
+        let frame = ElementFrame::new(&texels.elements[e], s);
+        let origin = frame.origin;
+        let mut seen = Seen::default();
+        for (d, &w) in self.cube.directions.iter().zip(&self.cube.weights) {
+            let dir = frame.direction(*d);
+            match tracer.closest(origin, dir) {
+                None => {
+                    seen.escaped += w as f64;
+                    if let Some(map) = &s.sky {
+                        seen.sky += map.radiance(dir).as_dvec3() * w as f64;
                     }
                 }
-                touched.sort_unstable();
-                let row: Vec<(u32, f32)> = touched
-                    .drain(..)
-                    .map(|p| {
-                        let w = std::mem::take(&mut acc[p as usize]);
-                        (p, w as f32)
-                    })
-                    .collect();
-                done(1);
-                (row, escaped as f32, lost as f32, sky.as_vec3())
-            })
-        })
-        .collect();
-    let mut out = Rows { start: Vec::with_capacity(rows.len() + 1), ..Default::default() };
-    out.start.push(0);
-    for (row, esc, lost, sky) in rows {
-        for (p, w) in row {
-            out.patch.push(p);
-            out.weight.push(w);
+                Some(h) => {
+                    let tri = h.tri as usize;
+                    // An element is one-sided: it gathers through its front hemisphere and sends
+                    // from its front face only. A back face (double-sided or not) therefore
+                    // absorbs and emits nothing; treating it as the front texel would let a
+                    // double-sided emitter light what lies behind it without paying for it.
+                    if dir.dot(tracer.face_normals[tri]) >= 0.0 {
+                        seen.lost += w as f64;
+                        continue;
+                    }
+                    let at = origin + dir * h.t + tracer.face_normals[tri] * s.offset;
+                    match element_at_hit(&h, tracer, self.unwrap, texels, at, s.offset) {
+                        Some(el) => hit(texels.elements[el as usize].patch, w as f64),
+                        None => seen.lost += w as f64,
+                    }
+                }
+            }
         }
-        out.start.push(out.patch.len());
-        out.escaped.push(esc);
-        out.absorbed_unmapped.push(lost);
-        if s.sky.is_some() {
-            out.sky.push(sky);
+        seen
+    }
+
+    /// Casts element `e`'s hemicube, sums its rays per patch and encodes the row; `f` is handed the
+    /// encoding, its entry count and what else the hemicube saw.
+    pub fn with_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, Seen) -> R) -> R {
+        let n_patches = self.texels.patch_area.len();
+        ROW_SUMS.with_borrow_mut(|(acc, touched, bytes)| {
+            // All zero since the previous row; grown once per thread, not zeroed per job.
+            if acc.len() < n_patches {
+                acc.resize(n_patches, 0.0);
+            }
+            // Summed per patch in ray order: the same sums whatever the thread.
+            let seen = self.cast(e, |p, w| {
+                let slot = &mut acc[p as usize];
+                if *slot == 0.0 {
+                    touched.push(p);
+                }
+                *slot += w;
+            });
+            touched.sort_unstable();
+            let row: Vec<(u32, f64)> = touched.drain(..).map(|p| (p, std::mem::take(&mut acc[p as usize]))).collect();
+            encode_row(&row, bytes);
+            f(bytes, row.len(), seen)
+        })
+    }
+
+    /// Irradiance gathered by element `e` from patch radiosities `patch_b`: through its kept row,
+    /// or through the same row cast and encoded again, so that which rows a memory limit keeps does
+    /// not change a single bit of the answer.
+    pub fn gather(&self, rows: &Rows, e: usize, patch_b: &[DVec3]) -> DVec3 {
+        let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + patch_b[p as usize] * w as f64);
+        match rows.row(e) {
+            Some(row) => sum(row),
+            None => self.with_row(e, |bytes, _, _| sum(RowEntries { bytes, patch: 0, left: 0 })),
         }
     }
-    out.rays = texels.elements.len() as u64 * cube.len() as u64;
+}
+
+/// An encoded row on the heap.
+type Row = Box<[u8]>;
+
+/// Elements per step of the form-factor pass: rows are kept in element order while they fit the
+/// budget, decided after each step, so which rows are kept does not depend on the thread count. A
+/// step is only encoded when the rows so far say it fits, so the budget is overshot by at most the
+/// first step's rows.
+const STEP: usize = 256;
+
+/// Casts every element's hemicube and keeps its row while the kept rows fit `budget` bytes (all of
+/// them without one); later rows are cast again at every sweep of the solve.
+/// `done(n)` is told as elements finish (from any thread).
+pub fn compute(caster: &Caster, budget: Option<usize>, done: &(dyn Fn(u64) + Sync)) -> Rows {
+    let texels = caster.texels;
+    let n = texels.elements.len();
+    let mut out = Rows {
+        rows: Vec::with_capacity(n),
+        escaped: Vec::with_capacity(n),
+        absorbed_unmapped: Vec::with_capacity(n),
+        ..Default::default()
+    };
+    let mut full = false;
+    for start in (0..n).step_by(STEP) {
+        // Rows of a step that would not fit, judged by the mean row so far, are not even encoded.
+        let step_len = STEP.min(n - start);
+        let mean = if out.entries > 0 { out.bytes as f64 / (start - out.recast) as f64 } else { 0.0 };
+        full |= budget.is_some_and(|b| out.bytes as f64 + mean * step_len as f64 > b as f64);
+        let keep = !full;
+        let step: Vec<(Option<Row>, usize, Seen)> = (start..start + step_len)
+            .into_par_iter()
+            .with_min_len(16)
+            .map(|e| {
+                let r = caster.with_row(e, |bytes, entries, seen| (keep.then(|| Box::from(bytes)), entries, seen));
+                done(1);
+                r
+            })
+            .collect();
+        for (row, entries, seen) in step {
+            let row = row.filter(|r| {
+                let cost = r.len() + ROW_OVERHEAD;
+                full |= budget.is_some_and(|b| out.bytes + cost > b);
+                if !full {
+                    out.bytes += cost;
+                    out.entries += entries;
+                }
+                !full
+            });
+            out.recast += row.is_none() as usize;
+            out.rows.push(row);
+            out.escaped.push(seen.escaped as f32);
+            out.absorbed_unmapped.push(seen.lost as f32);
+            if caster.settings.sky.is_some() {
+                out.sky.push(seen.sky.as_vec3());
+            }
+        }
+    }
+    out.rays = n as u64 * caster.cube.len() as u64;
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn decode(bytes: &[u8]) -> Vec<(u32, f32)> {
+        RowEntries { bytes, patch: 0, left: 0 }.collect()
+    }
+
+    #[test]
+    fn encoded_rows_give_back_every_patch_each_weight_to_half_float_rounding_and_the_row_sum() {
+        // Runs, gaps of every varint length, patch 0, weights from a whole hemicube down to 1e-9.
+        let mut row = Vec::new();
+        let mut x = 12345u64;
+        let mut p = 0u32;
+        for k in 0..3000 {
+            x = hash(x);
+            p += match k % 7 {
+                0 => 1 + (x % 300) as u32,
+                1 => 20_000,
+                _ => 1,
+            };
+            let w = 10f64.powf(-9.0 * (x >> 11) as f64 / (1u64 << 53) as f64);
+            row.push((if k == 0 { 0 } else { p }, w));
+        }
+        let mut bytes = Vec::new();
+        encode_row(&row, &mut bytes);
+        let back = decode(&bytes);
+        assert_eq!(back.len(), row.len());
+        // Rounding is carried from larger weights to smaller ones: no entry is off by more than its
+        // own rounding and its next larger neighbour's, and the row's sum is kept to the smallest
+        // weights' rounding.
+        let mut by_size: Vec<usize> = (0..row.len()).collect();
+        by_size.sort_by(|&a, &b| row[b].1.total_cmp(&row[a].1).then(a.cmp(&b)));
+        for (i, &k) in by_size.iter().enumerate() {
+            let ((p, w), (q, v)) = (row[k], back[k]);
+            assert_eq!(p, q);
+            let larger = if i == 0 { 0.0 } else { row[by_size[i - 1]].1 };
+            // Below 2⁻²⁹ halves are subnormal: an absolute step of 2⁻³⁹ after the scale.
+            let bound = 2f64.powi(-11) * (w + larger) * 1.001 + 2f64.powi(-39);
+            assert!((v as f64 - w).abs() <= bound, "patch {p}: {w} came back as {v}");
+        }
+        let sum: f64 = row.iter().map(|r| r.1).sum();
+        let sum_back: f64 = back.iter().map(|r| r.1 as f64).sum();
+        assert!((sum_back - sum).abs() < 1e-8 * sum, "row sum {sum} came back as {sum_back}");
+        assert!(bytes.len() < 3 * row.len(), "{} bytes for {} entries", bytes.len(), row.len());
+        encode_row(&[], &mut bytes);
+        assert!(bytes.is_empty() && decode(&bytes).is_empty());
+    }
 }

@@ -51,6 +51,11 @@ struct Args {
     /// --quality: 1e-4 at medium.
     #[arg(long)]
     tolerance: Option<f64>,
+    /// Peak memory limit in MiB. Form-factor rows that do not fit are not kept but cast again at
+    /// every sweep of the solve: slower, the same lightmaps to within the rows' half-float rounding.
+    /// report.json's `rows` tells how many were kept. Default: no limit.
+    #[arg(long, value_name = "MIB")]
+    max_memory: Option<u64>,
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -122,6 +127,7 @@ fn main() {
     }
     s.sky_map = args.sky_exr.clone();
     s.units = args.units;
+    s.max_memory = args.max_memory;
     s.preview = !args.no_preview;
     s.preview_width = args.preview_width;
     s.web = args.web;
@@ -151,6 +157,7 @@ fn main() {
                 if let Some(o) = &r.plan.openness {
                     println!("  {:<18}      {o}", "openness");
                 }
+                println!("  {:<18}      {}", "form-factor rows", r.rows.decision);
                 if args.verbose {
                     print_stages(&r);
                 }

@@ -25,6 +25,28 @@ pub struct Timings {
     pub preview: f64,
 }
 
+/// Peak resident memory (VmHWM, MiB) of the process when each stage ended: the stage where the
+/// figure jumps is the one that holds the memory. None where /proc does not tell it.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StagePeaks {
+    /// After loading.
+    pub load: Option<f64>,
+    /// After unwrapping.
+    pub unwrap: Option<f64>,
+    /// After rasterizing texels.
+    pub texels: Option<f64>,
+    /// After the BVH and texel visibility.
+    pub bvh: Option<f64>,
+    /// After the punctual lights' shadow rays.
+    pub lights: Option<f64>,
+    /// After the form-factor pass.
+    pub form_factors: Option<f64>,
+    /// After the solve.
+    pub solve: Option<f64>,
+    /// After writing (the bake's whole peak).
+    pub write: Option<f64>,
+}
+
 /// The pictures written beside the bake.
 #[derive(Clone, Debug, Serialize)]
 pub struct Pictures {
@@ -168,14 +190,18 @@ pub struct Report {
     pub elements: usize,
     /// Patches.
     pub patches: usize,
-    /// Non-zero form factors stored.
+    /// Non-zero form factors kept.
     pub form_factors: usize,
+    /// What the form-factor rows take, and whether a memory limit left some out.
+    pub rows: RowsReport,
     /// Hemicube rays cast.
     pub rays: u64,
     /// Fraction of all hemicube weight that escaped the scene (area-weighted).
     pub escaped_fraction: f64,
     /// Seconds per stage.
     pub timings: Timings,
+    /// Peak memory after each stage.
+    pub stage_peak_mib: StagePeaks,
     /// Solver outcome.
     pub solver: SolverReport,
     /// Energy audit.
@@ -199,10 +225,34 @@ pub struct Report {
     pub warnings: Vec<String>,
 }
 
+/// The form-factor rows' memory.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RowsReport {
+    /// Elements whose rows are kept.
+    pub kept: usize,
+    /// Elements whose rows were left out under --max-memory and are cast again at every sweep.
+    pub recast: usize,
+    /// MiB the kept rows take.
+    pub mib: f64,
+    /// MiB the rows were allowed under --max-memory (after what else the bake holds).
+    pub budget_mib: Option<f64>,
+    /// The decision in one line.
+    pub decision: String,
+}
+
 /// Peak resident set size of this process (VmHWM) in MiB, where /proc tells it.
 pub fn peak_memory_mib() -> Option<f64> {
+    proc_status_mib("VmHWM:")
+}
+
+/// Resident set size of this process now (VmRSS) in MiB, where /proc tells it.
+pub fn current_memory_mib() -> Option<f64> {
+    proc_status_mib("VmRSS:")
+}
+
+fn proc_status_mib(key: &str) -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let line = status.lines().find(|l| l.starts_with(key))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
 }

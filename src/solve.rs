@@ -7,7 +7,6 @@
 //! r·q/(1 − q), which is what the stopping test bounds, so a slowly converging scene (ρ near 1)
 //! is not stopped early by a small per-sweep change.
 
-use crate::formfactor::Rows;
 use crate::raster::Texels;
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
@@ -56,14 +55,6 @@ pub fn direct_only(texels: &Texels, incident: &[Vec3]) -> Solution {
     }
 }
 
-fn gather(rows: &Rows, patch_b: &[DVec3], e: usize) -> DVec3 {
-    let mut h = DVec3::ZERO;
-    for k in rows.start[e]..rows.start[e + 1] {
-        h += patch_b[rows.patch[k] as usize] * rows.weight[k] as f64;
-    }
-    h
-}
-
 fn patch_means(texels: &Texels, b: &[DVec3]) -> Vec<DVec3> {
     (0..texels.patch_area.len())
         .into_par_iter()
@@ -105,7 +96,12 @@ fn change_and_power(texels: &Texels, x: &[DVec3], y: &[DVec3]) -> (DVec3, DVec3)
 /// there; the tolerance is only tested after a plain sweep. When q stays at 1 (a closed scene that
 /// reflects everything has no finite solution) the solve stops with `converged: false` and
 /// finite values instead of iterating forever.
-pub fn solve(texels: &Texels, rows: &Rows, incident: &[Vec3], s: &SolveSettings) -> Solution {
+pub fn solve(
+    texels: &Texels,
+    gather: &(dyn Fn(usize, &[DVec3]) -> DVec3 + Sync),
+    incident: &[Vec3],
+    s: &SolveSettings,
+) -> Solution {
     let n = texels.elements.len();
     // The iteration runs in f64: near ρ = 1 the changes it must measure fall below f32 precision.
     let exitance: Vec<DVec3> = texels.elements.iter().map(|e| (e.emission * std::f32::consts::PI).as_dvec3()).collect();
@@ -124,7 +120,7 @@ pub fn solve(texels: &Texels, rows: &Rows, incident: &[Vec3], s: &SolveSettings)
     let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
     loop {
         let pb = patch_means(texels, &b);
-        h = (0..n).into_par_iter().with_min_len(256).map(|e| gather(rows, &pb, e) + incident[e].as_dvec3()).collect();
+        h = (0..n).into_par_iter().with_min_len(256).map(|e| gather(e, &pb) + incident[e].as_dvec3()).collect();
         let mut nb: Vec<DVec3> =
             (0..n).into_par_iter().with_min_len(256).map(|e| exitance[e] + albedo[e] * h[e]).collect();
         sweeps += 1;

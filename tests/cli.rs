@@ -343,3 +343,49 @@ fn quality_preset_sets_the_four_knobs_and_an_explicit_flag_wins() {
     assert_eq!(bake::Quality::default(), bake::Quality::Medium);
     assert_eq!(bake::Settings::default().hemicube_resolution, bake::Quality::Medium.knobs().1);
 }
+
+#[test]
+fn max_memory_keeps_the_peak_under_the_limit_and_the_lightmaps_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = fixtures().join("cornell_box/CornellBox.glb");
+    let run = |out: &str, extra: &[&str]| {
+        let o = bake()
+            .arg(&input)
+            .args(["--texel-budget", "8192", "--hemicube", "24", "--no-preview", "--out"])
+            .arg(dir.path().join(out))
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join(out).join("report.json")).unwrap()).unwrap();
+        (String::from_utf8_lossy(&o.stdout).to_string(), report)
+    };
+    let (_, free) = run("free", &[]);
+    let peak = free["peak_memory_mib"].as_f64().unwrap();
+    let rows = free["rows"]["mib"].as_f64().unwrap();
+    assert!(rows > 1.0, "rows take {rows} MiB");
+    // A limit that holds half the rows.
+    let limit = (peak - rows / 2.0).floor() as u64;
+    let (stdout, tight) = run("tight", &["--max-memory", &limit.to_string()]);
+    let kept = tight["rows"]["kept"].as_u64().unwrap();
+    let recast = tight["rows"]["recast"].as_u64().unwrap();
+    assert!(kept > 0 && recast > 0, "{}", tight["rows"]);
+    assert!(
+        tight["peak_memory_mib"].as_f64().unwrap() <= limit as f64,
+        "peak {} over {limit}",
+        tight["peak_memory_mib"]
+    );
+    assert!(stdout.contains("cast again at every sweep"), "{stdout}");
+    assert!(tight["warnings"].as_array().unwrap().iter().all(|w| !w.as_str().unwrap().contains("--max-memory")));
+    for entry in std::fs::read_dir(dir.path().join("free/lightmaps")).unwrap() {
+        let name = entry.unwrap().file_name();
+        let a = std::fs::read(dir.path().join("free/lightmaps").join(&name)).unwrap();
+        let b = std::fs::read(dir.path().join("tight/lightmaps").join(&name)).unwrap();
+        assert!(a == b, "{name:?} differs");
+    }
+    // Below what the bake needs without any rows: it still bakes, and says so.
+    let (_, floor) = run("floor", &["--max-memory", "1"]);
+    assert_eq!(floor["rows"]["kept"].as_u64(), Some(0));
+    assert!(floor["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("over --max-memory 1")));
+}

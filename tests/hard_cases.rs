@@ -205,14 +205,14 @@ fn light_does_not_leak_through_a_one_centimetre_wall_into_the_dark_room() {
     let mean_lit = lit / n_lit as f64;
     if std::env::var_os("BAKE_DEBUG_LEAK").is_some() {
         let (i, _) = b.texels.elements.iter().enumerate().find(|(_, e)| e.position == worst_at).unwrap();
-        for k in b.rows.start[i]..b.rows.start[i + 1] {
-            let p = b.rows.patch[k] as usize;
+        for (p, w) in b.rows.row(i).into_iter().flatten() {
+            let p = p as usize;
             let els = &b.texels.patch_elements[b.texels.patch_start[p] as usize..b.texels.patch_start[p + 1] as usize];
             let bsum: f32 = els.iter().map(|&e| b.solution.radiosity[e as usize].x).sum();
             if bsum > 0.5 {
                 eprintln!(
                     "  patch {p} w {} B {:?} at {:?}",
-                    b.rows.weight[k],
+                    w,
                     els.iter().map(|&e| b.solution.radiosity[e as usize].x).collect::<Vec<_>>(),
                     els.iter().map(|&e| b.texels.elements[e as usize].position).collect::<Vec<_>>()
                 );

@@ -48,7 +48,8 @@ fn main() {
         let mut rays = 0u64;
         for _ in 0..5 {
             let t = Instant::now();
-            let rows = formfactor::compute(&tx, &uw, &tracer, &cube, &ff, &|_| {});
+            let caster = formfactor::Caster { texels: &tx, unwrap: &uw, tracer: &tracer, cube: &cube, settings: &ff };
+            let rows = formfactor::compute(&caster, None, &|_| {});
             pass.push(t.elapsed().as_secs_f64());
             rays = rows.rays;
             let t = Instant::now();

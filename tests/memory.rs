@@ -1,0 +1,83 @@
+//! Form-factor rows in memory: half-float rows keep the hemicube's accounting, and rows a memory
+//! limit leaves out are cast again with the very same answer.
+
+mod common;
+
+use bake::formfactor::{self, Caster};
+use bake::hemicube::Hemicube;
+use bake::trace::Tracer;
+use bake::{bake_in_memory, form_factor_settings, raster, scene, unwrap, Settings};
+use common::fixtures;
+use glam::DVec3;
+
+fn small() -> Settings {
+    let mut s = Settings::default();
+    s.unwrap.texel_budget = 2048;
+    s.hemicube_resolution = 24;
+    s
+}
+
+#[test]
+fn every_row_with_its_escaped_and_lost_share_accounts_for_the_whole_hemicube() {
+    let b = bake_in_memory(&fixtures().join("cornell_box/CornellBox.glb"), &small()).unwrap();
+    let rows = &b.rows;
+    assert_eq!(rows.recast, 0);
+    let mut worst = 0.0f64;
+    for e in 0..b.texels.elements.len() {
+        let mapped: f64 = rows.row(e).unwrap().map(|(_, w)| w as f64).sum();
+        let total = mapped + rows.escaped[e] as f64 + rows.absorbed_unmapped[e] as f64;
+        worst = worst.max((total - 1.0).abs());
+    }
+    // The hemicube's weights sum to 1 (f32 table); the rows are kept to a half-float step.
+    assert!(worst < 1e-6, "a hemicube accounts for {worst} more or less than all of it");
+    assert!(rows.entries > 0 && rows.bytes < 3 * rows.entries + 40 * b.texels.elements.len());
+}
+
+#[test]
+fn rows_left_out_by_a_budget_are_cast_again_with_bit_identical_irradiance() {
+    let s = small();
+    let sc = scene::load(&fixtures().join("cornell_box/CornellBox.glb")).unwrap();
+    let uw = unwrap::unwrap(&sc, &s.unwrap).unwrap();
+    let mut tx = raster::build(&sc, &uw, s.patch_size);
+    let tracer = Tracer::build(&sc);
+    let cube = Hemicube::new(s.hemicube_resolution);
+    let ff = form_factor_settings(&sc, &s);
+    raster::split_patches_by_visibility(&mut tx, &tracer, ff.offset);
+    raster::mark_visibility(&mut tx, &sc, &uw, &tracer, ff.offset);
+    let caster = Caster { texels: &tx, unwrap: &uw, tracer: &tracer, cube: &cube, settings: &ff };
+    let all = formfactor::compute(&caster, None, &|_| {});
+    let half = formfactor::compute(&caster, Some(all.bytes / 2), &|_| {});
+    let none = formfactor::compute(&caster, Some(0), &|_| {});
+    let n = tx.elements.len();
+    assert!(half.bytes <= all.bytes / 2 && half.recast > 0 && half.recast < n, "{} of {n} recast", half.recast);
+    assert_eq!(none.recast, n);
+    assert_eq!(none.bytes, 0);
+    assert_eq!(
+        (half.escaped.clone(), half.absorbed_unmapped.clone()),
+        (all.escaped.clone(), all.absorbed_unmapped.clone())
+    );
+    // Patch radiosities that differ everywhere, so any difference in a row would show.
+    let pb: Vec<DVec3> = (0..tx.patch_area.len())
+        .map(|p| DVec3::new(1.0 + p as f64, 0.5 + (p as f64).sqrt(), 1.0 / (1.0 + p as f64)))
+        .collect();
+    for e in 0..n {
+        let h = caster.gather(&all, e, &pb);
+        assert_eq!(h, caster.gather(&half, e, &pb), "element {e}");
+        assert_eq!(h, caster.gather(&none, e, &pb), "element {e}");
+    }
+}
+
+#[test]
+fn a_bake_without_kept_rows_writes_the_same_lightmaps() {
+    let path = fixtures().join("cornell_box/CornellBox.glb");
+    let mut s = small();
+    let kept = bake_in_memory(&path, &s).unwrap();
+    s.max_memory = Some(0);
+    let recast = bake_in_memory(&path, &s).unwrap();
+    assert_eq!(recast.report.rows.recast, recast.texels.elements.len());
+    assert!(recast.report.rows.decision.contains("cast again at every sweep"), "{}", recast.report.rows.decision);
+    assert_eq!(kept.solution.sweeps, recast.solution.sweeps);
+    for (a, b) in kept.lightmaps.iter().zip(&recast.lightmaps) {
+        assert!(a.texels == b.texels, "lightmaps differ");
+    }
+}
