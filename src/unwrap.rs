@@ -6,7 +6,7 @@
 use crate::raster::for_each_covered;
 use crate::scene::Scene;
 use crate::xatlas;
-use glam::Vec2;
+use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
@@ -317,6 +317,47 @@ fn existing_layout(
     validate_layout(scene, insts, &list, side, side).map(|_| (list, side, side))
 }
 
+/// Texels of a packed w×h atlas that some triangle overlaps with positive area (xatlas UVs are in
+/// texels; faces it left out are skipped).
+fn covered_texels(meshes: &[(Vec<xatlas::Vertex>, Vec<u32>)], w: u32, h: u32) -> usize {
+    let mut covered = vec![false; w as usize * h as usize];
+    for (verts, idx) in meshes {
+        for t in idx.chunks_exact(3) {
+            let v = [0, 1, 2].map(|k| &verts[t[k] as usize]);
+            if v.iter().any(|v| v.atlasIndex < 0) {
+                continue;
+            }
+            let p = v.map(|v| Vec2::new(v.uv[0], v.uv[1]));
+            let orient = (p[1] - p[0]).perp_dot(p[2] - p[0]);
+            if orient.abs() < 1e-12 {
+                continue;
+            }
+            let (lo, hi) = (p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]));
+            let eps = 1e-3;
+            let (x0, y0) = ((lo.x + eps).floor().max(0.0) as u32, (lo.y + eps).floor().max(0.0) as u32);
+            let (x1, y1) = ((hi.x - eps).ceil().min(w as f32) as u32, (hi.y - eps).ceil().min(h as f32) as u32);
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    // Separating axes: the texel is outside when all four corners lie beyond one edge.
+                    let inside = (0..3).all(|k| {
+                        let (a, b) = (p[k], p[(k + 1) % 3]);
+                        let e = b - a;
+                        let len = e.length();
+                        [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].iter().any(|&(dx, dy)| {
+                            let c = Vec2::new(x as f32 + dx, y as f32 + dy);
+                            e.perp_dot(c - a) * orient.signum() > eps * len
+                        })
+                    });
+                    if inside {
+                        covered[(y * w + x) as usize] = true;
+                    }
+                }
+            }
+        }
+    }
+    covered.iter().filter(|&&c| c).count()
+}
+
 fn xatlas_unwrap(
     scene: &Scene,
     insts: &[usize],
@@ -330,9 +371,19 @@ fn xatlas_unwrap(
     // SAFETY: a null print function is checked for before every call.
     QUIET.call_once(|| unsafe { xatlas::SetPrint(None, false) });
     // xatlas has absolute epsilons (degenerate faces, chart areas): a millimetre-sized scene lost
-    // its small charts. It sees the scene scaled to a unit diagonal, with the density to match.
-    let extent = scene.extent().max(f32::MIN_POSITIVE);
-    let origin = scene.bounds.0;
+    // its small charts, and small objects in a large scene had their finely tessellated parts taken
+    // for degenerate (the 0.7 mm spheres of MetalRoughSpheres on their board: the faces around a
+    // pole parameterized 10⁴ times too large). It sees these instances scaled to a unit
+    // diagonal, with the density to match.
+    let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+    for &ii in insts {
+        for p in &scene.instances[ii].positions {
+            (lo, hi) = (lo.min(*p), hi.max(*p));
+        }
+    }
+    let extent = (hi - lo).length();
+    let extent = if extent.is_finite() && extent > 0.0 { extent } else { scene.extent().max(f32::MIN_POSITIVE) };
+    let origin = if lo.is_finite() { lo } else { scene.bounds.0 };
     let tpu = tpu * extent;
     let mut positions: Vec<Vec<[f32; 3]>> = Vec::new();
     for &ii in insts {
@@ -367,6 +418,18 @@ fn xatlas_unwrap(
     }
     let mut density = tpu;
     let (mut w, mut h);
+    // Texels these instances should cover at the requested density (their share of the budget).
+    let target: f64 = insts
+        .iter()
+        .flat_map(|&i| {
+            let inst = &scene.instances[i];
+            (0..inst.triangle_count()).map(move |t| inst.triangle(t))
+        })
+        .map(|[a, b, c]| tri_area(a, b, c) as f64)
+        .sum::<f64>()
+        * (tpu as f64 / extent as f64).powi(2);
+    let mut covered_before = f64::INFINITY;
+    let mut refits = 0;
     loop {
         let pack = xatlas::PackOptions {
             texelsPerUnit: density,
@@ -380,10 +443,25 @@ fn xatlas_unwrap(
         unsafe { xatlas::PackCharts(atlas.0, pack, None, std::ptr::null_mut()) };
         w = atlas.get().width.max(1);
         h = atlas.get().height.max(1);
-        if w <= s.max_resolution && h <= s.max_resolution {
+        if w > s.max_resolution || h > s.max_resolution {
+            density *= 0.95 * s.max_resolution as f32 / w.max(h) as f32;
+            continue;
+        }
+        // Under a texel budget, charts cover more texels than their area: every texel a chart
+        // touches counts, so a mesh of many small charts (an engine of 3000 parts) took several
+        // times its share. Past 1.5 times the share (what the border texels of a few charts cost) the
+        // density is lowered towards the share until the covered texels come within 1.5 times it,
+        // or stop falling (each chart covers at least a texel).
+        if s.texels_per_unit.is_some() || refits == 4 {
             break;
         }
-        density *= 0.95 * s.max_resolution as f32 / w.max(h) as f32;
+        let covered = covered_texels(&atlas.meshes(), w, h) as f64;
+        if covered <= 1.5 * target.max(16.0) || covered > 0.9 * covered_before {
+            break;
+        }
+        covered_before = covered;
+        density *= 0.98 * (target.max(16.0) / covered).sqrt() as f32;
+        refits += 1;
     }
     let size = Vec2::new(w as f32, h as f32);
     let mut out = Vec::new();
