@@ -52,6 +52,9 @@ pub struct Settings {
     /// Peak memory limit in MiB: form-factor rows beyond it are not kept but cast again at every
     /// sweep (slower, same answer to the half-float rounding of kept rows).
     pub max_memory: Option<u64>,
+    /// Hemicube interpolation threshold (0: every texel casts its own; see
+    /// [`formfactor::Interpolate`]).
+    pub interpolate: f32,
 }
 
 /// A quality preset: the knobs that trade accuracy for time, set together (see the README's
@@ -70,25 +73,49 @@ pub enum Quality {
     Ultra,
 }
 
+/// The knobs a preset sets.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Knobs {
+    /// Lightmap texels for the whole scene.
+    pub texel_budget: u32,
+    /// Hemicube resolution.
+    pub hemicube: u32,
+    /// Patch side in texels.
+    pub patch_size: u32,
+    /// Solver tolerance.
+    pub tolerance: f64,
+    /// Hemicube interpolation threshold (0: off).
+    pub interpolate: f32,
+}
+
 impl Quality {
-    /// (texel budget, hemicube resolution, patch size, solver tolerance).
-    pub fn knobs(self) -> (u32, u32, u32, f64) {
+    /// The knobs of this preset.
+    pub fn knobs(self) -> Knobs {
+        let k = |texel_budget, hemicube, patch_size, tolerance, interpolate| Knobs {
+            texel_budget,
+            hemicube,
+            patch_size,
+            tolerance,
+            interpolate,
+        };
         match self {
-            Quality::Draft => (2048, 24, 4, 1e-3),
-            Quality::Medium => (8192, 48, 4, 1e-4),
-            Quality::High => (8192, 96, 4, 1e-4),
-            Quality::Ultra => (32768, 96, 4, 1e-5),
+            Quality::Draft => k(2048, 24, 4, 1e-3, 0.3),
+            Quality::Medium => k(8192, 48, 4, 1e-4, 0.1),
+            Quality::High => k(8192, 96, 4, 1e-4, 0.1),
+            // Reference-grade: every texel casts its own hemicube.
+            Quality::Ultra => k(32768, 96, 4, 1e-5, 0.0),
         }
     }
 
     /// Settings at this quality, everything else at its default.
     pub fn settings(self) -> Settings {
         let mut s = Settings::default();
-        let (budget, hemicube, patch, tolerance) = self.knobs();
-        s.unwrap.texel_budget = budget;
-        s.hemicube_resolution = hemicube;
-        s.patch_size = patch;
-        s.solve.tolerance = tolerance;
+        let k = self.knobs();
+        s.unwrap.texel_budget = k.texel_budget;
+        s.hemicube_resolution = k.hemicube;
+        s.patch_size = k.patch_size;
+        s.solve.tolerance = k.tolerance;
+        s.interpolate = k.interpolate;
         s.quality = self;
         s
     }
@@ -118,7 +145,8 @@ impl Units {
 
 impl Default for Settings {
     fn default() -> Self {
-        let (texel_budget, hemicube_resolution, patch_size, tolerance) = Quality::Medium.knobs();
+        let Knobs { texel_budget, hemicube: hemicube_resolution, patch_size, tolerance, interpolate } =
+            Quality::Medium.knobs();
         Settings {
             unwrap: UnwrapSettings {
                 texel_budget,
@@ -142,6 +170,7 @@ impl Default for Settings {
             web: false,
             quality: Quality::Medium,
             max_memory: None,
+            interpolate,
         }
     }
 }
@@ -326,13 +355,22 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
     let rows = if gather {
         obs.stage("form factors", texels.elements.len() as u64);
-        formfactor::compute(&caster, budget, &|n| obs.advance(n))
+        let b0: Vec<Vec3> = texels
+            .elements
+            .iter()
+            .zip(&direct)
+            .map(|(e, d)| e.emission * std::f32::consts::PI + e.albedo * *d)
+            .collect();
+        let interp =
+            formfactor::Interpolate { threshold: settings.interpolate, b0: &b0, sky: Vec3::from(settings.sky) };
+        let interp = (settings.interpolate > 0.0).then_some(&interp);
+        formfactor::compute(&caster, budget, interp, &|n| obs.advance(n))
     } else {
         formfactor::Rows::empty(texels.elements.len())
     };
     timings.form_factors = t.elapsed().as_secs_f64();
     peaks.form_factors = crate::report::peak_memory_mib();
-    let memory = RowsReport::new(&rows, texels.elements.len(), settings.max_memory, budget);
+    let memory = RowsReport::new(&rows, texels.elements.len(), settings, budget);
 
     obs.stage("solve", 0);
     let t = Instant::now();
@@ -510,23 +548,39 @@ fn rows_budget(max_mib: u64, elements: usize) -> usize {
 }
 
 impl crate::report::RowsReport {
-    fn new(rows: &Rows, elements: usize, max_mib: Option<u64>, budget: Option<usize>) -> RowsReport {
+    fn new(rows: &Rows, elements: usize, settings: &Settings, budget: Option<usize>) -> RowsReport {
         let mib = rows.bytes as f64 / 1048576.0;
-        let kept = elements - rows.recast;
-        let decision = match max_mib {
+        let cast = elements - rows.interpolated;
+        let kept = cast - rows.recast;
+        let mut decision = match settings.max_memory {
             _ if rows.rays == 0 => "no hemicube was cast".to_string(),
             Some(m) if rows.recast > 0 => format!(
-                "{kept} of {elements} rows kept ({mib:.1} MiB, {:.1} MiB allowed under --max-memory {m}); {} cast again at every sweep",
+                "{kept} of {cast} rows kept ({mib:.1} MiB, {:.1} MiB allowed under --max-memory {m}); {} cast again at every sweep",
                 budget.unwrap_or(0) as f64 / 1048576.0,
                 rows.recast
             ),
             _ => format!(
-                "all {elements} rows kept: {mib:.1} MiB, {:.1} bytes per texel, {:.2} bytes per form factor",
+                "all {cast} rows kept: {mib:.1} MiB, {:.1} bytes per texel, {:.2} bytes per form factor",
                 rows.bytes as f64 / elements.max(1) as f64,
                 rows.bytes as f64 / rows.entries.max(1) as f64
             ),
         };
-        RowsReport { kept, recast: rows.recast, mib, budget_mib: budget.map(|b| b as f64 / 1048576.0), decision }
+        if settings.interpolate > 0.0 && rows.rays > 0 {
+            decision += &format!(
+                "; {} of {elements} texels ({:.0} %) interpolated from their neighbours' hemicubes (--interpolate {})",
+                rows.interpolated,
+                100.0 * rows.interpolated as f64 / elements.max(1) as f64,
+                settings.interpolate
+            );
+        }
+        RowsReport {
+            kept,
+            recast: rows.recast,
+            interpolated: rows.interpolated,
+            mib,
+            budget_mib: budget.map(|b| b as f64 / 1048576.0),
+            decision,
+        }
     }
 }
 

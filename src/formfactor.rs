@@ -23,6 +23,10 @@ pub struct Rows {
     pub bytes: usize,
     /// Elements whose rows were not kept (cast again at every sweep).
     pub recast: usize,
+    /// Elements that cast no hemicube but take the mean of their anchors' (see [`Interpolate`]).
+    pub interpolated: usize,
+    /// Per element (empty without interpolation): the anchors whose irradiance it takes the mean of.
+    pub anchors: Vec<Option<[u32; 4]>>,
     /// Per element: fraction of its hemicube that escapes the scene.
     pub escaped: Vec<f32>,
     /// Per element: fraction that lands on back faces, or on surface the lightmap does not cover;
@@ -380,6 +384,13 @@ impl Caster<'_> {
     /// or through the same row cast and encoded again, so that which rows a memory limit keeps does
     /// not change a single bit of the answer.
     pub fn gather(&self, rows: &Rows, e: usize, patch_b: &[DVec3]) -> DVec3 {
+        match rows.anchors.get(e) {
+            Some(Some(set)) => set.iter().map(|&a| self.gather_own(rows, a as usize, patch_b)).sum::<DVec3>() * 0.25,
+            _ => self.gather_own(rows, e, patch_b),
+        }
+    }
+
+    fn gather_own(&self, rows: &Rows, e: usize, patch_b: &[DVec3]) -> DVec3 {
         let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + patch_b[p as usize] * w as f64);
         match rows.row(e) {
             Some(row) => sum(row),
@@ -397,54 +408,191 @@ type Row = Box<[u8]>;
 /// first step's rows.
 const STEP: usize = 256;
 
-/// Casts every element's hemicube and keeps its row while the kept rows fit `budget` bytes (all of
-/// them without one); later rows are cast again at every sweep of the solve.
+/// Hemicube interpolation (as in ands/lightmapper): hemicubes are cast at every other texel in
+/// each direction (the anchors) first; a texel between anchors of its own chart whose first-bounce
+/// irradiance agrees to `threshold` takes their mean instead of casting its own, and every other
+/// texel casts. Saves up to three quarters of the rays where light is smooth; shadow edges and
+/// contacts, where anchors disagree, keep their own hemicubes.
+#[derive(Clone, Copy, Debug)]
+pub struct Interpolate<'a> {
+    /// Largest spread (max − min) of the anchors' first-bounce irradiance, relative to their mean,
+    /// at which a texel is interpolated.
+    pub threshold: f32,
+    /// Per element: radiosity before any bounce (π·emission + ρ·direct light of punctual lights).
+    pub b0: &'a [Vec3],
+    /// The uniform sky's radiance (ignored with an environment map, whose radiance rows carry).
+    pub sky: Vec3,
+}
+
+/// Area-weighted mean of `b` over each patch's elements.
+pub fn patch_means(texels: &Texels, b: &[DVec3]) -> Vec<DVec3> {
+    (0..texels.patch_area.len())
+        .into_par_iter()
+        .map(|p| {
+            let (s, e) = (texels.patch_start[p] as usize, texels.patch_start[p + 1] as usize);
+            let mut acc = DVec3::ZERO;
+            for &el in &texels.patch_elements[s..e] {
+                acc += b[el as usize] * texels.elements[el as usize].area as f64;
+            }
+            let a = texels.patch_area[p] as f64;
+            if a > 0.0 {
+                acc / a
+            } else {
+                DVec3::ZERO
+            }
+        })
+        .collect()
+}
+
+/// For each element, the anchors it could be interpolated from: the two or four nearest texels at
+/// even (x, y) of the same chart, unoccluded and facing the same way. `None` for anchors, and for
+/// texels without a full set (chart borders, straddling or covered texels), which cast.
+fn anchor_sets(texels: &Texels, unwrap: &Unwrap) -> Vec<Option<[u32; 4]>> {
+    let usable = |e: u32, of: &Element| {
+        let a = &texels.elements[e as usize];
+        a.chart == of.chart && !a.straddles && !a.hidden && a.normal.dot(of.normal) > 0.9
+    };
+    texels
+        .elements
+        .par_iter()
+        .map(|el| {
+            let (x, y) = (el.x as i64, el.y as i64);
+            if (x % 2 == 0 && y % 2 == 0) || el.straddles || el.hidden {
+                return None;
+            }
+            let atlas = &unwrap.atlases[el.atlas as usize];
+            let (w, h) = (atlas.width as i64, atlas.height as i64);
+            let grid = &texels.grids[el.atlas as usize];
+            let at = |dx: i64, dy: i64| -> Option<u32> {
+                let (xx, yy) = (x + dx, y + dy);
+                if xx < 0 || yy < 0 || xx >= w || yy >= h {
+                    return None;
+                }
+                let e = grid[(yy * w + xx) as usize];
+                (e != u32::MAX && usable(e, el)).then_some(e)
+            };
+            let set = match (x % 2 != 0, y % 2 != 0) {
+                (true, false) => [at(-1, 0)?, at(1, 0)?, at(-1, 0)?, at(1, 0)?],
+                (false, true) => [at(0, -1)?, at(0, 1)?, at(0, -1)?, at(0, 1)?],
+                _ => [at(-1, -1)?, at(1, -1)?, at(-1, 1)?, at(1, 1)?],
+            };
+            Some(set)
+        })
+        .collect()
+}
+
+/// Casts every element's hemicube (with `interpolate`, only those that cannot take their anchors'
+/// mean) and keeps its row while the kept rows fit `budget` bytes (all of them without one); later
+/// rows are cast again at every sweep of the solve.
 /// `done(n)` is told as elements finish (from any thread).
-pub fn compute(caster: &Caster, budget: Option<usize>, done: &(dyn Fn(u64) + Sync)) -> Rows {
+pub fn compute(
+    caster: &Caster,
+    budget: Option<usize>,
+    interpolate: Option<&Interpolate>,
+    done: &(dyn Fn(u64) + Sync),
+) -> Rows {
     let texels = caster.texels;
     let n = texels.elements.len();
+    let with_sky = caster.settings.sky.is_some();
     let mut out = Rows {
-        rows: Vec::with_capacity(n),
-        escaped: Vec::with_capacity(n),
-        absorbed_unmapped: Vec::with_capacity(n),
+        rows: vec![None; n],
+        escaped: vec![0.0; n],
+        absorbed_unmapped: vec![0.0; n],
+        sky: if with_sky { vec![Vec3::ZERO; n] } else { Vec::new() },
         ..Default::default()
     };
+    let sets = match interpolate {
+        Some(_) => anchor_sets(texels, caster.unwrap),
+        None => vec![None; n],
+    };
+    let pb0 = interpolate.map(|i| patch_means(texels, &i.b0.iter().map(|b| b.as_dvec3()).collect::<Vec<_>>()));
+    // First-bounce irradiance of every element cast so far (the anchors' tells whether a texel
+    // between them can be interpolated).
+    let mut probe = vec![0.0f64; if interpolate.is_some() { n } else { 0 }];
     let mut full = false;
-    for start in (0..n).step_by(STEP) {
-        // Rows of a step that would not fit, judged by the mean row so far, are not even encoded.
-        let step_len = STEP.min(n - start);
-        let mean = if out.entries > 0 { out.bytes as f64 / (start - out.recast) as f64 } else { 0.0 };
-        full |= budget.is_some_and(|b| out.bytes as f64 + mean * step_len as f64 > b as f64);
-        let keep = !full;
-        let step: Vec<(Option<Row>, usize, Seen)> = (start..start + step_len)
-            .into_par_iter()
-            .with_min_len(16)
-            .map(|e| {
-                let r = caster.with_row(e, |bytes, entries, seen| (keep.then(|| Box::from(bytes)), entries, seen));
-                done(1);
-                r
-            })
-            .collect();
-        for (row, entries, seen) in step {
-            let row = row.filter(|r| {
-                let cost = r.len() + ROW_OVERHEAD;
-                full |= budget.is_some_and(|b| out.bytes + cost > b);
-                if !full {
-                    out.bytes += cost;
-                    out.entries += entries;
+    let mut cast = 0usize;
+    let mut pass = |list: &[usize], out: &mut Rows, probe: &mut Vec<f64>| {
+        for chunk in list.chunks(STEP) {
+            // Rows of a step that would not fit, judged by the mean row so far, are not even encoded.
+            let kept = cast - out.recast;
+            let mean = if kept > 0 { out.bytes as f64 / kept as f64 } else { 0.0 };
+            full |= budget.is_some_and(|b| out.bytes as f64 + mean * chunk.len() as f64 > b as f64);
+            let keep = !full;
+            let step: Vec<(Option<Row>, usize, Seen, f64)> = chunk
+                .par_iter()
+                .with_min_len(16)
+                .map(|&e| {
+                    let r = caster.with_row(e, |bytes, entries, seen| {
+                        let h0 = match (interpolate, &pb0) {
+                            (Some(i), Some(pb)) => {
+                                let rows = RowEntries { bytes, patch: 0, left: 0 };
+                                let h = rows.fold(DVec3::ZERO, |h, (p, w)| h + pb[p as usize] * w as f64);
+                                let sky = if with_sky { seen.sky } else { i.sky.as_dvec3() * seen.escaped };
+                                let h = h + sky * std::f64::consts::PI;
+                                (h.x + h.y + h.z) / 3.0
+                            }
+                            _ => 0.0,
+                        };
+                        (keep.then(|| Box::from(bytes)), entries, seen, h0)
+                    });
+                    done(1);
+                    r
+                })
+                .collect();
+            for (&e, (row, entries, seen, h0)) in chunk.iter().zip(step) {
+                let row = row.filter(|r| {
+                    let cost = r.len() + ROW_OVERHEAD;
+                    full |= budget.is_some_and(|b| out.bytes + cost > b);
+                    if !full {
+                        out.bytes += cost;
+                        out.entries += entries;
+                    }
+                    !full
+                });
+                cast += 1;
+                out.recast += row.is_none() as usize;
+                out.rows[e] = row;
+                out.escaped[e] = seen.escaped as f32;
+                out.absorbed_unmapped[e] = seen.lost as f32;
+                if with_sky {
+                    out.sky[e] = seen.sky.as_vec3();
                 }
-                !full
-            });
-            out.recast += row.is_none() as usize;
-            out.rows.push(row);
-            out.escaped.push(seen.escaped as f32);
-            out.absorbed_unmapped.push(seen.lost as f32);
-            if caster.settings.sky.is_some() {
-                out.sky.push(seen.sky.as_vec3());
+                if !probe.is_empty() {
+                    probe[e] = h0;
+                }
             }
         }
+    };
+    let first: Vec<usize> = (0..n).filter(|&e| sets[e].is_none()).collect();
+    pass(&first, &mut out, &mut probe);
+    if let Some(i) = interpolate {
+        // Dark texels beside bright ones are told apart by the scene's light level, not their own.
+        let level = first.iter().map(|&e| probe[e]).sum::<f64>() / first.len().max(1) as f64;
+        let mut second = Vec::new();
+        out.anchors = vec![None; n];
+        for (e, set) in sets.iter().enumerate() {
+            let Some(set) = *set else { continue };
+            let h = set.map(|a| probe[a as usize]);
+            let (lo, hi) = (h.iter().cloned().fold(f64::INFINITY, f64::min), h.iter().cloned().fold(0.0, f64::max));
+            let mean = h.iter().sum::<f64>() / 4.0;
+            let lost = set.iter().map(|&a| out.absorbed_unmapped[a as usize]).fold(0.0, f32::max);
+            if lost < 0.1 && hi - lo <= i.threshold as f64 * mean.max(0.02 * level) {
+                out.anchors[e] = Some(set);
+                let avg = |v: &[f32]| set.iter().map(|&a| v[a as usize]).sum::<f32>() / 4.0;
+                out.escaped[e] = avg(&out.escaped);
+                out.absorbed_unmapped[e] = avg(&out.absorbed_unmapped);
+                if with_sky {
+                    out.sky[e] = set.iter().map(|&a| out.sky[a as usize]).sum::<Vec3>() / 4.0;
+                }
+                out.interpolated += 1;
+            } else {
+                second.push(e);
+            }
+        }
+        done(out.interpolated as u64);
+        pass(&second, &mut out, &mut probe);
     }
-    out.rays = n as u64 * caster.cube.len() as u64;
+    out.rays = cast as u64 * caster.cube.len() as u64;
     out
 }
 

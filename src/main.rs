@@ -17,13 +17,13 @@ struct Args {
     /// Output folder; replaced as a whole once the bake has succeeded.
     #[arg(long, short, default_value = "baked")]
     out: PathBuf,
-    /// Quality preset: sets --texel-budget, --hemicube, --patch-size and --tolerance together (each
-    /// flag given explicitly wins). Measured against an independent reference (README, "Accuracy and
-    /// time"); mean error and time on the Cornell box at 2 cores:
-    /// draft (2048 texels, hemicube 24, patch 4, tolerance 1e-3): 5.1 %, 0.5 s;
-    /// medium (8192, 48, 4, 1e-4): 2.0 %, 6.7 s;
-    /// high (8192, 96, 4, 1e-4): 1.2 %, 26 s;
-    /// ultra (32768, 96, 4, 1e-5): 0.9 %, 101 s.
+    /// Quality preset: sets --texel-budget, --hemicube, --patch-size, --tolerance and --interpolate
+    /// together (each flag given explicitly wins). Measured against an independent reference
+    /// (README, "Accuracy and time", has each preset's error and time):
+    /// draft (2048 texels, hemicube 24, patch 4, tolerance 1e-3, interpolate 0.3);
+    /// medium (8192, 48, 4, 1e-4, 0.1);
+    /// high (8192, 96, 4, 1e-4, 0.1);
+    /// ultra (32768, 96, 4, 1e-5, 0).
     #[arg(long, value_enum, default_value_t = bake::Quality::Medium)]
     quality: bake::Quality,
     /// Lightmap texels for the whole scene, spread evenly over its surface area (independent of the
@@ -51,6 +51,12 @@ struct Args {
     /// --quality: 1e-4 at medium.
     #[arg(long)]
     tolerance: Option<f64>,
+    /// Hemicube interpolation: hemicubes are cast at every other texel first; a texel between four
+    /// (or two) of them in its chart whose first-bounce irradiance agrees within this relative
+    /// spread takes their mean instead of casting its own; 0 casts every texel.
+    /// Default from --quality: 0.1 at medium.
+    #[arg(long, value_name = "SPREAD", value_parser = parse_spread)]
+    interpolate: Option<f32>,
     /// Peak memory limit in MiB. Form-factor rows that do not fit are not kept but cast again at
     /// every sweep of the solve: slower, the same lightmaps to within the rows' half-float rounding.
     /// report.json's `rows` tells how many were kept. Default: no limit.
@@ -128,6 +134,9 @@ fn main() {
     s.sky_map = args.sky_exr.clone();
     s.units = args.units;
     s.max_memory = args.max_memory;
+    if let Some(v) = args.interpolate {
+        s.interpolate = v;
+    }
     s.preview = !args.no_preview;
     s.preview_width = args.preview_width;
     s.web = args.web;
@@ -312,6 +321,13 @@ Exit codes:
   2  bad command line
   3  nothing to bake (no triangles, or nothing emits light)
   4  the output folder cannot be written (an existing one is left as it was)";
+
+fn parse_spread(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err("expected a non-negative number (0 turns interpolation off)".into()),
+    }
+}
 
 fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
     let v: Vec<f32> =

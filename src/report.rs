@@ -232,6 +232,8 @@ pub struct RowsReport {
     pub kept: usize,
     /// Elements whose rows were left out under --max-memory and are cast again at every sweep.
     pub recast: usize,
+    /// Elements that cast no hemicube of their own (--interpolate).
+    pub interpolated: usize,
     /// MiB the kept rows take.
     pub mib: f64,
     /// MiB the rows were allowed under --max-memory (after what else the bake holds).

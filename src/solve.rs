@@ -7,6 +7,7 @@
 //! r·q/(1 − q), which is what the stopping test bounds, so a slowly converging scene (ρ near 1)
 //! is not stopped early by a small per-sweep change.
 
+use crate::formfactor::patch_means;
 use crate::raster::Texels;
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
@@ -55,26 +56,6 @@ pub fn direct_only(texels: &Texels, incident: &[Vec3]) -> Solution {
     }
 }
 
-fn patch_means(texels: &Texels, b: &[DVec3]) -> Vec<DVec3> {
-    (0..texels.patch_area.len())
-        .into_par_iter()
-        .map(|p| {
-            let (s, e) = (texels.patch_start[p] as usize, texels.patch_start[p + 1] as usize);
-            let mut acc = DVec3::ZERO;
-            for &el in &texels.patch_elements[s..e] {
-                acc += b[el as usize] * texels.elements[el as usize].area as f64;
-            }
-            let a = texels.patch_area[p] as f64;
-            if a > 0.0 {
-                acc / a
-            } else {
-                DVec3::ZERO
-            }
-        })
-        .collect()
-}
-
-/// Iterates to the tolerance.
 /// Per-channel Σ A·|x − y| and Σ A·x.
 fn change_and_power(texels: &Texels, x: &[DVec3], y: &[DVec3]) -> (DVec3, DVec3) {
     let (mut c, mut p) = (DVec3::ZERO, DVec3::ZERO);

@@ -307,7 +307,7 @@ fn help_explains_every_flag_the_readme_lists_and_the_readme_lists_every_flag() {
 }
 
 #[test]
-fn quality_preset_sets_the_four_knobs_and_an_explicit_flag_wins() {
+fn quality_preset_sets_the_five_knobs_and_an_explicit_flag_wins() {
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, extra: &[&str]| -> serde_json::Value {
         let out = dir.path().join(name);
@@ -323,25 +323,30 @@ fn quality_preset_sets_the_four_knobs_and_an_explicit_flag_wins() {
     };
     let knobs = |r: &serde_json::Value| {
         let s = &r["settings"];
-        (
-            s["unwrap"]["texel_budget"].as_u64().unwrap() as u32,
-            s["hemicube_resolution"].as_u64().unwrap() as u32,
-            s["patch_size"].as_u64().unwrap() as u32,
-            s["solve"]["tolerance"].as_f64().unwrap(),
-        )
+        bake::Knobs {
+            texel_budget: s["unwrap"]["texel_budget"].as_u64().unwrap() as u32,
+            hemicube: s["hemicube_resolution"].as_u64().unwrap() as u32,
+            patch_size: s["patch_size"].as_u64().unwrap() as u32,
+            tolerance: s["solve"]["tolerance"].as_f64().unwrap(),
+            interpolate: s["interpolate"].as_f64().unwrap() as f32,
+        }
     };
     let draft = run("draft", &["--quality", "draft"]);
-    assert_eq!(knobs(&draft), bake::Quality::Draft.knobs());
+    let k = bake::Quality::Draft.knobs();
+    assert_eq!(knobs(&draft), k);
     assert_eq!(draft["settings"]["quality"], "draft");
-    // Cost follows the preset: 3·N² rays per texel.
-    let (budget, n, _, _) = bake::Quality::Draft.knobs();
-    assert!(draft["elements"].as_u64().unwrap() as u32 <= budget * 2);
-    assert_eq!(draft["rays"].as_u64().unwrap(), draft["elements"].as_u64().unwrap() * 3 * (n * n) as u64);
-    let mixed = run("mixed", &["--quality", "draft", "--hemicube", "12"]);
-    let (b, _, p, t) = bake::Quality::Draft.knobs();
-    assert_eq!(knobs(&mixed), (b, 12, p, t));
+    // Cost follows the preset: 3·N² rays per texel that casts its own hemicube.
+    let elements = draft["elements"].as_u64().unwrap();
+    let interpolated = draft["rows"]["interpolated"].as_u64().unwrap();
+    assert!(elements as u32 <= k.texel_budget * 2);
+    assert!(interpolated > 0 && interpolated < elements);
+    assert_eq!(draft["rays"].as_u64().unwrap(), (elements - interpolated) * 3 * (k.hemicube * k.hemicube) as u64);
+    let mixed = run("mixed", &["--quality", "draft", "--hemicube", "12", "--interpolate", "0"]);
+    assert_eq!(knobs(&mixed), bake::Knobs { hemicube: 12, interpolate: 0.0, ..k });
+    assert_eq!(mixed["rows"]["interpolated"].as_u64(), Some(0));
     assert_eq!(bake::Quality::default(), bake::Quality::Medium);
-    assert_eq!(bake::Settings::default().hemicube_resolution, bake::Quality::Medium.knobs().1);
+    let d = bake::Settings::default();
+    assert_eq!((d.hemicube_resolution, d.interpolate), (bake::Quality::Medium.knobs().hemicube, 0.1));
 }
 
 #[test]

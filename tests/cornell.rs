@@ -23,6 +23,7 @@ fn regression_settings() -> Settings {
     s.hemicube_resolution = 16;
     s.patch_size = 2;
     s.solve.tolerance = 1e-4;
+    s.interpolate = 0.0;
     s
 }
 

@@ -14,6 +14,8 @@ fn small() -> Settings {
     let mut s = Settings::default();
     s.unwrap.texel_budget = 2048;
     s.hemicube_resolution = 24;
+    // Every texel casts its own row here.
+    s.interpolate = 0.0;
     s
 }
 
@@ -45,9 +47,9 @@ fn rows_left_out_by_a_budget_are_cast_again_with_bit_identical_irradiance() {
     raster::split_patches_by_visibility(&mut tx, &tracer, ff.offset);
     raster::mark_visibility(&mut tx, &sc, &uw, &tracer, ff.offset);
     let caster = Caster { texels: &tx, unwrap: &uw, tracer: &tracer, cube: &cube, settings: &ff };
-    let all = formfactor::compute(&caster, None, &|_| {});
-    let half = formfactor::compute(&caster, Some(all.bytes / 2), &|_| {});
-    let none = formfactor::compute(&caster, Some(0), &|_| {});
+    let all = formfactor::compute(&caster, None, None, &|_| {});
+    let half = formfactor::compute(&caster, Some(all.bytes / 2), None, &|_| {});
+    let none = formfactor::compute(&caster, Some(0), None, &|_| {});
     let n = tx.elements.len();
     assert!(half.bytes <= all.bytes / 2 && half.recast > 0 && half.recast < n, "{} of {n} recast", half.recast);
     assert_eq!(none.recast, n);

@@ -197,9 +197,10 @@ fn curve_tool_sweeps_around_the_medium_preset_that_the_baker_uses() {
         let rest = &line[line.find(&format!("\"{key}\": ")).unwrap() + key.len() + 4..];
         rest[..rest.find([',', '}']).unwrap()].trim().parse().unwrap()
     };
-    let (budget, hemicube, patch, tolerance) = bake::Quality::Medium.knobs();
-    assert_eq!(num("texel-budget"), budget as f64);
-    assert_eq!(num("hemicube"), hemicube as f64);
-    assert_eq!(num("patch-size"), patch as f64);
-    assert_eq!(num("tolerance"), tolerance);
+    let k = bake::Quality::Medium.knobs();
+    assert_eq!(num("texel-budget"), k.texel_budget as f64);
+    assert_eq!(num("hemicube"), k.hemicube as f64);
+    assert_eq!(num("patch-size"), k.patch_size as f64);
+    assert_eq!(num("tolerance"), k.tolerance);
+    assert_eq!(num("interpolate") as f32, k.interpolate);
 }

@@ -2,7 +2,9 @@
 //! traversal of the very same rays, and wall time per stage, for the Cornell box and a larger
 //! shared scene; then how cost grows with texel count (four sizes of the Cornell box, the fitted
 //! exponent) and peak memory per texel (each size baked by the `bake` binary, which reports its
-//! own peak). Prints markdown tables; medians of 5 interleaved runs (3 for the sizes).
+//! own peak); last the two large shared scenes at the default preset, time and peak memory per
+//! stage. Prints markdown tables; medians of 5 interleaved runs (3 for the sizes, 1 for the large
+//! scenes).
 
 use bake::formfactor::{self, ElementFrame};
 use bake::hemicube::Hemicube;
@@ -49,7 +51,7 @@ fn main() {
         for _ in 0..5 {
             let t = Instant::now();
             let caster = formfactor::Caster { texels: &tx, unwrap: &uw, tracer: &tracer, cube: &cube, settings: &ff };
-            let rows = formfactor::compute(&caster, None, &|_| {});
+            let rows = formfactor::compute(&caster, None, None, &|_| {});
             pass.push(t.elapsed().as_secs_f64());
             rays = rows.rays;
             let t = Instant::now();
@@ -81,6 +83,7 @@ fn main() {
         stage_rows.push((name, b.report.timings));
     }
     scaling(root);
+    large(root);
     println!("\n| scene | load | unwrap | texels | BVH | form factors | solve |");
     println!("|---|---|---|---|---|---|---|");
     for (name, t) in stage_rows {
@@ -97,9 +100,10 @@ fn scaling(root: &Path) {
     let input = root.join("fixtures/cornell_box/CornellBox.glb");
     let exe = std::env::current_exe().expect("own path").with_file_name("bake");
     let out = std::env::temp_dir().join(format!("bake-bench-{}", std::process::id()));
-    println!("\n| texel budget | texels | bake (median of 3) | form factors | peak memory | per texel |");
-    println!("|---|---|---|---|---|---|");
+    println!("\n| texel budget | texels | bake (median of 3) | form factors | rows | peak memory | per texel |");
+    println!("|---|---|---|---|---|---|---|");
     let mut points = Vec::new();
+    let mut memory = Vec::new();
     for budget in [2048u32, 4096, 8192, 16384] {
         let mut walls = Vec::new();
         let mut last = serde_json::Value::Null;
@@ -118,12 +122,14 @@ fn scaling(root: &Path) {
         let texels = last["elements"].as_f64().unwrap();
         let ff = last["timings"]["form_factors"].as_f64().unwrap();
         let peak = last["peak_memory_mib"].as_f64().unwrap_or(f64::NAN);
+        let rows = last["rows"]["mib"].as_f64().unwrap_or(f64::NAN);
         let wall = median(walls);
         println!(
-            "| {budget} | {texels} | {wall:.2} s | {ff:.2} s | {peak:.1} MiB | {:.2} KiB |",
+            "| {budget} | {texels} | {wall:.2} s | {ff:.2} s | {rows:.1} MiB | {peak:.1} MiB | {:.2} KiB |",
             peak * 1024.0 / texels
         );
         points.push((texels.ln(), wall.ln()));
+        memory.push((texels, peak));
     }
     let _ = std::fs::remove_dir_all(&out);
     let n = points.len() as f64;
@@ -131,4 +137,60 @@ fn scaling(root: &Path) {
     let slope = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>()
         / points.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
     println!("\ncost grows as texels^{slope:.2} (least-squares slope of log time against log texels)");
+    // What each texel adds: the step in peak memory from the smallest size to the default one,
+    // leaving out what the process holds whatever the scene (code, libraries, thread stacks).
+    let (small, default) = (memory[0], memory[2]);
+    println!(
+        "memory per texel at the default budget: {:.2} KiB above the {:.1} MiB the smallest bake peaks at ({:.2} KiB with it)",
+        (default.1 - small.1) * 1024.0 / (default.0 - small.0),
+        small.1,
+        default.1 * 1024.0 / default.0
+    );
+}
+
+/// The two large shared scenes at the default preset (under `--sky 1`: they hold no light): wall
+/// time and peak memory after every stage, from one bake each by the `bake` binary.
+fn large(root: &Path) {
+    let exe = std::env::current_exe().expect("own path").with_file_name("bake");
+    let out = std::env::temp_dir().join(format!("bake-bench-large-{}", std::process::id()));
+    println!("\n| scene (default preset, --sky 1) | triangles | texels | load | unwrap | texels | BVH | form factors | solve | write | total |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    for scene in [
+        "khronos_MetalRoughSpheresNoTextures_glTF-Binary/MetalRoughSpheresNoTextures.glb",
+        "khronos_2CylinderEngine/2CylinderEngine.gltf",
+    ] {
+        let input = root.join("../shared/scenes").join(scene);
+        let t = Instant::now();
+        let status = std::process::Command::new(&exe)
+            .arg(&input)
+            .args(["--quiet", "--sky", "1", "--out"])
+            .arg(&out)
+            .status()
+            .expect("bake runs");
+        let wall = t.elapsed().as_secs_f64();
+        assert!(status.success(), "bake of {scene} failed");
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+        let cell = |stage: &str| {
+            format!(
+                "{:.2} s, {:.0} MiB",
+                r["timings"][stage].as_f64().unwrap_or(f64::NAN),
+                r["stage_peak_mib"][stage].as_f64().unwrap_or(f64::NAN)
+            )
+        };
+        let name = Path::new(scene).file_name().unwrap().to_string_lossy();
+        println!(
+            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {wall:.1} s |",
+            r["triangles"],
+            r["elements"],
+            cell("load"),
+            cell("unwrap"),
+            cell("texels"),
+            cell("bvh"),
+            cell("form_factors"),
+            cell("solve"),
+            cell("write")
+        );
+    }
+    let _ = std::fs::remove_dir_all(&out);
 }

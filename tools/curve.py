@@ -2,12 +2,14 @@
 wall time, rays and peak memory, and its error against the Mitsuba reference (tools/reference.py),
 then writes a CSV, a log-log plot and a Markdown table.
 
-    tools/.venv-ref/bin/python tools/curve.py [--out tools/curve] [--quick] [--cycles]
+    tools/.venv-ref/bin/python tools/curve.py [--out tools/curve] [--quick] [--cycles | --cycles-from CSV]
+                                              [--scenes cornell,yard,lamps] [--knobs hemicube,interpolate,...]
 
 Scenes: the Cornell box fixture (an emissive ceiling light, open front), an open yard under a
 uniform sky (ground and blocks) and a closed room lit only by four small, bright emissive tiles.
-Each knob (texel budget, hemicube resolution, patch size, solver tolerance) is swept with the
-others at the medium preset, and every preset is baked as it is.
+Each knob (texel budget, hemicube resolution, patch size, solver tolerance, hemicube
+interpolation) is swept with the others at the medium preset, interpolation once more at hemicube
+96 ("interpolate@hemicube96"), and every preset is baked as it is.
 
 Error: at fixed probe points, spread over all surfaces by area (the same points for every bake),
 the lightmap value a viewer reads (bilinear, at the probe's lightmap UV) against the reference
@@ -18,6 +20,8 @@ The reference's own noise is printed; errors near it are not resolved.
 --cycles adds Blender Cycles bakes of the same scenes at the same lightmap resolution (DIFFUSE pass,
 DIRECT + INDIRECT, no COLOR, × π; adaptive sampling off) at increasing sample counts, with Blender 5
 (tools/.venv-bpy); its time is the bake operator's alone (Blender's start and import excluded).
+--cycles-from takes those rows from an earlier run's CSV instead (Cycles does not change when bake
+does).
 """
 import argparse
 import csv
@@ -39,16 +43,20 @@ import gltf_lite  # noqa: E402
 import reference  # noqa: E402
 
 PRESETS = ["draft", "medium", "high", "ultra"]
-MEDIUM = {"texel-budget": 8192, "hemicube": 48, "patch-size": 4, "tolerance": 1e-4}
+MEDIUM = {"texel-budget": 8192, "hemicube": 48, "patch-size": 4, "tolerance": 1e-4, "interpolate": 0.1}
 SWEEPS = {
     "texel-budget": [1024, 2048, 8192, 32768],
     "hemicube": [16, 24, 48, 96],
     "patch-size": [1, 2, 4, 8],
     "tolerance": [1e-2, 1e-3, 1e-4, 1e-5],
+    "interpolate": [0, 0.03, 0.1, 0.3, 1.0],
 }
+# Knobs swept around another setting than medium: interpolation where hemicubes are costly.
+EXTRA_SWEEPS = {"interpolate@hemicube96": ({"hemicube": 96}, "interpolate", [0, 0.03, 0.1, 0.3, 1.0])}
 # Samples per probe × this: the yard's sky is sampled over the whole sphere and needs more.
 SPP_FACTOR = {"cornell": 1, "yard": 8, "lamps": 1}
-QUICK_SWEEPS = {"texel-budget": [1024, 4096], "hemicube": [8, 16], "patch-size": [2], "tolerance": [1e-2]}
+QUICK_SWEEPS = {"texel-budget": [1024, 4096], "hemicube": [8, 16], "patch-size": [2], "tolerance": [1e-2],
+                "interpolate": [0.3]}
 
 
 # ---------------------------------------------------------------- generated scenes
@@ -249,6 +257,9 @@ def main():
     ap.add_argument("--spp", type=int, default=8192)
     ap.add_argument("--cycles", action="store_true", help="also bake with Blender Cycles")
     ap.add_argument("--scenes", default="cornell,yard,lamps")
+    ap.add_argument("--knobs", help="comma-separated knobs to sweep (default: all, and the presets)")
+    ap.add_argument("--cycles-from", metavar="CSV",
+                    help="take the Cycles rows of an earlier run's CSV instead of baking with Blender again")
     args = ap.parse_args()
     if args.quick:
         args.probes, args.spp = min(args.probes, 300), min(args.spp, 256)
@@ -276,12 +287,18 @@ def main():
         visible = rl > 0.01 * rl.mean()
         noise = float((lum(ref_err)[visible]).mean() / rl[visible].mean())
         print(f"{name}: {len(pl)} probes ({(~visible).sum()} unlit, left out), reference {spp} spp in {ref_s:.0f} s, noise {100 * noise:.2f} %", flush=True)
+        wanted = set(args.knobs.split(",")) if args.knobs else None
         configs = [("preset", p, ["--quality", p]) for p in (PRESETS if not args.quick else ["draft", "medium"])]
-        for knob, values in sweeps.items():
+        configs = [c for c in configs if wanted is None or "preset" in wanted]
+        more = {} if args.quick else EXTRA_SWEEPS
+        for label, (base, knob, values) in [(k, ({}, k, v)) for k, v in sweeps.items()] + list(more.items()):
+            if wanted is not None and label not in wanted:
+                continue
             for v in values:
                 k = dict(MEDIUM)
+                k.update(base)
                 k[knob] = v
-                configs.append((knob, v, flags_for(k)))
+                configs.append((label, v, flags_for(k)))
         for knob, value, flags in configs:
             out = os.path.join(work, f"{name}-{knob}-{value}")
             wall, peak, report = run_bake(binary, path, out, flags + extra)
@@ -297,6 +314,12 @@ def main():
             print(f"  {knob:>13} {str(value):>7}: {wall:7.2f} s, {row['rays'] / 1e6:8.1f} Mrays, {peak:7.1f} MiB, "
                   f"{row['texels']:7d} texels, error {100 * mean_err:6.2f} % (p95 {100 * p95:6.2f} %)", flush=True)
             shutil.rmtree(out)
+        if args.cycles_from:
+            with open(args.cycles_from, newline="") as f:
+                for r in csv.DictReader(f):
+                    if r["scene"] == name and r["knob"] == "cycles":
+                        rows.append({k: (float(v) if k in ("seconds", "error", "p95_error", "reference_noise") else
+                                         int(v) if k == "value" else v) for k, v in r.items()})
         if args.cycles:
             import cycles_bake
 
