@@ -383,7 +383,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     };
     let incident: Vec<Vec3> = sky_in.iter().zip(&direct).map(|(s, d)| *s + *d).collect();
     let solution = if gather {
-        solve::solve(&texels, &|e, pb| caster.gather(&rows, e, pb), &incident, &settings.solve)
+        solve::solve(&texels, &|pb| caster.gather_all(&rows, pb), &incident, &settings.solve)
     } else {
         solve::direct_only(&texels, &incident)
     };

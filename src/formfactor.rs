@@ -390,6 +390,31 @@ impl Caster<'_> {
         }
     }
 
+    /// [`Caster::gather`] for every element at once: each row is read once per sweep, and an
+    /// interpolated texel takes the mean of its anchors' results (the same sums in the same order,
+    /// so the same bits).
+    pub fn gather_all(&self, rows: &Rows, patch_b: &[DVec3]) -> Vec<DVec3> {
+        let n = self.texels.elements.len();
+        let interpolated = |e: usize| matches!(rows.anchors.get(e), Some(Some(_)));
+        let mut h: Vec<DVec3> = (0..n)
+            .into_par_iter()
+            .with_min_len(256)
+            .map(|e| if interpolated(e) { DVec3::ZERO } else { self.gather_own(rows, e, patch_b) })
+            .collect();
+        if rows.interpolated > 0 {
+            let mean: Vec<(usize, DVec3)> = (0..n)
+                .into_par_iter()
+                .filter_map(|e| {
+                    rows.anchors[e].map(|set| (e, set.iter().map(|&a| h[a as usize]).sum::<DVec3>() * 0.25))
+                })
+                .collect();
+            for (e, v) in mean {
+                h[e] = v;
+            }
+        }
+        h
+    }
+
     fn gather_own(&self, rows: &Rows, e: usize, patch_b: &[DVec3]) -> DVec3 {
         let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + patch_b[p as usize] * w as f64);
         match rows.row(e) {

@@ -19,11 +19,11 @@ struct Args {
     out: PathBuf,
     /// Quality preset: sets --texel-budget, --hemicube, --patch-size, --tolerance and --interpolate
     /// together (each flag given explicitly wins). Measured against an independent reference
-    /// (README, "Accuracy and time", has each preset's error and time):
-    /// draft (2048 texels, hemicube 24, patch 4, tolerance 1e-3, interpolate 0.3);
-    /// medium (8192, 48, 4, 1e-4, 0.1);
-    /// high (8192, 96, 4, 1e-4, 0.1);
-    /// ultra (32768, 96, 4, 1e-5, 0).
+    /// (README, "Accuracy and time"); mean error and time on the Cornell box at 2 cores:
+    /// draft (2048 texels, hemicube 24, patch 4, tolerance 1e-3, interpolate 0.3): 5.5 %, 0.3 s;
+    /// medium (8192, 48, 4, 1e-4, 0.1): 2.1 %, 4.0 s;
+    /// high (8192, 96, 4, 1e-4, 0.1): 1.2 %, 15 s;
+    /// ultra (32768, 96, 4, 1e-5, 0): 0.9 %, 86 s.
     #[arg(long, value_enum, default_value_t = bake::Quality::Medium)]
     quality: bake::Quality,
     /// Lightmap texels for the whole scene, spread evenly over its surface area (independent of the

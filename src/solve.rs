@@ -67,8 +67,9 @@ fn change_and_power(texels: &Texels, x: &[DVec3], y: &[DVec3]) -> (DVec3, DVec3)
     (c, p)
 }
 
-/// `incident` is irradiance that does not depend on B (the sky through each element's escaping
-/// hemicube fraction); it is added to every gather.
+/// Iterates to the tolerance. `gather(patch_b)` is every element's irradiance from the patches'
+/// radiosities (one matrix–vector product); `incident` is irradiance that does not depend on B
+/// (the sky through each element's escaping hemicube fraction), added to every gather.
 ///
 /// Near ρ = 1 the plain iteration needs about ln(tol)/ln(ρ) sweeps (≈ 7000 at 0.999). Once the
 /// per-channel ratio q of successive changes has settled, the remaining geometric tail
@@ -79,7 +80,7 @@ fn change_and_power(texels: &Texels, x: &[DVec3], y: &[DVec3]) -> (DVec3, DVec3)
 /// finite values instead of iterating forever.
 pub fn solve(
     texels: &Texels,
-    gather: &(dyn Fn(usize, &[DVec3]) -> DVec3 + Sync),
+    gather: &(dyn Fn(&[DVec3]) -> Vec<DVec3> + Sync),
     incident: &[Vec3],
     s: &SolveSettings,
 ) -> Solution {
@@ -101,7 +102,8 @@ pub fn solve(
     let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
     loop {
         let pb = patch_means(texels, &b);
-        h = (0..n).into_par_iter().with_min_len(256).map(|e| gather(e, &pb) + incident[e].as_dvec3()).collect();
+        h = gather(&pb);
+        h.par_iter_mut().zip(incident).for_each(|(h, i)| *h += i.as_dvec3());
         let mut nb: Vec<DVec3> =
             (0..n).into_par_iter().with_min_len(256).map(|e| exitance[e] + albedo[e] * h[e]).collect();
         sweeps += 1;

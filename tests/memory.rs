@@ -62,10 +62,12 @@ fn rows_left_out_by_a_budget_are_cast_again_with_bit_identical_irradiance() {
     let pb: Vec<DVec3> = (0..tx.patch_area.len())
         .map(|p| DVec3::new(1.0 + p as f64, 0.5 + (p as f64).sqrt(), 1.0 / (1.0 + p as f64)))
         .collect();
+    let (h_all, h_half, h_none) =
+        (caster.gather_all(&all, &pb), caster.gather_all(&half, &pb), caster.gather_all(&none, &pb));
     for e in 0..n {
-        let h = caster.gather(&all, e, &pb);
-        assert_eq!(h, caster.gather(&half, e, &pb), "element {e}");
-        assert_eq!(h, caster.gather(&none, e, &pb), "element {e}");
+        assert_eq!(h_all[e], caster.gather(&all, e, &pb), "element {e}");
+        assert_eq!(h_all[e], h_half[e], "element {e}");
+        assert_eq!(h_all[e], h_none[e], "element {e}");
     }
 }
 
