@@ -351,7 +351,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     let gather = plan.gather && (emissive_texels || has_sky || (reflects && directly_lit));
     let t = Instant::now();
     let cube = Hemicube::new(if gather { settings.hemicube_resolution } else { 2 });
-    let caster = formfactor::Caster { texels: &texels, unwrap: &unwrap, tracer: &tracer, cube: &cube, settings: &ff };
+    let caster = formfactor::Caster::new(&texels, &unwrap, &tracer, &cube, &ff);
     let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
     let rows = if gather {
         obs.stage("form factors", texels.elements.len() as u64);

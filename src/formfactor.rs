@@ -191,6 +191,7 @@ pub fn element_at_hit(
     tracer: &Tracer,
     unwrap: &Unwrap,
     texels: &Texels,
+    keys: &[HitKey],
     seen_from: Vec3,
     offset: f32,
 ) -> Option<u32> {
@@ -204,20 +205,22 @@ pub fn element_at_hit(
     let p = c[0] * (1.0 - hit.u - hit.v) + c[1] * hit.u + c[2] * hit.v;
     let grid = &texels.grids[unwrap.atlas_of_instance[ii]];
     let (w, h) = (atlas.width as i64, atlas.height as i64);
-    let (x, y) = ((p.x.floor() as i64).clamp(0, w - 1), (p.y.floor() as i64).clamp(0, h - 1));
+    // Truncation of a non-negative value is its floor (and needs no libm call); below 0 both clamp
+    // to texel 0.
+    let (x, y) = ((p.x.max(0.0) as i64).min(w - 1), (p.y.max(0.0) as i64).min(h - 1));
     let chart = u.chart[t];
     let visible = |e: u32| {
-        let el = &texels.elements[e as usize];
-        if !el.straddles {
+        if !keys[e as usize].straddles {
             return true;
         }
+        let el = &texels.elements[e as usize];
         let target = el.position + el.face_normal * offset;
         let d = target - seen_from;
         let len = d.length();
         len <= 0.0 || !tracer.any_hit(seen_from, d / len, len * (1.0 - 1e-4))
     };
     let e = grid[(y * w + x) as usize];
-    if e != u32::MAX && texels.elements[e as usize].chart == chart && visible(e) {
+    if e != u32::MAX && keys[e as usize].chart == chart && visible(e) {
         return Some(e);
     }
     // The texel belongs to another chart's claim, is empty (a sliver), or its sample point is
@@ -232,7 +235,7 @@ pub fn element_at_hit(
                 continue;
             }
             let e = grid[(yy * w + xx) as usize];
-            if e != u32::MAX && texels.elements[e as usize].chart == chart {
+            if e != u32::MAX && keys[e as usize].chart == chart {
                 candidates[n] = ((Vec2::new(xx as f32 + 0.5, yy as f32 + 0.5) - p).length_squared(), e);
                 n += 1;
             }
@@ -295,9 +298,26 @@ pub struct Seen {
     pub sky: DVec3,
 }
 
+/// What a ray's hit needs of an element, kept apart from the elements so that the lookups of a
+/// hemicube's thousands of hits stay in cache.
+#[derive(Clone, Copy, Debug)]
+pub struct HitKey {
+    /// Chart of the element.
+    pub chart: u32,
+    /// Patch it belongs to.
+    pub patch: u32,
+    /// Whether its sample point may be hidden from a hit (see [`element_at_hit`]).
+    pub straddles: bool,
+}
+
+/// The hit keys of every element.
+pub fn hit_keys(texels: &Texels) -> Vec<HitKey> {
+    texels.elements.iter().map(|e| HitKey { chart: e.chart, patch: e.patch, straddles: e.straddles }).collect()
+}
+
 /// Everything a hemicube cast needs: the form-factor pass builds rows with it, the solve casts again
 /// the rows that were not kept.
-#[derive(Clone, Copy)]
+#[derive(Clone)]
 pub struct Caster<'a> {
     /// Elements and patches.
     pub texels: &'a Texels,
@@ -309,6 +329,7 @@ pub struct Caster<'a> {
     pub cube: &'a Hemicube,
     /// Offset, rotation, sky.
     pub settings: &'a FormFactorSettings,
+    keys: Vec<HitKey>,
 }
 
 thread_local! {
@@ -318,7 +339,19 @@ thread_local! {
         const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new())) };
 }
 
-impl Caster<'_> {
+impl<'a> Caster<'a> {
+    /// A caster over these texels (taken as they are now: patches split and straddling texels
+    /// marked).
+    pub fn new(
+        texels: &'a Texels,
+        unwrap: &'a Unwrap,
+        tracer: &'a Tracer,
+        cube: &'a Hemicube,
+        settings: &'a FormFactorSettings,
+    ) -> Caster<'a> {
+        Caster { texels, unwrap, tracer, cube, settings, keys: hit_keys(texels) }
+    }
+
     /// Casts element `e`'s hemicube; `hit(patch, weight)` is told every ray that lands on a patch,
     /// in ray order.
     pub fn cast(&self, e: usize, mut hit: impl FnMut(u32, f64)) -> Seen {
@@ -346,8 +379,8 @@ impl Caster<'_> {
                         continue;
                     }
                     let at = origin + dir * h.t + tracer.face_normals[tri] * s.offset;
-                    match element_at_hit(&h, tracer, self.unwrap, texels, at, s.offset) {
-                        Some(el) => hit(texels.elements[el as usize].patch, w as f64),
+                    match element_at_hit(&h, tracer, self.unwrap, texels, &self.keys, at, s.offset) {
+                        Some(el) => hit(self.keys[el as usize].patch, w as f64),
                         None => seen.lost += w as f64,
                     }
                 }

@@ -46,7 +46,7 @@ fn rows_left_out_by_a_budget_are_cast_again_with_bit_identical_irradiance() {
     let ff = form_factor_settings(&sc, &s);
     raster::split_patches_by_visibility(&mut tx, &tracer, ff.offset);
     raster::mark_visibility(&mut tx, &sc, &uw, &tracer, ff.offset);
-    let caster = Caster { texels: &tx, unwrap: &uw, tracer: &tracer, cube: &cube, settings: &ff };
+    let caster = Caster::new(&tx, &uw, &tracer, &cube, &ff);
     let all = formfactor::compute(&caster, None, None, &|_| {});
     let half = formfactor::compute(&caster, Some(all.bytes / 2), None, &|_| {});
     let none = formfactor::compute(&caster, Some(0), None, &|_| {});

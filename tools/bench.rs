@@ -50,7 +50,7 @@ fn main() {
         let mut rays = 0u64;
         for _ in 0..5 {
             let t = Instant::now();
-            let caster = formfactor::Caster { texels: &tx, unwrap: &uw, tracer: &tracer, cube: &cube, settings: &ff };
+            let caster = formfactor::Caster::new(&tx, &uw, &tracer, &cube, &ff);
             let rows = formfactor::compute(&caster, None, None, &|_| {});
             pass.push(t.elapsed().as_secs_f64());
             rays = rows.rays;
