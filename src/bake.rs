@@ -331,8 +331,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     let mut ff = form_factor_settings(&scene, settings);
     ff.sky = sky_map.clone();
     let mut texels = texels;
-    raster::split_patches_by_visibility(&mut texels, &tracer, ff.offset);
-    raster::mark_visibility(&mut texels, &scene, &unwrap, &tracer, ff.offset);
+    raster::prepare_for_gather(&mut texels, &scene, &unwrap, &tracer, ff.offset);
     timings.bvh = t.elapsed().as_secs_f64();
     peaks.bvh = crate::report::peak_memory_mib();
 

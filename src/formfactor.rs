@@ -12,7 +12,7 @@ use rayon::prelude::*;
 /// Form-factor rows F[element → patch], one per element, each encoded on its own (see
 /// [`encode_row`]): runs of consecutive patches with one half-float form factor each, a little over
 /// 2 bytes an entry instead of 8. A row may be left out to keep
-/// under a memory limit; it is then cast again at every sweep ([`Caster::gather`]).
+/// under a memory limit; it is then cast again at every sweep ([`Caster::gather_all`]).
 #[derive(Clone, Debug, Default)]
 pub struct Rows {
     /// Per element: its encoded row, or `None` where it is cast again at every sweep.
@@ -413,19 +413,10 @@ impl<'a> Caster<'a> {
         })
     }
 
-    /// Irradiance gathered by element `e` from patch radiosities `patch_b`: through its kept row,
-    /// or through the same row cast and encoded again, so that which rows a memory limit keeps does
-    /// not change a single bit of the answer.
-    pub fn gather(&self, rows: &Rows, e: usize, patch_b: &[DVec3]) -> DVec3 {
-        match rows.anchors.get(e) {
-            Some(Some(set)) => set.iter().map(|&a| self.gather_own(rows, a as usize, patch_b)).sum::<DVec3>() * 0.25,
-            _ => self.gather_own(rows, e, patch_b),
-        }
-    }
-
-    /// [`Caster::gather`] for every element at once: each row is read once per sweep, and an
-    /// interpolated texel takes the mean of its anchors' results (the same sums in the same order,
-    /// so the same bits).
+    /// Irradiance gathered by every element from patch radiosities `patch_b`, each row read once:
+    /// through its kept row, or through the same row cast and encoded again, so that which rows a
+    /// memory limit keeps does not change a single bit of the answer; an interpolated texel takes
+    /// the mean of its anchors' results.
     pub fn gather_all(&self, rows: &Rows, patch_b: &[DVec3]) -> Vec<DVec3> {
         let n = self.texels.elements.len();
         let interpolated = |e: usize| matches!(rows.anchors.get(e), Some(Some(_)));

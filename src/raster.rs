@@ -318,6 +318,13 @@ pub fn mark_visibility(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
     }
 }
 
+/// What the form-factor pass needs of the texels beyond [`build`]: patches split where their texels
+/// cannot see each other, and the texels that straddle an occluder or lie under a cover marked.
+pub fn prepare_for_gather(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
+    split_patches_by_visibility(t, tracer, offset);
+    mark_visibility(t, scene, unwrap, tracer, offset);
+}
+
 /// Splits every patch into groups of elements that see each other, so that no patch spans an
 /// occluder: a floor patch running under a thin wall would otherwise average the lit side's
 /// radiosity into what the dark side gathers (light leaking through the wall).

@@ -166,6 +166,18 @@ pub fn validate_layout(scene: &Scene, insts: &[usize], uvs: &[InstanceUv], w: u3
     Ok(())
 }
 
+/// Surface area of these instances' triangles (world units²).
+fn instances_area(scene: &Scene, insts: &[usize]) -> f64 {
+    insts
+        .iter()
+        .flat_map(|&i| {
+            let inst = &scene.instances[i];
+            (0..inst.triangle_count()).map(move |t| inst.triangle(t))
+        })
+        .map(|[a, b, c]| tri_area(a, b, c) as f64)
+        .sum()
+}
+
 /// Unwraps every material's instances into its own atlas.
 pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
     let total_area: f64 = scene
@@ -198,15 +210,7 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
             if s.mode != UnwrapMode::Auto {
                 return (None, None);
             }
-            let area: f64 = insts
-                .iter()
-                .flat_map(|&i| {
-                    let inst = &scene.instances[i];
-                    (0..inst.triangle_count()).map(move |t| inst.triangle(t))
-                })
-                .map(|[a, b, c]| tri_area(a, b, c) as f64)
-                .sum();
-            match existing_layout(scene, insts, area, tpu, s.max_resolution) {
+            match existing_layout(scene, insts, instances_area(scene, insts), tpu, s.max_resolution) {
                 Ok(v) => (Some(v), None),
                 Err(why) => (None, Some(why)),
             }
@@ -419,15 +423,7 @@ fn xatlas_unwrap(
     let mut density = tpu;
     let (mut w, mut h);
     // Texels these instances should cover at the requested density (their share of the budget).
-    let target: f64 = insts
-        .iter()
-        .flat_map(|&i| {
-            let inst = &scene.instances[i];
-            (0..inst.triangle_count()).map(move |t| inst.triangle(t))
-        })
-        .map(|[a, b, c]| tri_area(a, b, c) as f64)
-        .sum::<f64>()
-        * (tpu as f64 / extent as f64).powi(2);
+    let target = instances_area(scene, insts) * (tpu as f64 / extent as f64).powi(2);
     let mut covered_before = f64::INFINITY;
     let mut refits = 0;
     loop {

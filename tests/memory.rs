@@ -44,8 +44,7 @@ fn rows_left_out_by_a_budget_are_cast_again_with_bit_identical_irradiance() {
     let tracer = Tracer::build(&sc);
     let cube = Hemicube::new(s.hemicube_resolution);
     let ff = form_factor_settings(&sc, &s);
-    raster::split_patches_by_visibility(&mut tx, &tracer, ff.offset);
-    raster::mark_visibility(&mut tx, &sc, &uw, &tracer, ff.offset);
+    raster::prepare_for_gather(&mut tx, &sc, &uw, &tracer, ff.offset);
     let caster = Caster::new(&tx, &uw, &tracer, &cube, &ff);
     let all = formfactor::compute(&caster, None, None, &|_| {});
     let half = formfactor::compute(&caster, Some(all.bytes / 2), None, &|_| {});
@@ -65,7 +64,6 @@ fn rows_left_out_by_a_budget_are_cast_again_with_bit_identical_irradiance() {
     let (h_all, h_half, h_none) =
         (caster.gather_all(&all, &pb), caster.gather_all(&half, &pb), caster.gather_all(&none, &pb));
     for e in 0..n {
-        assert_eq!(h_all[e], caster.gather(&all, e, &pb), "element {e}");
         assert_eq!(h_all[e], h_half[e], "element {e}");
         assert_eq!(h_all[e], h_none[e], "element {e}");
     }

@@ -44,8 +44,7 @@ fn main() {
         let cube = Hemicube::new(settings.hemicube_resolution);
         let ff = form_factor_settings(&sc, &settings);
         // The same preparation as a bake: visibility-split patches, straddling texels marked.
-        raster::split_patches_by_visibility(&mut tx, &tracer, ff.offset);
-        raster::mark_visibility(&mut tx, &sc, &uw, &tracer, ff.offset);
+        raster::prepare_for_gather(&mut tx, &sc, &uw, &tracer, ff.offset);
         let (mut pass, mut raw) = (Vec::new(), Vec::new());
         let mut rays = 0u64;
         for _ in 0..5 {
