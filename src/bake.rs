@@ -55,6 +55,20 @@ pub struct Settings {
     /// Hemicube interpolation threshold (0: every texel casts its own; see
     /// [`formfactor::Interpolate`]).
     pub interpolate: f32,
+    /// Whether small emitters are gathered by shadow rays (see [`formfactor::EmitterSampling`]).
+    pub emitter_sampling: EmitterSampling,
+}
+
+/// How emissive surfaces are gathered.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum EmitterSampling {
+    /// By a shadow ray to each emitter texel where they are few (a quarter of a hemicube's rays
+    /// or fewer), through the hemicube otherwise.
+    #[default]
+    Auto,
+    /// Always through the hemicube.
+    Off,
 }
 
 /// A quality preset: the knobs that trade accuracy for time, set together (see the README's
@@ -171,6 +185,7 @@ impl Default for Settings {
             quality: Quality::Medium,
             max_memory: None,
             interpolate,
+            emitter_sampling: EmitterSampling::Auto,
         }
     }
 }
@@ -241,7 +256,12 @@ pub fn load_scene(path: &Path) -> Result<Scene, Error> {
 pub fn form_factor_settings(scene: &Scene, settings: &Settings) -> FormFactorSettings {
     let max_coord = scene.bounds.0.abs().max(scene.bounds.1.abs()).max_element();
     let offset = (settings.ray_offset * scene.extent()).max(max_coord * 64.0 * f32::EPSILON);
-    FormFactorSettings { offset, rotate: settings.rotate_hemicubes, sky: None }
+    FormFactorSettings {
+        offset,
+        rotate: settings.rotate_hemicubes,
+        sky: None,
+        sample_emitters: settings.emitter_sampling == EmitterSampling::Auto,
+    }
 }
 
 /// What a caller sees of a bake while it runs: the plan before any heavy work, then each stage
@@ -370,6 +390,11 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     timings.form_factors = t.elapsed().as_secs_f64();
     peaks.form_factors = crate::report::peak_memory_mib();
     let memory = RowsReport::new(&rows, texels.elements.len(), settings, budget);
+    let emitters = crate::report::EmittersReport {
+        sampled_patches: caster.emitters.patches,
+        sampled_texels: caster.emitters.texels,
+        decision: if gather { caster.emitters.decision.clone() } else { "no gather runs".into() },
+    };
 
     obs.stage("solve", 0);
     let t = Instant::now();
@@ -505,6 +530,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
         patches: texels.patch_area.len(),
         form_factors: rows.entries,
         rows: memory,
+        emitters,
         rays: rows.rays,
         escaped_fraction: esc_w / area_total.max(f64::MIN_POSITIVE),
         timings,
@@ -521,6 +547,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
         counters: Counters {
             hemicube_rays: rows.rays,
             shadow_rays,
+            emitter_rays: rows.emitter_rays,
             textures_decoded: scene.images.len(),
             solver_sweeps: solution.sweeps,
             bounce_sweeps: solution.sweeps.saturating_sub(1),

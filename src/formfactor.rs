@@ -32,8 +32,10 @@ pub struct Rows {
     /// Per element: fraction that lands on back faces, or on surface the lightmap does not cover;
     /// that light is absorbed there.
     pub absorbed_unmapped: Vec<f32>,
-    /// Rays cast by the form-factor pass (not counting the casts again during the solve).
+    /// Hemicube rays cast by the form-factor pass (not counting the casts again during the solve).
     pub rays: u64,
+    /// Shadow rays cast to directly sampled emitters by the form-factor pass.
+    pub emitter_rays: u64,
     /// Per element, with an environment sky: Σ over escaping rays of weight × sky radiance, so the
     /// sky's irradiance is π times it (empty without one).
     pub sky: Vec<Vec3>,
@@ -178,6 +180,156 @@ pub struct FormFactorSettings {
     pub rotate: bool,
     /// An environment sky: escaping rays gather its radiance by direction (`Rows::sky`).
     pub sky: Option<std::sync::Arc<crate::sky::EnvMap>>,
+    /// Gather small emitters by a shadow ray to each of their texels instead of through the
+    /// hemicube, where that is cheap (see [`EmitterSampling`]).
+    pub sample_emitters: bool,
+}
+
+/// A texel of a directly sampled patch, as a shadow ray's target.
+#[derive(Clone, Debug)]
+struct EmitterTexel {
+    /// Sample point lifted off the surface.
+    position: Vec3,
+    /// Face normal: it sends from its front only.
+    normal: Vec3,
+    area: f32,
+    patch: u32,
+    /// The pieces of surface the texel holds (`EmitterSampling::pieces[range]`), lifted like its
+    /// sample point.
+    pieces: std::ops::Range<u32>,
+}
+
+/// Unoccluded form factor from a point `p` with normal `n` to a planar polygon (at most 15
+/// corners): Lambert's contour integral Σ θₖ·(n·ĝₖ) / 2π over the polygon's part above the
+/// point's tangent plane. Exact at any distance, so a receiver touching an emitter gets its near
+/// field right where the point and disc approximations fail.
+pub fn point_to_polygon(p: Vec3, n: Vec3, polygon: &[Vec3]) -> f64 {
+    let (p, n) = (p.as_dvec3(), n.as_dvec3());
+    let mut clipped = [DVec3::ZERO; 16];
+    let mut k = 0;
+    let m = polygon.len().min(15);
+    for i in 0..m {
+        let (a, b) = (polygon[i].as_dvec3() - p, polygon[(i + 1) % m].as_dvec3() - p);
+        let (da, db) = (n.dot(a), n.dot(b));
+        if da >= 0.0 {
+            clipped[k] = a;
+            k += 1;
+        }
+        if (da >= 0.0) != (db >= 0.0) {
+            clipped[k] = a + (b - a) * (da / (da - db));
+            k += 1;
+        }
+    }
+    let mut sum = 0.0;
+    for i in 0..k {
+        let (a, b) = (clipped[i], clipped[(i + 1) % k]);
+        let c = a.cross(b);
+        let len = c.length();
+        if len > 0.0 {
+            sum += len.atan2(a.dot(b)) * n.dot(c) / len;
+        }
+    }
+    sum.abs() / std::f64::consts::TAU
+}
+
+/// Direct emitter sampling: a small bright emitter covers a few hemicube pixels, so whether a
+/// pixel's ray hits it or misses it decides a large share of a texel's light, and the grid's
+/// aliasing shows as blotches and banded shadows. Instead, every texel casts one shadow ray to
+/// each texel of the emitting patches (Wallace, Elmquist, Haines 1989) and, where it is visible,
+/// takes that texel's form factor by Lambert's contour formula over its footprint
+/// ([`point_to_polygon`]: exact near the emitter too); the hemicube's rays that land on those patches
+/// are dropped. The
+/// emitters' own radiosity (what they reflect) travels the same way, so bounces stay exact to
+/// the solve. Used when those texels number at most a quarter of a hemicube's rays: large
+/// emitters are what the hemicube samples well, and there sampling them would cost more rays than
+/// it saves.
+#[derive(Clone, Debug, Default)]
+pub struct EmitterSampling {
+    targets: Vec<EmitterTexel>,
+    pieces: Vec<Vec<Vec3>>,
+    /// Patches gathered by shadow rays.
+    pub patches: usize,
+    /// Their texels (shadow rays per receiving texel).
+    pub texels: usize,
+    /// The decision, in one line.
+    pub decision: String,
+}
+
+impl EmitterSampling {
+    /// Decides for these texels and this hemicube; `sampled[p]` is set for each sampled patch.
+    fn decide(texels: &Texels, cube_rays: usize, s: &FormFactorSettings, sampled: &mut [bool]) -> EmitterSampling {
+        let emits = |e: &Element| !e.hidden && e.emission.max_element() > 0.0;
+        let patches: Vec<usize> = (0..texels.patch_area.len())
+            .filter(|&p| {
+                let (s, t) = (texels.patch_start[p] as usize, texels.patch_start[p + 1] as usize);
+                texels.patch_elements[s..t].iter().any(|&e| emits(&texels.elements[e as usize]))
+            })
+            .collect();
+        if patches.is_empty() {
+            return EmitterSampling { decision: "no emissive texel: nothing to sample".into(), ..Default::default() };
+        }
+        let members = |p: usize| {
+            let (s, t) = (texels.patch_start[p] as usize, texels.patch_start[p + 1] as usize);
+            texels.patch_elements[s..t]
+                .iter()
+                .map(|&e| &texels.elements[e as usize])
+                .filter(|e| !e.hidden && e.area > 0.0)
+        };
+        let n: usize = patches.iter().map(|&p| members(p).count()).sum();
+        let limit = cube_rays / 4;
+        let (np, nt, offset) = (patches.len(), n, s.offset);
+        if !s.sample_emitters {
+            return EmitterSampling {
+                decision: format!(
+                    "{nt} emissive-patch texel(s) gathered through the hemicube (--emitter-sampling off)"
+                ),
+                ..Default::default()
+            };
+        }
+        if n > limit {
+            return EmitterSampling {
+                decision: format!(
+                    "{nt} emissive-patch texels gathered through the hemicube: a shadow ray to each would cost more than a quarter of a hemicube's {cube_rays} rays (large emitters are what it samples well)"
+                ),
+                ..Default::default()
+            };
+        }
+        let mut targets = Vec::with_capacity(n);
+        let mut pieces = Vec::new();
+        for &p in &patches {
+            sampled[p] = true;
+            let (s, t) = (texels.patch_start[p] as usize, texels.patch_start[p + 1] as usize);
+            for &ei in &texels.patch_elements[s..t] {
+                let e = &texels.elements[ei as usize];
+                if e.hidden || e.area <= 0.0 {
+                    continue;
+                }
+                let all = &texels.emitter_pieces;
+                let first = all.partition_point(|q| q.0 < ei);
+                let start = pieces.len() as u32;
+                for (_, piece) in all[first..].iter().take_while(|q| q.0 == ei) {
+                    pieces.push(piece.iter().map(|&c| c + e.face_normal * offset).collect());
+                }
+                targets.push(EmitterTexel {
+                    position: e.position + e.face_normal * offset,
+                    normal: e.face_normal,
+                    area: e.area,
+                    patch: p as u32,
+                    pieces: start..pieces.len() as u32,
+                });
+            }
+        }
+        EmitterSampling {
+            targets,
+            pieces,
+            patches: np,
+            texels: nt,
+            decision: format!(
+                "{np} emissive patch(es) sampled directly: a shadow ray from every texel to each of their {nt} texels ({:.1} % of a hemicube's {cube_rays} rays) instead of the hemicube's aliased hits",
+                100.0 * nt as f64 / cube_rays.max(1) as f64
+            ),
+        }
+    }
 }
 
 /// Maps a hit on a triangle to the element whose texel holds that point.
@@ -296,6 +448,8 @@ pub struct Seen {
     pub lost: f64,
     /// Σ weight × sky radiance over escaping rays.
     pub sky: DVec3,
+    /// Shadow rays cast to directly sampled emitters.
+    pub shadow_rays: u64,
 }
 
 /// What a ray's hit needs of an element, kept apart from the elements so that the lookups of a
@@ -308,11 +462,18 @@ pub struct HitKey {
     pub patch: u32,
     /// Whether its sample point may be hidden from a hit (see [`element_at_hit`]).
     pub straddles: bool,
+    /// Whether its patch is gathered by shadow rays rather than the hemicube
+    /// ([`EmitterSampling`]).
+    pub sampled: bool,
 }
 
 /// The hit keys of every element.
 pub fn hit_keys(texels: &Texels) -> Vec<HitKey> {
-    texels.elements.iter().map(|e| HitKey { chart: e.chart, patch: e.patch, straddles: e.straddles }).collect()
+    texels
+        .elements
+        .iter()
+        .map(|e| HitKey { chart: e.chart, patch: e.patch, straddles: e.straddles, sampled: false })
+        .collect()
 }
 
 /// Everything a hemicube cast needs: the form-factor pass builds rows with it, the solve casts again
@@ -329,6 +490,8 @@ pub struct Caster<'a> {
     pub cube: &'a Hemicube,
     /// Offset, rotation, sky.
     pub settings: &'a FormFactorSettings,
+    /// How emitters are gathered.
+    pub emitters: EmitterSampling,
     keys: Vec<HitKey>,
 }
 
@@ -349,7 +512,13 @@ impl<'a> Caster<'a> {
         cube: &'a Hemicube,
         settings: &'a FormFactorSettings,
     ) -> Caster<'a> {
-        Caster { texels, unwrap, tracer, cube, settings, keys: hit_keys(texels) }
+        let mut sampled = vec![false; texels.patch_area.len()];
+        let emitters = EmitterSampling::decide(texels, cube.len(), settings, &mut sampled);
+        let mut keys = hit_keys(texels);
+        for k in &mut keys {
+            k.sampled = sampled[k.patch as usize];
+        }
+        Caster { texels, unwrap, tracer, cube, settings, emitters, keys }
     }
 
     /// Casts element `e`'s hemicube; `hit(patch, weight)` is told every ray that lands on a patch,
@@ -380,11 +549,39 @@ impl<'a> Caster<'a> {
                     }
                     let at = origin + dir * h.t + tracer.face_normals[tri] * s.offset;
                     match element_at_hit(&h, tracer, self.unwrap, texels, &self.keys, at, s.offset) {
+                        // Gathered by its shadow rays below.
+                        Some(el) if self.keys[el as usize].sampled => {}
                         Some(el) => hit(self.keys[el as usize].patch, w as f64),
                         None => seen.lost += w as f64,
                     }
                 }
             }
+        }
+        let el = &texels.elements[e];
+        for t in &self.emitters.targets {
+            let d = t.position - origin;
+            let r2 = d.length_squared();
+            if r2 <= 0.0 || !r2.is_finite() {
+                continue;
+            }
+            let r = r2.sqrt();
+            let dir = d / r;
+            let (cos_i, cos_j) = (el.normal.dot(dir), -t.normal.dot(dir));
+            if cos_i <= 0.0 || cos_j <= 0.0 || el.face_normal.dot(dir) <= 0.0 {
+                continue;
+            }
+            seen.shadow_rays += 1;
+            if tracer.any_hit(origin, dir, r * (1.0 - 1e-4)) {
+                continue;
+            }
+            let f = if t.pieces.is_empty() {
+                // The disc approximation, bounded where r → 0.
+                t.area as f64 * cos_i as f64 * cos_j as f64 / (std::f64::consts::PI * r2 as f64 + t.area as f64)
+            } else {
+                let pieces = &self.emitters.pieces[t.pieces.start as usize..t.pieces.end as usize];
+                pieces.iter().map(|q| point_to_polygon(origin, el.normal, q)).sum()
+            };
+            hit(t.patch, f);
         }
         seen
     }
@@ -599,6 +796,7 @@ pub fn compute(
                     !full
                 });
                 cast += 1;
+                out.emitter_rays += seen.shadow_rays;
                 out.recast += row.is_none() as usize;
                 out.rows[e] = row;
                 out.escaped[e] = seen.escaped as f32;

@@ -62,6 +62,12 @@ struct Args {
     /// report.json's `rows` tells how many were kept. Default: no limit.
     #[arg(long, value_name = "MIB")]
     max_memory: Option<u64>,
+    /// How emissive surfaces are gathered. auto: a shadow ray from every texel to each texel of
+    /// the emitting patches where those are few (at most a quarter of a hemicube's rays), which
+    /// removes the hemicube's aliasing of small bright emitters; the hemicube otherwise. off:
+    /// always the hemicube.
+    #[arg(long, value_enum, default_value_t = bake::EmitterSampling::Auto)]
+    emitter_sampling: bake::EmitterSampling,
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -134,6 +140,7 @@ fn main() {
     s.sky_map = args.sky_exr.clone();
     s.units = args.units;
     s.max_memory = args.max_memory;
+    s.emitter_sampling = args.emitter_sampling;
     if let Some(v) = args.interpolate {
         s.interpolate = v;
     }
@@ -166,6 +173,7 @@ fn main() {
                 if let Some(o) = &r.plan.openness {
                     println!("  {:<18}      {o}", "openness");
                 }
+                println!("  {:<18}      {}", "emitters", r.emitters.decision);
                 println!("  {:<18}      {}", "form-factor rows", r.rows.decision);
                 if args.verbose {
                     print_stages(&r);

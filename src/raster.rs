@@ -30,14 +30,19 @@ fn clip(poly: &[Vec2], keep: impl Fn(Vec2) -> f32) -> Vec<Vec2> {
     out
 }
 
-/// Area and centroid of the part of triangle `tri` (texel units) inside texel (x, y).
-pub fn texel_overlap(tri: [Vec2; 3], x: u32, y: u32) -> (f32, Vec2) {
+/// The part of triangle `tri` (texel units) inside texel (x, y), as a polygon.
+pub fn texel_piece(tri: [Vec2; 3], x: u32, y: u32) -> Vec<Vec2> {
     let (x0, y0) = (x as f32, y as f32);
     let mut p = tri.to_vec();
     p = clip(&p, |q| q.x - x0);
     p = clip(&p, |q| x0 + 1.0 - q.x);
     p = clip(&p, |q| q.y - y0);
-    p = clip(&p, |q| y0 + 1.0 - q.y);
+    clip(&p, |q| y0 + 1.0 - q.y)
+}
+
+/// Area and centroid of the part of triangle `tri` (texel units) inside texel (x, y).
+pub fn texel_overlap(tri: [Vec2; 3], x: u32, y: u32) -> (f32, Vec2) {
+    let p = texel_piece(tri, x, y);
     if p.len() < 3 {
         return (0.0, Vec2::ZERO);
     }
@@ -123,6 +128,10 @@ pub struct Texels {
     pub patch_start: Vec<u32>,
     /// Element indices grouped by patch.
     pub patch_elements: Vec<u32>,
+    /// For the elements of emissive materials, sorted by element: the world-space pieces of
+    /// surface their texel holds (the texel square clipped to each triangle it overlaps), which
+    /// direct emitter sampling integrates over.
+    pub emitter_pieces: Vec<(u32, Vec<Vec3>)>,
 }
 
 struct Claim {
@@ -156,6 +165,8 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
         let (w, h) = (atlas.width, atlas.height);
         let size = Vec2::new(w as f32, h as f32);
         let mut claims: Vec<Option<Claim>> = (0..w * h).map(|_| None).collect();
+        let emits = scene.materials[atlas.material].emission.max_element() > 0.0;
+        let mut pieces: HashMap<u32, Vec<Vec<Vec3>>> = HashMap::new();
         for &ii in &atlas.instances {
             let inst = &scene.instances[ii];
             let u = &unwrap.uvs[ii];
@@ -169,6 +180,16 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
                 }
                 let scale = world_area / uv_area;
                 for_each_covered(px, w, h, |x, y, cov, centroid| {
+                    if emits {
+                        let world = texel_piece(px, x, y)
+                            .into_iter()
+                            .map(|q| {
+                                let bary = barycentric(px, q);
+                                a * bary.x + b * bary.y + c * bary.z
+                            })
+                            .collect();
+                        pieces.entry(y * w + x).or_default().push(world);
+                    }
                     let slot = &mut claims[(y * w + x) as usize];
                     match slot {
                         Some(cl) => {
@@ -237,6 +258,9 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
                     patch_members.push(Vec::new());
                 }
                 let ei = t.elements.len() as u32;
+                if let Some(list) = pieces.remove(&(y * w + x)) {
+                    t.emitter_pieces.extend(list.into_iter().map(|p| (ei, p)));
+                }
                 patch_members[patch as usize].push(ei);
                 grid[(y * w + x) as usize] = ei;
                 t.elements.push(Element {

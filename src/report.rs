@@ -161,6 +161,8 @@ pub struct Counters {
     pub hemicube_rays: u64,
     /// Shadow rays towards punctual lights.
     pub shadow_rays: u64,
+    /// Shadow rays towards directly sampled emitter texels (the form-factor pass).
+    pub emitter_rays: u64,
     /// Images decoded (base colour and emissive textures that a bake reads).
     pub textures_decoded: usize,
     /// Solver sweeps (gathers over the form factors).
@@ -194,6 +196,8 @@ pub struct Report {
     pub form_factors: usize,
     /// What the form-factor rows take, and whether a memory limit left some out.
     pub rows: RowsReport,
+    /// How emissive surfaces are gathered: by shadow rays to their texels or through the hemicube.
+    pub emitters: EmittersReport,
     /// Hemicube rays cast.
     pub rays: u64,
     /// Fraction of all hemicube weight that escaped the scene (area-weighted).
@@ -223,6 +227,17 @@ pub struct Report {
     pub web: Option<WebReport>,
     /// Warnings.
     pub warnings: Vec<String>,
+}
+
+/// How emissive surfaces are gathered.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct EmittersReport {
+    /// Emitting patches sampled by shadow rays.
+    pub sampled_patches: usize,
+    /// Their texels: shadow rays per receiving texel.
+    pub sampled_texels: usize,
+    /// The decision in one line.
+    pub decision: String,
 }
 
 /// The form-factor rows' memory.
