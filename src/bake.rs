@@ -63,8 +63,8 @@ pub struct Settings {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum EmitterSampling {
-    /// By a shadow ray to each emitter texel where they are few (a quarter of a hemicube's rays
-    /// or fewer), through the hemicube otherwise.
+    /// By a shadow ray to each emitter texel where they are few (no more than a hemicube's rays or
+    /// 2048, whichever is more, and an eighth of all texels), through the hemicube otherwise.
     #[default]
     Auto,
     /// Always through the hemicube.
@@ -113,11 +113,12 @@ impl Quality {
             interpolate,
         };
         match self {
-            Quality::Draft => k(2048, 24, 4, 1e-3, 0.3),
-            Quality::Medium => k(8192, 48, 4, 1e-4, 0.1),
-            Quality::High => k(8192, 96, 4, 1e-4, 0.1),
-            // Reference-grade: every texel casts its own hemicube.
-            Quality::Ultra => k(32768, 96, 4, 1e-5, 0.0),
+            // With small emitters sampled directly, the error is the texel density's: the presets
+            // spend on texels, and a coarse hemicube carries the smooth indirect light.
+            Quality::Draft => k(2048, 16, 4, 1e-3, 0.3),
+            Quality::Medium => k(16384, 16, 4, 1e-4, 0.1),
+            Quality::High => k(32768, 24, 4, 1e-4, 0.1),
+            Quality::Ultra => k(65536, 24, 4, 1e-5, 0.1),
         }
     }
 
@@ -591,6 +592,10 @@ impl crate::report::RowsReport {
                 rows.bytes as f64 / rows.entries.max(1) as f64
             ),
         };
+        if rows.emitter_recast > 0 {
+            decision +=
+                &format!("; {} texels' rows to the sampled emitters sampled again at every sweep", rows.emitter_recast);
+        }
         if settings.interpolate > 0.0 && rows.rays > 0 {
             decision += &format!(
                 "; {} of {elements} texels ({:.0} %) interpolated from their neighbours' hemicubes (--interpolate {})",

@@ -23,6 +23,15 @@ pub struct Rows {
     pub bytes: usize,
     /// Elements whose rows were not kept (cast again at every sweep).
     pub recast: usize,
+    /// Per element (empty without emitter sampling): its row to the sampled emitters, or `None`
+    /// where it is sampled again at every sweep (kept while they fit a quarter of a memory limit's
+    /// budget, before any hemicube row; counted in `entries` and `bytes`).
+    emitter_rows: Vec<Option<Row>>,
+    /// Elements whose emitter rows were not kept.
+    pub emitter_recast: usize,
+    /// Per element (empty without emitter sampling): the share of its hemicube that landed on
+    /// sampled emitters and was dropped there (their emitter row carries that light instead).
+    pub sampled_share: Vec<f32>,
     /// Elements that cast no hemicube but take the mean of their anchors' (see [`Interpolate`]).
     pub interpolated: usize,
     /// Per element (empty without interpolation): the anchors whose irradiance it takes the mean of.
@@ -52,8 +61,17 @@ impl Rows {
         }
     }
 
-    /// Element `e`'s row as (patch, form factor) pairs in ascending patch order, or `None` where
-    /// the row was not kept.
+    /// Element `e`'s row to the sampled emitters (empty without emitter sampling), or `None` where
+    /// it was not kept.
+    pub fn emitter_row(&self, e: usize) -> Option<RowEntries<'_>> {
+        match self.emitter_rows.get(e) {
+            None => Some(RowEntries { bytes: &[], patch: 0, left: 0 }),
+            Some(r) => r.as_deref().map(|bytes| RowEntries { bytes, patch: 0, left: 0 }),
+        }
+    }
+
+    /// Element `e`'s hemicube row as (patch, form factor) pairs in ascending patch order, or
+    /// `None` where the row was not kept.
     pub fn row(&self, e: usize) -> Option<RowEntries<'_>> {
         self.rows[e].as_deref().map(|bytes| RowEntries { bytes, patch: 0, left: 0 })
     }
@@ -232,17 +250,19 @@ pub fn point_to_polygon(p: Vec3, n: Vec3, polygon: &[Vec3]) -> f64 {
     sum.abs() / std::f64::consts::TAU
 }
 
+/// Emitter texels that are sampled directly however coarse the hemicube (see [`EmitterSampling`]).
+pub const MIN_SAMPLED_TEXELS: usize = 2048;
+
 /// Direct emitter sampling: a small bright emitter covers a few hemicube pixels, so whether a
 /// pixel's ray hits it or misses it decides a large share of a texel's light, and the grid's
 /// aliasing shows as blotches and banded shadows. Instead, every texel casts one shadow ray to
 /// each texel of the emitting patches (Wallace, Elmquist, Haines 1989) and, where it is visible,
 /// takes that texel's form factor by Lambert's contour formula over its footprint
 /// ([`point_to_polygon`]: exact near the emitter too); the hemicube's rays that land on those patches
-/// are dropped. The
-/// emitters' own radiosity (what they reflect) travels the same way, so bounces stay exact to
-/// the solve. Used when those texels number at most a quarter of a hemicube's rays: large
-/// emitters are what the hemicube samples well, and there sampling them would cost more rays than
-/// it saves.
+/// are dropped. The emitters' own radiosity (what they reflect) travels the same way, so bounces
+/// stay consistent through the solve. Used when those texels number no more than a hemicube's
+/// rays or [`MIN_SAMPLED_TEXELS`], whichever is more (a coarse hemicube then suffices for the rest),
+/// and no more than an eighth of all texels: large emitters are what the hemicube samples well.
 #[derive(Clone, Debug, Default)]
 pub struct EmitterSampling {
     targets: Vec<EmitterTexel>,
@@ -276,7 +296,7 @@ impl EmitterSampling {
                 .filter(|e| !e.hidden && e.area > 0.0)
         };
         let n: usize = patches.iter().map(|&p| members(p).count()).sum();
-        let limit = cube_rays / 4;
+        let limit = cube_rays.max(MIN_SAMPLED_TEXELS).min(texels.elements.len() / 8);
         let (np, nt, offset) = (patches.len(), n, s.offset);
         if !s.sample_emitters {
             return EmitterSampling {
@@ -289,7 +309,7 @@ impl EmitterSampling {
         if n > limit {
             return EmitterSampling {
                 decision: format!(
-                    "{nt} emissive-patch texels gathered through the hemicube: a shadow ray to each would cost more than a quarter of a hemicube's {cube_rays} rays (large emitters are what it samples well)"
+                    "{nt} emissive-patch texels gathered through the hemicube: more than the {limit} a texel casts shadow rays to (the hemicube's rays or {MIN_SAMPLED_TEXELS}, whichever is more, and at most an eighth of all texels): large emitters are what the hemicube samples well"
                 ),
                 ..Default::default()
             };
@@ -448,8 +468,8 @@ pub struct Seen {
     pub lost: f64,
     /// Σ weight × sky radiance over escaping rays.
     pub sky: DVec3,
-    /// Shadow rays cast to directly sampled emitters.
-    pub shadow_rays: u64,
+    /// Fraction that lands on sampled emitters and is dropped (see [`EmitterSampling`]).
+    pub sampled: f64,
 }
 
 /// What a ray's hit needs of an element, kept apart from the elements so that the lookups of a
@@ -493,6 +513,23 @@ pub struct Caster<'a> {
     /// How emitters are gathered.
     pub emitters: EmitterSampling,
     keys: Vec<HitKey>,
+}
+
+/// A row being summed: a weight per patch, and the patches touched.
+struct Sums<'a> {
+    acc: &'a mut Vec<f64>,
+    touched: &'a mut Vec<u32>,
+}
+
+impl Sums<'_> {
+    #[inline]
+    fn add(&mut self, p: u32, w: f64) {
+        let slot = &mut self.acc[p as usize];
+        if *slot == 0.0 {
+            self.touched.push(p);
+        }
+        *slot += w;
+    }
 }
 
 thread_local! {
@@ -549,17 +586,28 @@ impl<'a> Caster<'a> {
                     }
                     let at = origin + dir * h.t + tracer.face_normals[tri] * s.offset;
                     match element_at_hit(&h, tracer, self.unwrap, texels, &self.keys, at, s.offset) {
-                        // Gathered by its shadow rays below.
-                        Some(el) if self.keys[el as usize].sampled => {}
+                        // Gathered by its shadow rays ([`Caster::sample`]).
+                        Some(el) if self.keys[el as usize].sampled => seen.sampled += w as f64,
                         Some(el) => hit(self.keys[el as usize].patch, w as f64),
                         None => seen.lost += w as f64,
                     }
                 }
             }
         }
+        seen
+    }
+
+    /// Element `e`'s shadow rays to the texels of the sampled emitters: `hit(patch, form factor)`
+    /// for each one it sees, in target order. The form factor is Lambert's formula over the
+    /// texel's pieces of surface from the sample point on the surface (so that a closed scene's
+    /// form factors sum to exactly 1); the ray runs between the lifted points. Returns the rays.
+    pub fn sample(&self, e: usize, mut hit: impl FnMut(u32, f64)) -> u64 {
+        let (texels, tracer, s) = (self.texels, self.tracer, self.settings);
         let el = &texels.elements[e];
+        let origin = el.position + el.face_normal * s.offset;
+        let mut rays = 0;
         for t in &self.emitters.targets {
-            let d = t.position - origin;
+            let d = t.position + t.normal * s.offset - origin;
             let r2 = d.length_squared();
             if r2 <= 0.0 || !r2.is_finite() {
                 continue;
@@ -570,7 +618,7 @@ impl<'a> Caster<'a> {
             if cos_i <= 0.0 || cos_j <= 0.0 || el.face_normal.dot(dir) <= 0.0 {
                 continue;
             }
-            seen.shadow_rays += 1;
+            rays += 1;
             if tracer.any_hit(origin, dir, r * (1.0 - 1e-4)) {
                 continue;
             }
@@ -579,41 +627,49 @@ impl<'a> Caster<'a> {
                 t.area as f64 * cos_i as f64 * cos_j as f64 / (std::f64::consts::PI * r2 as f64 + t.area as f64)
             } else {
                 let pieces = &self.emitters.pieces[t.pieces.start as usize..t.pieces.end as usize];
-                pieces.iter().map(|q| point_to_polygon(origin, el.normal, q)).sum()
+                pieces.iter().map(|q| point_to_polygon(el.position, el.normal, q)).sum()
             };
-            hit(t.patch, f);
+            if f > 0.0 {
+                hit(t.patch, f);
+            }
         }
-        seen
+        rays
     }
 
-    /// Casts element `e`'s hemicube, sums its rays per patch and encodes the row; `f` is handed the
-    /// encoding, its entry count and what else the hemicube saw.
-    pub fn with_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, Seen) -> R) -> R {
+    /// Sums what `fill` adds per patch (in its order: the same sums whatever the thread) and
+    /// encodes the row; `f` is handed the encoding, its entry count and what `fill` returned.
+    fn encoded<X, R>(&self, fill: impl FnOnce(&mut Sums) -> X, f: impl FnOnce(&[u8], usize, X) -> R) -> R {
         let n_patches = self.texels.patch_area.len();
         ROW_SUMS.with_borrow_mut(|(acc, touched, bytes)| {
             // All zero since the previous row; grown once per thread, not zeroed per job.
             if acc.len() < n_patches {
                 acc.resize(n_patches, 0.0);
             }
-            // Summed per patch in ray order: the same sums whatever the thread.
-            let seen = self.cast(e, |p, w| {
-                let slot = &mut acc[p as usize];
-                if *slot == 0.0 {
-                    touched.push(p);
-                }
-                *slot += w;
-            });
+            let x = fill(&mut Sums { acc, touched });
             touched.sort_unstable();
             let row: Vec<(u32, f64)> = touched.drain(..).map(|p| (p, std::mem::take(&mut acc[p as usize]))).collect();
             encode_row(&row, bytes);
-            f(bytes, row.len(), seen)
+            f(bytes, row.len(), x)
         })
+    }
+
+    /// Casts element `e`'s hemicube, sums its rays per patch and encodes the row; `f` is handed the
+    /// encoding, its entry count and what else the hemicube saw.
+    pub fn with_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, Seen) -> R) -> R {
+        self.encoded(|sums| self.cast(e, |p, w| sums.add(p, w)), f)
+    }
+
+    /// Element `e`'s row to the sampled emitters ([`Caster::sample`]), encoded like a hemicube
+    /// row; `f` is handed the encoding, its entry count and the shadow rays cast.
+    pub fn with_emitter_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, u64) -> R) -> R {
+        self.encoded(|sums| self.sample(e, |p, w| sums.add(p, w)), f)
     }
 
     /// Irradiance gathered by every element from patch radiosities `patch_b`, each row read once:
     /// through its kept row, or through the same row cast and encoded again, so that which rows a
     /// memory limit keeps does not change a single bit of the answer; an interpolated texel takes
-    /// the mean of its anchors' results.
+    /// the mean of its anchors' hemicube gathers. Every texel adds its own row to the sampled
+    /// emitters.
     pub fn gather_all(&self, rows: &Rows, patch_b: &[DVec3]) -> Vec<DVec3> {
         let n = self.texels.elements.len();
         let interpolated = |e: usize| matches!(rows.anchors.get(e), Some(Some(_)));
@@ -632,6 +688,15 @@ impl<'a> Caster<'a> {
             for (e, v) in mean {
                 h[e] = v;
             }
+        }
+        if !rows.emitter_rows.is_empty() {
+            let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + patch_b[p as usize] * w as f64);
+            h.par_iter_mut().with_min_len(256).enumerate().for_each(|(e, h)| {
+                *h += match rows.emitter_row(e) {
+                    Some(row) => sum(row),
+                    None => self.with_emitter_row(e, |bytes, _, _| sum(RowEntries { bytes, patch: 0, left: 0 })),
+                }
+            });
         }
         h
     }
@@ -751,7 +816,58 @@ pub fn compute(
         Some(_) => anchor_sets(texels, caster.unwrap),
         None => vec![None; n],
     };
-    let pb0 = interpolate.map(|i| patch_means(texels, &i.b0.iter().map(|b| b.as_dvec3()).collect::<Vec<_>>()));
+    // Rows to the sampled emitters first (a few shadow rays per texel), with the light each brings.
+    let sampling = !caster.emitters.targets.is_empty();
+    let b0: Option<Vec<DVec3>> = interpolate.map(|i| i.b0.iter().map(|b| b.as_dvec3()).collect());
+    let pe0 = b0.as_ref().filter(|_| sampling).map(|b0| patch_means(texels, b0));
+    let mut emitter_light = vec![DVec3::ZERO; if pe0.is_some() { n } else { 0 }];
+    if sampling {
+        out.emitter_rows = vec![None; n];
+        out.sampled_share = vec![0.0; n];
+        let share = budget.map(|b| b / 4);
+        let mut emitter_full = false;
+        let all: Vec<usize> = (0..n).collect();
+        for chunk in all.chunks(STEP) {
+            let made: Vec<(Row, usize, u64, DVec3)> = chunk
+                .par_iter()
+                .with_min_len(16)
+                .map(|&e| {
+                    caster.with_emitter_row(e, |bytes, entries, rays| {
+                        let h = pe0.as_ref().map_or(DVec3::ZERO, |pe| {
+                            RowEntries { bytes, patch: 0, left: 0 }
+                                .fold(DVec3::ZERO, |h, (p, w)| h + pe[p as usize] * w as f64)
+                        });
+                        (Box::from(bytes), entries, rays, h)
+                    })
+                })
+                .collect();
+            for (&e, (row, entries, rays, h)) in chunk.iter().zip(made) {
+                out.emitter_rays += rays;
+                if !emitter_light.is_empty() {
+                    emitter_light[e] = h;
+                }
+                let cost = row.len() + ROW_OVERHEAD;
+                emitter_full |= share.is_some_and(|b| out.bytes + cost > b);
+                if emitter_full {
+                    out.emitter_recast += 1;
+                } else {
+                    out.bytes += cost;
+                    out.entries += entries;
+                    out.emitter_rows[e] = Some(row);
+                }
+            }
+        }
+    }
+    // What the anchors' hemicubes gather first, by which interpolation judges them. With emitters
+    // sampled the hemicube no longer sees them: it carries their light's first bounce.
+    let pb0 = b0.map(|b0| {
+        if !sampling {
+            return patch_means(texels, &b0);
+        }
+        let b1: Vec<DVec3> =
+            (0..n).into_par_iter().map(|e| b0[e] + texels.elements[e].albedo.as_dvec3() * emitter_light[e]).collect();
+        patch_means(texels, &b1)
+    });
     // First-bounce irradiance of every element cast so far (the anchors' tells whether a texel
     // between them can be interpolated).
     let mut probe = vec![0.0f64; if interpolate.is_some() { n } else { 0 }];
@@ -796,11 +912,13 @@ pub fn compute(
                     !full
                 });
                 cast += 1;
-                out.emitter_rays += seen.shadow_rays;
                 out.recast += row.is_none() as usize;
                 out.rows[e] = row;
                 out.escaped[e] = seen.escaped as f32;
                 out.absorbed_unmapped[e] = seen.lost as f32;
+                if sampling {
+                    out.sampled_share[e] = seen.sampled as f32;
+                }
                 if with_sky {
                     out.sky[e] = seen.sky.as_vec3();
                 }
@@ -828,6 +946,9 @@ pub fn compute(
                 let avg = |v: &[f32]| set.iter().map(|&a| v[a as usize]).sum::<f32>() / 4.0;
                 out.escaped[e] = avg(&out.escaped);
                 out.absorbed_unmapped[e] = avg(&out.absorbed_unmapped);
+                if sampling {
+                    out.sampled_share[e] = avg(&out.sampled_share);
+                }
                 if with_sky {
                     out.sky[e] = set.iter().map(|&a| out.sky[a as usize]).sum::<Vec3>() / 4.0;
                 }
@@ -849,6 +970,32 @@ mod tests {
 
     fn decode(bytes: &[u8]) -> Vec<(u32, f32)> {
         RowEntries { bytes, patch: 0, left: 0 }.collect()
+    }
+
+    #[test]
+    fn lamberts_formula_gives_the_closed_forms_and_clips_at_the_horizon() {
+        let sq = |h: f32, s: f32| [(-s, -s), (s, -s), (s, s), (-s, s)].map(|(x, y)| Vec3::new(x, y, h));
+        // A point under the centre of a square of half-side a at height 1:
+        // F = (2/π)·2·(x/√(1+x²))·atan(x/√(1+x²)) with x = a.
+        let a = 0.5f64;
+        let q = a / (1.0 + a * a).sqrt();
+        let exact = 4.0 / std::f64::consts::PI * q * q.atan();
+        let f = point_to_polygon(Vec3::ZERO, Vec3::Z, &sq(1.0, 0.5));
+        assert!((f - exact).abs() < 1e-6, "{f} vs {exact}");
+        // An unbounded plane above fills the hemisphere: F → 1.
+        assert!((point_to_polygon(Vec3::ZERO, Vec3::Z, &sq(1.0, 1e5)) - 1.0).abs() < 1e-4);
+        // A wall standing on the horizon, half below it: only the half above counts.
+        let wall = |z0: f32| {
+            [Vec3::new(1.0, -1.0, z0), Vec3::new(1.0, 1.0, z0), Vec3::new(1.0, 1.0, 1.0), Vec3::new(1.0, -1.0, 1.0)]
+        };
+        let (whole, clipped) =
+            (point_to_polygon(Vec3::ZERO, Vec3::Z, &wall(-1.0)), point_to_polygon(Vec3::ZERO, Vec3::Z, &wall(0.0)));
+        assert!(whole > 0.0 && (whole - clipped).abs() < 1e-9, "{whole} vs {clipped}");
+        // Behind the tangent plane: nothing; the winding does not matter.
+        assert_eq!(point_to_polygon(Vec3::ZERO, Vec3::Z, &sq(-1.0, 0.5)), 0.0);
+        let mut rev = sq(1.0, 0.5);
+        rev.reverse();
+        assert!((point_to_polygon(Vec3::ZERO, Vec3::Z, &rev) - exact).abs() < 1e-6);
     }
 
     #[test]

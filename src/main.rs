@@ -63,9 +63,9 @@ struct Args {
     #[arg(long, value_name = "MIB")]
     max_memory: Option<u64>,
     /// How emissive surfaces are gathered. auto: a shadow ray from every texel to each texel of
-    /// the emitting patches where those are few (at most a quarter of a hemicube's rays), which
-    /// removes the hemicube's aliasing of small bright emitters; the hemicube otherwise. off:
-    /// always the hemicube.
+    /// the emitting patches where those are few (no more than a hemicube's rays or 2048, and an
+    /// eighth of all texels), which removes the hemicube's aliasing of small bright emitters; the
+    /// hemicube otherwise. off: always the hemicube.
     #[arg(long, value_enum, default_value_t = bake::EmitterSampling::Auto)]
     emitter_sampling: bake::EmitterSampling,
     /// Worker threads (default: all cores). The output does not depend on it.

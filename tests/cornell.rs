@@ -24,6 +24,7 @@ fn regression_settings() -> Settings {
     s.patch_size = 2;
     s.solve.tolerance = 1e-4;
     s.interpolate = 0.0;
+    s.emitter_sampling = bake::EmitterSampling::Auto;
     s
 }
 
@@ -49,7 +50,7 @@ fn cornell_box_texel_energy_sums_match_the_stored_expectation_within_one_percent
         b.report.materials.iter().map(|m| (m.name.clone(), serde_json::json!(m.energy))).collect();
     if std::env::var_os("BAKE_UPDATE_EXPECTED").is_some() {
         let doc = serde_json::json!({
-            "about": "Per-material texel energy sums (Σ H·area, RGB) of the Cornell box at texel budget 4096, hemicube 16.",
+            "about": "Per-material texel energy sums (Σ H·area, RGB) of the Cornell box at texel budget 4096, hemicube 16, patch 2, the emitter sampled directly.",
             "materials": actual,
         });
         std::fs::write(&path, serde_json::to_string_pretty(&doc).unwrap()).unwrap();

@@ -43,7 +43,9 @@ fn floor_texels(b: &bake::Baked, emitter: &[Vec3]) -> Vec<(Vec3, f64, f64)> {
         .iter()
         .enumerate()
         .filter(|(_, e)| b.scene.instances[e.instance as usize].material == 0 && e.position.z < 0.1)
-        .map(|(i, e)| (e.position, b.solution.irradiance[i].x as f64, PI * point_to_polygon(e.position, e.normal, emitter)))
+        .map(|(i, e)| {
+            (e.position, b.solution.irradiance[i].x as f64, PI * point_to_polygon(e.position, e.normal, emitter))
+        })
         .collect()
 }
 
@@ -101,7 +103,7 @@ fn a_sampled_emitter_casts_a_black_umbra_and_full_light_beyond_the_penumbra() {
 #[test]
 fn large_emitters_stay_with_the_hemicube_and_off_turns_sampling_off() {
     let dir = tempfile::tempdir().unwrap();
-    // A closed emitting box: every texel emits, far more than a quarter of a hemicube's rays.
+    // A closed emitting box: every texel emits, far more than a hemicube's rays.
     let mut sb = SceneBuilder::default();
     let m = sb.material(Mat::emitter(1.0, 0.5));
     sb.cube(Vec3::ZERO, Vec3::ONE, m, true, 2);
@@ -138,5 +140,9 @@ fn a_closed_room_lit_by_a_sampled_emitter_absorbs_what_it_emits() {
     assert!(b.report.emitters.sampled_texels > 0, "{}", b.report.emitters.decision);
     assert!(b.solution.converged);
     eprintln!("balance error {:.3} %", 100.0 * b.report.energy.balance_error);
-    assert!(b.report.energy.balance_error < 0.01, "energy balance off by {:.2} %", 100.0 * b.report.energy.balance_error);
+    assert!(
+        b.report.energy.balance_error < 0.01,
+        "energy balance off by {:.2} %",
+        100.0 * b.report.energy.balance_error
+    );
 }

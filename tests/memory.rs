@@ -25,13 +25,24 @@ fn every_row_with_its_escaped_and_lost_share_accounts_for_the_whole_hemicube() {
     let rows = &b.rows;
     assert_eq!(rows.recast, 0);
     let mut worst = 0.0f64;
+    // The ceiling light is sampled directly: what the hemicube saw of it is dropped and counted.
+    assert!(!rows.sampled_share.is_empty(), "{}", b.report.emitters.decision);
+    let (mut dropped, mut sampled, mut area) = (0.0f64, 0.0f64, 0.0f64);
     for e in 0..b.texels.elements.len() {
         let mapped: f64 = rows.row(e).unwrap().map(|(_, w)| w as f64).sum();
-        let total = mapped + rows.escaped[e] as f64 + rows.absorbed_unmapped[e] as f64;
+        let total = mapped + rows.escaped[e] as f64 + rows.absorbed_unmapped[e] as f64 + rows.sampled_share[e] as f64;
         worst = worst.max((total - 1.0).abs());
+        let a = b.texels.elements[e].area as f64;
+        dropped += a * rows.sampled_share[e] as f64;
+        sampled += a * rows.emitter_row(e).unwrap().map(|(_, w)| w as f64).sum::<f64>();
+        area += a;
     }
     // The hemicube's weights sum to 1 (f32 table); the rows are kept to a half-float step.
     assert!(worst < 1e-6, "a hemicube accounts for {worst} more or less than all of it");
+    // The hemicube's estimate of the light's form factor and the exact one agree over the box
+    // (the hemicube aliases texel by texel, not on the whole).
+    eprintln!("form factor to the light, area-weighted: hemicube {:.5}, exact {:.5}", dropped / area, sampled / area);
+    assert!((dropped - sampled).abs() < 0.02 * sampled, "hemicube {dropped} against exact {sampled}");
     assert!(rows.entries > 0 && rows.bytes < 3 * rows.entries + 40 * b.texels.elements.len());
 }
 

@@ -158,7 +158,7 @@ fn reference_gives_i_cos_over_d_squared_under_a_point_light() {
 }
 
 #[test]
-fn curve_tool_writes_the_csv_plot_and_table_and_a_finer_hemicube_lowers_the_error() {
+fn curve_tool_writes_the_csv_plot_and_table_and_sampling_the_light_directly_lowers_the_error() {
     let Some(py) = python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let o = Command::new(py)
@@ -182,8 +182,14 @@ fn curve_tool_writes_the_csv_plot_and_table_and_a_finer_hemicube_lowers_the_erro
             .parse()
             .unwrap()
     };
-    // The hemicube's aliasing dominates at N = 8 (about 20 % on the Cornell box, 7 % at N = 16).
-    assert!(err_at("hemicube", "16") < 0.6 * err_at("hemicube", "8"));
+    // Through the medium preset's 16² hemicube alone the small ceiling light aliases (about 7 % on
+    // the Cornell box); sampled directly, the error is the texel density's (under 1 %).
+    assert!(
+        err_at("emitter-sampling", "off") > 2.0 * err_at("preset", "medium"),
+        "emitter sampling off {} against medium {}",
+        err_at("emitter-sampling", "off"),
+        err_at("preset", "medium")
+    );
     let png = image::open(dir.path().join("accuracy_time.png")).unwrap();
     assert!(png.width() > 400 && png.height() > 200);
     assert!(std::fs::read_to_string(dir.path().join("accuracy_time.md")).unwrap().lines().count() == rows.len() + 2);

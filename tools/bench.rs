@@ -42,7 +42,9 @@ fn main() {
         let mut tx = raster::build(&sc, &uw, settings.patch_size);
         let tracer = Tracer::build(&sc);
         let cube = Hemicube::new(settings.hemicube_resolution);
-        let ff = form_factor_settings(&sc, &settings);
+        let mut ff = form_factor_settings(&sc, &settings);
+        // The same rays as the raw traversal below: the hemicube's alone, no emitter shadow rays.
+        ff.sample_emitters = false;
         // The same preparation as a bake: visibility-split patches, straddling texels marked.
         raster::prepare_for_gather(&mut tx, &sc, &uw, &tracer, ff.offset);
         let (mut pass, mut raw) = (Vec::new(), Vec::new());

@@ -8,8 +8,9 @@ then writes a CSV, a log-log plot and a Markdown table.
 Scenes: the Cornell box fixture (an emissive ceiling light, open front), an open yard under a
 uniform sky (ground and blocks) and a closed room lit only by four small, bright emissive tiles.
 Each knob (texel budget, hemicube resolution, patch size, solver tolerance, hemicube
-interpolation) is swept with the others at the medium preset, interpolation once more at hemicube
-96 ("interpolate@hemicube96"), and every preset is baked as it is.
+interpolation, emitter sampling) is swept with the others at the medium preset, the texel budget
+once more at hemicube 24 ("texel-budget@hemicube24"), the hemicube once more without emitter
+sampling ("hemicube@emitters-off"), and every preset is baked as it is.
 
 Error: at fixed probe points, spread over all surfaces by area (the same points for every bake),
 the lightmap value a viewer reads (bilinear, at the probe's lightmap UV) against the reference
@@ -43,20 +44,24 @@ import gltf_lite  # noqa: E402
 import reference  # noqa: E402
 
 PRESETS = ["draft", "medium", "high", "ultra"]
-MEDIUM = {"texel-budget": 8192, "hemicube": 48, "patch-size": 4, "tolerance": 1e-4, "interpolate": 0.1}
+MEDIUM = {"texel-budget": 16384, "hemicube": 16, "patch-size": 4, "tolerance": 1e-4, "interpolate": 0.1,
+          "emitter-sampling": "auto"}
 SWEEPS = {
-    "texel-budget": [1024, 2048, 8192, 32768],
-    "hemicube": [16, 24, 48, 96],
+    "texel-budget": [2048, 4096, 16384, 32768, 65536],
+    "hemicube": [8, 16, 24, 48],
     "patch-size": [1, 2, 4, 8],
     "tolerance": [1e-2, 1e-3, 1e-4, 1e-5],
     "interpolate": [0, 0.03, 0.1, 0.3, 1.0],
+    "emitter-sampling": ["auto", "off"],
 }
-# Knobs swept around another setting than medium: interpolation where hemicubes are costly.
-EXTRA_SWEEPS = {"interpolate@hemicube96": ({"hemicube": 96}, "interpolate", [0, 0.03, 0.1, 0.3, 1.0])}
+# Knobs swept around another setting than medium: the texel budget at hemicube 24 (where high and
+# ultra sit) and the hemicube without emitter sampling (what sampling buys at each resolution).
+EXTRA_SWEEPS = {"texel-budget@hemicube24": ({"hemicube": 24}, "texel-budget", [2048, 8192, 16384, 32768, 65536]),
+                "hemicube@emitters-off": ({"emitter-sampling": "off"}, "hemicube", [16, 24, 48, 96])}
 # Samples per probe × this: the yard's sky is sampled over the whole sphere and needs more.
 SPP_FACTOR = {"cornell": 1, "yard": 8, "lamps": 1}
 QUICK_SWEEPS = {"texel-budget": [1024, 4096], "hemicube": [8, 16], "patch-size": [2], "tolerance": [1e-2],
-                "interpolate": [0.3]}
+                "interpolate": [0.3], "emitter-sampling": ["off"]}
 
 
 # ---------------------------------------------------------------- generated scenes
@@ -84,7 +89,7 @@ class Doc:
             i += [b, b + 1, b + 2, b, b + 2, b + 3]
         self.parts.append((np.array(p, np.float32), np.array(i, np.uint32), material))
 
-    def box(self, lo, hi, material, inward=False):
+    def box(self, lo, hi, material, inward=False, bottom=True):
         (x0, y0, z0), (x1, y1, z1) = lo, hi
         faces = [
             [(x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1)],  # +z
@@ -94,6 +99,8 @@ class Doc:
             [(x0, y1, z1), (x1, y1, z1), (x1, y1, z0), (x0, y1, z0)],  # +y
             [(x0, y0, z0), (x1, y0, z0), (x1, y0, z1), (x0, y0, z1)],  # -y
         ]
+        if not bottom:
+            faces = faces[:-1]
         if inward:
             faces = [f[::-1] for f in faces]
         self.quads(faces, material)
@@ -124,13 +131,18 @@ class Doc:
 
 
 def yard(path):
+    # The blocks stand on the ground without bottom faces, as a level's blocks would: a bottom face
+    # lies on the ground plane back to back with it, where bake and the reference (one-sided
+    # surfaces, ray origins off the surface along the normal) see the open sky below the ground
+    # sheet and Cycles, whose rays start on the coplanar ground, sees black. Those 4 % of the probes
+    # alone held Cycles' error at 6.3 % whatever its samples.
     d = Doc()
     ground, light_grey, red, blue = d.material((0.5, 0.5, 0.5)), d.material((0.8, 0.8, 0.8)), d.material((0.7, 0.2, 0.15)), d.material((0.2, 0.3, 0.7))
     d.quads([[(-6, 0, 6), (6, 0, 6), (6, 0, -6), (-6, 0, -6)]], ground)
-    d.box((-3, 0, -2), (-1, 3, 0), light_grey)
-    d.box((0.5, 0, -1), (1.5, 1, 0), red)
-    d.box((1, 0, 1.5), (3.5, 0.5, 3), blue)
-    d.box((-2, 0, 2), (-1.5, 4, 2.5), light_grey)
+    d.box((-3, 0, -2), (-1, 3, 0), light_grey, bottom=False)
+    d.box((0.5, 0, -1), (1.5, 1, 0), red, bottom=False)
+    d.box((1, 0, 1.5), (3.5, 0.5, 3), blue, bottom=False)
+    d.box((-2, 0, 2), (-1.5, 4, 2.5), light_grey, bottom=False)
     return d.write(path)
 
 
@@ -307,7 +319,7 @@ def main():
             mean_err, p95 = error(vals, ref, visible)
             c = report["counters"]
             row = {"scene": name, "knob": knob, "value": value, "seconds": round(wall, 3),
-                   "rays": c["hemicube_rays"] + c["shadow_rays"], "peak_mib": round(peak, 1),
+                   "rays": c["hemicube_rays"] + c["shadow_rays"] + c.get("emitter_rays", 0), "peak_mib": round(peak, 1),
                    "texels": report["elements"], "error": round(mean_err, 5), "p95_error": round(p95, 5),
                    "reference_noise": round(noise, 5)}
             rows.append(row)
