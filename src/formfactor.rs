@@ -120,12 +120,34 @@ fn read_varint(bytes: &[u8], i: &mut usize) -> u32 {
 /// reflectance 0.999 multiplies a bias in it by a thousand) is kept to about 10⁻⁸, and each entry is
 /// off by at most its own and its next larger neighbour's rounding (2⁻¹¹ of each).
 pub fn encode_row(row: &[(u32, f64)], out: &mut Vec<u8>) {
+    encode_row_with(row, out, &mut Scratch::default());
+}
+
+/// Buffers [`encode_row_with`] reuses from row to row.
+#[derive(Default)]
+struct Scratch {
+    /// (descending weight as an ordered integer, entry).
+    order: Vec<(u64, u32)>,
+    /// Half-float bits per entry.
+    q: Vec<u16>,
+    /// The row being encoded.
+    row: Vec<(u32, f64)>,
+}
+
+fn encode_row_with(row: &[(u32, f64)], out: &mut Vec<u8>, scratch: &mut Scratch) {
     out.clear();
-    let mut order: Vec<usize> = (0..row.len()).collect();
-    order.sort_unstable_by(|&a, &b| row[b].1.total_cmp(&row[a].1).then(a.cmp(&b)));
-    let mut q = vec![0u16; row.len()];
+    // Non-negative floats order as their bits do: sorting integers, largest weight first, ties by
+    // position, is the same order as comparing the floats and much cheaper.
+    let order = &mut scratch.order;
+    order.clear();
+    order.extend(row.iter().enumerate().map(|(k, &(_, w))| (!w.max(0.0).to_bits(), k as u32)));
+    order.sort_unstable();
+    let q = &mut scratch.q;
+    q.clear();
+    q.resize(row.len(), 0);
     let mut carry = 0.0f64;
-    for &k in &order {
+    for &(_, k) in order.iter() {
+        let k = k as usize;
         let target = row[k].1 * WEIGHT_SCALE + carry;
         let h = half::f16::from_f64(target.max(0.0));
         carry = target - h.to_f64();
@@ -352,72 +374,6 @@ impl EmitterSampling {
     }
 }
 
-/// Maps a hit on a triangle to the element whose texel holds that point.
-///
-/// `seen_from` is the hit point lifted off the surface: an element that straddles an occluder (its
-/// texel runs under a wall, say) is only taken when its sample point is visible from there;
-/// otherwise the nearest visible element of the same chart is, so a texel whose sample point lies
-/// beyond a thin wall cannot carry that side's light to this one.
-pub fn element_at_hit(
-    hit: &Hit,
-    tracer: &Tracer,
-    unwrap: &Unwrap,
-    texels: &Texels,
-    keys: &[HitKey],
-    seen_from: Vec3,
-    offset: f32,
-) -> Option<u32> {
-    let r = tracer.tris[hit.tri as usize];
-    let ii = r.instance as usize;
-    let u = &unwrap.uvs[ii];
-    let atlas = &unwrap.atlases[unwrap.atlas_of_instance[ii]];
-    let size = Vec2::new(atlas.width as f32, atlas.height as f32);
-    let t = r.triangle as usize;
-    let c = [0, 1, 2].map(|k| u.uv[u.indices[3 * t + k] as usize] * size);
-    let p = c[0] * (1.0 - hit.u - hit.v) + c[1] * hit.u + c[2] * hit.v;
-    let grid = &texels.grids[unwrap.atlas_of_instance[ii]];
-    let (w, h) = (atlas.width as i64, atlas.height as i64);
-    // Truncation of a non-negative value is its floor (and needs no libm call); below 0 both clamp
-    // to texel 0.
-    let (x, y) = ((p.x.max(0.0) as i64).min(w - 1), (p.y.max(0.0) as i64).min(h - 1));
-    let chart = u.chart[t];
-    let visible = |e: u32| {
-        if !keys[e as usize].straddles {
-            return true;
-        }
-        let el = &texels.elements[e as usize];
-        let target = el.position + el.face_normal * offset;
-        let d = target - seen_from;
-        let len = d.length();
-        len <= 0.0 || !tracer.any_hit(seen_from, d / len, len * (1.0 - 1e-4))
-    };
-    let e = grid[(y * w + x) as usize];
-    if e != u32::MAX && keys[e as usize].chart == chart && visible(e) {
-        return Some(e);
-    }
-    // The texel belongs to another chart's claim, is empty (a sliver), or its sample point is
-    // hidden from the hit: take the nearest usable texel of the same chart.
-    // At most the 8 neighbours, on the stack (this runs for a good share of all hits).
-    let mut candidates = [(0.0f32, 0u32); 8];
-    let mut n = 0;
-    for dy in -1..=1 {
-        for dx in -1..=1 {
-            let (xx, yy) = (x + dx, y + dy);
-            if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w || yy >= h {
-                continue;
-            }
-            let e = grid[(yy * w + xx) as usize];
-            if e != u32::MAX && keys[e as usize].chart == chart {
-                candidates[n] = ((Vec2::new(xx as f32 + 0.5, yy as f32 + 0.5) - p).length_squared(), e);
-                n += 1;
-            }
-        }
-    }
-    let candidates = &mut candidates[..n];
-    candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    candidates.iter().map(|c| c.1).find(|&e| visible(e))
-}
-
 /// An element's hemicube placement: ray origin and the frame that maps hemicube directions to world.
 #[derive(Clone, Copy, Debug)]
 pub struct ElementFrame {
@@ -480,7 +436,7 @@ pub struct HitKey {
     pub chart: u32,
     /// Patch it belongs to.
     pub patch: u32,
-    /// Whether its sample point may be hidden from a hit (see [`element_at_hit`]).
+    /// Whether its sample point may be hidden from a hit (see [`Caster::element_at_hit`]).
     pub straddles: bool,
     /// Whether its patch is gathered by shadow rays rather than the hemicube
     /// ([`EmitterSampling`]).
@@ -532,11 +488,19 @@ impl Sums<'_> {
     }
 }
 
+/// Per thread: a weight per patch (all zero between rows), the patches a row touched, the row's
+/// encoding and the encoder's buffers.
+#[derive(Default)]
+struct RowBuffers {
+    acc: Vec<f64>,
+    touched: Vec<u32>,
+    bytes: Vec<u8>,
+    scratch: Scratch,
+}
+
 thread_local! {
-    /// Per thread: a weight per patch (all zero between rows), the patches a row touched, and the
-    /// row being encoded.
-    static ROW_SUMS: std::cell::RefCell<(Vec<f64>, Vec<u32>, Vec<u8>)> =
-        const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new())) };
+    /// Per thread, reused from row to row.
+    static ROW_SUMS: std::cell::RefCell<RowBuffers> = std::cell::RefCell::new(RowBuffers::default());
 }
 
 impl<'a> Caster<'a> {
@@ -556,6 +520,67 @@ impl<'a> Caster<'a> {
             k.sampled = sampled[k.patch as usize];
         }
         Caster { texels, unwrap, tracer, cube, settings, emitters, keys }
+    }
+
+    /// Maps a hit on a triangle to the element whose texel holds that point.
+    ///
+    /// `seen_from` is the hit point lifted off the surface: an element that straddles an occluder (its
+    /// texel runs under a wall, say) is only taken when its sample point is visible from there;
+    /// otherwise the nearest visible element of the same chart is, so a texel whose sample point lies
+    /// beyond a thin wall cannot carry that side's light to this one.
+    pub fn element_at_hit(&self, hit: &Hit, seen_from: Vec3) -> Option<u32> {
+        let (tracer, unwrap, texels, keys, offset) =
+            (self.tracer, self.unwrap, self.texels, &self.keys, self.settings.offset);
+        let r = tracer.tris[hit.tri as usize];
+        let ii = r.instance as usize;
+        let u = &unwrap.uvs[ii];
+        let ai = unwrap.atlas_of_instance[ii];
+        let atlas = &unwrap.atlases[ai];
+        let size = Vec2::new(atlas.width as f32, atlas.height as f32);
+        let t = r.triangle as usize;
+        let corner = |k: usize| u.uv[u.indices[3 * t + k] as usize] * size;
+        let p = corner(0) * (1.0 - hit.u - hit.v) + corner(1) * hit.u + corner(2) * hit.v;
+        let grid = &texels.grids[ai];
+        let (w, h) = (atlas.width as i64, atlas.height as i64);
+        // Truncation of a non-negative value is its floor (and needs no libm call); below 0 both clamp
+        // to texel 0.
+        let (x, y) = ((p.x.max(0.0) as i64).min(w - 1), (p.y.max(0.0) as i64).min(h - 1));
+        let chart = u.chart[t];
+        let visible = |e: u32| {
+            if !keys[e as usize].straddles {
+                return true;
+            }
+            let el = &texels.elements[e as usize];
+            let target = el.position + el.face_normal * offset;
+            let d = target - seen_from;
+            let len = d.length();
+            len <= 0.0 || !tracer.any_hit(seen_from, d / len, len * (1.0 - 1e-4))
+        };
+        let e = grid[(y * w + x) as usize];
+        if e != u32::MAX && keys[e as usize].chart == chart && visible(e) {
+            return Some(e);
+        }
+        // The texel belongs to another chart's claim, is empty (a sliver), or its sample point is
+        // hidden from the hit: take the nearest usable texel of the same chart.
+        // At most the 8 neighbours, on the stack (this runs for a good share of all hits).
+        let mut candidates = [(0.0f32, 0u32); 8];
+        let mut n = 0;
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                let (xx, yy) = (x + dx, y + dy);
+                if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w || yy >= h {
+                    continue;
+                }
+                let e = grid[(yy * w + xx) as usize];
+                if e != u32::MAX && keys[e as usize].chart == chart {
+                    candidates[n] = ((Vec2::new(xx as f32 + 0.5, yy as f32 + 0.5) - p).length_squared(), e);
+                    n += 1;
+                }
+            }
+        }
+        let candidates = &mut candidates[..n];
+        candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        candidates.iter().map(|c| c.1).find(|&e| visible(e))
     }
 
     /// Casts element `e`'s hemicube; `hit(patch, weight)` is told every ray that lands on a patch,
@@ -585,7 +610,7 @@ impl<'a> Caster<'a> {
                         continue;
                     }
                     let at = origin + dir * h.t + tracer.face_normals[tri] * s.offset;
-                    match element_at_hit(&h, tracer, self.unwrap, texels, &self.keys, at, s.offset) {
+                    match self.element_at_hit(&h, at) {
                         // Gathered by its shadow rays ([`Caster::sample`]).
                         Some(el) if self.keys[el as usize].sampled => seen.sampled += w as f64,
                         Some(el) => hit(self.keys[el as usize].patch, w as f64),
@@ -640,16 +665,33 @@ impl<'a> Caster<'a> {
     /// encodes the row; `f` is handed the encoding, its entry count and what `fill` returned.
     fn encoded<X, R>(&self, fill: impl FnOnce(&mut Sums) -> X, f: impl FnOnce(&[u8], usize, X) -> R) -> R {
         let n_patches = self.texels.patch_area.len();
-        ROW_SUMS.with_borrow_mut(|(acc, touched, bytes)| {
+        ROW_SUMS.with_borrow_mut(|RowBuffers { acc, touched, bytes, scratch }| {
             // All zero since the previous row; grown once per thread, not zeroed per job.
             if acc.len() < n_patches {
                 acc.resize(n_patches, 0.0);
             }
             let x = fill(&mut Sums { acc, touched });
-            touched.sort_unstable();
-            let row: Vec<(u32, f64)> = touched.drain(..).map(|p| (p, std::mem::take(&mut acc[p as usize]))).collect();
-            encode_row(&row, bytes);
-            f(bytes, row.len(), x)
+            // In patch order: a row touching a good share of all patches reads them off the
+            // accumulator in order, a sparse one sorts what it touched (the same row either way).
+            let mut row = std::mem::take(&mut scratch.row);
+            row.clear();
+            if touched.len() * 8 >= n_patches {
+                row.extend(
+                    acc[..n_patches]
+                        .iter_mut()
+                        .enumerate()
+                        .filter(|(_, w)| **w != 0.0)
+                        .map(|(p, w)| (p as u32, std::mem::take(w))),
+                );
+                touched.clear();
+            } else {
+                touched.sort_unstable();
+                row.extend(touched.drain(..).map(|p| (p, std::mem::take(&mut acc[p as usize]))));
+            }
+            encode_row_with(&row, bytes, scratch);
+            let n = row.len();
+            scratch.row = row;
+            f(bytes, n, x)
         })
     }
 

@@ -20,14 +20,14 @@ struct Args {
     /// Quality preset: sets --texel-budget, --hemicube, --patch-size, --tolerance and --interpolate
     /// together (each flag given explicitly wins). Measured against an independent reference
     /// (README, "Accuracy and time"); mean error and time on the Cornell box at 2 cores:
-    /// draft (2048 texels, hemicube 24, patch 4, tolerance 1e-3, interpolate 0.3): 5.5 %, 0.3 s;
-    /// medium (8192, 48, 4, 1e-4, 0.1): 2.1 %, 4.0 s;
-    /// high (8192, 96, 4, 1e-4, 0.1): 1.2 %, 15 s;
-    /// ultra (32768, 96, 4, 1e-5, 0): 0.9 %, 86 s.
+    /// draft (2048 texels, hemicube 16, patch 4, tolerance 1e-3, interpolate 0.3): 2.2 %, 0.14 s;
+    /// medium (16384, 16, 4, 1e-4, 0.1): 0.65 %, 1.1 s;
+    /// high (32768, 24, 4, 1e-4, 0.1): 0.54 %, 3.7 s;
+    /// ultra (65536, 24, 4, 1e-5, 0.1): 0.49 %, 8.3 s.
     #[arg(long, value_enum, default_value_t = bake::Quality::Medium)]
     quality: bake::Quality,
     /// Lightmap texels for the whole scene, spread evenly over its surface area (independent of the
-    /// scene's units). Default from --quality: 8192 at medium.
+    /// scene's units). Default from --quality: 16384 at medium.
     #[arg(long)]
     texel_budget: Option<u32>,
     /// Fixed texel density in texels per world unit; overrides --texel-budget.
@@ -40,7 +40,7 @@ struct Args {
     #[arg(long, value_enum, default_value_t = UnwrapMode::Auto)]
     unwrap: UnwrapMode,
     /// Hemicube resolution N (N×N top face; 3·N² rays per texel). Higher is smoother and slower.
-    /// Default from --quality: 48 at medium.
+    /// Default from --quality: 16 at medium.
     #[arg(long)]
     hemicube: Option<u32>,
     /// Patch side in texels: texels receive light individually, patches of N×N texels send it.

@@ -1,6 +1,6 @@
 //! `cargo run --release --bin bench`: throughput of the form-factor pass against raw obvhs
 //! traversal of the very same rays, and wall time per stage, for the Cornell box and a larger
-//! shared scene; then how cost grows with texel count (four sizes of the Cornell box, the fitted
+//! shared scene; then how cost grows with texel count (five sizes of the Cornell box, the fitted
 //! exponent) and peak memory per texel (each size baked by the `bake` binary, which reports its
 //! own peak); last the two large shared scenes at the default preset, time and peak memory per
 //! stage. Prints markdown tables; medians of 5 interleaved runs (3 for the sizes, 1 for the large
@@ -95,7 +95,7 @@ fn main() {
     }
 }
 
-/// Four sizes of the Cornell box at the default hemicube: bake time against texels (log-log slope)
+/// Five sizes of the Cornell box, an eighth of the default budget to twice it, at the default hemicube: bake time against texels (log-log slope)
 /// and the bake binary's own peak memory per texel.
 fn scaling(root: &Path) {
     let input = root.join("fixtures/cornell_box/CornellBox.glb");
@@ -105,7 +105,9 @@ fn scaling(root: &Path) {
     println!("|---|---|---|---|---|---|---|");
     let mut points = Vec::new();
     let mut memory = Vec::new();
-    for budget in [2048u32, 4096, 8192, 16384] {
+    // Around the default budget: an eighth of it to twice it.
+    let d = Settings::default().unwrap.texel_budget;
+    for budget in [d / 8, d / 4, d / 2, d, 2 * d] {
         let mut walls = Vec::new();
         let mut last = serde_json::Value::Null;
         for _ in 0..3 {
@@ -140,7 +142,7 @@ fn scaling(root: &Path) {
     println!("\ncost grows as texels^{slope:.2} (least-squares slope of log time against log texels)");
     // What each texel adds: the step in peak memory from the smallest size to the default one,
     // leaving out what the process holds whatever the scene (code, libraries, thread stacks).
-    let (small, default) = (memory[0], memory[2]);
+    let (small, default) = (memory[0], memory[3]);
     println!(
         "memory per texel at the default budget: {:.2} KiB above the {:.1} MiB the smallest bake peaks at ({:.2} KiB with it)",
         (default.1 - small.1) * 1024.0 / (default.0 - small.0),
