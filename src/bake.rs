@@ -391,10 +391,17 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     timings.form_factors = t.elapsed().as_secs_f64();
     peaks.form_factors = crate::report::peak_memory_mib();
     let memory = RowsReport::new(&rows, texels.elements.len(), settings, budget);
-    let emitters = crate::report::EmittersReport {
-        sampled_patches: caster.emitters.patches,
-        sampled_texels: caster.emitters.texels,
-        decision: if gather { caster.emitters.decision.clone() } else { "no gather runs".into() },
+    let emitters = if gather {
+        crate::report::EmittersReport {
+            sampled_patches: caster.emitters.patches,
+            sampled_texels: caster.emitters.texels,
+            decision: caster.emitters.decision.clone(),
+        }
+    } else {
+        crate::report::EmittersReport {
+            decision: "no hemicube gather runs (see the plan): nothing to sample".into(),
+            ..Default::default()
+        }
     };
 
     obs.stage("solve", 0);

@@ -228,14 +228,13 @@ pub struct FormFactorSettings {
 /// A texel of a directly sampled patch, as a shadow ray's target.
 #[derive(Clone, Debug)]
 struct EmitterTexel {
-    /// Sample point lifted off the surface.
+    /// Sample point on the surface (shadow rays aim at it lifted by the ray offset).
     position: Vec3,
     /// Face normal: it sends from its front only.
     normal: Vec3,
     area: f32,
     patch: u32,
-    /// The pieces of surface the texel holds (`EmitterSampling::pieces[range]`), lifted like its
-    /// sample point.
+    /// The pieces of surface the texel holds (`EmitterSampling::pieces[range]`).
     pieces: std::ops::Range<u32>,
 }
 
@@ -319,7 +318,7 @@ impl EmitterSampling {
         };
         let n: usize = patches.iter().map(|&p| members(p).count()).sum();
         let limit = cube_rays.max(MIN_SAMPLED_TEXELS).min(texels.elements.len() / 8);
-        let (np, nt, offset) = (patches.len(), n, s.offset);
+        let (np, nt) = (patches.len(), n);
         if !s.sample_emitters {
             return EmitterSampling {
                 decision: format!(
@@ -350,10 +349,10 @@ impl EmitterSampling {
                 let first = all.partition_point(|q| q.0 < ei);
                 let start = pieces.len() as u32;
                 for (_, piece) in all[first..].iter().take_while(|q| q.0 == ei) {
-                    pieces.push(piece.iter().map(|&c| c + e.face_normal * offset).collect());
+                    pieces.push(piece.clone());
                 }
                 targets.push(EmitterTexel {
-                    position: e.position + e.face_normal * offset,
+                    position: e.position,
                     normal: e.face_normal,
                     area: e.area,
                     patch: p as u32,
