@@ -394,7 +394,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     let emitters = if gather {
         crate::report::EmittersReport {
             sampled_patches: caster.emitters.patches,
-            sampled_texels: caster.emitters.texels,
+            sampled_texels: caster.emitters.texels(),
             decision: caster.emitters.decision.clone(),
         }
     } else {

@@ -234,7 +234,7 @@ struct EmitterTexel {
     normal: Vec3,
     area: f32,
     patch: u32,
-    /// The pieces of surface the texel holds (`EmitterSampling::pieces[range]`).
+    /// The pieces of surface the texel holds: `Texels::emitter_pieces[range]`.
     pieces: std::ops::Range<u32>,
 }
 
@@ -287,16 +287,18 @@ pub const MIN_SAMPLED_TEXELS: usize = 2048;
 #[derive(Clone, Debug, Default)]
 pub struct EmitterSampling {
     targets: Vec<EmitterTexel>,
-    pieces: Vec<Vec<Vec3>>,
     /// Patches gathered by shadow rays.
     pub patches: usize,
-    /// Their texels (shadow rays per receiving texel).
-    pub texels: usize,
     /// The decision, in one line.
     pub decision: String,
 }
 
 impl EmitterSampling {
+    /// Texels sampled: shadow rays per receiving texel, at most.
+    pub fn texels(&self) -> usize {
+        self.targets.len()
+    }
+
     /// Decides for these texels and this hemicube; `sampled[p]` is set for each sampled patch.
     fn decide(texels: &Texels, cube_rays: usize, s: &FormFactorSettings, sampled: &mut [bool]) -> EmitterSampling {
         let emits = |e: &Element| !e.hidden && e.emission.max_element() > 0.0;
@@ -309,12 +311,13 @@ impl EmitterSampling {
         if patches.is_empty() {
             return EmitterSampling { decision: "no emissive texel: nothing to sample".into(), ..Default::default() };
         }
+        // The texels a sampled patch sends from (a hidden one sends nothing).
         let members = |p: usize| {
             let (s, t) = (texels.patch_start[p] as usize, texels.patch_start[p + 1] as usize);
-            texels.patch_elements[s..t]
-                .iter()
-                .map(|&e| &texels.elements[e as usize])
-                .filter(|e| !e.hidden && e.area > 0.0)
+            texels.patch_elements[s..t].iter().copied().filter(|&e| {
+                let e = &texels.elements[e as usize];
+                !e.hidden && e.area > 0.0
+            })
         };
         let n: usize = patches.iter().map(|&p| members(p).count()).sum();
         let limit = cube_rays.max(MIN_SAMPLED_TEXELS).min(texels.elements.len() / 8);
@@ -335,36 +338,26 @@ impl EmitterSampling {
                 ..Default::default()
             };
         }
+        let all = &texels.emitter_pieces;
         let mut targets = Vec::with_capacity(n);
-        let mut pieces = Vec::new();
         for &p in &patches {
             sampled[p] = true;
-            let (s, t) = (texels.patch_start[p] as usize, texels.patch_start[p + 1] as usize);
-            for &ei in &texels.patch_elements[s..t] {
+            for ei in members(p) {
                 let e = &texels.elements[ei as usize];
-                if e.hidden || e.area <= 0.0 {
-                    continue;
-                }
-                let all = &texels.emitter_pieces;
                 let first = all.partition_point(|q| q.0 < ei);
-                let start = pieces.len() as u32;
-                for (_, piece) in all[first..].iter().take_while(|q| q.0 == ei) {
-                    pieces.push(piece.clone());
-                }
+                let end = first + all[first..].iter().take_while(|q| q.0 == ei).count();
                 targets.push(EmitterTexel {
                     position: e.position,
                     normal: e.face_normal,
                     area: e.area,
                     patch: p as u32,
-                    pieces: start..pieces.len() as u32,
+                    pieces: first as u32..end as u32,
                 });
             }
         }
         EmitterSampling {
             targets,
-            pieces,
             patches: np,
-            texels: nt,
             decision: format!(
                 "{np} emissive patch(es) sampled directly: a shadow ray from every texel to each of their {nt} texels ({:.1} % of a hemicube's {cube_rays} rays) instead of the hemicube's aliased hits",
                 100.0 * nt as f64 / cube_rays.max(1) as f64
@@ -650,8 +643,8 @@ impl<'a> Caster<'a> {
                 // The disc approximation, bounded where r → 0.
                 t.area as f64 * cos_i as f64 * cos_j as f64 / (std::f64::consts::PI * r2 as f64 + t.area as f64)
             } else {
-                let pieces = &self.emitters.pieces[t.pieces.start as usize..t.pieces.end as usize];
-                pieces.iter().map(|q| point_to_polygon(el.position, el.normal, q)).sum()
+                let pieces = &texels.emitter_pieces[t.pieces.start as usize..t.pieces.end as usize];
+                pieces.iter().map(|q| point_to_polygon(el.position, el.normal, &q.1)).sum()
             };
             if f > 0.0 {
                 hit(t.patch, f);
