@@ -114,11 +114,13 @@ fn read_varint(bytes: &[u8], i: &mut usize) -> u32 {
 /// whole stretches of a wall): per run the gap from the previous run's end and the run's length
 /// as LEB128 varints, then one half float per patch.
 ///
-/// Weights are rounded largest first, each with the rounding error of the one before carried into
-/// it, so what is left over at the end is a fraction of the smallest weights' rounding: the row's
-/// sum (the element's mapped hemicube fraction, which energy conservation rests on — a scene of
-/// reflectance 0.999 multiplies a bias in it by a thousand) is kept to about 10⁻⁸, and each entry is
-/// off by at most its own and its next larger neighbour's rounding (2⁻¹¹ of each).
+/// Weights are rounded largest first (by binary order of magnitude, in patch order within one),
+/// each with the rounding error of the one before carried into it, so what is left over at the end
+/// is a fraction of the smallest weights' rounding: the row's sum (the element's mapped hemicube
+/// fraction, which energy conservation rests on — a scene of reflectance 0.999 multiplies a bias
+/// in it by a thousand) is kept to about 10⁻⁸, and each entry is off by at most its own rounding
+/// and that of the weight before it, which is less than twice its next larger neighbour (2⁻¹¹ of
+/// each).
 pub fn encode_row(row: &[(u32, f64)], out: &mut Vec<u8>) {
     encode_row_with(row, out, &mut Scratch::default());
 }
@@ -126,27 +128,49 @@ pub fn encode_row(row: &[(u32, f64)], out: &mut Vec<u8>) {
 /// Buffers [`encode_row_with`] reuses from row to row.
 #[derive(Default)]
 struct Scratch {
-    /// (descending weight as an ordered integer, entry).
-    order: Vec<(u64, u32)>,
+    /// Entries in rounding order.
+    order: Vec<u32>,
     /// Half-float bits per entry.
     q: Vec<u16>,
     /// The row being encoded.
     row: Vec<(u32, f64)>,
 }
 
+/// Orders of magnitude told apart when rounding: 1 down to 2⁻⁶², all below share the last.
+const MAGNITUDES: usize = 64;
+
+/// A weight's order of magnitude, 0 for 1 and more, k for [2⁻ᵏ, 2¹⁻ᵏ).
+#[inline]
+fn magnitude(w: f64) -> usize {
+    let exponent = (w.max(0.0).to_bits() >> 52) as i64;
+    (1023 - exponent).clamp(0, MAGNITUDES as i64 - 1) as usize
+}
+
 fn encode_row_with(row: &[(u32, f64)], out: &mut Vec<u8>, scratch: &mut Scratch) {
     out.clear();
-    // Non-negative floats order as their bits do: sorting integers, largest weight first, ties by
-    // position, is the same order as comparing the floats and much cheaper.
+    // Largest first, by a counting sort on the order of magnitude (a full sort by value cost as much
+    // as the rest of the encoding; within a factor of two the order makes no difference to the
+    // bounds above).
+    let mut start = [0u32; MAGNITUDES + 1];
+    for &(_, w) in row {
+        start[magnitude(w) + 1] += 1;
+    }
+    for m in 0..MAGNITUDES {
+        start[m + 1] += start[m];
+    }
     let order = &mut scratch.order;
     order.clear();
-    order.extend(row.iter().enumerate().map(|(k, &(_, w))| (!w.max(0.0).to_bits(), k as u32)));
-    order.sort_unstable();
+    order.resize(row.len(), 0);
+    for (k, &(_, w)) in row.iter().enumerate() {
+        let slot = &mut start[magnitude(w)];
+        order[*slot as usize] = k as u32;
+        *slot += 1;
+    }
     let q = &mut scratch.q;
     q.clear();
     q.resize(row.len(), 0);
     let mut carry = 0.0f64;
-    for &(_, k) in order.iter() {
+    for &k in order.iter() {
         let k = k as usize;
         let target = row[k].1 * WEIGHT_SCALE + carry;
         let h = half::f16::from_f64(target.max(0.0));
@@ -420,27 +444,61 @@ pub struct Seen {
     pub sampled: f64,
 }
 
-/// What a ray's hit needs of an element, kept apart from the elements so that the lookups of a
-/// hemicube's thousands of hits stay in cache.
+/// What a ray's hit needs of the element a lightmap texel holds, laid out per atlas texel so that
+/// a hit's lookup is one small load (the element itself is only looked up for straddling texels).
 #[derive(Clone, Copy, Debug)]
-pub struct HitKey {
-    /// Chart of the element.
-    pub chart: u32,
-    /// Patch it belongs to.
+pub struct HitCell {
+    /// Patch of the element.
     pub patch: u32,
-    /// Whether its sample point may be hidden from a hit (see [`Caster::element_at_hit`]).
-    pub straddles: bool,
-    /// Whether its patch is gathered by shadow rays rather than the hemicube
-    /// ([`EmitterSampling`]).
-    pub sampled: bool,
+    /// Chart of the element (the low 30 bits; [`HitCell::EMPTY_CHART`] for a texel without one),
+    /// whether it straddles (bit 31) and whether its patch is sampled (bit 30).
+    bits: u32,
 }
 
-/// The hit keys of every element.
-pub fn hit_keys(texels: &Texels) -> Vec<HitKey> {
+impl HitCell {
+    const STRADDLES: u32 = 1 << 31;
+    const SAMPLED: u32 = 1 << 30;
+    /// The chart of a texel without an element: no triangle's.
+    pub const EMPTY_CHART: u32 = (1 << 30) - 1;
+
+    /// The element's chart.
+    #[inline]
+    pub fn chart(self) -> u32 {
+        self.bits & Self::EMPTY_CHART
+    }
+
+    /// Whether its sample point may be hidden from a hit (see [`Caster::element_at_hit`]).
+    #[inline]
+    pub fn straddles(self) -> bool {
+        self.bits & Self::STRADDLES != 0
+    }
+
+    /// Whether its patch is gathered by shadow rays rather than the hemicube ([`EmitterSampling`]).
+    #[inline]
+    pub fn sampled(self) -> bool {
+        self.bits & Self::SAMPLED != 0
+    }
+}
+
+/// Per atlas, a [`HitCell`] per texel; `sampled` tells which patches are gathered by shadow rays.
+fn hit_cells(texels: &Texels, sampled: &[bool]) -> Vec<Vec<HitCell>> {
     texels
-        .elements
+        .grids
         .iter()
-        .map(|e| HitKey { chart: e.chart, patch: e.patch, straddles: e.straddles, sampled: false })
+        .map(|grid| {
+            grid.iter()
+                .map(|&e| {
+                    let Some(el) = texels.elements.get(e as usize) else {
+                        return HitCell { patch: 0, bits: HitCell::EMPTY_CHART };
+                    };
+                    assert!(el.chart < HitCell::EMPTY_CHART, "more than 2³⁰ charts");
+                    let mut bits = el.chart;
+                    bits |= if el.straddles { HitCell::STRADDLES } else { 0 };
+                    bits |= if sampled[el.patch as usize] { HitCell::SAMPLED } else { 0 };
+                    HitCell { patch: el.patch, bits }
+                })
+                .collect()
+        })
         .collect()
 }
 
@@ -460,22 +518,36 @@ pub struct Caster<'a> {
     pub settings: &'a FormFactorSettings,
     /// How emitters are gathered.
     pub emitters: EmitterSampling,
-    keys: Vec<HitKey>,
+    cells: Vec<Vec<HitCell>>,
+    tris: Vec<HitTri>,
 }
 
-/// A row being summed: a weight per patch, and the patches touched.
+/// Per scene triangle: its lightmap UVs in texels (corner 0 and the edges to corners 1 and 2), atlas
+/// and chart.
+#[derive(Clone, Copy, Debug)]
+struct HitTri {
+    p0: Vec2,
+    e1: Vec2,
+    e2: Vec2,
+    atlas: u32,
+    chart: u32,
+}
+
+/// A row being summed: a weight per patch, and the patches touched (the first `n` of `touched`,
+/// which has room for one more than the most additions a row makes).
 struct Sums<'a> {
-    acc: &'a mut Vec<f64>,
-    touched: &'a mut Vec<u32>,
+    acc: &'a mut [f64],
+    touched: &'a mut [u32],
+    n: usize,
 }
 
 impl Sums<'_> {
     #[inline]
     fn add(&mut self, p: u32, w: f64) {
         let slot = &mut self.acc[p as usize];
-        if *slot == 0.0 {
-            self.touched.push(p);
-        }
+        // Without a branch: whether a patch is new is as good as random from ray to ray.
+        self.touched[self.n] = p;
+        self.n += (*slot == 0.0) as usize;
         *slot += w;
     }
 }
@@ -491,6 +563,8 @@ struct RowBuffers {
 }
 
 thread_local! {
+    /// Per thread, a hemicube's hits and their rays, reused from cast to cast.
+    static HITS: std::cell::RefCell<Vec<(Hit, u32)>> = const { std::cell::RefCell::new(Vec::new()) };
     /// Per thread, reused from row to row.
     static ROW_SUMS: std::cell::RefCell<RowBuffers> = std::cell::RefCell::new(RowBuffers::default());
 }
@@ -507,11 +581,23 @@ impl<'a> Caster<'a> {
     ) -> Caster<'a> {
         let mut sampled = vec![false; texels.patch_area.len()];
         let emitters = EmitterSampling::decide(texels, cube.len(), settings, &mut sampled);
-        let mut keys = hit_keys(texels);
-        for k in &mut keys {
-            k.sampled = sampled[k.patch as usize];
-        }
-        Caster { texels, unwrap, tracer, cube, settings, emitters, keys }
+        let cells = hit_cells(texels, &sampled);
+        let tris = tracer
+            .tris
+            .iter()
+            .map(|r| {
+                let ii = r.instance as usize;
+                let u = &unwrap.uvs[ii];
+                let ai = unwrap.atlas_of_instance[ii];
+                let atlas = &unwrap.atlases[ai];
+                let size = Vec2::new(atlas.width as f32, atlas.height as f32);
+                let t = r.triangle as usize;
+                let corner = |k: usize| u.uv[u.indices[3 * t + k] as usize] * size;
+                let p0 = corner(0);
+                HitTri { p0, e1: corner(1) - p0, e2: corner(2) - p0, atlas: ai as u32, chart: u.chart[t] }
+            })
+            .collect();
+        Caster { texels, unwrap, tracer, cube, settings, emitters, cells, tris }
     }
 
     /// Maps a hit on a triangle to the element whose texel holds that point.
@@ -520,37 +606,31 @@ impl<'a> Caster<'a> {
     /// texel runs under a wall, say) is only taken when its sample point is visible from there;
     /// otherwise the nearest visible element of the same chart is, so a texel whose sample point lies
     /// beyond a thin wall cannot carry that side's light to this one.
-    pub fn element_at_hit(&self, hit: &Hit, seen_from: Vec3) -> Option<u32> {
-        let (tracer, unwrap, texels, keys, offset) =
-            (self.tracer, self.unwrap, self.texels, &self.keys, self.settings.offset);
-        let r = tracer.tris[hit.tri as usize];
-        let ii = r.instance as usize;
-        let u = &unwrap.uvs[ii];
-        let ai = unwrap.atlas_of_instance[ii];
-        let atlas = &unwrap.atlases[ai];
-        let size = Vec2::new(atlas.width as f32, atlas.height as f32);
-        let t = r.triangle as usize;
-        let corner = |k: usize| u.uv[u.indices[3 * t + k] as usize] * size;
-        let p = corner(0) * (1.0 - hit.u - hit.v) + corner(1) * hit.u + corner(2) * hit.v;
-        let grid = &texels.grids[ai];
+    pub fn element_at_hit(&self, hit: &Hit, seen_from: Vec3) -> Option<HitCell> {
+        let (tracer, texels, offset) = (self.tracer, self.texels, self.settings.offset);
+        let ht = self.tris[hit.tri as usize];
+        let ai = ht.atlas as usize;
+        let atlas = &self.unwrap.atlases[ai];
+        let p = ht.p0 + ht.e1 * hit.u + ht.e2 * hit.v;
+        let (cells, grid) = (&self.cells[ai], &texels.grids[ai]);
         let (w, h) = (atlas.width as i64, atlas.height as i64);
         // Truncation of a non-negative value is its floor (and needs no libm call); below 0 both clamp
         // to texel 0.
         let (x, y) = ((p.x.max(0.0) as i64).min(w - 1), (p.y.max(0.0) as i64).min(h - 1));
-        let chart = u.chart[t];
-        let visible = |e: u32| {
-            if !keys[e as usize].straddles {
+        let chart = ht.chart;
+        let visible = |k: usize| {
+            if !cells[k].straddles() {
                 return true;
             }
-            let el = &texels.elements[e as usize];
+            let el = &texels.elements[grid[k] as usize];
             let target = el.position + el.face_normal * offset;
             let d = target - seen_from;
             let len = d.length();
             len <= 0.0 || !tracer.any_hit(seen_from, d / len, len * (1.0 - 1e-4))
         };
-        let e = grid[(y * w + x) as usize];
-        if e != u32::MAX && keys[e as usize].chart == chart && visible(e) {
-            return Some(e);
+        let k = (y * w + x) as usize;
+        if cells[k].chart() == chart && visible(k) {
+            return Some(cells[k]);
         }
         // The texel belongs to another chart's claim, is empty (a sliver), or its sample point is
         // hidden from the hit: take the nearest usable texel of the same chart.
@@ -563,16 +643,17 @@ impl<'a> Caster<'a> {
                 if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w || yy >= h {
                     continue;
                 }
-                let e = grid[(yy * w + xx) as usize];
-                if e != u32::MAX && keys[e as usize].chart == chart {
-                    candidates[n] = ((Vec2::new(xx as f32 + 0.5, yy as f32 + 0.5) - p).length_squared(), e);
+                let k = (yy * w + xx) as u32;
+                if cells[k as usize].chart() == chart {
+                    candidates[n] = ((Vec2::new(xx as f32 + 0.5, yy as f32 + 0.5) - p).length_squared(), k);
                     n += 1;
                 }
             }
         }
         let candidates = &mut candidates[..n];
-        candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        candidates.iter().map(|c| c.1).find(|&e| visible(e))
+        // Nearest first, ties by element.
+        candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(grid[a.1 as usize].cmp(&grid[b.1 as usize])));
+        candidates.iter().map(|c| c.1 as usize).find(|&k| visible(k)).map(|k| cells[k])
     }
 
     /// Casts element `e`'s hemicube; `hit(patch, weight)` is told every ray that lands on a patch,
@@ -582,35 +663,40 @@ impl<'a> Caster<'a> {
         let frame = ElementFrame::new(&texels.elements[e], s);
         let origin = frame.origin;
         let mut seen = Seen::default();
-        for (d, &w) in self.cube.directions.iter().zip(&self.cube.weights) {
-            let dir = frame.direction(*d);
-            match tracer.closest(origin, dir) {
-                None => {
-                    seen.escaped += w as f64;
-                    if let Some(map) = &s.sky {
-                        seen.sky += map.radiance(dir).as_dvec3() * w as f64;
+        HITS.with_borrow_mut(|hits| {
+            // The rays first, then the texels they hit: the traversal runs in a loop of its own,
+            // and the lookups of a whole hemicube overlap each other's cache misses.
+            hits.clear();
+            let (weights, sky) = (&self.cube.weights, &s.sky);
+            let dirs = self.cube.directions.iter().map(|d| frame.direction(*d));
+            tracer.closest_from(origin, dirs, |k, dir, found| {
+                let w = weights[k] as f64;
+                match found {
+                    None => {
+                        seen.escaped += w;
+                        if let Some(map) = sky {
+                            seen.sky += map.radiance(dir).as_dvec3() * w;
+                        }
                     }
-                }
-                Some(h) => {
-                    let tri = h.tri as usize;
                     // An element is one-sided: it gathers through its front hemisphere and sends
                     // from its front face only. A back face (double-sided or not) therefore
                     // absorbs and emits nothing; treating it as the front texel would let a
                     // double-sided emitter light what lies behind it without paying for it.
-                    if dir.dot(tracer.face_normals[tri]) >= 0.0 {
-                        seen.lost += w as f64;
-                        continue;
-                    }
-                    let at = origin + dir * h.t + tracer.face_normals[tri] * s.offset;
-                    match self.element_at_hit(&h, at) {
-                        // Gathered by its shadow rays ([`Caster::sample`]).
-                        Some(el) if self.keys[el as usize].sampled => seen.sampled += w as f64,
-                        Some(el) => hit(self.keys[el as usize].patch, w as f64),
-                        None => seen.lost += w as f64,
-                    }
+                    Some(h) if dir.dot(tracer.face_normals[h.tri as usize]) >= 0.0 => seen.lost += w,
+                    Some(h) => hits.push((h, k as u32)),
+                }
+            });
+            for (h, k) in hits.iter() {
+                let (dir, w) = (frame.direction(self.cube.directions[*k as usize]), self.cube.weights[*k as usize]);
+                let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
+                match self.element_at_hit(h, at) {
+                    // Gathered by its shadow rays ([`Caster::sample`]).
+                    Some(c) if c.sampled() => seen.sampled += w as f64,
+                    Some(c) => hit(c.patch, w as f64),
+                    None => seen.lost += w as f64,
                 }
             }
-        }
+        });
         seen
     }
 
@@ -662,7 +748,15 @@ impl<'a> Caster<'a> {
             if acc.len() < n_patches {
                 acc.resize(n_patches, 0.0);
             }
-            let x = fill(&mut Sums { acc, touched });
+            // A hemicube adds at most a weight per ray, an emitter row one per target.
+            let most = self.cube.len().max(self.emitters.targets.len()) + 1;
+            if touched.len() < most {
+                touched.resize(most, 0);
+            }
+            let mut sums = Sums { acc, touched, n: 0 };
+            let x = fill(&mut sums);
+            let n = sums.n;
+            let touched = &mut touched[..n];
             // In patch order: a row touching a good share of all patches reads them off the
             // accumulator in order, a sparse one sorts what it touched (the same row either way).
             let mut row = std::mem::take(&mut scratch.row);
@@ -675,10 +769,9 @@ impl<'a> Caster<'a> {
                         .filter(|(_, w)| **w != 0.0)
                         .map(|(p, w)| (p as u32, std::mem::take(w))),
                 );
-                touched.clear();
             } else {
                 touched.sort_unstable();
-                row.extend(touched.drain(..).map(|p| (p, std::mem::take(&mut acc[p as usize]))));
+                row.extend(touched.iter().map(|&p| (p, std::mem::take(&mut acc[p as usize]))));
             }
             encode_row_with(&row, bytes, scratch);
             let n = row.len();
@@ -752,6 +845,10 @@ type Row = Box<[u8]>;
 /// step is only encoded when the rows so far say it fits, so the budget is overshot by at most the
 /// first step's rows.
 const STEP: usize = 256;
+
+/// Elements per step without a budget: nothing is decided between steps, and longer ones leave
+/// the threads less often idle at a step's end.
+const UNBOUNDED_STEP: usize = 4096;
 
 /// Hemicube interpolation (as in ands/lightmapper): hemicubes are cast at every other texel in
 /// each direction (the anchors) first; a texel between anchors of its own chart whose first-bounce
@@ -846,6 +943,7 @@ pub fn compute(
         sky: if with_sky { vec![Vec3::ZERO; n] } else { Vec::new() },
         ..Default::default()
     };
+    let step = if budget.is_some() { STEP } else { UNBOUNDED_STEP };
     let sets = match interpolate {
         Some(_) => anchor_sets(texels, caster.unwrap),
         None => vec![None; n],
@@ -861,7 +959,7 @@ pub fn compute(
         let share = budget.map(|b| b / 4);
         let mut emitter_full = false;
         let all: Vec<usize> = (0..n).collect();
-        for chunk in all.chunks(STEP) {
+        for chunk in all.chunks(step) {
             let made: Vec<(Row, usize, u64, DVec3)> = chunk
                 .par_iter()
                 .with_min_len(16)
@@ -908,13 +1006,13 @@ pub fn compute(
     let mut full = false;
     let mut cast = 0usize;
     let mut pass = |list: &[usize], out: &mut Rows, probe: &mut Vec<f64>| {
-        for chunk in list.chunks(STEP) {
+        for chunk in list.chunks(step) {
             // Rows of a step that would not fit, judged by the mean row so far, are not even encoded.
             let kept = cast - out.recast;
             let mean = if kept > 0 { out.bytes as f64 / kept as f64 } else { 0.0 };
             full |= budget.is_some_and(|b| out.bytes as f64 + mean * chunk.len() as f64 > b as f64);
             let keep = !full;
-            let step: Vec<(Option<Row>, usize, Seen, f64)> = chunk
+            let made: Vec<(Option<Row>, usize, Seen, f64)> = chunk
                 .par_iter()
                 .with_min_len(16)
                 .map(|&e| {
@@ -935,7 +1033,7 @@ pub fn compute(
                     r
                 })
                 .collect();
-            for (&e, (row, entries, seen, h0)) in chunk.iter().zip(step) {
+            for (&e, (row, entries, seen, h0)) in chunk.iter().zip(made) {
                 let row = row.filter(|r| {
                     let cost = r.len() + ROW_OVERHEAD;
                     full |= budget.is_some_and(|b| out.bytes + cost > b);
@@ -1052,17 +1150,18 @@ mod tests {
         encode_row(&row, &mut bytes);
         let back = decode(&bytes);
         assert_eq!(back.len(), row.len());
-        // Rounding is carried from larger weights to smaller ones: no entry is off by more than its
-        // own rounding and its next larger neighbour's, and the row's sum is kept to the smallest
+        // Rounding is carried from larger weights to smaller ones (by order of magnitude): no entry
+        // is off by more than its own rounding and that of a weight under twice its next larger
+        // neighbour (twice itself for the largest), and the row's sum is kept to the smallest
         // weights' rounding.
         let mut by_size: Vec<usize> = (0..row.len()).collect();
         by_size.sort_by(|&a, &b| row[b].1.total_cmp(&row[a].1).then(a.cmp(&b)));
         for (i, &k) in by_size.iter().enumerate() {
             let ((p, w), (q, v)) = (row[k], back[k]);
             assert_eq!(p, q);
-            let larger = if i == 0 { 0.0 } else { row[by_size[i - 1]].1 };
+            let larger = if i == 0 { w } else { row[by_size[i - 1]].1 };
             // Below 2⁻²⁹ halves are subnormal: an absolute step of 2⁻³⁹ after the scale.
-            let bound = 2f64.powi(-11) * (w + larger) * 1.001 + 2f64.powi(-39);
+            let bound = 2f64.powi(-11) * (w + 2.0 * larger) * 1.001 + 2f64.powi(-39);
             assert!((v as f64 - w).abs() <= bound, "patch {p}: {w} came back as {v}");
         }
         let sum: f64 = row.iter().map(|r| r.1).sum();

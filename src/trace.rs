@@ -199,7 +199,38 @@ impl Tracer {
     #[inline]
     pub fn closest(&self, origin: Vec3, dir: Vec3) -> Option<Hit> {
         let bvh = self.bvh.as_ref()?;
-        let o = Vec3A::from((origin - self.origin) / self.scale);
+        self.closest_unit(bvh, self.to_unit(origin), dir)
+    }
+
+    /// [`Tracer::closest`] for many rays from one origin, in order: `f(k, dir, hit)` for the k-th
+    /// direction. One loop of traversal code of its own, set up once (inlined into a caller's hot
+    /// loop the traversal ran up to 15 % slower).
+    #[inline(never)]
+    pub fn closest_from(
+        &self,
+        origin: Vec3,
+        dirs: impl Iterator<Item = Vec3>,
+        mut f: impl FnMut(usize, Vec3, Option<Hit>),
+    ) {
+        let Some(bvh) = self.bvh.as_ref() else {
+            dirs.enumerate().for_each(|(k, d)| f(k, d, None));
+            return;
+        };
+        let o = self.to_unit(origin);
+        for (k, dir) in dirs.enumerate() {
+            f(k, dir, self.closest_unit(bvh, o, dir));
+        }
+    }
+
+    /// A point in the BVH's unit box.
+    #[inline]
+    fn to_unit(&self, p: Vec3) -> Vec3A {
+        Vec3A::from((p - self.origin) / self.scale)
+    }
+
+    /// The closest hit from `o` (in the unit box) along `dir`.
+    #[inline(always)]
+    fn closest_unit(&self, bvh: &CwBvh, o: Vec3A, dir: Vec3) -> Option<Hit> {
         let ray = Ray::new(o, unsigned_zeros(dir), 0.0, f32::INFINITY);
         let mut hit = RayHit::none();
         if bvh.ray_traverse(ray, &mut hit, |r, id| self.intersect(r, id)) {

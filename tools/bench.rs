@@ -83,8 +83,11 @@ fn main() {
         let b = bake_in_memory(path, &settings).expect("bakes");
         stage_rows.push((name, b.report.timings));
     }
-    scaling(root);
-    large(root);
+    // `--pass`: the throughput table alone (for profiling the form-factor pass).
+    if !std::env::args().any(|a| a == "--pass") {
+        scaling(root);
+        large(root);
+    }
     println!("\n| scene | load | unwrap | texels | BVH | form factors | solve |");
     println!("|---|---|---|---|---|---|---|");
     for (name, t) in stage_rows {
