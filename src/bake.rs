@@ -572,12 +572,12 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
 }
 
 /// Bytes the kept form-factor rows may take under a peak limit of `max_mib`: what is left after the
-/// memory in use now and what the solve and the writer need per element (the solve's six f64
-/// vectors take 144 bytes; with the lightmaps and their encoding about 200 bytes measured; 384
+/// memory in use now and what the solve and the writer need per element (the solve's four f64
+/// vectors take 96 bytes; with the lightmaps and their encoding about 150 bytes measured; 256
 /// allowed).
 fn rows_budget(max_mib: u64, elements: usize) -> usize {
     let now = crate::report::current_memory_mib().unwrap_or(0.0);
-    let left = max_mib as f64 * 1048576.0 - now * 1048576.0 - elements as f64 * 384.0;
+    let left = max_mib as f64 * 1048576.0 - now * 1048576.0 - elements as f64 * 256.0;
     left.max(0.0) as usize
 }
 

@@ -290,6 +290,9 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
         t.patch_elements.extend_from_slice(members);
         t.patch_start.push(t.patch_elements.len() as u32);
     }
+    // Pushed one by one, the elements' capacity doubled past their count (up to half again their
+    // size): trimmed before the rows are allocated.
+    t.elements.shrink_to_fit();
     t
 }
 

@@ -86,9 +86,9 @@ pub fn solve(
 ) -> Solution {
     let n = texels.elements.len();
     // The iteration runs in f64: near ρ = 1 the changes it must measure fall below f32 precision.
-    let exitance: Vec<DVec3> = texels.elements.iter().map(|e| (e.emission * std::f32::consts::PI).as_dvec3()).collect();
-    let albedo: Vec<DVec3> = texels.elements.iter().map(|e| e.albedo.as_dvec3()).collect();
-    let mut b = exitance.clone();
+    // Exitance and reflectance are read off the elements (no copies: memory goes to the rows).
+    let exitance = |e: &crate::raster::Element| (e.emission * std::f32::consts::PI).as_dvec3();
+    let mut b: Vec<DVec3> = texels.elements.iter().map(exitance).collect();
     let mut h = vec![DVec3::ZERO; n];
     let mut sweeps = 0u32;
     let mut note = None;
@@ -102,10 +102,17 @@ pub fn solve(
     let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
     loop {
         let pb = patch_means(texels, &b);
+        // The previous sweep's irradiance is not needed while the next is gathered.
+        drop(std::mem::take(&mut h));
         h = gather(&pb);
         h.par_iter_mut().zip(incident).for_each(|(h, i)| *h += i.as_dvec3());
-        let mut nb: Vec<DVec3> =
-            (0..n).into_par_iter().with_min_len(256).map(|e| exitance[e] + albedo[e] * h[e]).collect();
+        let mut nb: Vec<DVec3> = texels
+            .elements
+            .par_iter()
+            .with_min_len(256)
+            .zip(&h)
+            .map(|(e, h)| exitance(e) + e.albedo.as_dvec3() * *h)
+            .collect();
         sweeps += 1;
         since_extrapolation += 1;
         if !reflects {
