@@ -491,7 +491,7 @@ fn hit_cells(texels: &Texels, sampled: &[bool]) -> Vec<Vec<HitCell>> {
                     let Some(el) = texels.elements.get(e as usize) else {
                         return HitCell { patch: 0, bits: HitCell::EMPTY_CHART };
                     };
-                    assert!(el.chart < HitCell::EMPTY_CHART, "more than 2³⁰ charts");
+                    debug_assert!(el.chart < HitCell::EMPTY_CHART, "more than 2³⁰ charts");
                     let mut bits = el.chart;
                     bits |= if el.straddles { HitCell::STRADDLES } else { 0 };
                     bits |= if sampled[el.patch as usize] { HitCell::SAMPLED } else { 0 };
