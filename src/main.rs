@@ -20,10 +20,10 @@ struct Args {
     /// Quality preset: sets --texel-budget, --hemicube, --patch-size, --tolerance and --interpolate
     /// together (each flag given explicitly wins). Measured against an independent reference
     /// (README, "Accuracy and time"); mean error and time on the Cornell box at 2 cores:
-    /// draft (2048 texels, hemicube 16, patch 4, tolerance 1e-3, interpolate 0.3): 2.2 %, 0.14 s;
-    /// medium (16384, 16, 4, 1e-4, 0.1): 0.65 %, 1.1 s;
-    /// high (32768, 24, 4, 1e-4, 0.1): 0.54 %, 3.7 s;
-    /// ultra (65536, 24, 4, 1e-5, 0.1): 0.49 %, 8.3 s.
+    /// draft (2048 texels, hemicube 16, patch 4, tolerance 1e-3, interpolate 0.3): 2.2 %, 0.11 s;
+    /// medium (16384, 16, 4, 1e-4, 0.1): 0.66 %, 0.79 s;
+    /// high (32768, 24, 4, 1e-4, 0.1): 0.53 %, 2.8 s;
+    /// ultra (65536, 24, 4, 1e-5, 0.1): 0.49 %, 6.2 s.
     #[arg(long, value_enum, default_value_t = bake::Quality::Medium)]
     quality: bake::Quality,
     /// Lightmap texels for the whole scene, spread evenly over its surface area (independent of the
