@@ -592,9 +592,8 @@ impl<'a> Caster<'a> {
                 let atlas = &unwrap.atlases[ai];
                 let size = Vec2::new(atlas.width as f32, atlas.height as f32);
                 let t = r.triangle as usize;
-                let corner = |k: usize| u.uv[u.indices[3 * t + k] as usize] * size;
-                let p0 = corner(0);
-                HitTri { p0, e1: corner(1) - p0, e2: corner(2) - p0, atlas: ai as u32, chart: u.chart[t] }
+                let [p0, p1, p2] = u.corners(t).map(|c| c * size);
+                HitTri { p0, e1: p1 - p0, e2: p2 - p0, atlas: ai as u32, chart: u.chart[t] }
             })
             .collect();
         Caster { texels, unwrap, tracer, cube, settings, emitters, cells, tris }

@@ -175,8 +175,8 @@ fn shade(inp: &Inputs, mut origin: Vec3, dir: Vec3) -> (Vec3, bool) {
         }
         let w = Vec3::new(1.0 - hit.u - hit.v, hit.u, hit.v);
         let u = &inp.unwrap.uvs[ii];
-        let lm_corner = |k: usize| u.uv[u.indices[3 * t + k] as usize];
-        let luv = lm_corner(0) * w.x + lm_corner(1) * w.y + lm_corner(2) * w.z;
+        let lm = u.corners(t);
+        let luv = lm[0] * w.x + lm[1] * w.y + lm[2] * w.z;
         let irradiance = sample_lightmap(&inp.lightmaps[inp.unwrap.atlas_of_instance[ii]], luv) * inp.intensity;
         let src = &inst.indices[3 * t..3 * t + 3];
         let texcoord = |set: u32| -> Vec2 {

@@ -171,7 +171,7 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
             let inst = &scene.instances[ii];
             let u = &unwrap.uvs[ii];
             for tri in 0..inst.triangle_count() {
-                let px = [0, 1, 2].map(|k| u.uv[u.indices[3 * tri + k] as usize] * size);
+                let px = u.corners(tri).map(|c| c * size);
                 let uv_area = 0.5 * (px[1] - px[0]).perp_dot(px[2] - px[0]).abs();
                 let [a, b, c] = inst.triangle(tri);
                 let world_area = 0.5 * (b - a).cross(c - a).length();
@@ -310,7 +310,7 @@ pub fn mark_visibility(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
             let atlas = &unwrap.atlases[e.atlas as usize];
             let size = Vec2::new(atlas.width as f32, atlas.height as f32);
             let tri = e.triangle as usize;
-            let px = [0, 1, 2].map(|k| u.uv[u.indices[3 * tri + k] as usize] * size);
+            let px = u.corners(tri).map(|c| c * size);
             let corners = inst.triangle(tri);
             let from = e.position + e.face_normal * offset;
             let hidden = match tracer.closest(from, -e.face_normal) {

@@ -48,6 +48,14 @@ pub struct InstanceUv {
     pub chart: Vec<u32>,
 }
 
+impl InstanceUv {
+    /// The lightmap UVs of triangle `t`'s three corners.
+    #[inline]
+    pub fn corners(&self, t: usize) -> [Vec2; 3] {
+        [0, 1, 2].map(|k| self.uv[self.indices[3 * t + k] as usize])
+    }
+}
+
 /// One lightmap atlas: the image that a material's instances share.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct AtlasInfo {
@@ -140,7 +148,7 @@ pub fn validate_layout(scene: &Scene, insts: &[usize], uvs: &[InstanceUv], w: u3
         let inst = &scene.instances[ii];
         let u = &uvs[k];
         for t in 0..u.indices.len() / 3 {
-            let c = [0, 1, 2].map(|j| u.uv[u.indices[3 * t + j] as usize]);
+            let c = u.corners(t);
             if c.iter().any(|p| !(0.0..=1.0).contains(&p.x) || !(0.0..=1.0).contains(&p.y)) {
                 return Err(format!("node {} has lightmap UVs outside [0, 1]", inst.node));
             }
