@@ -218,6 +218,15 @@ pub struct Baked {
 }
 
 impl Baked {
+    /// Lets go of what only the solve needs (form-factor rows, elements, per-element radiosity):
+    /// the lightmaps, the scene, the report and the BVH stay, which is all that writing reads.
+    pub fn release_solve_data(&mut self) {
+        self.rows.release_rows();
+        self.texels = Texels::default();
+        self.solution.radiosity = Vec::new();
+        self.solution.irradiance = Vec::new();
+    }
+
     /// The preview picture (linear) from the scene's camera, `settings.preview_width` wide.
     pub fn preview(&self, settings: &Settings) -> (crate::preview::View, crate::preview::Picture) {
         let view = crate::preview::view(&self.scene, settings.preview_width);
@@ -286,6 +295,12 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
 
 /// [`bake_in_memory`], reporting the plan and each stage to `obs`.
 pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer) -> Result<Baked, Error> {
+    bake_stages(input, settings, obs, true)
+}
+
+/// The bake's stages; without `keep_rows` the encoded form-factor rows are let go as soon as the
+/// solve is done (the lightmaps and the writer then do not add to their peak).
+fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows: bool) -> Result<Baked, Error> {
     let mut timings = Timings::default();
     let mut peaks = crate::report::StagePeaks::default();
     let t0 = Instant::now();
@@ -373,7 +388,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     let cube = Hemicube::new(if gather { settings.hemicube_resolution } else { 2 });
     let caster = formfactor::Caster::new(&texels, &unwrap, &tracer, &cube, &ff);
     let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
-    let rows = if gather {
+    let mut rows = if gather {
         obs.stage("form factors", texels.elements.len() as u64);
         let b0: Vec<Vec3> = texels
             .elements
@@ -408,12 +423,11 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     let t = Instant::now();
     // A uniform sky of radiance L gives irradiance π·L through the whole hemisphere, so π·L times
     // the escaping fraction through each element's hemicube; punctual lights add their direct light.
-    let sky_in: Vec<Vec3> = if sky_map.is_some() && !rows.sky.is_empty() {
-        rows.sky.iter().map(|&l| l * std::f32::consts::PI).collect()
-    } else {
-        rows.escaped.iter().map(|&f| sky * (std::f32::consts::PI * f)).collect()
+    let sky_in = |rows: &Rows, i: usize| match rows.sky.get(i) {
+        Some(&l) if sky_map.is_some() => l * std::f32::consts::PI,
+        _ => sky * (std::f32::consts::PI * rows.escaped[i]),
     };
-    let incident: Vec<Vec3> = sky_in.iter().zip(&direct).map(|(s, d)| *s + *d).collect();
+    let incident = |i: usize| sky_in(&rows, i) + direct[i];
     let solution = if gather {
         solve::solve(&texels, &|pb| caster.gather_all(&rows, pb), &incident, &settings.solve)
     } else {
@@ -421,6 +435,10 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     };
     timings.solve = t.elapsed().as_secs_f64();
     peaks.solve = crate::report::peak_memory_mib();
+    if !keep_rows {
+        rows.release_rows();
+        crate::report::return_free_memory();
+    }
 
     let mut warnings = scene.warnings.clone();
     if !solution.converged {
@@ -500,7 +518,7 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
         m.area += a;
         add(&mut m.energy, h * a);
         add(&mut energy.emitted, (e.emission * std::f32::consts::PI).as_dvec3() * a);
-        add(&mut energy.sky, sky_in[i].as_dvec3() * a);
+        add(&mut energy.sky, sky_in(&rows, i).as_dvec3() * a);
         add(&mut energy.lights, direct[i].as_dvec3() * a);
         add(&mut energy.absorbed, (Vec3::ONE - e.albedo).as_dvec3() * h * a);
         add(&mut energy.escaped, b * a * rows.escaped[i] as f64);
@@ -571,13 +589,16 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     Ok(Baked { scene, unwrap, texels, rows, solution, lightmaps, lightmap_files, report, tracer, sky_map, offset })
 }
 
+/// Bytes per element held beside the kept rows while they are (the pass's own buffers, about 70
+/// bytes; the solve's two f64 vectors and its f32 radiosity, 60; the lightmaps and the writer come
+/// after the rows are let go).
+const ROWS_RESERVE: f64 = 128.0;
+
 /// Bytes the kept form-factor rows may take under a peak limit of `max_mib`: what is left after the
-/// memory in use now and what the solve and the writer need per element (the solve's four f64
-/// vectors take 96 bytes; with the lightmaps and their encoding about 150 bytes measured; 256
-/// allowed).
+/// memory in use now and [`ROWS_RESERVE`] per element.
 fn rows_budget(max_mib: u64, elements: usize) -> usize {
     let now = crate::report::current_memory_mib().unwrap_or(0.0);
-    let left = max_mib as f64 * 1048576.0 - now * 1048576.0 - elements as f64 * 256.0;
+    let left = max_mib as f64 * 1048576.0 - now * 1048576.0 - elements as f64 * ROWS_RESERVE;
     left.max(0.0) as usize
 }
 
@@ -646,7 +667,11 @@ pub fn bake_with(input: &Path, out: &Path, settings: &Settings, obs: &dyn Observ
             ),
         ));
     }
-    let mut baked = bake_in_memory_with(input, settings, obs)?;
+    let mut baked = bake_stages(input, settings, obs, false)?;
+    // Writing reads the lightmaps, the scene and its BVH: the rows and the per-texel solution are
+    // let go first, so the pictures and encoders do not add to the solve's peak.
+    baked.release_solve_data();
+    crate::report::return_free_memory();
     obs.stage("write", 0);
     let t = Instant::now();
     let parent = out_abs.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));

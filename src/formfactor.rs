@@ -4,19 +4,21 @@
 
 use crate::hemicube::{frame, Hemicube};
 use crate::raster::{Element, Texels};
+pub use crate::rows::{encode_row, RowEntries};
+use crate::rows::{encode_row_with, RowStore, Scratch, BLOCK_OVERHEAD, EMITTER_MANTISSA, HEMICUBE_MANTISSA};
 use crate::trace::{Hit, Tracer};
 use crate::unwrap::Unwrap;
 use glam::{DVec3, Vec2, Vec3};
 use rayon::prelude::*;
 
 /// Form-factor rows F[element → patch], one per element, each encoded on its own (see
-/// [`encode_row`]): runs of consecutive patches with one half-float form factor each, a little over
-/// 2 bytes an entry instead of 8. A row may be left out to keep
-/// under a memory limit; it is then cast again at every sweep ([`Caster::gather_all`]).
+/// [`encode_row`]): per entry an Exp-Golomb gap from the previous patch and a 12-bit weight, about
+/// 1.8 bytes an entry instead of 8, kept in blocks of a few elements' rows. A row may be left out to
+/// keep under a memory limit; it is then cast again at every sweep ([`Caster::gather_all`]).
 #[derive(Clone, Debug, Default)]
 pub struct Rows {
-    /// Per element: its encoded row, or `None` where it is cast again at every sweep.
-    rows: Vec<Option<Row>>,
+    /// Per element: its encoded row, unless it is cast again at every sweep.
+    rows: RowStore,
     /// (patch, form factor) entries kept.
     pub entries: usize,
     /// Bytes the kept rows take, allocation overhead included.
@@ -26,7 +28,7 @@ pub struct Rows {
     /// Per element (empty without emitter sampling): its row to the sampled emitters, or `None`
     /// where it is sampled again at every sweep (kept while they fit a quarter of a memory limit's
     /// budget, before any hemicube row; counted in `entries` and `bytes`).
-    emitter_rows: Vec<Option<Row>>,
+    emitter_rows: RowStore,
     /// Elements whose emitter rows were not kept.
     pub emitter_recast: usize,
     /// Per element (empty without emitter sampling): the share of its hemicube that landed on
@@ -54,7 +56,7 @@ impl Rows {
     /// No form factors: every element's hemicube went uncast.
     pub fn empty(elements: usize) -> Rows {
         Rows {
-            rows: (0..elements).map(|_| Some(Box::default())).collect(),
+            rows: RowStore::all_empty(elements),
             escaped: vec![0.0; elements],
             absorbed_unmapped: vec![0.0; elements],
             ..Default::default()
@@ -64,169 +66,26 @@ impl Rows {
     /// Element `e`'s row to the sampled emitters (empty without emitter sampling), or `None` where
     /// it was not kept.
     pub fn emitter_row(&self, e: usize) -> Option<RowEntries<'_>> {
-        match self.emitter_rows.get(e) {
-            None => Some(RowEntries { bytes: &[], patch: 0, left: 0 }),
-            Some(r) => r.as_deref().map(|bytes| RowEntries { bytes, patch: 0, left: 0 }),
+        if self.emitter_rows.is_empty() {
+            return Some(RowEntries::new(&[0]));
         }
+        self.emitter_rows.get(e)
     }
 
     /// Element `e`'s hemicube row as (patch, form factor) pairs in ascending patch order, or
     /// `None` where the row was not kept.
     pub fn row(&self, e: usize) -> Option<RowEntries<'_>> {
-        self.rows[e].as_deref().map(|bytes| RowEntries { bytes, patch: 0, left: 0 })
+        self.rows.get(e)
+    }
+
+    /// Lets go of the encoded rows once the solve is done (the per-element shares stay).
+    pub fn release_rows(&mut self) {
+        self.rows.release();
+        self.emitter_rows.release();
     }
 }
 
-/// Form factors are stored as half floats times this (2¹⁵): a whole hemicube (1) stays below the
-/// half range's top (65504) and weights down to 2⁻²⁹ keep full half precision.
-const WEIGHT_SCALE: f64 = 32768.0;
-
-/// Heap bytes a kept row costs beyond its encoding (the box and the allocator's header).
-const ROW_OVERHEAD: usize = 32;
-
-fn push_varint(out: &mut Vec<u8>, mut d: u32) {
-    loop {
-        let byte = (d & 0x7f) as u8;
-        d >>= 7;
-        if d == 0 {
-            out.push(byte);
-            return;
-        }
-        out.push(byte | 0x80);
-    }
-}
-
-#[inline]
-fn read_varint(bytes: &[u8], i: &mut usize) -> u32 {
-    let (mut d, mut shift) = (0u32, 0);
-    loop {
-        let b = bytes[*i];
-        *i += 1;
-        d |= ((b & 0x7f) as u32) << shift;
-        if b & 0x80 == 0 {
-            return d;
-        }
-        shift += 7;
-    }
-}
-
-/// Encodes a row (ascending patches) into `out` as runs of consecutive patches (an element sees
-/// whole stretches of a wall): per run the gap from the previous run's end and the run's length
-/// as LEB128 varints, then one half float per patch.
-///
-/// Weights are rounded largest first (by binary order of magnitude, in patch order within one),
-/// each with the rounding error of the one before carried into it, so what is left over at the end
-/// is a fraction of the smallest weights' rounding: the row's sum (the element's mapped hemicube
-/// fraction, which energy conservation rests on — a scene of reflectance 0.999 multiplies a bias
-/// in it by a thousand) is kept to about 10⁻⁸, and each entry is off by at most its own rounding
-/// and that of the weight before it, which is less than twice its next larger neighbour (2⁻¹¹ of
-/// each).
-pub fn encode_row(row: &[(u32, f64)], out: &mut Vec<u8>) {
-    encode_row_with(row, out, &mut Scratch::default());
-}
-
-/// Buffers [`encode_row_with`] reuses from row to row.
-#[derive(Default)]
-struct Scratch {
-    /// Entries in rounding order.
-    order: Vec<u32>,
-    /// Half-float bits per entry.
-    q: Vec<u16>,
-    /// The row being encoded.
-    row: Vec<(u32, f64)>,
-}
-
-/// Orders of magnitude told apart when rounding: 1 down to 2⁻⁶², all below share the last.
-const MAGNITUDES: usize = 64;
-
-/// A weight's order of magnitude, 0 for 1 and more, k for [2⁻ᵏ, 2¹⁻ᵏ).
-#[inline]
-fn magnitude(w: f64) -> usize {
-    let exponent = (w.max(0.0).to_bits() >> 52) as i64;
-    (1023 - exponent).clamp(0, MAGNITUDES as i64 - 1) as usize
-}
-
-fn encode_row_with(row: &[(u32, f64)], out: &mut Vec<u8>, scratch: &mut Scratch) {
-    out.clear();
-    // Largest first, by a counting sort on the order of magnitude (a full sort by value cost as much
-    // as the rest of the encoding; within a factor of two the order makes no difference to the
-    // bounds above).
-    let mut start = [0u32; MAGNITUDES + 1];
-    for &(_, w) in row {
-        start[magnitude(w) + 1] += 1;
-    }
-    for m in 0..MAGNITUDES {
-        start[m + 1] += start[m];
-    }
-    let order = &mut scratch.order;
-    order.clear();
-    order.resize(row.len(), 0);
-    for (k, &(_, w)) in row.iter().enumerate() {
-        let slot = &mut start[magnitude(w)];
-        order[*slot as usize] = k as u32;
-        *slot += 1;
-    }
-    let q = &mut scratch.q;
-    q.clear();
-    q.resize(row.len(), 0);
-    let mut carry = 0.0f64;
-    for &k in order.iter() {
-        let k = k as usize;
-        let target = row[k].1 * WEIGHT_SCALE + carry;
-        let h = half::f16::from_f64(target.max(0.0));
-        carry = target - h.to_f64();
-        q[k] = h.to_bits();
-    }
-    let (mut next, mut k) = (0u32, 0);
-    while k < row.len() {
-        let first = row[k].0;
-        let mut len = 1;
-        while k + len < row.len() && row[k + len].0 == first + len as u32 {
-            len += 1;
-        }
-        push_varint(out, first - next);
-        push_varint(out, len as u32 - 1);
-        for bits in &q[k..k + len] {
-            out.extend_from_slice(&bits.to_le_bytes());
-        }
-        next = first + len as u32;
-        k += len;
-    }
-}
-
-/// The entries of an encoded row.
-#[derive(Clone, Debug)]
-pub struct RowEntries<'a> {
-    bytes: &'a [u8],
-    /// Next patch, and how many of the current run are left.
-    patch: u32,
-    left: u32,
-}
-
-impl Iterator for RowEntries<'_> {
-    type Item = (u32, f32);
-
-    #[inline]
-    fn next(&mut self) -> Option<(u32, f32)> {
-        if self.left == 0 {
-            if self.bytes.is_empty() {
-                return None;
-            }
-            let mut i = 0;
-            self.patch += read_varint(self.bytes, &mut i);
-            self.left = read_varint(self.bytes, &mut i) + 1;
-            self.bytes = &self.bytes[i..];
-        }
-        let w = half::f16::from_bits(u16::from_le_bytes([self.bytes[0], self.bytes[1]]));
-        self.bytes = &self.bytes[2..];
-        let p = self.patch;
-        self.patch += 1;
-        self.left -= 1;
-        Some((p, (w.to_f64() / WEIGHT_SCALE) as f32))
-    }
-}
-
-fn hash(mut x: u64) -> u64 {
+pub(crate) fn hash(mut x: u64) -> u64 {
     // splitmix64: a fixed, per-texel pseudo-random rotation, independent of thread scheduling.
     x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
     x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -740,7 +599,12 @@ impl<'a> Caster<'a> {
 
     /// Sums what `fill` adds per patch (in its order: the same sums whatever the thread) and
     /// encodes the row; `f` is handed the encoding, its entry count and what `fill` returned.
-    fn encoded<X, R>(&self, fill: impl FnOnce(&mut Sums) -> X, f: impl FnOnce(&[u8], usize, X) -> R) -> R {
+    fn encoded<X, R>(
+        &self,
+        mantissa: u32,
+        fill: impl FnOnce(&mut Sums) -> X,
+        f: impl FnOnce(&[u8], usize, X) -> R,
+    ) -> R {
         let n_patches = self.texels.patch_area.len();
         ROW_SUMS.with_borrow_mut(|RowBuffers { acc, touched, bytes, scratch }| {
             // All zero since the previous row; grown once per thread, not zeroed per job.
@@ -772,7 +636,8 @@ impl<'a> Caster<'a> {
                 touched.sort_unstable();
                 row.extend(touched.iter().map(|&p| (p, std::mem::take(&mut acc[p as usize]))));
             }
-            encode_row_with(&row, bytes, scratch);
+            bytes.clear();
+            encode_row_with(&row, mantissa, bytes, scratch);
             let n = row.len();
             scratch.row = row;
             f(bytes, n, x)
@@ -782,13 +647,13 @@ impl<'a> Caster<'a> {
     /// Casts element `e`'s hemicube, sums its rays per patch and encodes the row; `f` is handed the
     /// encoding, its entry count and what else the hemicube saw.
     pub fn with_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, Seen) -> R) -> R {
-        self.encoded(|sums| self.cast(e, |p, w| sums.add(p, w)), f)
+        self.encoded(HEMICUBE_MANTISSA, |sums| self.cast(e, |p, w| sums.add(p, w)), f)
     }
 
     /// Element `e`'s row to the sampled emitters ([`Caster::sample`]), encoded like a hemicube
     /// row; `f` is handed the encoding, its entry count and the shadow rays cast.
     pub fn with_emitter_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, u64) -> R) -> R {
-        self.encoded(|sums| self.sample(e, |p, w| sums.add(p, w)), f)
+        self.encoded(EMITTER_MANTISSA, |sums| self.sample(e, |p, w| sums.add(p, w)), f)
     }
 
     /// Irradiance gathered by every element from patch radiosities `patch_b`, each row read once:
@@ -805,14 +670,11 @@ impl<'a> Caster<'a> {
             .map(|e| if interpolated(e) { DVec3::ZERO } else { self.gather_own(rows, e, patch_b) })
             .collect();
         if rows.interpolated > 0 {
-            let mean: Vec<(usize, DVec3)> = (0..n)
-                .into_par_iter()
-                .filter_map(|e| {
-                    rows.anchors[e].map(|set| (e, set.iter().map(|&a| h[a as usize]).sum::<DVec3>() * 0.25))
-                })
-                .collect();
-            for (e, v) in mean {
-                h[e] = v;
+            // In place: anchors cast their own hemicubes, they are never interpolated themselves.
+            for e in 0..n {
+                if let Some(set) = rows.anchors[e] {
+                    h[e] = set.iter().map(|&a| h[a as usize]).sum::<DVec3>() * 0.25;
+                }
             }
         }
         if !rows.emitter_rows.is_empty() {
@@ -820,7 +682,7 @@ impl<'a> Caster<'a> {
             h.par_iter_mut().with_min_len(256).enumerate().for_each(|(e, h)| {
                 *h += match rows.emitter_row(e) {
                     Some(row) => sum(row),
-                    None => self.with_emitter_row(e, |bytes, _, _| sum(RowEntries { bytes, patch: 0, left: 0 })),
+                    None => self.with_emitter_row(e, |bytes, _, _| sum(RowEntries::new(bytes))),
                 }
             });
         }
@@ -831,13 +693,50 @@ impl<'a> Caster<'a> {
         let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + patch_b[p as usize] * w as f64);
         match rows.row(e) {
             Some(row) => sum(row),
-            None => self.with_row(e, |bytes, _, _| sum(RowEntries { bytes, patch: 0, left: 0 })),
+            None => self.with_row(e, |bytes, _, _| sum(RowEntries::new(bytes))),
         }
     }
 }
 
-/// An encoded row on the heap.
-type Row = Box<[u8]>;
+/// Elements whose rows share one block (one allocation; a memory limit keeps or leaves out a whole
+/// block), and the unit of work of the pass's threads.
+const BLOCK: usize = 16;
+
+thread_local! {
+    /// Per thread, the block being filled.
+    static BLOCK_BYTES: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// The rows of `chunk`'s elements, `BLOCK` at a time on any thread: per block its encoding (`None`
+/// unless `keep`) and per element where its row starts, its entry count and what else `row` saw.
+/// `row(e, block)` appends element `e`'s row to `block`.
+#[allow(clippy::type_complexity)]
+fn in_blocks<T: Send>(
+    chunk: &[usize],
+    keep: bool,
+    row: &(dyn Fn(usize, &mut Vec<u8>) -> (usize, T) + Sync),
+) -> Vec<(Option<Box<[u8]>>, Vec<(u32, usize, T)>)> {
+    chunk
+        .par_chunks(BLOCK)
+        .map(|elements| {
+            BLOCK_BYTES.with_borrow_mut(|block| {
+                block.clear();
+                let rows = elements
+                    .iter()
+                    .map(|&e| {
+                        let start = block.len() as u32;
+                        let (entries, x) = row(e, block);
+                        if !keep {
+                            block.clear();
+                        }
+                        (start, entries, x)
+                    })
+                    .collect();
+                (keep.then(|| Box::from(&block[..])), rows)
+            })
+        })
+        .collect()
+}
 
 /// Elements per step of the form-factor pass: rows are kept in element order while they fit the
 /// budget, decided after each step, so which rows are kept does not depend on the thread count. A
@@ -936,69 +835,62 @@ pub fn compute(
     let n = texels.elements.len();
     let with_sky = caster.settings.sky.is_some();
     let mut out = Rows {
-        rows: vec![None; n],
+        rows: RowStore::new(n),
         escaped: vec![0.0; n],
         absorbed_unmapped: vec![0.0; n],
         sky: if with_sky { vec![Vec3::ZERO; n] } else { Vec::new() },
         ..Default::default()
     };
     let step = if budget.is_some() { STEP } else { UNBOUNDED_STEP };
-    let sets = match interpolate {
+    // Per element: the anchors it may take the mean of (empty without interpolation); what is left
+    // of it after the first pass becomes `out.anchors`.
+    let mut sets = match interpolate {
         Some(_) => anchor_sets(texels, caster.unwrap),
-        None => vec![None; n],
+        None => Vec::new(),
     };
     // Rows to the sampled emitters first (a few shadow rays per texel), with the light each brings.
     let sampling = !caster.emitters.targets.is_empty();
-    let b0: Option<Vec<DVec3>> = interpolate.map(|i| i.b0.iter().map(|b| b.as_dvec3()).collect());
+    let mut b0: Option<Vec<DVec3>> = interpolate.map(|i| i.b0.iter().map(|b| b.as_dvec3()).collect());
     let pe0 = b0.as_ref().filter(|_| sampling).map(|b0| patch_means(texels, b0));
-    let mut emitter_light = vec![DVec3::ZERO; if pe0.is_some() { n } else { 0 }];
     if sampling {
-        out.emitter_rows = vec![None; n];
+        out.emitter_rows = RowStore::new(n);
         out.sampled_share = vec![0.0; n];
         let share = budget.map(|b| b / 4);
         let mut emitter_full = false;
         let all: Vec<usize> = (0..n).collect();
         for chunk in all.chunks(step) {
-            let made: Vec<(Row, usize, u64, DVec3)> = chunk
-                .par_iter()
-                .with_min_len(16)
-                .map(|&e| {
-                    caster.with_emitter_row(e, |bytes, entries, rays| {
-                        let h = pe0.as_ref().map_or(DVec3::ZERO, |pe| {
-                            RowEntries { bytes, patch: 0, left: 0 }
-                                .fold(DVec3::ZERO, |h, (p, w)| h + pe[p as usize] * w as f64)
-                        });
-                        (Box::from(bytes), entries, rays, h)
-                    })
+            let made = in_blocks(chunk, true, &|e, block| {
+                caster.with_emitter_row(e, |bytes, entries, rays| {
+                    let h = pe0.as_ref().map_or(DVec3::ZERO, |pe| {
+                        RowEntries::new(bytes).fold(DVec3::ZERO, |h, (p, w)| h + pe[p as usize] * w as f64)
+                    });
+                    block.extend_from_slice(bytes);
+                    (entries, (rays, h))
                 })
-                .collect();
-            for (&e, (row, entries, rays, h)) in chunk.iter().zip(made) {
-                out.emitter_rays += rays;
-                if !emitter_light.is_empty() {
-                    emitter_light[e] = h;
+            });
+            for (elements, (block, rows)) in chunk.chunks(BLOCK).zip(made) {
+                for (&e, &(_, _, (rays, h))) in elements.iter().zip(&rows) {
+                    out.emitter_rays += rays;
+                    // With emitters sampled the hemicube no longer sees them: what the anchors
+                    // gather first, by which interpolation judges them, is their light's bounce.
+                    if let Some(b0) = b0.as_mut() {
+                        b0[e] += texels.elements[e].albedo.as_dvec3() * h;
+                    }
                 }
-                let cost = row.len() + ROW_OVERHEAD;
+                let cost = block.as_ref().map_or(0, |b| b.len() + BLOCK_OVERHEAD);
                 emitter_full |= share.is_some_and(|b| out.bytes + cost > b);
                 if emitter_full {
-                    out.emitter_recast += 1;
-                } else {
+                    out.emitter_recast += elements.len();
+                } else if let Some(block) = block {
                     out.bytes += cost;
-                    out.entries += entries;
-                    out.emitter_rows[e] = Some(row);
+                    out.entries += rows.iter().map(|r| r.1).sum::<usize>();
+                    out.emitter_rows.add_block(block, elements.iter().zip(&rows).map(|(&e, r)| (e, r.0)));
                 }
             }
         }
     }
-    // What the anchors' hemicubes gather first, by which interpolation judges them. With emitters
-    // sampled the hemicube no longer sees them: it carries their light's first bounce.
-    let pb0 = b0.map(|b0| {
-        if !sampling {
-            return patch_means(texels, &b0);
-        }
-        let b1: Vec<DVec3> =
-            (0..n).into_par_iter().map(|e| b0[e] + texels.elements[e].albedo.as_dvec3() * emitter_light[e]).collect();
-        patch_means(texels, &b1)
-    });
+    // What the anchors' hemicubes gather first, by which interpolation judges them.
+    let pb0 = b0.map(|b0| patch_means(texels, &b0));
     // First-bounce irradiance of every element cast so far (the anchors' tells whether a texel
     // between them can be interpolated).
     let mut probe = vec![0.0f64; if interpolate.is_some() { n } else { 0 }];
@@ -1011,69 +903,64 @@ pub fn compute(
             let mean = if kept > 0 { out.bytes as f64 / kept as f64 } else { 0.0 };
             full |= budget.is_some_and(|b| out.bytes as f64 + mean * chunk.len() as f64 > b as f64);
             let keep = !full;
-            let made: Vec<(Option<Row>, usize, Seen, f64)> = chunk
-                .par_iter()
-                .with_min_len(16)
-                .map(|&e| {
-                    let r = caster.with_row(e, |bytes, entries, seen| {
-                        let h0 = match (interpolate, &pb0) {
-                            (Some(i), Some(pb)) => {
-                                let rows = RowEntries { bytes, patch: 0, left: 0 };
-                                let h = rows.fold(DVec3::ZERO, |h, (p, w)| h + pb[p as usize] * w as f64);
-                                let sky = if with_sky { seen.sky } else { i.sky.as_dvec3() * seen.escaped };
-                                let h = h + sky * std::f64::consts::PI;
-                                (h.x + h.y + h.z) / 3.0
-                            }
-                            _ => 0.0,
-                        };
-                        (keep.then(|| Box::from(bytes)), entries, seen, h0)
-                    });
-                    done(1);
-                    r
-                })
-                .collect();
-            for (&e, (row, entries, seen, h0)) in chunk.iter().zip(made) {
-                let row = row.filter(|r| {
-                    let cost = r.len() + ROW_OVERHEAD;
-                    full |= budget.is_some_and(|b| out.bytes + cost > b);
-                    if !full {
-                        out.bytes += cost;
-                        out.entries += entries;
-                    }
-                    !full
+            let made = in_blocks(chunk, keep, &|e, block| {
+                let r = caster.with_row(e, |bytes, entries, seen| {
+                    let h0 = match (interpolate, &pb0) {
+                        (Some(i), Some(pb)) => {
+                            let h = RowEntries::new(bytes).fold(DVec3::ZERO, |h, (p, w)| h + pb[p as usize] * w as f64);
+                            let sky = if with_sky { seen.sky } else { i.sky.as_dvec3() * seen.escaped };
+                            let h = h + sky * std::f64::consts::PI;
+                            (h.x + h.y + h.z) / 3.0
+                        }
+                        _ => 0.0,
+                    };
+                    block.extend_from_slice(bytes);
+                    (entries, (seen, h0))
                 });
-                cast += 1;
-                out.recast += row.is_none() as usize;
-                out.rows[e] = row;
-                out.escaped[e] = seen.escaped as f32;
-                out.absorbed_unmapped[e] = seen.lost as f32;
-                if sampling {
-                    out.sampled_share[e] = seen.sampled as f32;
+                done(1);
+                r
+            });
+            for (elements, (block, rows)) in chunk.chunks(BLOCK).zip(made) {
+                let cost = block.as_ref().map_or(0, |b| b.len() + BLOCK_OVERHEAD);
+                full |= budget.is_some_and(|b| out.bytes + cost > b);
+                match block {
+                    Some(block) if !full => {
+                        out.bytes += cost;
+                        out.entries += rows.iter().map(|r| r.1).sum::<usize>();
+                        out.rows.add_block(block, elements.iter().zip(&rows).map(|(&e, r)| (e, r.0)));
+                    }
+                    _ => out.recast += elements.len(),
                 }
-                if with_sky {
-                    out.sky[e] = seen.sky.as_vec3();
-                }
-                if !probe.is_empty() {
-                    probe[e] = h0;
+                cast += elements.len();
+                for (&e, &(_, _, (seen, h0))) in elements.iter().zip(&rows) {
+                    out.escaped[e] = seen.escaped as f32;
+                    out.absorbed_unmapped[e] = seen.lost as f32;
+                    if sampling {
+                        out.sampled_share[e] = seen.sampled as f32;
+                    }
+                    if with_sky {
+                        out.sky[e] = seen.sky.as_vec3();
+                    }
+                    if !probe.is_empty() {
+                        probe[e] = h0;
+                    }
                 }
             }
         }
     };
-    let first: Vec<usize> = (0..n).filter(|&e| sets[e].is_none()).collect();
+    let first: Vec<usize> = (0..n).filter(|&e| sets.get(e).is_none_or(|s| s.is_none())).collect();
     pass(&first, &mut out, &mut probe);
     if let Some(i) = interpolate {
         // Dark texels beside bright ones are told apart by the scene's light level, not their own.
         let level = first.iter().map(|&e| probe[e]).sum::<f64>() / first.len().max(1) as f64;
         let mut second = Vec::new();
-        out.anchors = vec![None; n];
-        for (e, set) in sets.iter().enumerate() {
-            let Some(set) = *set else { continue };
+        for (e, slot) in sets.iter_mut().enumerate() {
+            let Some(set) = *slot else { continue };
             let h = set.map(|a| probe[a as usize]);
             let (lo, hi) = (h.iter().cloned().fold(f64::INFINITY, f64::min), h.iter().cloned().fold(0.0, f64::max));
             let mean = h.iter().sum::<f64>() / 4.0;
             let lost = set.iter().map(|&a| out.absorbed_unmapped[a as usize]).fold(0.0, f32::max);
             if lost < 0.1 && hi - lo <= i.threshold as f64 * mean.max(0.02 * level) {
-                out.anchors[e] = Some(set);
                 let avg = |v: &[f32]| set.iter().map(|&a| v[a as usize]).sum::<f32>() / 4.0;
                 out.escaped[e] = avg(&out.escaped);
                 out.absorbed_unmapped[e] = avg(&out.absorbed_unmapped);
@@ -1085,9 +972,11 @@ pub fn compute(
                 }
                 out.interpolated += 1;
             } else {
+                *slot = None;
                 second.push(e);
             }
         }
+        out.anchors = sets;
         done(out.interpolated as u64);
         pass(&second, &mut out, &mut probe);
     }
@@ -1098,10 +987,6 @@ pub fn compute(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn decode(bytes: &[u8]) -> Vec<(u32, f32)> {
-        RowEntries { bytes, patch: 0, left: 0 }.collect()
-    }
 
     #[test]
     fn lamberts_formula_gives_the_closed_forms_and_clips_at_the_horizon() {
@@ -1127,47 +1012,5 @@ mod tests {
         let mut rev = sq(1.0, 0.5);
         rev.reverse();
         assert!((point_to_polygon(Vec3::ZERO, Vec3::Z, &rev) - exact).abs() < 1e-6);
-    }
-
-    #[test]
-    fn encoded_rows_give_back_every_patch_each_weight_to_half_float_rounding_and_the_row_sum() {
-        // Runs, gaps of every varint length, patch 0, weights from a whole hemicube down to 1e-9.
-        let mut row = Vec::new();
-        let mut x = 12345u64;
-        let mut p = 0u32;
-        for k in 0..3000 {
-            x = hash(x);
-            p += match k % 7 {
-                0 => 1 + (x % 300) as u32,
-                1 => 20_000,
-                _ => 1,
-            };
-            let w = 10f64.powf(-9.0 * (x >> 11) as f64 / (1u64 << 53) as f64);
-            row.push((if k == 0 { 0 } else { p }, w));
-        }
-        let mut bytes = Vec::new();
-        encode_row(&row, &mut bytes);
-        let back = decode(&bytes);
-        assert_eq!(back.len(), row.len());
-        // Rounding is carried from larger weights to smaller ones (by order of magnitude): no entry
-        // is off by more than its own rounding and that of a weight under twice its next larger
-        // neighbour (twice itself for the largest), and the row's sum is kept to the smallest
-        // weights' rounding.
-        let mut by_size: Vec<usize> = (0..row.len()).collect();
-        by_size.sort_by(|&a, &b| row[b].1.total_cmp(&row[a].1).then(a.cmp(&b)));
-        for (i, &k) in by_size.iter().enumerate() {
-            let ((p, w), (q, v)) = (row[k], back[k]);
-            assert_eq!(p, q);
-            let larger = if i == 0 { w } else { row[by_size[i - 1]].1 };
-            // Below 2⁻²⁹ halves are subnormal: an absolute step of 2⁻³⁹ after the scale.
-            let bound = 2f64.powi(-11) * (w + 2.0 * larger) * 1.001 + 2f64.powi(-39);
-            assert!((v as f64 - w).abs() <= bound, "patch {p}: {w} came back as {v}");
-        }
-        let sum: f64 = row.iter().map(|r| r.1).sum();
-        let sum_back: f64 = back.iter().map(|r| r.1 as f64).sum();
-        assert!((sum_back - sum).abs() < 1e-8 * sum, "row sum {sum} came back as {sum_back}");
-        assert!(bytes.len() < 3 * row.len(), "{} bytes for {} entries", bytes.len(), row.len());
-        encode_row(&[], &mut bytes);
-        assert!(bytes.is_empty() && decode(&bytes).is_empty());
     }
 }

@@ -13,7 +13,7 @@
 //! | unwrap | [`unwrap`] | instances → lightmap UVs, one atlas per material |
 //! | texels | [`raster`] | atlases → elements (texels) and patches |
 //! | BVH | [`trace`] | triangles → obvhs CWBVH |
-//! | form factors | [`formfactor`] with [`hemicube`] | elements × hemicube rays → sparse rows F[element → patch] |
+//! | form factors | [`formfactor`] with [`hemicube`], [`rows`] | elements × hemicube rays → sparse rows F[element → patch] |
 //! | solve | [`solve`] | rows, E, ρ → radiosity B and irradiance H per element |
 //! | lightmap | [`lightmap`] | H per element → dilated images |
 //! | write | [`export`] | images + document → `baked/` |
@@ -41,6 +41,7 @@ pub mod plan;
 pub mod preview;
 pub mod raster;
 pub mod report;
+pub mod rows;
 pub mod scene;
 pub mod sky;
 pub mod solve;

@@ -197,8 +197,8 @@ pub fn luminance(c: Vec3) -> f32 {
     c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
 }
 
-/// The exposure that puts the 95th percentile of `lums` (non-emissive surfaces) at 0.8; with none
-/// lit, the brightest of `all` at 1.
+/// The exposure that puts the 95th percentile of `lums` (non-emissive surfaces; NaN and zero are
+/// left out) at 0.8; with none lit, the brightest of `all` at 1.
 fn auto_exposure(mut lums: Vec<f32>, all: impl Iterator<Item = f32>) -> f32 {
     lums.retain(|l| l.is_finite() && *l > 0.0);
     if !lums.is_empty() {
@@ -219,16 +219,18 @@ pub fn render(inp: &Inputs, view: &View) -> Picture {
     let (w, h) = (view.width, view.height);
     let pos = Vec3::from(view.position);
     let (right, up, back) = (Vec3::from(view.right), Vec3::from(view.up), Vec3::from(view.back));
-    let rows: Vec<(Vec<Vec3>, Vec<f32>)> = (0..h)
-        .into_par_iter()
-        .map(|py| {
-            let mut row = Vec::with_capacity(w as usize);
-            let mut lums = Vec::new();
-            for px in 0..w {
-                let mut acc = Vec3::ZERO;
+    // Written in place, a row per job: per pixel its radiance and the mean luminance of its samples
+    // that meet a lit non-emissive surface (NaN where none does), which the exposure is taken from.
+    let mut pixels = vec![Vec3::ZERO; (w * h) as usize];
+    let mut lums = vec![f32::NAN; (w * h) as usize];
+    pixels.par_chunks_mut(w as usize).zip(lums.par_chunks_mut(w as usize)).enumerate().for_each(
+        |(py, (row, lum_row))| {
+            for (px, (pixel, lum)) in row.iter_mut().zip(lum_row).enumerate() {
+                let (px, py) = (px as f32, py as f32);
+                let (mut acc, mut surface_sum, mut surfaces) = (Vec3::ZERO, 0.0f32, 0u32);
                 for (sx, sy) in [(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)] {
-                    let x = ((px as f32 + sx) / w as f32) * 2.0 - 1.0;
-                    let y = 1.0 - ((py as f32 + sy) / h as f32) * 2.0;
+                    let x = ((px + sx) / w as f32) * 2.0 - 1.0;
+                    let y = 1.0 - ((py + sy) / h as f32) * 2.0;
                     let (o, d) = match view.projection {
                         CameraProjection::Perspective { yfov, aspect } => {
                             let ty = (yfov * 0.5).tan();
@@ -240,22 +242,19 @@ pub fn render(inp: &Inputs, view: &View) -> Picture {
                         }
                     };
                     let (l, surface) = shade(inp, o, d);
-                    if surface {
-                        lums.push(luminance(l));
+                    if surface && luminance(l) > 0.0 {
+                        surface_sum += luminance(l);
+                        surfaces += 1;
                     }
                     acc += l;
                 }
-                row.push(acc * 0.25);
+                *pixel = acc * 0.25;
+                if surfaces > 0 {
+                    *lum = surface_sum / surfaces as f32;
+                }
             }
-            (row, lums)
-        })
-        .collect();
-    let mut pixels = Vec::with_capacity((w * h) as usize);
-    let mut lums = Vec::new();
-    for (r, l) in rows {
-        pixels.extend(r);
-        lums.extend(l);
-    }
+        },
+    );
     let exposure = auto_exposure(lums, pixels.iter().map(|&p| luminance(p)));
     Picture { width: w, height: h, pixels, exposure }
 }

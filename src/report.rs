@@ -257,14 +257,32 @@ pub struct RowsReport {
     pub decision: String,
 }
 
-/// Peak resident set size of this process (VmHWM) in MiB, where /proc tells it.
+/// Peak resident set size of this process (VmHWM) in MiB, where /proc tells it: the highest
+/// reading so far. The kernel's own high-water mark trails a peak that the resident set leaves
+/// again (its counters are summed per CPU lazily; measured up to 0.3 MiB below a reading taken at
+/// the peak), so a later reading may come out lower than an earlier one.
 pub fn peak_memory_mib() -> Option<f64> {
-    proc_status_mib("VmHWM:")
+    static HIGHEST: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let now = proc_status_mib("VmHWM:")?;
+    // Non-negative f64s order like their bits.
+    let before = HIGHEST.fetch_max(now.to_bits(), std::sync::atomic::Ordering::Relaxed);
+    Some(now.max(f64::from_bits(before)))
 }
 
 /// Resident set size of this process now (VmRSS) in MiB, where /proc tells it.
 pub fn current_memory_mib() -> Option<f64> {
     proc_status_mib("VmRSS:")
+}
+
+/// Hands memory the allocator holds free back to the system (glibc keeps freed small blocks in its
+/// heap, where a later large allocation cannot reuse them: without this, memory let go between
+/// stages would still count towards the peak when the next stage allocates). Elsewhere a no-op.
+pub fn return_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only walks the allocator's own free lists.
+    unsafe {
+        libc::malloc_trim(0);
+    }
 }
 
 fn proc_status_mib(key: &str) -> Option<f64> {

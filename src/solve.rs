@@ -42,33 +42,31 @@ pub struct Solution {
 
 /// The answer when nothing is gathered (no emissive surface, no sky, nothing reflects): irradiance is
 /// the incident light, radiosity what surfaces emit and reflect of it. No sweep runs.
-pub fn direct_only(texels: &Texels, incident: &[Vec3]) -> Solution {
-    let radiosity =
-        texels.elements.iter().zip(incident).map(|(e, h)| e.emission * std::f32::consts::PI + e.albedo * *h).collect();
-    Solution {
-        radiosity,
-        irradiance: incident.to_vec(),
-        sweeps: 0,
-        last_change: 0.0,
-        residual: 0.0,
-        converged: true,
-        note: None,
-    }
+pub fn direct_only(texels: &Texels, incident: &(dyn Fn(usize) -> Vec3 + Sync)) -> Solution {
+    let irradiance: Vec<Vec3> = (0..texels.elements.len()).map(incident).collect();
+    let radiosity = texels
+        .elements
+        .iter()
+        .zip(&irradiance)
+        .map(|(e, h)| e.emission * std::f32::consts::PI + e.albedo * *h)
+        .collect();
+    Solution { radiosity, irradiance, sweeps: 0, last_change: 0.0, residual: 0.0, converged: true, note: None }
 }
 
-/// Per-channel Σ A·|x − y| and Σ A·x.
-fn change_and_power(texels: &Texels, x: &[DVec3], y: &[DVec3]) -> (DVec3, DVec3) {
+/// Per-channel Σ A·|x − y| and Σ A·x, with x the next radiosity of each element and y the current.
+fn change_and_power(texels: &Texels, y: &[DVec3], x: &impl Fn(usize) -> DVec3) -> (DVec3, DVec3) {
     let (mut c, mut p) = (DVec3::ZERO, DVec3::ZERO);
-    for (e, (a, b)) in texels.elements.iter().zip(x.iter().zip(y)) {
+    for (k, (e, b)) in texels.elements.iter().zip(y).enumerate() {
         let w = e.area as f64;
-        c += (*a - *b).abs() * w;
-        p += *a * w;
+        let a = x(k);
+        c += (a - *b).abs() * w;
+        p += a * w;
     }
     (c, p)
 }
 
 /// Iterates to the tolerance. `gather(patch_b)` is every element's irradiance from the patches'
-/// radiosities (one matrix–vector product); `incident` is irradiance that does not depend on B
+/// radiosities (one matrix–vector product); `incident(k)` is irradiance that does not depend on B
 /// (the sky through each element's escaping hemicube fraction), added to every gather.
 ///
 /// Near ρ = 1 the plain iteration needs about ln(tol)/ln(ρ) sweeps (≈ 7000 at 0.999). Once the
@@ -81,7 +79,7 @@ fn change_and_power(texels: &Texels, x: &[DVec3], y: &[DVec3]) -> (DVec3, DVec3)
 pub fn solve(
     texels: &Texels,
     gather: &(dyn Fn(&[DVec3]) -> Vec<DVec3> + Sync),
-    incident: &[Vec3],
+    incident: &(dyn Fn(usize) -> Vec3 + Sync),
     s: &SolveSettings,
 ) -> Solution {
     let n = texels.elements.len();
@@ -105,23 +103,18 @@ pub fn solve(
         // The previous sweep's irradiance is not needed while the next is gathered.
         drop(std::mem::take(&mut h));
         h = gather(&pb);
-        h.par_iter_mut().zip(incident).for_each(|(h, i)| *h += i.as_dvec3());
-        let mut nb: Vec<DVec3> = texels
-            .elements
-            .par_iter()
-            .with_min_len(256)
-            .zip(&h)
-            .map(|(e, h)| exitance(e) + e.albedo.as_dvec3() * *h)
-            .collect();
+        h.par_iter_mut().enumerate().for_each(|(k, h)| *h += incident(k).as_dvec3());
+        // The next radiosity, element by element (it replaces `b` in place below, no third vector).
+        let next = |k: usize| exitance(&texels.elements[k]) + texels.elements[k].albedo.as_dvec3() * h[k];
         sweeps += 1;
         since_extrapolation += 1;
         if !reflects {
             // Nothing reflects: the first gather is the answer, no bounce carries energy.
-            b = nb;
+            b.par_iter_mut().enumerate().for_each(|(k, b)| *b = next(k));
             (last_change, residual, converged) = (0.0, 0.0, true);
             break;
         }
-        let (c, p) = change_and_power(texels, &nb, &b);
+        let (c, p) = change_and_power(texels, &b, &next);
         let rel = DVec3::new(
             if p.x > 0.0 { c.x / p.x } else { 0.0 },
             if p.y > 0.0 { c.y / p.y } else { 0.0 },
@@ -148,10 +141,11 @@ pub fn solve(
             stuck_at_one = 0;
         }
         // Extrapolate a channel whose ratio has settled (two estimates within 0.2 %) and converges slowly.
+        let mut f = DVec3::ZERO;
         if k >= 3 && since_extrapolation >= 3 {
             let q_prev = ratio(hist[k - 2], hist[k - 3]);
             let settled = |a: f64, b: f64| a > 0.5 && a < 0.999_9 && (a - b).abs() < 2e-3 * a;
-            let f = DVec3::new(
+            f = DVec3::new(
                 if settled(q.x, q_prev.x) { q.x / (1.0 - q.x) } else { 0.0 },
                 if settled(q.y, q_prev.y) { q.y / (1.0 - q.y) } else { 0.0 },
                 if settled(q.z, q_prev.z) { q.z / (1.0 - q.z) } else { 0.0 },
@@ -162,12 +156,18 @@ pub fn solve(
                     if f.y > 0.0 { q.y } else { 0.0 },
                     if f.z > 0.0 { q.z } else { 0.0 },
                 ));
-                nb.par_iter_mut().zip(&b).for_each(|(x, y)| *x = (*x + (*x - *y) * f).max(DVec3::ZERO));
                 since_extrapolation = 0;
                 hist.clear();
             }
         }
-        b = nb;
+        if f == DVec3::ZERO {
+            b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
+        } else {
+            b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| {
+                let x = next(k);
+                *b = (x + (x - *b) * f).max(DVec3::ZERO)
+            });
+        }
         if !residual.is_finite() || b.iter().any(|v| !v.is_finite()) {
             note = Some("the iteration diverged".to_string());
             break;
@@ -188,6 +188,7 @@ pub fn solve(
         }
     }
     let radiosity = b.iter().map(|v| v.as_vec3()).collect();
+    drop(b);
     let irradiance = h.iter().map(|v| v.as_vec3()).collect();
     Solution { radiosity, irradiance, sweeps, last_change, residual, converged, note }
 }

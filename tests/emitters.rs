@@ -75,8 +75,8 @@ fn a_small_emitter_sampled_by_shadow_rays_matches_lamberts_formula_where_the_hem
         sampled.report.emitters.decision
     );
     assert!(sampled.report.emitters.sampled_texels > 0, "{}", sampled.report.emitters.decision);
-    // Lambert's formula over every piece of emitter texel: what remains is the rows' half-float
-    // rounding (2⁻¹¹ of each weight, and as much carried from its larger neighbour).
+    // Lambert's formula over every piece of emitter texel: what remains is the emitter rows'
+    // rounding (12 mantissa bits: 2⁻¹³ of each weight, and as much carried from its larger neighbour).
     assert!(worst_s < 1e-3, "sampled emitter: worst floor texel {:.4} % off Lambert's formula", 100.0 * worst_s);
     // The hemicube sees the emitter through a handful of pixels at this resolution.
     assert!(mean_h > 20.0 * mean_s, "the hemicube should alias the small emitter: mean {mean_h} vs {mean_s}");
@@ -96,7 +96,7 @@ fn a_sampled_emitter_casts_a_black_umbra_and_full_light_beyond_the_penumbra() {
     let brightest_umbra = umbra.iter().map(|x| x.1).fold(0.0, f64::max);
     assert!(brightest_umbra == 0.0, "a texel in the umbra gathers {brightest_umbra}");
     let worst_lit = lit.iter().map(|x| (x.1 - x.2).abs() / x.2).fold(0.0, f64::max);
-    // To the rows' half-float rounding, as in the open case.
+    // To the emitter rows' rounding, as in the open case.
     assert!(worst_lit < 1e-3, "fully lit texel {:.4} % off Lambert's formula", 100.0 * worst_lit);
 }
 

@@ -1,4 +1,4 @@
-//! Form-factor rows in memory: half-float rows keep the hemicube's accounting, and rows a memory
+//! Form-factor rows in memory: encoded rows keep the hemicube's accounting, and rows a memory
 //! limit leaves out are cast again with the very same answer.
 
 mod common;
@@ -37,7 +37,7 @@ fn every_row_with_its_escaped_and_lost_share_accounts_for_the_whole_hemicube() {
         sampled += a * rows.emitter_row(e).unwrap().map(|(_, w)| w as f64).sum::<f64>();
         area += a;
     }
-    // The hemicube's weights sum to 1 (f32 table); the rows are kept to a half-float step.
+    // The hemicube's weights sum to 1 (f32 table); a row's sum is kept to f32 rounding.
     assert!(worst < 1e-6, "a hemicube accounts for {worst} more or less than all of it");
     // The hemicube's estimate of the light's form factor and the exact one agree over the box
     // (the hemicube aliases texel by texel, not on the whole).
