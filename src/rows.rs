@@ -118,17 +118,30 @@ fn magnitude(w: f64) -> usize {
     (1023 - exponent).clamp(0, MAGNITUDES as i64 - 1) as usize
 }
 
-/// The code nearest `y` (a weight over 2^top, ≥ 0) with `m` mantissa bits, and its value.
+/// 2^k for an integer k within f64's normal range.
+#[inline]
+fn pow2(k: i32) -> f64 {
+    f64::from_bits(((k + 1023) as u64) << 52)
+}
+
+/// The code nearest `y` (a weight over 2^top, ≥ 0) with `m` mantissa bits, and its value. Integer
+/// arithmetic on the bits of `y` (half steps round up, as `f64::round` does for positive values).
 #[inline]
 fn quantize(y: f64, m: u32) -> (u32, f64) {
     let max = (1u32 << (4 + m)) - 1;
-    let code = if y < 2f64.powi(1 - OCTAVES) {
+    let bits = y.to_bits();
+    let exponent = (bits >> 52) as i32 - 1023;
+    let code = if exponent < 1 - OCTAVES {
         // Gradual underflow: a fixed step of 2^(1 − OCTAVES − m).
-        (y * 2f64.powi(OCTAVES - 1 + m as i32)).round() as u32
+        (y * pow2(OCTAVES - 1 + m as i32)).round() as u32
+    } else if exponent > 0 {
+        // Only a carry can take a weight past the largest one's octave.
+        max
     } else {
-        let e = ((y.to_bits() >> 52) as i32 - 1023).min(0);
-        let frac = y / 2f64.powi(e) - 1.0;
-        (((e + OCTAVES) as u32) << m) + (frac * (1u32 << m) as f64).round() as u32
+        let shift = 52 - m;
+        let mantissa = ((bits & ((1 << 52) - 1)) + (1 << (shift - 1))) >> shift;
+        // A mantissa rounded up to 2^m carries into the exponent, as the codes are laid out.
+        (((exponent + OCTAVES) as u32) << m) + mantissa as u32
     }
     .min(max);
     (code, code_value(code, m))
@@ -137,11 +150,12 @@ fn quantize(y: f64, m: u32) -> (u32, f64) {
 /// What a code stands for, over 2^top.
 #[inline]
 fn code_value(code: u32, m: u32) -> f64 {
-    let (e, frac) = ((code >> m) as i32, (code & ((1 << m) - 1)) as f64 / (1u32 << m) as f64);
+    let e = (code >> m) as i32;
     if e == 0 {
-        frac * 2f64.powi(1 - OCTAVES)
+        code as f64 * pow2(1 - OCTAVES - m as i32)
     } else {
-        (1.0 + frac) * 2f64.powi(e - OCTAVES)
+        let frac = (code & ((1 << m) - 1)) as u64;
+        f64::from_bits((((e - OCTAVES + 1023) as u64) << 52) | (frac << (52 - m)))
     }
 }
 
@@ -172,7 +186,7 @@ pub fn encode_row_with(row: &[(u32, f64)], m: u32, out: &mut Vec<u8>, scratch: &
     out.push((top - MIN_EXPONENT) as u8);
     let at_factor = out.len();
     out.extend_from_slice(&[0; 4]);
-    let scale = 2f64.powi(-top);
+    let scale = pow2(-top);
     // Largest first, by a counting sort on the order of magnitude (a full sort by value cost as much
     // as the rest of the encoding; within a factor of two the order makes no difference to the
     // bounds above).
@@ -451,6 +465,25 @@ mod tests {
             }
             let count = if row.len() < 128 { 1 } else { 2 };
             assert_eq!(bytes.len() as u64, count + 2 + 4 + stream.div_ceil(8), "m {m}");
+        }
+    }
+
+    #[test]
+    fn every_weight_is_rounded_to_its_nearest_code() {
+        let mut x = 7u64;
+        for m in [4, HEMICUBE_MANTISSA, 8, EMITTER_MANTISSA] {
+            let max = (1u32 << (4 + m)) - 1;
+            for _ in 0..20_000 {
+                x = crate::formfactor::hash(x);
+                // From far below the octaves (gradual underflow) to past the top one (a carry).
+                let y = 2f64.powf(-24.0 + 26.0 * (x >> 11) as f64 / (1u64 << 53) as f64);
+                let (code, value) = quantize(y, m);
+                assert!(code <= max && value == code_value(code, m));
+                let off = (value - y).abs();
+                for other in [code.wrapping_sub(1), code + 1].into_iter().filter(|&c| c <= max) {
+                    assert!(off <= (code_value(other, m) - y).abs(), "m {m}: {y} to {value}, code {other} is nearer");
+                }
+            }
         }
     }
 

@@ -137,6 +137,28 @@ fn scaling(root: &Path) {
         points.push((texels.ln(), wall.ln()));
         memory.push((texels, peak));
     }
+    // The default bake as it is run, preview included (the table leaves the preview out: its fixed
+    // cost would flatten the slope).
+    let mut peaks = Vec::new();
+    let mut texels = 0.0;
+    for _ in 0..3 {
+        let status = std::process::Command::new(&exe)
+            .arg(&input)
+            .args(["--quiet", "--out"])
+            .arg(&out)
+            .status()
+            .expect("bake runs");
+        assert!(status.success(), "bake failed");
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+        texels = r["elements"].as_f64().unwrap();
+        peaks.push(r["peak_memory_mib"].as_f64().unwrap_or(f64::NAN));
+    }
+    let peak = median(peaks);
+    println!(
+        "\nthe default bake as run (preview on, median of 3): peak {peak:.1} MiB for {texels} texels, {:.2} KiB per texel",
+        peak * 1024.0 / texels
+    );
     let _ = std::fs::remove_dir_all(&out);
     let n = points.len() as f64;
     let (mx, my) = (points.iter().map(|p| p.0).sum::<f64>() / n, points.iter().map(|p| p.1).sum::<f64>() / n);
