@@ -50,7 +50,7 @@ pub struct Settings {
     /// The preset the knobs came from (explicit flags may have changed some).
     pub quality: Quality,
     /// Peak memory limit in MiB: form-factor rows beyond it are not kept but cast again at every
-    /// sweep (slower, same answer to the half-float rounding of kept rows).
+    /// sweep through the same encoding (slower, bit-identical lightmaps).
     pub max_memory: Option<u64>,
     /// Hemicube interpolation threshold (0: every texel casts its own; see
     /// [`formfactor::Interpolate`]).

@@ -20,10 +20,10 @@ struct Args {
     /// Quality preset: sets --texel-budget, --hemicube, --patch-size, --tolerance and --interpolate
     /// together (each flag given explicitly wins). Measured against an independent reference
     /// (README, "Accuracy and time"); mean error and time on the Cornell box at 2 cores:
-    /// draft (2048 texels, hemicube 16, patch 4, tolerance 1e-3, interpolate 0.3): 2.2 %, 0.11 s;
-    /// medium (16384, 16, 4, 1e-4, 0.1): 0.66 %, 0.79 s;
-    /// high (32768, 24, 4, 1e-4, 0.1): 0.53 %, 2.8 s;
-    /// ultra (65536, 24, 4, 1e-5, 0.1): 0.49 %, 6.2 s.
+    /// draft (2048 texels, hemicube 16, patch 4, tolerance 1e-3, interpolate 0.3): 2.2 %, 0.10 s;
+    /// medium (16384, 16, 4, 1e-4, 0.1): 0.66 %, 0.77 s;
+    /// high (32768, 24, 4, 1e-4, 0.1): 0.53 %, 2.7 s;
+    /// ultra (65536, 24, 4, 1e-5, 0.1): 0.49 %, 5.8 s.
     #[arg(long, value_enum, default_value_t = bake::Quality::Medium)]
     quality: bake::Quality,
     /// Lightmap texels for the whole scene, spread evenly over its surface area (independent of the
@@ -58,7 +58,7 @@ struct Args {
     #[arg(long, value_name = "SPREAD", value_parser = parse_spread)]
     interpolate: Option<f32>,
     /// Peak memory limit in MiB. Form-factor rows that do not fit are not kept but cast again at
-    /// every sweep of the solve: slower, the same lightmaps to within the rows' half-float rounding.
+    /// every sweep of the solve, through the same encoding: slower, bit-identical lightmaps.
     /// report.json's `rows` tells how many were kept. Default: no limit.
     #[arg(long, value_name = "MIB")]
     max_memory: Option<u64>,
