@@ -43,7 +43,8 @@ fn every_row_with_its_escaped_and_lost_share_accounts_for_the_whole_hemicube() {
     // (the hemicube aliases texel by texel, not on the whole).
     eprintln!("form factor to the light, area-weighted: hemicube {:.5}, exact {:.5}", dropped / area, sampled / area);
     assert!((dropped - sampled).abs() < 0.02 * sampled, "hemicube {dropped} against exact {sampled}");
-    assert!(rows.entries > 0 && rows.bytes < 3 * rows.entries + 40 * b.texels.elements.len());
+    // Under 2 bytes a form factor, and per row its count, header, factor and share of a block.
+    assert!(rows.entries > 0 && rows.bytes < 2 * rows.entries + 16 * b.texels.elements.len());
 }
 
 #[test]
