@@ -12,8 +12,9 @@ use glam::{DVec3, Vec2, Vec3};
 use rayon::prelude::*;
 
 /// Form-factor rows F[element → patch], one per element, each encoded on its own (see
-/// [`encode_row`]): per entry an Exp-Golomb gap from the previous patch and a 12-bit weight, about
-/// 1.8 bytes an entry instead of 8, kept in blocks of a few elements' rows. A row may be left out to
+/// [`encode_row`]): per entry an Exp-Golomb gap from the previous patch and a 10-bit weight (16 bits
+/// to sampled emitters), 1.65 bytes an entry on the Cornell box instead of 8, kept in blocks of a
+/// few elements' rows. A row may be left out to
 /// keep under a memory limit; it is then cast again at every sweep ([`Caster::gather_all`]).
 #[derive(Clone, Debug, Default)]
 pub struct Rows {
@@ -78,7 +79,8 @@ impl Rows {
         self.rows.get(e)
     }
 
-    /// Lets go of the encoded rows once the solve is done (the per-element shares stay).
+    /// Lets go of the encoded rows once the solve is done (the per-element shares stay); a gather
+    /// after it would cast every row again.
     pub fn release_rows(&mut self) {
         self.rows.release();
         self.emitter_rows.release();

@@ -258,7 +258,7 @@ pub struct RowsReport {
 }
 
 /// Peak resident set size of this process (VmHWM) in MiB, where /proc tells it: the highest
-/// reading so far. The kernel's own high-water mark trails a peak that the resident set leaves
+/// reading so far in this process (like VmHWM itself, it never goes down). The kernel's own high-water mark trails a peak that the resident set leaves
 /// again (its counters are summed per CPU lazily; measured up to 0.3 MiB below a reading taken at
 /// the peak), so a later reading may come out lower than an earlier one.
 pub fn peak_memory_mib() -> Option<f64> {

@@ -341,24 +341,27 @@ pub struct RowStore {
     blocks: Vec<Box<[u8]>>,
     /// Per element: (block, byte offset); block `u32::MAX` where the row was not kept.
     at: Vec<(u32, u32)>,
+    /// Whether the rows were let go ([`RowStore::release`]): no row is kept since.
+    released: bool,
 }
 
 impl RowStore {
     /// `n` elements, none with a row kept.
     pub fn new(n: usize) -> RowStore {
-        RowStore { blocks: Vec::new(), at: vec![(u32::MAX, 0); n] }
+        RowStore { blocks: Vec::new(), at: vec![(u32::MAX, 0); n], released: false }
     }
 
     /// `n` elements whose rows are all empty.
     pub fn all_empty(n: usize) -> RowStore {
         let mut empty = Vec::new();
         encode_row(&[], 0, &mut empty);
-        RowStore { blocks: vec![empty.into()], at: vec![(0, 0); n] }
+        RowStore { blocks: vec![empty.into()], at: vec![(0, 0); n], released: false }
     }
 
-    /// Whether it holds any element.
+    /// Whether it never held any element (a store let go still counts its elements, all of them
+    /// without a kept row).
     pub fn is_empty(&self) -> bool {
-        self.at.is_empty()
+        self.at.is_empty() && !self.released
     }
 
     /// Keeps a block whose rows belong to `elements`, starting at `starts` within it.
@@ -377,9 +380,11 @@ impl RowStore {
         Some(RowEntries::new(&block[start as usize..]))
     }
 
-    /// Lets go of every block (what the solve needed); no row is kept afterwards.
+    /// Lets go of every block (what the solve needed); no row is kept afterwards, so a gather
+    /// that still came would cast every row again.
     pub fn release(&mut self) {
-        *self = RowStore::default();
+        let released = !self.is_empty();
+        *self = RowStore { released, ..RowStore::default() };
     }
 }
 
@@ -496,7 +501,7 @@ mod tests {
     }
 
     #[test]
-    fn a_row_read_off_its_block_stops_at_its_own_end() {
+    fn a_row_read_off_its_block_stops_at_its_own_end_and_none_is_kept_once_let_go() {
         let (a, b) = (vec![(3u32, 0.25f64), (4, 0.5)], vec![(0u32, 1.0f64)]);
         let mut block = Vec::new();
         encode_row(&a, HEMICUBE_MANTISSA, &mut block);
@@ -507,6 +512,8 @@ mod tests {
         assert_eq!(store.get(0).unwrap().collect::<Vec<_>>(), vec![(3, 0.25), (4, 0.5)]);
         assert_eq!(store.get(2).unwrap().collect::<Vec<_>>(), vec![(0, 1.0)]);
         assert!(store.get(1).is_none());
+        store.release();
+        assert!(!store.is_empty() && store.get(0).is_none() && store.get(2).is_none());
     }
 
     #[test]
