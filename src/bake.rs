@@ -405,6 +405,8 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
     };
     timings.form_factors = t.elapsed().as_secs_f64();
     peaks.form_factors = crate::report::peak_memory_mib();
+    // The pass's own buffers are gone: their pages go back before the solve allocates its vectors.
+    crate::report::return_free_memory();
     let memory = RowsReport::new(&rows, texels.elements.len(), settings, budget);
     let emitters = if gather {
         crate::report::EmittersReport {

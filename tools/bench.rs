@@ -47,7 +47,7 @@ fn main() {
         ff.sample_emitters = false;
         // The same preparation as a bake: visibility-split patches, straddling texels marked.
         raster::prepare_for_gather(&mut tx, &sc, &uw, &tracer, ff.offset);
-        let (mut pass, mut raw) = (Vec::new(), Vec::new());
+        let (mut pass, mut raw, mut raw2) = (Vec::new(), Vec::new(), Vec::new());
         let mut rays = 0u64;
         for _ in 0..5 {
             let t = Instant::now();
@@ -68,8 +68,25 @@ fn main() {
                 .sum();
             raw.push(t.elapsed().as_secs_f64());
             assert!(hits <= rays);
+            let t = Instant::now();
+            let hits2: u64 = tx
+                .elements
+                .par_iter()
+                .with_min_len(16)
+                .map(|e| {
+                    let f = ElementFrame::new(e, &ff);
+                    let mut n = 0u64;
+                    tracer.closest_from(f.origin, cube.directions.iter().map(|d| f.direction(*d)), |_, _, h| {
+                        n += h.is_some() as u64
+                    });
+                    n
+                })
+                .sum();
+            raw2.push(t.elapsed().as_secs_f64());
+            assert_eq!(hits, hits2, "the two raw forms trace the same rays");
         }
-        let (p, r) = (median(pass), median(raw));
+        // Raw traversal at its fastest: a ray at a time or the pass's own loop, whichever ran faster.
+        let (p, r) = (median(pass), median(raw).min(median(raw2)));
         println!(
             "| {name} | {} | {} | {rays} | {:.3} s, {:.2} Mray/s | {:.3} s, {:.2} Mray/s | {:.0} % |",
             tracer.tris.len(),
