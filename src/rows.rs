@@ -267,7 +267,7 @@ impl<'a> RowEntries<'a> {
             i += 6;
             // Code exponent e stands for 2^(top + e − OCTAVES).
             bias = top - OCTAVES + 127;
-            step = (2f64.powi(top + 1 - OCTAVES - m as i32)) as f32;
+            step = pow2(top + 1 - OCTAVES - m as i32) as f32;
         }
         RowEntries { bytes: &bytes[i..], pos: 0, left, patch: 0, m, bias, step, factor }
     }

@@ -55,34 +55,26 @@ fn main() {
             let rows = formfactor::compute(&caster, None, None, &|_| {});
             pass.push(t.elapsed().as_secs_f64());
             rays = rows.rays;
-            let t = Instant::now();
-            let hits: u64 = tx
-                .elements
-                .par_iter()
-                .with_min_len(16)
-                .map(|e| {
-                    let f = ElementFrame::new(e, &ff);
-                    cube.directions.iter().filter(|d| tracer.closest(f.origin, f.direction(**d)).is_some()).count()
-                        as u64
-                })
-                .sum();
-            raw.push(t.elapsed().as_secs_f64());
+            // Every texel's hemicube rays traced by `trace`, which returns the hits it found.
+            let timed = |trace: &(dyn Fn(&ElementFrame) -> u64 + Sync)| {
+                let t = Instant::now();
+                let hits: u64 =
+                    tx.elements.par_iter().with_min_len(16).map(|e| trace(&ElementFrame::new(e, &ff))).sum();
+                (t.elapsed().as_secs_f64(), hits)
+            };
+            let (seconds, hits) = timed(&|f| {
+                cube.directions.iter().filter(|d| tracer.closest(f.origin, f.direction(**d)).is_some()).count() as u64
+            });
+            raw.push(seconds);
             assert!(hits <= rays);
-            let t = Instant::now();
-            let hits2: u64 = tx
-                .elements
-                .par_iter()
-                .with_min_len(16)
-                .map(|e| {
-                    let f = ElementFrame::new(e, &ff);
-                    let mut n = 0u64;
-                    tracer.closest_from(f.origin, cube.directions.iter().map(|d| f.direction(*d)), |_, _, h| {
-                        n += h.is_some() as u64
-                    });
-                    n
-                })
-                .sum();
-            raw2.push(t.elapsed().as_secs_f64());
+            let (seconds, hits2) = timed(&|f| {
+                let mut n = 0u64;
+                tracer.closest_from(f.origin, cube.directions.iter().map(|d| f.direction(*d)), |_, _, h| {
+                    n += h.is_some() as u64
+                });
+                n
+            });
+            raw2.push(seconds);
             assert_eq!(hits, hits2, "the two raw forms trace the same rays");
         }
         // Raw traversal at its fastest: a ray at a time or the pass's own loop, whichever ran faster.
