@@ -167,7 +167,7 @@ impl Default for Settings {
                 texel_budget,
                 texels_per_unit: None,
                 max_resolution: 1024,
-                padding: 2,
+                padding: 0,
                 mode: UnwrapMode::Auto,
             },
             hemicube_resolution,
@@ -229,7 +229,12 @@ impl Baked {
 
     /// The preview picture (linear) from the scene's camera, `settings.preview_width` wide.
     pub fn preview(&self, settings: &Settings) -> (crate::preview::View, crate::preview::Picture) {
-        let view = crate::preview::view(&self.scene, settings.preview_width);
+        let mut view = crate::preview::view(&self.scene, settings.preview_width);
+        if view.source == "automatic" {
+            if let Some(inside) = crate::preview::inside_view(&self.scene, &self.tracer, &view) {
+                view = inside;
+            }
+        }
         let inputs = crate::preview::Inputs {
             scene: &self.scene,
             unwrap: &self.unwrap,
@@ -491,6 +496,7 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
                 tex_coord: sets[ai],
                 kept_existing_uvs: a.kept_existing_uvs,
                 unwrap_note: a.note.clone(),
+                atlas: a.stats.clone(),
                 texels: 0,
                 area: 0.0,
                 texel_sum: [0.0; 3],

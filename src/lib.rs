@@ -31,12 +31,14 @@
 #![deny(missing_docs)]
 
 pub mod accessor;
+pub mod charts;
 pub mod compact;
 pub mod export;
 pub mod formfactor;
 pub mod hemicube;
 pub mod lightmap;
 pub mod lights;
+pub mod pack;
 pub mod plan;
 pub mod preview;
 pub mod raster;

@@ -50,8 +50,54 @@ pub fn build(
         let sources: Vec<bool> = lm.covered.iter().zip(&fill_targets).map(|(&c, &t)| c && !t).collect();
         grow(&mut lm, sources, Some(&fill_targets), 64);
     }
-    dilate(&mut lm, passes);
+    let filled = fill_footprints(&mut lm, atlas, atlas_index, texels);
+    grow(&mut lm, filled, None, passes);
     lm
+}
+
+/// Fills each chart's footprint (the texels a bilinear read of the chart can reach, see
+/// [`crate::pack`]) from that chart's own covered neighbours, so a read never mixes two charts
+/// that sit side by side. Returns which texels hold a value.
+fn fill_footprints(lm: &mut Lightmap, atlas: &AtlasInfo, atlas_index: usize, texels: &Texels) -> Vec<bool> {
+    let mut filled = lm.covered.clone();
+    if atlas.owner.len() != lm.texels.len() {
+        return filled;
+    }
+    let (w, h) = (lm.width as i64, lm.height as i64);
+    let grid = &texels.grids[atlas_index];
+    let chart_at = |i: usize| (grid[i] != u32::MAX).then(|| texels.elements[grid[i] as usize].chart);
+    let mut out = lm.texels.clone();
+    for y in 0..h {
+        for x in 0..w {
+            let i = (y * w + x) as usize;
+            let own = atlas.owner[i];
+            if lm.covered[i] || own == u32::MAX {
+                continue;
+            }
+            let (mut acc, mut n) = ([0.0f32; 3], 0);
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (xx, yy) = (x + dx, y + dy);
+                    if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w || yy >= h {
+                        continue;
+                    }
+                    let j = (yy * w + xx) as usize;
+                    if lm.covered[j] && chart_at(j) == Some(own) {
+                        for (a, v) in acc.iter_mut().zip(lm.texels[j]) {
+                            *a += v;
+                        }
+                        n += 1;
+                    }
+                }
+            }
+            if n > 0 {
+                out[i] = acc.map(|a| a / n as f32);
+                filled[i] = true;
+            }
+        }
+    }
+    lm.texels = out;
+    filled
 }
 
 /// Fills empty texels from the mean of their filled 8-neighbours, one ring per pass.

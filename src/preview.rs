@@ -142,6 +142,112 @@ pub fn view(scene: &Scene, width: u32) -> View {
     }
 }
 
+/// Share of the automatic outside view's surface hits on back faces past which the scene counts
+/// as closed (a level seen from outside shows the back of its hull).
+pub const CLOSED_BACK_SHARE: f32 = 0.5;
+
+/// Whether a hit meets a single-sided face from behind.
+fn back_hit(scene: &Scene, tracer: &Tracer, dir: Vec3, tri: u32) -> bool {
+    let r = tracer.tris[tri as usize];
+    let inst = &scene.instances[r.instance as usize];
+    !scene.materials[inst.material].double_sided && tracer.face_normals[tri as usize].dot(dir) > 0.0
+}
+
+/// For a closed scene (a level) seen by the automatic camera from outside: a view from inside it,
+/// from the most open of a grid of points (the largest room), looking along its longest free
+/// horizontal direction. None when the scene is open, or no point inside is found.
+pub fn inside_view(scene: &Scene, tracer: &Tracer, outside: &View) -> Option<View> {
+    let pos = Vec3::from(outside.position);
+    let (right, up, back) = (Vec3::from(outside.right), Vec3::from(outside.up), Vec3::from(outside.back));
+    let ty = (AUTO_YFOV * 0.5).tan();
+    let tx = ty * AUTO_ASPECT;
+    let (mut hits, mut backs) = (0u32, 0u32);
+    for j in 0..18 {
+        for i in 0..32 {
+            let x = (i as f32 + 0.5) / 16.0 - 1.0;
+            let y = 1.0 - (j as f32 + 0.5) / 9.0;
+            let d = (right * (x * tx) + up * (y * ty) - back).normalize();
+            if let Some(h) = tracer.closest(pos, d) {
+                hits += 1;
+                backs += back_hit(scene, tracer, d, h.tri) as u32;
+            }
+        }
+    }
+    if hits == 0 || (backs as f32) < CLOSED_BACK_SHARE * hits as f32 {
+        return None;
+    }
+    let (lo, hi) = scene.bounds;
+    let size = hi - lo;
+    let mut dirs: Vec<Vec3> = Vec::new();
+    for z in -1..=1 {
+        for y in -1..=1 {
+            for x in -1..=1 {
+                if (x, y, z) != (0, 0, 0) {
+                    dirs.push(Vec3::new(x as f32, y as f32, z as f32).normalize());
+                }
+            }
+        }
+    }
+    // Candidates on a 16 × 8 × 16 grid (Y up); a point is inside when no ray from it leaves the
+    // scene or meets a back face; the most open one (largest mean log distance) wins.
+    let (nx, ny, nz) = (16, 8, 16);
+    let mut best: Option<(f32, Vec3)> = None;
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                let p = lo
+                    + size
+                        * Vec3::new(
+                            (i as f32 + 0.5) / nx as f32,
+                            (j as f32 + 0.5) / ny as f32,
+                            (k as f32 + 0.5) / nz as f32,
+                        );
+                let mut score = 0.0f32;
+                let mut inside = true;
+                for &d in &dirs {
+                    match tracer.closest(p, d) {
+                        Some(h) if !back_hit(scene, tracer, d, h.tri) => score += h.t.max(1e-9).ln(),
+                        _ => {
+                            inside = false;
+                            break;
+                        }
+                    }
+                }
+                if inside && best.is_none_or(|b| score > b.0) {
+                    best = Some((score, p));
+                }
+            }
+        }
+    }
+    let (_, eye) = best?;
+    // Look along the longest free horizontal direction of 16.
+    let mut look = (f32::NEG_INFINITY, Vec3::X);
+    for a in 0..16 {
+        let ang = a as f32 * std::f32::consts::TAU / 16.0;
+        let d = Vec3::new(ang.cos(), 0.0, ang.sin());
+        let t = tracer.closest(eye, d).map_or(f32::INFINITY, |h| h.t);
+        if t > look.0 {
+            look = (t, d);
+        }
+    }
+    let back = -look.1;
+    let right = Vec3::Y.cross(back).normalize();
+    let up = back.cross(right);
+    Some(View {
+        source: format!(
+            "automatic, inside: {:.0} % of the outside view met back faces (a closed scene); the most open of 2048 points",
+            100.0 * backs as f32 / hits as f32
+        ),
+        position: eye.to_array(),
+        right: right.to_array(),
+        up: up.to_array(),
+        back: back.to_array(),
+        projection: CameraProjection::Perspective { yfov: AUTO_YFOV * 1.5, aspect: Some(AUTO_ASPECT) },
+        width: outside.width,
+        height: outside.height,
+    })
+}
+
 /// Bilinear read of a lightmap at a glTF UV (texel centres at (i + ½)/W), edges clamped: what a
 /// GPU's linear filter with CLAMP_TO_EDGE returns.
 pub fn sample_lightmap(lm: &Lightmap, uv: Vec2) -> Vec3 {

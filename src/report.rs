@@ -130,6 +130,8 @@ pub struct MaterialReport {
     pub kept_existing_uvs: bool,
     /// Why existing UVs were not kept, if present.
     pub unwrap_note: Option<String>,
+    /// The new unwrap's charts, atlas utilization and density (null when the UVs were kept).
+    pub atlas: Option<crate::unwrap::AtlasStats>,
     /// Texels covered by surface.
     pub texels: usize,
     /// Surface area (world units²).

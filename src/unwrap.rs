@@ -3,6 +3,8 @@
 //! The atlas size comes from a texel budget spread evenly over the scene's surface area, so a
 //! scene in millimetres and the same scene in kilometres get the same number of texels.
 
+use crate::charts::{self, Chart, ChartKind};
+use crate::pack;
 use crate::raster::for_each_covered;
 use crate::scene::Scene;
 use crate::xatlas;
@@ -71,6 +73,12 @@ pub struct AtlasInfo {
     pub kept_existing_uvs: bool,
     /// Why the existing UVs were not kept, if there were any.
     pub note: Option<String>,
+    /// Charts, utilization and density of a new unwrap (None for kept UVs).
+    pub stats: Option<AtlasStats>,
+    /// Per texel, the chart whose footprint holds it (u32::MAX: none), row-major; empty for kept
+    /// UVs. Dilation fills a footprint's uncovered texels from its own chart only.
+    #[serde(skip)]
+    pub owner: Vec<u32>,
 }
 
 /// The unwrap of a whole scene.
@@ -186,6 +194,22 @@ fn instances_area(scene: &Scene, insts: &[usize]) -> f64 {
         .sum()
 }
 
+/// Surface area (m²) up to which the texel budget is spread over the whole scene; a larger scene
+/// keeps the density of this much surface.
+pub const LEVEL_AREA: f64 = 4096.0;
+
+/// How many times the texel budget a large scene may take to keep that density.
+pub const LEVEL_BUDGET_FACTOR: f64 = 16.0;
+
+/// The density without `--texels-per-unit` (glTF lengths are metres): a scene of up to 4096 m² of
+/// surface gets the budget spread over its surface; a larger one (a game level) keeps the density
+/// of 4096 m² (2 texels per metre at the default budget, 50 cm texels), up to 16 times the budget,
+/// past which the 16-fold budget is spread over its surface.
+pub fn default_density(budget: u32, area: f64) -> f32 {
+    let share = area.min(LEVEL_AREA).max(area / LEVEL_BUDGET_FACTOR);
+    (budget as f64 / share).sqrt() as f32
+}
+
 /// Unwraps every material's instances into its own atlas.
 pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
     let total_area: f64 = scene
@@ -197,7 +221,10 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
     if total_area.is_nan() || total_area <= 0.0 || !total_area.is_finite() {
         return Err("the scene's triangles have no surface area".into());
     }
-    let tpu = s.texels_per_unit.unwrap_or_else(|| (s.texel_budget as f64 / total_area).sqrt() as f32);
+    let tpu = s.texels_per_unit.unwrap_or_else(|| default_density(s.texel_budget, total_area));
+    // Under the budget rule a material whose charts cover far more texels than its share gets a
+    // lower density; a fixed density, or a level's, stays the same on every material.
+    let refit = s.texels_per_unit.is_none() && total_area <= LEVEL_AREA;
     let mut uvs: Vec<Option<InstanceUv>> = vec![None; scene.instances.len()];
     let mut atlas_of_instance = vec![usize::MAX; scene.instances.len()];
     let mut atlases = Vec::new();
@@ -235,19 +262,37 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
             }
         };
     }
-    let unwrapped: Vec<Result<Layout, String>> =
-        shapes.par_iter().map(|&g| xatlas_unwrap(scene, &groups[g].1, tpu, s)).collect();
+    let unwrapped: Vec<Result<Unwrapped, String>> =
+        shapes.par_iter().map(|&g| chart_unwrap(scene, &groups[g].1, tpu, refit, s)).collect();
     let mut results: Vec<Result<(Vec<InstanceUv>, AtlasInfo), String>> = Vec::new();
     for (g, ((mi, insts), (chosen, note))) in groups.into_iter().zip(existing).enumerate() {
         results.push(match chosen {
             Some((list, w, h)) => Ok((
                 list,
-                AtlasInfo { material: mi, width: w, height: h, instances: insts, kept_existing_uvs: true, note },
+                AtlasInfo {
+                    material: mi,
+                    width: w,
+                    height: h,
+                    instances: insts,
+                    kept_existing_uvs: true,
+                    note,
+                    stats: None,
+                    owner: Vec::new(),
+                },
             )),
             None => match &unwrapped[shape_of[g]] {
-                Ok((list, w, h)) => Ok((
+                Ok((list, w, h, stats, owner)) => Ok((
                     list.clone(),
-                    AtlasInfo { material: mi, width: *w, height: *h, instances: insts, kept_existing_uvs: false, note },
+                    AtlasInfo {
+                        material: mi,
+                        width: *w,
+                        height: *h,
+                        instances: insts,
+                        kept_existing_uvs: false,
+                        note,
+                        stats: Some(stats.clone()),
+                        owner: owner.clone(),
+                    },
                 )),
                 Err(e) => Err(e.clone()),
             },
@@ -328,54 +373,16 @@ fn existing_layout(
     let side = side.clamp(8, max_res);
     validate_layout(scene, insts, &list, side, side).map(|_| (list, side, side))
 }
-
-/// Texels of a packed w×h atlas that some triangle overlaps with positive area (xatlas UVs are in
-/// texels; faces it left out are skipped).
-fn covered_texels(meshes: &[(Vec<xatlas::Vertex>, Vec<u32>)], w: u32, h: u32) -> usize {
-    let mut covered = vec![false; w as usize * h as usize];
-    for (verts, idx) in meshes {
-        for t in idx.chunks_exact(3) {
-            let v = [0, 1, 2].map(|k| &verts[t[k] as usize]);
-            if v.iter().any(|v| v.atlasIndex < 0) {
-                continue;
-            }
-            let p = v.map(|v| Vec2::new(v.uv[0], v.uv[1]));
-            let orient = (p[1] - p[0]).perp_dot(p[2] - p[0]);
-            if orient.abs() < 1e-12 {
-                continue;
-            }
-            let (lo, hi) = (p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]));
-            let eps = 1e-3;
-            let (x0, y0) = ((lo.x + eps).floor().max(0.0) as u32, (lo.y + eps).floor().max(0.0) as u32);
-            let (x1, y1) = ((hi.x - eps).ceil().min(w as f32) as u32, (hi.y - eps).ceil().min(h as f32) as u32);
-            for y in y0..y1 {
-                for x in x0..x1 {
-                    // Separating axes: the texel is outside when all four corners lie beyond one edge.
-                    let inside = (0..3).all(|k| {
-                        let (a, b) = (p[k], p[(k + 1) % 3]);
-                        let e = b - a;
-                        let len = e.length();
-                        [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].iter().any(|&(dx, dy)| {
-                            let c = Vec2::new(x as f32 + dx, y as f32 + dy);
-                            e.perp_dot(c - a) * orient.signum() > eps * len
-                        })
-                    });
-                    if inside {
-                        covered[(y * w + x) as usize] = true;
-                    }
-                }
-            }
-        }
-    }
-    covered.iter().filter(|&&c| c).count()
-}
-
-fn xatlas_unwrap(
+/// Charts the curved triangles (`curved`, indices into `tris`) with xatlas at `tpu` texels per
+/// unit: xatlas sees every instance of the group with the other faces ignored, and its charts come
+/// back in texels, to be packed with the flat ones. Faces xatlas leaves out come back as `orphans`.
+fn xatlas_charts(
     scene: &Scene,
     insts: &[usize],
+    tris: &[charts::Tri],
+    curved: &[u32],
     tpu: f32,
-    s: &UnwrapSettings,
-) -> Result<(Vec<InstanceUv>, u32, u32), String> {
+) -> Result<(Vec<Chart>, Vec<u32>), String> {
     let atlas = xatlas::AtlasHandle::new();
     // xatlas prints to stdout by default; a bake's output is its own. The setting is a global, set
     // once before any atlas exists so parallel unwraps never write it.
@@ -384,21 +391,25 @@ fn xatlas_unwrap(
     QUIET.call_once(|| unsafe { xatlas::SetPrint(None, false) });
     // xatlas has absolute epsilons (degenerate faces, chart areas): a millimetre-sized scene lost
     // its small charts, and small objects in a large scene had their finely tessellated parts taken
-    // for degenerate (the 0.7 mm spheres of MetalRoughSpheres on their board: the faces around a
-    // pole parameterized 10⁴ times too large). It sees these instances scaled to a unit
-    // diagonal, with the density to match.
+    // for degenerate. It sees these instances scaled to a unit diagonal, with the density to match.
     let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
-    for &ii in insts {
-        for p in &scene.instances[ii].positions {
-            (lo, hi) = (lo.min(*p), hi.max(*p));
+    for &g in curved {
+        for p in tris[g as usize].p {
+            (lo, hi) = (lo.min(p), hi.max(p));
         }
     }
     let extent = (hi - lo).length();
     let extent = if extent.is_finite() && extent > 0.0 { extent } else { scene.extent().max(f32::MIN_POSITIVE) };
     let origin = if lo.is_finite() { lo } else { scene.bounds.0 };
-    let tpu = tpu * extent;
+    let tpu_x = tpu * extent;
+    // Which faces xatlas ignores.
+    let mut ignore: Vec<Vec<bool>> = insts.iter().map(|&ii| vec![true; scene.instances[ii].triangle_count()]).collect();
+    for &g in curved {
+        let t = &tris[g as usize];
+        ignore[t.slot as usize][t.tri as usize] = false;
+    }
     let mut positions: Vec<Vec<[f32; 3]>> = Vec::new();
-    for &ii in insts {
+    for (k, &ii) in insts.iter().enumerate() {
         let inst = &scene.instances[ii];
         positions.push(inst.positions.iter().map(|p| ((*p - origin) / extent).to_array()).collect());
         let decl = xatlas::MeshDecl {
@@ -413,96 +424,257 @@ fn xatlas_unwrap(
             indexData: inst.indices.as_ptr() as *const _,
             indexOffset: 0,
             indexFormat: xatlas::INDEX_FORMAT_UINT32,
-            faceIgnoreData: std::ptr::null(),
+            faceIgnoreData: ignore[k].as_ptr(),
         };
-        // SAFETY: the decl's pointers stay alive (positions, inst.indices) until the atlas is done.
+        // SAFETY: the decl's pointers stay alive (positions, inst.indices, ignore) until the atlas
+        // is done.
         let e = unsafe { xatlas::AddMesh(atlas.0, &decl) };
         if e != 0 {
             return Err(format!("xatlas rejected node {} (error {e})", inst.node));
         }
     }
-    // Bounding chart area keeps xatlas's 2019 chart growth fast on big flat meshes.
-    let chart_opts = xatlas::ChartOptions { maxChartArea: 256.0 * 256.0 / (tpu * tpu), ..Default::default() };
+    // Bounding chart area keeps xatlas's chart growth fast on big meshes.
+    let chart_opts = xatlas::ChartOptions { maxChartArea: 256.0 * 256.0 / (tpu_x * tpu_x), ..Default::default() };
+    // Packing here only fixes the scale; the charts are packed again with the flat ones.
+    let pack = xatlas::PackOptions { texelsPerUnit: tpu_x, attempts: 1, maxChartSize: 1 << 14, ..Default::default() };
     // SAFETY: atlas is valid; null callbacks are allowed.
     unsafe {
         xatlas::ComputeCharts(atlas.0, chart_opts, None, std::ptr::null_mut());
         xatlas::ParameterizeCharts(atlas.0, None, None, std::ptr::null_mut());
+        xatlas::PackCharts(atlas.0, pack, None, std::ptr::null_mut());
     }
-    let mut density = tpu;
-    let (mut w, mut h);
-    // Texels these instances should cover at the requested density (their share of the budget).
-    let target = instances_area(scene, insts) * (tpu as f64 / extent as f64).powi(2);
-    let mut covered_before = f64::INFINITY;
-    let mut refits = 0;
-    loop {
-        let pack = xatlas::PackOptions {
-            texelsPerUnit: density,
-            resolution: 0,
-            maxChartSize: s.max_resolution,
-            conservative: true,
-            padding: s.padding,
-            ..Default::default()
-        };
-        // SAFETY: as above.
-        unsafe { xatlas::PackCharts(atlas.0, pack, None, std::ptr::null_mut()) };
-        w = atlas.get().width.max(1);
-        h = atlas.get().height.max(1);
-        if w > s.max_resolution || h > s.max_resolution {
-            density *= 0.95 * s.max_resolution as f32 / w.max(h) as f32;
+    let meshes = atlas.meshes();
+    // Charts: faces connected through xatlas's output vertices (split along its seams).
+    let mut base = vec![0u32; meshes.len() + 1];
+    for (k, (v, _)) in meshes.iter().enumerate() {
+        base[k + 1] = base[k] + v.len() as u32;
+    }
+    let mut parent: Vec<u32> = (0..base[meshes.len()]).collect();
+    fn find(p: &mut [u32], mut x: u32) -> u32 {
+        while p[x as usize] != x {
+            p[x as usize] = p[p[x as usize] as usize];
+            x = p[x as usize];
+        }
+        x
+    }
+    let mut orphans = Vec::new();
+    let mut faces: Vec<(u32, [u32; 3], [Vec2; 3])> = Vec::new();
+    for &g in curved {
+        let t = &tris[g as usize];
+        let (verts, idx) = &meshes[t.slot as usize];
+        let vi = [0, 1, 2].map(|k| idx[3 * t.tri as usize + k]);
+        if vi.iter().any(|&v| v as usize >= verts.len() || verts[v as usize].atlasIndex < 0) {
+            orphans.push(g);
             continue;
         }
-        // Under a texel budget, charts cover more texels than their area: every texel a chart
-        // touches counts, so a mesh of many small charts (an engine of 3000 parts) took several
-        // times its share. Past 1.5 times the share (what the border texels of a few charts cost) the
-        // density is lowered towards the share until the covered texels come within 1.5 times it,
-        // or stop falling (each chart covers at least a texel).
-        if s.texels_per_unit.is_some() || refits == 4 {
-            break;
+        let uv = vi.map(|v| Vec2::from(verts[v as usize].uv));
+        if (uv[1] - uv[0]).perp_dot(uv[2] - uv[0]).abs() < 1e-9 {
+            orphans.push(g);
+            continue;
         }
-        let covered = covered_texels(&atlas.meshes(), w, h) as f64;
-        if covered <= 1.5 * target.max(16.0) || covered > 0.9 * covered_before {
-            break;
+        let gv = vi.map(|v| base[t.slot as usize] + v);
+        let r0 = find(&mut parent, gv[0]);
+        for &v in &gv[1..] {
+            let r = find(&mut parent, v);
+            if r != r0 {
+                let (a, b) = (r0.min(r), r0.max(r));
+                parent[b as usize] = a;
+            }
         }
-        covered_before = covered;
-        density *= 0.98 * (target.max(16.0) / covered).sqrt() as f32;
-        refits += 1;
+        faces.push((g, gv, uv));
     }
-    let size = Vec2::new(w as f32, h as f32);
-    let mut out = Vec::new();
-    let mut next_chart = 0;
-    for (k, (verts, idx)) in atlas.meshes().into_iter().enumerate() {
-        let inst = &scene.instances[insts[k]];
-        if idx.len() != inst.indices.len() {
-            return Err(format!(
-                "xatlas returned {} indices for node {}, expected {}",
-                idx.len(),
-                inst.node,
-                inst.indices.len()
-            ));
+    let mut chart_of_root: HashMap<u32, usize> = HashMap::new();
+    let mut out: Vec<Chart> = Vec::new();
+    let tpu2 = (tpu as f64).powi(2);
+    for (g, gv, uv) in faces {
+        let r = find(&mut parent, gv[0]);
+        let c = *chart_of_root.entry(r).or_insert_with(|| {
+            out.push(Chart { kind: ChartKind::Curved, members: Vec::new(), uv: Vec::new(), texel_area: 0.0 });
+            out.len() - 1
+        });
+        out[c].members.push(g);
+        out[c].uv.push(uv);
+        out[c].texel_area += charts::tri_area(&tris[g as usize]) * tpu2;
+    }
+    for c in &mut out {
+        // xatlas stretches every chart to whole texels in each direction; a uniform scale brings
+        // the chart back to the requested density (its UV area to its surface area × density²).
+        let uv_area: f64 = c.uv.iter().map(|t| uv_area(t[0], t[1], t[2]) as f64).sum();
+        if uv_area > 0.0 && c.texel_area > 0.0 {
+            let f = (c.texel_area / uv_area).sqrt() as f32;
+            c.uv.iter_mut().flatten().for_each(|p| *p *= f);
         }
-        let mut uv = verts
-            .iter()
-            .map(|v| if v.atlasIndex < 0 { Vec2::ZERO } else { Vec2::new(v.uv[0], v.uv[1]) / size })
-            .collect::<Vec<_>>();
-        let mut xref = verts.iter().map(|v| v.xref).collect::<Vec<_>>();
-        let mut idx = idx;
-        // xatlas merges the corners of the zero-area faces it ignores; the input's triangle had three
-        // distinct vertices and keeps them (a viewer drops index-degenerate triangles).
-        for t in 0..idx.len() / 3 {
-            let input = &inst.indices[3 * t..3 * t + 3];
-            for k in 0..3 {
-                for j in 0..k {
-                    if idx[3 * t + k] == idx[3 * t + j] && input[k] != input[j] {
-                        uv.push(uv[idx[3 * t + k] as usize]);
-                        xref.push(input[k]);
-                        idx[3 * t + k] = (uv.len() - 1) as u32;
-                    }
+        c.normalize();
+    }
+    Ok((out, orphans))
+}
+
+/// The hard-edge angle (degrees): faces meeting at a sharper angle never share a chart (Unity's
+/// lightmap UV default).
+pub const HARD_ANGLE: f64 = 88.0;
+
+/// Unwraps one material's instances: flat charts by plane and contact, curved regions by xatlas,
+/// islands under a texel in one texel each, then all of them packed into one atlas.
+fn chart_unwrap(
+    scene: &Scene,
+    insts: &[usize],
+    tpu: f32,
+    refit: bool,
+    s: &UnwrapSettings,
+) -> Result<Unwrapped, String> {
+    let mut tris: Vec<charts::Tri> = Vec::new();
+    for (k, &ii) in insts.iter().enumerate() {
+        let inst = &scene.instances[ii];
+        for t in 0..inst.triangle_count() {
+            tris.push(charts::Tri { slot: k as u32, tri: t as u32, p: inst.triangle(t) });
+        }
+    }
+    let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+    for t in &tris {
+        for p in t.p {
+            (lo, hi) = (lo.min(p), hi.max(p));
+        }
+    }
+    let extent = (hi - lo).length() as f64;
+    let extent = if extent.is_finite() && extent > 0.0 { extent } else { scene.extent().max(f32::MIN_POSITIVE) as f64 };
+    let area_texels = |tpu: f32| instances_area(scene, insts) * (tpu as f64).powi(2);
+    let mut density = tpu;
+    let mut refits = 0;
+    let mut covered_before = f64::INFINITY;
+    loop {
+        let tpu2 = (density as f64).powi(2);
+        let charting = charts::build(&tris, density as f64, extent, HARD_ANGLE);
+        let mut all = charting.charts;
+        if !charting.curved.is_empty() {
+            let (curved, orphans) = xatlas_charts(scene, insts, &tris, &charting.curved, density)?;
+            all.extend(curved);
+            all.extend(orphans.iter().map(|&g| charts::point_chart(&tris, &[g], tpu2)));
+        }
+        charts::points_for_tiny(&mut all, &tris, tpu2);
+        let Some(packed) = pack::pack(&all, s.padding, s.max_resolution) else {
+            // Too large for the largest atlas: a lower density for this material.
+            density *= 0.9;
+            continue;
+        };
+        // Under a texel budget, charts cover more texels than their area (their border texels and
+        // point charts): past 1.5 times the share, the density is lowered towards the share until
+        // the covered texels come within it, or stop falling.
+        // Point charts hold a texel whatever the density: they are left out of the comparison.
+        let points: Vec<&Chart> = all.iter().filter(|c| c.kind == ChartKind::Point).collect();
+        let target = (area_texels(density) - points.iter().map(|c| c.texel_area).sum::<f64>()).max(16.0);
+        let covered = (packed.covered - points.len() as u64) as f64;
+        if refit && refits < 4 && covered > 1.5 * target && covered < 0.9 * covered_before {
+            covered_before = covered;
+            density *= 0.98 * (target / covered).sqrt() as f32;
+            refits += 1;
+            continue;
+        }
+        return Ok(layout(scene, insts, &tris, &all, &packed, &charting.degenerate, s.padding, density));
+    }
+}
+
+/// A new unwrap of one material: UVs per instance, atlas size, figures, footprint owners.
+type Unwrapped = (Vec<InstanceUv>, u32, u32, AtlasStats, Vec<u32>);
+
+/// Per-atlas figures for the report and the bench.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct AtlasStats {
+    /// Charts (flat, curved and point charts).
+    pub charts: u32,
+    /// Flat charts (coplanar faces projected onto their plane).
+    pub flat_charts: u32,
+    /// Curved charts (xatlas).
+    pub curved_charts: u32,
+    /// Point charts (islands under a texel, one texel each).
+    pub point_charts: u32,
+    /// Texels that surface covers.
+    pub covered_texels: u64,
+    /// Covered texels over atlas texels.
+    pub utilization: f64,
+    /// Median covered texels per chart, point charts left out (they hold one texel by design).
+    pub median_chart_texels: f64,
+    /// Covered texels over surface area × density²: what the charts' borders cost.
+    pub border_overhead: f64,
+    /// Texels per unit this atlas got (lower than the scene's when it did not fit).
+    pub texels_per_unit: f32,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn layout(
+    scene: &Scene,
+    insts: &[usize],
+    tris: &[charts::Tri],
+    all: &[Chart],
+    packed: &pack::Packed,
+    degenerate: &[u32],
+    pad: u32,
+    density: f32,
+) -> Unwrapped {
+    let (w, h) = (packed.width, packed.height);
+    let size = Vec2::new(w as f32, h as f32);
+    // Per instance: output vertices keyed by (input vertex, UV bits); per triangle its corners and
+    // chart.
+    let mut verts: Vec<HashMap<(u32, u32, u32), u32>> = vec![HashMap::new(); insts.len()];
+    let mut out: Vec<InstanceUv> = insts
+        .iter()
+        .map(|&ii| {
+            let n = scene.instances[ii].triangle_count();
+            InstanceUv { uv: Vec::new(), xref: Vec::new(), indices: vec![0; 3 * n], chart: vec![0; n] }
+        })
+        .collect();
+    let mut put = |slot: usize, tri: usize, corners: [Vec2; 3], chart: u32| {
+        let inst = &scene.instances[insts[slot]];
+        let o = &mut out[slot];
+        for (k, corner) in corners.iter().enumerate() {
+            let src = inst.indices[3 * tri + k];
+            let uv = *corner / size;
+            let key = (src, uv.x.to_bits(), uv.y.to_bits());
+            let v = *verts[slot].entry(key).or_insert_with(|| {
+                o.uv.push(uv);
+                o.xref.push(src);
+                (o.uv.len() - 1) as u32
+            });
+            o.indices[3 * tri + k] = v;
+        }
+        o.chart[tri] = chart;
+    };
+    let mut texels_per_chart: Vec<u32> = Vec::with_capacity(all.len());
+    let mut owner = vec![u32::MAX; (w * h) as usize];
+    for (ci, (c, at)) in all.iter().zip(&packed.placements).enumerate() {
+        for (m, uv) in c.members.iter().zip(&c.uv) {
+            let t = &tris[*m as usize];
+            put(t.slot as usize, t.tri as usize, uv.map(|p| pack::place(c.kind, p, *at, pad)), ci as u32);
+        }
+        let f = pack::footprint(c, at.transposed, pad);
+        for y in 0..f.h {
+            for x in 0..f.w {
+                if f.mask[(y * f.w + x) as usize] {
+                    owner[((at.y + y) * w + at.x + x) as usize] = ci as u32;
                 }
             }
         }
-        let chart = charts_by_shared_vertices(&idx, &uv, next_chart);
-        next_chart = chart.iter().max().map_or(next_chart, |m| m + 1);
-        out.push(InstanceUv { uv, xref, indices: idx, chart });
+        if c.kind != ChartKind::Point {
+            texels_per_chart.push(f.covered);
+        }
     }
-    Ok((out, w, h))
+    // Faces with no area: a UV at the atlas corner, a chart of their own, no texel.
+    for &g in degenerate {
+        let t = &tris[g as usize];
+        put(t.slot as usize, t.tri as usize, [Vec2::ZERO; 3], all.len() as u32);
+    }
+    texels_per_chart.sort_unstable();
+    let count = |k: ChartKind| all.iter().filter(|c| c.kind == k).count() as u32;
+    let area = instances_area(scene, insts) * (density as f64).powi(2);
+    let stats = AtlasStats {
+        charts: all.len() as u32,
+        flat_charts: count(ChartKind::Planar),
+        curved_charts: count(ChartKind::Curved),
+        point_charts: count(ChartKind::Point),
+        covered_texels: packed.covered,
+        utilization: packed.covered as f64 / (w as f64 * h as f64),
+        median_chart_texels: texels_per_chart.get(texels_per_chart.len() / 2).copied().unwrap_or(0) as f64,
+        border_overhead: packed.covered as f64 / area.max(f64::MIN_POSITIVE),
+        texels_per_unit: density,
+    };
+    (out, w, h, stats, owner)
 }

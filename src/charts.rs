@@ -1,0 +1,633 @@
+//! Charts that follow surfaces: the triangles of one material are welded by position, coplanar
+//! faces that touch (a shared edge, a T-junction, a gap under a quarter texel) merge into one flat
+//! chart projected onto its plane, and what is curved goes to xatlas. Islands smaller than a texel
+//! share one texel each instead of costing a padded texel per face.
+//!
+//! Level geometry is the case this is for: brushes meet at T-junctions, not shared vertices, and a
+//! converter splits vertices at every normal and UV0 seam, so charts grown along shared edges stay
+//! one or two triangles each. Merging by plane and contact is what level tools do (q3map2's
+//! lightmap surface merging).
+
+use glam::{DVec3, Vec2, Vec3};
+use std::collections::HashMap;
+
+/// How a chart got its UVs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ChartKind {
+    /// Coplanar faces projected onto their plane (no distortion).
+    Planar,
+    /// A curved region charted and parameterized by xatlas.
+    Curved,
+    /// An island under a texel: all its triangles map into one texel.
+    Point,
+}
+
+/// One chart in texel units, before packing.
+#[derive(Clone, Debug)]
+pub struct Chart {
+    /// How the UVs were made.
+    pub kind: ChartKind,
+    /// Member triangles (indices into the group's triangle list).
+    pub members: Vec<u32>,
+    /// Texel-space corners per member triangle, with the chart's bounding box starting at (0, 0).
+    pub uv: Vec<[Vec2; 3]>,
+    /// Surface area in texels (world area × density²).
+    pub texel_area: f64,
+}
+
+impl Chart {
+    /// Width and height of the UV bounding box (texels).
+    pub fn extent(&self) -> Vec2 {
+        self.uv.iter().flatten().fold(Vec2::ZERO, |m, p| m.max(*p))
+    }
+
+    /// Translates the UVs so that their bounding box starts at the origin.
+    pub fn normalize(&mut self) {
+        let lo = self.uv.iter().flatten().fold(Vec2::splat(f32::INFINITY), |m, p| m.min(*p));
+        if lo.is_finite() {
+            self.uv.iter_mut().flatten().for_each(|p| *p -= lo);
+        }
+    }
+
+    /// Scales the UVs (a lower density after packing did not fit).
+    pub fn scale(&mut self, f: f32) {
+        if self.kind != ChartKind::Point {
+            self.uv.iter_mut().flatten().for_each(|p| *p *= f);
+            self.texel_area *= (f as f64) * (f as f64);
+        }
+    }
+}
+
+/// One triangle of the group in world space.
+pub struct Tri {
+    /// Instance slot in the group.
+    pub slot: u32,
+    /// Triangle within the instance.
+    pub tri: u32,
+    /// Corners (world space).
+    pub p: [Vec3; 3],
+}
+
+/// Tolerances, all derived from the density and the group's size.
+struct Tol {
+    /// Vertices closer than this are one.
+    weld: f64,
+    /// Coplanar faces closer than this touch (a quarter texel).
+    gap: f64,
+    /// Largest distance of a vertex from the other face's plane.
+    plane: f64,
+    /// Cosine of the largest angle between coplanar faces' normals.
+    cos_coplanar: f64,
+    /// Cosine of the largest normal spread inside one flat chart.
+    cos_flat: f64,
+    /// Cosine of the hard-edge angle: faces meeting at a sharper angle are never one chart.
+    cos_hard: f64,
+}
+
+/// Cosine of the angle (degrees).
+fn cosd(deg: f64) -> f64 {
+    deg.to_radians().cos()
+}
+
+struct Dsu(Vec<u32>);
+
+impl Dsu {
+    fn new(n: usize) -> Self {
+        Dsu((0..n as u32).collect())
+    }
+    fn find(&mut self, mut x: u32) -> u32 {
+        while self.0[x as usize] != x {
+            self.0[x as usize] = self.0[self.0[x as usize] as usize];
+            x = self.0[x as usize];
+        }
+        x
+    }
+    fn union(&mut self, a: u32, b: u32) {
+        let (a, b) = (self.find(a), self.find(b));
+        if a != b {
+            self.0[a.max(b) as usize] = a.min(b);
+        }
+    }
+}
+
+/// Welds corner positions closer than `eps`: returns a welded id per corner (3 per triangle) and
+/// the welded positions.
+fn weld(tris: &[Tri], eps: f64) -> (Vec<u32>, Vec<DVec3>) {
+    let cell = |p: DVec3| ((p.x / eps).floor() as i64, (p.y / eps).floor() as i64, (p.z / eps).floor() as i64);
+    let mut grid: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
+    let mut points: Vec<DVec3> = Vec::new();
+    let mut ids = Vec::with_capacity(tris.len() * 3);
+    for t in tris {
+        for p in t.p {
+            let p = p.as_dvec3();
+            let c = cell(p);
+            let mut found = None;
+            'search: for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        if let Some(list) = grid.get(&(c.0 + dx, c.1 + dy, c.2 + dz)) {
+                            if let Some(&i) = list.iter().find(|&&i| points[i as usize].distance(p) <= eps) {
+                                found = Some(i);
+                                break 'search;
+                            }
+                        }
+                    }
+                }
+            }
+            let id = found.unwrap_or_else(|| {
+                points.push(p);
+                let i = (points.len() - 1) as u32;
+                grid.entry(c).or_default().push(i);
+                i
+            });
+            ids.push(id);
+        }
+    }
+    (ids, points)
+}
+
+/// Distance from `p` to the segment `a`–`b`.
+fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
+    let ab = b - a;
+    let len2 = ab.length_squared();
+    let t = if len2 > 0.0 { ((p - a).dot(ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    p.distance(a + ab * t)
+}
+
+/// An orthonormal basis of the plane with normal `n`.
+fn plane_basis(n: DVec3) -> (DVec3, DVec3) {
+    // The axis least aligned with the normal seeds the first tangent (deterministic, no branches
+    // on tiny components).
+    let a = n.abs();
+    let seed = if a.x <= a.y && a.x <= a.z {
+        DVec3::X
+    } else if a.y <= a.z {
+        DVec3::Y
+    } else {
+        DVec3::Z
+    };
+    let t = (seed - n * seed.dot(n)).normalize();
+    (t, n.cross(t))
+}
+
+/// Convex hull of 2D points (Andrew's monotone chain), counter-clockwise.
+fn hull(mut pts: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+    pts.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    pts.dedup();
+    if pts.len() < 3 {
+        return pts;
+    }
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+    let mut h: Vec<[f64; 2]> = Vec::with_capacity(2 * pts.len());
+    for pass in 0..2 {
+        let start = h.len();
+        let iter: Box<dyn Iterator<Item = &[f64; 2]>> =
+            if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
+        for &p in iter {
+            while h.len() >= start + 2 && cross(h[h.len() - 2], h[h.len() - 1], p) <= 0.0 {
+                h.pop();
+            }
+            h.push(p);
+        }
+        h.pop();
+    }
+    h
+}
+
+/// The rotation (cos, sin) that gives the points' smallest-area bounding rectangle, from the
+/// directions of their convex hull's edges; the axis-aligned frame wins ties.
+fn best_rotation(pts: &[[f64; 2]]) -> (f64, f64) {
+    let h = hull(pts.to_vec());
+    let area = |c: f64, s: f64| {
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in &h {
+            let q = [c * p[0] + s * p[1], -s * p[0] + c * p[1]];
+            for k in 0..2 {
+                lo[k] = lo[k].min(q[k]);
+                hi[k] = hi[k].max(q[k]);
+            }
+        }
+        (hi[0] - lo[0]) * (hi[1] - lo[1])
+    };
+    let mut best = (1.0, 0.0, area(1.0, 0.0));
+    for i in 0..h.len() {
+        let (a, b) = (h[i], h[(i + 1) % h.len()]);
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let len = (dx * dx + dy * dy).sqrt();
+        if len <= 0.0 {
+            continue;
+        }
+        let (c, s) = (dx / len, dy / len);
+        let ar = area(c, s);
+        if ar < best.2 * (1.0 - 1e-9) {
+            best = (c, s, ar);
+        }
+    }
+    (best.0, best.1)
+}
+
+/// What [`build`] decided, before curved triangles are charted by xatlas.
+pub struct Charting {
+    /// Flat and point charts, UVs in texels.
+    pub charts: Vec<Chart>,
+    /// Triangles (indices into the group's triangle list) left for xatlas: curved regions.
+    pub curved: Vec<u32>,
+    /// Triangles with no area (they get a UV but no texel).
+    pub degenerate: Vec<u32>,
+}
+
+/// Charts the group's triangles at `tpu` texels per unit. `extent` is the group's bounding-box
+/// diagonal (tolerances are relative to it and to the texel).
+pub fn build(tris: &[Tri], tpu: f64, extent: f64, hard_angle_deg: f64) -> Charting {
+    let texel = 1.0 / tpu;
+    let weld_eps = (1e-6 * extent).max(f64::MIN_POSITIVE).min(0.01 * texel);
+    let tol = Tol {
+        weld: weld_eps,
+        gap: (0.25 * texel).max(weld_eps),
+        plane: (0.02 * texel).max(4.0 * weld_eps),
+        cos_coplanar: cosd(1.0),
+        cos_flat: cosd(5.0),
+        cos_hard: cosd(hard_angle_deg),
+    };
+    let (ids, points) = weld(tris, tol.weld);
+    let n = tris.len();
+    let normal: Vec<DVec3> = (0..n)
+        .map(|t| {
+            let [a, b, c] = [0, 1, 2].map(|k| points[ids[3 * t + k] as usize]);
+            let raw = (b - a).cross(c - a);
+            if raw.length() > 0.0 && raw.is_finite() {
+                raw.normalize()
+            } else {
+                DVec3::ZERO
+            }
+        })
+        .collect();
+    let area: Vec<f64> = tris.iter().map(tri_area).collect();
+    let degenerate: Vec<u32> = (0..n as u32).filter(|&t| normal[t as usize] == DVec3::ZERO).collect();
+    let live = |t: usize| normal[t] != DVec3::ZERO;
+    let corner = |t: usize, k: usize| points[ids[3 * t + k] as usize];
+    let coplanar = |a: usize, b: usize| -> bool {
+        if normal[a].dot(normal[b]) < tol.cos_coplanar {
+            return false;
+        }
+        let (na, pa) = (normal[a], corner(a, 0));
+        let (nb, pb) = (normal[b], corner(b, 0));
+        (0..3).all(|k| (corner(b, k) - pa).dot(na).abs() <= tol.plane && (corner(a, k) - pb).dot(nb).abs() <= tol.plane)
+    };
+
+    // Faces by welded vertex, and edges by welded vertex pair.
+    let mut faces_of: Vec<Vec<u32>> = vec![Vec::new(); points.len()];
+    let mut edges: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
+    for t in (0..n).filter(|&t| live(t)) {
+        for k in 0..3 {
+            let (a, b) = (ids[3 * t + k], ids[3 * t + (k + 1) % 3]);
+            faces_of[a as usize].push(t as u32);
+            edges.entry((a.min(b), a.max(b))).or_default().push(t as u32);
+        }
+    }
+    for list in faces_of.iter_mut() {
+        list.dedup();
+    }
+
+    // Flat regions: coplanar faces sharing a welded vertex, or one face's vertex on the other's
+    // edge (T-junctions, gaps below a quarter texel).
+    let mut flat = Dsu::new(n);
+    for t in (0..n).filter(|&t| live(t)) {
+        for k in 0..3 {
+            for &o in &faces_of[ids[3 * t + k] as usize] {
+                if o as usize != t && coplanar(t, o as usize) {
+                    flat.union(t as u32, o);
+                }
+            }
+        }
+    }
+    // Vertex grid for the vertex-on-edge search.
+    let mean_edge = {
+        let (mut s, mut c) = (0.0, 0usize);
+        for &(a, b) in edges.keys() {
+            s += points[a as usize].distance(points[b as usize]);
+            c += 1;
+        }
+        if c > 0 {
+            s / c as f64
+        } else {
+            texel
+        }
+    };
+    let cell = (4.0 * tol.gap).max(mean_edge).max(f64::MIN_POSITIVE);
+    let key = |p: DVec3| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64);
+    let mut vgrid: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
+    for (i, p) in points.iter().enumerate() {
+        if !faces_of[i].is_empty() {
+            vgrid.entry(key(*p)).or_default().push(i as u32);
+        }
+    }
+    let mut edge_list: Vec<(u32, u32)> = edges.keys().copied().collect();
+    edge_list.sort_unstable();
+    let mut cells_seen: Vec<(i64, i64, i64)> = Vec::new();
+    for &(a, b) in &edge_list {
+        let (pa, pb) = (points[a as usize], points[b as usize]);
+        let steps = (pa.distance(pb) / cell).ceil().max(1.0) as usize;
+        cells_seen.clear();
+        for s in 0..=steps {
+            let c = key(pa.lerp(pb, s as f64 / steps as f64));
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        cells_seen.push((c.0 + dx, c.1 + dy, c.2 + dz));
+                    }
+                }
+            }
+        }
+        cells_seen.sort_unstable();
+        cells_seen.dedup();
+        let owners = &edges[&(a, b)];
+        for c in &cells_seen {
+            let Some(list) = vgrid.get(c) else { continue };
+            for &v in list {
+                if v == a || v == b || segment_distance(points[v as usize], pa, pb) > tol.gap {
+                    continue;
+                }
+                for &o in &faces_of[v as usize] {
+                    for &t in owners {
+                        if t != o && coplanar(t as usize, o as usize) {
+                            flat.union(t, o);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    // Regions in order of their first triangle (deterministic).
+    let mut region_of = vec![u32::MAX; n];
+    let mut regions: Vec<Vec<u32>> = Vec::new();
+    let mut index_of_root: HashMap<u32, u32> = HashMap::new();
+    for t in (0..n).filter(|&t| live(t)) {
+        let r = flat.find(t as u32);
+        let k = *index_of_root.entry(r).or_insert_with(|| {
+            regions.push(Vec::new());
+            (regions.len() - 1) as u32
+        });
+        regions[k as usize].push(t as u32);
+        region_of[t] = k;
+    }
+    let tpu2 = tpu * tpu;
+    let region_normal = |members: &[u32]| -> DVec3 {
+        let s: DVec3 = members.iter().map(|&t| normal[t as usize] * area[t as usize]).sum();
+        if s.length() > 0.0 {
+            s.normalize()
+        } else {
+            normal[members[0] as usize]
+        }
+    };
+    // A region is kept flat when its faces really are one plane (coplanarity chains can bend), and
+    // it is large or meets its neighbours at hard edges only; a small facet of a smooth surface is
+    // charted with its neighbours by xatlas.
+    let mut curved: Vec<u32> = Vec::new();
+    let mut flat_regions: Vec<(u32, DVec3)> = Vec::new();
+    for (ri, members) in regions.iter().enumerate() {
+        let rn = region_normal(members);
+        let really_flat = members.iter().all(|&t| normal[t as usize].dot(rn) >= tol.cos_flat);
+        let texels: f64 = members.iter().map(|&t| area[t as usize]).sum::<f64>() * tpu2;
+        let smooth_neighbour = || {
+            members.iter().any(|&t| {
+                (0..3).any(|k| {
+                    let (a, b) = (ids[3 * t as usize + k], ids[3 * t as usize + (k + 1) % 3]);
+                    edges[&(a.min(b), a.max(b))].iter().any(|&o| {
+                        region_of[o as usize] != ri as u32 && normal[o as usize].dot(normal[t as usize]) > tol.cos_hard
+                    })
+                })
+            })
+        };
+        if really_flat && (texels >= 16.0 || !smooth_neighbour()) {
+            flat_regions.push((ri as u32, rn));
+        } else {
+            curved.extend_from_slice(members);
+        }
+    }
+    curved.sort_unstable();
+
+    // Islands under a texel (bolts, trims, detail props): connected by welded vertices at any
+    // angle, smaller than a texel in area and under two texels across. Each becomes one point
+    // chart, whatever its faces' charts would have been.
+    let mut island = Dsu::new(n);
+    for list in &faces_of {
+        for w in list.windows(2) {
+            island.union(w[0], w[1]);
+        }
+    }
+    let mut island_area: HashMap<u32, f64> = HashMap::new();
+    let mut island_box: HashMap<u32, (DVec3, DVec3)> = HashMap::new();
+    for t in (0..n).filter(|&t| live(t)) {
+        let r = island.find(t as u32);
+        *island_area.entry(r).or_default() += area[t];
+        let e = island_box.entry(r).or_insert((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)));
+        for k in 0..3 {
+            e.0 = e.0.min(corner(t, k));
+            e.1 = e.1.max(corner(t, k));
+        }
+    }
+    let is_point_island = |r: u32| -> bool {
+        let (lo, hi) = island_box[&r];
+        island_area[&r] * tpu2 < 1.0 && (hi - lo).length() * tpu < 2.0
+    };
+    let mut point_islands: Vec<u32> = Vec::new();
+    let mut island_members: HashMap<u32, Vec<u32>> = HashMap::new();
+    let mut in_point = vec![false; n];
+    for t in (0..n).filter(|&t| live(t)) {
+        let r = island.find(t as u32);
+        if is_point_island(r) {
+            in_point[t] = true;
+            let list = island_members.entry(r).or_default();
+            if list.is_empty() {
+                point_islands.push(r);
+            }
+            list.push(t as u32);
+        }
+    }
+    curved.retain(|&t| !in_point[t as usize]);
+
+    let mut charts: Vec<Chart> = Vec::new();
+    for (ri, rn) in flat_regions {
+        let members: Vec<u32> = regions[ri as usize].iter().copied().filter(|&t| !in_point[t as usize]).collect();
+        if members.is_empty() {
+            continue;
+        }
+        let (tu, tv) = plane_basis(rn);
+        let flat2 = |p: DVec3| [p.dot(tu) * tpu, p.dot(tv) * tpu];
+        let pts: Vec<[f64; 2]> = members
+            .iter()
+            .flat_map(|&t| (0..3).map(move |k| (t, k)))
+            .map(|(t, k)| flat2(corner(t as usize, k)))
+            .collect();
+        let (c, s) = best_rotation(&pts);
+        let uv: Vec<[Vec2; 3]> = members
+            .iter()
+            .map(|&t| {
+                [0, 1, 2].map(|k| {
+                    // Unwelded corners: the projection of the triangle's own vertex.
+                    let p = flat2(tris[t as usize].p[k].as_dvec3());
+                    Vec2::new((c * p[0] + s * p[1]) as f32, (-s * p[0] + c * p[1]) as f32)
+                })
+            })
+            .collect();
+        let texel_area = members.iter().map(|&t| area[t as usize]).sum::<f64>() * tpu2;
+        let mut chart = Chart { kind: ChartKind::Planar, members, uv, texel_area };
+        chart.normalize();
+        charts.push(chart);
+    }
+    for r in point_islands {
+        let members = &island_members[&r];
+        charts.push(point_chart(tris, members, tpu2));
+    }
+    Charting { charts, curved, degenerate }
+}
+
+/// Half the side of the square around a texel's centre that a point chart's triangles stay in: a
+/// bilinear read there weighs the neighbouring texels by at most this much.
+pub const POINT_HALF: f32 = 1.0 / 64.0;
+
+/// One texel for a whole island: every triangle maps to the same small triangle around the
+/// texel's centre, scaled by the square root of its share of the island's largest face (so the
+/// largest face holds the sample point), never below a tenth of it (so none falls under the
+/// rasterizer's sliver limit and loses its area).
+pub fn point_chart(tris: &[Tri], members: &[u32], tpu2: f64) -> Chart {
+    let area: Vec<f64> = members.iter().map(|&t| tri_area(&tris[t as usize])).collect();
+    let largest = area.iter().copied().fold(0.0f64, f64::max).max(f64::MIN_POSITIVE);
+    let uv = area
+        .iter()
+        .map(|&a| {
+            let f = ((a / largest).sqrt() as f32).clamp(0.1, 1.0) * POINT_HALF;
+            // Around the centre of a one-texel chart; the packer places the texel's corner.
+            [Vec2::new(0.5 - f, 0.5 - f), Vec2::new(0.5 + f, 0.5 - f), Vec2::new(0.5, 0.5 + f)]
+        })
+        .collect();
+    Chart { kind: ChartKind::Point, members: members.to_vec(), uv, texel_area: area.iter().sum::<f64>() * tpu2 }
+}
+
+/// World-space area of a triangle.
+pub fn tri_area(t: &Tri) -> f64 {
+    let [a, b, c] = t.p.map(|p| p.as_dvec3());
+    0.5 * (b - a).cross(c - a).length()
+}
+
+/// Turns charts under a texel in area and under two texels across into point charts (xatlas's
+/// small curved charts, flat faces too small to matter).
+pub fn points_for_tiny(charts: &mut [Chart], tris: &[Tri], tpu2: f64) {
+    for c in charts.iter_mut() {
+        let e = c.extent();
+        if c.kind != ChartKind::Point && c.texel_area < 1.0 && e.max_element() < 2.0 {
+            *c = point_chart(tris, &c.members, tpu2);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quad_grid(n: usize) -> Vec<Tri> {
+        // An n×n grid of unit quads on z = 0, every quad with its own four vertices.
+        let mut out = Vec::new();
+        for j in 0..n {
+            for i in 0..n {
+                let (x, y) = (i as f32, j as f32);
+                let q = [
+                    Vec3::new(x, y, 0.0),
+                    Vec3::new(x + 1.0, y, 0.0),
+                    Vec3::new(x + 1.0, y + 1.0, 0.0),
+                    Vec3::new(x, y + 1.0, 0.0),
+                ];
+                out.push(Tri { slot: 0, tri: out.len() as u32, p: [q[0], q[1], q[2]] });
+                out.push(Tri { slot: 0, tri: out.len() as u32, p: [q[0], q[2], q[3]] });
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_plane_of_unwelded_quads_is_one_flat_chart() {
+        let tris = quad_grid(6);
+        let c = build(&tris, 4.0, 8.5, 88.0);
+        assert_eq!(c.charts.len(), 1);
+        assert_eq!(c.charts[0].kind, ChartKind::Planar);
+        assert!(c.curved.is_empty());
+        let e = c.charts[0].extent();
+        assert!((e.x - 24.0).abs() < 1e-3 && (e.y - 24.0).abs() < 1e-3, "{e}");
+    }
+
+    #[test]
+    fn coplanar_faces_meeting_at_a_t_junction_merge() {
+        // A 3×1 rectangle and a 1×1 square standing on its long edge: the square's bottom corners
+        // lie on that edge, where the rectangle has no vertex.
+        let v = |x: f32, y: f32| Vec3::new(x, y, 0.0);
+        let tris = vec![
+            Tri { slot: 0, tri: 0, p: [v(0.0, 0.0), v(3.0, 0.0), v(3.0, 1.0)] },
+            Tri { slot: 0, tri: 1, p: [v(0.0, 0.0), v(3.0, 1.0), v(0.0, 1.0)] },
+            Tri { slot: 0, tri: 2, p: [v(1.0, 1.0), v(2.0, 1.0), v(2.0, 2.0)] },
+            Tri { slot: 0, tri: 3, p: [v(1.0, 1.0), v(2.0, 2.0), v(1.0, 2.0)] },
+        ];
+        let c = build(&tris, 8.0, 3.6, 88.0);
+        assert_eq!(c.charts.len(), 1, "one chart");
+        // Lifted off the rectangle's plane by a texel, the square is another chart.
+        let mut lifted = tris;
+        for t in &mut lifted[2..] {
+            t.p.iter_mut().for_each(|p| p.z += 1.0 / 8.0);
+        }
+        assert_eq!(build(&lifted, 8.0, 3.6, 88.0).charts.len(), 2);
+    }
+
+    #[test]
+    fn faces_at_a_hard_edge_and_opposite_faces_stay_apart() {
+        let v = Vec3::new;
+        let tris = vec![
+            // Floor and a wall standing on its edge (90°).
+            Tri { slot: 0, tri: 0, p: [v(0.0, 0.0, 0.0), v(4.0, 0.0, 0.0), v(4.0, 4.0, 0.0)] },
+            Tri { slot: 0, tri: 1, p: [v(0.0, 0.0, 0.0), v(4.0, 0.0, 0.0), v(4.0, 0.0, 4.0)] },
+            // The floor's back face, the same plane facing down.
+            Tri { slot: 0, tri: 2, p: [v(0.0, 0.0, 0.0), v(4.0, 4.0, 0.0), v(4.0, 0.0, 0.0)] },
+        ];
+        let c = build(&tris, 4.0, 8.0, 88.0);
+        assert_eq!(c.charts.len(), 3);
+    }
+
+    #[test]
+    fn an_island_under_a_texel_is_one_point_chart() {
+        // A tiny tetrahedron (a bolt): 4 faces, each a few hundredths of a texel.
+        let v = |x: f32, y: f32, z: f32| Vec3::new(x, y, z) * 0.05;
+        let (a, b, c, d) = (v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(0.0, 1.0, 0.0), v(0.0, 0.0, 1.0));
+        let tris = vec![
+            Tri { slot: 0, tri: 0, p: [a, c, b] },
+            Tri { slot: 0, tri: 1, p: [a, b, d] },
+            Tri { slot: 0, tri: 2, p: [a, d, c] },
+            Tri { slot: 0, tri: 3, p: [b, c, d] },
+        ];
+        let c = build(&tris, 4.0, 1.0, 88.0);
+        assert_eq!(c.charts.len(), 1);
+        assert_eq!(c.charts[0].kind, ChartKind::Point);
+        assert_eq!(c.charts[0].members.len(), 4);
+        // Every triangle stays inside the texel's centre square.
+        assert!(c.charts[0]
+            .uv
+            .iter()
+            .flatten()
+            .all(|p| (p.x - 0.5).abs() <= POINT_HALF && (p.y - 0.5).abs() <= POINT_HALF));
+    }
+
+    #[test]
+    fn a_rotated_rectangle_is_turned_onto_the_texel_axes() {
+        // A 4×1 rectangle rotated by 30° in its plane: its chart's box is 4×1 texels (at 1 texel
+        // per unit), not the rotated box.
+        let (c, s) = (30f32.to_radians().cos(), 30f32.to_radians().sin());
+        let r = |x: f32, y: f32| Vec3::new(c * x - s * y, s * x + c * y, 0.0) * 4.0;
+        let tris = vec![
+            Tri { slot: 0, tri: 0, p: [r(0.0, 0.0), r(4.0, 0.0), r(4.0, 1.0)] },
+            Tri { slot: 0, tri: 1, p: [r(0.0, 0.0), r(4.0, 1.0), r(0.0, 1.0)] },
+        ];
+        let ch = build(&tris, 1.0, 17.0, 88.0);
+        let e = ch.charts[0].extent();
+        let (lo, hi) = (e.x.min(e.y), e.x.max(e.y));
+        assert!((lo - 4.0).abs() < 1e-3 && (hi - 16.0).abs() < 1e-3, "{e}");
+    }
+}
