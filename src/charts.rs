@@ -20,6 +20,9 @@ pub enum ChartKind {
     Curved,
     /// An island under a texel: all its triangles map into one texel.
     Point,
+    /// A chart thinner than a texel (a trim, the edge of a step): its thin side squeezed to within
+    /// [`POINT_HALF`] of one row of texel centres, so it takes one row instead of two.
+    Strip,
 }
 
 /// One chart in texel units, before packing.
@@ -46,14 +49,6 @@ impl Chart {
         let lo = self.uv.iter().flatten().fold(Vec2::splat(f32::INFINITY), |m, p| m.min(*p));
         if lo.is_finite() {
             self.uv.iter_mut().flatten().for_each(|p| *p -= lo);
-        }
-    }
-
-    /// Scales the UVs (a lower density after packing did not fit).
-    pub fn scale(&mut self, f: f32) {
-        if self.kind != ChartKind::Point {
-            self.uv.iter_mut().flatten().for_each(|p| *p *= f);
-            self.texel_area *= (f as f64) * (f as f64);
         }
     }
 }
@@ -472,16 +467,109 @@ pub fn build(tris: &[Tri], tpu: f64, extent: f64, hard_angle_deg: f64) -> Charti
                 })
             })
             .collect();
-        let texel_area = members.iter().map(|&t| area[t as usize]).sum::<f64>() * tpu2;
-        let mut chart = Chart { kind: ChartKind::Planar, members, uv, texel_area };
-        chart.normalize();
-        charts.push(chart);
+        // Overlapping faces (a tile lying on a floor, a coplanar duplicate) never share a chart:
+        // their texels would hold both areas. What overlaps the faces before it starts another
+        // chart of the same plane, and so on.
+        let (mut members, mut uv) = (members, uv);
+        loop {
+            let (keep, rest) = split_overlaps(&members, &uv);
+            let take = |idx: &[usize]| -> (Vec<u32>, Vec<[Vec2; 3]>) {
+                (idx.iter().map(|&i| members[i]).collect(), idx.iter().map(|&i| uv[i]).collect())
+            };
+            let (km, ku) = take(&keep);
+            let (rm, ru) = take(&rest);
+            split_concave(km, ku, &area, tpu2, 0, &mut charts);
+            if rm.is_empty() {
+                break;
+            }
+            (members, uv) = (rm, ru);
+        }
     }
     for r in point_islands {
         let members = &island_members[&r];
         charts.push(point_chart(tris, members, tpu2));
     }
     Charting { charts, curved, degenerate }
+}
+
+/// Footprint-box texels of triangles in texel coordinates: (w + 1) × (h + 1) of their box.
+fn box_cost(uv: &[[Vec2; 3]]) -> f64 {
+    let lo = uv.iter().flatten().fold(Vec2::splat(f32::INFINITY), |m, p| m.min(*p));
+    let hi = uv.iter().flatten().fold(Vec2::splat(f32::NEG_INFINITY), |m, p| m.max(*p));
+    let e = (hi - lo).max(Vec2::ZERO);
+    (e.x.ceil() as f64 + 1.0) * (e.y.ceil() as f64 + 1.0)
+}
+
+/// Pushes a flat chart, cut in two first where that saves texels: a concave chart (an L, a ring
+/// round a pillar) holds an empty box corner that no other chart of a small atlas may fill. Cuts
+/// run along the chart's axes between its triangles (each triangle goes to the side of its
+/// centroid) and are kept when the two boxes take under 85 % of the one; at most four levels.
+fn split_concave(members: Vec<u32>, uv: Vec<[Vec2; 3]>, area: &[f64], tpu2: f64, depth: u32, out: &mut Vec<Chart>) {
+    let whole = box_cost(&uv);
+    let mut best: Option<(f64, Vec<usize>, Vec<usize>)> = None;
+    if depth < 4 && members.len() >= 2 && whole >= 64.0 {
+        let centroid: Vec<Vec2> = uv.iter().map(|t| (t[0] + t[1] + t[2]) / 3.0).collect();
+        for axis in 0..2 {
+            let mut cuts: Vec<f32> = uv.iter().flatten().map(|p| p[axis]).collect();
+            cuts.sort_by(f32::total_cmp);
+            cuts.dedup();
+            // Up to 64 candidate positions, evenly through the sorted coordinates.
+            let step = cuts.len().div_ceil(64).max(1);
+            for &c in cuts.iter().step_by(step) {
+                let (a, b): (Vec<usize>, Vec<usize>) = (0..uv.len()).partition(|&i| centroid[i][axis] < c);
+                if a.is_empty() || b.is_empty() {
+                    continue;
+                }
+                let pick = |idx: &[usize]| idx.iter().map(|&i| uv[i]).collect::<Vec<_>>();
+                let cost = box_cost(&pick(&a)) + box_cost(&pick(&b));
+                if cost < 0.85 * whole && best.as_ref().is_none_or(|x| cost < x.0) {
+                    best = Some((cost, a, b));
+                }
+            }
+        }
+    }
+    match best {
+        Some((_, a, b)) => {
+            for side in [a, b] {
+                let m = side.iter().map(|&i| members[i]).collect();
+                let u = side.iter().map(|&i| uv[i]).collect();
+                split_concave(m, u, area, tpu2, depth + 1, out);
+            }
+        }
+        None => {
+            let texel_area = members.iter().map(|&t| area[t as usize]).sum::<f64>() * tpu2;
+            let mut chart = Chart { kind: ChartKind::Planar, members, uv, texel_area };
+            chart.normalize();
+            out.push(chart);
+        }
+    }
+}
+
+/// Splits a flat chart's triangles (texel coordinates) into those that overlap no earlier one and
+/// the rest: a texel's summed coverage may not pass 1 (plus float rounding).
+fn split_overlaps(members: &[u32], uv: &[[Vec2; 3]]) -> (Vec<usize>, Vec<usize>) {
+    let lo = uv.iter().flatten().fold(Vec2::splat(f32::INFINITY), |m, p| m.min(*p)).floor();
+    let hi = uv.iter().flatten().fold(Vec2::splat(f32::NEG_INFINITY), |m, p| m.max(*p));
+    let (w, h) = (((hi.x - lo.x).ceil() as u32).max(1), ((hi.y - lo.y).ceil() as u32).max(1));
+    let mut cover: HashMap<(u32, u32), f32> = HashMap::new();
+    let (mut keep, mut rest) = (Vec::new(), Vec::new());
+    let mut pieces: Vec<(u32, u32, f32)> = Vec::new();
+    for (i, t) in uv.iter().enumerate() {
+        let local = t.map(|p| p - lo);
+        pieces.clear();
+        crate::raster::for_each_covered(local, w, h, |x, y, a, _| pieces.push((x, y, a)));
+        let overlaps = pieces.iter().any(|&(x, y, a)| cover.get(&(x, y)).copied().unwrap_or(0.0) + a > 1.0 + 1e-3);
+        if overlaps {
+            rest.push(i);
+        } else {
+            for &(x, y, a) in &pieces {
+                *cover.entry((x, y)).or_default() += a;
+            }
+            keep.push(i);
+        }
+    }
+    debug_assert_eq!(keep.len() + rest.len(), members.len());
+    (keep, rest)
 }
 
 /// Half the side of the square around a texel's centre that a point chart's triangles stay in: a
@@ -504,6 +592,27 @@ pub fn point_chart(tris: &[Tri], members: &[u32], tpu2: f64) -> Chart {
         })
         .collect();
     Chart { kind: ChartKind::Point, members: members.to_vec(), uv, texel_area: area.iter().sum::<f64>() * tpu2 }
+}
+
+/// Turns charts thinner than a texel into strips: the thin side along v, squeezed into
+/// [0.5 − POINT_HALF, 0.5 + POINT_HALF] (the rasterizer still gives each triangle its true area).
+pub fn strips_for_thin(charts: &mut [Chart]) {
+    for c in charts.iter_mut() {
+        if !matches!(c.kind, ChartKind::Planar | ChartKind::Curved) {
+            continue;
+        }
+        let e = c.extent();
+        if e.min_element() >= 1.0 {
+            continue;
+        }
+        if e.x < e.y {
+            c.uv.iter_mut().flatten().for_each(|p| *p = Vec2::new(p.y, p.x));
+        }
+        let thick = e.min_element();
+        let f = if thick > 2.0 * POINT_HALF { 2.0 * POINT_HALF / thick } else { 1.0 };
+        c.uv.iter_mut().flatten().for_each(|p| p.y = 0.5 - POINT_HALF + p.y * f);
+        c.kind = ChartKind::Strip;
+    }
 }
 
 /// World-space area of a triangle.
@@ -559,18 +668,27 @@ mod tests {
 
     #[test]
     fn coplanar_faces_meeting_at_a_t_junction_merge() {
-        // A 3×1 rectangle and a 1×1 square standing on its long edge: the square's bottom corners
-        // lie on that edge, where the rectangle has no vertex.
+        // A 3×1 rectangle with three 1×1 squares on its long edge: the squares' corners at x = 1
+        // and 2 lie on that edge, where the rectangle has no vertex.
         let v = |x: f32, y: f32| Vec3::new(x, y, 0.0);
-        let tris = vec![
+        let mut tris = vec![
             Tri { slot: 0, tri: 0, p: [v(0.0, 0.0), v(3.0, 0.0), v(3.0, 1.0)] },
             Tri { slot: 0, tri: 1, p: [v(0.0, 0.0), v(3.0, 1.0), v(0.0, 1.0)] },
-            Tri { slot: 0, tri: 2, p: [v(1.0, 1.0), v(2.0, 1.0), v(2.0, 2.0)] },
-            Tri { slot: 0, tri: 3, p: [v(1.0, 1.0), v(2.0, 2.0), v(1.0, 2.0)] },
         ];
+        for i in 0..3 {
+            let x = i as f32;
+            let k = tris.len() as u32;
+            tris.push(Tri { slot: 0, tri: k, p: [v(x, 1.0), v(x + 1.0, 1.0), v(x + 1.0, 2.0)] });
+            tris.push(Tri { slot: 0, tri: k + 1, p: [v(x, 1.0), v(x + 1.0, 2.0), v(x, 2.0)] });
+        }
+        // The squares touch the rectangle at (0, 1) and (3, 1) too: shift them by a hundredth of
+        // a texel so that only the T-junctions can join them.
+        for t in &mut tris[2..] {
+            t.p.iter_mut().for_each(|p| p.x += 0.01 / 8.0);
+        }
         let c = build(&tris, 8.0, 3.6, 88.0);
         assert_eq!(c.charts.len(), 1, "one chart");
-        // Lifted off the rectangle's plane by a texel, the square is another chart.
+        // Lifted off the rectangle's plane by a texel, the squares are another chart.
         let mut lifted = tris;
         for t in &mut lifted[2..] {
             t.p.iter_mut().for_each(|p| p.z += 1.0 / 8.0);
@@ -629,5 +747,40 @@ mod tests {
         let e = ch.charts[0].extent();
         let (lo, hi) = (e.x.min(e.y), e.x.max(e.y));
         assert!((lo - 4.0).abs() < 1e-3 && (hi - 16.0).abs() < 1e-3, "{e}");
+    }
+
+    #[test]
+    fn a_tile_lying_on_a_floor_is_a_chart_of_its_own() {
+        // A 4×4 floor and a 1×1 tile on it, in the same plane: one chart would hold both areas
+        // in the tile's texels.
+        let v = |x: f32, y: f32| Vec3::new(x, y, 0.0);
+        let tris = vec![
+            Tri { slot: 0, tri: 0, p: [v(0.0, 0.0), v(4.0, 0.0), v(4.0, 4.0)] },
+            Tri { slot: 0, tri: 1, p: [v(0.0, 0.0), v(4.0, 4.0), v(0.0, 4.0)] },
+            Tri { slot: 0, tri: 2, p: [v(1.0, 1.0), v(2.0, 1.0), v(2.0, 2.0)] },
+            Tri { slot: 0, tri: 3, p: [v(1.0, 1.0), v(2.0, 2.0), v(1.0, 2.0)] },
+        ];
+        // The tile's corner (2, 2) lies on the floor's diagonal: they touch.
+        let c = build(&tris, 4.0, 6.0, 88.0);
+        assert_eq!(c.charts.len(), 2);
+        assert_eq!(c.charts[0].members, vec![0, 1]);
+        assert_eq!(c.charts[1].members, vec![2, 3]);
+    }
+
+    #[test]
+    fn a_chart_thinner_than_a_texel_becomes_a_one_row_strip() {
+        // A 10 × 0.1 m trim at 4 texels per metre: 40 × 0.4 texels.
+        let v = |x: f32, y: f32| Vec3::new(x, y, 0.0);
+        let tris = vec![
+            Tri { slot: 0, tri: 0, p: [v(0.0, 0.0), v(10.0, 0.0), v(10.0, 0.1)] },
+            Tri { slot: 0, tri: 1, p: [v(0.0, 0.0), v(10.0, 0.1), v(0.0, 0.1)] },
+        ];
+        let mut c = build(&tris, 4.0, 10.0, 88.0).charts;
+        strips_for_thin(&mut c);
+        assert_eq!(c.len(), 1);
+        assert_eq!(c[0].kind, ChartKind::Strip);
+        assert!(c[0].uv.iter().flatten().all(|p| (p.y - 0.5).abs() <= POINT_HALF + 1e-6));
+        let f = crate::pack::footprint(&c[0], false, 0);
+        assert_eq!((f.w, f.h, f.covered), (41, 1, 41));
     }
 }

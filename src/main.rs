@@ -27,7 +27,9 @@ struct Args {
     #[arg(long, value_enum, default_value_t = bake::Quality::Medium)]
     quality: bake::Quality,
     /// Lightmap texels for the whole scene, spread evenly over its surface area (independent of the
-    /// scene's units). Default from --quality: 16384 at medium.
+    /// scene's units). A level (over 4096 m² of surface in more triangles than a quarter of the
+    /// budget; glTF lengths are metres) keeps the density of 4096 m², 2 texels per metre at the
+    /// default, up to 12 times the budget. Default from --quality: 16384 at medium.
     #[arg(long)]
     texel_budget: Option<u32>,
     /// Fixed texel density in texels per world unit; overrides --texel-budget.
@@ -36,6 +38,10 @@ struct Args {
     /// Largest lightmap side in texels; the density is lowered until every atlas fits.
     #[arg(long, default_value_t = 1024)]
     max_resolution: u32,
+    /// Texels added round every chart's footprint. 0: charts sit side by side, each read by
+    /// bilinear filtering from its own texels only; 2 or more for mipmapped lightmaps.
+    #[arg(long, default_value_t = 0)]
+    padding: u32,
     /// `auto` keeps a valid TEXCOORD_1 lightmap layout from the input; `always` unwraps anew.
     #[arg(long, value_enum, default_value_t = UnwrapMode::Auto)]
     unwrap: UnwrapMode,
@@ -132,6 +138,7 @@ fn main() {
     }
     s.unwrap.texels_per_unit = args.texels_per_unit;
     s.unwrap.max_resolution = args.max_resolution;
+    s.unwrap.padding = args.padding;
     s.unwrap.mode = args.unwrap;
     s.glb = args.glb;
     if let Some(sky) = args.sky {
@@ -181,10 +188,11 @@ fn main() {
                 let t = &r.timings;
                 let total = t.load + t.unwrap + t.texels + t.bvh + t.lights + t.form_factors + t.solve + t.write;
                 println!(
-                    "baked {} → {}: {} texels, {} rays, {} sweeps, {:.2} s, energy balance {:.2} %",
+                    "baked {} → {}: {} texels ({:.3} per unit), {} rays, {} sweeps, {:.2} s, energy balance {:.2} %",
                     args.input.display(),
                     args.out.display(),
                     r.elements,
+                    r.texels_per_unit,
                     r.rays,
                     r.solver.sweeps,
                     total,

@@ -8,12 +8,14 @@
 //! axis-aligned rectangle of w × h texels then takes (w + 1) × (h + 1) texels, half-covered at its
 //! border, instead of the (w + 2p) × (h + 2p) of a padded layout; charts sit side by side.
 //!
-//! Point charts (islands under a texel) take one texel each: their triangles stay within
-//! [`crate::charts::POINT_HALF`] of its centre.
+//! Point charts (islands under a texel) take one texel each, strips (charts thinner than a texel)
+//! one row: their triangles stay within [`crate::charts::POINT_HALF`] of the texel centres, where
+//! a bilinear read weighs the neighbouring texels by at most that much.
 //!
-//! Placement is first fit on a bitmap, bottom-left, charts largest first, each tried in both
-//! orientations (small charts fill the holes of concave ones); several atlas widths are tried and
-//! the smallest area wins.
+//! Placement is first fit on a bitmap (the lowest top, then the leftmost), charts largest first,
+//! each tried in both orientations (small charts fill the holes of concave ones); several atlas
+//! widths are tried (round the square root of the charts' area, and round the longest chart's
+//! side) and the smallest atlas wins.
 
 use crate::charts::{Chart, ChartKind};
 use crate::raster::for_each_covered;
@@ -39,6 +41,12 @@ pub fn footprint(chart: &Chart, transposed: bool, pad: u32) -> Footprint {
     if chart.kind == ChartKind::Point {
         let s = 1 + 2 * pad;
         return Footprint { w: s, h: s, mask: vec![true; (s * s) as usize], covered: 1 };
+    }
+    if chart.kind == ChartKind::Strip {
+        // One row of texels along u: the texel centres from the box's corner to past its end.
+        let n = chart.extent().x.ceil().max(1.0) as u32 + 1;
+        let (w, h) = if transposed { (1 + 2 * pad, n + 2 * pad) } else { (n + 2 * pad, 1 + 2 * pad) };
+        return Footprint { w, h, mask: vec![true; (w * h) as usize], covered: n };
     }
     let e = tr(chart.extent());
     // Dual cells are the unit squares of the chart's own UV frame (its box corner on a centre).
@@ -187,7 +195,8 @@ fn bitmap(prints: &[[Footprint; 2]], spans: &[[Runs; 2]], order: &[usize], width
     let mut out = vec![(0, 0, false); prints.len()];
     let mut height = 0u32;
     for &i in order {
-        let mut best: Option<(u32, u32, usize)> = None;
+        // (top, x, y, orientation): the lowest top wins, then the leftmost.
+        let mut best: Option<(u32, u32, u32, usize)> = None;
         for o in 0..2 {
             let f = &prints[i][o];
             if f.w > width || f.h > max_h {
@@ -195,7 +204,7 @@ fn bitmap(prints: &[[Footprint; 2]], spans: &[[Runs; 2]], order: &[usize], width
             }
             let rows = &spans[i][o];
             let widest: Vec<u32> = rows.iter().map(|r| r.iter().map(|s| s.1 - s.0).max().unwrap_or(0)).collect();
-            let y_end = best.map_or(max_h - f.h + 1, |b| (b.1 + 1).min(max_h - f.h + 1));
+            let y_end = best.map_or(max_h - f.h + 1, |b| (b.0 + 1).saturating_sub(f.h).min(max_h - f.h + 1));
             'rows: for y in 0..y_end {
                 // A row whose longest free run is shorter than the chart's run there rules out y.
                 if (0..f.h).any(|r| occ.longest_free[(y + r) as usize] < widest[r as usize]) {
@@ -207,15 +216,15 @@ fn bitmap(prints: &[[Footprint; 2]], spans: &[[Runs; 2]], order: &[usize], width
                         .enumerate()
                         .all(|(r, rs)| rs.iter().all(|&(a, b)| occ.free(y + r as u32, x + a, x + b)));
                     if fits {
-                        if best.is_none_or(|b| (y, x) < (b.1, b.0)) {
-                            best = Some((x, y, o));
+                        if best.is_none_or(|b| (y + f.h, x) < (b.0, b.1)) {
+                            best = Some((y + f.h, x, y, o));
                         }
                         break 'rows;
                     }
                 }
             }
         }
-        let (x, y, o) = best?;
+        let (_, x, y, o) = best?;
         let f = &prints[i][o];
         for (r, rs) in spans[i][o].iter().enumerate() {
             for &(a, b) in rs {
@@ -253,17 +262,24 @@ pub fn pack(charts: &[Chart], pad: u32, max_res: u32) -> Option<Packed> {
     order.sort_by_key(|&i| key(i));
     let root = (area as f64).sqrt();
     let mut best: Option<(u64, u32, u32, Vec<Spot>)> = None;
-    for f in [1.0, 1.1, 1.25, 1.5] {
-        let width = ((root * f).ceil() as u32).max(widest).min(max_res);
+    // Widths round the square root of the footprints' area, and the longest chart's side (a long
+    // thin chart lies along the atlas instead of setting its height).
+    let longest = sizes.iter().map(|s| s[0].0.max(s[0].1)).max().unwrap_or(1);
+    let mut widths: Vec<u32> = [1.0, 1.1, 1.25, 1.5]
+        .iter()
+        .map(|f| (root * f).ceil() as u32)
+        .chain([longest, longest + longest / 4])
+        .map(|w| w.max(widest).min(max_res))
+        .collect();
+    widths.sort_unstable();
+    widths.dedup();
+    for width in widths {
         let Some((pl, height)) = bitmap(&prints, &spans, &order, width, max_res) else { continue };
         // The atlas is as wide as its charts reach.
         let used_w = pl.iter().enumerate().map(|(i, &(x, _, t))| x + sizes[i][t as usize].0).max().unwrap_or(1);
         let cost = used_w as u64 * height as u64;
         if best.as_ref().is_none_or(|b| cost < b.0) {
             best = Some((cost, used_w.max(1), height.max(1), pl));
-        }
-        if width == max_res {
-            break;
         }
     }
     let (_, width, height, pl) = best?;
@@ -284,6 +300,9 @@ pub fn place(chart_kind: ChartKind, p: Vec2, at: Placement, pad: u32) -> Vec2 {
     match chart_kind {
         // A point chart's UVs are already around the centre of its one texel.
         ChartKind::Point => corner + q,
+        // A strip's v is already round its row's centres.
+        ChartKind::Strip if at.transposed => corner + q + Vec2::new(0.0, 0.5),
+        ChartKind::Strip => corner + q + Vec2::new(0.5, 0.0),
         _ => corner + q + Vec2::splat(0.5),
     }
 }

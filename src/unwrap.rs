@@ -199,14 +199,17 @@ fn instances_area(scene: &Scene, insts: &[usize]) -> f64 {
 pub const LEVEL_AREA: f64 = 4096.0;
 
 /// How many times the texel budget a large scene may take to keep that density.
-pub const LEVEL_BUDGET_FACTOR: f64 = 16.0;
+pub const LEVEL_BUDGET_FACTOR: f64 = 12.0;
 
-/// The density without `--texels-per-unit` (glTF lengths are metres): a scene of up to 4096 m² of
-/// surface gets the budget spread over its surface; a larger one (a game level) keeps the density
-/// of 4096 m² (2 texels per metre at the default budget, 50 cm texels), up to 16 times the budget,
-/// past which the 16-fold budget is spread over its surface.
-pub fn default_density(budget: u32, area: f64) -> f32 {
-    let share = area.min(LEVEL_AREA).max(area / LEVEL_BUDGET_FACTOR);
+/// The density without `--texels-per-unit` (glTF lengths are metres). The budget is spread over
+/// the surface, except in a level: more than 4096 m² of surface in more triangles than a quarter
+/// of the budget (under four texels a triangle: the charts would be dust). A level keeps the
+/// density of 4096 m² (2 texels per metre at the default budget, 50 cm texels), up to 12 times the
+/// budget, past which the 12-fold budget is spread over its surface. A box in millimetres or a
+/// small object never counts as a level: too few triangles, or too little surface.
+pub fn default_density(budget: u32, area: f64, triangles: usize) -> f32 {
+    let level = area > LEVEL_AREA && triangles as f64 > budget as f64 / 4.0;
+    let share = if level { LEVEL_AREA.max(area / LEVEL_BUDGET_FACTOR) } else { area };
     (budget as f64 / share).sqrt() as f32
 }
 
@@ -221,10 +224,11 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
     if total_area.is_nan() || total_area <= 0.0 || !total_area.is_finite() {
         return Err("the scene's triangles have no surface area".into());
     }
-    let tpu = s.texels_per_unit.unwrap_or_else(|| default_density(s.texel_budget, total_area));
+    let triangles: usize = scene.instances.iter().map(|i| i.triangle_count()).sum();
+    let tpu = s.texels_per_unit.unwrap_or_else(|| default_density(s.texel_budget, total_area, triangles));
     // Under the budget rule a material whose charts cover far more texels than its share gets a
     // lower density; a fixed density, or a level's, stays the same on every material.
-    let refit = s.texels_per_unit.is_none() && total_area <= LEVEL_AREA;
+    let refit = s.texels_per_unit.is_none() && tpu as f64 <= (s.texel_budget as f64 / total_area).sqrt() * 1.0001;
     let mut uvs: Vec<Option<InstanceUv>> = vec![None; scene.instances.len()];
     let mut atlas_of_instance = vec![usize::MAX; scene.instances.len()];
     let mut atlases = Vec::new();
@@ -551,6 +555,7 @@ fn chart_unwrap(
             all.extend(orphans.iter().map(|&g| charts::point_chart(&tris, &[g], tpu2)));
         }
         charts::points_for_tiny(&mut all, &tris, tpu2);
+        charts::strips_for_thin(&mut all);
         let Some(packed) = pack::pack(&all, s.padding, s.max_resolution) else {
             // Too large for the largest atlas: a lower density for this material.
             density *= 0.9;
@@ -587,6 +592,8 @@ pub struct AtlasStats {
     pub curved_charts: u32,
     /// Point charts (islands under a texel, one texel each).
     pub point_charts: u32,
+    /// Strips (charts thinner than a texel, one row each).
+    pub strip_charts: u32,
     /// Texels that surface covers.
     pub covered_texels: u64,
     /// Covered texels over atlas texels.
@@ -670,6 +677,7 @@ fn layout(
         flat_charts: count(ChartKind::Planar),
         curved_charts: count(ChartKind::Curved),
         point_charts: count(ChartKind::Point),
+        strip_charts: count(ChartKind::Strip),
         covered_texels: packed.covered,
         utilization: packed.covered as f64 / (w as f64 * h as f64),
         median_chart_texels: texels_per_chart.get(texels_per_chart.len() / 2).copied().unwrap_or(0) as f64,

@@ -38,3 +38,68 @@ fn small_finely_tessellated_spheres_on_a_large_board_get_their_share_of_the_texe
         }
     }
 }
+
+/// The atlas of the scene's only material, and its new unwrap's figures.
+fn only_atlas(uw: &unwrap::Unwrap) -> (&unwrap::AtlasInfo, &unwrap::AtlasStats) {
+    assert_eq!(uw.atlases.len(), 1);
+    let a = &uw.atlases[0];
+    (a, a.stats.as_ref().expect("a new unwrap"))
+}
+
+#[test]
+fn a_floor_of_separate_quads_with_split_vertices_unwraps_to_one_chart_that_fills_its_atlas() {
+    // 6×6 quads of 1 m, each its own mesh (every vertex split at every quad edge, as a converter
+    // writes a level): one flat chart, its box on texel centres, so every atlas texel is covered.
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = common::SceneBuilder::default();
+    let m = sb.material(common::Mat::diffuse(0.5));
+    for j in 0..6 {
+        for i in 0..6 {
+            let (x, z) = (i as f32, j as f32);
+            let v = |dx: f32, dz: f32| glam::Vec3::new(x + dx, 0.0, z + dz);
+            sb.quad([v(0.0, 1.0), v(1.0, 1.0), v(1.0, 0.0), v(0.0, 0.0)], m, 1);
+        }
+    }
+    let sc = scene::load(&sb.write(dir.path(), "floor.gltf")).unwrap();
+    assert_eq!(sc.instances.len(), 36);
+    let s = Settings::default();
+    let uw = unwrap::unwrap(&sc, &s.unwrap).unwrap();
+    let (a, st) = only_atlas(&uw);
+    assert_eq!((st.charts, st.flat_charts), (1, 1));
+    assert!(uw.uvs.iter().all(|u| u.chart.iter().all(|&c| c == 0)));
+    // 36 m² at the budget: a side of 6·√(16384/36) = 128 texels, 129 covered with the half texels.
+    let side = (6.0 * (s.unwrap.texel_budget as f64 / 36.0).sqrt()).ceil() as u32 + 1;
+    assert_eq!((a.width, a.height), (side, side));
+    assert_eq!(st.utilization, 1.0);
+    let tx = raster::build(&sc, &uw, s.patch_size);
+    assert_eq!(tx.elements.len() as u32, side * side);
+    let area: f64 = tx.elements.iter().map(|e| e.area as f64).sum();
+    assert!((area - 36.0).abs() < 1e-3, "texel areas add up to {area} m²");
+}
+
+#[test]
+fn islands_under_a_texel_take_one_texel_each_and_keep_their_area() {
+    // A 4 m floor and 12 bolts (outward cubes of 1 cm, six faces each) lying apart on it.
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = common::SceneBuilder::default();
+    let m = sb.material(common::Mat::diffuse(0.5));
+    let v = |x: f32, z: f32| glam::Vec3::new(x, 0.0, z);
+    sb.quad([v(0.0, 4.0), v(4.0, 4.0), v(4.0, 0.0), v(0.0, 0.0)], m, 1);
+    for k in 0..12 {
+        let lo = glam::Vec3::new(0.3 * k as f32 + 0.2, 0.0, 1.0 + 0.1 * k as f32);
+        sb.cube(lo, lo + glam::Vec3::splat(0.01), m, false, 1);
+    }
+    let sc = scene::load(&sb.write(dir.path(), "bolts.gltf")).unwrap();
+    let s = Settings::default();
+    let uw = unwrap::unwrap(&sc, &s.unwrap).unwrap();
+    let (_, st) = only_atlas(&uw);
+    assert!(uw.texels_per_unit * 0.01 * 3f32.sqrt() < 2.0, "a bolt is under two texels across");
+    assert_eq!((st.point_charts, st.flat_charts), (12, 1));
+    let tx = raster::build(&sc, &uw, s.patch_size);
+    let floor_chart = uw.uvs[0].chart[0];
+    let bolts: Vec<_> = tx.elements.iter().filter(|e| e.chart != floor_chart).collect();
+    assert_eq!(bolts.len(), 12, "one texel per bolt");
+    for e in bolts {
+        assert!((e.area - 6e-4).abs() < 1e-7, "a bolt's texel holds its six faces: {} m²", e.area);
+    }
+}

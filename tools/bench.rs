@@ -2,8 +2,9 @@
 //! traversal of the very same rays, and wall time per stage, for the Cornell box and a larger
 //! shared scene; then how cost grows with texel count (five sizes of the Cornell box, the fitted
 //! exponent) and peak memory per texel (each size baked by the `bake` binary, which reports its
-//! own peak); last the two large shared scenes at the default preset, time and peak memory per
-//! stage. Prints markdown tables; medians of 5 interleaved runs (3 for the sizes, 1 for the large
+//! own peak); last the large shared scenes (two objects and the pandora level) at the default
+//! preset, time and peak memory per stage, and their unwrap: utilization, charts, median chart,
+//! covered texels over what the surface calls for, the unwrap's share of the bake, the peak. Prints markdown tables; medians of 5 interleaved runs (3 for the sizes, 1 for the large
 //! scenes).
 
 use bake::formfactor::{self, ElementFrame};
@@ -185,16 +186,18 @@ fn scaling(root: &Path) {
     );
 }
 
-/// The two large shared scenes at the default preset (under `--sky 1`: they hold no light): wall
+/// The large shared scenes at the default preset (under `--sky 1`: they hold no light): wall
 /// time and peak memory after every stage, from one bake each by the `bake` binary.
 fn large(root: &Path) {
     let exe = std::env::current_exe().expect("own path").with_file_name("bake");
     let out = std::env::temp_dir().join(format!("bake-bench-large-{}", std::process::id()));
     println!("\n| scene (default preset, --sky 1) | triangles | texels | load | unwrap | texels | BVH | form factors | solve | write | total |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut unwrap_rows = Vec::new();
     for scene in [
         "khronos_MetalRoughSpheresNoTextures_glTF-Binary/MetalRoughSpheresNoTextures.glb",
         "khronos_2CylinderEngine/2CylinderEngine.gltf",
+        "calinou_pandora/pandora.gltf",
     ] {
         let input = root.join("../shared/scenes").join(scene);
         let t = Instant::now();
@@ -228,6 +231,55 @@ fn large(root: &Path) {
             cell("solve"),
             cell("write")
         );
+        unwrap_rows.push((name.to_string(), unwrap_figures(&r)));
+    }
+    println!(
+        "\n| scene | texels per metre | utilization (all atlases) | worst atlas ≥ 32×32 | charts (flat / curved / point) | median chart texels | covered / area·density² | unwrap share | peak |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for (name, row) in unwrap_rows {
+        println!("| {name} | {row} |");
     }
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The unwrap columns of one bake's report: density, utilization overall and of the worst atlas of
+/// at least 32×32, charts by kind, the median of the atlases' median chart sizes, covered texels
+/// over what the surface calls for, the unwrap's share of the bake's time, the peak.
+fn unwrap_figures(r: &serde_json::Value) -> String {
+    let mats = r["materials"].as_array().cloned().unwrap_or_default();
+    let atlases: Vec<(u64, u64, &serde_json::Value)> = mats
+        .iter()
+        .filter(|m| m["atlas"].is_object())
+        .map(|m| (m["width"].as_u64().unwrap_or(0), m["height"].as_u64().unwrap_or(0), &m["atlas"]))
+        .collect();
+    let f = |a: &serde_json::Value, k: &str| a[k].as_f64().unwrap_or(f64::NAN);
+    let texels: f64 = atlases.iter().map(|(w, h, _)| (*w * *h) as f64).sum();
+    let covered: f64 = atlases.iter().map(|(_, _, a)| f(a, "covered_texels")).sum();
+    let called_for: f64 = atlases.iter().map(|(_, _, a)| f(a, "covered_texels") / f(a, "border_overhead")).sum();
+    let worst = atlases
+        .iter()
+        .filter(|(w, h, _)| *w >= 32 && *h >= 32)
+        .map(|(_, _, a)| f(a, "utilization"))
+        .fold(f64::INFINITY, f64::min);
+    let count = |k: &str| atlases.iter().map(|(_, _, a)| f(a, k)).sum::<f64>();
+    let medians = median(atlases.iter().map(|(_, _, a)| f(a, "median_chart_texels")).collect());
+    let t = &r["timings"];
+    let total: f64 = ["load", "unwrap", "texels", "bvh", "lights", "form_factors", "solve", "write"]
+        .iter()
+        .map(|k| t[k].as_f64().unwrap_or(0.0))
+        .sum();
+    format!(
+        "{:.2} | {:.1} % | {:.1} % | {:.0} ({:.0} / {:.0} / {:.0}) | {medians:.0} | {:.2} | {:.1} % | {:.0} MiB",
+        r["texels_per_unit"].as_f64().unwrap_or(f64::NAN),
+        100.0 * covered / texels,
+        100.0 * worst,
+        count("charts"),
+        count("flat_charts"),
+        count("curved_charts"),
+        count("point_charts"),
+        covered / called_for,
+        100.0 * t["unwrap"].as_f64().unwrap_or(0.0) / total,
+        r["peak_memory_mib"].as_f64().unwrap_or(f64::NAN)
+    )
 }
