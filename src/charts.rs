@@ -297,17 +297,14 @@ pub fn build(tris: &[Tri], tpu: f64, extent: f64, hard_angle_deg: f64) -> Charti
         }
     }
     // Vertex grid for the vertex-on-edge search.
-    let mean_edge = {
-        let (mut s, mut c) = (0.0, 0usize);
-        for &(a, b) in edges.keys() {
-            s += points[a as usize].distance(points[b as usize]);
-            c += 1;
-        }
-        if c > 0 {
-            s / c as f64
-        } else {
-            texel
-        }
+    let mut edge_list: Vec<(u32, u32)> = edges.keys().copied().collect();
+    edge_list.sort_unstable();
+    // Summed in a fixed order: the same cell size, run after run.
+    let mean_edge = if edge_list.is_empty() {
+        texel
+    } else {
+        edge_list.iter().map(|&(a, b)| points[a as usize].distance(points[b as usize])).sum::<f64>()
+            / edge_list.len() as f64
     };
     let cell = (4.0 * tol.gap).max(mean_edge).max(f64::MIN_POSITIVE);
     let key = |p: DVec3| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64);
@@ -317,8 +314,6 @@ pub fn build(tris: &[Tri], tpu: f64, extent: f64, hard_angle_deg: f64) -> Charti
             vgrid.entry(key(*p)).or_default().push(i as u32);
         }
     }
-    let mut edge_list: Vec<(u32, u32)> = edges.keys().copied().collect();
-    edge_list.sort_unstable();
     let mut cells_seen: Vec<(i64, i64, i64)> = Vec::new();
     for &(a, b) in &edge_list {
         let (pa, pb) = (points[a as usize], points[b as usize]);
@@ -612,6 +607,28 @@ pub fn strips_for_thin(charts: &mut [Chart]) {
         let f = if thick > 2.0 * POINT_HALF { 2.0 * POINT_HALF / thick } else { 1.0 };
         c.uv.iter_mut().flatten().for_each(|p| p.y = 0.5 - POINT_HALF + p.y * f);
         c.kind = ChartKind::Strip;
+    }
+}
+
+/// Shrinks each chart side whose length is a whole number of texels and up to a half (2.4) to the
+/// whole number (2): placed with its box corner on a texel centre, a chart of 2.4 texels covers 3
+/// texels but is read in 4 (see [`crate::pack`]); at 2 it covers and is read in 3. The density of
+/// that side falls by at most a third (1.5 → 1), the texels the chart covers stay the same, and
+/// the rasterizer still gives every triangle its true area.
+pub fn snap_extents(charts: &mut [Chart]) {
+    for c in charts.iter_mut() {
+        if !matches!(c.kind, ChartKind::Planar | ChartKind::Curved | ChartKind::Strip) {
+            continue;
+        }
+        let e = c.extent();
+        let axes = if c.kind == ChartKind::Strip { 1 } else { 2 };
+        for k in 0..axes {
+            let (whole, frac) = (e[k].floor(), e[k] - e[k].floor());
+            if whole >= 1.0 && frac > 0.0 && frac <= 0.5 {
+                let f = whole / e[k];
+                c.uv.iter_mut().flatten().for_each(|p| p[k] *= f);
+            }
+        }
     }
 }
 

@@ -21,6 +21,9 @@ use crate::charts::{Chart, ChartKind};
 use crate::raster::for_each_covered;
 use glam::Vec2;
 
+/// How far (texels) a chart may reach into the next dual cell without that cell counting.
+const SLACK: f32 = 1e-3;
+
 /// A chart's footprint in texels, relative to the texel where its box's corner sits.
 #[derive(Clone, Debug)]
 pub struct Footprint {
@@ -44,13 +47,19 @@ pub fn footprint(chart: &Chart, transposed: bool, pad: u32) -> Footprint {
     }
     if chart.kind == ChartKind::Strip {
         // One row of texels along u: the texel centres from the box's corner to past its end.
-        let n = chart.extent().x.ceil().max(1.0) as u32 + 1;
+        // Read: the centres round the dual cells [0, ⌈L⌉); covered: the texels [0.5, L + 0.5] meets.
+        let len = chart.extent().x;
+        let n = (len - SLACK).ceil().max(1.0) as u32 + 1;
+        let covered = ((len + 0.5).ceil() as u32).clamp(1, n);
         let (w, h) = if transposed { (1 + 2 * pad, n + 2 * pad) } else { (n + 2 * pad, 1 + 2 * pad) };
-        return Footprint { w, h, mask: vec![true; (w * h) as usize], covered: n };
+        return Footprint { w, h, mask: vec![true; (w * h) as usize], covered };
     }
     let e = tr(chart.extent());
-    // Dual cells are the unit squares of the chart's own UV frame (its box corner on a centre).
-    let (cw, ch) = (e.x.ceil().max(1.0) as u32, e.y.ceil().max(1.0) as u32);
+    // Dual cells are the unit squares of the chart's own UV frame (its box corner on a centre). A
+    // chart reaching less than a thousandth of a texel into the next cell (float rounding of a
+    // whole number of texels) is read there with a weight under a thousandth: not counted.
+    let cells = |x: f32| (x - SLACK).ceil().max(1.0) as u32;
+    let (cw, ch) = (cells(e.x), cells(e.y));
     let (w, h) = (cw + 1 + 2 * pad, ch + 1 + 2 * pad);
     let mut mask = vec![false; (w * h) as usize];
     // Covered texels: texel squares are the dual cells shifted by half a texel.

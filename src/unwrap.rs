@@ -556,9 +556,18 @@ fn chart_unwrap(
         }
         charts::points_for_tiny(&mut all, &tris, tpu2);
         charts::strips_for_thin(&mut all);
+        charts::snap_extents(&mut all);
         let Some(packed) = pack::pack(&all, s.padding, s.max_resolution) else {
-            // Too large for the largest atlas: a lower density for this material.
+            // Too large for the largest atlas: a lower density for this material, down to a
+            // thousandth of the scene's (past that, point charts alone overflow the atlas).
             density *= 0.9;
+            if density < 1e-3 * tpu {
+                let node = scene.instances[insts[0]].node;
+                return Err(format!(
+                    "the charts of node {node}'s material do not fit a {}×{} atlas (raise --max-resolution)",
+                    s.max_resolution, s.max_resolution
+                ));
+            }
             continue;
         };
         // Under a texel budget, charts cover more texels than their area (their border texels and
