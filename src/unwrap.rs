@@ -544,7 +544,6 @@ fn chart_unwrap(
     let area_texels = |tpu: f32| instances_area(scene, insts) * (tpu as f64).powi(2);
     let mut density = tpu;
     let mut refits = 0;
-    let mut covered_before = f64::INFINITY;
     loop {
         let tpu2 = (density as f64).powi(2);
         let charting = charts::build(&tris, density as f64, extent, HARD_ANGLE);
@@ -571,15 +570,15 @@ fn chart_unwrap(
             continue;
         };
         // Under a texel budget, charts cover more texels than their area (their border texels and
-        // point charts): past 1.5 times the share, the density is lowered towards the share until
-        // the covered texels come within it, or stop falling.
-        // Point charts hold a texel whatever the density: they are left out of the comparison.
-        let points: Vec<&Chart> = all.iter().filter(|c| c.kind == ChartKind::Point).collect();
-        let target = (area_texels(density) - points.iter().map(|c| c.texel_area).sum::<f64>()).max(16.0);
-        let covered = (packed.covered - points.len() as u64) as f64;
-        if refit && refits < 4 && covered > 1.5 * target && covered < 0.9 * covered_before {
-            covered_before = covered;
-            density *= 0.98 * (target / covered).sqrt() as f32;
+        // point charts): past 1.5 times the share, the density is lowered by the square root of
+        // the excess over 1.5 times.
+        let target = area_texels(density).max(16.0);
+        let covered = packed.covered as f64;
+        if refit && refits < 3 && covered > 1.5 * target && density > 0.5 * tpu {
+            // At most three times, and never below half the density: border texels do not shrink
+            // with the area, so chasing the share further turns small charts into point charts
+            // (the spheres of MetalRoughSpheres fell to one texel per xatlas chart).
+            density = (density * (1.5 * target / covered).sqrt() as f32).max(0.5 * tpu);
             refits += 1;
             continue;
         }

@@ -5,7 +5,7 @@
 //! own peak); last the large shared scenes (two objects and the pandora level) at the default
 //! preset, time and peak memory per stage, and their unwrap: utilization, charts, median chart,
 //! covered texels over what the surface calls for, the unwrap's share of the bake, the peak. Prints markdown tables; medians of 5 interleaved runs (3 for the sizes, 1 for the large
-//! scenes).
+//! scenes). `--pass` prints the throughput table alone, `--large` the large scenes' tables alone.
 
 use bake::formfactor::{self, ElementFrame};
 use bake::hemicube::Hemicube;
@@ -22,6 +22,11 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    // `--large`: the large scenes' tables alone (stage times and peaks, the unwrap's figures).
+    if std::env::args().any(|a| a == "--large") {
+        large(root);
+        return;
+    }
     let scenes: Vec<PathBuf> = vec![
         root.join("fixtures/cornell_box/CornellBox.glb"),
         root.join("../shared/scenes/khronos_LightsPunctualLamp_glTF/LightsPunctualLamp.gltf"),
