@@ -544,12 +544,36 @@ fn chart_unwrap(
     let area_texels = |tpu: f32| instances_area(scene, insts) * (tpu as f64).powi(2);
     let mut density = tpu;
     let mut refits = 0;
+    // xatlas's charts of the curved faces at the density they were made for: a refit at another
+    // density with the same curved faces scales them instead of charting again (xatlas's
+    // parameterization does not depend on the density).
+    let mut curved_cache: Option<CurvedCharts> = None;
     loop {
         let tpu2 = (density as f64).powi(2);
         let charting = charts::build(&tris, density as f64, extent, HARD_ANGLE);
         let mut all = charting.charts;
         if !charting.curved.is_empty() {
-            let (curved, orphans) = xatlas_charts(scene, insts, &tris, &charting.curved, density)?;
+            let hit = curved_cache.as_ref().filter(|c| c.0 == charting.curved);
+            let (curved, orphans) = match hit {
+                Some((_, made_at, charts, orphans)) => {
+                    let f = density / made_at;
+                    let scaled = charts
+                        .iter()
+                        .map(|c| {
+                            let mut c = c.clone();
+                            c.uv.iter_mut().flatten().for_each(|p| *p *= f);
+                            c.texel_area *= (f as f64).powi(2);
+                            c
+                        })
+                        .collect();
+                    (scaled, orphans.clone())
+                }
+                None => {
+                    let (c, o) = xatlas_charts(scene, insts, &tris, &charting.curved, density)?;
+                    curved_cache = Some((charting.curved.clone(), density, c.clone(), o.clone()));
+                    (c, o)
+                }
+            };
             all.extend(curved);
             all.extend(orphans.iter().map(|&g| charts::point_chart(&tris, &[g], tpu2)));
         }
@@ -585,6 +609,10 @@ fn chart_unwrap(
         return Ok(layout(scene, insts, &tris, &all, &packed, &charting.degenerate, s.padding, density));
     }
 }
+
+/// xatlas's charts of a set of curved faces: (the faces, the density, the charts, the faces it
+/// left out).
+type CurvedCharts = (Vec<u32>, f32, Vec<Chart>, Vec<u32>);
 
 /// A new unwrap of one material: UVs per instance, atlas size, figures, footprint owners.
 type Unwrapped = (Vec<InstanceUv>, u32, u32, AtlasStats, Vec<u32>);

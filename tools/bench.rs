@@ -239,7 +239,7 @@ fn large(root: &Path) {
         unwrap_rows.push((name.to_string(), unwrap_figures(&r)));
     }
     println!(
-        "\n| scene | texels per metre | utilization (all atlases) | worst atlas ≥ 32×32 | charts (flat / curved / point) | median chart texels | covered / area·density² | unwrap share | peak |"
+        "\n| scene | texels per metre | utilization (all atlases) | worst atlas ≥ 32×32 | charts (flat / curved / strip / point) | median chart texels | covered / area·density² | unwrap share | peak |"
     );
     println!("|---|---|---|---|---|---|---|---|---|");
     for (name, row) in unwrap_rows {
@@ -274,14 +274,15 @@ fn unwrap_figures(r: &serde_json::Value) -> String {
         .iter()
         .map(|k| t[k].as_f64().unwrap_or(0.0))
         .sum();
+    let worst = if worst.is_finite() { format!("{:.1} %", 100.0 * worst) } else { "–".into() };
     format!(
-        "{:.2} | {:.1} % | {:.1} % | {:.0} ({:.0} / {:.0} / {:.0}) | {medians:.0} | {:.2} | {:.1} % | {:.0} MiB",
+        "{:.2} | {:.1} % | {worst} | {:.0} ({:.0} / {:.0} / {:.0} / {:.0}) | {medians:.0} | {:.2} | {:.1} % | {:.0} MiB",
         r["texels_per_unit"].as_f64().unwrap_or(f64::NAN),
         100.0 * covered / texels,
-        100.0 * worst,
         count("charts"),
         count("flat_charts"),
         count("curved_charts"),
+        count("strip_charts"),
         count("point_charts"),
         covered / called_for,
         100.0 * t["unwrap"].as_f64().unwrap_or(0.0) / total,
