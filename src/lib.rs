@@ -10,7 +10,7 @@
 //! | stage | module | in → out |
 //! |---|---|---|
 //! | load | [`scene`] | glTF file → world-space triangles per node, materials |
-//! | unwrap | [`unwrap`] | instances → lightmap UVs, one atlas per material |
+//! | unwrap | [`unwrap`] with [`charts`], [`pack`] | instances → flat, curved (xatlas), strip and point charts → one filter-safe atlas per material |
 //! | texels | [`raster`] | atlases → elements (texels) and patches |
 //! | BVH | [`trace`] | triangles → obvhs CWBVH |
 //! | form factors | [`formfactor`] with [`hemicube`], [`rows`] | elements × hemicube rays → sparse rows F[element → patch] |

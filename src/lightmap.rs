@@ -74,30 +74,36 @@ fn fill_footprints(lm: &mut Lightmap, atlas: &AtlasInfo, atlas_index: usize, tex
             if lm.covered[i] || own == u32::MAX {
                 continue;
             }
-            let (mut acc, mut n) = ([0.0f32; 3], 0);
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    let (xx, yy) = (x + dx, y + dy);
-                    if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w || yy >= h {
-                        continue;
-                    }
-                    let j = (yy * w + xx) as usize;
-                    if lm.covered[j] && chart_at(j) == Some(own) {
-                        for (a, v) in acc.iter_mut().zip(lm.texels[j]) {
-                            *a += v;
-                        }
-                        n += 1;
-                    }
-                }
-            }
-            if n > 0 {
-                out[i] = acc.map(|a| a / n as f32);
+            if let Some(mean) = neighbour_mean(lm, x, y, |j| lm.covered[j] && chart_at(j) == Some(own)) {
+                out[i] = mean;
                 filled[i] = true;
             }
         }
     }
     lm.texels = out;
     filled
+}
+
+/// The mean of texel (x, y)'s 8-neighbours that `take` accepts (by index), if any.
+fn neighbour_mean(lm: &Lightmap, x: i64, y: i64, take: impl Fn(usize) -> bool) -> Option<[f32; 3]> {
+    let (w, h) = (lm.width as i64, lm.height as i64);
+    let (mut acc, mut n) = ([0.0f32; 3], 0);
+    for dy in -1..=1 {
+        for dx in -1..=1 {
+            let (xx, yy) = (x + dx, y + dy);
+            if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w || yy >= h {
+                continue;
+            }
+            let j = (yy * w + xx) as usize;
+            if take(j) {
+                for (a, v) in acc.iter_mut().zip(lm.texels[j]) {
+                    *a += v;
+                }
+                n += 1;
+            }
+        }
+    }
+    (n > 0).then(|| acc.map(|a| a / n as f32))
 }
 
 /// Fills empty texels from the mean of their filled 8-neighbours, one ring per pass.
@@ -119,24 +125,8 @@ fn grow(lm: &mut Lightmap, mut filled: Vec<bool>, targets: Option<&[bool]>, pass
                 if filled[i] || targets.is_some_and(|t| !t[i]) {
                     continue;
                 }
-                let (mut acc, mut n) = ([0.0f32; 3], 0);
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        let (xx, yy) = (x + dx, y + dy);
-                        if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w || yy >= h {
-                            continue;
-                        }
-                        let j = (yy * w + xx) as usize;
-                        if filled[j] {
-                            for (a, v) in acc.iter_mut().zip(lm.texels[j]) {
-                                *a += v;
-                            }
-                            n += 1;
-                        }
-                    }
-                }
-                if n > 0 {
-                    out[i] = acc.map(|a| a / n as f32);
+                if let Some(mean) = neighbour_mean(lm, x, y, |j| filled[j]) {
+                    out[i] = mean;
                     next[i] = true;
                     changed = true;
                 }
