@@ -353,10 +353,12 @@ fn quality_preset_sets_the_five_knobs_and_an_explicit_flag_wins() {
 fn max_memory_keeps_the_peak_under_the_limit_and_the_lightmaps_unchanged() {
     let dir = tempfile::tempdir().unwrap();
     let input = fixtures().join("cornell_box/CornellBox.glb");
+    // Rows of 5 MiB over a 10 MiB base: half of them is a margin well above the noise of the
+    // base's reading (at 8192 texels the rows were 2 MiB, and half of them came within the noise).
     let run = |out: &str, extra: &[&str]| {
         let o = bake()
             .arg(&input)
-            .args(["--texel-budget", "8192", "--hemicube", "24", "--no-preview", "--out"])
+            .args(["--texel-budget", "16384", "--hemicube", "24", "--no-preview", "--out"])
             .arg(dir.path().join(out))
             .args(extra)
             .output()

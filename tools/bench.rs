@@ -2,10 +2,12 @@
 //! traversal of the very same rays, and wall time per stage, for the Cornell box and a larger
 //! shared scene; then how cost grows with texel count (five sizes of the Cornell box, the fitted
 //! exponent) and peak memory per texel (each size baked by the `bake` binary, which reports its
-//! own peak); last the large shared scenes (two objects and the pandora level) at the default
-//! preset, time and peak memory per stage, and their unwrap: utilization, charts, median chart,
-//! covered texels over what the surface calls for, the unwrap's share of the bake, the peak. Prints markdown tables; medians of 5 interleaved runs (3 for the sizes, 1 for the large
-//! scenes). `--pass` prints the throughput table alone, `--large` the large scenes' tables alone.
+//! own peak); last the large scenes (two shared objects, the shared pandora level and the
+//! synthetic level of tools/make_level.py) at the default preset: time and peak memory per stage,
+//! and their unwrap (utilization, charts, median chart, covered texels over what the surface
+//! calls for, the unwrap's share of the bake, the peak). Prints markdown tables; medians of 5
+//! interleaved runs (3 for the sizes, 1 for the large scenes). `--pass` prints the throughput
+//! table alone, `--large` the large scenes' tables alone.
 
 use bake::formfactor::{self, ElementFrame};
 use bake::hemicube::Hemicube;
@@ -199,23 +201,38 @@ fn large(root: &Path) {
     println!("\n| scene (default preset, --sky 1) | triangles | texels | load | unwrap | texels | BVH | form factors | solve | write | total |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
     let mut unwrap_rows = Vec::new();
-    for scene in [
-        "khronos_MetalRoughSpheresNoTextures_glTF-Binary/MetalRoughSpheresNoTextures.glb",
-        "khronos_2CylinderEngine/2CylinderEngine.gltf",
-        "calinou_pandora/pandora.gltf",
-    ] {
-        let input = root.join("../shared/scenes").join(scene);
+    // The synthetic level of tools/make_level.py (64 rooms, 90,880 triangles, 195 materials).
+    std::fs::create_dir_all(&out).expect("temporary folder");
+    let level = out.join("level.gltf");
+    let made = std::process::Command::new("python3")
+        .arg(root.join("tools/make_level.py"))
+        .arg(&level)
+        .status()
+        .is_ok_and(|s| s.success());
+    let shared = |s: &str| root.join("../shared/scenes").join(s);
+    let mut inputs = vec![
+        shared("khronos_MetalRoughSpheresNoTextures_glTF-Binary/MetalRoughSpheresNoTextures.glb"),
+        shared("khronos_2CylinderEngine/2CylinderEngine.gltf"),
+        shared("calinou_pandora/pandora.gltf"),
+    ];
+    if made {
+        inputs.push(level);
+    } else {
+        eprintln!("tools/make_level.py did not run (python3 missing?): the synthetic level is left out");
+    }
+    for input in inputs {
+        let bake_out = out.join("baked");
         let t = Instant::now();
         let status = std::process::Command::new(&exe)
             .arg(&input)
             .args(["--quiet", "--sky", "1", "--out"])
-            .arg(&out)
+            .arg(&bake_out)
             .status()
             .expect("bake runs");
         let wall = t.elapsed().as_secs_f64();
-        assert!(status.success(), "bake of {scene} failed");
+        assert!(status.success(), "bake of {} failed", input.display());
         let r: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+            serde_json::from_str(&std::fs::read_to_string(bake_out.join("report.json")).unwrap()).unwrap();
         let cell = |stage: &str| {
             format!(
                 "{:.2} s, {:.0} MiB",
@@ -223,7 +240,7 @@ fn large(root: &Path) {
                 r["stage_peak_mib"][stage].as_f64().unwrap_or(f64::NAN)
             )
         };
-        let name = Path::new(scene).file_name().unwrap().to_string_lossy();
+        let name = input.file_name().unwrap().to_string_lossy().to_string();
         println!(
             "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {wall:.1} s |",
             r["triangles"],
@@ -236,7 +253,7 @@ fn large(root: &Path) {
             cell("solve"),
             cell("write")
         );
-        unwrap_rows.push((name.to_string(), unwrap_figures(&r)));
+        unwrap_rows.push((name, unwrap_figures(&r)));
     }
     println!(
         "\n| scene | texels per metre | utilization (all atlases) | worst atlas ≥ 32×32 | charts (flat / curved / strip / point) | median chart texels | covered / area·density² | unwrap share | peak |"

@@ -1,0 +1,177 @@
+#!/usr/bin/env python3
+"""Writes a synthetic game level as glTF 2.0 (OUT.gltf + OUT.bin): what a level converter makes.
+
+    python3 tools/make_level.py OUT.gltf [--rooms N]
+
+A grid of N×N rooms (8 × 8 × 4 m, metres as glTF says) joined by doorways, built the way level
+geometry arrives: floors of 1 m and 0.5 m tiles that meet at T-junctions, walls of panels with
+their own vertices (split at every panel edge), octagonal pillars (a smooth surface, 45° facets),
+stairs, trims thinner than a texel, bolts under a texel, skylights in the ceilings (bake it under
+--sky 1,1,1). Every room has its own floor, wall and ceiling materials, 3 per room plus shared
+trim, pillar and bolt materials. Deterministic: the same N gives the same bytes.
+"""
+import json
+import math
+import random
+import struct
+import sys
+
+
+def main():
+    args = sys.argv[1:]
+    if not args:
+        sys.exit(__doc__)
+    out = args[0]
+    rooms = int(args[args.index("--rooms") + 1]) if "--rooms" in args else 8
+    rng = random.Random(4125)
+    prims = {}  # material index -> (positions, normals, indices)
+
+    def quad(mat, a, b, c, d):
+        """A quad a-b-c-d counter-clockwise from its front, with its own four vertices."""
+        p, n, i = prims.setdefault(mat, ([], [], []))
+        u = [b[k] - a[k] for k in range(3)]
+        v = [d[k] - a[k] for k in range(3)]
+        nx = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+        ln = math.sqrt(sum(x * x for x in nx)) or 1.0
+        nx = [x / ln for x in nx]
+        base = len(p)
+        p.extend([a, b, c, d])
+        n.extend([nx] * 4)
+        i.extend([base, base + 1, base + 2, base, base + 2, base + 3])
+
+    def box(mat, lo, hi):
+        """An outward axis-aligned box."""
+        x0, y0, z0 = lo
+        x1, y1, z1 = hi
+        quad(mat, (x0, y1, z0), (x0, y1, z1), (x1, y1, z1), (x1, y1, z0))  # top
+        quad(mat, (x0, y0, z0), (x1, y0, z0), (x1, y0, z1), (x0, y0, z1))  # bottom
+        quad(mat, (x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1))  # +z
+        quad(mat, (x1, y0, z0), (x0, y0, z0), (x0, y1, z0), (x1, y1, z0))  # -z
+        quad(mat, (x1, y0, z1), (x1, y0, z0), (x1, y1, z0), (x1, y1, z1))  # +x
+        quad(mat, (x0, y0, z0), (x0, y0, z1), (x0, y1, z1), (x0, y1, z0))  # -x
+
+    names = []
+
+    def material(name):
+        names.append(name)
+        return len(names) - 1
+
+    trim = material("trim")
+    pillar = material("pillar")
+    bolt = material("bolt")
+    W, H = 8.0, 4.0
+    for rj in range(rooms):
+        for ri in range(rooms):
+            x0, z0 = ri * W, rj * W
+            floor = material(f"floor_{ri}_{rj}")
+            wall = material(f"wall_{ri}_{rj}")
+            ceil = material(f"ceiling_{ri}_{rj}")
+            # Floor: rows of 1 m tiles, every other row of 0.5 m tiles (T-junctions between).
+            for row in range(8):
+                step = 0.5 if row % 2 else 1.0
+                x = 0.0
+                while x < W - 1e-9:
+                    a, b = (x0 + x, z0 + row), (x0 + x + step, z0 + row + 1)
+                    quad(floor, (a[0], 0, a[1]), (a[0], 0, b[1]), (b[0], 0, b[1]), (b[0], 0, a[1]))
+                    x += step
+            # Ceiling of 1 m panels facing down, with a 2 × 2 m skylight in the middle.
+            for cz in range(8):
+                for cx in range(8):
+                    if 3 <= cx <= 4 and 3 <= cz <= 4:
+                        continue
+                    a, b = (x0 + cx, z0 + cz), (x0 + cx + 1, z0 + cz + 1)
+                    quad(ceil, (a[0], H, a[1]), (b[0], H, a[1]), (b[0], H, b[1]), (a[0], H, b[1]))
+            # Walls: panels of 1 m × 1 m facing into the room, back to back with the neighbour's;
+            # a 2 × 2 m doorway in the middle of every wall that has a room behind it.
+            neighbour = (ri < rooms - 1, rj < rooms - 1, ri > 0, rj > 0)
+            for side in range(4):
+                for k in range(8):
+                    door = neighbour[side] and k in (3, 4)
+                    for level in range(4):
+                        if door and level < 2:
+                            continue
+                        y0, y1 = float(level), float(level + 1)
+                        t0, t1 = float(k), float(k + 1)
+                        if side == 0:  # x = W, facing -x
+                            quad(wall, (x0 + W, y0, z0 + t1), (x0 + W, y0, z0 + t0), (x0 + W, y1, z0 + t0), (x0 + W, y1, z0 + t1))
+                        elif side == 1:  # z = W, facing -z
+                            quad(wall, (x0 + t0, y0, z0 + W), (x0 + t1, y0, z0 + W), (x0 + t1, y1, z0 + W), (x0 + t0, y1, z0 + W))
+                        elif side == 2:  # x = 0, facing +x
+                            quad(wall, (x0, y0, z0 + t0), (x0, y0, z0 + t1), (x0, y1, z0 + t1), (x0, y1, z0 + t0))
+                        else:  # z = 0, facing +z
+                            quad(wall, (x0 + t1, y0, z0), (x0 + t0, y0, z0), (x0 + t0, y1, z0), (x0 + t1, y1, z0))
+            # A skirting trim along the -x wall, 4 cm tall, sticking out 2 cm.
+            box(trim, (x0 + 0.0, 0.0, z0 + 0.5), (x0 + 0.02, 0.04, z0 + W - 0.5))
+            # Two octagonal pillars (45° facets: a smooth surface) in 8 rings.
+            for px, pz in ((2.0, 2.0), (6.0, 6.0)):
+                r = 0.35
+                for ring in range(8):
+                    ya, yb = ring * H / 8, (ring + 1) * H / 8
+                    for s in range(8):
+                        a0, a1 = s * math.pi / 4, (s + 1) * math.pi / 4
+                        pa = (x0 + px + r * math.cos(a0), z0 + pz + r * math.sin(a0))
+                        pb = (x0 + px + r * math.cos(a1), z0 + pz + r * math.sin(a1))
+                        quad(pillar, (pb[0], ya, pb[1]), (pa[0], ya, pa[1]), (pa[0], yb, pa[1]), (pb[0], yb, pb[1]))
+            # Stairs up to a platform in one corner: 8 steps of 0.25 m.
+            for s in range(8):
+                box(floor, (x0 + 5.0 + s * 0.25, 0.0, z0 + 0.2), (x0 + 7.8, (s + 1) * 0.125, z0 + 1.6))
+            # Bolts: 1.5 cm cubes on the walls.
+            for _ in range(40):
+                bx, by = rng.uniform(0.5, W - 0.5), rng.uniform(0.5, H - 0.5)
+                box(bolt, (x0 + bx, by, z0 + 0.0), (x0 + bx + 0.015, by + 0.015, z0 + 0.015))
+            # Crates.
+            for _ in range(3):
+                cx, cz = rng.uniform(1.0, W - 2.0), rng.uniform(2.0, W - 2.0)
+                s = rng.choice((0.5, 0.75, 1.0))
+                box(trim, (x0 + cx, 0.0, z0 + cz), (x0 + cx + s, s, z0 + cz + s))
+    # Write: one mesh per material, one node each.
+    blob = bytearray()
+    views, accessors, meshes, nodes = [], [], [], []
+
+    def add(data, fmt, count, kind, comp, target, minmax=None):
+        while len(blob) % 4:
+            blob.append(0)
+        off = len(blob)
+        blob.extend(struct.pack("<" + fmt * (len(data)), *data))
+        views.append({"buffer": 0, "byteOffset": off, "byteLength": len(blob) - off, "target": target})
+        acc = {"bufferView": len(views) - 1, "componentType": comp, "count": count, "type": kind}
+        if minmax:
+            acc["min"], acc["max"] = minmax
+        accessors.append(acc)
+        return len(accessors) - 1
+
+    for mat in sorted(prims):
+        p, n, i = prims[mat]
+        flat = [c for v in p for c in v]
+        lo = [min(v[k] for v in p) for k in range(3)]
+        hi = [max(v[k] for v in p) for k in range(3)]
+        pa = add(flat, "f", len(p), "VEC3", 5126, 34962, (lo, hi))
+        na = add([c for v in n for c in v], "f", len(n), "VEC3", 5126, 34962)
+        ia = add(i, "I", len(i), "SCALAR", 5125, 34963)
+        meshes.append({"name": names[mat], "primitives": [{"attributes": {"POSITION": pa, "NORMAL": na}, "indices": ia, "material": mat}]})
+        nodes.append({"mesh": len(meshes) - 1, "name": names[mat]})
+    bin_name = out.rsplit("/", 1)[-1].rsplit(".", 1)[0] + ".bin"
+    doc = {
+        "asset": {"version": "2.0", "generator": "bake tools/make_level.py"},
+        "scene": 0,
+        "scenes": [{"nodes": list(range(len(nodes)))}],
+        "nodes": nodes,
+        "meshes": meshes,
+        "materials": [
+            {"name": m, "pbrMetallicRoughness": {"baseColorFactor": [0.7, 0.7, 0.7, 1.0] if not m.startswith("floor") else [0.5, 0.45, 0.4, 1.0], "metallicFactor": 0.0}}
+            for m in names
+        ],
+        "buffers": [{"uri": bin_name, "byteLength": len(blob)}],
+        "bufferViews": views,
+        "accessors": accessors,
+    }
+    with open(out, "w") as f:
+        json.dump(doc, f)
+    with open(out.rsplit("/", 1)[0] + "/" + bin_name if "/" in out else bin_name, "wb") as f:
+        f.write(blob)
+    tris = sum(len(v[2]) for v in prims.values()) // 3
+    print(f"{out}: {rooms * rooms} rooms, {tris} triangles, {len(names)} materials")
+
+
+if __name__ == "__main__":
+    main()
