@@ -3,7 +3,8 @@
 
     python3 tools/make_level.py OUT.gltf [--rooms N]
 
-A grid of N×N rooms (8 × 8 × 4 m, metres as glTF says) joined by doorways, built the way level
+A grid of N×N rooms (8 × 8 × 4 m cells, metres as glTF says, walls 0.2 m thick) joined by
+doorways, built the way level
 geometry arrives: floors of 1 m and 0.5 m tiles that meet at T-junctions, walls of panels with
 their own vertices (split at every panel edge), octagonal pillars (a smooth surface, 45° facets),
 stairs, trims thinner than a texel, bolts under a texel, skylights in the ceilings (bake it under
@@ -66,24 +67,34 @@ def main():
             floor = material(f"floor_{ri}_{rj}")
             wall = material(f"wall_{ri}_{rj}")
             ceil = material(f"ceiling_{ri}_{rj}")
-            # Floor: rows of 1 m tiles, every other row of 0.5 m tiles (T-junctions between).
-            for row in range(8):
+            # The room's inside: walls are 0.2 m thick, half of it each side of the cell's edge.
+            T = 0.1
+            ax, az, bx, bz = x0 + T, z0 + T, x0 + W - T, z0 + W - T
+            # Floor: rows of 1 m tiles, every other row of 0.5 m tiles (T-junctions between), the
+            # last tile of a row and the last row cut to the wall.
+            z = az
+            row = 0
+            while z < bz - 1e-9:
+                z1 = min(z + 1.0, bz)
                 step = 0.5 if row % 2 else 1.0
-                x = 0.0
-                while x < W - 1e-9:
-                    a, b = (x0 + x, z0 + row), (x0 + x + step, z0 + row + 1)
-                    quad(floor, (a[0], 0, a[1]), (a[0], 0, b[1]), (b[0], 0, b[1]), (b[0], 0, a[1]))
-                    x += step
+                x = ax
+                while x < bx - 1e-9:
+                    x1 = min(x + step, bx)
+                    quad(floor, (x, 0, z), (x, 0, z1), (x1, 0, z1), (x1, 0, z))
+                    x = x1
+                z, row = z1, row + 1
             # Ceiling of 1 m panels facing down, with a 2 × 2 m skylight in the middle.
             for cz in range(8):
                 for cx in range(8):
                     if 3 <= cx <= 4 and 3 <= cz <= 4:
                         continue
-                    a, b = (x0 + cx, z0 + cz), (x0 + cx + 1, z0 + cz + 1)
-                    quad(ceil, (a[0], H, a[1]), (b[0], H, a[1]), (b[0], H, b[1]), (a[0], H, b[1]))
-            # Walls: panels of 1 m × 1 m facing into the room, back to back with the neighbour's;
-            # a 2 × 2 m doorway in the middle of every wall that has a room behind it.
+                    a0, a1 = max(x0 + cx, ax), min(x0 + cx + 1, bx)
+                    b0, b1 = max(z0 + cz, az), min(z0 + cz + 1, bz)
+                    quad(ceil, (a0, H, b0), (a1, H, b0), (a1, H, b1), (a0, H, b1))
+            # Walls: panels of about 1 m facing into the room; a 2 × 2 m doorway in the middle of
+            # every wall that has a room behind it, through the wall's thickness.
             neighbour = (ri < rooms - 1, rj < rooms - 1, ri > 0, rj > 0)
+            edges = [az + k * (bz - az) / 8 for k in range(9)]
             for side in range(4):
                 for k in range(8):
                     door = neighbour[side] and k in (3, 4)
@@ -91,17 +102,31 @@ def main():
                         if door and level < 2:
                             continue
                         y0, y1 = float(level), float(level + 1)
-                        t0, t1 = float(k), float(k + 1)
-                        if side == 0:  # x = W, facing -x
-                            quad(wall, (x0 + W, y0, z0 + t1), (x0 + W, y0, z0 + t0), (x0 + W, y1, z0 + t0), (x0 + W, y1, z0 + t1))
-                        elif side == 1:  # z = W, facing -z
-                            quad(wall, (x0 + t0, y0, z0 + W), (x0 + t1, y0, z0 + W), (x0 + t1, y1, z0 + W), (x0 + t0, y1, z0 + W))
-                        elif side == 2:  # x = 0, facing +x
-                            quad(wall, (x0, y0, z0 + t0), (x0, y0, z0 + t1), (x0, y1, z0 + t1), (x0, y1, z0 + t0))
-                        else:  # z = 0, facing +z
-                            quad(wall, (x0 + t1, y0, z0), (x0 + t0, y0, z0), (x0 + t0, y1, z0), (x0 + t1, y1, z0))
+                        t0, t1 = edges[k] - az, edges[k + 1] - az
+                        if side == 0:  # x = bx, facing -x
+                            quad(wall, (bx, y0, az + t1), (bx, y1, az + t1), (bx, y1, az + t0), (bx, y0, az + t0))
+                        elif side == 1:  # z = bz, facing -z
+                            quad(wall, (ax + t0, y0, bz), (ax + t0, y1, bz), (ax + t1, y1, bz), (ax + t1, y0, bz))
+                        elif side == 2:  # x = ax, facing +x
+                            quad(wall, (ax, y0, az + t0), (ax, y1, az + t0), (ax, y1, az + t1), (ax, y0, az + t1))
+                        else:  # z = az, facing +z
+                            quad(wall, (ax + t1, y0, az), (ax + t1, y1, az), (ax + t0, y1, az), (ax + t0, y0, az))
+            # The doorways' jambs, lintels and sills, once per pair (towards +x and +z).
+            d0, d1 = edges[3] - az, edges[5] - az
+            if neighbour[0]:
+                xa, xb = bx, bx + 2 * T
+                quad(wall, (xa, 0, az + d0), (xb, 0, az + d0), (xb, 2, az + d0), (xa, 2, az + d0))
+                quad(wall, (xb, 0, az + d1), (xa, 0, az + d1), (xa, 2, az + d1), (xb, 2, az + d1))
+                quad(wall, (xa, 2, az + d0), (xb, 2, az + d0), (xb, 2, az + d1), (xa, 2, az + d1))
+                quad(floor, (xa, 0, az + d0), (xa, 0, az + d1), (xb, 0, az + d1), (xb, 0, az + d0))
+            if neighbour[1]:
+                za, zb = bz, bz + 2 * T
+                quad(wall, (ax + d1, 0, za), (ax + d1, 0, zb), (ax + d1, 2, zb), (ax + d1, 2, za))
+                quad(wall, (ax + d0, 0, zb), (ax + d0, 0, za), (ax + d0, 2, za), (ax + d0, 2, zb))
+                quad(wall, (ax + d0, 2, zb), (ax + d0, 2, za), (ax + d1, 2, za), (ax + d1, 2, zb))
+                quad(floor, (ax + d0, 0, za), (ax + d0, 0, zb), (ax + d1, 0, zb), (ax + d1, 0, za))
             # A skirting trim along the -x wall, 4 cm tall, sticking out 2 cm.
-            box(trim, (x0 + 0.0, 0.0, z0 + 0.5), (x0 + 0.02, 0.04, z0 + W - 0.5))
+            box(trim, (ax, 0.0, z0 + 0.5), (ax + 0.02, 0.04, z0 + W - 0.5))
             # Two octagonal pillars (45° facets: a smooth surface) in 8 rings.
             for px, pz in ((2.0, 2.0), (6.0, 6.0)):
                 r = 0.35
@@ -114,11 +139,11 @@ def main():
                         quad(pillar, (pb[0], ya, pb[1]), (pa[0], ya, pa[1]), (pa[0], yb, pa[1]), (pb[0], yb, pb[1]))
             # Stairs up to a platform in one corner: 8 steps of 0.25 m.
             for s in range(8):
-                box(floor, (x0 + 5.0 + s * 0.25, 0.0, z0 + 0.2), (x0 + 7.8, (s + 1) * 0.125, z0 + 1.6))
+                box(floor, (x0 + 5.0 + s * 0.25, 0.0, z0 + 0.2), (bx, (s + 1) * 0.125, z0 + 1.6))
             # Bolts: 1.5 cm cubes on the walls.
             for _ in range(40):
-                bx, by = rng.uniform(0.5, W - 0.5), rng.uniform(0.5, H - 0.5)
-                box(bolt, (x0 + bx, by, z0 + 0.0), (x0 + bx + 0.015, by + 0.015, z0 + 0.015))
+                px, py = rng.uniform(0.5, W - 0.5), rng.uniform(0.5, H - 0.5)
+                box(bolt, (x0 + px, py, az), (x0 + px + 0.015, py + 0.015, az + 0.015))
             # Crates.
             for _ in range(3):
                 cx, cz = rng.uniform(1.0, W - 2.0), rng.uniform(2.0, W - 2.0)
