@@ -84,20 +84,24 @@ fn cosd(deg: f64) -> f64 {
     deg.to_radians().cos()
 }
 
-struct Dsu(Vec<u32>);
+/// Disjoint sets over 0..n (union by the smaller root, path halving).
+pub(crate) struct Dsu(Vec<u32>);
 
 impl Dsu {
-    fn new(n: usize) -> Self {
+    /// Every element its own set.
+    pub(crate) fn new(n: usize) -> Self {
         Dsu((0..n as u32).collect())
     }
-    fn find(&mut self, mut x: u32) -> u32 {
+    /// The root of `x`'s set.
+    pub(crate) fn find(&mut self, mut x: u32) -> u32 {
         while self.0[x as usize] != x {
             self.0[x as usize] = self.0[self.0[x as usize] as usize];
             x = self.0[x as usize];
         }
         x
     }
-    fn union(&mut self, a: u32, b: u32) {
+    /// Joins the sets of `a` and `b` (the smaller root stays the root).
+    pub(crate) fn union(&mut self, a: u32, b: u32) {
         let (a, b) = (self.find(a), self.find(b));
         if a != b {
             self.0[a.max(b) as usize] = a.min(b);

@@ -115,6 +115,8 @@ pub struct Packed {
     pub placements: Vec<Placement>,
     /// Texels that some chart covers.
     pub covered: u64,
+    /// Each chart's footprint in the orientation it was placed in, in the charts' order.
+    pub footprints: Vec<Footprint>,
 }
 
 /// Per row, the [start, end) runs of a footprint's texels.
@@ -251,7 +253,7 @@ fn bitmap(prints: &[[Footprint; 2]], spans: &[[Runs; 2]], order: &[usize], width
 /// not fit at this density.
 pub fn pack(charts: &[Chart], pad: u32, max_res: u32) -> Option<Packed> {
     if charts.is_empty() {
-        return Some(Packed { width: 1, height: 1, placements: Vec::new(), covered: 0 });
+        return Some(Packed { width: 1, height: 1, placements: Vec::new(), covered: 0, footprints: Vec::new() });
     }
     let prints: Vec<[Footprint; 2]> =
         charts.iter().map(|c| [footprint(c, false, pad), footprint(c, true, pad)]).collect();
@@ -292,12 +294,14 @@ pub fn pack(charts: &[Chart], pad: u32, max_res: u32) -> Option<Packed> {
         }
     }
     let (_, width, height, pl) = best?;
-    let covered = pl.iter().enumerate().map(|(i, &(_, _, t))| prints[i][t as usize].covered as u64).sum();
+    let footprints: Vec<Footprint> =
+        prints.into_iter().zip(&pl).map(|(p, &(_, _, t))| p.into_iter().nth(t as usize).expect("two")).collect();
     Some(Packed {
         width,
         height,
         placements: pl.into_iter().map(|(x, y, transposed)| Placement { x, y, transposed }).collect(),
-        covered,
+        covered: footprints.iter().map(|f| f.covered as u64).sum(),
+        footprints,
     })
 }
 

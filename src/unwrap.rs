@@ -208,9 +208,13 @@ pub const LEVEL_BUDGET_FACTOR: f64 = 12.0;
 /// budget, past which the 12-fold budget is spread over its surface. A box in millimetres or a
 /// small object never counts as a level: too few triangles, or too little surface.
 pub fn default_density(budget: u32, area: f64, triangles: usize) -> f32 {
-    let level = area > LEVEL_AREA && triangles as f64 > budget as f64 / 4.0;
-    let share = if level { LEVEL_AREA.max(area / LEVEL_BUDGET_FACTOR) } else { area };
+    let share = if is_level(budget, area, triangles) { LEVEL_AREA.max(area / LEVEL_BUDGET_FACTOR) } else { area };
     (budget as f64 / share).sqrt() as f32
+}
+
+/// Whether [`default_density`] treats the scene as a level.
+pub fn is_level(budget: u32, area: f64, triangles: usize) -> bool {
+    area > LEVEL_AREA && triangles as f64 > budget as f64 / 4.0
 }
 
 /// Unwraps every material's instances into its own atlas.
@@ -228,7 +232,7 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
     let tpu = s.texels_per_unit.unwrap_or_else(|| default_density(s.texel_budget, total_area, triangles));
     // Under the budget rule a material whose charts cover far more texels than its share gets a
     // lower density; a fixed density, or a level's, stays the same on every material.
-    let refit = s.texels_per_unit.is_none() && tpu as f64 <= (s.texel_budget as f64 / total_area).sqrt() * 1.0001;
+    let refit = s.texels_per_unit.is_none() && !is_level(s.texel_budget, total_area, triangles);
     let mut uvs: Vec<Option<InstanceUv>> = vec![None; scene.instances.len()];
     let mut atlas_of_instance = vec![usize::MAX; scene.instances.len()];
     let mut atlases = Vec::new();
@@ -453,14 +457,7 @@ fn xatlas_charts(
     for (k, (v, _)) in meshes.iter().enumerate() {
         base[k + 1] = base[k] + v.len() as u32;
     }
-    let mut parent: Vec<u32> = (0..base[meshes.len()]).collect();
-    fn find(p: &mut [u32], mut x: u32) -> u32 {
-        while p[x as usize] != x {
-            p[x as usize] = p[p[x as usize] as usize];
-            x = p[x as usize];
-        }
-        x
-    }
+    let mut sets = charts::Dsu::new(base[meshes.len()] as usize);
     let mut orphans = Vec::new();
     let mut faces: Vec<(u32, [u32; 3], [Vec2; 3])> = Vec::new();
     for &g in curved {
@@ -477,21 +474,15 @@ fn xatlas_charts(
             continue;
         }
         let gv = vi.map(|v| base[t.slot as usize] + v);
-        let r0 = find(&mut parent, gv[0]);
-        for &v in &gv[1..] {
-            let r = find(&mut parent, v);
-            if r != r0 {
-                let (a, b) = (r0.min(r), r0.max(r));
-                parent[b as usize] = a;
-            }
-        }
+        sets.union(gv[0], gv[1]);
+        sets.union(gv[0], gv[2]);
         faces.push((g, gv, uv));
     }
     let mut chart_of_root: HashMap<u32, usize> = HashMap::new();
     let mut out: Vec<Chart> = Vec::new();
     let tpu2 = (tpu as f64).powi(2);
     for (g, gv, uv) in faces {
-        let r = find(&mut parent, gv[0]);
+        let r = sets.find(gv[0]);
         let c = *chart_of_root.entry(r).or_insert_with(|| {
             out.push(Chart { kind: ChartKind::Curved, members: Vec::new(), uv: Vec::new(), texel_area: 0.0 });
             out.len() - 1
@@ -541,7 +532,7 @@ fn chart_unwrap(
     }
     let extent = (hi - lo).length() as f64;
     let extent = if extent.is_finite() && extent > 0.0 { extent } else { scene.extent().max(f32::MIN_POSITIVE) as f64 };
-    let area_texels = |tpu: f32| instances_area(scene, insts) * (tpu as f64).powi(2);
+    let area = instances_area(scene, insts);
     let mut density = tpu;
     let mut refits = 0;
     // xatlas's charts of the curved faces at the density they were made for: a refit at another
@@ -596,7 +587,7 @@ fn chart_unwrap(
         // Under a texel budget, charts cover more texels than their area (their border texels and
         // point charts): past 1.5 times the share, the density is lowered by the square root of
         // the excess over 1.5 times.
-        let target = area_texels(density).max(16.0);
+        let target = (area * (density as f64).powi(2)).max(16.0);
         let covered = packed.covered as f64;
         if refit && refits < 3 && covered > 1.5 * target && density > 0.5 * tpu {
             // At most three times, and never below half the density: border texels do not shrink
@@ -683,12 +674,11 @@ fn layout(
     };
     let mut texels_per_chart: Vec<u32> = Vec::with_capacity(all.len());
     let mut owner = vec![u32::MAX; (w * h) as usize];
-    for (ci, (c, at)) in all.iter().zip(&packed.placements).enumerate() {
+    for (ci, ((c, at), f)) in all.iter().zip(&packed.placements).zip(&packed.footprints).enumerate() {
         for (m, uv) in c.members.iter().zip(&c.uv) {
             let t = &tris[*m as usize];
             put(t.slot as usize, t.tri as usize, uv.map(|p| pack::place(c.kind, p, *at, pad)), ci as u32);
         }
-        let f = pack::footprint(c, at.transposed, pad);
         for y in 0..f.h {
             for x in 0..f.w {
                 if f.mask[(y * f.w + x) as usize] {
