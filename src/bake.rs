@@ -169,6 +169,7 @@ impl Default for Settings {
                 max_resolution: 1024,
                 padding: 0,
                 mode: UnwrapMode::Auto,
+                atlas: unwrap::AtlasMode::PerMaterial,
             },
             hemicube_resolution,
             patch_size,
@@ -478,32 +479,57 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
             lm
         })
         .collect();
-    let lightmap_files: Vec<String> =
-        unwrap.atlases.iter().map(|a| format!("lightmaps/{}.exr", scene.materials[a.material].name)).collect();
-    let sets = crate::export::lightmap_sets(&scene, &unwrap);
-    let mut materials: Vec<MaterialReport> = unwrap
+    let shared = settings.unwrap.atlas == unwrap::AtlasMode::Shared;
+    let lightmap_files: Vec<String> = unwrap
         .atlases
         .iter()
         .enumerate()
-        .map(|(ai, a)| {
-            let m = &scene.materials[a.material];
-            MaterialReport {
-                name: m.name.clone(),
-                gltf_index: m.gltf_index,
-                lightmap: lightmap_files[ai].clone(),
-                width: a.width,
-                height: a.height,
-                tex_coord: sets[ai],
-                kept_existing_uvs: a.kept_existing_uvs,
-                unwrap_note: a.note.clone(),
-                atlas: a.stats.clone(),
-                texels: 0,
-                area: 0.0,
-                texel_sum: [0.0; 3],
-                energy: [0.0; 3],
-            }
+        .map(|(ai, a)| match (shared, &a.materials[..]) {
+            (false, [one]) => format!("lightmaps/{}.exr", scene.materials[*one].name),
+            _ => format!("lightmaps/page_{ai}.exr"),
         })
         .collect();
+    let sets = crate::export::lightmap_sets(&scene, &unwrap);
+    // One entry per baked material, in material order; `report_of[m]` is scene material m's.
+    let mut report_of = vec![usize::MAX; scene.materials.len()];
+    let mut materials: Vec<(usize, MaterialReport)> = Vec::new();
+    let mut pages = Vec::new();
+    for (ai, a) in unwrap.atlases.iter().enumerate() {
+        for (k, &mi) in a.materials.iter().enumerate() {
+            let m = &scene.materials[mi];
+            materials.push((
+                mi,
+                MaterialReport {
+                    name: m.name.clone(),
+                    gltf_index: m.gltf_index,
+                    lightmap: lightmap_files[ai].clone(),
+                    width: a.width,
+                    height: a.height,
+                    tex_coord: sets[mi],
+                    kept_existing_uvs: a.kept_existing_uvs,
+                    unwrap_note: a.note.clone(),
+                    atlas: a.material_stats.get(k).cloned(),
+                    texels: 0,
+                    area: 0.0,
+                    texel_sum: [0.0; 3],
+                    energy: [0.0; 3],
+                },
+            ));
+        }
+        pages.push(crate::report::PageReport {
+            lightmap: lightmap_files[ai].clone(),
+            width: a.width,
+            height: a.height,
+            materials: a.materials.iter().map(|&mi| scene.materials[mi].name.clone()).collect(),
+            kept_existing_uvs: a.kept_existing_uvs,
+            atlas: a.stats.clone(),
+        });
+    }
+    materials.sort_by_key(|(mi, _)| *mi);
+    for (k, (mi, _)) in materials.iter().enumerate() {
+        report_of[*mi] = k;
+    }
+    let mut materials: Vec<MaterialReport> = materials.into_iter().map(|(_, m)| m).collect();
     let mut energy = Energy::default();
     let mut hidden = 0usize;
     let (mut esc_w, mut area_total) = (0.0f64, 0.0f64);
@@ -516,7 +542,7 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
         let a = e.area as f64;
         let h = solution.irradiance[i].as_dvec3();
         let b = solution.radiosity[i].as_dvec3();
-        let m = &mut materials[e.atlas as usize];
+        let m = &mut materials[report_of[scene.instances[e.instance as usize].material]];
         m.texels += 1;
         if e.hidden {
             // Covered by another surface: what arrives there lands on the cover.
@@ -536,10 +562,10 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
     }
     // What an image viewer sums: the covered texels of the written lightmap (invalid texels hold
     // their neighbours' fill there, not their own gather).
-    for (m, lm) in materials.iter_mut().zip(&lightmaps) {
-        for (px, _) in lm.texels.iter().zip(&lm.covered).filter(|(_, c)| **c) {
-            add(&mut m.texel_sum, DVec3::from(px.map(f64::from)));
-        }
+    for e in &texels.elements {
+        let lm = &lightmaps[e.atlas as usize];
+        let px = lm.texels[(e.y * lm.width + e.x) as usize];
+        add(&mut materials[report_of[scene.instances[e.instance as usize].material]].texel_sum, DVec3::from(px.map(f64::from)));
     }
     if hidden > 0 {
         warnings.push(format!(
@@ -588,6 +614,7 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
             alpha_tests: tracer.alpha_tests(),
         },
         materials,
+        pages,
         warnings,
         peak_memory_mib: crate::report::peak_memory_mib(),
         pictures: None,

@@ -185,28 +185,34 @@ pub struct ExportPlan<'a> {
     pub intensity: Vec<f64>,
 }
 
-/// The lightmap UV set index per atlas, as written into MOZ_lightmap.texCoord.
+/// The lightmap UV set index per scene material, as written into MOZ_lightmap.texCoord (1 for
+/// materials without a lightmap).
 pub fn lightmap_sets(scene: &Scene, unwrap: &Unwrap) -> Vec<usize> {
-    unwrap
-        .atlases
-        .iter()
-        .map(|a| {
+    let mut sets = vec![1; scene.materials.len()];
+    for a in &unwrap.atlases {
+        for &mi in &a.materials {
             if a.kept_existing_uvs {
-                return 1;
+                continue;
             }
-            let m = &scene.materials[a.material];
+            let m = &scene.materials[mi];
             let mut used = BTreeSet::new();
             if let Some(gi) = m.gltf_index {
                 texcoords_used(&scene.json["materials"][gi], &mut used);
             }
             if used.contains(&1) {
                 // TEXCOORD_1 carries texture UVs: the lightmap takes the first free set.
-                a.instances.iter().map(|&i| scene.instances[i].texcoords.len()).max().unwrap_or(1).max(2)
-            } else {
-                1
+                sets[mi] = a
+                    .instances
+                    .iter()
+                    .filter(|&&i| scene.instances[i].material == mi)
+                    .map(|&i| scene.instances[i].texcoords.len())
+                    .max()
+                    .unwrap_or(1)
+                    .max(2);
             }
-        })
-        .collect()
+        }
+    }
+    sets
 }
 
 /// Writes `<stem>.gltf` and `<stem>.bin` into `dir` and copies external images the document uses.
@@ -292,7 +298,7 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
             let ai = unwrap.atlas_of_instance[ii];
             let atlas = &unwrap.atlases[ai];
             let u = &unwrap.uvs[ii];
-            let set = sets[ai];
+            let set = sets[inst.material];
             let prim: &mut Value = if target < n_meshes {
                 &mut root["meshes"][target]["primitives"][inst.primitive]
             } else {
@@ -350,30 +356,38 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
     samplers.push(json!({"magFilter": 9729, "minFilter": 9729, "wrapS": 33071, "wrapT": 33071, "name": "lightmap"}));
     let sampler = samplers.len() - 1;
     for (ai, atlas) in unwrap.atlases.iter().enumerate() {
-        let m = &scene.materials[atlas.material];
-        images.push(json!({"uri": uri_encode(&plan.lightmap_files[ai]), "name": format!("lightmap {}", m.name)}));
-        textures.push(json!({"source": images.len() - 1, "sampler": sampler, "name": format!("lightmap {}", m.name)}));
-        let tex = textures.len() - 1;
-        let mi = match m.gltf_index {
-            Some(i) => i,
-            None => {
-                // Primitives without a material use the spec's default; they need one to carry the lightmap.
-                materials.push(json!({"name": m.name, "pbrMetallicRoughness": {}}));
-                let mi = materials.len() - 1;
-                for &ii in &atlas.instances {
-                    let inst = &scene.instances[ii];
-                    let mesh = root["nodes"][inst.node]["mesh"].as_u64().unwrap_or(0) as usize;
-                    root["meshes"][mesh]["primitives"][inst.primitive]["material"] = json!(mi);
-                }
-                mi
-            }
+        // A material's own lightmap is named for it; a shared page for its number.
+        let label = match &atlas.materials[..] {
+            [one] => format!("lightmap {}", scene.materials[*one].name),
+            _ => format!("lightmap page {ai}"),
         };
-        let mat = &mut materials[mi];
-        if mat.get("extensions").is_none() {
-            mat["extensions"] = json!({});
+        images.push(json!({"uri": uri_encode(&plan.lightmap_files[ai]), "name": label}));
+        textures.push(json!({"source": images.len() - 1, "sampler": sampler, "name": label}));
+        let tex = textures.len() - 1;
+        for &mat_index in &atlas.materials {
+            let m = &scene.materials[mat_index];
+            let mi = match m.gltf_index {
+                Some(i) => i,
+                None => {
+                    // Primitives without a material use the spec's default; they need one to carry
+                    // the lightmap.
+                    materials.push(json!({"name": m.name, "pbrMetallicRoughness": {}}));
+                    let mi = materials.len() - 1;
+                    for &ii in atlas.instances.iter().filter(|&&i| scene.instances[i].material == mat_index) {
+                        let inst = &scene.instances[ii];
+                        let mesh = root["nodes"][inst.node]["mesh"].as_u64().unwrap_or(0) as usize;
+                        root["meshes"][mesh]["primitives"][inst.primitive]["material"] = json!(mi);
+                    }
+                    mi
+                }
+            };
+            let mat = &mut materials[mi];
+            if mat.get("extensions").is_none() {
+                mat["extensions"] = json!({});
+            }
+            mat["extensions"]["MOZ_lightmap"] =
+                json!({"index": tex, "texCoord": sets[mat_index], "intensity": plan.intensity[ai]});
         }
-        mat["extensions"]["MOZ_lightmap"] =
-            json!({"index": tex, "texCoord": sets[ai], "intensity": plan.intensity[ai]});
     }
     root["images"] = json!(images);
     root["textures"] = json!(textures);

@@ -42,6 +42,12 @@ struct Args {
     /// bilinear filtering from its own texels only; 2 or more for mipmapped lightmaps.
     #[arg(long, default_value_t = 0)]
     padding: u32,
+    /// `per-material`: one lightmap per material, lightmaps/<material>.exr. `shared`: every
+    /// material's charts packed together into as few pages of --max-resolution as hold them,
+    /// lightmaps/page_<n>.exr, each material's MOZ_lightmap naming its page (report.json's `pages`
+    /// lists which materials use which); a material never spans two pages.
+    #[arg(long, value_enum, default_value_t = bake::unwrap::AtlasMode::PerMaterial)]
+    atlas: bake::unwrap::AtlasMode,
     /// `auto` keeps a valid TEXCOORD_1 lightmap layout from the input; `always` unwraps anew.
     #[arg(long, value_enum, default_value_t = UnwrapMode::Auto)]
     unwrap: UnwrapMode,
@@ -139,6 +145,7 @@ fn main() {
     s.unwrap.texels_per_unit = args.texels_per_unit;
     s.unwrap.max_resolution = args.max_resolution;
     s.unwrap.padding = args.padding;
+    s.unwrap.atlas = args.atlas;
     s.unwrap.mode = args.unwrap;
     s.glb = args.glb;
     if let Some(sky) = args.sky {

@@ -20,6 +20,7 @@
 use crate::charts::{Chart, ChartKind};
 use crate::raster::for_each_covered;
 use glam::Vec2;
+use rayon::prelude::*;
 
 /// How far (texels) a chart may reach into the next dual cell without that cell counting.
 const SLACK: f32 = 1e-3;
@@ -164,19 +165,38 @@ impl Occupancy {
         let words = width.div_ceil(64) as usize;
         Occupancy { width, words, bits: vec![0; words * height as usize], longest_free: vec![width; height as usize] }
     }
-    fn free(&self, y: u32, a: u32, b: u32) -> bool {
+    /// The first free texel of row y at or after `from` (the width when none).
+    fn next_free(&self, y: u32, from: u32) -> u32 {
         let row = &self.bits[y as usize * self.words..(y as usize + 1) * self.words];
-        let mut x = a;
-        while x < b {
+        let mut x = from;
+        while x < self.width {
             let (w, o) = ((x / 64) as usize, x % 64);
-            let n = (64 - o).min(b - x);
-            let m = if n == 64 { u64::MAX } else { ((1u64 << n) - 1) << o };
-            if row[w] & m != 0 {
-                return false;
+            let ones = (row[w] >> o).trailing_ones();
+            if ones < 64 - o {
+                return (x + ones).min(self.width);
             }
-            x += n;
+            x += 64 - o;
         }
-        true
+        self.width
+    }
+    /// The last occupied texel of row y in [a, b), if any (a chart there must start past it).
+    fn blocker(&self, y: u32, a: u32, b: u32) -> Option<u32> {
+        let row = &self.bits[y as usize * self.words..(y as usize + 1) * self.words];
+        let mut end = b;
+        while end > a {
+            let last = end - 1;
+            let (w, o) = ((last / 64) as usize, last % 64);
+            // Bits [max(a, word start), last] of this word.
+            let start = a.max(last - o);
+            let n = last - start + 1;
+            let m = if n == 64 { u64::MAX } else { ((1u64 << n) - 1) << (start % 64) };
+            let hit = row[w] & m;
+            if hit != 0 {
+                return Some(w as u32 * 64 + 63 - hit.leading_zeros());
+            }
+            end = start;
+        }
+        None
     }
     fn fill(&mut self, y: u32, a: u32, b: u32) {
         let base = y as usize * self.words;
@@ -221,17 +241,23 @@ fn bitmap(prints: &[[Footprint; 2]], spans: &[[Runs; 2]], order: &[usize], width
                 if (0..f.h).any(|r| occ.longest_free[(y + r) as usize] < widest[r as usize]) {
                     continue;
                 }
-                for x in 0..=width - f.w {
-                    let fits = rows
-                        .iter()
-                        .enumerate()
-                        .all(|(r, rs)| rs.iter().all(|&(a, b)| occ.free(y + r as u32, x + a, x + b)));
-                    if fits {
-                        if best.is_none_or(|b| (y + f.h, x) < (b.0, b.1)) {
-                            best = Some((y + f.h, x, y, o));
+                // Leftmost x where every run is free: a run blocked at texel p moves the chart
+                // just past p.
+                let mut x = 0;
+                'columns: while x + f.w <= width {
+                    for (r, rs) in rows.iter().enumerate() {
+                        for &(a, b) in rs {
+                            if let Some(p) = occ.blocker(y + r as u32, x + a, x + b) {
+                                // The run must start on the next free texel past p.
+                                x = occ.next_free(y + r as u32, p + 1) - a;
+                                continue 'columns;
+                            }
                         }
-                        break 'rows;
                     }
+                    if best.is_none_or(|b| (y + f.h, x) < (b.0, b.1)) {
+                        best = Some((y + f.h, x, y, o));
+                    }
+                    break 'rows;
                 }
             }
         }
@@ -272,7 +298,6 @@ pub fn pack(charts: &[Chart], pad: u32, max_res: u32) -> Option<Packed> {
     };
     order.sort_by_key(|&i| key(i));
     let root = (area as f64).sqrt();
-    let mut best: Option<(u64, u32, u32, Vec<Spot>)> = None;
     // Widths round the square root of the footprints' area, and the longest chart's side (a long
     // thin chart lies along the atlas instead of setting its height).
     let longest = sizes.iter().map(|s| s[0].0.max(s[0].1)).max().unwrap_or(1);
@@ -284,8 +309,12 @@ pub fn pack(charts: &[Chart], pad: u32, max_res: u32) -> Option<Packed> {
         .collect();
     widths.sort_unstable();
     widths.dedup();
-    for width in widths {
-        let Some((pl, height)) = bitmap(&prints, &spans, &order, width, max_res) else { continue };
+    let mut best: Option<(u64, u32, u32, Vec<Spot>)> = None;
+    // The widths pack independently; the smallest atlas wins, the narrower width on a tie, so the
+    // result does not depend on the thread count.
+    let tries: Vec<Option<Layout>> =
+        widths.par_iter().map(|&width| bitmap(&prints, &spans, &order, width, max_res)).collect();
+    for (pl, height) in tries.into_iter().flatten() {
         // The atlas is as wide as its charts reach.
         let used_w = pl.iter().enumerate().map(|(i, &(x, _, t))| x + sizes[i][t as usize].0).max().unwrap_or(1);
         let cost = used_w as u64 * height as u64;

@@ -165,11 +165,11 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
         let (w, h) = (atlas.width, atlas.height);
         let size = Vec2::new(w as f32, h as f32);
         let mut claims: Vec<Option<Claim>> = (0..w * h).map(|_| None).collect();
-        let emits = scene.materials[atlas.material].emission.max_element() > 0.0;
         let mut pieces: HashMap<u32, Vec<Vec<Vec3>>> = HashMap::new();
         for &ii in &atlas.instances {
             let inst = &scene.instances[ii];
             let u = &unwrap.uvs[ii];
+            let emits = scene.materials[inst.material].emission.max_element() > 0.0;
             for tri in 0..inst.triangle_count() {
                 let px = u.corners(tri).map(|c| c * size);
                 let uv_area = 0.5 * (px[1] - px[0]).perp_dot(px[2] - px[0]).abs();

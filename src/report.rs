@@ -130,7 +130,8 @@ pub struct MaterialReport {
     pub kept_existing_uvs: bool,
     /// Why existing UVs were not kept, if present.
     pub unwrap_note: Option<String>,
-    /// The new unwrap's charts, atlas utilization and density (null when the UVs were kept).
+    /// The new unwrap's charts and density for this material, with its page's utilization (null
+    /// when the UVs were kept).
     pub atlas: Option<crate::unwrap::AtlasStats>,
     /// Texels covered by surface.
     pub texels: usize,
@@ -141,6 +142,23 @@ pub struct MaterialReport {
     pub texel_sum: [f64; 3],
     /// Σ H·A over covered texels, per channel: the texel energy sum (incident power).
     pub energy: [f64; 3],
+}
+
+/// One lightmap image and the materials that read it.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PageReport {
+    /// Lightmap file, relative to the output folder.
+    pub lightmap: String,
+    /// Image size.
+    pub width: u32,
+    /// Image size.
+    pub height: u32,
+    /// Names of the materials whose `MOZ_lightmap` names this image.
+    pub materials: Vec<String>,
+    /// Whether it holds the input's own TEXCOORD_1 layout.
+    pub kept_existing_uvs: bool,
+    /// Charts and utilization over the whole page (null when the UVs were kept).
+    pub atlas: Option<crate::unwrap::AtlasStats>,
 }
 
 /// The solver's outcome.
@@ -220,6 +238,9 @@ pub struct Report {
     pub counters: Counters,
     /// Per material.
     pub materials: Vec<MaterialReport>,
+    /// Per lightmap image: one per material, or with `--atlas shared` the pages and the materials
+    /// on each.
+    pub pages: Vec<PageReport>,
     /// Peak resident memory of the process in MiB (Linux: VmHWM when the bake finished; None
     /// elsewhere).
     pub peak_memory_mib: Option<f64>,

@@ -22,6 +22,19 @@ pub enum UnwrapMode {
     Always,
 }
 
+/// Which materials share a lightmap image.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum AtlasMode {
+    /// One lightmap per material (the output contract's default).
+    #[default]
+    PerMaterial,
+    /// All materials' charts packed together into as few pages as `max_resolution` allows; a
+    /// material never spans two pages (its `MOZ_lightmap` names one texture). A material whose
+    /// own TEXCOORD_1 is kept keeps a page of its own.
+    Shared,
+}
+
 /// Atlas sizing knobs.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct UnwrapSettings {
@@ -35,6 +48,8 @@ pub struct UnwrapSettings {
     pub padding: u32,
     /// Keep or replace existing TEXCOORD_1.
     pub mode: UnwrapMode,
+    /// One lightmap per material, or shared pages.
+    pub atlas: AtlasMode,
 }
 
 /// The lightmap UVs of one instance.
@@ -58,11 +73,12 @@ impl InstanceUv {
     }
 }
 
-/// One lightmap atlas: the image that a material's instances share.
+/// One lightmap atlas (a page): the image that one material's instances share, or, with
+/// [`AtlasMode::Shared`], several materials'.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct AtlasInfo {
-    /// Index into `Scene::materials`.
-    pub material: usize,
+    /// Indices into `Scene::materials`, in increasing order.
+    pub materials: Vec<usize>,
     /// Width in texels.
     pub width: u32,
     /// Height in texels.
@@ -73,8 +89,11 @@ pub struct AtlasInfo {
     pub kept_existing_uvs: bool,
     /// Why the existing UVs were not kept, if there were any.
     pub note: Option<String>,
-    /// Charts, utilization and density of a new unwrap (None for kept UVs).
+    /// Charts, utilization and density of a new unwrap, over the whole page (None for kept UVs).
     pub stats: Option<AtlasStats>,
+    /// The same figures per material, in `materials` order (empty for kept UVs); `utilization` is
+    /// the page's.
+    pub material_stats: Vec<AtlasStats>,
     /// Per texel, the chart whose footprint holds it (u32::MAX: none), row-major; empty for kept
     /// UVs. Dilation fills a footprint's uncovered texels from its own chart only.
     #[serde(skip)]
@@ -270,50 +289,79 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
             }
         };
     }
-    let unwrapped: Vec<Result<Unwrapped, String>> =
+    let unwrapped: Vec<Result<(Charted, pack::Packed), String>> =
         shapes.par_iter().map(|&g| chart_unwrap(scene, &groups[g].1, tpu, refit, s)).collect();
-    let mut results: Vec<Result<(Vec<InstanceUv>, AtlasInfo), String>> = Vec::new();
-    for (g, ((mi, insts), (chosen, note))) in groups.into_iter().zip(existing).enumerate() {
-        results.push(match chosen {
-            Some((list, w, h)) => Ok((
-                list,
-                AtlasInfo {
-                    material: mi,
-                    width: w,
-                    height: h,
-                    instances: insts,
-                    kept_existing_uvs: true,
-                    note,
+    // Pages: (the groups on it, in order; the atlas).
+    let mut pages: Vec<(Vec<usize>, PageLayout)> = Vec::new();
+    let mut fresh: Vec<usize> = Vec::new();
+    for (g, (chosen, _)) in existing.iter().enumerate() {
+        match chosen {
+            Some((list, w, h)) => pages.push((
+                vec![g],
+                PageLayout {
+                    uvs: vec![list.clone()],
+                    width: *w,
+                    height: *h,
                     stats: None,
+                    material_stats: Vec::new(),
                     owner: Vec::new(),
                 },
             )),
-            None => match &unwrapped[shape_of[g]] {
-                Ok((list, w, h, stats, owner)) => Ok((
-                    list.clone(),
-                    AtlasInfo {
-                        material: mi,
-                        width: *w,
-                        height: *h,
-                        instances: insts,
-                        kept_existing_uvs: false,
-                        note,
-                        stats: Some(stats.clone()),
-                        owner: owner.clone(),
-                    },
-                )),
-                Err(e) => Err(e.clone()),
-            },
-        });
-    }
-    for r in results {
-        let (list, info) = r?;
-        let ai = atlases.len();
-        for (k, &ii) in info.instances.iter().enumerate() {
-            uvs[ii] = Some(list[k].clone());
-            atlas_of_instance[ii] = ai;
+            None => {
+                if let Err(e) = &unwrapped[shape_of[g]] {
+                    return Err(e.clone());
+                }
+                fresh.push(g);
+            }
         }
-        atlases.push(info);
+    }
+    let charted = |g: usize| match &unwrapped[shape_of[g]] {
+        Ok(v) => v,
+        Err(_) => unreachable!("errors returned above"),
+    };
+    match s.atlas {
+        AtlasMode::PerMaterial => {
+            let made: Vec<(usize, PageLayout)> = fresh
+                .par_iter()
+                .map(|&g| {
+                    let (c, packed) = charted(g);
+                    (g, layout(scene, &[(&groups[g].1, c)], packed, s.padding))
+                })
+                .collect();
+            pages.extend(made.into_iter().map(|(g, l)| (vec![g], l)));
+        }
+        AtlasMode::Shared => {
+            let parts: Vec<(&[usize], &Charted, &pack::Packed)> =
+                fresh.iter().map(|&g| (&groups[g].1[..], &charted(g).0, &charted(g).1)).collect();
+            for (members, page) in share_pages(scene, &parts, s) {
+                pages.push((members.iter().map(|&k| fresh[k]).collect(), page));
+            }
+        }
+    }
+    // Pages in the order of their first material (kept layouts and new ones interleave).
+    pages.sort_by_key(|(gs, _)| gs[0]);
+    for (gs, page) in pages {
+        let ai = atlases.len();
+        let mut instances = Vec::new();
+        for (k, &g) in gs.iter().enumerate() {
+            for (j, &ii) in groups[g].1.iter().enumerate() {
+                uvs[ii] = Some(page.uvs[k][j].clone());
+                atlas_of_instance[ii] = ai;
+                instances.push(ii);
+            }
+        }
+        let kept = page.stats.is_none();
+        atlases.push(AtlasInfo {
+            materials: gs.iter().map(|&g| groups[g].0).collect(),
+            width: page.width,
+            height: page.height,
+            instances,
+            kept_existing_uvs: kept,
+            note: if gs.len() == 1 { existing[gs[0]].1.clone() } else { None },
+            stats: page.stats,
+            material_stats: page.material_stats,
+            owner: page.owner,
+        });
     }
     Ok(Unwrap {
         atlases,
@@ -321,6 +369,47 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
         atlas_of_instance,
         texels_per_unit: tpu,
     })
+}
+
+/// Groups materials (in order) into shared pages: a page takes materials while their charts'
+/// covered texels stay under 85 % of a `max_resolution` square, and hands its last material on to
+/// the next page while the charts do not pack. Returns each page's members (indices into `parts`)
+/// and its layout.
+fn share_pages(
+    scene: &Scene,
+    parts: &[(&[usize], &Charted, &pack::Packed)],
+    s: &UnwrapSettings,
+) -> Vec<(Vec<usize>, PageLayout)> {
+    let capacity = 0.85 * (s.max_resolution as f64).powi(2);
+    let mut out = Vec::new();
+    let mut next = 0;
+    while next < parts.len() {
+        let mut take = vec![next];
+        let mut load = parts[next].2.covered as f64;
+        for k in next + 1..parts.len() {
+            if load + parts[k].2.covered as f64 > capacity {
+                break;
+            }
+            load += parts[k].2.covered as f64;
+            take.push(k);
+        }
+        loop {
+            let members: Vec<(&[usize], &Charted)> = take.iter().map(|&k| (parts[k].0, parts[k].1)).collect();
+            if take.len() == 1 {
+                // Alone, a material packs as it did when its density was chosen.
+                out.push((take.clone(), layout(scene, &members, parts[take[0]].2, s.padding)));
+                break;
+            }
+            let all: Vec<Chart> = members.iter().flat_map(|(_, c)| c.charts.iter().cloned()).collect();
+            if let Some(packed) = pack::pack(&all, s.padding, s.max_resolution) {
+                out.push((take.clone(), layout(scene, &members, &packed, s.padding)));
+                break;
+            }
+            take.pop();
+        }
+        next = take[take.len() - 1] + 1;
+    }
+    out
 }
 
 /// Whether two materials' instances are the same triangles up to one translation: same index
@@ -516,7 +605,7 @@ fn chart_unwrap(
     tpu: f32,
     refit: bool,
     s: &UnwrapSettings,
-) -> Result<Unwrapped, String> {
+) -> Result<(Charted, pack::Packed), String> {
     let mut tris: Vec<charts::Tri> = Vec::new();
     for (k, &ii) in insts.iter().enumerate() {
         let inst = &scene.instances[ii];
@@ -597,7 +686,8 @@ fn chart_unwrap(
             refits += 1;
             continue;
         }
-        return Ok(layout(scene, insts, &tris, &all, &packed, &charting.degenerate, s.padding, density));
+        let charted = Charted { tris, charts: all, degenerate: charting.degenerate, density, area };
+        return Ok((charted, packed));
     }
 }
 
@@ -605,8 +695,29 @@ fn chart_unwrap(
 /// left out).
 type CurvedCharts = (Vec<u32>, f32, Vec<Chart>, Vec<u32>);
 
-/// A new unwrap of one material: UVs per instance, atlas size, figures, footprint owners.
-type Unwrapped = (Vec<InstanceUv>, u32, u32, AtlasStats, Vec<u32>);
+/// One material's charts at the density it got, before they are placed.
+struct Charted {
+    /// The material's triangles (`slot` indexes its instances).
+    tris: Vec<charts::Tri>,
+    /// Its charts, in texels, unplaced.
+    charts: Vec<Chart>,
+    /// Triangles with no area (indices into `tris`).
+    degenerate: Vec<u32>,
+    /// Texels per unit.
+    density: f32,
+    /// Surface area (world units²).
+    area: f64,
+}
+
+/// A page's layout: UVs per member material and instance, size, figures, footprint owners.
+struct PageLayout {
+    uvs: Vec<Vec<InstanceUv>>,
+    width: u32,
+    height: u32,
+    stats: Option<AtlasStats>,
+    material_stats: Vec<AtlasStats>,
+    owner: Vec<u32>,
+}
 
 /// Per-atlas figures for the report and the bench.
 #[derive(Clone, Debug, Default, serde::Serialize)]
@@ -633,82 +744,96 @@ pub struct AtlasStats {
     pub texels_per_unit: f32,
 }
 
-#[allow(clippy::too_many_arguments)]
-fn layout(
-    scene: &Scene,
-    insts: &[usize],
-    tris: &[charts::Tri],
-    all: &[Chart],
-    packed: &pack::Packed,
-    degenerate: &[u32],
-    pad: u32,
-    density: f32,
-) -> Unwrapped {
-    let (w, h) = (packed.width, packed.height);
-    let size = Vec2::new(w as f32, h as f32);
-    // Per instance: output vertices keyed by (input vertex, UV bits); per triangle its corners and
-    // chart.
-    let mut verts: Vec<HashMap<(u32, u32, u32), u32>> = vec![HashMap::new(); insts.len()];
-    let mut out: Vec<InstanceUv> = insts
-        .iter()
-        .map(|&ii| {
-            let n = scene.instances[ii].triangle_count();
-            InstanceUv { uv: Vec::new(), xref: Vec::new(), indices: vec![0; 3 * n], chart: vec![0; n] }
-        })
-        .collect();
-    let mut put = |slot: usize, tri: usize, corners: [Vec2; 3], chart: u32| {
-        let inst = &scene.instances[insts[slot]];
-        let o = &mut out[slot];
-        for (k, corner) in corners.iter().enumerate() {
-            let src = inst.indices[3 * tri + k];
-            let uv = *corner / size;
-            let key = (src, uv.x.to_bits(), uv.y.to_bits());
-            let v = *verts[slot].entry(key).or_insert_with(|| {
-                o.uv.push(uv);
-                o.xref.push(src);
-                (o.uv.len() - 1) as u32
-            });
-            o.indices[3 * tri + k] = v;
-        }
-        o.chart[tri] = chart;
-    };
-    let mut texels_per_chart: Vec<u32> = Vec::with_capacity(all.len());
-    let mut owner = vec![u32::MAX; (w * h) as usize];
-    for (ci, ((c, at), f)) in all.iter().zip(&packed.placements).zip(&packed.footprints).enumerate() {
-        for (m, uv) in c.members.iter().zip(&c.uv) {
-            let t = &tris[*m as usize];
-            put(t.slot as usize, t.tri as usize, uv.map(|p| pack::place(c.kind, p, *at, pad)), ci as u32);
-        }
-        for y in 0..f.h {
-            for x in 0..f.w {
-                if f.mask[(y * f.w + x) as usize] {
-                    owner[((at.y + y) * w + at.x + x) as usize] = ci as u32;
-                }
-            }
-        }
-        if c.kind != ChartKind::Point {
-            texels_per_chart.push(f.covered);
-        }
-    }
-    // Faces with no area: a UV at the atlas corner, a chart of their own, no texel.
-    for &g in degenerate {
-        let t = &tris[g as usize];
-        put(t.slot as usize, t.tri as usize, [Vec2::ZERO; 3], all.len() as u32);
-    }
-    texels_per_chart.sort_unstable();
-    let count = |k: ChartKind| all.iter().filter(|c| c.kind == k).count() as u32;
-    let area = instances_area(scene, insts) * (density as f64).powi(2);
-    let stats = AtlasStats {
-        charts: all.len() as u32,
+/// Figures over some charts of a page: `prints` are their footprints, `texel_area` their
+/// surface area × density², `area` their surface area.
+fn figures(charts: &[Chart], prints: &[pack::Footprint], texel_area: f64, area: f64, w: u32, h: u32) -> AtlasStats {
+    let covered: u64 = prints.iter().map(|f| f.covered as u64).sum();
+    let mut texels: Vec<u32> =
+        charts.iter().zip(prints).filter(|(c, _)| c.kind != ChartKind::Point).map(|(_, f)| f.covered).collect();
+    texels.sort_unstable();
+    let count = |k: ChartKind| charts.iter().filter(|c| c.kind == k).count() as u32;
+    AtlasStats {
+        charts: charts.len() as u32,
         flat_charts: count(ChartKind::Planar),
         curved_charts: count(ChartKind::Curved),
         point_charts: count(ChartKind::Point),
         strip_charts: count(ChartKind::Strip),
-        covered_texels: packed.covered,
-        utilization: packed.covered as f64 / (w as f64 * h as f64),
-        median_chart_texels: texels_per_chart.get(texels_per_chart.len() / 2).copied().unwrap_or(0) as f64,
-        border_overhead: packed.covered as f64 / area.max(f64::MIN_POSITIVE),
-        texels_per_unit: density,
-    };
-    (out, w, h, stats, owner)
+        covered_texels: covered,
+        utilization: covered as f64 / (w as f64 * h as f64),
+        median_chart_texels: texels.get(texels.len() / 2).copied().unwrap_or(0) as f64,
+        border_overhead: covered as f64 / texel_area.max(f64::MIN_POSITIVE),
+        texels_per_unit: (texel_area / area.max(f64::MIN_POSITIVE)).sqrt() as f32,
+    }
+}
+
+/// Places the members' charts as `packed` says (its placements follow the members' charts in
+/// order) and writes their UVs: one page.
+fn layout(scene: &Scene, members: &[(&[usize], &Charted)], packed: &pack::Packed, pad: u32) -> PageLayout {
+    let (w, h) = (packed.width, packed.height);
+    let size = Vec2::new(w as f32, h as f32);
+    let total_charts: usize = members.iter().map(|(_, c)| c.charts.len()).sum();
+    let mut owner = vec![u32::MAX; (w * h) as usize];
+    let mut uvs = Vec::new();
+    let mut material_stats = Vec::new();
+    let mut base = 0usize;
+    for (mk, (insts, c)) in members.iter().enumerate() {
+        // Per instance: output vertices keyed by (input vertex, UV bits); per triangle its corners
+        // and chart.
+        let mut verts: Vec<HashMap<(u32, u32, u32), u32>> = vec![HashMap::new(); insts.len()];
+        let mut out: Vec<InstanceUv> = insts
+            .iter()
+            .map(|&ii| {
+                let n = scene.instances[ii].triangle_count();
+                InstanceUv { uv: Vec::new(), xref: Vec::new(), indices: vec![0; 3 * n], chart: vec![0; n] }
+            })
+            .collect();
+        let mut put = |slot: usize, tri: usize, corners: [Vec2; 3], chart: u32| {
+            let inst = &scene.instances[insts[slot]];
+            let o = &mut out[slot];
+            for (k, corner) in corners.iter().enumerate() {
+                let src = inst.indices[3 * tri + k];
+                let uv = *corner / size;
+                let key = (src, uv.x.to_bits(), uv.y.to_bits());
+                let v = *verts[slot].entry(key).or_insert_with(|| {
+                    o.uv.push(uv);
+                    o.xref.push(src);
+                    (o.uv.len() - 1) as u32
+                });
+                o.indices[3 * tri + k] = v;
+            }
+            o.chart[tri] = chart;
+        };
+        let n = c.charts.len();
+        let (placed, prints) = (&packed.placements[base..base + n], &packed.footprints[base..base + n]);
+        for (k, ((chart, at), f)) in c.charts.iter().zip(placed).zip(prints).enumerate() {
+            let ci = (base + k) as u32;
+            for (m, uv) in chart.members.iter().zip(&chart.uv) {
+                let t = &c.tris[*m as usize];
+                put(t.slot as usize, t.tri as usize, uv.map(|p| pack::place(chart.kind, p, *at, pad)), ci);
+            }
+            for y in 0..f.h {
+                for x in 0..f.w {
+                    if f.mask[(y * f.w + x) as usize] {
+                        owner[((at.y + y) * w + at.x + x) as usize] = ci;
+                    }
+                }
+            }
+        }
+        // Faces with no area: a UV at the atlas corner, a chart of their own, no texel.
+        for &g in &c.degenerate {
+            let t = &c.tris[g as usize];
+            put(t.slot as usize, t.tri as usize, [Vec2::ZERO; 3], (total_charts + mk) as u32);
+        }
+        material_stats.push(figures(&c.charts, prints, c.area * (c.density as f64).powi(2), c.area, w, h));
+        uvs.push(out);
+        base += n;
+    }
+    let all: Vec<Chart> = members.iter().flat_map(|(_, c)| c.charts.iter().cloned()).collect();
+    let texel_area: f64 = members.iter().map(|(_, c)| c.area * (c.density as f64).powi(2)).sum();
+    let area: f64 = members.iter().map(|(_, c)| c.area).sum();
+    let stats = figures(&all, &packed.footprints, texel_area, area, w, h);
+    for m in &mut material_stats {
+        m.utilization = stats.utilization;
+    }
+    PageLayout { uvs, width: w, height: h, stats: Some(stats), material_stats, owner }
 }

@@ -253,7 +253,7 @@ fn materials_holding_the_same_mesh_at_different_places_share_one_lightmap_layout
     s.unwrap.texel_budget = 2048;
     s.hemicube_resolution = 8;
     let baked = bake_in_memory(&path, &s).unwrap();
-    let atlas = |m: usize| baked.unwrap.atlases.iter().find(|x| x.material == m).unwrap();
+    let atlas = |m: usize| baked.unwrap.atlases.iter().find(|x| x.materials == [m]).unwrap();
     let (aa, ab) = (atlas(a), atlas(b));
     assert_eq!((aa.width, aa.height), (ab.width, ab.height));
     assert_eq!(aa.instances.len(), ab.instances.len());
