@@ -565,7 +565,10 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
     for e in &texels.elements {
         let lm = &lightmaps[e.atlas as usize];
         let px = lm.texels[(e.y * lm.width + e.x) as usize];
-        add(&mut materials[report_of[scene.instances[e.instance as usize].material]].texel_sum, DVec3::from(px.map(f64::from)));
+        add(
+            &mut materials[report_of[scene.instances[e.instance as usize].material]].texel_sum,
+            DVec3::from(px.map(f64::from)),
+        );
     }
     if hidden > 0 {
         warnings.push(format!(

@@ -371,43 +371,57 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
     })
 }
 
-/// Groups materials (in order) into shared pages: a page takes materials while their charts'
-/// covered texels stay under 85 % of a `max_resolution` square, and hands its last material on to
-/// the next page while the charts do not pack. Returns each page's members (indices into `parts`)
-/// and its layout.
+/// Groups materials into shared pages: first fit, largest first, into pages whose charts'
+/// covered texels stay under 85 % of a `max_resolution` square; a page whose charts do not pack
+/// hands materials on (its largest-numbered ones) until it is 8 % lighter, and those are grouped
+/// again the same way. Returns each page's members (indices into `parts`, increasing) and its
+/// layout.
 fn share_pages(
     scene: &Scene,
     parts: &[(&[usize], &Charted, &pack::Packed)],
     s: &UnwrapSettings,
 ) -> Vec<(Vec<usize>, PageLayout)> {
     let capacity = 0.85 * (s.max_resolution as f64).powi(2);
+    let load = |k: usize| parts[k].2.covered as f64;
     let mut out = Vec::new();
-    let mut next = 0;
-    while next < parts.len() {
-        let mut take = vec![next];
-        let mut load = parts[next].2.covered as f64;
-        for k in next + 1..parts.len() {
-            if load + parts[k].2.covered as f64 > capacity {
-                break;
+    let mut pending: Vec<usize> = (0..parts.len()).collect();
+    while !pending.is_empty() {
+        pending.sort_by(|&a, &b| load(b).total_cmp(&load(a)).then(a.cmp(&b)));
+        let mut bins: Vec<(f64, Vec<usize>)> = Vec::new();
+        for &k in &pending {
+            match bins.iter_mut().find(|b| b.0 + load(k) <= capacity) {
+                Some(b) => {
+                    b.0 += load(k);
+                    b.1.push(k);
+                }
+                None => bins.push((load(k), vec![k])),
             }
-            load += parts[k].2.covered as f64;
-            take.push(k);
         }
-        loop {
-            let members: Vec<(&[usize], &Charted)> = take.iter().map(|&k| (parts[k].0, parts[k].1)).collect();
-            if take.len() == 1 {
-                // Alone, a material packs as it did when its density was chosen.
-                out.push((take.clone(), layout(scene, &members, parts[take[0]].2, s.padding)));
-                break;
+        pending.clear();
+        for (mut weight, mut take) in bins {
+            take.sort_unstable();
+            loop {
+                let members: Vec<(&[usize], &Charted)> = take.iter().map(|&k| (parts[k].0, parts[k].1)).collect();
+                if take.len() == 1 {
+                    // Alone, a material packs as it did when its density was chosen.
+                    out.push((take.clone(), layout(scene, &members, parts[take[0]].2, s.padding)));
+                    break;
+                }
+                let all: Vec<Chart> = members.iter().flat_map(|(_, c)| c.charts.iter().cloned()).collect();
+                if let Some(packed) = pack::pack(&all, s.padding, s.max_resolution) {
+                    out.push((take.clone(), layout(scene, &members, &packed, s.padding)));
+                    break;
+                }
+                // Too full: materials go on to another page until this one is 8 % lighter (one at
+                // a time, a nearly full page would be packed again for each).
+                let target = 0.92 * weight;
+                while take.len() > 1 && weight > target {
+                    let k = take.pop().expect("more than one");
+                    weight -= load(k);
+                    pending.push(k);
+                }
             }
-            let all: Vec<Chart> = members.iter().flat_map(|(_, c)| c.charts.iter().cloned()).collect();
-            if let Some(packed) = pack::pack(&all, s.padding, s.max_resolution) {
-                out.push((take.clone(), layout(scene, &members, &packed, s.padding)));
-                break;
-            }
-            take.pop();
         }
-        next = take[take.len() - 1] + 1;
     }
     out
 }

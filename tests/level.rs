@@ -46,3 +46,59 @@ fn pandora_gets_surface_charts_tight_atlases_a_balanced_audit_and_a_preview_from
     let lit = picture.pixels.iter().filter(|p| p.max_element() > 0.0).count();
     assert!(lit as f64 > 0.9 * picture.pixels.len() as f64, "{lit} of {} pixels lit", picture.pixels.len());
 }
+
+#[test]
+fn pandora_in_shared_pages_fills_one_page_that_every_material_names_and_keeps_its_light() {
+    let path = shared_scenes().join("calinou_pandora/pandora.gltf");
+    let mut s = Quality::Medium.settings();
+    s.hemicube_resolution = 4;
+    s.sky = [1.0; 3];
+    s.preview = false;
+    let own = bake_in_memory(&path, &s).expect("pandora bakes");
+    s.unwrap.atlas = bake::unwrap::AtlasMode::Shared;
+    let dir = tempfile::tempdir().unwrap();
+    bake::bake(&path, dir.path(), &s).expect("pandora bakes into shared pages");
+    let read = |f: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join(f)).unwrap()).unwrap()
+    };
+    let (r, doc) = (read("report.json"), read("pandora.gltf"));
+    // 293,000 covered texels fit one page of 1024²: all 206 materials share it.
+    let pages = r["pages"].as_array().unwrap();
+    assert_eq!(pages.len(), 1, "{pages:?}");
+    let page = &pages[0];
+    let file = page["lightmap"].as_str().unwrap();
+    let mats = r["materials"].as_array().unwrap();
+    assert_eq!(mats.len(), 206);
+    assert_eq!(page["materials"].as_array().unwrap().len(), 206);
+    let (w, h) = (page["width"].as_u64().unwrap(), page["height"].as_u64().unwrap());
+    assert!(w <= 1024 && h <= 1024, "{w}×{h}");
+    // Packed together the charts leave fewer holes than 206 atlases do (91.5 % there).
+    let u = page["atlas"]["utilization"].as_f64().unwrap();
+    assert!(u > 0.9, "page utilization {u:.3}");
+    let (pw, ph, _) = bake::lightmap::read_exr(&dir.path().join(file)).unwrap();
+    assert_eq!((pw as u64, ph as u64), (w, h));
+    // Every material's MOZ_lightmap names the page's image.
+    for m in mats {
+        assert_eq!(m["lightmap"].as_str(), Some(file), "{}", m["name"]);
+        let gi = m["gltf_index"].as_u64().unwrap() as usize;
+        let tex = doc["materials"][gi]["extensions"]["MOZ_lightmap"]["index"].as_u64().unwrap() as usize;
+        let img = doc["textures"][tex]["source"].as_u64().unwrap() as usize;
+        assert_eq!(doc["images"][img]["uri"].as_str(), Some(file), "{}", m["name"]);
+    }
+    assert!(r["energy"]["balance_error"].as_f64().unwrap() < 0.005, "{}", r["energy"]["balance_error"]);
+    // The same charts at the same density, placed elsewhere: only which texels form a sending
+    // patch changes (patches are 4×4 blocks of the page), so each material's incident power stays
+    // within that discretization (1.0 % measured at hemicube 4) and the whole scene's closer still
+    // (0.12 %).
+    let area: f64 = own.report.materials.iter().map(|m| m.area).sum();
+    let (mut total, mut total_own) = (0.0, 0.0);
+    for (m, o) in mats.iter().zip(&own.report.materials) {
+        assert_eq!(m["name"].as_str(), Some(o.name.as_str()));
+        let e = m["energy"][0].as_f64().unwrap();
+        (total, total_own) = (total + e, total_own + o.energy[0]);
+        if o.area > 0.01 * area {
+            assert!((e / o.energy[0] - 1.0).abs() < 0.025, "{}: {e} vs {} in its own atlas", o.name, o.energy[0]);
+        }
+    }
+    assert!((total / total_own - 1.0).abs() < 0.005, "incident power {total} vs {total_own}");
+}

@@ -5,7 +5,7 @@
 mod common;
 
 use bake::raster::for_each_covered;
-use common::bakeable::{bake_into, inputs, MAX_TRIANGLES};
+use common::bakeable::{bake_into, inputs, quick, MAX_TRIANGLES};
 use glam::Vec2;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
@@ -69,14 +69,26 @@ fn bakes() -> &'static [(PathBuf, PathBuf)] {
         let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("tools");
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        inputs(&dir, MAX_TRIANGLES)
-            .into_iter()
-            .enumerate()
-            .map(|(i, input)| {
-                let out = bake_into(&input, &dir, i);
-                (input, out)
-            })
-            .collect()
+        let mut all: Vec<(PathBuf, PathBuf)> = Vec::new();
+        for (i, input) in inputs(&dir, MAX_TRIANGLES).into_iter().enumerate() {
+            let out = bake_into(&input, &dir, i);
+            all.push((input.clone(), out));
+            // Scenes with several baked materials again with `--atlas shared`: their pages must
+            // load and read back the same way.
+            let scene = bake::scene::load(&input).unwrap();
+            let used: BTreeSet<usize> = scene.instances.iter().map(|inst| inst.material).collect();
+            if used.len() > 1 {
+                let mut s = quick();
+                s.unwrap.atlas = bake::unwrap::AtlasMode::Shared;
+                let shared = dir.join(format!("shared{i}"));
+                bake::bake(&input, &shared, &s).unwrap_or_else(|e| panic!("{e}"));
+                all.push((
+                    input.clone(),
+                    shared.join(format!("{}.gltf", input.file_stem().unwrap().to_string_lossy())),
+                ));
+            }
+        }
+        all
     })
 }
 
@@ -308,32 +320,44 @@ fn check_in_blender(make: &dyn Fn() -> Command, name: &str) {
             claimed.insert(node);
         }
 
-        // Each lightmap opens as a float image of the reported size; its covered texels sum to the
-        // report's texel sum.
+        // Each lightmap opens as a float image of the reported size; the texels that its materials
+        // cover (one material's, or a shared page's) sum to those materials' texel sums.
         for img in b["images"].as_array().unwrap() {
-            let m = report["materials"]
+            let uri = urlencoding::decode(img["uri"].as_str().unwrap()).unwrap().to_string();
+            let readers: Vec<&Value> = report["materials"]
                 .as_array()
                 .unwrap()
                 .iter()
-                .find(|m| m["lightmap"].as_str().unwrap() == urlencoding::decode(img["uri"].as_str().unwrap()).unwrap())
-                .unwrap();
-            let (w, h) = (m["width"].as_u64().unwrap() as usize, m["height"].as_u64().unwrap() as usize);
+                .filter(|m| m["lightmap"].as_str() == Some(&uri))
+                .collect();
+            assert!(!readers.is_empty(), "{name}: no material reads {uri}");
+            let page =
+                report["pages"].as_array().unwrap().iter().find(|p| p["lightmap"].as_str() == Some(&uri)).unwrap();
+            assert_eq!(page["materials"].as_array().unwrap().len(), readers.len(), "{name}: readers of {uri}");
+            let (w, h) = (page["width"].as_u64().unwrap() as usize, page["height"].as_u64().unwrap() as usize);
             assert_eq!((img["width"].as_u64().unwrap() as usize, img["height"].as_u64().unwrap() as usize), (w, h));
             assert_eq!(img["float"], true, "{name}: {} loads as float", img["uri"]);
             let bytes = std::fs::read(PathBuf::from(img["pixels"].as_str().unwrap())).unwrap();
             let px: &[f32] = bytemuck::cast_slice(&bytes);
-            let mi = scene.materials.iter().position(|x| x.name == m["name"].as_str().unwrap()).unwrap();
-            let set = m["tex_coord"].as_u64().unwrap() as usize;
             let mut covered = vec![false; w * h];
-            for inst in scene.instances.iter().filter(|i| i.material == mi) {
-                for t in 0..inst.triangle_count() {
-                    let c = [0, 1, 2]
-                        .map(|k| inst.texcoords[set][inst.indices[3 * t + k] as usize] * Vec2::new(w as f32, h as f32));
-                    let [p0, p1, p2] = inst.triangle(t);
-                    if (p1 - p0).cross(p2 - p0).length() > 0.0 {
-                        for_each_covered(c, w as u32, h as u32, |x, y, _, _| {
-                            covered[y as usize * w + x as usize] = true
+            let mut want = [0.0f64; 3];
+            for m in &readers {
+                let mi = scene.materials.iter().position(|x| x.name == m["name"].as_str().unwrap()).unwrap();
+                let set = m["tex_coord"].as_u64().unwrap() as usize;
+                for k in 0..3 {
+                    want[k] += m["texel_sum"][k].as_f64().unwrap();
+                }
+                for inst in scene.instances.iter().filter(|i| i.material == mi) {
+                    for t in 0..inst.triangle_count() {
+                        let c = [0, 1, 2].map(|k| {
+                            inst.texcoords[set][inst.indices[3 * t + k] as usize] * Vec2::new(w as f32, h as f32)
                         });
+                        let [p0, p1, p2] = inst.triangle(t);
+                        if (p1 - p0).cross(p2 - p0).length() > 0.0 {
+                            for_each_covered(c, w as u32, h as u32, |x, y, _, _| {
+                                covered[y as usize * w + x as usize] = true
+                            });
+                        }
                     }
                 }
             }
@@ -349,12 +373,12 @@ fn check_in_blender(make: &dyn Fn() -> Command, name: &str) {
                 }
             }
             for k in 0..3 {
-                let want = m["texel_sum"][k].as_f64().unwrap();
                 assert!(
-                    (sum[k] - want).abs() <= 1e-3 * want.abs().max(1e-9),
-                    "{name}: {} channel {k}: {} vs report {want}",
+                    (sum[k] - want[k]).abs() <= 1e-3 * want[k].abs().max(1e-9),
+                    "{name}: {} channel {k}: {} vs report {}",
                     img["uri"],
-                    sum[k]
+                    sum[k],
+                    want[k]
                 );
             }
         }
