@@ -396,3 +396,38 @@ fn max_memory_keeps_the_peak_under_the_limit_and_the_lightmaps_unchanged() {
     assert_eq!(floor["rows"]["kept"].as_u64(), Some(0));
     assert!(floor["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("over --max-memory 1")));
 }
+
+#[test]
+fn atlas_shared_writes_one_page_for_the_cornell_box_that_all_its_materials_name() {
+    // Unwrapped anew: a material whose own TEXCOORD_1 is kept keeps a page of its own.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("baked");
+    let o = bake()
+        .arg(fixtures().join("cornell_box/CornellBox.glb"))
+        .args(["--quality", "draft", "--no-preview", "--atlas", "shared", "--unwrap", "always", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let files: Vec<String> = std::fs::read_dir(out.join("lightmaps"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into())
+        .collect();
+    assert_eq!(files, ["page_0.exr"]);
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("CornellBox.gltf")).unwrap()).unwrap();
+    let names: Vec<&str> = r["materials"].as_array().unwrap().iter().map(|m| m["name"].as_str().unwrap()).collect();
+    assert_eq!(r["pages"][0]["materials"].as_array().unwrap().len(), names.len());
+    assert!(names.len() > 1);
+    let textures: std::collections::BTreeSet<u64> = doc["materials"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|m| m["extensions"]["MOZ_lightmap"]["index"].as_u64())
+        .collect();
+    assert_eq!(textures.len(), 1, "every material names the one page");
+    let image = doc["textures"][*textures.first().unwrap() as usize]["source"].as_u64().unwrap() as usize;
+    assert_eq!(doc["images"][image]["uri"], "lightmaps/page_0.exr");
+}
