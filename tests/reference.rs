@@ -1,6 +1,6 @@
 //! tools/reference.py (Mitsuba 3) checked against closed-form answers before it is trusted as the
-//! reference of the accuracy–time curve. `.ci/run` installs it (tools/.venv-ref); in CI a missing
-//! venv fails the test, elsewhere the test says why it skips.
+//! reference of the accuracy–time curve. `.ci/run` installs it (tools/.venv-ref); without it the
+//! tests that run it show as ignored (in CI, where `CI` is set, they fail instead).
 
 mod common;
 
@@ -12,16 +12,9 @@ use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn python() -> Option<PathBuf> {
-    let py = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/.venv-ref/bin/python");
-    if py.is_file() {
-        return Some(py);
-    }
-    if std::env::var_os("CI").is_some() {
-        panic!("tools/.venv-ref (pip mitsuba openexr numpy matplotlib) is required in CI (.ci/run installs it)");
-    }
-    eprintln!("skipping: tools/.venv-ref not installed (see .ci/run)");
-    None
+/// The reference's Python (tools/.venv-ref).
+fn python() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/.venv-ref/bin/python")
 }
 
 struct Texel {
@@ -94,7 +87,7 @@ fn check(texels: &[Texel], expected: impl Fn(Vec3) -> f64, slack: f64, mean_tol:
 }
 
 fn furnace(rho: f32) {
-    let Some(py) = python() else { return };
+    let py = python();
     let dir = tempfile::tempdir().unwrap();
     let mut sb = SceneBuilder::default();
     let l = 2.0f32;
@@ -110,19 +103,16 @@ fn furnace(rho: f32) {
     assert!((b / r - 1.0).abs() < 0.01, "bake / reference = {}", b / r);
 }
 
-#[test]
 fn reference_gives_the_white_furnace_pi_l_over_one_minus_rho_at_rho_0_5() {
     furnace(0.5);
 }
 
-#[test]
 fn reference_gives_the_white_furnace_pi_l_over_one_minus_rho_at_rho_0_95_without_roulette_bias() {
     furnace(0.95);
 }
 
-#[test]
 fn reference_gives_lamberts_contour_formula_under_an_emitting_square() {
-    let Some(py) = python() else { return };
+    let py = python();
     let dir = tempfile::tempdir().unwrap();
     let mut sb = SceneBuilder::default();
     let black = sb.material(Mat::diffuse(0.0));
@@ -138,9 +128,8 @@ fn reference_gives_lamberts_contour_formula_under_an_emitting_square() {
     check(&receiver, |p| PI * point_to_polygon(p, Vec3::Z, &emitter), 1e-3, 0.005, "plates");
 }
 
-#[test]
 fn reference_gives_i_cos_over_d_squared_under_a_point_light() {
-    let Some(py) = python() else { return };
+    let py = python();
     let dir = tempfile::tempdir().unwrap();
     let mut sb = SceneBuilder::default();
     let black = sb.material(Mat::diffuse(0.0));
@@ -157,9 +146,8 @@ fn reference_gives_i_cos_over_d_squared_under_a_point_light() {
     check(&texels, expected, 1e-4, 1e-4, "point light");
 }
 
-#[test]
 fn curve_tool_writes_the_csv_plot_and_table_and_sampling_the_light_directly_lowers_the_error() {
-    let Some(py) = python() else { return };
+    let py = python();
     let dir = tempfile::tempdir().unwrap();
     let o = Command::new(py)
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/curve.py"))
@@ -195,7 +183,6 @@ fn curve_tool_writes_the_csv_plot_and_table_and_sampling_the_light_directly_lowe
     assert!(std::fs::read_to_string(dir.path().join("accuracy_time.md")).unwrap().lines().count() == rows.len() + 2);
 }
 
-#[test]
 fn curve_tool_sweeps_around_the_medium_preset_that_the_baker_uses() {
     let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/curve.py")).unwrap();
     let line = text.lines().find(|l| l.starts_with("MEDIUM = {")).expect("MEDIUM in tools/curve.py");
@@ -209,4 +196,43 @@ fn curve_tool_sweeps_around_the_medium_preset_that_the_baker_uses() {
     assert_eq!(num("patch-size"), k.patch_size as f64);
     assert_eq!(num("tolerance"), k.tolerance);
     assert_eq!(num("interpolate") as f32, k.interpolate);
+}
+
+fn main() {
+    use common::trials::{run, Tool};
+    let tool = |what, found| -> &'static Tool { Box::leak(Box::new(Tool { what, found })) };
+    let mitsuba = tool("Mitsuba 3 (pip mitsuba in tools/.venv-ref)", python().is_file());
+    let none = tool("nothing", true);
+    run(vec![
+        (
+            "reference_gives_the_white_furnace_pi_l_over_one_minus_rho_at_rho_0_5",
+            mitsuba,
+            reference_gives_the_white_furnace_pi_l_over_one_minus_rho_at_rho_0_5,
+        ),
+        (
+            "reference_gives_the_white_furnace_pi_l_over_one_minus_rho_at_rho_0_95_without_roulette_bias",
+            mitsuba,
+            reference_gives_the_white_furnace_pi_l_over_one_minus_rho_at_rho_0_95_without_roulette_bias,
+        ),
+        (
+            "reference_gives_lamberts_contour_formula_under_an_emitting_square",
+            mitsuba,
+            reference_gives_lamberts_contour_formula_under_an_emitting_square,
+        ),
+        (
+            "reference_gives_i_cos_over_d_squared_under_a_point_light",
+            mitsuba,
+            reference_gives_i_cos_over_d_squared_under_a_point_light,
+        ),
+        (
+            "curve_tool_writes_the_csv_plot_and_table_and_sampling_the_light_directly_lowers_the_error",
+            mitsuba,
+            curve_tool_writes_the_csv_plot_and_table_and_sampling_the_light_directly_lowers_the_error,
+        ),
+        (
+            "curve_tool_sweeps_around_the_medium_preset_that_the_baker_uses",
+            none,
+            curve_tool_sweeps_around_the_medium_preset_that_the_baker_uses,
+        ),
+    ])
 }

@@ -1,6 +1,6 @@
 //! The bake checked by the real tools users judge it with: the Khronos glTF-Validator, Blender 3.4
 //! (Debian's `blender`) and Blender 5 (pip `bpy` 5.0.1 in tools/.venv-bpy). `.ci/run` installs all
-//! three; in CI a missing tool fails the test, elsewhere the test says why it skips.
+//! three; a missing tool's tests show as ignored (in CI, where `CI` is set, they fail instead).
 
 mod common;
 
@@ -15,17 +15,6 @@ use std::time::{Duration, Instant};
 
 fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// Fails in CI, skips with a printed reason elsewhere.
-fn require(found: bool, what: &str) -> bool {
-    if !found {
-        if std::env::var_os("CI").is_some() {
-            panic!("{what} is required in CI (.ci/run installs it)");
-        }
-        eprintln!("skipping: {what} not installed (see .ci/run)");
-    }
-    found
 }
 
 /// Runs a tool with its output in files and a time limit: a tool that hangs fails the test naming
@@ -117,11 +106,7 @@ fn issues(report: &Value) -> Vec<(String, i64, String)> {
         .collect()
 }
 
-#[test]
 fn validator_finds_nothing_the_bake_introduced_beyond_the_expected_exr_and_lightmap_notes() {
-    if !require(repo().join("tools/node_modules/gltf-validator").is_dir(), "gltf-validator (npm, in tools/)") {
-        return;
-    }
     for (input, out) in bakes() {
         let report_in = validate(input);
         let before: BTreeSet<(String, i64, String)> = issues(&report_in).into_iter().collect();
@@ -385,12 +370,7 @@ fn check_in_blender(make: &dyn Fn() -> Command, name: &str) {
     }
 }
 
-#[test]
 fn blender_3_4_imports_the_bake_with_lightmap_uvs_and_float_lightmaps() {
-    let found = Command::new("blender").arg("--version").output().is_ok_and(|o| o.status.success());
-    if !require(found, "Blender 3.4 (apt package blender)") {
-        return;
-    }
     let script = repo().join("tools/blender_check.py");
     check_in_blender(
         &|| {
@@ -402,12 +382,8 @@ fn blender_3_4_imports_the_bake_with_lightmap_uvs_and_float_lightmaps() {
     );
 }
 
-#[test]
 fn blender_5_imports_the_bake_with_lightmap_uvs_and_float_lightmaps() {
     let py = repo().join("tools/.venv-bpy/bin/python");
-    if !require(py.is_file(), "Blender 5 (pip bpy==5.0.1 in tools/.venv-bpy)") {
-        return;
-    }
     let script = repo().join("tools/blender_check.py");
     check_in_blender(
         &|| {
@@ -427,12 +403,7 @@ fn picture_difference(a: &image::RgbImage, b: &image::RgbImage) -> (f64, f64, u8
     (mean(a), mean(b), d[d.len() / 2], d[d.len() * 99 / 100])
 }
 
-#[test]
 fn blender_3_4_renders_the_wired_lightmaps_like_preview_png() {
-    let found = Command::new("blender").arg("--version").output().is_ok_and(|o| o.status.success());
-    if !require(found, "Blender 3.4 (apt package blender)") {
-        return;
-    }
     // Automatic camera, the file's camera (perspective with a parent, and an aspect ratio of 1),
     // base colour and emissive textures, a fully metallic default material.
     let wanted = ["CornellBox.glb", "Duck.glb", "MultiUVTest.glb", "Cameras.gltf", "BoxTextured.gltf"];
@@ -472,11 +443,7 @@ fn blender_3_4_renders_the_wired_lightmaps_like_preview_png() {
     assert_eq!(seen.len(), wanted.len(), "every wanted scene is among the bakes: {seen:?}");
 }
 
-#[test]
 fn validator_finds_no_error_and_recognises_every_image_of_the_web_variant() {
-    if !require(repo().join("tools/node_modules/gltf-validator").is_dir(), "gltf-validator (npm, in tools/)") {
-        return;
-    }
     let dir = tempfile::tempdir().unwrap();
     let mut s = common::bakeable::quick();
     s.web = true;
@@ -491,4 +458,46 @@ fn validator_finds_no_error_and_recognises_every_image_of_the_web_variant() {
         Some(5),
         "{report}"
     );
+}
+
+fn main() {
+    use common::trials::{run, Tool};
+    let tool = |what, found| -> &'static Tool { Box::leak(Box::new(Tool { what, found })) };
+    let validator = tool(
+        "the glTF-Validator (npm gltf-validator in tools/)",
+        repo().join("tools/node_modules/gltf-validator").is_dir(),
+    );
+    let blender_3 = tool(
+        "Blender 3.4 (apt package blender)",
+        Command::new("blender").arg("--version").output().is_ok_and(|o| o.status.success()),
+    );
+    let blender_5 =
+        tool("Blender 5 (pip bpy==5.0.1 in tools/.venv-bpy)", repo().join("tools/.venv-bpy/bin/python").is_file());
+    run(vec![
+        (
+            "validator_finds_nothing_the_bake_introduced_beyond_the_expected_exr_and_lightmap_notes",
+            validator,
+            validator_finds_nothing_the_bake_introduced_beyond_the_expected_exr_and_lightmap_notes,
+        ),
+        (
+            "validator_finds_no_error_and_recognises_every_image_of_the_web_variant",
+            validator,
+            validator_finds_no_error_and_recognises_every_image_of_the_web_variant,
+        ),
+        (
+            "blender_3_4_imports_the_bake_with_lightmap_uvs_and_float_lightmaps",
+            blender_3,
+            blender_3_4_imports_the_bake_with_lightmap_uvs_and_float_lightmaps,
+        ),
+        (
+            "blender_3_4_renders_the_wired_lightmaps_like_preview_png",
+            blender_3,
+            blender_3_4_renders_the_wired_lightmaps_like_preview_png,
+        ),
+        (
+            "blender_5_imports_the_bake_with_lightmap_uvs_and_float_lightmaps",
+            blender_5,
+            blender_5_imports_the_bake_with_lightmap_uvs_and_float_lightmaps,
+        ),
+    ])
 }

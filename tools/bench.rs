@@ -201,6 +201,7 @@ fn large(root: &Path) {
     println!("\n| scene (default preset, --sky 1) | triangles | texels | load | unwrap | texels | BVH | form factors | solve | write | total |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
     let mut unwrap_rows = Vec::new();
+    let mut shared_rows = Vec::new();
     // The synthetic level of tools/make_level.py (64 rooms, 90,880 triangles, 195 materials).
     std::fs::create_dir_all(&out).expect("temporary folder");
     let level = out.join("level.gltf");
@@ -253,16 +254,50 @@ fn large(root: &Path) {
             cell("solve"),
             cell("write")
         );
-        unwrap_rows.push((name, unwrap_figures(&r)));
+        unwrap_rows.push((name.clone(), unwrap_figures(&r)));
+        // The unwrap alone, in this process: one atlas per material, then shared pages.
+        let sc = scene::load(&input).expect("scene loads");
+        let mut s = Settings::default();
+        let t = Instant::now();
+        unwrap::unwrap(&sc, &s.unwrap).expect("unwraps");
+        let own = t.elapsed().as_secs_f64();
+        s.unwrap.atlas = unwrap::AtlasMode::Shared;
+        let t = Instant::now();
+        let uw = unwrap::unwrap(&sc, &s.unwrap).expect("unwraps into shared pages");
+        let pages = t.elapsed().as_secs_f64();
+        shared_rows.push((name, shared_figures(&uw, own, pages)));
     }
     println!(
-        "\n| scene | texels per metre | utilization (all atlases) | worst atlas ≥ 32×32 | charts (flat / curved / strip / point) | median chart texels | covered / area·density² | unwrap share | peak |"
+        "\n| scene | texels per metre | utilization (all atlases) | worst atlas ≥ 32×32 | charts (flat / curved / strip / point) | median over atlases of the median chart texels | covered / area·density² | unwrap share | peak |"
     );
     println!("|---|---|---|---|---|---|---|---|---|");
     for (name, row) in unwrap_rows {
         println!("| {name} | {row} |");
     }
+    println!(
+        "\n| scene (`--atlas shared`, unwrap alone) | pages | page sizes | utilization | median chart texels (all charts, points left out) | unwrap per material | unwrap into pages |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for (name, row) in shared_rows {
+        println!("| {name} | {row} |");
+    }
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The shared-page columns: pages, their sizes, covered over page texels, the median chart over
+/// all pages (the largest page's when there are several), both unwraps' seconds.
+fn shared_figures(uw: &unwrap::Unwrap, own: f64, pages: f64) -> String {
+    let covered: u64 = uw.atlases.iter().filter_map(|a| a.stats.as_ref()).map(|a| a.covered_texels).sum();
+    let texels: u64 = uw.atlases.iter().map(|a| a.width as u64 * a.height as u64).sum();
+    let sizes: Vec<String> = uw.atlases.iter().map(|a| format!("{}×{}", a.width, a.height)).collect();
+    let sizes = if sizes.len() > 4 { format!("{}, …", sizes[..4].join(", ")) } else { sizes.join(", ") };
+    let largest = uw.atlases.iter().max_by_key(|a| a.width as u64 * a.height as u64);
+    let median = largest.and_then(|a| a.stats.as_ref()).map_or(f64::NAN, |a| a.median_chart_texels);
+    format!(
+        "{} | {sizes} | {:.1} % | {median:.0} | {own:.2} s | {pages:.2} s",
+        uw.atlases.len(),
+        100.0 * covered as f64 / texels.max(1) as f64
+    )
 }
 
 /// The unwrap columns of one bake's report: density, utilization overall and of the worst atlas of

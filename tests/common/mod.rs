@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod bakeable;
+pub mod trials;
 
 use base64::Engine;
 use glam::Vec3;
