@@ -458,6 +458,12 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
         ));
     }
 
+    if texels.relocated > 0 {
+        warnings.push(format!(
+            "{} texel(s) lie partly inside geometry (under a standing or touching object): each samples and counts only its visible part",
+            texels.relocated
+        ));
+    }
     // A texel whose hemicube mostly meets back faces has its sample point inside geometry.
     let invalid: Vec<bool> = rows.absorbed_unmapped.iter().map(|&f| f > 0.5).collect();
     let n_invalid = invalid.iter().filter(|&&x| x).count();

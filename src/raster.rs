@@ -132,6 +132,9 @@ pub struct Texels {
     /// surface their texel holds (the texel square clipped to each triangle it overlaps), which
     /// direct emitter sampling integrates over.
     pub emitter_pieces: Vec<(u32, Vec<Vec3>)>,
+    /// Elements whose sample point lay inside geometry and was moved to a visible part of their
+    /// texel ([`relocate_buried`]).
+    pub relocated: u32,
 }
 
 struct Claim {
@@ -345,11 +348,119 @@ pub fn mark_visibility(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
     }
 }
 
-/// What the form-factor pass needs of the texels beyond [`build`]: patches split where their texels
-/// cannot see each other, and the texels that straddle an occluder or lie under a cover marked.
+/// What the form-factor pass needs of the texels beyond [`build`]: sample points moved out of
+/// geometry, patches split where their texels cannot see each other, and the texels that straddle
+/// an occluder or lie under a cover marked.
 pub fn prepare_for_gather(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
+    relocate_buried(t, scene, unwrap, tracer, offset);
     split_patches_by_visibility(t, tracer, offset);
     mark_visibility(t, scene, unwrap, tracer, offset);
+}
+
+/// Rays of the burial probe: the face normal and eight directions 60° from it.
+const PROBE_RAYS: usize = 9;
+
+/// How many of the probe's rays from `p` (lifted off a surface of normal `n`) meet a back face:
+/// more than half, and `p` lies inside a solid (under a bar lying on a floor, inside a block
+/// standing on it).
+fn back_hits(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> usize {
+    let (t1, t2) = n.any_orthonormal_pair();
+    let (s, c) = (60f32.to_radians().sin(), 60f32.to_radians().cos());
+    (0..PROBE_RAYS)
+        .filter(|&k| {
+            let d = if k == 0 {
+                n
+            } else {
+                let a = (k - 1) as f32 * std::f32::consts::FRAC_PI_4;
+                (n * c + (t1 * a.cos() + t2 * a.sin()) * s).normalize()
+            };
+            tracer.closest(p, d).is_some_and(|h| tracer.face_normals[h.tri as usize].dot(d) >= 0.0)
+        })
+        .count()
+}
+
+/// Texels partly inside geometry (a texel on a floor half under a bar or a standing block): their
+/// sample point moves to the visible part of the texel and their area shrinks to it.
+///
+/// A texel is looked at closely when its sample point is buried (the probe from it meets back
+/// faces on more than half its rays) or when a texel corner cannot be seen from it. Then a 4 × 4
+/// grid of points in the texel on the element's triangle is probed: the buried fraction of them
+/// is taken off the element's area, and a buried sample point moves to the unburied grid point
+/// nearest the texel's centre. A texel buried at every point keeps its point and area (the
+/// lightmap fills it from its neighbours).
+///
+/// Without it a texel whose point lies under the bar gathers in the dark over its whole area, and
+/// one whose point lies beside it gathers the light of its open part over its whole area, while
+/// the emitters' hemicubes see only the open parts: EmissiveStrengthTest, whose backdrop carries a
+/// grid of bars, lost 0.61 % of its light in the audit.
+pub fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
+    use rayon::prelude::*;
+    let half = PROBE_RAYS / 2;
+    let moved: Vec<Option<(Vec3, f32)>> = t
+        .elements
+        .par_iter()
+        .map(|e| {
+            let inst = &scene.instances[e.instance as usize];
+            let atlas = &unwrap.atlases[e.atlas as usize];
+            let size = Vec2::new(atlas.width as f32, atlas.height as f32);
+            let tri = e.triangle as usize;
+            let px = unwrap.uvs[e.instance as usize].corners(tri).map(|c| c * size);
+            let corners = inst.triangle(tri);
+            let at = |q: Vec2| {
+                let b = barycentric(px, q);
+                corners[0] * b.x + corners[1] * b.y + corners[2] * b.z
+            };
+            let from = e.position + e.face_normal * offset;
+            let buried = back_hits(tracer, from, e.face_normal) > half;
+            let straddles = !buried
+                && [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].iter().any(|&(dx, dy)| {
+                    let q = Vec2::new(e.x as f32 + dx, e.y as f32 + dy);
+                    let b = barycentric(px, q).max(Vec3::ZERO);
+                    let b = b / (b.x + b.y + b.z).max(f32::MIN_POSITIVE);
+                    let p = corners[0] * b.x + corners[1] * b.y + corners[2] * b.z + e.face_normal * offset;
+                    let d = p - from;
+                    let len = d.length();
+                    len > 0.0 && tracer.any_hit(from, d / len, len * (1.0 - 1e-4))
+                });
+            if !buried && !straddles {
+                return None;
+            }
+            let centre = Vec2::new(e.x as f32 + 0.5, e.y as f32 + 0.5);
+            let mut grid: Vec<Vec2> = (0..16)
+                .map(|k| {
+                    Vec2::new(e.x as f32 + ((k % 4) as f32 + 0.5) / 4.0, e.y as f32 + ((k / 4) as f32 + 0.5) / 4.0)
+                })
+                .filter(|&q| barycentric(px, q).min_element() >= 0.0)
+                .collect();
+            if grid.is_empty() {
+                return None;
+            }
+            grid.sort_by(|a, b| a.distance_squared(centre).total_cmp(&b.distance_squared(centre)));
+            let open: Vec<Vec3> = grid
+                .iter()
+                .map(|&q| at(q))
+                .filter(|&p| back_hits(tracer, p + e.face_normal * offset, e.face_normal) <= half)
+                .collect();
+            if open.is_empty() {
+                return None;
+            }
+            let visible = open.len() as f32 / grid.len() as f32;
+            let position = if buried { open[0] } else { e.position };
+            (buried || visible < 1.0).then_some((position, visible))
+        })
+        .collect();
+    for (e, m) in t.elements.iter_mut().zip(moved) {
+        if let Some((p, visible)) = m {
+            e.position = p;
+            e.area *= visible;
+            t.relocated += 1;
+        }
+    }
+    // Patch areas follow their elements'.
+    for p in 0..t.patch_area.len() {
+        let members = &t.patch_elements[t.patch_start[p] as usize..t.patch_start[p + 1] as usize];
+        t.patch_area[p] = members.iter().map(|&m| t.elements[m as usize].area).sum();
+    }
 }
 
 /// Splits every patch into groups of elements that see each other, so that no patch spans an
