@@ -360,30 +360,37 @@ pub fn prepare_for_gather(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer
 /// Rays of the burial probe: the face normal and eight directions 60° from it.
 const PROBE_RAYS: usize = 9;
 
-/// How many of the probe's rays from `p` (lifted off a surface of normal `n`) meet a back face:
-/// more than half, and `p` lies inside a solid (under a bar lying on a floor, inside a block
-/// standing on it).
-fn back_hits(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> usize {
+/// Whether `p` (lifted off a surface of normal `n`) lies inside a solid (under a bar lying on a
+/// floor, inside a block standing on it): more than half of the probe's rays meet a back face
+/// first. The rays stop as soon as the majority is known.
+fn is_buried(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> bool {
     let (t1, t2) = n.any_orthonormal_pair();
     let (s, c) = (60f32.to_radians().sin(), 60f32.to_radians().cos());
-    (0..PROBE_RAYS)
-        .filter(|&k| {
-            let d = if k == 0 {
-                n
-            } else {
-                let a = (k - 1) as f32 * std::f32::consts::FRAC_PI_4;
-                (n * c + (t1 * a.cos() + t2 * a.sin()) * s).normalize()
-            };
-            tracer.closest(p, d).is_some_and(|h| tracer.face_normals[h.tri as usize].dot(d) >= 0.0)
-        })
-        .count()
+    let half = PROBE_RAYS / 2;
+    let (mut back, mut open) = (0, 0);
+    for k in 0..PROBE_RAYS {
+        let d = if k == 0 {
+            n
+        } else {
+            let a = (k - 1) as f32 * std::f32::consts::FRAC_PI_4;
+            (n * c + (t1 * a.cos() + t2 * a.sin()) * s).normalize()
+        };
+        if tracer.closest(p, d).is_some_and(|h| tracer.face_normals[h.tri as usize].dot(d) >= 0.0) {
+            back += 1;
+        } else {
+            open += 1;
+        }
+        if back > half || open > half {
+            break;
+        }
+    }
+    back > half
 }
 
 /// Texels partly inside geometry (a texel on a floor half under a bar or a standing block): their
 /// sample point moves to the visible part of the texel and their area shrinks to it.
 ///
-/// A texel is looked at closely when its sample point is buried (the probe from it meets back
-/// faces on more than half its rays) or when a texel corner cannot be seen from it. Then a 4 × 4
+/// A texel is looked at closely when its sample point is buried (see [`is_buried`]) or when a texel corner cannot be seen from it. Then a 4 × 4
 /// grid of points in the texel on the element's triangle is probed: the buried fraction of them
 /// is taken off the element's area, and a buried sample point moves to the unburied grid point
 /// nearest the texel's centre. A texel buried at every point keeps its point and area (the
@@ -395,7 +402,6 @@ fn back_hits(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> usize {
 /// grid of bars, lost 0.61 % of its light in the audit.
 pub fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
     use rayon::prelude::*;
-    let half = PROBE_RAYS / 2;
     let moved: Vec<Option<(Vec3, f32)>> = t
         .elements
         .par_iter()
@@ -411,7 +417,7 @@ pub fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
                 corners[0] * b.x + corners[1] * b.y + corners[2] * b.z
             };
             let from = e.position + e.face_normal * offset;
-            let buried = back_hits(tracer, from, e.face_normal) > half;
+            let buried = is_buried(tracer, from, e.face_normal);
             let straddles = !buried
                 && [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].iter().any(|&(dx, dy)| {
                     let q = Vec2::new(e.x as f32 + dx, e.y as f32 + dy);
@@ -439,7 +445,7 @@ pub fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
             let open: Vec<Vec3> = grid
                 .iter()
                 .map(|&q| at(q))
-                .filter(|&p| back_hits(tracer, p + e.face_normal * offset, e.face_normal) <= half)
+                .filter(|&p| !is_buried(tracer, p + e.face_normal * offset, e.face_normal))
                 .collect();
             if open.is_empty() {
                 return None;
