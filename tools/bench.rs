@@ -1,4 +1,4 @@
-//! `cargo run --release --bin bench`: throughput of the form-factor pass against raw obvhs
+//! `cargo run --release --example bench`: throughput of the form-factor pass against raw obvhs
 //! traversal of the very same rays, and wall time per stage, for the Cornell box and a larger
 //! shared scene; then how cost grows with texel count (five sizes of the Cornell box, the fitted
 //! exponent) and peak memory per texel (each size baked by the `bake` binary, which reports its
@@ -16,6 +16,15 @@ use bake::{bake_in_memory, form_factor_settings, raster, scene, unwrap, Settings
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// The `bake` binary of this build (target/<profile>/bake, beside the examples folder).
+fn bake_exe() -> PathBuf {
+    let me = std::env::current_exe().expect("own path");
+    let dir = me.parent().expect("examples folder");
+    let exe = dir.parent().unwrap_or(dir).join("bake");
+    assert!(exe.is_file(), "{} missing: `cargo build --release` first", exe.display());
+    exe
+}
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.partial_cmp(b).unwrap());
@@ -119,7 +128,7 @@ fn main() {
 /// and the bake binary's own peak memory per texel.
 fn scaling(root: &Path) {
     let input = root.join("fixtures/cornell_box/CornellBox.glb");
-    let exe = std::env::current_exe().expect("own path").with_file_name("bake");
+    let exe = bake_exe();
     let out = std::env::temp_dir().join(format!("bake-bench-{}", std::process::id()));
     println!("\n| texel budget | texels | bake (median of 3) | form factors | rows | peak memory | per texel |");
     println!("|---|---|---|---|---|---|---|");
@@ -196,7 +205,7 @@ fn scaling(root: &Path) {
 /// The large shared scenes at the default preset (under `--sky 1`: they hold no light): wall
 /// time and peak memory after every stage, from one bake each by the `bake` binary.
 fn large(root: &Path) {
-    let exe = std::env::current_exe().expect("own path").with_file_name("bake");
+    let exe = bake_exe();
     let out = std::env::temp_dir().join(format!("bake-bench-large-{}", std::process::id()));
     println!("\n| scene (default preset, --sky 1) | triangles | texels | load | unwrap | texels | BVH | form factors | solve | write | total |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
@@ -208,6 +217,7 @@ fn large(root: &Path) {
     let made = std::process::Command::new("python3")
         .arg(root.join("tools/make_level.py"))
         .arg(&level)
+        .stdout(std::process::Stdio::null())
         .status()
         .is_ok_and(|s| s.success());
     let shared = |s: &str| root.join("../shared/scenes").join(s);

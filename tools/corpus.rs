@@ -1,4 +1,4 @@
-//! `cargo run --release --bin corpus`: bakes every scene in ../shared/scenes at the default
+//! `cargo run --release --example corpus`: bakes every scene in ../shared/scenes at the default
 //! settings and prints the README's corpus table (baked or refused, why, triangles, texels, the
 //! energy audit's balance error, time).
 //! A scene with nothing that emits light is baked again under a uniform white sky (`--sky 1`),
