@@ -145,7 +145,19 @@ struct Claim {
     centroid: Vec2,
 }
 
-/// Barycentric coordinates of `p` in the 2D triangle `t`.
+/// Barycentric coordinates of `p` in the plane of the 2D triangle `t`, negative outside it (None
+/// for a degenerate triangle).
+pub fn barycentric_unclamped(t: [Vec2; 3], p: Vec2) -> Option<Vec3> {
+    let (v0, v1, v2) = (t[1] - t[0], t[2] - t[0], p - t[0]);
+    let d = v0.perp_dot(v1);
+    if d.abs() < 1e-20 {
+        return None;
+    }
+    let (b1, b2) = (v2.perp_dot(v1) / d, v0.perp_dot(v2) / d);
+    Some(Vec3::new(1.0 - b1 - b2, b1, b2))
+}
+
+/// Barycentric coordinates of `p` in the 2D triangle `t`, clamped onto the triangle.
 pub fn barycentric(t: [Vec2; 3], p: Vec2) -> Vec3 {
     let (v0, v1, v2) = (t[1] - t[0], t[2] - t[0], p - t[0]);
     let d = v0.perp_dot(v1);
@@ -391,7 +403,7 @@ fn is_buried(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> bool {
 /// sample point moves to the visible part of the texel and their area shrinks to it.
 ///
 /// A texel is looked at closely when its sample point is buried (see [`is_buried`]) or when a texel corner cannot be seen from it. Then a 4 × 4
-/// grid of points in the texel on the element's triangle is probed: the buried fraction of them
+/// grid of points of the texel, on the plane of the element's triangle, is probed: the buried fraction of them
 /// is taken off the element's area, and a buried sample point moves to the unburied grid point
 /// nearest the texel's centre. A texel buried at every point keeps its point and area (the
 /// lightmap fills it from its neighbours).
@@ -412,8 +424,10 @@ pub fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
             let tri = e.triangle as usize;
             let px = unwrap.uvs[e.instance as usize].corners(tri).map(|c| c * size);
             let corners = inst.triangle(tri);
+            // The texel's points on the plane of the element's triangle (exact on a flat chart,
+            // within a texel of the surface on a curved one).
             let at = |q: Vec2| {
-                let b = barycentric(px, q);
+                let b = barycentric_unclamped(px, q).unwrap_or(Vec3::splat(1.0 / 3.0));
                 corners[0] * b.x + corners[1] * b.y + corners[2] * b.z
             };
             let from = e.position + e.face_normal * offset;
@@ -436,7 +450,7 @@ pub fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
                 .map(|k| {
                     Vec2::new(e.x as f32 + ((k % 4) as f32 + 0.5) / 4.0, e.y as f32 + ((k / 4) as f32 + 0.5) / 4.0)
                 })
-                .filter(|&q| barycentric(px, q).min_element() >= 0.0)
+                .filter(|&q| barycentric_unclamped(px, q).is_some_and(|b| b.min_element() >= 0.0))
                 .collect();
             if grid.is_empty() {
                 return None;

@@ -420,3 +420,75 @@ fn bilinear_filtering_and_mip_level_one_never_read_an_empty_texel() {
         }
     }
 }
+
+#[test]
+fn floor_texels_half_under_bars_sample_their_open_part() {
+    // A 2 × 2 m floor under a uniform sky with three bars of 7 × 5 cm lying across it. At 28
+    // texels per metre the floor's texel centres lie at x = −1 + k/28: a bar starting a quarter texel
+    // past one (1.96 texels wide) leaves the texels under its edges 3/4 and 0.29 open.
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let floor = sb.material(Mat::diffuse(0.5));
+    let bar = sb.material(Mat::diffuse(0.5));
+    let v = Vec3::new;
+    sb.quad([v(-1., 0., -1.), v(-1., 0., 1.), v(1., 0., 1.), v(1., 0., -1.)], floor, 1);
+    let bars = [14.25f32, 29.25, 41.25].map(|k| -1.0 + k / 28.0);
+    for &x in &bars {
+        sb.cube(v(x, 0., -0.8), v(x + 0.07, 0.05, 0.8), bar, false, 1);
+    }
+    let path = sb.write(dir.path(), "bars.gltf");
+    let mut s = settings(4096, 16);
+    s.unwrap.texels_per_unit = Some(28.0);
+    s.sky = [1.0; 3];
+    let b = bake_in_memory(&path, &s).unwrap();
+    assert!(b.report.energy.balance_error < 0.005, "{:?}", b.report.energy);
+    let under = |p: Vec3| p.z.abs() < 0.8 && bars.iter().any(|&x| p.x > x && p.x < x + 0.07);
+    let open_mean = mean_irradiance(&b, floor);
+    let (mut cut, mut wholly) = (0, 0);
+    let mut halved = 0;
+    for (i, e) in b.texels.elements.iter().enumerate() {
+        let inst = &b.scene.instances[e.instance as usize];
+        if inst.material != floor {
+            continue;
+        }
+        // The texel's corners on the floor's plane (one flat chart: one affine map for both
+        // triangles).
+        let atlas = &b.unwrap.atlases[e.atlas as usize];
+        let size = glam::Vec2::new(atlas.width as f32, atlas.height as f32);
+        let uv = b.unwrap.uvs[e.instance as usize].corners(e.triangle as usize).map(|c| c * size);
+        let p = inst.triangle(e.triangle as usize);
+        let world = |q: glam::Vec2| {
+            let w = bake::raster::barycentric_unclamped(uv, q).unwrap();
+            p[0] * w.x + p[1] * w.y + p[2] * w.z
+        };
+        // The texel's open share, from 16 × 16 points.
+        let open_share = (0..256)
+            .filter(|k| {
+                let q = glam::Vec2::new(
+                    e.x as f32 + ((k % 16) as f32 + 0.5) / 16.0,
+                    e.y as f32 + ((k / 16) as f32 + 0.5) / 16.0,
+                );
+                !under(world(q))
+            })
+            .count() as f64
+            / 256.0;
+        let h = b.solution.irradiance[i].x as f64;
+        if open_share == 0.0 {
+            wholly += 1;
+        } else if (0.25..1.0).contains(&open_share) {
+            // Cut by a bar's edge, a quarter or more of it open (the 4 × 4 probe grid then has an
+            // open point): it samples its open part, lit by the sky on its open side (a point at
+            // a bar's foot keeps a tenth of the floor's mean or more; one inside a bar gathers
+            // under 1 %).
+            cut += 1;
+            assert!(!under(e.position), "texel at {:?} ({open_share:.2} open) samples under a bar", e.position);
+            assert!(h > 0.1 * open_mean, "cut texel at {:?}: {h} against the floor's mean {open_mean}", e.position);
+            if open_share <= 0.75 {
+                halved += 1;
+            }
+        }
+    }
+    assert!(cut >= 50 && wholly > 0, "{cut} cut texels, {wholly} wholly under");
+    // Texels cut near their middle are among them.
+    assert!(halved > 0, "no texel cut between a quarter and three quarters open");
+}
