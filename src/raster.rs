@@ -450,11 +450,7 @@ pub fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
                 .map(|k| {
                     Vec2::new(e.x as f32 + ((k % 4) as f32 + 0.5) / 4.0, e.y as f32 + ((k / 4) as f32 + 0.5) / 4.0)
                 })
-                .filter(|&q| barycentric_unclamped(px, q).is_some_and(|b| b.min_element() >= 0.0))
                 .collect();
-            if grid.is_empty() {
-                return None;
-            }
             grid.sort_by(|a, b| a.distance_squared(centre).total_cmp(&b.distance_squared(centre)));
             let open: Vec<Vec3> = grid
                 .iter()

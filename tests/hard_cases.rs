@@ -422,7 +422,7 @@ fn bilinear_filtering_and_mip_level_one_never_read_an_empty_texel() {
 }
 
 #[test]
-fn floor_texels_half_under_bars_sample_their_open_part() {
+fn floor_texels_half_under_bars_sample_and_count_only_their_open_part() {
     // A 2 × 2 m floor under a uniform sky with three bars of 7 × 5 cm lying across it. At 28
     // texels per metre the floor's texel centres lie at x = −1 + k/28: a bar starting a quarter texel
     // past one (1.96 texels wide) leaves the texels under its edges 3/4 and 0.29 open.
@@ -461,7 +461,7 @@ fn floor_texels_half_under_bars_sample_their_open_part() {
             let w = bake::raster::barycentric_unclamped(uv, q).unwrap();
             p[0] * w.x + p[1] * w.y + p[2] * w.z
         };
-        // The texel's open share, from 16 × 16 points.
+        // The texel's open share, from 16 × 16 points, and its whole area on the plane.
         let open_share = (0..256)
             .filter(|k| {
                 let q = glam::Vec2::new(
@@ -472,6 +472,10 @@ fn floor_texels_half_under_bars_sample_their_open_part() {
             })
             .count() as f64
             / 256.0;
+        let o = world(glam::Vec2::new(e.x as f32, e.y as f32));
+        let texel_area = ((world(glam::Vec2::new(e.x as f32 + 1.0, e.y as f32)) - o)
+            .cross(world(glam::Vec2::new(e.x as f32, e.y as f32 + 1.0)) - o)
+            .length()) as f64;
         let h = b.solution.irradiance[i].x as f64;
         if open_share == 0.0 {
             wholly += 1;
@@ -479,16 +483,24 @@ fn floor_texels_half_under_bars_sample_their_open_part() {
             // Cut by a bar's edge, a quarter or more of it open (the 4 × 4 probe grid then has an
             // open point): it samples its open part, lit by the sky on its open side (a point at
             // a bar's foot keeps a tenth of the floor's mean or more; one inside a bar gathers
-            // under 1 %).
+            // under 1 %), and counts only that part's area, to the probe grid's 1/8 of a texel
+            // per edge.
             cut += 1;
             assert!(!under(e.position), "texel at {:?} ({open_share:.2} open) samples under a bar", e.position);
             assert!(h > 0.1 * open_mean, "cut texel at {:?}: {h} against the floor's mean {open_mean}", e.position);
             if open_share <= 0.75 {
                 halved += 1;
             }
+            let want = open_share * texel_area;
+            assert!(
+                (e.area as f64 - want).abs() <= 0.2 * texel_area,
+                "texel at {:?}: area {} for an open part of {want}",
+                e.position,
+                e.area
+            );
         }
     }
     assert!(cut >= 50 && wholly > 0, "{cut} cut texels, {wholly} wholly under");
-    // Texels cut near their middle are among them.
+    // Texels cut near their middle are among them: they count well under a texel's area.
     assert!(halved > 0, "no texel cut between a quarter and three quarters open");
 }
