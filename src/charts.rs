@@ -556,7 +556,7 @@ fn split_overlaps(members: &[u32], uv: &[[Vec2; 3]]) -> (Vec<usize>, Vec<usize>)
     for (i, t) in uv.iter().enumerate() {
         let local = t.map(|p| p - lo);
         pieces.clear();
-        crate::raster::for_each_covered(local, w, h, |x, y, a, _| pieces.push((x, y, a)));
+        crate::texel::for_each_covered(local, w, h, |x, y, a, _| pieces.push((x, y, a)));
         let overlaps = pieces.iter().any(|&(x, y, a)| cover.get(&(x, y)).copied().unwrap_or(0.0) + a > 1.0 + 1e-3);
         if overlaps {
             rest.push(i);

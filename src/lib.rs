@@ -11,7 +11,7 @@
 //! |---|---|---|
 //! | load | [`scene`] | glTF file → world-space triangles per node, materials |
 //! | unwrap | [`unwrap`] with [`charts`], [`pack`] | instances → flat, curved (xatlas), strip and point charts → one filter-safe atlas per material |
-//! | texels | [`raster`] | atlases → elements (texels) and patches |
+//! | texels | [`raster`] on [`texel`] | atlases → elements (texels) and patches |
 //! | BVH | [`trace`] | triangles → obvhs CWBVH |
 //! | form factors | [`formfactor`] with [`hemicube`], [`rows`] | elements × hemicube rays → sparse rows F[element → patch] |
 //! | solve | [`solve`] | rows, E, ρ → radiosity B and irradiance H per element |
@@ -47,6 +47,7 @@ pub mod rows;
 pub mod scene;
 pub mod sky;
 pub mod solve;
+pub mod texel;
 pub mod texture;
 pub mod trace;
 pub mod unwrap;

@@ -18,7 +18,7 @@
 //! side) and the smallest atlas wins.
 
 use crate::charts::{Chart, ChartKind};
-use crate::raster::for_each_covered;
+use crate::texel::for_each_covered;
 use glam::Vec2;
 use rayon::prelude::*;
 

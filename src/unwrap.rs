@@ -5,8 +5,8 @@
 
 use crate::charts::{self, Chart, ChartKind};
 use crate::pack;
-use crate::raster::for_each_covered;
 use crate::scene::Scene;
+use crate::texel::for_each_covered;
 use crate::xatlas;
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
