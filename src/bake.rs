@@ -71,7 +71,7 @@ pub enum EmitterSampling {
     Off,
 }
 
-/// A quality preset: the knobs that trade accuracy for time, set together (see the README's
+/// A quality preset: the knobs that trade accuracy for time, set together (see tools/curve/README.md's
 /// accuracy–time curve, which the presets are chosen from).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]

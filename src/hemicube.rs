@@ -19,7 +19,7 @@
 
 use glam::Vec3;
 
-/// Delta form factor of a top-face pixel covering [x0,x1]×[y0,y1] at z = 1, evaluated at its centre.
+/// Delta form factor of a top-face pixel covering \[x0,x1\]×\[y0,y1\] at z = 1, evaluated at its centre.
 pub fn top_pixel_delta_form_factor(x0: f32, y0: f32, x1: f32, y1: f32) -> f32 {
     let (x, y) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
     let da = ((x1 - x0) * (y1 - y0)).abs();

@@ -28,6 +28,10 @@
 //!   in `extensionsUsed` only; the texture's image is the EXR by relative `uri`, no `mimeType`.
 //! * EXR values are linear irradiance H (W/m² for emitted radiance in W/(m²·sr)): exitance of an
 //!   emitter is π·L with L = emissiveFactor × emissiveStrength.
+//!
+//! The README is for users; what follows is the long form (from `src/method.md`).
+//!
+#![doc = include_str!("method.md")]
 #![deny(missing_docs)]
 
 pub mod accessor;

@@ -19,7 +19,7 @@ struct Args {
     out: PathBuf,
     /// Quality preset: sets --texel-budget, --hemicube, --patch-size, --tolerance and --interpolate
     /// together (each flag given explicitly wins). Measured against an independent reference
-    /// (README, "Accuracy and time"); mean error and time on the Cornell box at 2 cores:
+    /// (tools/curve/README.md); mean error and time on the Cornell box at 2 cores:
     /// draft (2048 texels, hemicube 16, patch 4, tolerance 1e-3, interpolate 0.3): 2.2 %, 0.10 s;
     /// medium (16384, 16, 4, 1e-4, 0.1): 0.66 %, 0.77 s;
     /// high (32768, 24, 4, 1e-4, 0.1): 0.53 %, 2.7 s;

@@ -311,7 +311,7 @@ fn is_buried(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> bool {
 /// Texels partly inside geometry (a texel on a floor half under a bar or a standing block): their
 /// sample point moves to the visible part of the texel and their area shrinks to it.
 ///
-/// A texel is looked at closely when its sample point is buried (see [`is_buried`]) or when a texel corner cannot be seen from it. Then a 4 × 4
+/// A texel is looked at closely when its sample point is buried (`is_buried`: over half of nine probe rays meet a back face) or when a texel corner cannot be seen from it. Then a 4 × 4
 /// grid of points of the texel, on the plane of the element's triangle, is probed: the buried fraction of them
 /// is taken off the element's area, and a buried sample point moves to the unburied grid point
 /// nearest the texel's centre. A texel buried at every point keeps its point and area (the

@@ -166,7 +166,7 @@ pub fn charts_by_shared_vertices(indices: &[u32], uv: &[Vec2], first_id: u32) ->
         .collect()
 }
 
-/// Checks that `uvs` are a usable lightmap layout at `w`×`h`: inside [0,1], no zero-area triangle
+/// Checks that `uvs` are a usable lightmap layout at `w`×`h`: inside \[0,1\], no zero-area triangle
 /// where the surface has area, and no texel covered by two different charts.
 pub fn validate_layout(scene: &Scene, insts: &[usize], uvs: &[InstanceUv], w: u32, h: u32) -> Result<(), String> {
     let mut owner = vec![u32::MAX; (w * h) as usize];

@@ -1,5 +1,5 @@
 //! `cargo run --release --example corpus`: bakes every scene in ../shared/scenes at the default
-//! settings and prints the README's corpus table (baked or refused, why, triangles, texels, the
+//! settings and prints tools/README.md's corpus table (baked or refused, why, triangles, texels, the
 //! energy audit's balance error, time).
 //! A scene with nothing that emits light is baked again under a uniform white sky (`--sky 1`),
 //! the way such a scene is meant to be baked.
