@@ -59,8 +59,17 @@ for s in "${scenes[@]}"; do
   fi
   [ -d "$work/new" ] || { echo "same (refused): $s"; continue; }
   diff_files=$(cd "$work/new" && find . -type f ! -name report.json | sort | while read -r f; do cmp -s "$f" "$work/old/$f" || echo "$f"; done)
+  if ! cmp -s <(cd "$work/old" && find . -type f | sort) <(cd "$work/new" && find . -type f | sort); then
+    diff_files="(the file lists differ) $diff_files"
+  fi
   if [ -n "$diff_files" ] || ! cmp -s <(python3 -c "$strip" "$work/old/report.json") <(python3 -c "$strip" "$work/new/report.json"); then
-    echo "DIFFERENT: $s ${diff_files:-report.json}"; bad=1
+    if [ -n "$diff_files" ]; then
+      n=$(printf '%s\n' "$diff_files" | wc -l)
+      what="$n file(s): $(printf '%s\n' "$diff_files" | head -3 | tr '\n' ' ')"
+    else
+      what="report.json"
+    fi
+    echo "DIFFERENT: $s: $what"; bad=1
   else
     echo "same: $s"
   fi
