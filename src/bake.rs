@@ -550,6 +550,10 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
         let b = solution.radiosity[i].as_dvec3();
         let m = &mut materials[report_of[scene.instances[e.instance as usize].material]];
         m.texels += 1;
+        // What an image viewer sums: the texel as written (an invalid texel holds its neighbours'
+        // fill there, not its own gather).
+        let lm = &lightmaps[e.atlas as usize];
+        add(&mut m.texel_sum, DVec3::from(lm.texels[(e.y * lm.width + e.x) as usize].map(f64::from)));
         if e.hidden {
             // Covered by another surface: what arrives there lands on the cover.
             hidden += 1;
@@ -565,16 +569,6 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
         add(&mut energy.absorbed_back_faces, b * a * rows.absorbed_unmapped[i] as f64);
         esc_w += rows.escaped[i] as f64 * a;
         area_total += a;
-    }
-    // What an image viewer sums: the covered texels of the written lightmap (invalid texels hold
-    // their neighbours' fill there, not their own gather).
-    for e in &texels.elements {
-        let lm = &lightmaps[e.atlas as usize];
-        let px = lm.texels[(e.y * lm.width + e.x) as usize];
-        add(
-            &mut materials[report_of[scene.instances[e.instance as usize].material]].texel_sum,
-            DVec3::from(px.map(f64::from)),
-        );
     }
     if hidden > 0 {
         warnings.push(format!(

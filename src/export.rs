@@ -189,11 +189,8 @@ pub struct ExportPlan<'a> {
 /// materials without a lightmap).
 pub fn lightmap_sets(scene: &Scene, unwrap: &Unwrap) -> Vec<usize> {
     let mut sets = vec![1; scene.materials.len()];
-    for a in &unwrap.atlases {
+    for a in unwrap.atlases.iter().filter(|a| !a.kept_existing_uvs) {
         for &mi in &a.materials {
-            if a.kept_existing_uvs {
-                continue;
-            }
             let m = &scene.materials[mi];
             let mut used = BTreeSet::new();
             if let Some(gi) = m.gltf_index {

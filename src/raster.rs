@@ -67,7 +67,7 @@ pub struct Texels {
     /// direct emitter sampling integrates over.
     pub emitter_pieces: Vec<(u32, Vec<Vec3>)>,
     /// Elements whose sample point lay inside geometry and was moved to a visible part of their
-    /// texel ([`relocate_buried`]).
+    /// texel (see [`prepare_for_gather`]).
     pub relocated: u32,
 }
 
@@ -220,6 +220,25 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
     t
 }
 
+/// Whether a corner of element `e`'s texel (clamped into its triangle `px` → `corners`, lifted by
+/// `offset`) is hidden from its lifted sample point `from`: the texel straddles an occluder.
+fn straddles(
+    e: &Element,
+    px: [Vec2; 3],
+    corners: [Vec3; 3],
+    from: Vec3,
+    tracer: &crate::trace::Tracer,
+    offset: f32,
+) -> bool {
+    [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].iter().any(|&(dx, dy)| {
+        let b = barycentric(px, Vec2::new(e.x as f32 + dx, e.y as f32 + dy));
+        let p = corners[0] * b.x + corners[1] * b.y + corners[2] * b.z + e.face_normal * offset;
+        let d = p - from;
+        let len = d.length();
+        len > 0.0 && tracer.any_hit(from, d / len, len * (1.0 - 1e-4))
+    })
+}
+
 /// Marks straddling and hidden elements. Straddling: the texel corners (clamped into the triangle
 /// and lifted by `offset`) are tested against the sample point, one ray each. Hidden: a ray from the
 /// lifted sample point back onto the surface meets another triangle first.
@@ -253,14 +272,7 @@ pub fn mark_visibility(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
                 }
                 None => false,
             };
-            let straddles = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].iter().any(|&(dx, dy)| {
-                let b = barycentric(px, Vec2::new(e.x as f32 + dx, e.y as f32 + dy));
-                let p = corners[0] * b.x + corners[1] * b.y + corners[2] * b.z + e.face_normal * offset;
-                let d = p - from;
-                let len = d.length();
-                len > 0.0 && tracer.any_hit(from, d / len, len * (1.0 - 1e-4))
-            });
-            (straddles, hidden)
+            (straddles(e, px, corners, from, tracer, offset), hidden)
         })
         .collect();
     for (e, (s, h)) in t.elements.iter_mut().zip(flags) {
@@ -321,7 +333,7 @@ fn is_buried(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> bool {
 /// one whose point lies beside it gathers the light of its open part over its whole area, while
 /// the emitters' hemicubes see only the open parts: EmissiveStrengthTest, whose backdrop carries a
 /// grid of bars, lost 0.61 % of its light in the audit.
-pub fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
+fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
     use rayon::prelude::*;
     let moved: Vec<Option<(Vec3, f32)>> = t
         .elements
@@ -341,6 +353,8 @@ pub fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
             };
             let from = e.position + e.face_normal * offset;
             let buried = is_buried(tracer, from, e.face_normal);
+            // The corner test of [`mark_visibility`], with the corners' barycentrics renormalised
+            // once more (the same points to rounding; sharing that test changes pandora's bytes).
             let straddles = !buried
                 && [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].iter().any(|&(dx, dy)| {
                     let q = Vec2::new(e.x as f32 + dx, e.y as f32 + dy);
@@ -381,11 +395,7 @@ pub fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
             t.relocated += 1;
         }
     }
-    // Patch areas follow their elements'.
-    for p in 0..t.patch_area.len() {
-        let members = &t.patch_elements[t.patch_start[p] as usize..t.patch_start[p + 1] as usize];
-        t.patch_area[p] = members.iter().map(|&m| t.elements[m as usize].area).sum();
-    }
+    // Patch areas are summed again from their elements' by the split that follows.
 }
 
 /// Splits every patch into groups of elements that see each other, so that no patch spans an

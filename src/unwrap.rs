@@ -760,14 +760,14 @@ pub struct AtlasStats {
 
 /// Figures over some charts of a page: `prints` are their footprints, `texel_area` their
 /// surface area × density², `area` their surface area.
-fn figures(charts: &[Chart], prints: &[pack::Footprint], texel_area: f64, area: f64, w: u32, h: u32) -> AtlasStats {
+fn figures(kinds: &[ChartKind], prints: &[pack::Footprint], texel_area: f64, area: f64, w: u32, h: u32) -> AtlasStats {
     let covered: u64 = prints.iter().map(|f| f.covered as u64).sum();
     let mut texels: Vec<u32> =
-        charts.iter().zip(prints).filter(|(c, _)| c.kind != ChartKind::Point).map(|(_, f)| f.covered).collect();
+        kinds.iter().zip(prints).filter(|(k, _)| **k != ChartKind::Point).map(|(_, f)| f.covered).collect();
     texels.sort_unstable();
-    let count = |k: ChartKind| charts.iter().filter(|c| c.kind == k).count() as u32;
+    let count = |k: ChartKind| kinds.iter().filter(|&&c| c == k).count() as u32;
     AtlasStats {
-        charts: charts.len() as u32,
+        charts: kinds.len() as u32,
         flat_charts: count(ChartKind::Planar),
         curved_charts: count(ChartKind::Curved),
         point_charts: count(ChartKind::Point),
@@ -838,14 +838,15 @@ fn layout(scene: &Scene, members: &[(&[usize], &Charted)], packed: &pack::Packed
             let t = &c.tris[g as usize];
             put(t.slot as usize, t.tri as usize, [Vec2::ZERO; 3], (total_charts + mk) as u32);
         }
-        material_stats.push(figures(&c.charts, prints, c.area * (c.density as f64).powi(2), c.area, w, h));
+        let kinds: Vec<ChartKind> = c.charts.iter().map(|c| c.kind).collect();
+        material_stats.push(figures(&kinds, prints, c.area * (c.density as f64).powi(2), c.area, w, h));
         uvs.push(out);
         base += n;
     }
-    let all: Vec<Chart> = members.iter().flat_map(|(_, c)| c.charts.iter().cloned()).collect();
+    let kinds: Vec<ChartKind> = members.iter().flat_map(|(_, c)| c.charts.iter().map(|c| c.kind)).collect();
     let texel_area: f64 = members.iter().map(|(_, c)| c.area * (c.density as f64).powi(2)).sum();
     let area: f64 = members.iter().map(|(_, c)| c.area).sum();
-    let stats = figures(&all, &packed.footprints, texel_area, area, w, h);
+    let stats = figures(&kinds, &packed.footprints, texel_area, area, w, h);
     for m in &mut material_stats {
         m.utilization = stats.utilization;
     }

@@ -6,14 +6,19 @@ mod common;
 use bake::{bake_in_memory, Quality};
 use common::shared_scenes;
 
-#[test]
-fn pandora_gets_surface_charts_tight_atlases_a_balanced_audit_and_a_preview_from_inside() {
-    let path = shared_scenes().join("calinou_pandora/pandora.gltf");
-    // The default preset's unwrap and texels; a coarse hemicube keeps the pass to seconds (the
-    // audit balances at any resolution: each row is normalised).
+/// The default preset's unwrap and texels under a sky; a coarse hemicube keeps the pass to seconds
+/// (the audit balances at any resolution: each row is normalised).
+fn settings() -> bake::Settings {
     let mut s = Quality::Medium.settings();
     s.hemicube_resolution = 4;
     s.sky = [1.0; 3];
+    s
+}
+
+#[test]
+fn pandora_gets_surface_charts_tight_atlases_a_balanced_audit_and_a_preview_from_inside() {
+    let path = shared_scenes().join("calinou_pandora/pandora.gltf");
+    let s = settings();
     let b = bake_in_memory(&path, &s).expect("pandora bakes");
     let r = &b.report;
     // A level keeps its density: 71,000 m² of surface take 12 times the budget.
@@ -50,9 +55,7 @@ fn pandora_gets_surface_charts_tight_atlases_a_balanced_audit_and_a_preview_from
 #[test]
 fn pandora_in_shared_pages_fills_one_page_that_every_material_names_and_keeps_its_light() {
     let path = shared_scenes().join("calinou_pandora/pandora.gltf");
-    let mut s = Quality::Medium.settings();
-    s.hemicube_resolution = 4;
-    s.sky = [1.0; 3];
+    let mut s = settings();
     s.preview = false;
     let own = bake_in_memory(&path, &s).expect("pandora bakes");
     s.unwrap.atlas = bake::unwrap::AtlasMode::Shared;
