@@ -304,19 +304,183 @@ pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer
     bake_stages(input, settings, obs, true)
 }
 
-/// The bake's stages; without `keep_rows` the encoded form-factor rows are let go as soon as the
-/// solve is done (the lightmaps and the writer then do not add to their peak).
+/// The bake's stages in the order of the crate's pipeline table, each a function taking the
+/// previous stages' output; without `keep_rows` the encoded form-factor rows are let go as soon as
+/// the solve is done (the lightmaps and the writer then do not add to their peak).
 fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows: bool) -> Result<Baked, Error> {
-    let mut timings = Timings::default();
-    let mut peaks = crate::report::StagePeaks::default();
-    let t0 = Instant::now();
+    let mut clock = Clock::start();
     obs.stage("load", 0);
     let scene = load_scene(input)?;
-    timings.load = t0.elapsed().as_secs_f64();
-    peaks.load = crate::report::peak_memory_mib();
-    let nothing = |message: String| Error::NothingToBake { path: input.to_path_buf(), message };
+    (clock.timings.load, clock.peaks.load) = clock.lap();
+    let light = lighting(&scene, input, settings)?;
+    obs.plan(&light.plan);
+    clock.restart();
+
+    obs.stage("unwrap", 0);
+    let unwrap =
+        unwrap::unwrap(&scene, &settings.unwrap).map_err(|m| Error::Input { path: input.to_path_buf(), message: m })?;
+    (clock.timings.unwrap, clock.peaks.unwrap) = clock.lap();
+
+    obs.stage("texels", 0);
+    let mut texels = raster::build(&scene, &unwrap, settings.patch_size);
+    (clock.timings.texels, clock.peaks.texels) = clock.lap();
+    let emissive_texels = texels.elements.iter().any(|e| e.emission.max_element() > 0.0);
+    if !light.has_sky && !light.lit && !emissive_texels {
+        return Err(nothing_to_bake(
+            input,
+            "the emissive surfaces cover no lightmap texel (all-black emissive texture or zero area)".into(),
+        ));
+    }
+
+    obs.stage("bvh", 0);
+    let (tracer, ff) = bvh(&scene, &unwrap, &mut texels, settings, &light);
+    (clock.timings.bvh, clock.peaks.bvh) = clock.lap();
+
+    if !scene.lights.is_empty() {
+        obs.stage("lights", 0);
+    }
+    let (direct, shadow_rays) = lights::direct(&scene.lights, &texels, &tracer, ff.offset);
+    (clock.timings.lights, clock.peaks.lights) = clock.lap();
+
+    // The hemicube gather carries light from emissive surfaces and the sky, and every bounce. With
+    // none of them (only punctual lights, on black surfaces) direct light is the whole answer.
+    let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
+    let directly_lit = direct.iter().any(|h| h.max_element() > 0.0);
+    let gather = light.plan.gather && (emissive_texels || light.has_sky || (reflects && directly_lit));
+    let cube = Hemicube::new(if gather { settings.hemicube_resolution } else { 2 });
+    let caster = formfactor::Caster::new(&texels, &unwrap, &tracer, &cube, &ff);
+    let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
+    let mut rows = form_factors(&caster, &direct, gather, budget, settings, obs);
+    (clock.timings.form_factors, clock.peaks.form_factors) = clock.lap();
+    // The pass's own buffers are gone: their pages go back before the solve allocates its vectors.
+    crate::report::return_free_memory();
+
+    obs.stage("solve", 0);
+    clock.restart();
+    let incident = |i: usize| sky_incident(&rows, &light, i) + direct[i];
+    let solution = if gather {
+        solve::solve(&texels, &|pb| caster.gather_all(&rows, pb), &incident, &settings.solve)
+    } else {
+        solve::direct_only(&texels, &incident)
+    };
+    (clock.timings.solve, clock.peaks.solve) = clock.lap();
+    let emitters = emitters_report(&caster, gather);
+    if !keep_rows {
+        rows.release_rows();
+        crate::report::return_free_memory();
+    }
+
+    let mut warnings = scene.warnings.clone();
+    let invalid = check_solution(&solution, &texels, &rows, &mut warnings);
+    let (lightmaps, lightmap_files) = lightmaps(&scene, &unwrap, &texels, &solution, &invalid, settings);
+    let MaterialReports { mut materials, report_of, pages } = material_reports(&scene, &unwrap, &lightmap_files);
+    let inputs = AuditInputs {
+        scene: &scene,
+        texels: &texels,
+        rows: &rows,
+        solution: &solution,
+        lightmaps: &lightmaps,
+        light: &light,
+        direct: &direct,
+        report_of: &report_of,
+    };
+    let audit = Audit::of(&inputs, &mut materials);
+    if audit.hidden > 0 {
+        warnings.push(format!(
+            "{} texel(s) lie under another surface (coplanar duplicates or touching faces); they are left out of the energy audit",
+            audit.hidden
+        ));
+    }
+    let mut plan = light.plan.clone();
+    plan.note_openness(audit.escaped_fraction, gather, light.has_sky);
+    let report = Report {
+        version: env!("CARGO_PKG_VERSION").into(),
+        input: input.display().to_string(),
+        settings: serde_json::to_value(settings).unwrap_or_default(),
+        triangles: scene.instances.iter().map(|i| i.triangle_count()).sum(),
+        instances: scene.instances.len(),
+        texels_per_unit: unwrap.texels_per_unit,
+        elements: texels.elements.len(),
+        patches: texels.patch_area.len(),
+        form_factors: rows.entries,
+        rows: RowsReport::new(&rows, texels.elements.len(), settings, budget),
+        emitters,
+        rays: rows.rays,
+        escaped_fraction: audit.escaped_fraction,
+        timings: clock.timings,
+        stage_peak_mib: clock.peaks,
+        solver: SolverReport {
+            sweeps: solution.sweeps,
+            last_change: solution.last_change,
+            residual: solution.residual,
+            converged: solution.converged,
+        },
+        energy: audit.energy,
+        units: settings.units,
+        plan,
+        counters: Counters {
+            hemicube_rays: rows.rays,
+            shadow_rays,
+            emitter_rays: rows.emitter_rays,
+            textures_decoded: scene.images.len(),
+            solver_sweeps: solution.sweeps,
+            bounce_sweeps: solution.sweeps.saturating_sub(1),
+            alpha_tests: tracer.alpha_tests(),
+        },
+        materials,
+        pages,
+        warnings,
+        peak_memory_mib: crate::report::peak_memory_mib(),
+        pictures: None,
+        web: None,
+    };
+    let (sky_map, offset) = (light.sky_map, ff.offset);
+    Ok(Baked { scene, unwrap, texels, rows, solution, lightmaps, lightmap_files, report, tracer, sky_map, offset })
+}
+
+/// Each stage's time and the peak memory after it.
+struct Clock {
+    since: Instant,
+    timings: Timings,
+    peaks: crate::report::StagePeaks,
+}
+
+impl Clock {
+    fn start() -> Clock {
+        Clock { since: Instant::now(), timings: Timings::default(), peaks: Default::default() }
+    }
+
+    /// Seconds since the last lap (or restart) and the peak memory so far; starts the next lap.
+    fn lap(&mut self) -> (f64, Option<f64>) {
+        let secs = self.since.elapsed().as_secs_f64();
+        self.since = Instant::now();
+        (secs, crate::report::peak_memory_mib())
+    }
+
+    /// Starts the next lap without counting the time since the last one.
+    fn restart(&mut self) {
+        self.since = Instant::now();
+    }
+}
+
+fn nothing_to_bake(input: &Path, message: String) -> Error {
+    Error::NothingToBake { path: input.to_path_buf(), message }
+}
+
+/// What lights the scene, once loaded: the sky, and the plan of what emits and what runs.
+struct Lighting {
+    plan: Plan,
+    sky: Vec3,
+    sky_map: Option<std::sync::Arc<crate::sky::EnvMap>>,
+    has_sky: bool,
+    /// Some punctual light shines.
+    lit: bool,
+}
+
+/// The plan and the sky for `scene`, or why there is nothing to bake.
+fn lighting(scene: &Scene, input: &Path, settings: &Settings) -> Result<Lighting, Error> {
     if scene.instances.is_empty() {
-        return Err(nothing("has no triangles to bake".into()));
+        return Err(nothing_to_bake(input, "has no triangles to bake".into()));
     }
     let sky = Vec3::from(settings.sky);
     if !sky.is_finite() || sky.min_element() < 0.0 {
@@ -332,89 +496,73 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
         )),
         None => None,
     };
-    // The plan decides what emits and what runs; the stages below follow it.
-    let plan = plan::analyse(&scene, settings);
-    let has_sky = sky.max_element() > 0.0 || sky_map.is_some();
-    let lit = plan.lights.iter().sum::<usize>() > 0;
+    // The plan decides what emits and what runs; the stages follow it.
+    let plan = plan::analyse(scene, settings);
     if !plan.emits {
         let dark_lights = match scene.lights.len() {
             0 => String::new(),
             n => format!(" ({n} KHR_lights_punctual light(s) have zero intensity)"),
         };
-        return Err(nothing(format!(
-            "nothing in the scene emits light: no material has an emissive factor, no KHR_lights_punctual light shines and there is no --sky{dark_lights}"
-        )));
-    }
-
-    obs.plan(&plan);
-
-    obs.stage("unwrap", 0);
-    let t = Instant::now();
-    let unwrap =
-        unwrap::unwrap(&scene, &settings.unwrap).map_err(|m| Error::Input { path: input.to_path_buf(), message: m })?;
-    timings.unwrap = t.elapsed().as_secs_f64();
-    peaks.unwrap = crate::report::peak_memory_mib();
-
-    obs.stage("texels", 0);
-    let t = Instant::now();
-    let texels = raster::build(&scene, &unwrap, settings.patch_size);
-    timings.texels = t.elapsed().as_secs_f64();
-    peaks.texels = crate::report::peak_memory_mib();
-    let emissive_texels = texels.elements.iter().any(|e| e.emission.max_element() > 0.0);
-    if !has_sky && !lit && !emissive_texels {
-        return Err(nothing(
-            "the emissive surfaces cover no lightmap texel (all-black emissive texture or zero area)".into(),
+        return Err(nothing_to_bake(
+            input,
+            format!(
+                "nothing in the scene emits light: no material has an emissive factor, no KHR_lights_punctual light shines and there is no --sky{dark_lights}"
+            ),
         ));
     }
+    let has_sky = sky.max_element() > 0.0 || sky_map.is_some();
+    let lit = plan.lights.iter().sum::<usize>() > 0;
+    Ok(Lighting { plan, sky, sky_map, has_sky, lit })
+}
 
-    obs.stage("bvh", 0);
-    let t = Instant::now();
-    let tracer = Tracer::build(&scene);
-    let mut ff = form_factor_settings(&scene, settings);
-    ff.sky = sky_map.clone();
-    let mut texels = texels;
-    raster::prepare_for_gather(&mut texels, &scene, &unwrap, &tracer, ff.offset);
-    timings.bvh = t.elapsed().as_secs_f64();
-    peaks.bvh = crate::report::peak_memory_mib();
+/// The BVH, the form-factor settings it implies, and the texels made ready for the gather (those
+/// partly inside geometry relocated, those under another surface marked).
+fn bvh(
+    scene: &Scene,
+    unwrap: &Unwrap,
+    texels: &mut Texels,
+    settings: &Settings,
+    light: &Lighting,
+) -> (Tracer, FormFactorSettings) {
+    let tracer = Tracer::build(scene);
+    let mut ff = form_factor_settings(scene, settings);
+    ff.sky = light.sky_map.clone();
+    raster::prepare_for_gather(texels, scene, unwrap, &tracer, ff.offset);
+    (tracer, ff)
+}
 
-    if !scene.lights.is_empty() {
-        obs.stage("lights", 0);
+/// The form-factor rows: every element's hemicube (or its interpolation), when there is a gather.
+fn form_factors(
+    caster: &formfactor::Caster,
+    direct: &[Vec3],
+    gather: bool,
+    budget: Option<usize>,
+    settings: &Settings,
+    obs: &dyn Observer,
+) -> Rows {
+    let texels = caster.texels;
+    if !gather {
+        return Rows::empty(texels.elements.len());
     }
-    let t = Instant::now();
-    let (direct, shadow_rays) = lights::direct(&scene.lights, &texels, &tracer, ff.offset);
-    timings.lights = t.elapsed().as_secs_f64();
-    peaks.lights = crate::report::peak_memory_mib();
+    obs.stage("form factors", texels.elements.len() as u64);
+    let b0: Vec<Vec3> =
+        texels.elements.iter().zip(direct).map(|(e, d)| e.emission * std::f32::consts::PI + e.albedo * *d).collect();
+    let interp = formfactor::Interpolate { threshold: settings.interpolate, b0: &b0, sky: Vec3::from(settings.sky) };
+    let interp = (settings.interpolate > 0.0).then_some(&interp);
+    formfactor::compute(caster, budget, interp, &|n| obs.advance(n))
+}
 
-    // The hemicube gather carries light from emissive surfaces and the sky, and every bounce. With
-    // none of them (only punctual lights, on black surfaces) direct light is the whole answer.
-    let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
-    let directly_lit = direct.iter().any(|h| h.max_element() > 0.0);
-    let gather = plan.gather && (emissive_texels || has_sky || (reflects && directly_lit));
-    let t = Instant::now();
-    let cube = Hemicube::new(if gather { settings.hemicube_resolution } else { 2 });
-    let caster = formfactor::Caster::new(&texels, &unwrap, &tracer, &cube, &ff);
-    let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
-    let mut rows = if gather {
-        obs.stage("form factors", texels.elements.len() as u64);
-        let b0: Vec<Vec3> = texels
-            .elements
-            .iter()
-            .zip(&direct)
-            .map(|(e, d)| e.emission * std::f32::consts::PI + e.albedo * *d)
-            .collect();
-        let interp =
-            formfactor::Interpolate { threshold: settings.interpolate, b0: &b0, sky: Vec3::from(settings.sky) };
-        let interp = (settings.interpolate > 0.0).then_some(&interp);
-        formfactor::compute(&caster, budget, interp, &|n| obs.advance(n))
-    } else {
-        formfactor::Rows::empty(texels.elements.len())
-    };
-    timings.form_factors = t.elapsed().as_secs_f64();
-    peaks.form_factors = crate::report::peak_memory_mib();
-    // The pass's own buffers are gone: their pages go back before the solve allocates its vectors.
-    crate::report::return_free_memory();
-    let memory = RowsReport::new(&rows, texels.elements.len(), settings, budget);
-    let emitters = if gather {
+/// Irradiance from the sky at element `i`. A uniform sky of radiance L gives irradiance π·L through
+/// the whole hemisphere, so π·L times the escaping fraction through the element's hemicube.
+fn sky_incident(rows: &Rows, light: &Lighting, i: usize) -> Vec3 {
+    match rows.sky.get(i) {
+        Some(&l) if light.sky_map.is_some() => l * std::f32::consts::PI,
+        _ => light.sky * (std::f32::consts::PI * rows.escaped[i]),
+    }
+}
+
+fn emitters_report(caster: &formfactor::Caster, gather: bool) -> crate::report::EmittersReport {
+    if gather {
         crate::report::EmittersReport {
             sampled_patches: caster.emitters.patches,
             sampled_texels: caster.emitters.texels(),
@@ -425,30 +573,12 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
             decision: "no hemicube gather runs (see the plan): nothing to sample".into(),
             ..Default::default()
         }
-    };
-
-    obs.stage("solve", 0);
-    let t = Instant::now();
-    // A uniform sky of radiance L gives irradiance π·L through the whole hemisphere, so π·L times
-    // the escaping fraction through each element's hemicube; punctual lights add their direct light.
-    let sky_in = |rows: &Rows, i: usize| match rows.sky.get(i) {
-        Some(&l) if sky_map.is_some() => l * std::f32::consts::PI,
-        _ => sky * (std::f32::consts::PI * rows.escaped[i]),
-    };
-    let incident = |i: usize| sky_in(&rows, i) + direct[i];
-    let solution = if gather {
-        solve::solve(&texels, &|pb| caster.gather_all(&rows, pb), &incident, &settings.solve)
-    } else {
-        solve::direct_only(&texels, &incident)
-    };
-    timings.solve = t.elapsed().as_secs_f64();
-    peaks.solve = crate::report::peak_memory_mib();
-    if !keep_rows {
-        rows.release_rows();
-        crate::report::return_free_memory();
     }
+}
 
-    let mut warnings = scene.warnings.clone();
+/// Warnings about the solve and the texels; returns which texels sample inside geometry (a texel
+/// whose hemicube mostly meets back faces), which the lightmaps fill from their neighbours.
+fn check_solution(solution: &Solution, texels: &Texels, rows: &Rows, warnings: &mut Vec<String>) -> Vec<bool> {
     if !solution.converged {
         warnings.push(format!(
             "the solve did not converge in {} sweeps ({}; estimated remaining error {:.3e}); values are finite but not final",
@@ -457,28 +587,37 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
             solution.residual
         ));
     }
-
     if texels.relocated > 0 {
         warnings.push(format!(
             "{} texel(s) lie partly inside geometry (under a standing or touching object): each samples and counts only its visible part",
             texels.relocated
         ));
     }
-    // A texel whose hemicube mostly meets back faces has its sample point inside geometry.
     let invalid: Vec<bool> = rows.absorbed_unmapped.iter().map(|&f| f > 0.5).collect();
     let n_invalid = invalid.iter().filter(|&&x| x).count();
     if n_invalid > 0 {
         warnings
             .push(format!("{n_invalid} texel(s) sample inside geometry; they are filled from their valid neighbours"));
     }
-    // Lightmaps and the energy audit.
+    invalid
+}
+
+/// One lightmap per atlas in the settings' units, and its file name in the output folder.
+fn lightmaps(
+    scene: &Scene,
+    unwrap: &Unwrap,
+    texels: &Texels,
+    solution: &Solution,
+    invalid: &[bool],
+    settings: &Settings,
+) -> (Vec<Lightmap>, Vec<String>) {
     let scale = (1.0 / settings.units.intensity()) as f32;
-    let lightmaps: Vec<Lightmap> = unwrap
+    let maps = unwrap
         .atlases
         .iter()
         .enumerate()
         .map(|(ai, a)| {
-            let mut lm = lightmap::build(ai, a, &texels, &solution.irradiance, &invalid, settings.dilate);
+            let mut lm = lightmap::build(ai, a, texels, &solution.irradiance, invalid, settings.dilate);
             if scale != 1.0 {
                 lm.texels.iter_mut().flatten().for_each(|x| *x *= scale);
             }
@@ -486,7 +625,7 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
         })
         .collect();
     let shared = settings.unwrap.atlas == unwrap::AtlasMode::Shared;
-    let lightmap_files: Vec<String> = unwrap
+    let files = unwrap
         .atlases
         .iter()
         .enumerate()
@@ -495,9 +634,13 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
             _ => format!("lightmaps/page_{ai}.exr"),
         })
         .collect();
-    let sets = crate::export::lightmap_sets(&scene, &unwrap);
-    // One entry per baked material, in material order; `report_of[m]` is scene material m's.
-    let mut report_of = vec![usize::MAX; scene.materials.len()];
+    (maps, files)
+}
+
+/// One report per baked material, with its texel sums still zero (the audit adds them), and one
+/// per lightmap page.
+fn material_reports(scene: &Scene, unwrap: &Unwrap, lightmap_files: &[String]) -> MaterialReports {
+    let sets = crate::export::lightmap_sets(scene, unwrap);
     let mut materials: Vec<(usize, MaterialReport)> = Vec::new();
     let mut pages = Vec::new();
     for (ai, a) in unwrap.atlases.iter().enumerate() {
@@ -532,99 +675,91 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
         });
     }
     materials.sort_by_key(|(mi, _)| *mi);
+    let mut report_of = vec![usize::MAX; scene.materials.len()];
     for (k, (mi, _)) in materials.iter().enumerate() {
         report_of[*mi] = k;
     }
-    let mut materials: Vec<MaterialReport> = materials.into_iter().map(|(_, m)| m).collect();
-    let mut energy = Energy::default();
-    let mut hidden = 0usize;
-    let (mut esc_w, mut area_total) = (0.0f64, 0.0f64);
-    let add = |acc: &mut [f64; 3], v: DVec3| {
-        acc[0] += v.x;
-        acc[1] += v.y;
-        acc[2] += v.z;
-    };
-    for (i, e) in texels.elements.iter().enumerate() {
-        let a = e.area as f64;
-        let h = solution.irradiance[i].as_dvec3();
-        let b = solution.radiosity[i].as_dvec3();
-        let m = &mut materials[report_of[scene.instances[e.instance as usize].material]];
-        m.texels += 1;
-        // What an image viewer sums: the texel as written (an invalid texel holds its neighbours'
-        // fill there, not its own gather).
-        let lm = &lightmaps[e.atlas as usize];
-        add(&mut m.texel_sum, DVec3::from(lm.texels[(e.y * lm.width + e.x) as usize].map(f64::from)));
-        if e.hidden {
-            // Covered by another surface: what arrives there lands on the cover.
-            hidden += 1;
-            continue;
-        }
-        m.area += a;
-        add(&mut m.energy, h * a);
-        add(&mut energy.emitted, (e.emission * std::f32::consts::PI).as_dvec3() * a);
-        add(&mut energy.sky, sky_in(&rows, i).as_dvec3() * a);
-        add(&mut energy.lights, direct[i].as_dvec3() * a);
-        add(&mut energy.absorbed, (Vec3::ONE - e.albedo).as_dvec3() * h * a);
-        add(&mut energy.escaped, b * a * rows.escaped[i] as f64);
-        add(&mut energy.absorbed_back_faces, b * a * rows.absorbed_unmapped[i] as f64);
-        esc_w += rows.escaped[i] as f64 * a;
-        area_total += a;
-    }
-    if hidden > 0 {
-        warnings.push(format!(
-            "{hidden} texel(s) lie under another surface (coplanar duplicates or touching faces); they are left out of the energy audit"
-        ));
-    }
-    let sum3 = |x: [f64; 3]| x[0] + x[1] + x[2];
-    let out = sum3(energy.absorbed) + sum3(energy.escaped) + sum3(energy.absorbed_back_faces);
-    let power_in = sum3(energy.emitted) + sum3(energy.sky) + sum3(energy.lights);
-    energy.balance_error = (power_in - out).abs() / power_in.max(f64::MIN_POSITIVE);
+    MaterialReports { materials: materials.into_iter().map(|(_, m)| m).collect(), report_of, pages }
+}
 
-    let mut plan = plan;
-    plan.note_openness(esc_w / area_total.max(f64::MIN_POSITIVE), gather, has_sky);
-    let report = Report {
-        version: env!("CARGO_PKG_VERSION").into(),
-        input: input.display().to_string(),
-        settings: serde_json::to_value(settings).unwrap_or_default(),
-        triangles: scene.instances.iter().map(|i| i.triangle_count()).sum(),
-        instances: scene.instances.len(),
-        texels_per_unit: unwrap.texels_per_unit,
-        elements: texels.elements.len(),
-        patches: texels.patch_area.len(),
-        form_factors: rows.entries,
-        rows: memory,
-        emitters,
-        rays: rows.rays,
-        escaped_fraction: esc_w / area_total.max(f64::MIN_POSITIVE),
-        timings,
-        stage_peak_mib: peaks,
-        solver: SolverReport {
-            sweeps: solution.sweeps,
-            last_change: solution.last_change,
-            residual: solution.residual,
-            converged: solution.converged,
-        },
-        energy,
-        units: settings.units,
-        plan,
-        counters: Counters {
-            hemicube_rays: rows.rays,
-            shadow_rays,
-            emitter_rays: rows.emitter_rays,
-            textures_decoded: scene.images.len(),
-            solver_sweeps: solution.sweeps,
-            bounce_sweeps: solution.sweeps.saturating_sub(1),
-            alpha_tests: tracer.alpha_tests(),
-        },
-        materials,
-        pages,
-        warnings,
-        peak_memory_mib: crate::report::peak_memory_mib(),
-        pictures: None,
-        web: None,
-    };
-    let offset = ff.offset;
-    Ok(Baked { scene, unwrap, texels, rows, solution, lightmaps, lightmap_files, report, tracer, sky_map, offset })
+/// The material and page reports.
+struct MaterialReports {
+    /// One per baked material, in material order.
+    materials: Vec<MaterialReport>,
+    /// Scene material → its entry in `materials`.
+    report_of: Vec<usize>,
+    /// One per lightmap page.
+    pages: Vec<crate::report::PageReport>,
+}
+
+/// What the energy audit reads.
+struct AuditInputs<'a> {
+    scene: &'a Scene,
+    texels: &'a Texels,
+    rows: &'a Rows,
+    solution: &'a Solution,
+    lightmaps: &'a [Lightmap],
+    light: &'a Lighting,
+    direct: &'a [Vec3],
+    /// Scene material → its entry in the material reports.
+    report_of: &'a [usize],
+}
+
+/// The energy audit: power in (emission, sky, punctual lights) against power out (absorbed,
+/// escaped, absorbed on back faces) over the visible texels.
+struct Audit {
+    energy: Energy,
+    /// Texels under another surface, left out.
+    hidden: usize,
+    /// Area-weighted share of hemicube rays that escape the scene.
+    escaped_fraction: f64,
+}
+
+impl Audit {
+    /// The audit, adding each material's texel count, area, texel sum and energy to `materials`
+    /// (one per baked material, in material order).
+    fn of(a: &AuditInputs, materials: &mut [MaterialReport]) -> Audit {
+        let mut energy = Energy::default();
+        let mut hidden = 0usize;
+        let (mut esc_w, mut area_total) = (0.0f64, 0.0f64);
+        let add = |acc: &mut [f64; 3], v: DVec3| {
+            acc[0] += v.x;
+            acc[1] += v.y;
+            acc[2] += v.z;
+        };
+        let rows = a.rows;
+        for (i, e) in a.texels.elements.iter().enumerate() {
+            let area = e.area as f64;
+            let h = a.solution.irradiance[i].as_dvec3();
+            let b = a.solution.radiosity[i].as_dvec3();
+            let m = &mut materials[a.report_of[a.scene.instances[e.instance as usize].material]];
+            m.texels += 1;
+            // What an image viewer sums: the texel as written (an invalid texel holds its
+            // neighbours' fill there, not its own gather).
+            let lm = &a.lightmaps[e.atlas as usize];
+            add(&mut m.texel_sum, DVec3::from(lm.texels[(e.y * lm.width + e.x) as usize].map(f64::from)));
+            if e.hidden {
+                // Covered by another surface: what arrives there lands on the cover.
+                hidden += 1;
+                continue;
+            }
+            m.area += area;
+            add(&mut m.energy, h * area);
+            add(&mut energy.emitted, (e.emission * std::f32::consts::PI).as_dvec3() * area);
+            add(&mut energy.sky, sky_incident(rows, a.light, i).as_dvec3() * area);
+            add(&mut energy.lights, a.direct[i].as_dvec3() * area);
+            add(&mut energy.absorbed, (Vec3::ONE - e.albedo).as_dvec3() * h * area);
+            add(&mut energy.escaped, b * area * rows.escaped[i] as f64);
+            add(&mut energy.absorbed_back_faces, b * area * rows.absorbed_unmapped[i] as f64);
+            esc_w += rows.escaped[i] as f64 * area;
+            area_total += area;
+        }
+        let sum3 = |x: [f64; 3]| x[0] + x[1] + x[2];
+        let out = sum3(energy.absorbed) + sum3(energy.escaped) + sum3(energy.absorbed_back_faces);
+        let power_in = sum3(energy.emitted) + sum3(energy.sky) + sum3(energy.lights);
+        energy.balance_error = (power_in - out).abs() / power_in.max(f64::MIN_POSITIVE);
+        Audit { energy, hidden, escaped_fraction: esc_w / area_total.max(f64::MIN_POSITIVE) }
+    }
 }
 
 /// Bytes per element held beside the kept rows while they are (the pass's own buffers, about 70
