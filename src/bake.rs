@@ -324,12 +324,9 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
     obs.stage("texels", 0);
     let mut texels = raster::build(&scene, &unwrap, settings.patch_size);
     (clock.timings.texels, clock.peaks.texels) = clock.lap();
-    let emissive_texels = texels.elements.iter().any(|e| e.emission.max_element() > 0.0);
-    if !light.has_sky && !light.lit && !emissive_texels {
-        return Err(nothing_to_bake(
-            input,
-            "the emissive surfaces cover no lightmap texel (all-black emissive texture or zero area)".into(),
-        ));
+    if !light.has_sky && !light.lit && !texels.elements.iter().any(|e| e.emission.max_element() > 0.0) {
+        let why = "the emissive surfaces cover no lightmap texel (all-black emissive texture or zero area)";
+        return Err(nothing_to_bake(input, why.into()));
     }
 
     obs.stage("bvh", 0);
@@ -342,11 +339,7 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
     let (direct, shadow_rays) = lights::direct(&scene.lights, &texels, &tracer, ff.offset);
     (clock.timings.lights, clock.peaks.lights) = clock.lap();
 
-    // The hemicube gather carries light from emissive surfaces and the sky, and every bounce. With
-    // none of them (only punctual lights, on black surfaces) direct light is the whole answer.
-    let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
-    let directly_lit = direct.iter().any(|h| h.max_element() > 0.0);
-    let gather = light.plan.gather && (emissive_texels || light.has_sky || (reflects && directly_lit));
+    let gather = gathers(&light, &texels, &direct);
     let cube = Hemicube::new(if gather { settings.hemicube_resolution } else { 2 });
     let caster = formfactor::Caster::new(&texels, &unwrap, &tracer, &cube, &ff);
     let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
@@ -393,49 +386,93 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
     }
     let mut plan = light.plan.clone();
     plan.note_openness(audit.escaped_fraction, gather, light.has_sky);
-    let report = Report {
-        version: env!("CARGO_PKG_VERSION").into(),
-        input: input.display().to_string(),
-        settings: serde_json::to_value(settings).unwrap_or_default(),
-        triangles: scene.instances.iter().map(|i| i.triangle_count()).sum(),
-        instances: scene.instances.len(),
-        texels_per_unit: unwrap.texels_per_unit,
-        elements: texels.elements.len(),
-        patches: texels.patch_area.len(),
-        form_factors: rows.entries,
-        rows: RowsReport::new(&rows, texels.elements.len(), settings, budget),
+    let report = report(ReportInputs {
+        input,
+        settings,
+        scene: &scene,
+        unwrap: &unwrap,
+        texels: &texels,
+        rows: &rows,
+        solution: &solution,
+        tracer: &tracer,
+        rows_report: RowsReport::new(&rows, texels.elements.len(), settings, budget),
         emitters,
+        shadow_rays,
+        clock,
+        audit,
+        plan,
+        materials,
+        pages,
+        warnings,
+    });
+    let (sky_map, offset) = (light.sky_map, ff.offset);
+    Ok(Baked { scene, unwrap, texels, rows, solution, lightmaps, lightmap_files, report, tracer, sky_map, offset })
+}
+
+/// What the report is made of: the stages' output and what the bake decided and measured.
+struct ReportInputs<'a> {
+    input: &'a Path,
+    settings: &'a Settings,
+    scene: &'a Scene,
+    unwrap: &'a Unwrap,
+    texels: &'a Texels,
+    rows: &'a Rows,
+    solution: &'a Solution,
+    tracer: &'a Tracer,
+    rows_report: RowsReport,
+    emitters: crate::report::EmittersReport,
+    shadow_rays: u64,
+    clock: Clock,
+    audit: Audit,
+    plan: Plan,
+    materials: Vec<MaterialReport>,
+    pages: Vec<crate::report::PageReport>,
+    warnings: Vec<String>,
+}
+
+fn report(r: ReportInputs) -> Report {
+    let (rows, solution) = (r.rows, r.solution);
+    Report {
+        version: env!("CARGO_PKG_VERSION").into(),
+        input: r.input.display().to_string(),
+        settings: serde_json::to_value(r.settings).unwrap_or_default(),
+        triangles: r.scene.instances.iter().map(|i| i.triangle_count()).sum(),
+        instances: r.scene.instances.len(),
+        texels_per_unit: r.unwrap.texels_per_unit,
+        elements: r.texels.elements.len(),
+        patches: r.texels.patch_area.len(),
+        form_factors: rows.entries,
+        rows: r.rows_report,
+        emitters: r.emitters,
         rays: rows.rays,
-        escaped_fraction: audit.escaped_fraction,
-        timings: clock.timings,
-        stage_peak_mib: clock.peaks,
+        escaped_fraction: r.audit.escaped_fraction,
+        timings: r.clock.timings,
+        stage_peak_mib: r.clock.peaks,
         solver: SolverReport {
             sweeps: solution.sweeps,
             last_change: solution.last_change,
             residual: solution.residual,
             converged: solution.converged,
         },
-        energy: audit.energy,
-        units: settings.units,
-        plan,
+        energy: r.audit.energy,
+        units: r.settings.units,
+        plan: r.plan,
         counters: Counters {
             hemicube_rays: rows.rays,
-            shadow_rays,
+            shadow_rays: r.shadow_rays,
             emitter_rays: rows.emitter_rays,
-            textures_decoded: scene.images.len(),
+            textures_decoded: r.scene.images.len(),
             solver_sweeps: solution.sweeps,
             bounce_sweeps: solution.sweeps.saturating_sub(1),
-            alpha_tests: tracer.alpha_tests(),
+            alpha_tests: r.tracer.alpha_tests(),
         },
-        materials,
-        pages,
-        warnings,
+        materials: r.materials,
+        pages: r.pages,
+        warnings: r.warnings,
         peak_memory_mib: crate::report::peak_memory_mib(),
         pictures: None,
         web: None,
-    };
-    let (sky_map, offset) = (light.sky_map, ff.offset);
-    Ok(Baked { scene, unwrap, texels, rows, solution, lightmaps, lightmap_files, report, tracer, sky_map, offset })
+    }
 }
 
 /// Each stage's time and the peak memory after it.
@@ -529,6 +566,16 @@ fn bvh(
     ff.sky = light.sky_map.clone();
     raster::prepare_for_gather(texels, scene, unwrap, &tracer, ff.offset);
     (tracer, ff)
+}
+
+/// Whether the hemicube gather runs: it carries light from emissive surfaces and the sky, and every
+/// bounce. With none of them (only punctual lights, on black surfaces) direct light is the whole
+/// answer.
+fn gathers(light: &Lighting, texels: &Texels, direct: &[Vec3]) -> bool {
+    let emissive_texels = texels.elements.iter().any(|e| e.emission.max_element() > 0.0);
+    let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
+    let directly_lit = direct.iter().any(|h| h.max_element() > 0.0);
+    light.plan.gather && (emissive_texels || light.has_sky || (reflects && directly_lit))
 }
 
 /// The form-factor rows: every element's hemicube (or its interpolation), when there is a gather.

@@ -248,104 +248,167 @@ pub fn build(tris: &[Tri], tpu: f64, extent: f64, hard_angle_deg: f64) -> Charti
         cos_flat: cosd(5.0),
         cos_hard: cosd(hard_angle_deg),
     };
-    let (ids, points) = weld(tris, tol.weld);
+    let mesh = Welded::new(tris, tol);
     let n = tris.len();
-    let normal: Vec<DVec3> = (0..n)
-        .map(|t| {
-            let [a, b, c] = [0, 1, 2].map(|k| points[ids[3 * t + k] as usize]);
-            let raw = (b - a).cross(c - a);
-            if raw.length() > 0.0 && raw.is_finite() {
-                raw.normalize()
-            } else {
-                DVec3::ZERO
+    let degenerate: Vec<u32> = (0..n as u32).filter(|&t| !mesh.live(t as usize)).collect();
+    let mut flat = mesh.flat_union(texel);
+    let (regions, region_of) = mesh.regions(&mut flat);
+    let tpu2 = tpu * tpu;
+    let (flat_regions, mut curved) = mesh.classify(&regions, &region_of, tpu2);
+    let (islands, in_point) = mesh.point_islands(tpu);
+    curved.retain(|&t| !in_point[t as usize]);
+
+    let mut charts: Vec<Chart> = Vec::new();
+    for (ri, rn) in flat_regions {
+        let members: Vec<u32> = regions[ri as usize].iter().copied().filter(|&t| !in_point[t as usize]).collect();
+        if !members.is_empty() {
+            mesh.flat_charts(members, rn, tpu, &mut charts);
+        }
+    }
+    for members in &islands {
+        charts.push(point_chart(tris, members, tpu2));
+    }
+    Charting { charts, curved, degenerate }
+}
+
+/// Triangles with their corners welded by position: face normals and areas, the faces at each
+/// welded vertex, and the faces at each welded edge.
+struct Welded<'a> {
+    tris: &'a [Tri],
+    tol: Tol,
+    /// Welded vertex of each triangle corner.
+    ids: Vec<u32>,
+    points: Vec<DVec3>,
+    /// Unit face normal (zero for a degenerate face).
+    normal: Vec<DVec3>,
+    area: Vec<f64>,
+    faces_of: Vec<Vec<u32>>,
+    edges: HashMap<(u32, u32), Vec<u32>>,
+}
+
+impl<'a> Welded<'a> {
+    fn new(tris: &'a [Tri], tol: Tol) -> Welded<'a> {
+        let (ids, points) = weld(tris, tol.weld);
+        let n = tris.len();
+        let normal: Vec<DVec3> = (0..n)
+            .map(|t| {
+                let [a, b, c] = [0, 1, 2].map(|k| points[ids[3 * t + k] as usize]);
+                let raw = (b - a).cross(c - a);
+                if raw.length() > 0.0 && raw.is_finite() {
+                    raw.normalize()
+                } else {
+                    DVec3::ZERO
+                }
+            })
+            .collect();
+        let area: Vec<f64> = tris.iter().map(tri_area).collect();
+        // Faces by welded vertex, and edges by welded vertex pair.
+        let mut faces_of: Vec<Vec<u32>> = vec![Vec::new(); points.len()];
+        let mut edges: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
+        for t in (0..n).filter(|&t| normal[t] != DVec3::ZERO) {
+            for k in 0..3 {
+                let (a, b) = (ids[3 * t + k], ids[3 * t + (k + 1) % 3]);
+                faces_of[a as usize].push(t as u32);
+                edges.entry((a.min(b), a.max(b))).or_default().push(t as u32);
             }
-        })
-        .collect();
-    let area: Vec<f64> = tris.iter().map(tri_area).collect();
-    let degenerate: Vec<u32> = (0..n as u32).filter(|&t| normal[t as usize] == DVec3::ZERO).collect();
-    let live = |t: usize| normal[t] != DVec3::ZERO;
-    let corner = |t: usize, k: usize| points[ids[3 * t + k] as usize];
-    let coplanar = |a: usize, b: usize| -> bool {
-        if normal[a].dot(normal[b]) < tol.cos_coplanar {
+        }
+        for list in faces_of.iter_mut() {
+            list.dedup();
+        }
+        Welded { tris, tol, ids, points, normal, area, faces_of, edges }
+    }
+
+    fn live(&self, t: usize) -> bool {
+        self.normal[t] != DVec3::ZERO
+    }
+
+    fn lives(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..self.tris.len()).filter(|&t| self.live(t))
+    }
+
+    fn corner(&self, t: usize, k: usize) -> DVec3 {
+        self.points[self.ids[3 * t + k] as usize]
+    }
+
+    fn coplanar(&self, a: usize, b: usize) -> bool {
+        let normal = &self.normal;
+        if normal[a].dot(normal[b]) < self.tol.cos_coplanar {
             return false;
         }
-        let (na, pa) = (normal[a], corner(a, 0));
-        let (nb, pb) = (normal[b], corner(b, 0));
-        (0..3).all(|k| (corner(b, k) - pa).dot(na).abs() <= tol.plane && (corner(a, k) - pb).dot(nb).abs() <= tol.plane)
-    };
-
-    // Faces by welded vertex, and edges by welded vertex pair.
-    let mut faces_of: Vec<Vec<u32>> = vec![Vec::new(); points.len()];
-    let mut edges: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
-    for t in (0..n).filter(|&t| live(t)) {
-        for k in 0..3 {
-            let (a, b) = (ids[3 * t + k], ids[3 * t + (k + 1) % 3]);
-            faces_of[a as usize].push(t as u32);
-            edges.entry((a.min(b), a.max(b))).or_default().push(t as u32);
-        }
-    }
-    for list in faces_of.iter_mut() {
-        list.dedup();
+        let (na, pa) = (normal[a], self.corner(a, 0));
+        let (nb, pb) = (normal[b], self.corner(b, 0));
+        let plane = self.tol.plane;
+        (0..3)
+            .all(|k| (self.corner(b, k) - pa).dot(na).abs() <= plane && (self.corner(a, k) - pb).dot(nb).abs() <= plane)
     }
 
-    // Flat regions: coplanar faces sharing a welded vertex, or one face's vertex on the other's
-    // edge (T-junctions, gaps below a quarter texel).
-    let mut flat = Dsu::new(n);
-    for t in (0..n).filter(|&t| live(t)) {
-        for k in 0..3 {
-            for &o in &faces_of[ids[3 * t + k] as usize] {
-                if o as usize != t && coplanar(t, o as usize) {
-                    flat.union(t as u32, o);
-                }
-            }
-        }
-    }
-    // Vertex grid for the vertex-on-edge search.
-    let mut edge_list: Vec<(u32, u32)> = edges.keys().copied().collect();
-    edge_list.sort_unstable();
-    // Summed in a fixed order: the same cell size, run after run.
-    let mean_edge = if edge_list.is_empty() {
-        texel
-    } else {
-        edge_list.iter().map(|&(a, b)| points[a as usize].distance(points[b as usize])).sum::<f64>()
-            / edge_list.len() as f64
-    };
-    let cell = (4.0 * tol.gap).max(mean_edge).max(f64::MIN_POSITIVE);
-    let key = |p: DVec3| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64);
-    let mut vgrid: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
-    for (i, p) in points.iter().enumerate() {
-        if !faces_of[i].is_empty() {
-            vgrid.entry(key(*p)).or_default().push(i as u32);
-        }
-    }
-    let mut cells_seen: Vec<(i64, i64, i64)> = Vec::new();
-    for &(a, b) in &edge_list {
-        let (pa, pb) = (points[a as usize], points[b as usize]);
-        let steps = (pa.distance(pb) / cell).ceil().max(1.0) as usize;
-        cells_seen.clear();
-        for s in 0..=steps {
-            let c = key(pa.lerp(pb, s as f64 / steps as f64));
-            for dz in -1..=1 {
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        cells_seen.push((c.0 + dx, c.1 + dy, c.2 + dz));
+    /// Flat regions: coplanar faces sharing a welded vertex, or one face's vertex on the other's
+    /// edge (T-junctions, gaps below a quarter texel).
+    fn flat_union(&self, texel: f64) -> Dsu {
+        let mut flat = Dsu::new(self.tris.len());
+        for t in self.lives() {
+            for k in 0..3 {
+                for &o in &self.faces_of[self.ids[3 * t + k] as usize] {
+                    if o as usize != t && self.coplanar(t, o as usize) {
+                        flat.union(t as u32, o);
                     }
                 }
             }
         }
-        cells_seen.sort_unstable();
-        cells_seen.dedup();
-        let owners = &edges[&(a, b)];
-        for c in &cells_seen {
-            let Some(list) = vgrid.get(c) else { continue };
-            for &v in list {
-                if v == a || v == b || segment_distance(points[v as usize], pa, pb) > tol.gap {
-                    continue;
+        self.join_across_t_junctions(texel, &mut flat);
+        flat
+    }
+
+    /// Joins coplanar faces where a vertex of one lies on (within the gap of) an edge of the other.
+    fn join_across_t_junctions(&self, texel: f64, flat: &mut Dsu) {
+        let points = &self.points;
+        // Vertex grid for the vertex-on-edge search.
+        let mut edge_list: Vec<(u32, u32)> = self.edges.keys().copied().collect();
+        edge_list.sort_unstable();
+        // Summed in a fixed order: the same cell size, run after run.
+        let mean_edge = if edge_list.is_empty() {
+            texel
+        } else {
+            edge_list.iter().map(|&(a, b)| points[a as usize].distance(points[b as usize])).sum::<f64>()
+                / edge_list.len() as f64
+        };
+        let cell = (4.0 * self.tol.gap).max(mean_edge).max(f64::MIN_POSITIVE);
+        let key = |p: DVec3| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64);
+        let mut vgrid: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
+        for (i, p) in points.iter().enumerate() {
+            if !self.faces_of[i].is_empty() {
+                vgrid.entry(key(*p)).or_default().push(i as u32);
+            }
+        }
+        let mut cells_seen: Vec<(i64, i64, i64)> = Vec::new();
+        for &(a, b) in &edge_list {
+            let (pa, pb) = (points[a as usize], points[b as usize]);
+            let steps = (pa.distance(pb) / cell).ceil().max(1.0) as usize;
+            cells_seen.clear();
+            for s in 0..=steps {
+                let c = key(pa.lerp(pb, s as f64 / steps as f64));
+                for dz in -1..=1 {
+                    for dy in -1..=1 {
+                        for dx in -1..=1 {
+                            cells_seen.push((c.0 + dx, c.1 + dy, c.2 + dz));
+                        }
+                    }
                 }
-                for &o in &faces_of[v as usize] {
-                    for &t in owners {
-                        if t != o && coplanar(t as usize, o as usize) {
-                            flat.union(t, o);
+            }
+            cells_seen.sort_unstable();
+            cells_seen.dedup();
+            let owners = &self.edges[&(a, b)];
+            for c in &cells_seen {
+                let Some(list) = vgrid.get(c) else { continue };
+                for &v in list {
+                    if v == a || v == b || segment_distance(points[v as usize], pa, pb) > self.tol.gap {
+                        continue;
+                    }
+                    for &o in &self.faces_of[v as usize] {
+                        for &t in owners {
+                            if t != o && self.coplanar(t as usize, o as usize) {
+                                flat.union(t, o);
+                            }
                         }
                     }
                 }
@@ -353,107 +416,119 @@ pub fn build(tris: &[Tri], tpu: f64, extent: f64, hard_angle_deg: f64) -> Charti
         }
     }
 
-    // Regions in order of their first triangle (deterministic).
-    let mut region_of = vec![u32::MAX; n];
-    let mut regions: Vec<Vec<u32>> = Vec::new();
-    let mut index_of_root: HashMap<u32, u32> = HashMap::new();
-    for t in (0..n).filter(|&t| live(t)) {
-        let r = flat.find(t as u32);
-        let k = *index_of_root.entry(r).or_insert_with(|| {
-            regions.push(Vec::new());
-            (regions.len() - 1) as u32
-        });
-        regions[k as usize].push(t as u32);
-        region_of[t] = k;
-    }
-    let tpu2 = tpu * tpu;
-    let region_normal = |members: &[u32]| -> DVec3 {
-        let s: DVec3 = members.iter().map(|&t| normal[t as usize] * area[t as usize]).sum();
-        if s.length() > 0.0 {
-            s.normalize()
-        } else {
-            normal[members[0] as usize]
+    /// The flat regions' members, in order of their first triangle (deterministic), and each
+    /// live triangle's region.
+    fn regions(&self, flat: &mut Dsu) -> (Vec<Vec<u32>>, Vec<u32>) {
+        let mut region_of = vec![u32::MAX; self.tris.len()];
+        let mut regions: Vec<Vec<u32>> = Vec::new();
+        let mut index_of_root: HashMap<u32, u32> = HashMap::new();
+        for t in self.lives() {
+            let r = flat.find(t as u32);
+            let k = *index_of_root.entry(r).or_insert_with(|| {
+                regions.push(Vec::new());
+                (regions.len() - 1) as u32
+            });
+            regions[k as usize].push(t as u32);
+            region_of[t] = k;
         }
-    };
-    // A region is kept flat when its faces really are one plane (coplanarity chains can bend), and
-    // it is large or meets its neighbours at hard edges only; a small facet of a smooth surface is
-    // charted with its neighbours by xatlas.
-    let mut curved: Vec<u32> = Vec::new();
-    let mut flat_regions: Vec<(u32, DVec3)> = Vec::new();
-    for (ri, members) in regions.iter().enumerate() {
-        let rn = region_normal(members);
-        let really_flat = members.iter().all(|&t| normal[t as usize].dot(rn) >= tol.cos_flat);
-        let texels: f64 = members.iter().map(|&t| area[t as usize]).sum::<f64>() * tpu2;
-        let smooth_neighbour = || {
-            members.iter().any(|&t| {
-                (0..3).any(|k| {
-                    let (a, b) = (ids[3 * t as usize + k], ids[3 * t as usize + (k + 1) % 3]);
-                    edges[&(a.min(b), a.max(b))].iter().any(|&o| {
-                        region_of[o as usize] != ri as u32 && normal[o as usize].dot(normal[t as usize]) > tol.cos_hard
+        (regions, region_of)
+    }
+
+    /// The regions kept flat (with their normal) and the triangles of the others, sorted. A region
+    /// is kept flat when its faces really are one plane (coplanarity chains can bend), and it is
+    /// large or meets its neighbours at hard edges only; a small facet of a smooth surface is
+    /// charted with its neighbours by xatlas.
+    fn classify(&self, regions: &[Vec<u32>], region_of: &[u32], tpu2: f64) -> (Vec<(u32, DVec3)>, Vec<u32>) {
+        let (normal, area, ids) = (&self.normal, &self.area, &self.ids);
+        let region_normal = |members: &[u32]| -> DVec3 {
+            let s: DVec3 = members.iter().map(|&t| normal[t as usize] * area[t as usize]).sum();
+            if s.length() > 0.0 {
+                s.normalize()
+            } else {
+                normal[members[0] as usize]
+            }
+        };
+        let mut curved: Vec<u32> = Vec::new();
+        let mut flat_regions: Vec<(u32, DVec3)> = Vec::new();
+        for (ri, members) in regions.iter().enumerate() {
+            let rn = region_normal(members);
+            let really_flat = members.iter().all(|&t| normal[t as usize].dot(rn) >= self.tol.cos_flat);
+            let texels: f64 = members.iter().map(|&t| area[t as usize]).sum::<f64>() * tpu2;
+            let smooth_neighbour = || {
+                members.iter().any(|&t| {
+                    (0..3).any(|k| {
+                        let (a, b) = (ids[3 * t as usize + k], ids[3 * t as usize + (k + 1) % 3]);
+                        self.edges[&(a.min(b), a.max(b))].iter().any(|&o| {
+                            region_of[o as usize] != ri as u32
+                                && normal[o as usize].dot(normal[t as usize]) > self.tol.cos_hard
+                        })
                     })
                 })
-            })
-        };
-        if really_flat && (texels >= 16.0 || !smooth_neighbour()) {
-            flat_regions.push((ri as u32, rn));
-        } else {
-            curved.extend_from_slice(members);
-        }
-    }
-    curved.sort_unstable();
-
-    // Islands under a texel (bolts, trims, detail props): connected by welded vertices at any
-    // angle, smaller than a texel in area and under two texels across. Each becomes one point
-    // chart, whatever its faces' charts would have been.
-    let mut island = Dsu::new(n);
-    for list in &faces_of {
-        for w in list.windows(2) {
-            island.union(w[0], w[1]);
-        }
-    }
-    let mut island_area: HashMap<u32, f64> = HashMap::new();
-    let mut island_box: HashMap<u32, (DVec3, DVec3)> = HashMap::new();
-    for t in (0..n).filter(|&t| live(t)) {
-        let r = island.find(t as u32);
-        *island_area.entry(r).or_default() += area[t];
-        let e = island_box.entry(r).or_insert((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)));
-        for k in 0..3 {
-            e.0 = e.0.min(corner(t, k));
-            e.1 = e.1.max(corner(t, k));
-        }
-    }
-    let is_point_island = |r: u32| -> bool {
-        let (lo, hi) = island_box[&r];
-        island_area[&r] * tpu2 < 1.0 && (hi - lo).length() * tpu < 2.0
-    };
-    let mut point_islands: Vec<u32> = Vec::new();
-    let mut island_members: HashMap<u32, Vec<u32>> = HashMap::new();
-    let mut in_point = vec![false; n];
-    for t in (0..n).filter(|&t| live(t)) {
-        let r = island.find(t as u32);
-        if is_point_island(r) {
-            in_point[t] = true;
-            let list = island_members.entry(r).or_default();
-            if list.is_empty() {
-                point_islands.push(r);
+            };
+            if really_flat && (texels >= 16.0 || !smooth_neighbour()) {
+                flat_regions.push((ri as u32, rn));
+            } else {
+                curved.extend_from_slice(members);
             }
-            list.push(t as u32);
         }
+        curved.sort_unstable();
+        (flat_regions, curved)
     }
-    curved.retain(|&t| !in_point[t as usize]);
 
-    let mut charts: Vec<Chart> = Vec::new();
-    for (ri, rn) in flat_regions {
-        let members: Vec<u32> = regions[ri as usize].iter().copied().filter(|&t| !in_point[t as usize]).collect();
-        if members.is_empty() {
-            continue;
+    /// Islands under a texel (bolts, trims, detail props): connected by welded vertices at any
+    /// angle, smaller than a texel in area and under two texels across. Each becomes one point
+    /// chart, whatever its faces' charts would have been. Returns the islands' triangles (in order
+    /// of their first triangle) and which triangles lie in one.
+    fn point_islands(&self, tpu: f64) -> (Vec<Vec<u32>>, Vec<bool>) {
+        let n = self.tris.len();
+        let tpu2 = tpu * tpu;
+        let mut island = Dsu::new(n);
+        for list in &self.faces_of {
+            for w in list.windows(2) {
+                island.union(w[0], w[1]);
+            }
         }
+        let mut island_area: HashMap<u32, f64> = HashMap::new();
+        let mut island_box: HashMap<u32, (DVec3, DVec3)> = HashMap::new();
+        for t in self.lives() {
+            let r = island.find(t as u32);
+            *island_area.entry(r).or_default() += self.area[t];
+            let e = island_box.entry(r).or_insert((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)));
+            for k in 0..3 {
+                e.0 = e.0.min(self.corner(t, k));
+                e.1 = e.1.max(self.corner(t, k));
+            }
+        }
+        let is_point_island = |r: u32| -> bool {
+            let (lo, hi) = island_box[&r];
+            island_area[&r] * tpu2 < 1.0 && (hi - lo).length() * tpu < 2.0
+        };
+        let mut slot_of: HashMap<u32, usize> = HashMap::new();
+        let mut islands: Vec<Vec<u32>> = Vec::new();
+        let mut in_point = vec![false; n];
+        for t in self.lives() {
+            let r = island.find(t as u32);
+            if is_point_island(r) {
+                in_point[t] = true;
+                let k = *slot_of.entry(r).or_insert_with(|| {
+                    islands.push(Vec::new());
+                    islands.len() - 1
+                });
+                islands[k].push(t as u32);
+            }
+        }
+        (islands, in_point)
+    }
+
+    /// The charts of one flat region (`members`, normal `rn`): its faces projected on its plane,
+    /// rotated to their tightest box, split where faces overlap and where the region is concave.
+    fn flat_charts(&self, members: Vec<u32>, rn: DVec3, tpu: f64, charts: &mut Vec<Chart>) {
         let (tu, tv) = plane_basis(rn);
         let flat2 = |p: DVec3| [p.dot(tu) * tpu, p.dot(tv) * tpu];
         let pts: Vec<[f64; 2]> = members
             .iter()
             .flat_map(|&t| (0..3).map(move |k| (t, k)))
-            .map(|(t, k)| flat2(corner(t as usize, k)))
+            .map(|(t, k)| flat2(self.corner(t as usize, k)))
             .collect();
         let (c, s) = best_rotation(&pts);
         let uv: Vec<[Vec2; 3]> = members
@@ -461,7 +536,7 @@ pub fn build(tris: &[Tri], tpu: f64, extent: f64, hard_angle_deg: f64) -> Charti
             .map(|&t| {
                 [0, 1, 2].map(|k| {
                     // Unwelded corners: the projection of the triangle's own vertex.
-                    let p = flat2(tris[t as usize].p[k].as_dvec3());
+                    let p = flat2(self.tris[t as usize].p[k].as_dvec3());
                     Vec2::new((c * p[0] + s * p[1]) as f32, (-s * p[0] + c * p[1]) as f32)
                 })
             })
@@ -477,18 +552,13 @@ pub fn build(tris: &[Tri], tpu: f64, extent: f64, hard_angle_deg: f64) -> Charti
             };
             let (km, ku) = take(&keep);
             let (rm, ru) = take(&rest);
-            split_concave(km, ku, &area, tpu2, 0, &mut charts);
+            split_concave(km, ku, &self.area, tpu * tpu, 0, charts);
             if rm.is_empty() {
                 break;
             }
             (members, uv) = (rm, ru);
         }
     }
-    for r in point_islands {
-        let members = &island_members[&r];
-        charts.push(point_chart(tris, members, tpu2));
-    }
-    Charting { charts, curved, degenerate }
 }
 
 /// Footprint-box texels of triangles in texel coordinates: (w + 1) × (h + 1) of their box.
