@@ -214,20 +214,25 @@ pub fn lightmap_sets(scene: &Scene, unwrap: &Unwrap) -> Vec<usize> {
 
 /// Writes `<stem>.gltf` and `<stem>.bin` into `dir` and copies external images the document uses.
 pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String> {
-    let unwrap = plan.unwrap;
     let mut root = scene.json.clone();
-    let original = &scene.json;
     let n_views = root["bufferViews"].as_array().map_or(0, Vec::len);
     let mut w = Writer { view_base: n_views, bin: Vec::new(), views: Vec::new(), accessors: Vec::new() };
+    merge_buffers(scene, &mut root, &mut w);
+    copy_images(scene, &mut root, dir)?;
+    let sets = lightmap_sets(scene, plan.unwrap);
+    write_primitives(scene, plan.unwrap, &sets, &mut root, &mut w)?;
+    add_lightmaps(scene, plan, &sets, &mut root);
+    finish(root, w, n_views, plan, dir)
+}
 
-    // All input buffers become one, so every existing bufferView keeps its bytes.
+/// All input buffers become one, so every existing bufferView keeps its bytes.
+fn merge_buffers(scene: &Scene, root: &mut Value, w: &mut Writer) {
     let mut base = Vec::new();
     for b in &scene.buffers {
         w.align();
         base.push(w.bin.len());
         w.bin.extend_from_slice(b);
     }
-    let n_accessors = root["accessors"].as_array().map_or(0, Vec::len);
     if let Some(views) = root.get_mut("bufferViews").and_then(Value::as_array_mut) {
         for v in views {
             let bi = v["buffer"].as_u64().unwrap_or(0) as usize;
@@ -236,8 +241,11 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
             v["byteOffset"] = json!(base.get(bi).copied().unwrap_or(0) + off);
         }
     }
+}
 
-    // External images travel with the document.
+/// External images travel with the document (one outside the input's folder is copied under
+/// `images/`).
+fn copy_images(scene: &Scene, root: &mut Value, dir: &Path) -> Result<(), String> {
     let base_dir = scene.path.parent().unwrap_or(Path::new("."));
     if let Some(images) = root.get_mut("images").and_then(Value::as_array_mut) {
         for (i, img) in images.iter_mut().enumerate() {
@@ -271,7 +279,20 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
         }
     }
 
-    let sets = lightmap_sets(scene, unwrap);
+    Ok(())
+}
+
+/// Every baked primitive with its attributes gathered through the unwrap's vertex map and its
+/// lightmap UVs added; a node sharing a mesh another node already wrote gets a copy.
+fn write_primitives(
+    scene: &Scene,
+    unwrap: &Unwrap,
+    sets: &[usize],
+    root: &mut Value,
+    w: &mut Writer,
+) -> Result<(), String> {
+    let original = &scene.json;
+    let n_accessors = root["accessors"].as_array().map_or(0, Vec::len);
     let mut by_node: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
     for (ii, inst) in scene.instances.iter().enumerate() {
         by_node.entry(inst.node).or_default().push(ii);
@@ -304,48 +325,67 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
             if atlas.kept_existing_uvs {
                 continue;
             }
-            let mut regather = |acc_index: &Value, is_position: bool| -> Result<Value, String> {
-                let i = acc_index.as_u64().ok_or("attribute is not an accessor index")? as usize;
-                let acc = accessors.get(i).ok_or(format!("accessor {i} does not exist"))?;
-                let raw = read_raw(&scene.buffers, acc)?;
-                let g = raw.gather(&u.xref);
-                Ok(json!(n_accessors + w.accessor(&g, Some(34962), is_position)))
-            };
-            if let Some(attrs) = prim.get_mut("attributes").and_then(Value::as_object_mut) {
-                for (name, v) in attrs.iter_mut() {
-                    *v = regather(v, name == "POSITION")?;
-                }
-            }
-            if let Some(targets) = prim.get_mut("targets").and_then(Value::as_array_mut) {
-                for t in targets {
-                    if let Some(attrs) = t.as_object_mut() {
-                        for (name, v) in attrs.iter_mut() {
-                            *v = regather(v, name == "POSITION")?;
-                        }
-                    }
-                }
-            }
-            let flat: Vec<f32> = u.uv.iter().flat_map(|p| [p.x, p.y]).collect();
-            let lm =
-                n_accessors + w.accessor(&f32_accessor(&flat, gltf::accessor::Dimensions::Vec2), Some(34962), false);
-            for s in 0..=set {
-                let key = format!("TEXCOORD_{s}");
-                if s == set || prim["attributes"].get(&key).is_none() {
-                    prim["attributes"][key] = json!(lm);
-                }
-            }
-            let idx = n_accessors + w.accessor(&index_accessor(&u.indices, u.uv.len()), Some(34963), false);
-            prim["indices"] = json!(idx);
-            if let Some(o) = prim.as_object_mut() {
-                o.remove("mode");
-            }
+            rewrite_primitive(scene, prim, u, set, n_accessors, w, &accessors)?;
         }
     }
     if !new_meshes.is_empty() {
         root["meshes"].as_array_mut().ok_or("meshes is not an array")?.extend(new_meshes);
     }
 
-    // Lightmap textures and material references.
+    Ok(())
+}
+
+/// The attributes of `prim` regathered through the unwrap's vertex map, its lightmap UVs in set
+/// `set` (and every lower set it lacks), and its new indices.
+fn rewrite_primitive(
+    scene: &Scene,
+    prim: &mut Value,
+    u: &crate::unwrap::InstanceUv,
+    set: usize,
+    n_accessors: usize,
+    w: &mut Writer,
+    accessors: &[gltf::Accessor],
+) -> Result<(), String> {
+    let mut regather = |acc_index: &Value, is_position: bool| -> Result<Value, String> {
+        let i = acc_index.as_u64().ok_or("attribute is not an accessor index")? as usize;
+        let acc = accessors.get(i).ok_or(format!("accessor {i} does not exist"))?;
+        let raw = read_raw(&scene.buffers, acc)?;
+        let g = raw.gather(&u.xref);
+        Ok(json!(n_accessors + w.accessor(&g, Some(34962), is_position)))
+    };
+    if let Some(attrs) = prim.get_mut("attributes").and_then(Value::as_object_mut) {
+        for (name, v) in attrs.iter_mut() {
+            *v = regather(v, name == "POSITION")?;
+        }
+    }
+    if let Some(targets) = prim.get_mut("targets").and_then(Value::as_array_mut) {
+        for t in targets {
+            if let Some(attrs) = t.as_object_mut() {
+                for (name, v) in attrs.iter_mut() {
+                    *v = regather(v, name == "POSITION")?;
+                }
+            }
+        }
+    }
+    let flat: Vec<f32> = u.uv.iter().flat_map(|p| [p.x, p.y]).collect();
+    let lm = n_accessors + w.accessor(&f32_accessor(&flat, gltf::accessor::Dimensions::Vec2), Some(34962), false);
+    for s in 0..=set {
+        let key = format!("TEXCOORD_{s}");
+        if s == set || prim["attributes"].get(&key).is_none() {
+            prim["attributes"][key] = json!(lm);
+        }
+    }
+    let idx = n_accessors + w.accessor(&index_accessor(&u.indices, u.uv.len()), Some(34963), false);
+    prim["indices"] = json!(idx);
+    if let Some(o) = prim.as_object_mut() {
+        o.remove("mode");
+    }
+    Ok(())
+}
+
+/// The lightmap textures and each material's `MOZ_lightmap` reference.
+fn add_lightmaps(scene: &Scene, plan: &ExportPlan, sets: &[usize], root: &mut Value) {
+    let unwrap = plan.unwrap;
     let mut images = root["images"].as_array().cloned().unwrap_or_default();
     let mut textures = root["textures"].as_array().cloned().unwrap_or_default();
     let mut samplers = root["samplers"].as_array().cloned().unwrap_or_default();
@@ -395,7 +435,10 @@ pub fn write(scene: &Scene, plan: &ExportPlan, dir: &Path) -> Result<(), String>
         used.push(json!("MOZ_lightmap"));
     }
     root["extensionsUsed"] = json!(used);
+}
 
+/// The new bufferViews and accessors, the compacted buffer, and the files.
+fn finish(mut root: Value, mut w: Writer, n_views: usize, plan: &ExportPlan, dir: &Path) -> Result<(), String> {
     w.align();
     let bin_name = format!("{}.bin", plan.stem);
     let mut views = root["bufferViews"].as_array().cloned().unwrap_or_default();

@@ -62,15 +62,7 @@ fn plural(n: usize, one: &str) -> String {
 /// Looks at the scene and the settings and decides what to simulate.
 pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
     let n_mat = scene.materials.len();
-    let mut used = vec![false; n_mat];
-    let mut area = vec![0.0f64; n_mat];
-    for inst in &scene.instances {
-        used[inst.material] = true;
-        for t in 0..inst.triangle_count() {
-            let [a, b, c] = inst.triangle(t);
-            area[inst.material] += 0.5 * (b - a).cross(c - a).length() as f64;
-        }
-    }
+    let (used, area) = material_areas(scene);
     let mats = || (0..n_mat).filter(|&m| used[m]);
     let emissive: Vec<usize> = mats().filter(|&m| scene.materials[m].emission.max_element() > 0.0).collect();
     let emissive_area: f64 = emissive.iter().map(|&m| area[m]).sum();
@@ -103,26 +95,7 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
     let mask_materials = mats().filter(|&m| matches!(scene.materials[m].alpha, Alpha::Mask(_))).count();
     let blend_materials = mats().filter(|&m| scene.materials[m].alpha == Alpha::Blend).count();
     let double_sided_materials = mats().filter(|&m| scene.materials[m].double_sided).count();
-    let total_area: f64 = area.iter().sum();
-    // A base colour texture scales the factor by its mean (texel-weighted, not area-weighted).
-    let reflectance = |m: usize| -> [f64; 3] {
-        let mat = &scene.materials[m];
-        let mut r = mat.albedo.to_array().map(f64::from);
-        if let Some(t) = &mat.albedo_texture {
-            let img = &scene.images[t.image];
-            let n = img.pixels.len().max(1) as f64;
-            for (k, r) in r.iter_mut().enumerate() {
-                *r *= img.pixels.iter().map(|p| p[k] as f64).sum::<f64>() / n;
-            }
-        }
-        r
-    };
-    let mean_reflectance = if total_area > 0.0 {
-        let per: Vec<[f64; 3]> = (0..n_mat).map(|m| if used[m] { reflectance(m) } else { [0.0; 3] }).collect();
-        (0..3).map(|k| mats().map(|m| per[m][k] * area[m]).sum::<f64>() / total_area).fold(0.0, f64::max)
-    } else {
-        0.0
-    };
+    let mean_reflectance = mean_reflectance(scene, &used, &area);
     let reflects = mats().any(|m| scene.materials[m].albedo.max_element() > 0.0);
     let tol = settings.solve.tolerance.clamp(1e-12, 0.5);
     let bounces = if !reflects {
@@ -137,17 +110,87 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
     let gather = !emissive.is_empty() || has_sky || (reflects && !shining.is_empty());
     let emits = !emissive.is_empty() || !shining.is_empty() || has_sky;
 
+    let mut plan = Plan {
+        emissive_materials: emissive.len(),
+        emissive_area,
+        emitted_power,
+        lights,
+        textures,
+        mask_materials,
+        blend_materials,
+        double_sided_materials,
+        mean_reflectance,
+        bounces,
+        gather,
+        emits,
+        effects: Vec::new(),
+        openness: None,
+    };
+    plan.effects = source_effects(&plan, scene, settings);
+    plan.effects.extend(cost_effects(&plan, settings, reflects));
+    plan
+}
+
+/// Which materials some triangle uses, and each material's area (world units²).
+fn material_areas(scene: &Scene) -> (Vec<bool>, Vec<f64>) {
+    let n_mat = scene.materials.len();
+    let mut used = vec![false; n_mat];
+    let mut area = vec![0.0f64; n_mat];
+    for inst in &scene.instances {
+        used[inst.material] = true;
+        for t in 0..inst.triangle_count() {
+            let [a, b, c] = inst.triangle(t);
+            area[inst.material] += 0.5 * (b - a).cross(c - a).length() as f64;
+        }
+    }
+    (used, area)
+}
+
+/// The area-weighted mean reflectance of the used materials, in the channel where it is largest.
+fn mean_reflectance(scene: &Scene, used: &[bool], area: &[f64]) -> f64 {
+    let n_mat = scene.materials.len();
+    let mats = || (0..n_mat).filter(|&m| used[m]);
+    let total_area: f64 = area.iter().sum();
+    // A base colour texture scales the factor by its mean (texel-weighted, not area-weighted).
+    let reflectance = |m: usize| -> [f64; 3] {
+        let mat = &scene.materials[m];
+        let mut r = mat.albedo.to_array().map(f64::from);
+        if let Some(t) = &mat.albedo_texture {
+            let img = &scene.images[t.image];
+            let n = img.pixels.len().max(1) as f64;
+            for (k, r) in r.iter_mut().enumerate() {
+                *r *= img.pixels.iter().map(|p| p[k] as f64).sum::<f64>() / n;
+            }
+        }
+        r
+    };
+    if total_area > 0.0 {
+        let per: Vec<[f64; 3]> = (0..n_mat).map(|m| if used[m] { reflectance(m) } else { [0.0; 3] }).collect();
+        (0..3).map(|k| mats().map(|m| per[m][k] * area[m]).sum::<f64>() / total_area).fold(0.0, f64::max)
+    } else {
+        0.0
+    }
+}
+
+/// What emits light, and the textures the bake decodes.
+fn source_effects(plan: &Plan, scene: &Scene, settings: &Settings) -> Vec<Effect> {
+    let emissive = plan.emissive_materials;
+    let shining = plan.lights.iter().sum::<usize>();
+    let sky = settings.sky;
+    let has_sky = sky.iter().any(|&x| x > 0.0) || settings.sky_map.is_some();
+    let textures = &plan.textures;
+    let (emissive_area, emitted_power, lights) = (plan.emissive_area, plan.emitted_power, plan.lights);
     let mut effects = Vec::new();
     let mut effect = |name, on, reason: String| effects.push(Effect { name, on, reason });
     effect(
         "emissive surfaces",
-        !emissive.is_empty(),
-        if emissive.is_empty() {
+        emissive != 0,
+        if emissive == 0 {
             "no material that a triangle uses has an emissive factor".into()
         } else {
             format!(
                 "{}, area {:.4}, emitting {:.4e} lm (π·L·A, before textures)",
-                plural(emissive.len(), "material"),
+                plural(emissive, "material"),
                 emissive_area,
                 emitted_power.iter().sum::<f64>() / 3.0
             )
@@ -155,8 +198,8 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
     );
     effect(
         "punctual lights",
-        !shining.is_empty(),
-        if shining.is_empty() {
+        shining != 0,
+        if shining == 0 {
             match scene.lights.len() {
                 0 => "the scene places no KHR_lights_punctual light".into(),
                 n => format!("{} placed, all of zero intensity", plural(n, "light")),
@@ -188,6 +231,18 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
             format!("decoding {}: {}", plural(scene.images.len(), "image"), textures.join(", "))
         },
     );
+    effects
+}
+
+/// What the rays and the solve must do: alpha tests, sides, the gather and the bounces.
+fn cost_effects(plan: &Plan, settings: &Settings, reflects: bool) -> Vec<Effect> {
+    let (emissive, shining) = (plan.emissive_materials, plan.lights.iter().sum::<usize>());
+    let has_sky = settings.sky.iter().any(|&x| x > 0.0) || settings.sky_map.is_some();
+    let (mask_materials, blend_materials, double_sided_materials) =
+        (plan.mask_materials, plan.blend_materials, plan.double_sided_materials);
+    let (gather, emits, bounces, mean_reflectance) = (plan.gather, plan.emits, plan.bounces, plan.mean_reflectance);
+    let mut effects = Vec::new();
+    let mut effect = |name, on, reason: String| effects.push(Effect { name, on, reason });
     effect(
         "alpha mask",
         mask_materials > 0,
@@ -222,13 +277,13 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
         gather,
         if gather {
             let mut why = Vec::new();
-            if !emissive.is_empty() {
+            if emissive != 0 {
                 why.push("emissive surfaces");
             }
             if has_sky {
                 why.push("the sky");
             }
-            if reflects && !shining.is_empty() {
+            if reflects && shining != 0 {
                 why.push("bounces of the lights");
             }
             format!("carries light from {}", why.join(", "))
@@ -254,22 +309,7 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
             )
         },
     );
-    Plan {
-        emissive_materials: emissive.len(),
-        emissive_area,
-        emitted_power,
-        lights,
-        textures,
-        mask_materials,
-        blend_materials,
-        double_sided_materials,
-        mean_reflectance,
-        bounces,
-        gather,
-        emits,
-        effects,
-        openness: None,
-    }
+    effects
 }
 
 impl Plan {
