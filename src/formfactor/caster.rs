@@ -1,0 +1,415 @@
+//! Hemicube casting: an element's rays, the texel each hit lands on, and the encoded row.
+
+use super::emitters::EmitterSampling;
+use super::{hash, FormFactorSettings, Rows};
+use crate::hemicube::{frame, Hemicube};
+use crate::raster::{Element, Texels};
+use crate::rows::{encode_row_with, RowEntries, Scratch, HEMICUBE_MANTISSA};
+use crate::trace::{Hit, Tracer};
+use crate::unwrap::Unwrap;
+use glam::{DVec3, Vec2, Vec3};
+use rayon::prelude::*;
+
+/// An element's hemicube placement: ray origin and the frame that maps hemicube directions to world.
+#[derive(Clone, Copy, Debug)]
+pub struct ElementFrame {
+    /// Ray origin: the sample point lifted off the surface along the face normal.
+    pub origin: Vec3,
+    t: Vec3,
+    b: Vec3,
+    n: Vec3,
+    ng: Vec3,
+}
+
+impl ElementFrame {
+    /// The frame of element `e`.
+    pub fn new(e: &Element, s: &FormFactorSettings) -> ElementFrame {
+        let n = e.normal;
+        let ng = e.face_normal;
+        let (mut t, mut b) = frame(n);
+        if s.rotate {
+            let key = ((e.atlas as u64) << 42) | ((e.y as u64) << 21) | e.x as u64;
+            let phi = (hash(key) >> 40) as f32 / (1u64 << 24) as f32 * std::f32::consts::TAU;
+            let (sn, cs) = phi.sin_cos();
+            (t, b) = (t * cs + b * sn, b * cs - t * sn);
+        }
+        ElementFrame { origin: e.position + ng * s.offset, t, b, n, ng }
+    }
+
+    /// World direction of hemicube direction `d` (element frame, +z = normal).
+    #[inline]
+    pub fn direction(&self, d: Vec3) -> Vec3 {
+        let mut dir = self.t * d.x + self.b * d.y + self.n * d.z;
+        let below = dir.dot(self.ng);
+        if below <= 0.0 {
+            // A shading normal tilts part of the hemicube under the surface: mirror those rays
+            // back above it rather than letting them hit the surface itself.
+            dir -= self.ng * (2.0 * below);
+        }
+        dir
+    }
+}
+
+/// What one element's hemicube saw besides the patches it hit: the escaping and lost fractions and
+/// the weighted sky radiance of the escaping rays.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Seen {
+    /// Fraction that escapes the scene.
+    pub escaped: f64,
+    /// Fraction absorbed by back faces and unmapped surface.
+    pub lost: f64,
+    /// Σ weight × sky radiance over escaping rays.
+    pub sky: DVec3,
+    /// Fraction that lands on sampled emitters and is dropped (see [`EmitterSampling`]).
+    pub sampled: f64,
+}
+
+/// What a ray's hit needs of the element a lightmap texel holds, laid out per atlas texel so that
+/// a hit's lookup is one small load (the element itself is only looked up for straddling texels).
+#[derive(Clone, Copy, Debug)]
+pub struct HitCell {
+    /// Patch of the element.
+    pub patch: u32,
+    /// Chart of the element (the low 30 bits; [`HitCell::EMPTY_CHART`] for a texel without one),
+    /// whether it straddles (bit 31) and whether its patch is sampled (bit 30).
+    bits: u32,
+}
+
+impl HitCell {
+    const STRADDLES: u32 = 1 << 31;
+    const SAMPLED: u32 = 1 << 30;
+    /// The chart of a texel without an element: no triangle's.
+    pub const EMPTY_CHART: u32 = (1 << 30) - 1;
+
+    /// The element's chart.
+    #[inline]
+    pub fn chart(self) -> u32 {
+        self.bits & Self::EMPTY_CHART
+    }
+
+    /// Whether its sample point may be hidden from a hit (see [`Caster::element_at_hit`]).
+    #[inline]
+    pub fn straddles(self) -> bool {
+        self.bits & Self::STRADDLES != 0
+    }
+
+    /// Whether its patch is gathered by shadow rays rather than the hemicube ([`EmitterSampling`]).
+    #[inline]
+    pub fn sampled(self) -> bool {
+        self.bits & Self::SAMPLED != 0
+    }
+}
+
+/// Per atlas, a [`HitCell`] per texel; `sampled` tells which patches are gathered by shadow rays.
+fn hit_cells(texels: &Texels, sampled: &[bool]) -> Vec<Vec<HitCell>> {
+    texels
+        .grids
+        .iter()
+        .map(|grid| {
+            grid.iter()
+                .map(|&e| {
+                    let Some(el) = texels.elements.get(e as usize) else {
+                        return HitCell { patch: 0, bits: HitCell::EMPTY_CHART };
+                    };
+                    debug_assert!(el.chart < HitCell::EMPTY_CHART, "more than 2³⁰ charts");
+                    let mut bits = el.chart;
+                    bits |= if el.straddles { HitCell::STRADDLES } else { 0 };
+                    bits |= if sampled[el.patch as usize] { HitCell::SAMPLED } else { 0 };
+                    HitCell { patch: el.patch, bits }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Everything a hemicube cast needs: the form-factor pass builds rows with it, the solve casts again
+/// the rows that were not kept.
+#[derive(Clone)]
+pub struct Caster<'a> {
+    /// Elements and patches.
+    pub texels: &'a Texels,
+    /// Lightmap UVs (hit → texel).
+    pub unwrap: &'a Unwrap,
+    /// The scene's BVH.
+    pub tracer: &'a Tracer,
+    /// Directions and weights.
+    pub cube: &'a Hemicube,
+    /// Offset, rotation, sky.
+    pub settings: &'a FormFactorSettings,
+    /// How emitters are gathered.
+    pub emitters: EmitterSampling,
+    cells: Vec<Vec<HitCell>>,
+    tris: Vec<HitTri>,
+}
+
+/// Per scene triangle: its lightmap UVs in texels (corner 0 and the edges to corners 1 and 2), atlas
+/// and chart.
+#[derive(Clone, Copy, Debug)]
+struct HitTri {
+    p0: Vec2,
+    e1: Vec2,
+    e2: Vec2,
+    atlas: u32,
+    chart: u32,
+}
+
+/// A row being summed: a weight per patch, and the patches touched (the first `n` of `touched`,
+/// which has room for one more than the most additions a row makes).
+pub(super) struct Sums<'a> {
+    acc: &'a mut [f64],
+    touched: &'a mut [u32],
+    n: usize,
+}
+
+impl Sums<'_> {
+    #[inline]
+    pub(super) fn add(&mut self, p: u32, w: f64) {
+        let slot = &mut self.acc[p as usize];
+        // Without a branch: whether a patch is new is as good as random from ray to ray.
+        self.touched[self.n] = p;
+        self.n += (*slot == 0.0) as usize;
+        *slot += w;
+    }
+}
+
+/// Per thread: a weight per patch (all zero between rows), the patches a row touched, the row's
+/// encoding and the encoder's buffers.
+#[derive(Default)]
+struct RowBuffers {
+    acc: Vec<f64>,
+    touched: Vec<u32>,
+    bytes: Vec<u8>,
+    scratch: Scratch,
+}
+
+thread_local! {
+    /// Per thread, a hemicube's hits and their rays, reused from cast to cast.
+    static HITS: std::cell::RefCell<Vec<(Hit, u32)>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// Per thread, reused from row to row.
+    static ROW_SUMS: std::cell::RefCell<RowBuffers> = std::cell::RefCell::new(RowBuffers::default());
+}
+
+impl<'a> Caster<'a> {
+    /// A caster over these texels (taken as they are now: patches split and straddling texels
+    /// marked).
+    pub fn new(
+        texels: &'a Texels,
+        unwrap: &'a Unwrap,
+        tracer: &'a Tracer,
+        cube: &'a Hemicube,
+        settings: &'a FormFactorSettings,
+    ) -> Caster<'a> {
+        let mut sampled = vec![false; texels.patch_area.len()];
+        let emitters = EmitterSampling::decide(texels, cube.len(), settings, &mut sampled);
+        let cells = hit_cells(texels, &sampled);
+        let tris = tracer
+            .tris
+            .iter()
+            .map(|r| {
+                let ii = r.instance as usize;
+                let u = &unwrap.uvs[ii];
+                let ai = unwrap.atlas_of_instance[ii];
+                let atlas = &unwrap.atlases[ai];
+                let size = Vec2::new(atlas.width as f32, atlas.height as f32);
+                let t = r.triangle as usize;
+                let [p0, p1, p2] = u.corners(t).map(|c| c * size);
+                HitTri { p0, e1: p1 - p0, e2: p2 - p0, atlas: ai as u32, chart: u.chart[t] }
+            })
+            .collect();
+        Caster { texels, unwrap, tracer, cube, settings, emitters, cells, tris }
+    }
+
+    /// Maps a hit on a triangle to the element whose texel holds that point.
+    ///
+    /// `seen_from` is the hit point lifted off the surface: an element that straddles an occluder (its
+    /// texel runs under a wall, say) is only taken when its sample point is visible from there;
+    /// otherwise the nearest visible element of the same chart is, so a texel whose sample point lies
+    /// beyond a thin wall cannot carry that side's light to this one.
+    pub fn element_at_hit(&self, hit: &Hit, seen_from: Vec3) -> Option<HitCell> {
+        let (tracer, texels, offset) = (self.tracer, self.texels, self.settings.offset);
+        let ht = self.tris[hit.tri as usize];
+        let ai = ht.atlas as usize;
+        let atlas = &self.unwrap.atlases[ai];
+        let p = ht.p0 + ht.e1 * hit.u + ht.e2 * hit.v;
+        let (cells, grid) = (&self.cells[ai], &texels.grids[ai]);
+        let (w, h) = (atlas.width as i64, atlas.height as i64);
+        // Truncation of a non-negative value is its floor (and needs no libm call); below 0 both clamp
+        // to texel 0.
+        let (x, y) = ((p.x.max(0.0) as i64).min(w - 1), (p.y.max(0.0) as i64).min(h - 1));
+        let chart = ht.chart;
+        let visible = |k: usize| {
+            if !cells[k].straddles() {
+                return true;
+            }
+            let el = &texels.elements[grid[k] as usize];
+            let target = el.position + el.face_normal * offset;
+            let d = target - seen_from;
+            let len = d.length();
+            len <= 0.0 || !tracer.any_hit(seen_from, d / len, len * (1.0 - 1e-4))
+        };
+        let k = (y * w + x) as usize;
+        if cells[k].chart() == chart && visible(k) {
+            return Some(cells[k]);
+        }
+        // The texel belongs to another chart's claim, is empty (a sliver), or its sample point is
+        // hidden from the hit: take the nearest usable texel of the same chart.
+        // At most the 8 neighbours, on the stack (this runs for a good share of all hits).
+        let mut candidates = [(0.0f32, 0u32); 8];
+        let mut n = 0;
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                let (xx, yy) = (x + dx, y + dy);
+                if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w || yy >= h {
+                    continue;
+                }
+                let k = (yy * w + xx) as u32;
+                if cells[k as usize].chart() == chart {
+                    candidates[n] = ((Vec2::new(xx as f32 + 0.5, yy as f32 + 0.5) - p).length_squared(), k);
+                    n += 1;
+                }
+            }
+        }
+        let candidates = &mut candidates[..n];
+        // Nearest first, ties by element.
+        candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(grid[a.1 as usize].cmp(&grid[b.1 as usize])));
+        candidates.iter().map(|c| c.1 as usize).find(|&k| visible(k)).map(|k| cells[k])
+    }
+
+    /// Casts element `e`'s hemicube; `hit(patch, weight)` is told every ray that lands on a patch,
+    /// in ray order.
+    pub fn cast(&self, e: usize, mut hit: impl FnMut(u32, f64)) -> Seen {
+        let (texels, tracer, s) = (self.texels, self.tracer, self.settings);
+        let frame = ElementFrame::new(&texels.elements[e], s);
+        let origin = frame.origin;
+        let mut seen = Seen::default();
+        HITS.with_borrow_mut(|hits| {
+            // The rays first, then the texels they hit: the traversal runs in a loop of its own,
+            // and the lookups of a whole hemicube overlap each other's cache misses.
+            hits.clear();
+            let (weights, sky) = (&self.cube.weights, &s.sky);
+            let dirs = self.cube.directions.iter().map(|d| frame.direction(*d));
+            tracer.closest_from(origin, dirs, |k, dir, found| {
+                let w = weights[k] as f64;
+                match found {
+                    None => {
+                        seen.escaped += w;
+                        if let Some(map) = sky {
+                            seen.sky += map.radiance(dir).as_dvec3() * w;
+                        }
+                    }
+                    // An element is one-sided: it gathers through its front hemisphere and sends
+                    // from its front face only. A back face (double-sided or not) therefore
+                    // absorbs and emits nothing; treating it as the front texel would let a
+                    // double-sided emitter light what lies behind it without paying for it.
+                    Some(h) if dir.dot(tracer.face_normals[h.tri as usize]) >= 0.0 => seen.lost += w,
+                    Some(h) => hits.push((h, k as u32)),
+                }
+            });
+            for (h, k) in hits.iter() {
+                let (dir, w) = (frame.direction(self.cube.directions[*k as usize]), self.cube.weights[*k as usize]);
+                let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
+                match self.element_at_hit(h, at) {
+                    // Gathered by its shadow rays ([`Caster::sample`]).
+                    Some(c) if c.sampled() => seen.sampled += w as f64,
+                    Some(c) => hit(c.patch, w as f64),
+                    None => seen.lost += w as f64,
+                }
+            }
+        });
+        seen
+    }
+
+    /// Sums what `fill` adds per patch (in its order: the same sums whatever the thread) and
+    /// encodes the row; `f` is handed the encoding, its entry count and what `fill` returned.
+    pub(super) fn encoded<X, R>(
+        &self,
+        mantissa: u32,
+        fill: impl FnOnce(&mut Sums) -> X,
+        f: impl FnOnce(&[u8], usize, X) -> R,
+    ) -> R {
+        let n_patches = self.texels.patch_area.len();
+        ROW_SUMS.with_borrow_mut(|RowBuffers { acc, touched, bytes, scratch }| {
+            // All zero since the previous row; grown once per thread, not zeroed per job.
+            if acc.len() < n_patches {
+                acc.resize(n_patches, 0.0);
+            }
+            // A hemicube adds at most a weight per ray, an emitter row one per target.
+            let most = self.cube.len().max(self.emitters.targets.len()) + 1;
+            if touched.len() < most {
+                touched.resize(most, 0);
+            }
+            let mut sums = Sums { acc, touched, n: 0 };
+            let x = fill(&mut sums);
+            let n = sums.n;
+            let touched = &mut touched[..n];
+            // In patch order: a row touching a good share of all patches reads them off the
+            // accumulator in order, a sparse one sorts what it touched (the same row either way).
+            let mut row = std::mem::take(&mut scratch.row);
+            row.clear();
+            if touched.len() * 8 >= n_patches {
+                row.extend(
+                    acc[..n_patches]
+                        .iter_mut()
+                        .enumerate()
+                        .filter(|(_, w)| **w != 0.0)
+                        .map(|(p, w)| (p as u32, std::mem::take(w))),
+                );
+            } else {
+                touched.sort_unstable();
+                row.extend(touched.iter().map(|&p| (p, std::mem::take(&mut acc[p as usize]))));
+            }
+            bytes.clear();
+            encode_row_with(&row, mantissa, bytes, scratch);
+            let n = row.len();
+            scratch.row = row;
+            f(bytes, n, x)
+        })
+    }
+
+    /// Casts element `e`'s hemicube, sums its rays per patch and encodes the row; `f` is handed the
+    /// encoding, its entry count and what else the hemicube saw.
+    pub fn with_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, Seen) -> R) -> R {
+        self.encoded(HEMICUBE_MANTISSA, |sums| self.cast(e, |p, w| sums.add(p, w)), f)
+    }
+
+    /// Irradiance gathered by every element from patch radiosities `patch_b`, each row read once:
+    /// through its kept row, or through the same row cast and encoded again, so that which rows a
+    /// memory limit keeps does not change a single bit of the answer; an interpolated texel takes
+    /// the mean of its anchors' hemicube gathers. Every texel adds its own row to the sampled
+    /// emitters.
+    pub fn gather_all(&self, rows: &Rows, patch_b: &[DVec3]) -> Vec<DVec3> {
+        let n = self.texels.elements.len();
+        let interpolated = |e: usize| matches!(rows.anchors.get(e), Some(Some(_)));
+        let mut h: Vec<DVec3> = (0..n)
+            .into_par_iter()
+            .with_min_len(256)
+            .map(|e| if interpolated(e) { DVec3::ZERO } else { self.gather_own(rows, e, patch_b) })
+            .collect();
+        if rows.interpolated > 0 {
+            // In place: anchors cast their own hemicubes, they are never interpolated themselves.
+            for e in 0..n {
+                if let Some(set) = rows.anchors[e] {
+                    h[e] = set.iter().map(|&a| h[a as usize]).sum::<DVec3>() * 0.25;
+                }
+            }
+        }
+        if !rows.emitter_rows.is_empty() {
+            let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + patch_b[p as usize] * w as f64);
+            h.par_iter_mut().with_min_len(256).enumerate().for_each(|(e, h)| {
+                *h += match rows.emitter_row(e) {
+                    Some(row) => sum(row),
+                    None => self.with_emitter_row(e, |bytes, _, _| sum(RowEntries::new(bytes))),
+                }
+            });
+        }
+        h
+    }
+
+    fn gather_own(&self, rows: &Rows, e: usize, patch_b: &[DVec3]) -> DVec3 {
+        let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + patch_b[p as usize] * w as f64);
+        match rows.row(e) {
+            Some(row) => sum(row),
+            None => self.with_row(e, |bytes, _, _| sum(RowEntries::new(bytes))),
+        }
+    }
+}

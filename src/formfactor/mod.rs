@@ -1,0 +1,344 @@
+//! Form factors by ray-cast hemicubes: from each element, one ray per hemicube pixel; the pixel's
+//! delta form factor goes to the patch the ray hits ("sum the pixels per patch"). Rows are sparse:
+//! an element sees few patches compared with all of them.
+
+pub use crate::rows::{encode_row, RowEntries};
+use crate::rows::{RowStore, BLOCK_OVERHEAD};
+use glam::{DVec3, Vec3};
+use rayon::prelude::*;
+
+mod caster;
+mod emitters;
+mod interpolate;
+
+pub use caster::{Caster, ElementFrame, HitCell, Seen};
+pub use emitters::{point_to_polygon, EmitterSampling, MIN_SAMPLED_TEXELS};
+use interpolate::anchor_sets;
+pub use interpolate::{patch_means, Interpolate};
+
+/// Form-factor rows F[element → patch], one per element, each encoded on its own (see
+/// [`encode_row`]): per entry an Exp-Golomb gap from the previous patch and a 10-bit weight (16 bits
+/// to sampled emitters), 1.65 bytes an entry on the Cornell box instead of 8, kept in blocks of a
+/// few elements' rows. A row may be left out to
+/// keep under a memory limit; it is then cast again at every sweep ([`Caster::gather_all`]).
+#[derive(Clone, Debug, Default)]
+pub struct Rows {
+    /// Per element: its encoded row, unless it is cast again at every sweep.
+    rows: RowStore,
+    /// (patch, form factor) entries kept.
+    pub entries: usize,
+    /// Bytes the kept rows take, allocation overhead included.
+    pub bytes: usize,
+    /// Elements whose rows were not kept (cast again at every sweep).
+    pub recast: usize,
+    /// Per element (empty without emitter sampling): its row to the sampled emitters, or `None`
+    /// where it is sampled again at every sweep (kept while they fit a quarter of a memory limit's
+    /// budget, before any hemicube row; counted in `entries` and `bytes`).
+    emitter_rows: RowStore,
+    /// Elements whose emitter rows were not kept.
+    pub emitter_recast: usize,
+    /// Per element (empty without emitter sampling): the share of its hemicube that landed on
+    /// sampled emitters and was dropped there (their emitter row carries that light instead).
+    pub sampled_share: Vec<f32>,
+    /// Elements that cast no hemicube but take the mean of their anchors' (see [`Interpolate`]).
+    pub interpolated: usize,
+    /// Per element (empty without interpolation): the anchors whose irradiance it takes the mean of.
+    pub anchors: Vec<Option<[u32; 4]>>,
+    /// Per element: fraction of its hemicube that escapes the scene.
+    pub escaped: Vec<f32>,
+    /// Per element: fraction that lands on back faces, or on surface the lightmap does not cover;
+    /// that light is absorbed there.
+    pub absorbed_unmapped: Vec<f32>,
+    /// Hemicube rays cast by the form-factor pass (not counting the casts again during the solve).
+    pub rays: u64,
+    /// Shadow rays cast to directly sampled emitters by the form-factor pass.
+    pub emitter_rays: u64,
+    /// Per element, with an environment sky: Σ over escaping rays of weight × sky radiance, so the
+    /// sky's irradiance is π times it (empty without one).
+    pub sky: Vec<Vec3>,
+}
+
+impl Rows {
+    /// No form factors: every element's hemicube went uncast.
+    pub fn empty(elements: usize) -> Rows {
+        Rows {
+            rows: RowStore::all_empty(elements),
+            escaped: vec![0.0; elements],
+            absorbed_unmapped: vec![0.0; elements],
+            ..Default::default()
+        }
+    }
+
+    /// Element `e`'s row to the sampled emitters (empty without emitter sampling), or `None` where
+    /// it was not kept.
+    pub fn emitter_row(&self, e: usize) -> Option<RowEntries<'_>> {
+        if self.emitter_rows.is_empty() {
+            return Some(RowEntries::new(&[0]));
+        }
+        self.emitter_rows.get(e)
+    }
+
+    /// Element `e`'s hemicube row as (patch, form factor) pairs in ascending patch order, or
+    /// `None` where the row was not kept.
+    pub fn row(&self, e: usize) -> Option<RowEntries<'_>> {
+        self.rows.get(e)
+    }
+
+    /// Lets go of the encoded rows once the solve is done (the per-element shares stay); a gather
+    /// after it would cast every row again.
+    pub fn release_rows(&mut self) {
+        self.rows.release();
+        self.emitter_rows.release();
+    }
+}
+
+pub(crate) fn hash(mut x: u64) -> u64 {
+    // splitmix64: a fixed, per-texel pseudo-random rotation, independent of thread scheduling.
+    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}
+
+/// Settings for the form-factor pass.
+#[derive(Clone, Debug)]
+pub struct FormFactorSettings {
+    /// Ray origin offset along the face normal (world units).
+    pub offset: f32,
+    /// Rotate each element's hemicube about its normal by a per-texel angle, turning the grid's
+    /// aliasing into fine noise instead of coherent bands.
+    pub rotate: bool,
+    /// An environment sky: escaping rays gather its radiance by direction (`Rows::sky`).
+    pub sky: Option<std::sync::Arc<crate::sky::EnvMap>>,
+    /// Gather small emitters by a shadow ray to each of their texels instead of through the
+    /// hemicube, where that is cheap (see [`EmitterSampling`]).
+    pub sample_emitters: bool,
+}
+
+/// Elements whose rows share one block (one allocation; a memory limit keeps or leaves out a whole
+/// block), and the unit of work of the pass's threads.
+const BLOCK: usize = 16;
+
+thread_local! {
+    /// Per thread, the block being filled.
+    static BLOCK_BYTES: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// The rows of `chunk`'s elements, `BLOCK` at a time on any thread: per block its encoding (`None`
+/// unless `keep`) and per element where its row starts, its entry count and what else `row` saw.
+/// `row(e, block)` appends element `e`'s row to `block`.
+#[allow(clippy::type_complexity)]
+fn in_blocks<T: Send>(
+    chunk: &[usize],
+    keep: bool,
+    row: &(dyn Fn(usize, &mut Vec<u8>) -> (usize, T) + Sync),
+) -> Vec<(Option<Box<[u8]>>, Vec<(u32, usize, T)>)> {
+    chunk
+        .par_chunks(BLOCK)
+        .map(|elements| {
+            BLOCK_BYTES.with_borrow_mut(|block| {
+                block.clear();
+                let rows = elements
+                    .iter()
+                    .map(|&e| {
+                        let start = block.len() as u32;
+                        let (entries, x) = row(e, block);
+                        if !keep {
+                            block.clear();
+                        }
+                        (start, entries, x)
+                    })
+                    .collect();
+                (keep.then(|| Box::from(&block[..])), rows)
+            })
+        })
+        .collect()
+}
+
+/// Elements per step of the form-factor pass: rows are kept in element order while they fit the
+/// budget, decided after each step, so which rows are kept does not depend on the thread count. A
+/// step is only encoded when the rows so far say it fits, so the budget is overshot by at most the
+/// first step's rows.
+const STEP: usize = 256;
+
+/// Elements per step without a budget: nothing is decided between steps, and longer ones leave
+/// the threads less often idle at a step's end.
+const UNBOUNDED_STEP: usize = 4096;
+/// Casts every element's hemicube (with `interpolate`, only those that cannot take their anchors'
+/// mean) and keeps its row while the kept rows fit `budget` bytes (all of them without one); later
+/// rows are cast again at every sweep of the solve.
+/// `done(n)` is told as elements finish (from any thread).
+pub fn compute(
+    caster: &Caster,
+    budget: Option<usize>,
+    interpolate: Option<&Interpolate>,
+    done: &(dyn Fn(u64) + Sync),
+) -> Rows {
+    let texels = caster.texels;
+    let n = texels.elements.len();
+    let with_sky = caster.settings.sky.is_some();
+    let mut out = Rows {
+        rows: RowStore::new(n),
+        escaped: vec![0.0; n],
+        absorbed_unmapped: vec![0.0; n],
+        sky: if with_sky { vec![Vec3::ZERO; n] } else { Vec::new() },
+        ..Default::default()
+    };
+    let step = if budget.is_some() { STEP } else { UNBOUNDED_STEP };
+    // Per element: the anchors it may take the mean of (empty without interpolation); what is left
+    // of it after the first pass becomes `out.anchors`.
+    let mut sets = match interpolate {
+        Some(_) => anchor_sets(texels, caster.unwrap),
+        None => Vec::new(),
+    };
+    // Rows to the sampled emitters first (a few shadow rays per texel), with the light each brings.
+    let sampling = !caster.emitters.targets.is_empty();
+    let mut b0: Option<Vec<DVec3>> = interpolate.map(|i| i.b0.iter().map(|b| b.as_dvec3()).collect());
+    if sampling {
+        emitter_pass(caster, budget, step, b0.as_mut(), &mut out);
+    }
+    let mut pass = HemicubePass {
+        caster,
+        budget,
+        step,
+        interpolate,
+        // What the anchors' hemicubes gather first, by which interpolation judges them.
+        pb0: b0.map(|b0| patch_means(texels, &b0)),
+        sampling,
+        with_sky,
+        full: false,
+        cast: 0,
+        probe: vec![0.0f64; if interpolate.is_some() { n } else { 0 }],
+        done,
+    };
+    let first: Vec<usize> = (0..n).filter(|&e| sets.get(e).is_none_or(|s| s.is_none())).collect();
+    pass.run(&first, &mut out);
+    if let Some(i) = interpolate {
+        let second = interpolate::take_means(i, &mut sets, &first, &pass.probe, &mut out);
+        out.anchors = sets;
+        done(out.interpolated as u64);
+        pass.run(&second, &mut out);
+    }
+    out.rays = pass.cast as u64 * caster.cube.len() as u64;
+    out
+}
+
+/// Every element's row to the sampled emitters, kept while they fit a quarter of `budget`. With
+/// `b0` (interpolation's first-bounce radiosity), each element's adds the bounce of the light its
+/// emitter row brings: the hemicube no longer sees sampled emitters, so what the anchors gather
+/// first, by which interpolation judges them, is that light's bounce.
+fn emitter_pass(caster: &Caster, budget: Option<usize>, step: usize, mut b0: Option<&mut Vec<DVec3>>, out: &mut Rows) {
+    let texels = caster.texels;
+    let n = texels.elements.len();
+    let pe0 = b0.as_deref().map(|b0| patch_means(texels, b0));
+    out.emitter_rows = RowStore::new(n);
+    out.sampled_share = vec![0.0; n];
+    let share = budget.map(|b| b / 4);
+    let mut emitter_full = false;
+    let all: Vec<usize> = (0..n).collect();
+    for chunk in all.chunks(step) {
+        let made = in_blocks(chunk, true, &|e, block| {
+            caster.with_emitter_row(e, |bytes, entries, rays| {
+                let h = pe0.as_ref().map_or(DVec3::ZERO, |pe| {
+                    RowEntries::new(bytes).fold(DVec3::ZERO, |h, (p, w)| h + pe[p as usize] * w as f64)
+                });
+                block.extend_from_slice(bytes);
+                (entries, (rays, h))
+            })
+        });
+        for (elements, (block, rows)) in chunk.chunks(BLOCK).zip(made) {
+            for (&e, &(_, _, (rays, h))) in elements.iter().zip(&rows) {
+                out.emitter_rays += rays;
+                if let Some(b0) = b0.as_deref_mut() {
+                    b0[e] += texels.elements[e].albedo.as_dvec3() * h;
+                }
+            }
+            let cost = block.as_ref().map_or(0, |b| b.len() + BLOCK_OVERHEAD);
+            emitter_full |= share.is_some_and(|b| out.bytes + cost > b);
+            if emitter_full {
+                out.emitter_recast += elements.len();
+            } else if let Some(block) = block {
+                out.bytes += cost;
+                out.entries += rows.iter().map(|r| r.1).sum::<usize>();
+                out.emitter_rows.add_block(block, elements.iter().zip(&rows).map(|(&e, r)| (e, r.0)));
+            }
+        }
+    }
+}
+
+/// The hemicube rows, cast a list of elements at a time, kept while they fit the budget.
+struct HemicubePass<'a, 'c> {
+    caster: &'a Caster<'c>,
+    budget: Option<usize>,
+    step: usize,
+    interpolate: Option<&'a Interpolate<'a>>,
+    /// Per patch, the mean first-bounce radiosity (with interpolation).
+    pb0: Option<Vec<DVec3>>,
+    sampling: bool,
+    with_sky: bool,
+    /// The budget is spent: no more row is kept.
+    full: bool,
+    /// Elements cast so far.
+    cast: usize,
+    /// First-bounce irradiance of every element cast so far (the anchors' tells whether a texel
+    /// between them can be interpolated); empty without interpolation.
+    probe: Vec<f64>,
+    done: &'a (dyn Fn(u64) + Sync),
+}
+
+impl HemicubePass<'_, '_> {
+    fn run(&mut self, list: &[usize], out: &mut Rows) {
+        let (caster, budget) = (self.caster, self.budget);
+        for chunk in list.chunks(self.step) {
+            // Rows of a step that would not fit, judged by the mean row so far, are not even encoded.
+            let kept = self.cast - out.recast;
+            let mean = if kept > 0 { out.bytes as f64 / kept as f64 } else { 0.0 };
+            self.full |= budget.is_some_and(|b| out.bytes as f64 + mean * chunk.len() as f64 > b as f64);
+            let keep = !self.full;
+            let (interpolate, pb0, with_sky, done) = (self.interpolate, &self.pb0, self.with_sky, self.done);
+            let made = in_blocks(chunk, keep, &|e, block| {
+                let r = caster.with_row(e, |bytes, entries, seen| {
+                    let h0 = match (interpolate, pb0) {
+                        (Some(i), Some(pb)) => {
+                            let h = RowEntries::new(bytes).fold(DVec3::ZERO, |h, (p, w)| h + pb[p as usize] * w as f64);
+                            let sky = if with_sky { seen.sky } else { i.sky.as_dvec3() * seen.escaped };
+                            let h = h + sky * std::f64::consts::PI;
+                            (h.x + h.y + h.z) / 3.0
+                        }
+                        _ => 0.0,
+                    };
+                    block.extend_from_slice(bytes);
+                    (entries, (seen, h0))
+                });
+                done(1);
+                r
+            });
+            for (elements, (block, rows)) in chunk.chunks(BLOCK).zip(made) {
+                let cost = block.as_ref().map_or(0, |b| b.len() + BLOCK_OVERHEAD);
+                self.full |= budget.is_some_and(|b| out.bytes + cost > b);
+                match block {
+                    Some(block) if !self.full => {
+                        out.bytes += cost;
+                        out.entries += rows.iter().map(|r| r.1).sum::<usize>();
+                        out.rows.add_block(block, elements.iter().zip(&rows).map(|(&e, r)| (e, r.0)));
+                    }
+                    _ => out.recast += elements.len(),
+                }
+                self.cast += elements.len();
+                for (&e, &(_, _, (seen, h0))) in elements.iter().zip(&rows) {
+                    out.escaped[e] = seen.escaped as f32;
+                    out.absorbed_unmapped[e] = seen.lost as f32;
+                    if self.sampling {
+                        out.sampled_share[e] = seen.sampled as f32;
+                    }
+                    if with_sky {
+                        out.sky[e] = seen.sky.as_vec3();
+                    }
+                    if !self.probe.is_empty() {
+                        self.probe[e] = h0;
+                    }
+                }
+            }
+        }
+    }
+}
