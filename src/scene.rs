@@ -219,6 +219,45 @@ fn err(path: &Path, msg: impl Into<String>) -> Error {
 
 /// Loads a .gltf or .glb file.
 pub fn load(path: &Path) -> Result<Scene, Error> {
+    let (json, document, buffers) = read_document(path)?;
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let mut warnings = Vec::new();
+
+    // Materials, with the default material appended lazily.
+    let mut materials = Vec::new();
+    let mut images: Vec<Image> = Vec::new();
+    let mut image_slot: HashMap<(usize, bool), usize> = HashMap::new();
+    let mut used_names: HashMap<String, usize> = HashMap::new();
+    for m in document.materials() {
+        materials.push(load_material(path, &base, &buffers, &m, &mut images, &mut image_slot, &mut used_names)?);
+    }
+    let mut walk = Walk { materials, used_names, warnings: &mut warnings };
+    let (instances, lights, camera) = walk.nodes(path, &document, &buffers)?;
+    let mut materials = walk.materials;
+    for m in &mut materials {
+        let a = m.albedo;
+        if a.max_element() > 1.0 {
+            warnings.push(format!("material {} has reflectance {a:?} above 1; clamped", m.name));
+        }
+        m.albedo = a.clamp(Vec3::ZERO, Vec3::ONE);
+    }
+    Ok(Scene {
+        path: path.to_path_buf(),
+        document,
+        json,
+        buffers,
+        materials,
+        images,
+        bounds: bounds(&instances),
+        instances,
+        warnings,
+        lights,
+        camera,
+    })
+}
+
+/// The file's JSON as written, the document the gltf crate validated, and its buffers.
+fn read_document(path: &Path) -> Result<(serde_json::Value, gltf::Document, Vec<Vec<u8>>), Error> {
     let bytes = std::fs::read(path).map_err(|e| err(path, format!("cannot read: {e}")))?;
     let (json_bytes, blob): (Vec<u8>, Option<Vec<u8>>) = if bytes.starts_with(b"glTF") {
         let glb = gltf::binary::Glb::from_slice(&bytes).map_err(|e| err(path, format!("is not a valid .glb: {e}")))?;
@@ -260,117 +299,111 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
         .into_iter()
         .map(|d| d.0)
         .collect::<Vec<_>>();
-    let mut warnings = Vec::new();
+    Ok((json, document, buffers))
+}
 
-    // Materials, with the default material appended lazily.
-    let mut materials = Vec::new();
-    let mut images: Vec<Image> = Vec::new();
-    let mut image_slot: HashMap<(usize, bool), usize> = HashMap::new();
-    let mut used_names: HashMap<String, usize> = HashMap::new();
-    for m in document.materials() {
-        materials.push(load_material(path, &base, &buffers, &m, &mut images, &mut image_slot, &mut used_names)?);
+/// The bounds of what the instances' triangles use (zero without any).
+fn bounds(instances: &[Instance]) -> (Vec3, Vec3) {
+    if instances.is_empty() {
+        return (Vec3::ZERO, Vec3::ZERO);
     }
-    let mut default_material: Option<usize> = None;
-
-    let scene =
-        document.default_scene().or_else(|| document.scenes().next()).ok_or_else(|| err(path, "has no scene"))?;
-
-    let mut instances = Vec::new();
-    let mut lights = Vec::new();
-    let mut camera: Option<SceneCamera> = None;
-    let mut visited = vec![false; document.nodes().len()];
-    let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
-    stack.reverse();
-    while let Some((node, parent)) = stack.pop() {
-        if std::mem::replace(&mut visited[node.index()], true) {
-            return Err(err(
-                path,
-                format!("node {} is reached twice: the node hierarchy has a cycle or a shared child", node.index()),
-            ));
-        }
-        let local = Mat4::from_cols_array_2d(&node.transform().matrix());
-        let world = parent * local;
-        if !world.is_finite() {
-            return Err(err(path, format!("node {} has a transform that is not finite", node.index())));
-        }
-        if let Some(light) = node.light() {
-            lights.push(punctual_light(path, &node, &light, world)?);
-        }
-        if let Some(cam) = node.camera() {
-            if camera.as_ref().is_none_or(|c: &SceneCamera| cam.index() < c.camera) {
-                let projection = match cam.projection() {
-                    gltf::camera::Projection::Perspective(p) => {
-                        CameraProjection::Perspective { yfov: p.yfov(), aspect: p.aspect_ratio() }
-                    }
-                    gltf::camera::Projection::Orthographic(o) => {
-                        CameraProjection::Orthographic { xmag: o.xmag(), ymag: o.ymag() }
-                    }
-                };
-                camera = Some(SceneCamera { camera: cam.index(), node: node.index(), world, projection });
-            }
-        }
-        if let Some(mesh) = node.mesh() {
-            for prim in mesh.primitives() {
-                use gltf::mesh::Mode;
-                match prim.mode() {
-                    Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan => {}
-                    _ => continue,
-                }
-                let material = match prim.material().index() {
-                    Some(i) => i,
-                    None => *default_material.get_or_insert_with(|| {
-                        materials.push(default_gltf_material(&mut used_names));
-                        materials.len() - 1
-                    }),
-                };
-                let what = format!("mesh {} primitive {}", mesh.index(), prim.index());
-                let inst = load_primitive(&buffers, &node, &mesh, &prim, world, material)
-                    .map_err(|m| err(path, format!("{what}: {m}")))?;
-                if inst.indices.is_empty() {
-                    warnings.push(format!("{what} has no triangles; skipped"));
-                    continue;
-                }
-                instances.push(inst);
-            }
-        }
-        let mut kids: Vec<_> = node.children().map(|c| (c, world)).collect();
-        kids.reverse();
-        stack.extend(kids);
-    }
-    for m in &mut materials {
-        let a = m.albedo;
-        if a.max_element() > 1.0 {
-            warnings.push(format!("material {} has reflectance {a:?} above 1; clamped", m.name));
-        }
-        m.albedo = a.clamp(Vec3::ZERO, Vec3::ONE);
-    }
-
     let mut lo = Vec3::splat(f32::INFINITY);
     let mut hi = Vec3::splat(f32::NEG_INFINITY);
-    for inst in &instances {
+    for inst in instances {
         for &i in &inst.indices {
             let p = inst.positions[i as usize];
             lo = lo.min(p);
             hi = hi.max(p);
         }
     }
-    if instances.is_empty() {
-        lo = Vec3::ZERO;
-        hi = Vec3::ZERO;
+    (lo, hi)
+}
+
+fn scene_camera(node: &gltf::Node, cam: &gltf::Camera, world: Mat4) -> SceneCamera {
+    let projection = match cam.projection() {
+        gltf::camera::Projection::Perspective(p) => {
+            CameraProjection::Perspective { yfov: p.yfov(), aspect: p.aspect_ratio() }
+        }
+        gltf::camera::Projection::Orthographic(o) => CameraProjection::Orthographic { xmag: o.xmag(), ymag: o.ymag() },
+    };
+    SceneCamera { camera: cam.index(), node: node.index(), world, projection }
+}
+
+/// What the node hierarchy places: instances, punctual lights and the camera.
+type Placed = (Vec<Instance>, Vec<PunctualLight>, Option<SceneCamera>);
+
+/// The walk through the node hierarchy: the materials (a default one is added the first time a
+/// primitive has none) and the warnings it adds to.
+struct Walk<'w> {
+    materials: Vec<Material>,
+    used_names: HashMap<String, usize>,
+    warnings: &'w mut Vec<String>,
+}
+
+impl Walk<'_> {
+    /// The default scene's instances, lights and camera (the one of the lowest index).
+    fn nodes(&mut self, path: &Path, document: &gltf::Document, buffers: &[Vec<u8>]) -> Result<Placed, Error> {
+        let (materials, used_names, warnings) = (&mut self.materials, &mut self.used_names, &mut *self.warnings);
+        let mut default_material: Option<usize> = None;
+        let scene =
+            document.default_scene().or_else(|| document.scenes().next()).ok_or_else(|| err(path, "has no scene"))?;
+
+        let mut instances = Vec::new();
+        let mut lights = Vec::new();
+        let mut camera: Option<SceneCamera> = None;
+        let mut visited = vec![false; document.nodes().len()];
+        let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
+        stack.reverse();
+        while let Some((node, parent)) = stack.pop() {
+            if std::mem::replace(&mut visited[node.index()], true) {
+                return Err(err(
+                    path,
+                    format!("node {} is reached twice: the node hierarchy has a cycle or a shared child", node.index()),
+                ));
+            }
+            let local = Mat4::from_cols_array_2d(&node.transform().matrix());
+            let world = parent * local;
+            if !world.is_finite() {
+                return Err(err(path, format!("node {} has a transform that is not finite", node.index())));
+            }
+            if let Some(light) = node.light() {
+                lights.push(punctual_light(path, &node, &light, world)?);
+            }
+            if let Some(cam) = node.camera() {
+                if camera.as_ref().is_none_or(|c: &SceneCamera| cam.index() < c.camera) {
+                    camera = Some(scene_camera(&node, &cam, world));
+                }
+            }
+            if let Some(mesh) = node.mesh() {
+                for prim in mesh.primitives() {
+                    use gltf::mesh::Mode;
+                    match prim.mode() {
+                        Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan => {}
+                        _ => continue,
+                    }
+                    let material = match prim.material().index() {
+                        Some(i) => i,
+                        None => *default_material.get_or_insert_with(|| {
+                            materials.push(default_gltf_material(used_names));
+                            materials.len() - 1
+                        }),
+                    };
+                    let what = format!("mesh {} primitive {}", mesh.index(), prim.index());
+                    let inst = load_primitive(buffers, &node, &mesh, &prim, world, material)
+                        .map_err(|m| err(path, format!("{what}: {m}")))?;
+                    if inst.indices.is_empty() {
+                        warnings.push(format!("{what} has no triangles; skipped"));
+                        continue;
+                    }
+                    instances.push(inst);
+                }
+            }
+            let mut kids: Vec<_> = node.children().map(|c| (c, world)).collect();
+            kids.reverse();
+            stack.extend(kids);
+        }
+        Ok((instances, lights, camera))
     }
-    Ok(Scene {
-        path: path.to_path_buf(),
-        document,
-        json,
-        buffers,
-        materials,
-        images,
-        instances,
-        bounds: (lo, hi),
-        warnings,
-        lights,
-        camera,
-    })
 }
 
 fn punctual_light(
