@@ -87,123 +87,27 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
     let mut patch_members: Vec<Vec<u32>> = Vec::new();
     for (ai, atlas) in unwrap.atlases.iter().enumerate() {
         let (w, h) = (atlas.width, atlas.height);
-        let size = Vec2::new(w as f32, h as f32);
-        let mut claims: Vec<Option<Claim>> = (0..w * h).map(|_| None).collect();
-        let mut pieces: HashMap<u32, Vec<Vec<Vec3>>> = HashMap::new();
-        for &ii in &atlas.instances {
-            let inst = &scene.instances[ii];
-            let u = &unwrap.uvs[ii];
-            let emits = scene.materials[inst.material].emission.max_element() > 0.0;
-            for tri in 0..inst.triangle_count() {
-                let px = u.corners(tri).map(|c| c * size);
-                let uv_area = 0.5 * (px[1] - px[0]).perp_dot(px[2] - px[0]).abs();
-                let [a, b, c] = inst.triangle(tri);
-                let world_area = 0.5 * (b - a).cross(c - a).length();
-                if uv_area <= 1e-12 || world_area <= 0.0 || !world_area.is_finite() {
-                    continue;
-                }
-                let scale = world_area / uv_area;
-                for_each_covered(px, w, h, |x, y, cov, centroid| {
-                    if emits {
-                        let world = texel_piece(px, x, y)
-                            .into_iter()
-                            .map(|q| {
-                                let bary = barycentric(px, q);
-                                a * bary.x + b * bary.y + c * bary.z
-                            })
-                            .collect();
-                        pieces.entry(y * w + x).or_default().push(world);
-                    }
-                    let slot = &mut claims[(y * w + x) as usize];
-                    match slot {
-                        Some(cl) => {
-                            cl.area += cov * scale;
-                            if cov > cl.best {
-                                cl.best = cov;
-                                cl.instance = ii as u32;
-                                cl.triangle = tri as u32;
-                                cl.centroid = centroid;
-                            }
-                        }
-                        None => {
-                            *slot = Some(Claim {
-                                best: cov,
-                                area: cov * scale,
-                                instance: ii as u32,
-                                triangle: tri as u32,
-                                centroid,
-                            })
-                        }
-                    }
-                });
-            }
-        }
+        let (claims, mut pieces) = claim_texels(scene, unwrap, atlas);
         let mut grid = vec![u32::MAX; (w * h) as usize];
         for y in 0..h {
             for x in 0..w {
                 let Some(cl) = &claims[(y * w + x) as usize] else {
                     continue;
                 };
-                let inst = &scene.instances[cl.instance as usize];
-                let u = &unwrap.uvs[cl.instance as usize];
-                let tri = cl.triangle as usize;
-                let vi = [0, 1, 2].map(|k| u.indices[3 * tri + k] as usize);
-                let px = vi.map(|v| u.uv[v] * size);
-                let bary = barycentric(px, cl.centroid);
-                let src = vi.map(|v| u.xref[v] as usize);
-                let corners = inst.triangle(tri);
-                let position = corners[0] * bary.x + corners[1] * bary.y + corners[2] * bary.z;
-                let face_normal = inst.face_normal(tri);
-                let normal = match &inst.normals {
-                    Some(n) => {
-                        let s = (n[src[0]] * bary.x + n[src[1]] * bary.y + n[src[2]] * bary.z).normalize_or_zero();
-                        // A shading normal far from the surface would aim the hemicube into it.
-                        if s.dot(face_normal) > 0.2 {
-                            s
-                        } else {
-                            face_normal
-                        }
-                    }
-                    None => face_normal,
-                };
-                let m = &scene.materials[inst.material];
-                let texcoord = |set: u32| -> Vec2 {
-                    match inst.texcoords.get(set as usize) {
-                        Some(tc) => tc[src[0]] * bary.x + tc[src[1]] * bary.y + tc[src[2]] * bary.z,
-                        None => Vec2::ZERO,
-                    }
-                };
-                let (albedo, emission) = m.at(&scene.images, texcoord);
-                let chart = u.chart[tri];
-                let key = (ai as u32, chart, x / patch_size.max(1), y / patch_size.max(1));
+                let mut el = element_of(scene, unwrap, ai, cl, x, y);
+                let key = (ai as u32, el.chart, x / patch_size.max(1), y / patch_size.max(1));
                 let next = patch_of.len() as u32;
-                let patch = *patch_of.entry(key).or_insert(next);
-                if patch as usize == patch_members.len() {
+                el.patch = *patch_of.entry(key).or_insert(next);
+                if el.patch as usize == patch_members.len() {
                     patch_members.push(Vec::new());
                 }
                 let ei = t.elements.len() as u32;
                 if let Some(list) = pieces.remove(&(y * w + x)) {
                     t.emitter_pieces.extend(list.into_iter().map(|p| (ei, p)));
                 }
-                patch_members[patch as usize].push(ei);
+                patch_members[el.patch as usize].push(ei);
                 grid[(y * w + x) as usize] = ei;
-                t.elements.push(Element {
-                    atlas: ai as u32,
-                    x,
-                    y,
-                    position,
-                    normal,
-                    face_normal,
-                    area: cl.area,
-                    albedo,
-                    emission,
-                    instance: cl.instance,
-                    triangle: cl.triangle,
-                    chart,
-                    patch,
-                    straddles: false,
-                    hidden: false,
-                });
+                t.elements.push(el);
             }
         }
         t.grids.push(grid);
@@ -218,6 +122,122 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
     // size): trimmed before the rows are allocated.
     t.elements.shrink_to_fit();
     t
+}
+
+/// Per texel (y·width + x), the world-space pieces of surface of an emissive texel.
+type Pieces = HashMap<u32, Vec<Vec<Vec3>>>;
+
+/// Per texel of `atlas`, the claim of the triangles covering it (the surface area they bring, and
+/// the one covering most of it); per texel of an emissive triangle, its pieces of surface in world
+/// space.
+fn claim_texels(scene: &Scene, unwrap: &Unwrap, atlas: &crate::unwrap::AtlasInfo) -> (Vec<Option<Claim>>, Pieces) {
+    let (w, h) = (atlas.width, atlas.height);
+    let size = Vec2::new(w as f32, h as f32);
+    let mut claims: Vec<Option<Claim>> = (0..w * h).map(|_| None).collect();
+    let mut pieces = Pieces::new();
+    for &ii in &atlas.instances {
+        let inst = &scene.instances[ii];
+        let u = &unwrap.uvs[ii];
+        let emits = scene.materials[inst.material].emission.max_element() > 0.0;
+        for tri in 0..inst.triangle_count() {
+            let px = u.corners(tri).map(|c| c * size);
+            let uv_area = 0.5 * (px[1] - px[0]).perp_dot(px[2] - px[0]).abs();
+            let [a, b, c] = inst.triangle(tri);
+            let world_area = 0.5 * (b - a).cross(c - a).length();
+            if uv_area <= 1e-12 || world_area <= 0.0 || !world_area.is_finite() {
+                continue;
+            }
+            let scale = world_area / uv_area;
+            for_each_covered(px, w, h, |x, y, cov, centroid| {
+                if emits {
+                    let world = texel_piece(px, x, y)
+                        .into_iter()
+                        .map(|q| {
+                            let bary = barycentric(px, q);
+                            a * bary.x + b * bary.y + c * bary.z
+                        })
+                        .collect();
+                    pieces.entry(y * w + x).or_default().push(world);
+                }
+                let slot = &mut claims[(y * w + x) as usize];
+                match slot {
+                    Some(cl) => {
+                        cl.area += cov * scale;
+                        if cov > cl.best {
+                            cl.best = cov;
+                            cl.instance = ii as u32;
+                            cl.triangle = tri as u32;
+                            cl.centroid = centroid;
+                        }
+                    }
+                    None => {
+                        *slot = Some(Claim {
+                            best: cov,
+                            area: cov * scale,
+                            instance: ii as u32,
+                            triangle: tri as u32,
+                            centroid,
+                        })
+                    }
+                }
+            });
+        }
+    }
+    (claims, pieces)
+}
+
+/// The element of texel (x, y) of atlas `ai`, sampled at the centroid of its claiming triangle's
+/// coverage (its patch still to be set).
+fn element_of(scene: &Scene, unwrap: &Unwrap, ai: usize, cl: &Claim, x: u32, y: u32) -> Element {
+    let atlas = &unwrap.atlases[ai];
+    let size = Vec2::new(atlas.width as f32, atlas.height as f32);
+    let inst = &scene.instances[cl.instance as usize];
+    let u = &unwrap.uvs[cl.instance as usize];
+    let tri = cl.triangle as usize;
+    let vi = [0, 1, 2].map(|k| u.indices[3 * tri + k] as usize);
+    let px = vi.map(|v| u.uv[v] * size);
+    let bary = barycentric(px, cl.centroid);
+    let src = vi.map(|v| u.xref[v] as usize);
+    let corners = inst.triangle(tri);
+    let position = corners[0] * bary.x + corners[1] * bary.y + corners[2] * bary.z;
+    let face_normal = inst.face_normal(tri);
+    let normal = match &inst.normals {
+        Some(n) => {
+            let s = (n[src[0]] * bary.x + n[src[1]] * bary.y + n[src[2]] * bary.z).normalize_or_zero();
+            // A shading normal far from the surface would aim the hemicube into it.
+            if s.dot(face_normal) > 0.2 {
+                s
+            } else {
+                face_normal
+            }
+        }
+        None => face_normal,
+    };
+    let m = &scene.materials[inst.material];
+    let texcoord = |set: u32| -> Vec2 {
+        match inst.texcoords.get(set as usize) {
+            Some(tc) => tc[src[0]] * bary.x + tc[src[1]] * bary.y + tc[src[2]] * bary.z,
+            None => Vec2::ZERO,
+        }
+    };
+    let (albedo, emission) = m.at(&scene.images, texcoord);
+    Element {
+        atlas: ai as u32,
+        x,
+        y,
+        position,
+        normal,
+        face_normal,
+        area: cl.area,
+        albedo,
+        emission,
+        instance: cl.instance,
+        triangle: cl.triangle,
+        chart: u.chart[tri],
+        patch: 0,
+        straddles: false,
+        hidden: false,
+    }
 }
 
 /// Whether a corner of element `e`'s texel (clamped into its triangle `px` → `corners`, lifted by

@@ -236,8 +236,31 @@ pub fn is_level(budget: u32, area: f64, triangles: usize) -> bool {
     area > LEVEL_AREA && triangles as f64 > budget as f64 / 4.0
 }
 
-/// Unwraps every material's instances into its own atlas.
+/// Unwraps every material's instances into its own atlas (or, with `AtlasMode::Shared`, into
+/// shared pages).
 pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
+    let (tpu, refit) = density(scene, s)?;
+    let groups = material_groups(scene);
+    let existing = existing_layouts(scene, &groups, tpu, s);
+    let mut pages = new_pages(scene, &groups, &existing, tpu, refit, s)?;
+    for (g, (chosen, _)) in existing.iter().enumerate() {
+        if let Some((list, w, h)) = chosen {
+            let page = PageLayout {
+                uvs: vec![list.clone()],
+                width: *w,
+                height: *h,
+                stats: None,
+                material_stats: Vec::new(),
+                owner: Vec::new(),
+            };
+            pages.push((vec![g], page));
+        }
+    }
+    Ok(assemble(scene, &groups, &existing, pages, tpu))
+}
+
+/// The scene's density (texels per unit) and whether materials refit theirs to the budget.
+fn density(scene: &Scene, s: &UnwrapSettings) -> Result<(f32, bool), String> {
     let total_area: f64 = scene
         .instances
         .iter()
@@ -252,21 +275,27 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
     // Under the budget rule a material whose charts cover far more texels than its share gets a
     // lower density; a fixed density, or a level's, stays the same on every material.
     let refit = s.texels_per_unit.is_none() && !is_level(s.texel_budget, total_area, triangles);
-    let mut uvs: Vec<Option<InstanceUv>> = vec![None; scene.instances.len()];
-    let mut atlas_of_instance = vec![usize::MAX; scene.instances.len()];
-    let mut atlases = Vec::new();
+    Ok((tpu, refit))
+}
+
+/// Each material's instances, for the materials that have any.
+fn material_groups(scene: &Scene) -> Vec<(usize, Vec<usize>)> {
     // Materials unwrap independently (xatlas is built single-threaded, see .cargo/config.toml);
     // collecting in material order keeps the result the same whatever the thread count.
-    let groups: Vec<(usize, Vec<usize>)> = (0..scene.materials.len())
+    (0..scene.materials.len())
         .map(|mi| (mi, (0..scene.instances.len()).filter(|&i| scene.instances[i].material == mi).collect()))
         .filter(|(_, insts): &(usize, Vec<usize>)| !insts.is_empty())
-        .collect();
-    // Existing layouts first (cheap); what needs xatlas is unwrapped once per shape: materials whose
-    // instances are the same meshes up to a translation (a sample board of one sphere in 98
-    // materials) share one unwrap.
-    type Layout = (Vec<InstanceUv>, u32, u32);
-    type Chosen = (Option<Layout>, Option<String>);
-    let existing: Vec<Chosen> = groups
+        .collect()
+}
+
+/// A layout kept from the input: per instance its UVs, and the atlas size.
+type Layout = (Vec<InstanceUv>, u32, u32);
+/// Per material group, its kept layout or why it has none.
+type Chosen = (Option<Layout>, Option<String>);
+
+/// Per group, the input's own TEXCOORD_1 layout where it can be kept (or why not).
+fn existing_layouts(scene: &Scene, groups: &[(usize, Vec<usize>)], tpu: f32, s: &UnwrapSettings) -> Vec<Chosen> {
+    groups
         .par_iter()
         .map(|(_, insts)| {
             if s.mode != UnwrapMode::Auto {
@@ -277,7 +306,21 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
                 Err(why) => (None, Some(why)),
             }
         })
-        .collect();
+        .collect()
+}
+
+/// The pages of the groups without a kept layout: each charted once per shape (materials whose
+/// instances are the same meshes up to a translation, a sample board of one sphere in 98
+/// materials, share one unwrap), then packed one page per material or into shared pages.
+/// Returns per page the groups on it, in order, and its layout.
+fn new_pages(
+    scene: &Scene,
+    groups: &[(usize, Vec<usize>)],
+    existing: &[Chosen],
+    tpu: f32,
+    refit: bool,
+    s: &UnwrapSettings,
+) -> Result<Vec<(Vec<usize>, PageLayout)>, String> {
     let mut shape_of = vec![usize::MAX; groups.len()];
     let mut shapes: Vec<usize> = Vec::new();
     for g in (0..groups.len()).filter(|&g| existing[g].0.is_none()) {
@@ -291,28 +334,14 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
     }
     let unwrapped: Vec<Result<(Charted, pack::Packed), String>> =
         shapes.par_iter().map(|&g| chart_unwrap(scene, &groups[g].1, tpu, refit, s)).collect();
-    // Pages: (the groups on it, in order; the atlas).
     let mut pages: Vec<(Vec<usize>, PageLayout)> = Vec::new();
     let mut fresh: Vec<usize> = Vec::new();
     for (g, (chosen, _)) in existing.iter().enumerate() {
-        match chosen {
-            Some((list, w, h)) => pages.push((
-                vec![g],
-                PageLayout {
-                    uvs: vec![list.clone()],
-                    width: *w,
-                    height: *h,
-                    stats: None,
-                    material_stats: Vec::new(),
-                    owner: Vec::new(),
-                },
-            )),
-            None => {
-                if let Err(e) = &unwrapped[shape_of[g]] {
-                    return Err(e.clone());
-                }
-                fresh.push(g);
+        if chosen.is_none() {
+            if let Err(e) = &unwrapped[shape_of[g]] {
+                return Err(e.clone());
             }
+            fresh.push(g);
         }
     }
     let charted = |g: usize| match &unwrapped[shape_of[g]] {
@@ -338,6 +367,20 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
             }
         }
     }
+    Ok(pages)
+}
+
+/// The unwrap from its pages: atlases in the order of their first material, each instance's UVs.
+fn assemble(
+    scene: &Scene,
+    groups: &[(usize, Vec<usize>)],
+    existing: &[Chosen],
+    mut pages: Vec<(Vec<usize>, PageLayout)>,
+    tpu: f32,
+) -> Unwrap {
+    let mut uvs: Vec<Option<InstanceUv>> = vec![None; scene.instances.len()];
+    let mut atlas_of_instance = vec![usize::MAX; scene.instances.len()];
+    let mut atlases = Vec::new();
     // Pages in the order of their first material (kept layouts and new ones interleave).
     pages.sort_by_key(|(gs, _)| gs[0]);
     for (gs, page) in pages {
@@ -363,12 +406,12 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
             owner: page.owner,
         });
     }
-    Ok(Unwrap {
+    Unwrap {
         atlases,
         uvs: uvs.into_iter().map(|u| u.expect("every instance has a material")).collect(),
         atlas_of_instance,
         texels_per_unit: tpu,
-    })
+    }
 }
 
 /// Groups materials into shared pages: first fit, largest first, into pages whose charts'
