@@ -92,11 +92,7 @@ pub fn solve(
     let mut note = None;
     let (mut last_change, mut residual);
     let mut converged = false;
-    // Per-channel relative change of the previous two sweeps and ratio estimates.
-    let mut hist: Vec<DVec3> = Vec::new();
-    let mut since_extrapolation = 0u32;
-    let mut stuck_at_one = 0u32;
-    let mut q_floor = DVec3::ZERO;
+    let mut rate = Rate::default();
     let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
     loop {
         let pb = patch_means(texels, &b);
@@ -107,7 +103,7 @@ pub fn solve(
         // The next radiosity, element by element (it replaces `b` in place below, no third vector).
         let next = |k: usize| exitance(&texels.elements[k]) + texels.elements[k].albedo.as_dvec3() * h[k];
         sweeps += 1;
-        since_extrapolation += 1;
+        rate.since_extrapolation += 1;
         if !reflects {
             // Nothing reflects: the first gather is the answer, no bounce carries energy.
             b.par_iter_mut().enumerate().for_each(|(k, b)| *b = next(k));
@@ -120,46 +116,9 @@ pub fn solve(
             if p.y > 0.0 { c.y / p.y } else { 0.0 },
             if p.z > 0.0 { c.z / p.z } else { 0.0 },
         );
-        // Ratios come from absolute changes: they fall geometrically at rate q in an absorbing
-        // scene and stay constant (q = 1) when light is never absorbed.
-        hist.push(c);
-        let k = hist.len();
-        let ratio = |a: DVec3, b: DVec3| -> DVec3 {
-            let r = |x: f64, y: f64| if y > 0.0 { (x / y).min(0.999_999) } else { 0.0 };
-            DVec3::new(r(a.x, b.x), r(a.y, b.y), r(a.z, b.z))
-        };
-        let q = if k >= 2 { ratio(hist[k - 1], hist[k - 2]) } else { DVec3::splat(0.5) };
-        // After an extrapolation other modes dominate the first changes; the settled rate of the
-        // dominant mode stays a bound on the rate of what is left.
-        let q = q.max(q_floor);
-        let tail = |x: f64, q: f64| if x == 0.0 { 0.0 } else { x * q / (1.0 - q) };
-        residual = tail(rel.x, q.x).max(tail(rel.y, q.y)).max(tail(rel.z, q.z));
+        let (residual_now, f) = rate.step(c, rel);
+        residual = residual_now;
         last_change = rel.max_element();
-        if q.max_element() >= 0.999_99 && rel.max_element() > 1e-9 {
-            stuck_at_one += 1;
-        } else {
-            stuck_at_one = 0;
-        }
-        // Extrapolate a channel whose ratio has settled (two estimates within 0.2 %) and converges slowly.
-        let mut f = DVec3::ZERO;
-        if k >= 3 && since_extrapolation >= 3 {
-            let q_prev = ratio(hist[k - 2], hist[k - 3]);
-            let settled = |a: f64, b: f64| a > 0.5 && a < 0.999_9 && (a - b).abs() < 2e-3 * a;
-            f = DVec3::new(
-                if settled(q.x, q_prev.x) { q.x / (1.0 - q.x) } else { 0.0 },
-                if settled(q.y, q_prev.y) { q.y / (1.0 - q.y) } else { 0.0 },
-                if settled(q.z, q_prev.z) { q.z / (1.0 - q.z) } else { 0.0 },
-            );
-            if f.max_element() > 0.0 {
-                q_floor = q_floor.max(DVec3::new(
-                    if f.x > 0.0 { q.x } else { 0.0 },
-                    if f.y > 0.0 { q.y } else { 0.0 },
-                    if f.z > 0.0 { q.z } else { 0.0 },
-                ));
-                since_extrapolation = 0;
-                hist.clear();
-            }
-        }
         if f == DVec3::ZERO {
             b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
         } else {
@@ -172,11 +131,11 @@ pub fn solve(
             note = Some("the iteration diverged".to_string());
             break;
         }
-        if since_extrapolation > 0 && k >= 2 && residual < s.tolerance {
+        if rate.since_extrapolation > 0 && rate.hist.len() >= 2 && residual < s.tolerance {
             converged = true;
             break;
         }
-        if stuck_at_one >= 50 {
+        if rate.stuck_at_one >= 50 {
             note = Some(
                 "light is not absorbed anywhere (a closed scene with reflectance 1 has no finite solution)".to_string(),
             );
@@ -191,4 +150,62 @@ pub fn solve(
     drop(b);
     let irradiance = h.iter().map(|v| v.as_vec3()).collect();
     Solution { radiosity, irradiance, sweeps, last_change, residual, converged, note }
+}
+
+/// The solve's convergence rate: per-channel absolute changes since the last extrapolation, the
+/// settled rate of the dominant mode, and how long the rate has stayed at 1.
+#[derive(Default)]
+struct Rate {
+    hist: Vec<DVec3>,
+    since_extrapolation: u32,
+    stuck_at_one: u32,
+    q_floor: DVec3,
+}
+
+impl Rate {
+    /// Takes a sweep's absolute change `c` and relative change `rel` (per channel); returns the
+    /// estimated remaining error and the per-channel extrapolation factor (zero: a plain sweep).
+    fn step(&mut self, c: DVec3, rel: DVec3) -> (f64, DVec3) {
+        // Ratios come from absolute changes: they fall geometrically at rate q in an absorbing
+        // scene and stay constant (q = 1) when light is never absorbed.
+        let hist = &mut self.hist;
+        hist.push(c);
+        let k = hist.len();
+        let ratio = |a: DVec3, b: DVec3| -> DVec3 {
+            let r = |x: f64, y: f64| if y > 0.0 { (x / y).min(0.999_999) } else { 0.0 };
+            DVec3::new(r(a.x, b.x), r(a.y, b.y), r(a.z, b.z))
+        };
+        let q = if k >= 2 { ratio(hist[k - 1], hist[k - 2]) } else { DVec3::splat(0.5) };
+        // After an extrapolation other modes dominate the first changes; the settled rate of the
+        // dominant mode stays a bound on the rate of what is left.
+        let q = q.max(self.q_floor);
+        let tail = |x: f64, q: f64| if x == 0.0 { 0.0 } else { x * q / (1.0 - q) };
+        let residual = tail(rel.x, q.x).max(tail(rel.y, q.y)).max(tail(rel.z, q.z));
+        if q.max_element() >= 0.999_99 && rel.max_element() > 1e-9 {
+            self.stuck_at_one += 1;
+        } else {
+            self.stuck_at_one = 0;
+        }
+        // Extrapolate a channel whose ratio has settled (two estimates within 0.2 %) and converges slowly.
+        let mut f = DVec3::ZERO;
+        if k >= 3 && self.since_extrapolation >= 3 {
+            let q_prev = ratio(hist[k - 2], hist[k - 3]);
+            let settled = |a: f64, b: f64| a > 0.5 && a < 0.999_9 && (a - b).abs() < 2e-3 * a;
+            f = DVec3::new(
+                if settled(q.x, q_prev.x) { q.x / (1.0 - q.x) } else { 0.0 },
+                if settled(q.y, q_prev.y) { q.y / (1.0 - q.y) } else { 0.0 },
+                if settled(q.z, q_prev.z) { q.z / (1.0 - q.z) } else { 0.0 },
+            );
+            if f.max_element() > 0.0 {
+                self.q_floor = self.q_floor.max(DVec3::new(
+                    if f.x > 0.0 { q.x } else { 0.0 },
+                    if f.y > 0.0 { q.y } else { 0.0 },
+                    if f.z > 0.0 { q.z } else { 0.0 },
+                ));
+                self.since_extrapolation = 0;
+                hist.clear();
+            }
+        }
+        (residual, f)
+    }
 }

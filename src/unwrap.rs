@@ -537,6 +537,22 @@ fn xatlas_charts(
     curved: &[u32],
     tpu: f32,
 ) -> Result<(Vec<Chart>, Vec<u32>), String> {
+    let meshes = run_xatlas(scene, insts, tris, curved, tpu)?;
+    Ok(charts_of(&meshes, tris, curved, tpu))
+}
+
+/// Per instance, xatlas's output vertices and indices.
+type XatlasMeshes = Vec<(Vec<xatlas::Vertex>, Vec<u32>)>;
+
+/// xatlas's charts of the curved triangles (every instance of the group, the other faces ignored),
+/// parameterized and scaled to `tpu`: per instance, its output vertices and indices.
+fn run_xatlas(
+    scene: &Scene,
+    insts: &[usize],
+    tris: &[charts::Tri],
+    curved: &[u32],
+    tpu: f32,
+) -> Result<XatlasMeshes, String> {
     let atlas = xatlas::AtlasHandle::new();
     // xatlas prints to stdout by default; a bake's output is its own. The setting is a global, set
     // once before any atlas exists so parallel unwraps never write it.
@@ -597,8 +613,12 @@ fn xatlas_charts(
         xatlas::ParameterizeCharts(atlas.0, None, None, std::ptr::null_mut());
         xatlas::PackCharts(atlas.0, pack, None, std::ptr::null_mut());
     }
-    let meshes = atlas.meshes();
-    // Charts: faces connected through xatlas's output vertices (split along its seams).
+    Ok(atlas.meshes())
+}
+
+/// The charts of xatlas's output: faces connected through its output vertices (split along its
+/// seams), each scaled back to the requested density; faces it left out or flattened are orphans.
+fn charts_of(meshes: &XatlasMeshes, tris: &[charts::Tri], curved: &[u32], tpu: f32) -> (Vec<Chart>, Vec<u32>) {
     let mut base = vec![0u32; meshes.len() + 1];
     for (k, (v, _)) in meshes.iter().enumerate() {
         base[k + 1] = base[k] + v.len() as u32;
@@ -647,7 +667,7 @@ fn xatlas_charts(
         }
         c.normalize();
     }
-    Ok((out, orphans))
+    (out, orphans)
 }
 
 /// The hard-edge angle (degrees): faces meeting at a sharper angle never share a chart (Unity's
