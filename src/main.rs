@@ -129,38 +129,7 @@ fn main() {
     if let Some(n) = args.threads {
         let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
     }
-    let mut s = args.quality.settings();
-    if let Some(v) = args.texel_budget {
-        s.unwrap.texel_budget = v;
-    }
-    if let Some(v) = args.hemicube {
-        s.hemicube_resolution = v;
-    }
-    if let Some(v) = args.patch_size {
-        s.patch_size = v;
-    }
-    if let Some(v) = args.tolerance {
-        s.solve.tolerance = v;
-    }
-    s.unwrap.texels_per_unit = args.texels_per_unit;
-    s.unwrap.max_resolution = args.max_resolution;
-    s.unwrap.padding = args.padding;
-    s.unwrap.atlas = args.atlas;
-    s.unwrap.mode = args.unwrap;
-    s.glb = args.glb;
-    if let Some(sky) = args.sky {
-        s.sky = sky;
-    }
-    s.sky_map = args.sky_exr.clone();
-    s.units = args.units;
-    s.max_memory = args.max_memory;
-    s.emitter_sampling = args.emitter_sampling;
-    if let Some(v) = args.interpolate {
-        s.interpolate = v;
-    }
-    s.preview = !args.no_preview;
-    s.preview_width = args.preview_width;
-    s.web = args.web;
+    let s = args.settings();
     if args.plan {
         match bake::load_scene(&args.input) {
             Ok(scene) => {
@@ -169,49 +138,90 @@ fn main() {
                 }
                 return;
             }
-            Err(e) => {
-                eprintln!("bake: {e}");
-                std::process::exit(e.exit_code());
-            }
+            Err(e) => fail(e),
         }
     }
     let bars = Bars::new(args.input.display().to_string(), args.quiet);
     let result = bake::bake_with(&args.input, &args.out, &s, &bars);
     bars.finish();
     match result {
-        Ok(r) => {
-            if !args.quiet {
-                for w in &r.warnings {
-                    eprintln!("warning: {w}");
-                }
-                if let Some(o) = &r.plan.openness {
-                    println!("  {:<18}      {o}", "openness");
-                }
-                println!("  {:<18}      {}", "emitters", r.emitters.decision);
-                println!("  {:<18}      {}", "form-factor rows", r.rows.decision);
-                if args.verbose {
-                    print_stages(&r);
-                }
-                let t = &r.timings;
-                let total = t.load + t.unwrap + t.texels + t.bvh + t.lights + t.form_factors + t.solve + t.write;
-                println!(
-                    "baked {} → {}: {} texels ({:.3} per unit), {} rays, {} sweeps, {:.2} s, energy balance {:.2} %",
-                    args.input.display(),
-                    args.out.display(),
-                    r.elements,
-                    r.texels_per_unit,
-                    r.rays,
-                    r.solver.sweeps,
-                    total,
-                    100.0 * r.energy.balance_error
-                );
-            }
-        }
-        Err(e) => {
-            eprintln!("bake: {e}");
-            std::process::exit(e.exit_code());
-        }
+        Ok(r) if !args.quiet => print_summary(&args, &r),
+        Ok(_) => {}
+        Err(e) => fail(e),
     }
+}
+
+fn fail(e: bake::Error) -> ! {
+    eprintln!("bake: {e}");
+    std::process::exit(e.exit_code());
+}
+
+impl Args {
+    /// The preset's settings with the flags given on top.
+    fn settings(&self) -> bake::Settings {
+        let args = self;
+        let mut s = args.quality.settings();
+        if let Some(v) = args.texel_budget {
+            s.unwrap.texel_budget = v;
+        }
+        if let Some(v) = args.hemicube {
+            s.hemicube_resolution = v;
+        }
+        if let Some(v) = args.patch_size {
+            s.patch_size = v;
+        }
+        if let Some(v) = args.tolerance {
+            s.solve.tolerance = v;
+        }
+        s.unwrap.texels_per_unit = args.texels_per_unit;
+        s.unwrap.max_resolution = args.max_resolution;
+        s.unwrap.padding = args.padding;
+        s.unwrap.atlas = args.atlas;
+        s.unwrap.mode = args.unwrap;
+        s.glb = args.glb;
+        if let Some(sky) = args.sky {
+            s.sky = sky;
+        }
+        s.sky_map = args.sky_exr.clone();
+        s.units = args.units;
+        s.max_memory = args.max_memory;
+        s.emitter_sampling = args.emitter_sampling;
+        if let Some(v) = args.interpolate {
+            s.interpolate = v;
+        }
+        s.preview = !args.no_preview;
+        s.preview_width = args.preview_width;
+        s.web = args.web;
+        s
+    }
+}
+
+/// The warnings, the decisions and the summary line (with --verbose, every stage).
+fn print_summary(args: &Args, r: &bake::report::Report) {
+    for w in &r.warnings {
+        eprintln!("warning: {w}");
+    }
+    if let Some(o) = &r.plan.openness {
+        println!("  {:<18}      {o}", "openness");
+    }
+    println!("  {:<18}      {}", "emitters", r.emitters.decision);
+    println!("  {:<18}      {}", "form-factor rows", r.rows.decision);
+    if args.verbose {
+        print_stages(r);
+    }
+    let t = &r.timings;
+    let total = t.load + t.unwrap + t.texels + t.bvh + t.lights + t.form_factors + t.solve + t.write;
+    println!(
+        "baked {} → {}: {} texels ({:.3} per unit), {} rays, {} sweeps, {:.2} s, energy balance {:.2} %",
+        args.input.display(),
+        args.out.display(),
+        r.elements,
+        r.texels_per_unit,
+        r.rays,
+        r.solver.sweeps,
+        total,
+        100.0 * r.energy.balance_error
+    );
 }
 
 /// The plan on stdout and a progress bar per stage on stderr; the bars only when stderr is a
