@@ -7,16 +7,22 @@
 //!
 //! ## Pipeline (one module per stage, plain data between them)
 //!
+//! `bake::bake` runs the stages in this order, each a function that takes the previous stages'
+//! output and returns its own (`src/bake.rs`); the energy audit and `report.json` are built from
+//! what they return.
+//!
 //! | stage | module | in → out |
 //! |---|---|---|
-//! | load | [`scene`] | glTF file → world-space triangles per node, materials |
-//! | unwrap | [`unwrap`] with [`charts`], [`pack`] | instances → flat, curved (xatlas), strip and point charts → one filter-safe atlas per material |
-//! | texels | [`raster`] on [`texel`] | atlases → elements (texels) and patches |
-//! | BVH | [`trace`] | triangles → obvhs CWBVH |
-//! | form factors | [`formfactor`] with [`hemicube`], [`rows`] | elements × hemicube rays → sparse rows F[element → patch] |
+//! | load | [`scene`] | glTF file → world-space triangles per node instance, Lambertian materials, only the textures a bake reads |
+//! | plan | [`plan`] | scene + settings → which effects to simulate, each with its reason |
+//! | unwrap | [`unwrap`] with [`charts`], [`pack`] | instances → flat, curved (xatlas), strip and point charts → one filter-safe atlas per material (or shared pages, or the input's `TEXCOORD_1`) |
+//! | texels | [`raster`] on [`texel`] | atlases → elements (exact texel/triangle clipping) and patches |
+//! | BVH | [`trace`] | triangles → obvhs CWBVH; texels partly inside geometry relocated, covered ones marked |
+//! | lights | [`lights`] | punctual lights × elements → direct irradiance, one shadow ray per texel and light |
+//! | form factors | [`formfactor`] (hemicube casting, emitter sampling, interpolation) with [`hemicube`], [`rows`] | elements × hemicube rays → sparse rows F[element → patch] |
 //! | solve | [`solve`] | rows, E, ρ → radiosity B and irradiance H per element |
-//! | lightmap | [`lightmap`] | H per element → dilated images |
-//! | write | [`export`] | images + document → `baked/` |
+//! | lightmap | [`lightmap`] | H per element → dilated images, EXR |
+//! | write | [`export`], [`preview`] | images + document → `baked/`, written beside and moved into place at the end |
 //!
 //! ## Output contract
 //!
