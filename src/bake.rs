@@ -55,6 +55,8 @@ pub struct Settings {
     /// Hemicube interpolation threshold (0: every texel casts its own; see
     /// [`formfactor::Interpolate`]).
     pub interpolate: f32,
+    /// The coarsest interpolation cells' side in texels (see [`formfactor::Interpolate`]).
+    pub interpolate_stride: u32,
     /// Whether small emitters are gathered by shadow rays (see [`formfactor::EmitterSampling`]).
     pub emitter_sampling: EmitterSampling,
 }
@@ -187,6 +189,7 @@ impl Default for Settings {
             quality: Quality::Medium,
             max_memory: None,
             interpolate,
+            interpolate_stride: 2,
             emitter_sampling: EmitterSampling::Auto,
         }
     }
@@ -594,7 +597,12 @@ fn form_factors(
     obs.stage("form factors", texels.elements.len() as u64);
     let b0: Vec<Vec3> =
         texels.elements.iter().zip(direct).map(|(e, d)| e.emission * std::f32::consts::PI + e.albedo * *d).collect();
-    let interp = formfactor::Interpolate { threshold: settings.interpolate, b0: &b0, sky: Vec3::from(settings.sky) };
+    let interp = formfactor::Interpolate {
+        threshold: settings.interpolate,
+        stride: settings.interpolate_stride,
+        b0: &b0,
+        sky: Vec3::from(settings.sky),
+    };
     let interp = (settings.interpolate > 0.0).then_some(&interp);
     formfactor::compute(caster, budget, interp, &|n| obs.advance(n))
 }
@@ -623,8 +631,8 @@ fn emitters_report(caster: &formfactor::Caster, gather: bool) -> crate::report::
     }
 }
 
-/// Warnings about the solve and the texels; returns which texels sample inside geometry (a texel
-/// whose hemicube mostly meets back faces), which the lightmaps fill from their neighbours.
+/// Warnings about the solve and the texels; returns which texels sample inside geometry (see
+/// [`inside`]), which the lightmaps fill from their neighbours.
 fn check_solution(solution: &Solution, texels: &Texels, rows: &Rows, warnings: &mut Vec<String>) -> Vec<bool> {
     if !solution.converged {
         warnings.push(format!(
@@ -640,13 +648,21 @@ fn check_solution(solution: &Solution, texels: &Texels, rows: &Rows, warnings: &
             texels.relocated
         ));
     }
-    let invalid: Vec<bool> = rows.absorbed_unmapped.iter().map(|&f| f > 0.5).collect();
+    let invalid: Vec<bool> = rows.absorbed_unmapped.iter().zip(&rows.escaped).map(|(&f, &e)| inside(f, e)).collect();
     let n_invalid = invalid.iter().filter(|&&x| x).count();
     if n_invalid > 0 {
         warnings
             .push(format!("{n_invalid} texel(s) sample inside geometry; they are filled from their valid neighbours"));
     }
     invalid
+}
+
+/// Whether a texel whose hemicube lost `lost` to back faces and saw `escaped` of it leave the scene
+/// samples inside geometry: most of it meets back faces and hardly any leaves. A texel that sees
+/// the sky past backs (the ground outside a level's shell, whose walls face in) is outside
+/// everything and keeps its own gather.
+pub fn inside(lost: f32, escaped: f32) -> bool {
+    lost > 0.5 && escaped < 0.01
 }
 
 /// One lightmap per atlas in the settings' units, and its file name in the output folder.

@@ -63,12 +63,18 @@ struct Args {
     /// --quality: 1e-4 at medium.
     #[arg(long)]
     tolerance: Option<f64>,
-    /// Hemicube interpolation: hemicubes are cast at every other texel first; a texel between four
-    /// (or two) of them in its chart whose first-bounce irradiance agrees within this relative
-    /// spread takes their mean instead of casting its own; 0 casts every texel.
+    /// Hemicube interpolation: each chart's lattice cells (see --interpolate-stride) cast at their
+    /// corners first; a cell whose corners' first-bounce irradiance agrees within this relative
+    /// spread gives the texels inside it their bilinear blend instead of a hemicube of their own;
+    /// 0 casts every texel.
     /// Default from --quality: 0.1 at medium.
     #[arg(long, value_name = "SPREAD", value_parser = parse_spread)]
     interpolate: Option<f32>,
+    /// The side in texels of the coarsest interpolation cells: their corners cast first, and a cell
+    /// whose corners agree (see --interpolate) blends them into every texel inside it; one that
+    /// does not is split in four, down to adjacent texels.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
+    interpolate_stride: Option<u32>,
     /// Peak memory limit in MiB. Form-factor rows that do not fit are not kept but cast again at
     /// every sweep of the solve, through the same encoding: slower, bit-identical lightmaps.
     /// report.json's `rows` tells how many were kept. Default: no limit.
@@ -188,6 +194,9 @@ impl Args {
         s.emitter_sampling = args.emitter_sampling;
         if let Some(v) = args.interpolate {
             s.interpolate = v;
+        }
+        if let Some(v) = args.interpolate_stride {
+            s.interpolate_stride = v;
         }
         s.preview = !args.no_preview;
         s.preview_width = args.preview_width;

@@ -504,3 +504,65 @@ fn floor_texels_half_under_bars_sample_and_count_only_their_open_part() {
     // Texels cut near their middle are among them: they count well under a texel's area.
     assert!(halved > 0, "no texel cut between a quarter and three quarters open");
 }
+
+#[test]
+fn ground_seen_past_the_backs_of_walls_keeps_its_own_sky_light() {
+    // A 1 × 1 m black floor at the bottom of a 2 m shaft whose four sides are the backs of
+    // inward-facing boxes (the outside of a level's shell looks like this): from the floor most of
+    // the hemisphere meets back faces, which absorb, and only the opening above lets the sky in.
+    // Such a texel is not inside anything: its light is π·L times the opening's form factor, and
+    // the lightmap holds that, not a fill from its neighbours.
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let black = sb.material(Mat::diffuse(0.0));
+    let grey = sb.material(Mat::diffuse(0.5));
+    let v = Vec3::new;
+    // The floor runs on under the fourth box, lifted 5 cm, out into the open, where it is lit by
+    // the sky over half its hemisphere: a fill from neighbours would bring that light in.
+    sb.quad([v(-0.5, 0., -0.5), v(-0.5, 0., 2.5), v(0.5, 0., 2.5), v(0.5, 0., -0.5)], black, 1);
+    sb.cube(v(-1.5, 0., -1.5), v(-0.5, 2., 1.5), grey, true, 1);
+    sb.cube(v(0.5, 0., -1.5), v(1.5, 2., 1.5), grey, true, 1);
+    sb.cube(v(-0.5, 0., -1.5), v(0.5, 2., -0.5), grey, true, 1);
+    sb.cube(v(-0.5, 0.05, 0.5), v(0.5, 2., 1.5), grey, true, 1);
+    let path = sb.write(dir.path(), "shaft.gltf");
+    let mut s = settings(8192, 32);
+    s.sky = [1.0; 3];
+    let b = bake_in_memory(&path, &s).unwrap();
+    let opening = [v(-0.5, 2., -0.5), v(0.5, 2., -0.5), v(0.5, 2., 0.5), v(-0.5, 2., 0.5)];
+    let floor: Vec<usize> = (0..b.texels.elements.len())
+        .filter(|&i| {
+            let e = &b.texels.elements[i];
+            // The shaft's far half, which hardly sees out under the lifted box.
+            let in_shaft = e.position.x.abs() < 0.5 && e.position.z > -0.5 && e.position.z < 0.0;
+            in_shaft && e.position.y == 0.0 && e.face_normal.y > 0.9 && !e.straddles
+        })
+        .collect();
+    assert!(floor.len() > 10, "{} floor texels", floor.len());
+    let (mut sum_bake, mut sum_exact, mut worst) = (0.0, 0.0, 0.0f64);
+    for &i in &floor {
+        let e = &b.texels.elements[i];
+        assert!(
+            b.rows.absorbed_unmapped[i] > 0.5,
+            "texel {i} at {} sees few back faces ({} lost, {} escaped): the scene tests nothing",
+            e.position,
+            b.rows.absorbed_unmapped[i],
+            b.rows.escaped[i]
+        );
+        let exact = PI * common::point_to_polygon(e.position, Vec3::Y, &opening);
+        let lm = &b.lightmaps[e.atlas as usize];
+        let written = lm.texels[(e.y * lm.width + e.x) as usize][0] as f64;
+        assert_eq!(written, b.solution.irradiance[i].x as f64, "texel {i} at {} holds another's light", e.position);
+        sum_bake += written;
+        sum_exact += exact;
+        worst = worst.max((written - exact).abs() / exact);
+    }
+    eprintln!(
+        "{} floor texels: mean {:.4} against {:.4}, worst {:.1} %",
+        floor.len(),
+        sum_bake / floor.len() as f64,
+        sum_exact / floor.len() as f64,
+        100.0 * worst
+    );
+    assert!((sum_bake / sum_exact - 1.0).abs() < 0.03, "mean {sum_bake} against {sum_exact}");
+    assert!(worst < 0.15, "a floor texel is {:.1} % off π·L·F", 100.0 * worst);
+}

@@ -61,12 +61,9 @@ fn texels_on_a_shadow_edge_keep_their_own_direct_light() {
     let lum = |v: glam::Vec3| (v.x + v.y + v.z) as f64 / 3.0;
     let mean = exact.solution.irradiance.iter().map(|h| lum(*h)).sum::<f64>() / exact.solution.irradiance.len() as f64;
     let (mut edges, mut worst) = (0, 0.0f64);
-    for (e, el) in interp.texels.elements.iter().enumerate() {
-        if el.x % 2 == 0 && el.y % 2 == 0 {
-            continue;
-        }
+    for e in 0..interp.texels.elements.len() {
         let Some(set) = interp.rows.anchors[e] else { continue };
-        let h = set.map(|a| lum(exact.solution.irradiance[a as usize]));
+        let h = set.at.map(|a| lum(exact.solution.irradiance[a as usize]));
         let (lo, hi) = (h.iter().cloned().fold(f64::INFINITY, f64::min), h.iter().cloned().fold(0.0, f64::max));
         // A shadow edge: the anchors differ by half and the lit side is not itself dark.
         if hi - lo > 0.5 * hi && hi > 0.2 * mean {
@@ -78,4 +75,37 @@ fn texels_on_a_shadow_edge_keep_their_own_direct_light() {
     eprintln!("{edges} interpolated texels on shadow edges; worst {:.2} % off their exact value", 100.0 * worst);
     assert!(edges > 0, "no interpolated texel on a shadow edge: the test checks nothing");
     assert!(worst < 0.05, "an interpolated texel on a shadow edge is {:.1} % off its exact value", 100.0 * worst);
+}
+
+#[test]
+fn a_plane_under_the_sky_casts_only_its_lattice_corners_and_every_texel_gets_pi_l() {
+    // An unoccluded square under a uniform sky: every texel's first bounce is the same, so every
+    // coarsest cell agrees and only the chart's lattice corners (every `stride` texels from its
+    // first row and column, and its last ones) cast; each texel's irradiance is π·L.
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = common::SceneBuilder::default();
+    let grey = sb.material(common::Mat::diffuse(0.5));
+    let v = glam::Vec3::new;
+    sb.quad([v(0., 0., 0.), v(0., 0., 1.), v(1., 0., 1.), v(1., 0., 0.)], grey, 1);
+    let path = sb.write(dir.path(), "plane.gltf");
+    for stride in [2u32, 4, 8] {
+        let mut s = settings(0.1);
+        s.unwrap.texel_budget = 1024;
+        s.sky = [1.0; 3];
+        s.interpolate_stride = stride;
+        let b = bake_in_memory(&path, &s).unwrap();
+        let el = &b.texels.elements;
+        let (x0, x1) = (el.iter().map(|e| e.x).min().unwrap(), el.iter().map(|e| e.x).max().unwrap());
+        let (y0, y1) = (el.iter().map(|e| e.y).min().unwrap(), el.iter().map(|e| e.y).max().unwrap());
+        let lines = |lo: u32, hi: u32| (lo..hi).step_by(stride as usize).count() + 1;
+        let corners = lines(x0, x1) * lines(y0, y1);
+        let n = el.len();
+        assert_eq!(n, ((x1 - x0 + 1) * (y1 - y0 + 1)) as usize, "the plane is one rectangular chart");
+        assert_eq!(b.rows.interpolated, n - corners, "stride {stride}: {n} texels, {corners} lattice corners");
+        let cube = b.rows.rays / corners as u64;
+        assert_eq!(b.rows.rays, cube * corners as u64);
+        let worst =
+            b.solution.irradiance.iter().map(|h| (h.x as f64 / std::f64::consts::PI - 1.0).abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-4, "stride {stride}: a texel is {worst:e} off π·L");
+    }
 }

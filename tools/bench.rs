@@ -7,7 +7,8 @@
 //! and their unwrap (utilization, charts, median chart, covered texels over what the surface
 //! calls for, the unwrap's share of the bake, the peak). Prints markdown tables; medians of 5
 //! interleaved runs (3 for the sizes, 1 for the large scenes). `--pass` prints the throughput
-//! table alone, `--large` the large scenes' tables alone.
+//! table alone, `--large` the large scenes' tables alone, `--production` pandora from the default
+//! density to production density (1.25 M texels).
 
 use bake::formfactor::{self, ElementFrame};
 use bake::hemicube::Hemicube;
@@ -36,6 +37,11 @@ fn main() {
     // `--large`: the large scenes' tables alone (stage times and peaks, the unwrap's figures).
     if std::env::args().any(|a| a == "--large") {
         large(root);
+        return;
+    }
+    // `--production`: pandora from the default density to production density (1.25 M texels).
+    if std::env::args().any(|a| a == "--production") {
+        production(root);
         return;
     }
     let scenes: Vec<PathBuf> = vec![
@@ -292,6 +298,53 @@ fn large(root: &Path) {
         println!("| {name} | {row} |");
     }
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The shared level pandora under `--sky 1,1,1` from the default budget to production density
+/// (`--texel-budget 1048576`: 1.25 M texels, 3.9 texels per metre): rays per texel, the stages'
+/// times, the peak, and how the cost grows with the texels (one bake each).
+fn production(root: &Path) {
+    let exe = bake_exe();
+    let input = root.join("../shared/scenes/calinou_pandora/pandora.gltf");
+    let out = std::env::temp_dir().join(format!("bake-bench-production-{}", std::process::id()));
+    println!("\n| pandora, --sky 1,1,1 | texels | per metre | hemicube rays per texel | interpolated | unwrap | BVH | form factors | solve (sweeps) | total | peak | per texel |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut points = Vec::new();
+    for budget in [16384u32, 262144, 1048576] {
+        let t = Instant::now();
+        let status = std::process::Command::new(&exe)
+            .arg(&input)
+            .args(["--quiet", "--no-preview", "--sky", "1,1,1", "--texel-budget", &budget.to_string(), "--out"])
+            .arg(&out)
+            .status()
+            .expect("bake runs");
+        let wall = t.elapsed().as_secs_f64();
+        assert!(status.success(), "bake of pandora failed");
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+        let texels = r["elements"].as_f64().unwrap();
+        let time = |stage: &str| r["timings"][stage].as_f64().unwrap_or(f64::NAN);
+        let peak = r["peak_memory_mib"].as_f64().unwrap_or(f64::NAN);
+        println!(
+            "| budget {budget} | {texels} | {:.2} | {:.0} | {:.0} % | {:.1} s | {:.1} s | {:.1} s | {:.1} s ({}) | {wall:.1} s | {peak:.0} MiB | {:.2} KiB |",
+            r["texels_per_unit"].as_f64().unwrap_or(f64::NAN),
+            r["rays"].as_f64().unwrap_or(f64::NAN) / texels,
+            100.0 * r["rows"]["interpolated"].as_f64().unwrap_or(0.0) / texels,
+            time("unwrap"),
+            time("bvh"),
+            time("form_factors"),
+            time("solve"),
+            r["solver"]["sweeps"],
+            peak * 1024.0 / texels
+        );
+        points.push((texels.ln(), wall.ln()));
+    }
+    let _ = std::fs::remove_dir_all(&out);
+    let n = points.len() as f64;
+    let (mx, my) = (points.iter().map(|p| p.0).sum::<f64>() / n, points.iter().map(|p| p.1).sum::<f64>() / n);
+    let slope = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>()
+        / points.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
+    println!("\ncost grows as texels^{slope:.2} on pandora (least-squares slope of log time against log texels)");
 }
 
 /// The shared-page columns: pages, their sizes, covered over page texels, the median chart over

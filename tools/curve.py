@@ -4,13 +4,17 @@ then writes a CSV, a log-log plot and a Markdown table.
 
     tools/.venv-ref/bin/python tools/curve.py [--out tools/curve] [--quick] [--cycles | --cycles-from CSV]
                                               [--scenes cornell,yard,lamps] [--knobs hemicube,interpolate,...]
+    tools/.venv-ref/bin/python tools/curve.py --scenes pandora     # the shared level: level_accuracy_time.*
 
 Scenes: the Cornell box fixture (an emissive ceiling light, open front), an open yard under a
 uniform sky (ground and blocks) and a closed room lit only by four small, bright emissive tiles.
 Each knob (texel budget, hemicube resolution, patch size, solver tolerance, hemicube
 interpolation, emitter sampling) is swept with the others at the medium preset, the texel budget
 once more at hemicube 24 ("texel-budget@hemicube24"), the hemicube once more without emitter
-sampling ("hemicube@emitters-off"), and every preset is baked as it is.
+sampling ("hemicube@emitters-off"), and every preset is baked as it is. `--scenes pandora` measures
+the shared level under `--sky 1,1,1` instead: the default preset, and the hemicube and the
+interpolation threshold swept at production density (`--texel-budget 1048576`), into
+level_accuracy_time.csv, .md and .png.
 
 Error: at fixed probe points, spread over all surfaces by area (the same points for every bake),
 the lightmap value a viewer reads (bilinear, at the probe's lightmap UV) against the reference
@@ -59,7 +63,12 @@ SWEEPS = {
 EXTRA_SWEEPS = {"texel-budget@hemicube24": ({"hemicube": 24}, "texel-budget", [2048, 8192, 16384, 32768, 65536]),
                 "hemicube@emitters-off": ({"emitter-sampling": "off"}, "hemicube", [16, 24, 48, 96])}
 # Samples per probe × this: the yard's sky is sampled over the whole sphere and needs more.
-SPP_FACTOR = {"cornell": 1, "yard": 8, "lamps": 1}
+SPP_FACTOR = {"cornell": 1, "yard": 8, "lamps": 1, "pandora": 1}
+# The shared level (pandora, under a uniform sky): the default preset, and knobs swept around the
+# production density (--texel-budget 1048576: 1.25 M texels, 3.9 texels per metre).
+LEVEL = os.path.join(os.path.dirname(REPO), "shared", "scenes", "calinou_pandora", "pandora.gltf")
+LEVEL_BASE = {"texel-budget": 1048576}
+LEVEL_SWEEPS = {"hemicube": [8, 12, 16], "interpolate": [0.1, 0.3]}
 QUICK_SWEEPS = {"texel-budget": [1024, 4096], "hemicube": [8, 16], "patch-size": [2], "tolerance": [1e-2],
                 "interpolate": [0.3], "emitter-sampling": ["off"]}
 
@@ -286,6 +295,7 @@ def main():
         "cornell": (os.path.join(REPO, "fixtures", "cornell_box", "CornellBox.glb"), [0.0, 0.0, 0.0], []),
         "yard": (yard(os.path.join(work, "yard.gltf")), [1.0, 1.0, 1.0], ["--sky", "1"]),
         "lamps": (lamps(os.path.join(work, "lamps.gltf")), [0.0, 0.0, 0.0], []),
+        "pandora": (LEVEL, [1.0, 1.0, 1.0], ["--sky", "1,1,1"]),
     }
     sweeps = QUICK_SWEEPS if args.quick else SWEEPS
     rows = []
@@ -300,11 +310,16 @@ def main():
         noise = float((lum(ref_err)[visible]).mean() / rl[visible].mean())
         print(f"{name}: {len(pl)} probes ({(~visible).sum()} unlit, left out), reference {spp} spp in {ref_s:.0f} s, noise {100 * noise:.2f} %", flush=True)
         wanted = set(args.knobs.split(",")) if args.knobs else None
-        configs = [("preset", p, ["--quality", p]) for p in (PRESETS if not args.quick else ["draft", "medium"])]
+        level = name == "pandora"
+        presets = ["medium"] if level else PRESETS if not args.quick else ["draft", "medium"]
+        configs = [("preset", p, ["--quality", p]) for p in presets]
         configs = [c for c in configs if wanted is None or "preset" in wanted]
-        more = {} if args.quick else EXTRA_SWEEPS
-        for label, (base, knob, values) in [(k, ({}, k, v)) for k, v in sweeps.items()] + list(more.items()):
-            if wanted is not None and label not in wanted:
+        more = {} if args.quick or level else EXTRA_SWEEPS
+        knob_sweeps = [(k, ({}, k, v)) for k, v in sweeps.items()]
+        if level:
+            knob_sweeps = [(f"{k}@production", (LEVEL_BASE, k, v)) for k, v in LEVEL_SWEEPS.items()]
+        for label, (base, knob, values) in knob_sweeps + list(more.items()):
+            if wanted is not None and label not in wanted and label.split("@")[0] not in wanted:
                 continue
             for v in values:
                 k = dict(MEDIUM)
@@ -342,12 +357,14 @@ def main():
                              "peak_mib": "", "texels": "", "error": round(mean_err, 5), "p95_error": round(p95, 5),
                              "reference_noise": round(noise, 5)})
                 print(f"  {'cycles':>13} {samples:>7}: {wall:7.2f} s, error {100 * mean_err:6.2f} % (p95 {100 * p95:6.2f} %)", flush=True)
-    write_outputs(rows, args.out)
+    # The level's curve is a file of its own: a run of the boxes does not overwrite it, nor it theirs.
+    stem = "level_accuracy_time" if set(args.scenes.split(",")) == {"pandora"} else "accuracy_time"
+    write_outputs(rows, args.out, stem)
     shutil.rmtree(work, ignore_errors=True)
 
 
-def write_outputs(rows, out):
-    with open(os.path.join(out, "accuracy_time.csv"), "w", newline="") as f:
+def write_outputs(rows, out, stem="accuracy_time"):
+    with open(os.path.join(out, f"{stem}.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
         w.writeheader()
         w.writerows(rows)
@@ -379,14 +396,14 @@ def write_outputs(rows, out):
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(os.path.join(out, "accuracy_time.png"), dpi=110)
-    with open(os.path.join(out, "accuracy_time.md"), "w") as f:
+    fig.savefig(os.path.join(out, f"{stem}.png"), dpi=110)
+    with open(os.path.join(out, f"{stem}.md"), "w") as f:
         f.write("| scene | knob | value | time (s) | rays (M) | peak (MiB) | texels | mean error | p95 error |\n|---|---|---|---|---|---|---|---|---|\n")
         for r in rows:
             rays = f"{r['rays'] / 1e6:.1f}" if r["rays"] != "" else "–"
             f.write(f"| {r['scene']} | {r['knob']} | {r['value']} | {r['seconds']:.2f} | {rays} | {r['peak_mib'] or '–'} | "
                     f"{r['texels'] or '–'} | {100 * r['error']:.2f} % | {100 * r['p95_error']:.2f} % |\n")
-    print(f"curve: wrote {out}/accuracy_time.csv, .png and .md")
+    print(f"curve: wrote {out}/{stem}.csv, .png and .md")
 
 
 if __name__ == "__main__":

@@ -375,7 +375,7 @@ impl<'a> Caster<'a> {
     /// Irradiance gathered by every element from patch radiosities `patch_b`, each row read once:
     /// through its kept row, or through the same row cast and encoded again, so that which rows a
     /// memory limit keeps does not change a single bit of the answer; an interpolated texel takes
-    /// the mean of its anchors' hemicube gathers. Every texel adds its own row to the sampled
+    /// the bilinear blend of its anchors' hemicube gathers. Every texel adds its own row to the sampled
     /// emitters.
     pub fn gather_all(&self, rows: &Rows, patch_b: &[DVec3]) -> Vec<DVec3> {
         let n = self.texels.elements.len();
@@ -388,8 +388,8 @@ impl<'a> Caster<'a> {
         if rows.interpolated > 0 {
             // In place: anchors cast their own hemicubes, they are never interpolated themselves.
             for e in 0..n {
-                if let Some(set) = rows.anchors[e] {
-                    h[e] = set.iter().map(|&a| h[a as usize]).sum::<DVec3>() * 0.25;
+                if let Some(a) = rows.anchors[e] {
+                    h[e] = (0..4).map(|k| h[a.at[k] as usize] * a.w[k] as f64).sum::<DVec3>();
                 }
             }
         }

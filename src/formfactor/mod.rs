@@ -13,8 +13,8 @@ mod interpolate;
 
 pub use caster::{Caster, ElementFrame, HitCell, Seen};
 pub use emitters::{point_to_polygon, EmitterSampling, MIN_SAMPLED_TEXELS};
-use interpolate::anchor_sets;
-pub use interpolate::{patch_means, Interpolate};
+use interpolate::Refinement;
+pub use interpolate::{patch_means, Anchors, Interpolate};
 
 /// Form-factor rows F[element → patch], one per element, each encoded on its own (see
 /// [`encode_row`]): per entry an Exp-Golomb gap from the previous patch and a 10-bit weight (16 bits
@@ -42,8 +42,9 @@ pub struct Rows {
     pub sampled_share: Vec<f32>,
     /// Elements that cast no hemicube but take the mean of their anchors' (see [`Interpolate`]).
     pub interpolated: usize,
-    /// Per element (empty without interpolation): the anchors whose irradiance it takes the mean of.
-    pub anchors: Vec<Option<[u32; 4]>>,
+    /// Per element (empty without interpolation): the cast texels whose hemicube gathers it
+    /// blends instead of casting its own.
+    pub anchors: Vec<Option<Anchors>>,
     /// Per element: fraction of its hemicube that escapes the scene.
     pub escaped: Vec<f32>,
     /// Per element: fraction that lands on back faces, or on surface the lightmap does not cover;
@@ -185,12 +186,6 @@ pub fn compute(
         ..Default::default()
     };
     let step = if budget.is_some() { STEP } else { UNBOUNDED_STEP };
-    // Per element: the anchors it may take the mean of (empty without interpolation); what is left
-    // of it after the first pass becomes `out.anchors`.
-    let mut sets = match interpolate {
-        Some(_) => anchor_sets(texels, caster.unwrap),
-        None => Vec::new(),
-    };
     // Rows to the sampled emitters first (a few shadow rays per texel), with the light each brings.
     let sampling = !caster.emitters.targets.is_empty();
     let mut b0: Option<Vec<DVec3>> = interpolate.map(|i| i.b0.iter().map(|b| b.as_dvec3()).collect());
@@ -211,13 +206,25 @@ pub fn compute(
         probe: vec![0.0f64; if interpolate.is_some() { n } else { 0 }],
         done,
     };
-    let first: Vec<usize> = (0..n).filter(|&e| sets.get(e).is_none_or(|s| s.is_none())).collect();
-    pass.run(&first, &mut out);
-    if let Some(i) = interpolate {
-        let second = interpolate::take_means(i, &mut sets, &first, &pass.probe, &mut out);
-        out.anchors = sets;
-        done(out.interpolated as u64);
-        pass.run(&second, &mut out);
+    match interpolate {
+        None => pass.run(&(0..n).collect::<Vec<_>>(), &mut out),
+        Some(i) => {
+            let (mut refine, first) = Refinement::new(texels, caster.unwrap, i.stride);
+            pass.run(&first, &mut out);
+            // Dark texels beside bright ones are told apart by the scene's light level, not their own.
+            let level = first.iter().map(|&e| pass.probe[e]).sum::<f64>() / first.len().max(1) as f64;
+            loop {
+                let next = refine.step(i, level, &pass.probe, &out.absorbed_unmapped);
+                if next.is_empty() {
+                    break;
+                }
+                pass.run(&next, &mut out);
+            }
+            let rest = refine.leftovers();
+            pass.run(&rest, &mut out);
+            out.anchors = refine.finish(&mut out);
+            done(out.interpolated as u64);
+        }
     }
     out.rays = pass.cast as u64 * caster.cube.len() as u64;
     out
