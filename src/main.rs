@@ -72,7 +72,7 @@ struct Args {
     interpolate: Option<f32>,
     /// The side in texels of the coarsest interpolation cells: their corners cast first, and a cell
     /// whose corners agree (see --interpolate) blends them into every texel inside it; one that
-    /// does not is split in four, down to adjacent texels.
+    /// does not is split in four, down to adjacent texels. Default 2.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
     interpolate_stride: Option<u32>,
     /// Peak memory limit in MiB. Form-factor rows that do not fit are not kept but cast again at

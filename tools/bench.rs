@@ -310,7 +310,7 @@ fn production(root: &Path) {
     println!("\n| pandora, --sky 1,1,1 | texels | per metre | hemicube rays per texel | interpolated | unwrap | BVH | form factors | solve (sweeps) | total | peak | per texel |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut points = Vec::new();
-    for budget in [16384u32, 262144, 1048576] {
+    for budget in [16384u32, 524288, 1048576] {
         let t = Instant::now();
         let status = std::process::Command::new(&exe)
             .arg(&input)
