@@ -328,15 +328,13 @@ fn is_buried(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> bool {
             let a = (k - 1) as f32 * std::f32::consts::FRAC_PI_4;
             (n * c + (t1 * a.cos() + t2 * a.sin()) * s).normalize()
         };
-        match tracer.closest(p, d) {
-            // A ray that leaves the scene: the point is not enclosed, whatever backs it sees (the
-            // outside of a level's shell, whose walls face in).
-            None => return false,
-            Some(h) if tracer.face_normals[h.tri as usize].dot(d) >= 0.0 => back += 1,
-            Some(_) => open += 1,
+        if tracer.closest(p, d).is_some_and(|h| tracer.face_normals[h.tri as usize].dot(d) >= 0.0) {
+            back += 1;
+        } else {
+            open += 1;
         }
-        if open > half {
-            return false;
+        if back > half || open > half {
+            break;
         }
     }
     back > half
@@ -346,8 +344,7 @@ fn is_buried(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> bool {
 /// sample point moves to the visible part of the texel and their area shrinks to it.
 ///
 /// A texel is looked at closely when its sample point is buried (`is_buried`: over half of nine
-/// probe rays meet a back face and none leaves the scene) or when a texel corner cannot be seen from
-/// it. Then a 4 × 4
+/// probe rays meet a back face) or when a texel corner cannot be seen from it. Then a 4 × 4
 /// grid of points of the texel, on the plane of the element's triangle, is probed: the buried fraction of them
 /// is taken off the element's area, and a buried sample point moves to the unburied grid point
 /// nearest the texel's centre. A texel buried at every point keeps its point and area (the
