@@ -27,6 +27,13 @@ fn bake_exe() -> PathBuf {
     exe
 }
 
+/// Least-squares slope of (log texels, log time) points.
+fn log_slope(points: &[(f64, f64)]) -> f64 {
+    let n = points.len() as f64;
+    let (mx, my) = (points.iter().map(|p| p.0).sum::<f64>() / n, points.iter().map(|p| p.1).sum::<f64>() / n);
+    points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>() / points.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>()
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.partial_cmp(b).unwrap());
     v[v.len() / 2]
@@ -192,10 +199,7 @@ fn scaling(root: &Path) {
         peak * 1024.0 / texels
     );
     let _ = std::fs::remove_dir_all(&out);
-    let n = points.len() as f64;
-    let (mx, my) = (points.iter().map(|p| p.0).sum::<f64>() / n, points.iter().map(|p| p.1).sum::<f64>() / n);
-    let slope = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>()
-        / points.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
+    let slope = log_slope(&points);
     println!("\ncost grows as texels^{slope:.2} (least-squares slope of log time against log texels)");
     // What each texel adds: the step in peak memory from the smallest size to the default one,
     // leaving out what the process holds whatever the scene (code, libraries, thread stacks).
@@ -340,10 +344,7 @@ fn production(root: &Path) {
         points.push((texels.ln(), wall.ln()));
     }
     let _ = std::fs::remove_dir_all(&out);
-    let n = points.len() as f64;
-    let (mx, my) = (points.iter().map(|p| p.0).sum::<f64>() / n, points.iter().map(|p| p.1).sum::<f64>() / n);
-    let slope = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>()
-        / points.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
+    let slope = log_slope(&points);
     println!("\ncost grows as texels^{slope:.2} on pandora (least-squares slope of log time against log texels)");
 }
 

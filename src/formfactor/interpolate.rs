@@ -108,9 +108,8 @@ impl<'t> Refinement<'t> {
                 r.cast[e] = true;
             }
         }
-        let corners: Vec<Cell> = r.cells.clone();
-        for c in &corners {
-            for e in r.corners(c).into_iter().flatten() {
+        for k in 0..r.cells.len() {
+            for e in r.corners(&r.cells[k]).into_iter().flatten() {
                 r.cast[e as usize] = true;
             }
         }
