@@ -23,6 +23,12 @@ pub struct Settings {
     pub unwrap: UnwrapSettings,
     /// Hemicube top-face resolution (rays per element: 3·N²).
     pub hemicube_resolution: u32,
+    /// At most this hemicube resolution in a level (see [`unwrap::is_level`]), whose error is its
+    /// texels' footprint rather than the hemicube's (on the shared level pandora, 12 instead of 16
+    /// casts 57 % of the rays for 0.7 % more error at production density, 2 % at the default).
+    /// The presets set three quarters of their hemicube; `None` (the CLI's explicit `--hemicube`)
+    /// keeps `hemicube_resolution` everywhere.
+    pub level_hemicube: Option<u32>,
     /// Patch side in texels (elements receive, patches send).
     pub patch_size: u32,
     /// Solver.
@@ -130,11 +136,28 @@ impl Quality {
         let k = self.knobs();
         s.unwrap.texel_budget = k.texel_budget;
         s.hemicube_resolution = k.hemicube;
+        s.level_hemicube = Some(level_hemicube(k.hemicube));
         s.patch_size = k.patch_size;
         s.solve.tolerance = k.tolerance;
         s.interpolate = k.interpolate;
         s.quality = self;
         s
+    }
+}
+
+/// A preset's hemicube in a level: three quarters of `hemicube`, even (16 → 12, 24 → 18).
+pub fn level_hemicube(hemicube: u32) -> u32 {
+    (hemicube * 3 / 4).div_ceil(2) * 2
+}
+
+impl Settings {
+    /// The hemicube resolution a scene is gathered with: `hemicube_resolution`, capped by
+    /// `level_hemicube` where the scene is a level.
+    pub fn hemicube_for(&self, level: bool) -> u32 {
+        match self.level_hemicube {
+            Some(cap) if level => self.hemicube_resolution.min(cap),
+            _ => self.hemicube_resolution,
+        }
     }
 }
 
@@ -174,6 +197,7 @@ impl Default for Settings {
                 atlas: unwrap::AtlasMode::PerMaterial,
             },
             hemicube_resolution,
+            level_hemicube: Some(level_hemicube(hemicube_resolution)),
             patch_size,
             solve: SolveSettings { tolerance, max_sweeps: 10_000 },
             dilate: 4,
@@ -343,7 +367,7 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
     (clock.timings.lights, clock.peaks.lights) = clock.lap();
 
     let gather = gathers(&light, &texels, &direct);
-    let cube = Hemicube::new(if gather { settings.hemicube_resolution } else { 2 });
+    let cube = Hemicube::new(if gather { settings.hemicube_for(unwrap.level) } else { 2 });
     let caster = formfactor::Caster::new(&texels, &unwrap, &tracer, &cube, &ff);
     let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
     let mut rows = form_factors(&caster, &direct, gather, budget, settings, obs);
@@ -442,6 +466,8 @@ fn report(r: ReportInputs) -> Report {
         triangles: r.scene.instances.iter().map(|i| i.triangle_count()).sum(),
         instances: r.scene.instances.len(),
         texels_per_unit: r.unwrap.texels_per_unit,
+        level: r.unwrap.level,
+        hemicube_resolution: r.settings.hemicube_for(r.unwrap.level),
         elements: r.texels.elements.len(),
         patches: r.texels.patch_area.len(),
         form_factors: rows.entries,
@@ -1085,4 +1111,22 @@ fn write_pictures(baked: &Baked, dir: &Path, settings: &Settings) -> Result<crat
         preview,
         sheet: SheetReport { file: "lightmaps.png".into(), exposure: sheet.exposure, tiles: sheet.tiles },
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_level_casts_three_quarters_of_the_presets_hemicube_unless_one_is_set() {
+        let medium = Quality::Medium.settings();
+        assert_eq!((medium.hemicube_for(false), medium.hemicube_for(true)), (16, 12));
+        assert_eq!(Settings::default().hemicube_for(true), 12);
+        assert_eq!(Quality::High.settings().hemicube_for(true), 18);
+        let explicit = Settings { hemicube_resolution: 24, level_hemicube: None, ..Settings::default() };
+        assert_eq!(explicit.hemicube_for(true), 24);
+        // A cap, not a setting: a coarser hemicube stays coarser.
+        let coarse = Settings { hemicube_resolution: 8, ..Settings::default() };
+        assert_eq!(coarse.hemicube_for(true), 8);
+    }
 }

@@ -52,7 +52,10 @@ struct Args {
     #[arg(long, value_enum, default_value_t = UnwrapMode::Auto)]
     unwrap: UnwrapMode,
     /// Hemicube resolution N (N×N top face; 3·N² rays per texel). Higher is smoother and slower.
-    /// Default from --quality: 16 at medium.
+    /// Default from --quality: 16 at medium; a level (see --texel-budget) casts three quarters of
+    /// the preset's, 12 at medium, where its error is the texels' footprint: on the shared level
+    /// pandora 57 % of the rays for 0.7 % more error at 3.9 texels per metre. Given explicitly, it
+    /// holds everywhere.
     #[arg(long)]
     hemicube: Option<u32>,
     /// Patch side in texels: texels receive light individually, patches of N×N texels send it.
@@ -172,6 +175,7 @@ impl Args {
         }
         if let Some(v) = args.hemicube {
             s.hemicube_resolution = v;
+            s.level_hemicube = None;
         }
         if let Some(v) = args.patch_size {
             s.patch_size = v;
@@ -212,6 +216,13 @@ fn print_summary(args: &Args, r: &bake::report::Report) {
     }
     if let Some(o) = &r.plan.openness {
         println!("  {:<18}      {o}", "openness");
+    }
+    if r.level {
+        let preset = args.quality.knobs().hemicube;
+        println!(
+            "  {:<18}      {:.2} texels per metre, hemicube {} instead of the preset's {preset}: a level's error is its texels' footprint",
+            "level", r.texels_per_unit, r.hemicube_resolution
+        );
     }
     println!("  {:<18}      {}", "emitters", r.emitters.decision);
     println!("  {:<18}      {}", "form-factor rows", r.rows.decision);

@@ -208,6 +208,13 @@ pub struct Report {
     pub instances: usize,
     /// Texel density used (texels per world unit).
     pub texels_per_unit: f32,
+    /// Whether the scene counts as a level (over 4096 m² of surface in more triangles than a
+    /// quarter of the texel budget): it keeps a level's density and casts the preset's level
+    /// hemicube.
+    pub level: bool,
+    /// Hemicube resolution the gather used (the preset's, capped in a level; see
+    /// `Settings::level_hemicube`).
+    pub hemicube_resolution: u32,
     /// Radiosity elements (covered texels).
     pub elements: usize,
     /// Patches.

@@ -111,6 +111,8 @@ pub struct Unwrap {
     pub atlas_of_instance: Vec<usize>,
     /// The texel density used.
     pub texels_per_unit: f32,
+    /// Whether the scene counts as a level (see [`is_level`]).
+    pub level: bool,
 }
 
 fn tri_area(a: glam::Vec3, b: glam::Vec3, c: glam::Vec3) -> f32 {
@@ -239,7 +241,7 @@ pub fn is_level(budget: u32, area: f64, triangles: usize) -> bool {
 /// Unwraps every material's instances into its own atlas (or, with `AtlasMode::Shared`, into
 /// shared pages).
 pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
-    let (tpu, refit) = density(scene, s)?;
+    let (tpu, refit, level) = density(scene, s)?;
     let groups = material_groups(scene);
     let existing = existing_layouts(scene, &groups, tpu, s);
     let mut pages = new_pages(scene, &groups, &existing, tpu, refit, s)?;
@@ -256,11 +258,14 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
             pages.push((vec![g], page));
         }
     }
-    Ok(assemble(scene, &groups, &existing, pages, tpu))
+    let mut u = assemble(scene, &groups, &existing, pages, tpu);
+    u.level = level;
+    Ok(u)
 }
 
 /// The scene's density (texels per unit) and whether materials refit theirs to the budget.
-fn density(scene: &Scene, s: &UnwrapSettings) -> Result<(f32, bool), String> {
+/// The density, whether it is refitted per material, and whether the scene is a level.
+fn density(scene: &Scene, s: &UnwrapSettings) -> Result<(f32, bool, bool), String> {
     let total_area: f64 = scene
         .instances
         .iter()
@@ -274,8 +279,9 @@ fn density(scene: &Scene, s: &UnwrapSettings) -> Result<(f32, bool), String> {
     let tpu = s.texels_per_unit.unwrap_or_else(|| default_density(s.texel_budget, total_area, triangles));
     // Under the budget rule a material whose charts cover far more texels than its share gets a
     // lower density; a fixed density, or a level's, stays the same on every material.
-    let refit = s.texels_per_unit.is_none() && !is_level(s.texel_budget, total_area, triangles);
-    Ok((tpu, refit))
+    let level = is_level(s.texel_budget, total_area, triangles);
+    let refit = s.texels_per_unit.is_none() && !level;
+    Ok((tpu, refit, level))
 }
 
 /// Each material's instances, for the materials that have any.
@@ -411,6 +417,7 @@ fn assemble(
         uvs: uvs.into_iter().map(|u| u.expect("every instance has a material")).collect(),
         atlas_of_instance,
         texels_per_unit: tpu,
+        level: false,
     }
 }
 

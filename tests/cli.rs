@@ -344,6 +344,10 @@ fn quality_preset_sets_the_five_knobs_and_an_explicit_flag_wins() {
     let mixed = run("mixed", &["--quality", "draft", "--hemicube", "12", "--interpolate", "0"]);
     assert_eq!(knobs(&mixed), bake::Knobs { hemicube: 12, interpolate: 0.0, ..k });
     assert_eq!(mixed["rows"]["interpolated"].as_u64(), Some(0));
+    // A box is no level: the preset's hemicube, which a level would cap; an explicit one lifts the cap.
+    assert_eq!((draft["level"].as_bool(), draft["hemicube_resolution"].as_u64()), (Some(false), Some(16)));
+    assert_eq!(draft["settings"]["level_hemicube"].as_u64(), Some(12));
+    assert!(mixed["settings"]["level_hemicube"].is_null());
     assert_eq!(bake::Quality::default(), bake::Quality::Medium);
     let d = bake::Settings::default();
     assert_eq!((d.hemicube_resolution, d.interpolate), (bake::Quality::Medium.knobs().hemicube, 0.1));

@@ -25,6 +25,9 @@ fn pandora_gets_surface_charts_tight_atlases_a_balanced_audit_and_a_preview_from
     let area: f64 = r.materials.iter().map(|m| m.area).sum();
     let expected = (bake::unwrap::LEVEL_BUDGET_FACTOR * s.unwrap.texel_budget as f64 / area).sqrt();
     assert!((r.texels_per_unit as f64 / expected - 1.0).abs() < 0.02, "{} texels per metre", r.texels_per_unit);
+    // A level casts at most the preset's level hemicube; one set lower stays lower.
+    assert!(r.level);
+    assert_eq!((r.hemicube_resolution, s.hemicube_for(true), s.hemicube_for(false)), (4, 4, 4));
     // Charts that follow surfaces fill their atlases.
     let (mut covered, mut texels, mut elements) = (0u64, 0u64, 0u64);
     for m in &r.materials {

@@ -311,8 +311,8 @@ fn production(root: &Path) {
     let exe = bake_exe();
     let input = root.join("../shared/scenes/calinou_pandora/pandora.gltf");
     let out = std::env::temp_dir().join(format!("bake-bench-production-{}", std::process::id()));
-    println!("\n| pandora, --sky 1,1,1 | texels | per metre | hemicube rays per texel | interpolated | unwrap | BVH | form factors | solve (sweeps) | total | peak | per texel |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("\n| pandora, --sky 1,1,1 | texels | per metre | hemicube | hemicube rays per texel | interpolated | unwrap | BVH | form factors | solve (sweeps) | total | peak | per texel |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut points = Vec::new();
     for budget in [16384u32, 524288, 1048576] {
         let t = Instant::now();
@@ -330,8 +330,9 @@ fn production(root: &Path) {
         let time = |stage: &str| r["timings"][stage].as_f64().unwrap_or(f64::NAN);
         let peak = r["peak_memory_mib"].as_f64().unwrap_or(f64::NAN);
         println!(
-            "| budget {budget} | {texels} | {:.2} | {:.0} | {:.0} % | {:.1} s | {:.1} s | {:.1} s | {:.1} s ({}) | {wall:.1} s | {peak:.0} MiB | {:.2} KiB |",
+            "| budget {budget} | {texels} | {:.2} | {} | {:.0} | {:.0} % | {:.1} s | {:.1} s | {:.1} s | {:.1} s ({}) | {wall:.1} s | {peak:.0} MiB | {:.2} KiB |",
             r["texels_per_unit"].as_f64().unwrap_or(f64::NAN),
+            r["hemicube_resolution"],
             r["rays"].as_f64().unwrap_or(f64::NAN) / texels,
             100.0 * r["rows"]["interpolated"].as_f64().unwrap_or(0.0) / texels,
             time("unwrap"),
