@@ -23,7 +23,7 @@ pub struct Settings {
     pub unwrap: UnwrapSettings,
     /// Hemicube top-face resolution (rays per element: 3·N²).
     pub hemicube_resolution: u32,
-    /// At most this hemicube resolution in a level (see [`unwrap::is_level`]), whose error is its
+    /// At most this hemicube resolution in a level (see [`unwrap::is_level_scale`]), whose error is its
     /// texels' footprint rather than the hemicube's (on the shared level pandora, 12 instead of 16
     /// casts 57 % of the rays for 0.7 % more error at production density, 2 % at the default).
     /// The presets set three quarters of their hemicube; `None` (the CLI's explicit `--hemicube`)
@@ -1128,5 +1128,16 @@ mod tests {
         // A cap, not a setting: a coarser hemicube stays coarser.
         let coarse = Settings { hemicube_resolution: 8, ..Settings::default() };
         assert_eq!(coarse.hemicube_for(true), 8);
+    }
+
+    #[test]
+    fn a_level_stays_a_level_for_its_hemicube_at_a_production_budget() {
+        // Pandora: 71,000 m² in 60,694 triangles. At a budget of 1,048,576 the density rule spreads
+        // the budget over the surface (no level there), but the scene is still of a level's scale.
+        let (area, triangles) = (71_000.0, 60_694);
+        assert!(unwrap::is_level(16_384, area, triangles) && unwrap::is_level_scale(area, triangles));
+        assert!(!unwrap::is_level(1_048_576, area, triangles) && unwrap::is_level_scale(area, triangles));
+        // A box (12 triangles) or a small dense object (under 4096 m²) is not.
+        assert!(!unwrap::is_level_scale(1e6, 12) && !unwrap::is_level_scale(30.0, 100_000));
     }
 }

@@ -52,7 +52,8 @@ struct Args {
     #[arg(long, value_enum, default_value_t = UnwrapMode::Auto)]
     unwrap: UnwrapMode,
     /// Hemicube resolution N (N×N top face; 3·N² rays per texel). Higher is smoother and slower.
-    /// Default from --quality: 16 at medium; a level (see --texel-budget) casts three quarters of
+    /// Default from --quality: 16 at medium; a level (over 4096 m² in more than 4096 triangles, at
+    /// any budget) casts three quarters of
     /// the preset's, 12 at medium, where its error is the texels' footprint: on the shared level
     /// pandora 57 % of the rays for 0.7 % more error at 3.9 texels per metre. Given explicitly, it
     /// holds everywhere.

@@ -208,9 +208,9 @@ pub struct Report {
     pub instances: usize,
     /// Texel density used (texels per world unit).
     pub texels_per_unit: f32,
-    /// Whether the scene counts as a level (over 4096 m² of surface in more triangles than a
-    /// quarter of the texel budget): it keeps a level's density and casts the preset's level
-    /// hemicube.
+    /// Whether the scene is of a level's scale (over 4096 m² of surface in more than 4096
+    /// triangles): it casts the preset's level hemicube at any budget (see
+    /// `unwrap::is_level_scale`).
     pub level: bool,
     /// Hemicube resolution the gather used (the preset's, capped in a level; see
     /// `Settings::level_hemicube`).

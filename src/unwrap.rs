@@ -111,7 +111,7 @@ pub struct Unwrap {
     pub atlas_of_instance: Vec<usize>,
     /// The texel density used.
     pub texels_per_unit: f32,
-    /// Whether the scene counts as a level (see [`is_level`]).
+    /// Whether the scene is of a level's scale (see [`is_level_scale`]).
     pub level: bool,
 }
 
@@ -233,6 +233,18 @@ pub fn default_density(budget: u32, area: f64, triangles: usize) -> f32 {
     (budget as f64 / share).sqrt() as f32
 }
 
+/// Triangles past which a scene of over [`LEVEL_AREA`] is of a level's scale whatever the budget
+/// (a quarter of the default budget): see [`is_level_scale`].
+pub const LEVEL_TRIANGLES: usize = 4096;
+
+/// Whether the scene is of a level's scale: over 4096 m² of surface in more than 4096 triangles.
+/// Such a scene casts the preset's level hemicube (`Settings::level_hemicube`) at any budget;
+/// the density rule ([`is_level`]) asks in addition for more triangles than a quarter of the
+/// budget, so that a large budget is spread over the surface instead of being multiplied.
+pub fn is_level_scale(area: f64, triangles: usize) -> bool {
+    area > LEVEL_AREA && triangles > LEVEL_TRIANGLES
+}
+
 /// Whether [`default_density`] treats the scene as a level.
 pub fn is_level(budget: u32, area: f64, triangles: usize) -> bool {
     area > LEVEL_AREA && triangles as f64 > budget as f64 / 4.0
@@ -264,7 +276,7 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
 }
 
 /// The scene's density (texels per unit) and whether materials refit theirs to the budget.
-/// The density, whether it is refitted per material, and whether the scene is a level.
+/// The density, whether it is refitted per material, and whether the scene is of a level's scale.
 fn density(scene: &Scene, s: &UnwrapSettings) -> Result<(f32, bool, bool), String> {
     let total_area: f64 = scene
         .instances
@@ -279,9 +291,8 @@ fn density(scene: &Scene, s: &UnwrapSettings) -> Result<(f32, bool, bool), Strin
     let tpu = s.texels_per_unit.unwrap_or_else(|| default_density(s.texel_budget, total_area, triangles));
     // Under the budget rule a material whose charts cover far more texels than its share gets a
     // lower density; a fixed density, or a level's, stays the same on every material.
-    let level = is_level(s.texel_budget, total_area, triangles);
-    let refit = s.texels_per_unit.is_none() && !level;
-    Ok((tpu, refit, level))
+    let refit = s.texels_per_unit.is_none() && !is_level(s.texel_budget, total_area, triangles);
+    Ok((tpu, refit, is_level_scale(total_area, triangles)))
 }
 
 /// Each material's instances, for the materials that have any.
