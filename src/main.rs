@@ -53,10 +53,9 @@ struct Args {
     unwrap: UnwrapMode,
     /// Hemicube resolution N (N×N top face; 3·N² rays per texel). Higher is smoother and slower.
     /// Default from --quality: 16 at medium; a level (over 4096 m² in more than 4096 triangles, at
-    /// any budget) casts three quarters of
-    /// the preset's, 12 at medium, where its error is the texels' footprint: on the shared level
-    /// pandora 57 % of the rays for 0.7 % more error at 3.9 texels per metre. Given explicitly, it
-    /// holds everywhere.
+    /// any budget) casts three quarters of the preset's, 12 at medium, where its error is the
+    /// texels' footprint: on the shared level pandora 57 % of the rays for 0.7 % more error at 3.9
+    /// texels per metre. Given explicitly, it holds everywhere.
     #[arg(long)]
     hemicube: Option<u32>,
     /// Patch side in texels: texels receive light individually, patches of N×N texels send it.
@@ -219,9 +218,15 @@ fn print_summary(args: &Args, r: &bake::report::Report) {
         println!("  {:<18}      {o}", "openness");
     }
     if r.level {
-        let preset = args.quality.knobs().hemicube;
+        // The hemicube asked for (the preset's or --hemicube) against the one a level casts.
+        let asked = args.settings().hemicube_resolution;
+        let why = if r.hemicube_resolution < asked {
+            format!("instead of {asked}: a level's error is its texels' footprint")
+        } else {
+            "as asked".to_string()
+        };
         println!(
-            "  {:<18}      {:.2} texels per metre, hemicube {} instead of the preset's {preset}: a level's error is its texels' footprint",
+            "  {:<18}      {:.2} texels per metre, hemicube {} {why}",
             "level", r.texels_per_unit, r.hemicube_resolution
         );
     }

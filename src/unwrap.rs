@@ -275,8 +275,8 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
     Ok(u)
 }
 
-/// The scene's density (texels per unit) and whether materials refit theirs to the budget.
-/// The density, whether it is refitted per material, and whether the scene is of a level's scale.
+/// The scene's density (texels per unit), whether materials refit theirs to the budget, and
+/// whether the scene is of a level's scale.
 fn density(scene: &Scene, s: &UnwrapSettings) -> Result<(f32, bool, bool), String> {
     let total_area: f64 = scene
         .instances
