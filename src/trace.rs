@@ -133,7 +133,10 @@ impl Tracer {
                 Aabb::new(b.min - pad, b.max + pad)
             })
             .collect();
-        let bvh = build_cwbvh(&boxes, BvhBuildParams::fast_build(), &mut Duration::default());
+        // The slowest preset (the widest PLOC search, reinsertion of every node, a finer sort): on
+        // the shared level pandora its BVH traced the form-factor pass's rays 11 % faster than
+        // `fast_build`'s (1,280,000 texels: 163.7 s instead of 183.4 s) for 0.1 s more build.
+        let bvh = build_cwbvh(&boxes, BvhBuildParams::very_slow_build(), &mut Duration::default());
         let slots = bvh.primitive_indices.iter().map(|&i| RtTriangle::from(&prims[i as usize])).collect();
         let slot_to_tri: Vec<u32> = bvh.primitive_indices.clone();
         let mut masks = Vec::new();
