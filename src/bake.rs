@@ -63,6 +63,10 @@ pub struct Settings {
     pub interpolate: f32,
     /// The coarsest interpolation cells' side in texels (see [`formfactor::Interpolate`]).
     pub interpolate_stride: u32,
+    /// A level's interpolation, where it departs from `interpolate` and `interpolate_stride` (see
+    /// [`Settings::interpolation_for`]): the presets set [`level_interpolation`]; `None` (the
+    /// CLI's explicit `--interpolate` or `--interpolate-stride`) keeps theirs everywhere.
+    pub level_interpolation: Option<Interpolation>,
     /// Whether small emitters are gathered by shadow rays (see [`formfactor::EmitterSampling`]).
     pub emitter_sampling: EmitterSampling,
 }
@@ -140,6 +144,7 @@ impl Quality {
         s.patch_size = k.patch_size;
         s.solve.tolerance = k.tolerance;
         s.interpolate = k.interpolate;
+        s.level_interpolation = Some(level_interpolation(k.interpolate, s.interpolate_stride));
         s.quality = self;
         s
     }
@@ -150,7 +155,39 @@ pub fn level_hemicube(hemicube: u32) -> u32 {
     (hemicube * 3 / 4).div_ceil(2) * 2
 }
 
+/// Hemicube interpolation's two knobs (see [`formfactor::Interpolate`]).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Interpolation {
+    /// Largest relative spread of a cell's corners at which its texels are interpolated (0: none).
+    pub spread: f32,
+    /// The coarsest cells' side in texels.
+    pub stride: u32,
+}
+
+/// A preset's interpolation in a level: LEVEL_SPREAD times its spread (at least LEVEL_SPREAD × 0.1)
+/// on cells twice as wide. A level's error is its texels' footprint, and its light varies slowly
+/// over most of a wall: on the shared level pandora at production density (3.9 texels per metre)
+/// this casts LEVEL_RAYS of the rays for LEVEL_ERROR more error (tools/curve/README.md).
+pub fn level_interpolation(spread: f32, stride: u32) -> Interpolation {
+    if spread <= 0.0 {
+        return Interpolation { spread, stride };
+    }
+    Interpolation { spread: (spread * LEVEL_SPREAD).max(0.1 * LEVEL_SPREAD), stride: stride * 2 }
+}
+
+/// How many times the preset's interpolation spread a level takes (see [`level_interpolation`]).
+const LEVEL_SPREAD: f32 = 5.0;
+
 impl Settings {
+    /// The interpolation a scene is gathered with: `interpolate` and `interpolate_stride`, or
+    /// `level_interpolation` where the scene is a level.
+    pub fn interpolation_for(&self, level: bool) -> Interpolation {
+        match self.level_interpolation {
+            Some(l) if level => l,
+            _ => Interpolation { spread: self.interpolate, stride: self.interpolate_stride },
+        }
+    }
+
     /// The hemicube resolution a scene is gathered with: `hemicube_resolution`, capped by
     /// `level_hemicube` where the scene is a level.
     pub fn hemicube_for(&self, level: bool) -> u32 {
@@ -214,6 +251,7 @@ impl Default for Settings {
             max_memory: None,
             interpolate,
             interpolate_stride: 2,
+            level_interpolation: Some(level_interpolation(interpolate, 2)),
             emitter_sampling: EmitterSampling::Auto,
         }
     }
@@ -422,7 +460,7 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
         rows: &rows,
         solution: &solution,
         tracer: &tracer,
-        rows_report: RowsReport::new(&rows, texels.elements.len(), settings, budget),
+        rows_report: RowsReport::new(&rows, texels.elements.len(), settings, unwrap.level, budget),
         emitters,
         shadow_rays,
         clock,
@@ -468,6 +506,7 @@ fn report(r: ReportInputs) -> Report {
         texels_per_unit: r.unwrap.texels_per_unit,
         level: r.unwrap.level,
         hemicube_resolution: r.settings.hemicube_for(r.unwrap.level),
+        interpolation: r.settings.interpolation_for(r.unwrap.level),
         elements: r.texels.elements.len(),
         patches: r.texels.patch_area.len(),
         form_factors: rows.entries,
@@ -623,13 +662,10 @@ fn form_factors(
     obs.stage("form factors", texels.elements.len() as u64);
     let b0: Vec<Vec3> =
         texels.elements.iter().zip(direct).map(|(e, d)| e.emission * std::f32::consts::PI + e.albedo * *d).collect();
-    let interp = formfactor::Interpolate {
-        threshold: settings.interpolate,
-        stride: settings.interpolate_stride,
-        b0: &b0,
-        sky: Vec3::from(settings.sky),
-    };
-    let interp = (settings.interpolate > 0.0).then_some(&interp);
+    let i = settings.interpolation_for(caster.unwrap.level);
+    let interp =
+        formfactor::Interpolate { threshold: i.spread, stride: i.stride, b0: &b0, sky: Vec3::from(settings.sky) };
+    let interp = (i.spread > 0.0).then_some(&interp);
     formfactor::compute(caster, budget, interp, &|n| obs.advance(n))
 }
 
@@ -865,7 +901,7 @@ fn rows_budget(max_mib: u64, elements: usize) -> usize {
 }
 
 impl crate::report::RowsReport {
-    fn new(rows: &Rows, elements: usize, settings: &Settings, budget: Option<usize>) -> RowsReport {
+    fn new(rows: &Rows, elements: usize, settings: &Settings, level: bool, budget: Option<usize>) -> RowsReport {
         let mib = rows.bytes as f64 / 1048576.0;
         let cast = elements - rows.interpolated;
         let kept = cast - rows.recast;
@@ -886,12 +922,14 @@ impl crate::report::RowsReport {
             decision +=
                 &format!("; {} texels' rows to the sampled emitters sampled again at every sweep", rows.emitter_recast);
         }
-        if settings.interpolate > 0.0 && rows.rays > 0 {
+        let i = settings.interpolation_for(level);
+        if i.spread > 0.0 && rows.rays > 0 {
             decision += &format!(
-                "; {} of {elements} texels ({:.0} %) interpolated from their neighbours' hemicubes (--interpolate {})",
+                "; {} of {elements} texels ({:.0} %) interpolated from their neighbours' hemicubes (--interpolate {} --interpolate-stride {})",
                 rows.interpolated,
                 100.0 * rows.interpolated as f64 / elements.max(1) as f64,
-                settings.interpolate
+                i.spread,
+                i.stride
             );
         }
         RowsReport {
@@ -1128,6 +1166,25 @@ mod tests {
         // A cap, not a setting: a coarser hemicube stays coarser.
         let coarse = Settings { hemicube_resolution: 8, ..Settings::default() };
         assert_eq!(coarse.hemicube_for(true), 8);
+    }
+
+    #[test]
+    fn a_level_interpolates_on_wider_cells_with_a_wider_spread_unless_one_is_set() {
+        let medium = Quality::Medium.settings();
+        let box_ = medium.interpolation_for(false);
+        assert_eq!((box_.spread, box_.stride), (0.1, 2));
+        let level = medium.interpolation_for(true);
+        assert_eq!(level.stride, 4);
+        assert!((level.spread - 0.1 * LEVEL_SPREAD).abs() < 1e-6, "{level:?}");
+        // Draft's wider spread widens in a level too.
+        assert!(Quality::Draft.settings().interpolation_for(true).spread > level.spread);
+        // Interpolation off stays off in a level.
+        let off =
+            Settings { interpolate: 0.0, level_interpolation: Some(level_interpolation(0.0, 2)), ..medium.clone() };
+        assert_eq!(off.interpolation_for(true).spread, 0.0);
+        // An explicit spread or stride (the CLI clears the level's) holds everywhere.
+        let explicit = Settings { interpolate: 0.05, level_interpolation: None, ..medium };
+        assert_eq!(explicit.interpolation_for(true), Interpolation { spread: 0.05, stride: 2 });
     }
 
     #[test]

@@ -66,7 +66,7 @@ mod xatlas;
 mod bake;
 pub use bake::{
     bake, bake_in_memory, bake_in_memory_with, bake_with, form_factor_settings, load_scene, Baked, EmitterSampling,
-    Knobs, Observer, Quality, Settings, Units,
+    Interpolation, Knobs, Observer, Quality, Settings, Units,
 };
 
 use std::path::PathBuf;

@@ -70,12 +70,16 @@ struct Args {
     /// corners first; a cell whose corners' first-bounce irradiance agrees within this relative
     /// spread gives the texels inside it their bilinear blend instead of a hemicube of their own;
     /// 0 casts every texel.
-    /// Default from --quality: 0.1 at medium.
+    /// Default from --quality: 0.1 at medium; a level (as for --hemicube) takes five times the
+    /// preset's spread on cells of twice its stride (0.5 on cells of 4 at medium): on the shared
+    /// level pandora at 3.9 texels per metre 0.66× the rays for 4.9 % more error. Given
+    /// explicitly, this or --interpolate-stride holds everywhere.
     #[arg(long, value_name = "SPREAD", value_parser = parse_spread)]
     interpolate: Option<f32>,
     /// The side in texels of the coarsest interpolation cells: their corners cast first, and a cell
     /// whose corners agree (see --interpolate) blends them into every texel inside it; one that
-    /// does not is split in four, down to adjacent texels. Default 2.
+    /// does not is split in four, down to adjacent texels. Default 2; 4 in a level (see
+    /// --interpolate).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
     interpolate_stride: Option<u32>,
     /// Peak memory limit in MiB. Form-factor rows that do not fit are not kept but cast again at
@@ -198,9 +202,11 @@ impl Args {
         s.emitter_sampling = args.emitter_sampling;
         if let Some(v) = args.interpolate {
             s.interpolate = v;
+            s.level_interpolation = None;
         }
         if let Some(v) = args.interpolate_stride {
             s.interpolate_stride = v;
+            s.level_interpolation = None;
         }
         s.preview = !args.no_preview;
         s.preview_width = args.preview_width;
@@ -225,8 +231,19 @@ fn print_summary(args: &Args, r: &bake::report::Report) {
         } else {
             "as asked".to_string()
         };
+        // Likewise the interpolation asked for against the level's.
+        let s = args.settings();
+        let i = r.interpolation;
+        let interpolation = if (i.spread, i.stride) != (s.interpolate, s.interpolate_stride) {
+            format!(
+                "interpolation {} on cells of {} instead of {} on {}: its light varies slowly along a wall",
+                i.spread, i.stride, s.interpolate, s.interpolate_stride
+            )
+        } else {
+            format!("interpolation {} on cells of {} as asked", i.spread, i.stride)
+        };
         println!(
-            "  {:<18}      {:.2} texels per metre, hemicube {} {why}",
+            "  {:<18}      {:.2} texels per metre, hemicube {} {why}; {interpolation}",
             "level", r.texels_per_unit, r.hemicube_resolution
         );
     }

@@ -215,6 +215,9 @@ pub struct Report {
     /// Hemicube resolution the gather used (the preset's, capped in a level; see
     /// `Settings::level_hemicube`).
     pub hemicube_resolution: u32,
+    /// The hemicube interpolation the gather used (the preset's, or in a level its level
+    /// interpolation; see `Settings::interpolation_for`).
+    pub interpolation: crate::bake::Interpolation,
     /// Radiosity elements (covered texels).
     pub elements: usize,
     /// Patches.

@@ -348,6 +348,11 @@ fn quality_preset_sets_the_five_knobs_and_an_explicit_flag_wins() {
     assert_eq!((draft["level"].as_bool(), draft["hemicube_resolution"].as_u64()), (Some(false), Some(16)));
     assert_eq!(draft["settings"]["level_hemicube"].as_u64(), Some(12));
     assert!(mixed["settings"]["level_hemicube"].is_null());
+    // Nor does a box take a level's interpolation, which an explicit --interpolate clears.
+    assert_eq!(draft["interpolation"]["stride"].as_u64(), Some(2));
+    assert!((draft["interpolation"]["spread"].as_f64().unwrap() as f32 - k.interpolate).abs() < 1e-6);
+    assert_eq!(draft["settings"]["level_interpolation"]["stride"].as_u64(), Some(4));
+    assert!(mixed["settings"]["level_interpolation"].is_null());
     assert_eq!(bake::Quality::default(), bake::Quality::Medium);
     let d = bake::Settings::default();
     assert_eq!((d.hemicube_resolution, d.interpolate), (bake::Quality::Medium.knobs().hemicube, 0.1));

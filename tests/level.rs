@@ -28,6 +28,10 @@ fn pandora_gets_surface_charts_tight_atlases_a_balanced_audit_and_a_preview_from
     // A level casts at most the preset's level hemicube; one set lower stays lower.
     assert!(r.level);
     assert_eq!((r.hemicube_resolution, s.hemicube_for(true), s.hemicube_for(false)), (4, 4, 4));
+    // It interpolates on the level's wider cells with the level's wider spread.
+    assert_eq!(r.interpolation, s.interpolation_for(true));
+    assert!(r.interpolation.stride > s.interpolate_stride && r.interpolation.spread > s.interpolate);
+    assert!(r.rows.interpolated > 0);
     // Charts that follow surfaces fill their atlases.
     let (mut covered, mut texels, mut elements) = (0u64, 0u64, 0u64);
     for m in &r.materials {
