@@ -164,15 +164,15 @@ pub struct Interpolation {
     pub stride: u32,
 }
 
-/// A preset's interpolation in a level: LEVEL_SPREAD times its spread (at least LEVEL_SPREAD × 0.1)
-/// on cells twice as wide. A level's error is its texels' footprint, and its light varies slowly
-/// over most of a wall: on the shared level pandora at production density (3.9 texels per metre)
-/// this casts LEVEL_RAYS of the rays for LEVEL_ERROR more error (tools/curve/README.md).
+/// A preset's interpolation in a level: `LEVEL_SPREAD` times its spread on cells twice as wide
+/// (interpolation off stays off). A level's error is its texels' footprint, and its light varies
+/// slowly over most of a wall: on the shared level pandora at production density (3.9 texels per
+/// metre) this casts 0.66× the rays for 4.9 % more error (tools/curve/README.md).
 pub fn level_interpolation(spread: f32, stride: u32) -> Interpolation {
     if spread <= 0.0 {
         return Interpolation { spread, stride };
     }
-    Interpolation { spread: (spread * LEVEL_SPREAD).max(0.1 * LEVEL_SPREAD), stride: stride * 2 }
+    Interpolation { spread: spread * LEVEL_SPREAD, stride: stride * 2 }
 }
 
 /// How many times the preset's interpolation spread a level takes (see [`level_interpolation`]).

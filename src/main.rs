@@ -224,15 +224,15 @@ fn print_summary(args: &Args, r: &bake::report::Report) {
         println!("  {:<18}      {o}", "openness");
     }
     if r.level {
-        // The hemicube asked for (the preset's or --hemicube) against the one a level casts.
-        let asked = args.settings().hemicube_resolution;
+        // The hemicube and interpolation asked for (the preset's or the flags') against the
+        // level's.
+        let s = args.settings();
+        let asked = s.hemicube_resolution;
         let why = if r.hemicube_resolution < asked {
             format!("instead of {asked}: a level's error is its texels' footprint")
         } else {
             "as asked".to_string()
         };
-        // Likewise the interpolation asked for against the level's.
-        let s = args.settings();
         let i = r.interpolation;
         let interpolation = if (i.spread, i.stride) != (s.interpolate, s.interpolate_stride) {
             format!(
