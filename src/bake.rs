@@ -139,6 +139,7 @@ impl Quality {
         let mut s = Settings::default();
         let k = self.knobs();
         s.unwrap.texel_budget = k.texel_budget;
+        s.unwrap.level_density = Some(unwrap::level_density(k.texel_budget));
         s.hemicube_resolution = k.hemicube;
         s.level_hemicube = Some(level_hemicube(k.hemicube));
         s.patch_size = k.patch_size;
@@ -228,6 +229,7 @@ impl Default for Settings {
             unwrap: UnwrapSettings {
                 texel_budget,
                 texels_per_unit: None,
+                level_density: Some(unwrap::level_density(texel_budget)),
                 max_resolution: 1024,
                 padding: 0,
                 mode: UnwrapMode::Auto,
@@ -1188,13 +1190,29 @@ mod tests {
     }
 
     #[test]
-    fn a_level_stays_a_level_for_its_hemicube_at_a_production_budget() {
-        // Pandora: 71,000 m² in 60,694 triangles. At a budget of 1,048,576 the density rule spreads
-        // the budget over the surface (no level there), but the scene is still of a level's scale.
+    fn a_level_gets_its_presets_level_density_unless_a_budget_is_given() {
+        // Pandora: 71,000 m² in 60,694 triangles.
         let (area, triangles) = (71_000.0, 60_694);
-        assert!(unwrap::is_level(16_384, area, triangles) && unwrap::is_level_scale(area, triangles));
-        assert!(!unwrap::is_level(1_048_576, area, triangles) && unwrap::is_level_scale(area, triangles));
-        // A box (12 triangles) or a small dense object (under 4096 m²) is not.
+        let density =
+            |s: &Settings| unwrap::default_density(s.unwrap.texel_budget, s.unwrap.level_density, area, triangles);
+        let medium = Quality::Medium.settings();
+        assert_eq!(density(&medium), (unwrap::LEVEL_DENSITY, true));
+        // Denser at higher presets, as the square root of their budgets.
+        let (high, _) = density(&Quality::High.settings());
+        assert!((high / unwrap::LEVEL_DENSITY - 2f32.sqrt()).abs() < 1e-5, "{high}");
+        // An explicit budget (no level density) is spread over the surface; the scene is still
+        // of a level's scale for its hemicube and interpolation.
+        let (d, level) = unwrap::default_density(1_048_576, None, area, triangles);
+        assert!(!level && (d as f64 - (1_048_576.0 / area).sqrt()).abs() < 1e-4);
+        assert!(unwrap::is_level_scale(area, triangles));
+        // A level past LEVEL_BUDGET_FACTOR budgets at its density spreads that many texels.
+        let (d, _) = unwrap::default_density(16_384, Some(3.0), 1e7, 1_000_000);
+        assert!(((d as f64).powi(2) * 1e7 / (unwrap::LEVEL_BUDGET_FACTOR * 16_384.0) - 1.0).abs() < 1e-4);
+        // It never gets less than the budget spread over its surface.
+        let (d, _) = unwrap::default_density(1 << 26, Some(3.0), area, triangles);
+        assert!((d as f64 - ((1u64 << 26) as f64 / area).sqrt()).abs() < 1e-3);
+        // A box (12 triangles) or a small dense object (under 4096 m²) is not of a level's scale.
         assert!(!unwrap::is_level_scale(1e6, 12) && !unwrap::is_level_scale(30.0, 100_000));
+        assert!(!unwrap::default_density(16_384, Some(3.0), 30.0, 100_000).1);
     }
 }

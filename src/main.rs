@@ -27,9 +27,10 @@ struct Args {
     #[arg(long, value_enum, default_value_t = bake::Quality::Medium)]
     quality: bake::Quality,
     /// Lightmap texels for the whole scene, spread evenly over its surface area (independent of the
-    /// scene's units). A level (over 4096 m² of surface in more triangles than a quarter of the
-    /// budget; glTF lengths are metres) keeps the density of 4096 m², 2 texels per metre at the
-    /// default, up to 12 times the budget. Default from --quality: 16384 at medium.
+    /// scene's units). A level (over 4096 m² of surface in more than 4096 triangles; glTF lengths
+    /// are metres) gets the preset's level density instead: 3 texels per metre at medium (33 cm
+    /// texels; 1.06 at draft, 4.24 at high, 6 at ultra), up to 40 times the preset's budget. Given
+    /// explicitly, the budget is spread over a level too. Default from --quality: 16384 at medium.
     #[arg(long)]
     texel_budget: Option<u32>,
     /// Fixed texel density in texels per world unit; overrides --texel-budget.
@@ -176,6 +177,7 @@ impl Args {
         let mut s = args.quality.settings();
         if let Some(v) = args.texel_budget {
             s.unwrap.texel_budget = v;
+            s.unwrap.level_density = None;
         }
         if let Some(v) = args.hemicube {
             s.hemicube_resolution = v;

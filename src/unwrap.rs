@@ -42,6 +42,10 @@ pub struct UnwrapSettings {
     pub texel_budget: u32,
     /// Fixed texel density (texels per world unit); overrides the budget.
     pub texels_per_unit: Option<f32>,
+    /// The density (texels per metre) a scene of a level's scale gets instead of the budget spread
+    /// over its surface (see [`default_density`]): the presets set [`level_density`] of their
+    /// budget; `None` (the CLI's explicit `--texel-budget`) spreads the budget over a level too.
+    pub level_density: Option<f32>,
     /// Largest atlas side in texels.
     pub max_resolution: u32,
     /// Empty texels kept between charts (bilinear filtering reads one texel around a chart).
@@ -215,39 +219,52 @@ fn instances_area(scene: &Scene, insts: &[usize]) -> f64 {
         .sum()
 }
 
-/// Surface area (m²) up to which the texel budget is spread over the whole scene; a larger scene
-/// keeps the density of this much surface.
+/// Surface area (m²) past which a scene of many triangles is of a level's scale.
 pub const LEVEL_AREA: f64 = 4096.0;
 
-/// How many times the texel budget a large scene may take to keep that density.
-pub const LEVEL_BUDGET_FACTOR: f64 = 12.0;
+/// How many times the texel budget a level's surface may take at its level density; past that,
+/// the texels of this many budgets are spread over it.
+pub const LEVEL_BUDGET_FACTOR: f64 = 40.0;
 
-/// The density without `--texels-per-unit` (glTF lengths are metres). The budget is spread over
-/// the surface, except in a level: more than 4096 m² of surface in more triangles than a quarter
-/// of the budget (under four texels a triangle: the charts would be dust). A level keeps the
-/// density of 4096 m² (2 texels per metre at the default budget, 50 cm texels), up to 12 times the
-/// budget, past which the 12-fold budget is spread over its surface. A box in millimetres or a
-/// small object never counts as a level: too few triangles, or too little surface.
-pub fn default_density(budget: u32, area: f64, triangles: usize) -> f32 {
-    let share = if is_level(budget, area, triangles) { LEVEL_AREA.max(area / LEVEL_BUDGET_FACTOR) } else { area };
-    (budget as f64 / share).sqrt() as f32
+/// A level's density at the default budget (16,384 texels), texels per metre: 33 cm texels.
+pub const LEVEL_DENSITY: f32 = 3.0;
+
+/// The level density the presets set for their budget: [`LEVEL_DENSITY`] at 16,384 texels,
+/// scaling as the square root of the budget (draft 2,048: 1.06; high 32,768: 4.24; ultra 65,536:
+/// 6 texels per metre). At 3 texels per metre the shared level pandora's charts cover 1.27 times
+/// its surface × density² and its median chart holds 36 texels; at the 1.67 texels per metre that
+/// 16,384 × 12 texels gave it, 1.46 times and 16 (tools/README.md).
+pub fn level_density(budget: u32) -> f32 {
+    LEVEL_DENSITY * (budget as f32 / 16384.0).sqrt()
 }
 
-/// Triangles past which a scene of over [`LEVEL_AREA`] is of a level's scale whatever the budget
-/// (a quarter of the default budget): see [`is_level_scale`].
+/// The density without `--texels-per-unit` (glTF lengths are metres), and whether it is a
+/// level's. The budget is spread over the surface, except in a scene of a level's scale
+/// ([`is_level_scale`]) with a level density set: it gets that density, up to
+/// [`LEVEL_BUDGET_FACTOR`] times the budget over its surface (past which the factor's texels are
+/// spread over it), and never less than the budget spread. A box in millimetres or a small object
+/// never counts as a level: too few triangles, or too little surface.
+pub fn default_density(budget: u32, level_density: Option<f32>, area: f64, triangles: usize) -> (f32, bool) {
+    let spread = (budget as f64 / area).sqrt();
+    match level_density {
+        Some(d) if is_level_scale(area, triangles) => {
+            let capped = (d as f64).min((LEVEL_BUDGET_FACTOR * budget as f64 / area).sqrt());
+            (capped.max(spread) as f32, true)
+        }
+        _ => (spread as f32, false),
+    }
+}
+
+/// Triangles past which a scene of over [`LEVEL_AREA`] is of a level's scale (a quarter of the
+/// default budget): see [`is_level_scale`].
 pub const LEVEL_TRIANGLES: usize = 4096;
 
 /// Whether the scene is of a level's scale: over 4096 m² of surface in more than 4096 triangles.
-/// Such a scene casts the preset's level hemicube (`Settings::level_hemicube`) at any budget;
-/// the density rule ([`is_level`]) asks in addition for more triangles than a quarter of the
-/// budget, so that a large budget is spread over the surface instead of being multiplied.
+/// Such a scene gets the preset's level density (`UnwrapSettings::level_density`), casts its
+/// level hemicube (`Settings::level_hemicube`) and interpolates as a level does
+/// (`Settings::level_interpolation`).
 pub fn is_level_scale(area: f64, triangles: usize) -> bool {
     area > LEVEL_AREA && triangles > LEVEL_TRIANGLES
-}
-
-/// Whether [`default_density`] treats the scene as a level.
-pub fn is_level(budget: u32, area: f64, triangles: usize) -> bool {
-    area > LEVEL_AREA && triangles as f64 > budget as f64 / 4.0
 }
 
 /// Unwraps every material's instances into its own atlas (or, with `AtlasMode::Shared`, into
@@ -288,10 +305,11 @@ fn density(scene: &Scene, s: &UnwrapSettings) -> Result<(f32, bool, bool), Strin
         return Err("the scene's triangles have no surface area".into());
     }
     let triangles: usize = scene.instances.iter().map(|i| i.triangle_count()).sum();
-    let tpu = s.texels_per_unit.unwrap_or_else(|| default_density(s.texel_budget, total_area, triangles));
+    let (spread, level_rule) = default_density(s.texel_budget, s.level_density, total_area, triangles);
+    let tpu = s.texels_per_unit.unwrap_or(spread);
     // Under the budget rule a material whose charts cover far more texels than its share gets a
     // lower density; a fixed density, or a level's, stays the same on every material.
-    let refit = s.texels_per_unit.is_none() && !is_level(s.texel_budget, total_area, triangles);
+    let refit = s.texels_per_unit.is_none() && !level_rule;
     Ok((tpu, refit, is_level_scale(total_area, triangles)))
 }
 
@@ -555,22 +573,24 @@ fn xatlas_charts(
     curved: &[u32],
     tpu: f32,
 ) -> Result<(Vec<Chart>, Vec<u32>), String> {
-    let meshes = run_xatlas(scene, insts, tris, curved, tpu)?;
-    Ok(charts_of(&meshes, tris, curved, tpu))
+    let mesh = run_xatlas(scene, insts, tris, curved, tpu)?;
+    Ok(charts_of(&mesh, tris, curved, tpu))
 }
 
-/// Per instance, xatlas's output vertices and indices.
-type XatlasMeshes = Vec<(Vec<xatlas::Vertex>, Vec<u32>)>;
+/// xatlas's output vertices, and three output indices per curved face (in the order given).
+type XatlasMesh = (Vec<xatlas::Vertex>, Vec<u32>);
 
-/// xatlas's charts of the curved triangles (every instance of the group, the other faces ignored),
-/// parameterized and scaled to `tpu`: per instance, its output vertices and indices.
+/// xatlas's charts of the curved triangles, parameterized and scaled to `tpu`. xatlas sees them
+/// as one mesh welded by position (every instance of the group together, the flat faces left
+/// out): the input's vertices are split at every normal and UV0 seam, and xatlas grows charts
+/// over shared vertices only, so unwelded it charted each facet of a smooth pillar alone.
 fn run_xatlas(
     scene: &Scene,
     insts: &[usize],
     tris: &[charts::Tri],
     curved: &[u32],
     tpu: f32,
-) -> Result<XatlasMeshes, String> {
+) -> Result<XatlasMesh, String> {
     let atlas = xatlas::AtlasHandle::new();
     // xatlas prints to stdout by default; a bake's output is its own. The setting is a global, set
     // once before any atlas exists so parallel unwraps never write it.
@@ -579,7 +599,7 @@ fn run_xatlas(
     QUIET.call_once(|| unsafe { xatlas::SetPrint(None, false) });
     // xatlas has absolute epsilons (degenerate faces, chart areas): a millimetre-sized scene lost
     // its small charts, and small objects in a large scene had their finely tessellated parts taken
-    // for degenerate. It sees these instances scaled to a unit diagonal, with the density to match.
+    // for degenerate. It sees these faces scaled to a unit diagonal, with the density to match.
     let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
     for &g in curved {
         for p in tris[g as usize].p {
@@ -590,36 +610,33 @@ fn run_xatlas(
     let extent = if extent.is_finite() && extent > 0.0 { extent } else { scene.extent().max(f32::MIN_POSITIVE) };
     let origin = if lo.is_finite() { lo } else { scene.bounds.0 };
     let tpu_x = tpu * extent;
-    // Which faces xatlas ignores.
-    let mut ignore: Vec<Vec<bool>> = insts.iter().map(|&ii| vec![true; scene.instances[ii].triangle_count()]).collect();
-    for &g in curved {
-        let t = &tris[g as usize];
-        ignore[t.slot as usize][t.tri as usize] = false;
-    }
-    let mut positions: Vec<Vec<[f32; 3]>> = Vec::new();
-    for (k, &ii) in insts.iter().enumerate() {
-        let inst = &scene.instances[ii];
-        positions.push(inst.positions.iter().map(|p| ((*p - origin) / extent).to_array()).collect());
-        let decl = xatlas::MeshDecl {
-            vertexCount: inst.positions.len() as u32,
-            vertexPositionData: positions.last().unwrap().as_ptr() as *const _,
-            vertexPositionStride: 12,
-            vertexNormalData: std::ptr::null(),
-            vertexNormalStride: 0,
-            vertexUvData: std::ptr::null(),
-            vertexUvStride: 0,
-            indexCount: inst.indices.len() as u32,
-            indexData: inst.indices.as_ptr() as *const _,
-            indexOffset: 0,
-            indexFormat: xatlas::INDEX_FORMAT_UINT32,
-            faceIgnoreData: ignore[k].as_ptr(),
-        };
-        // SAFETY: the decl's pointers stay alive (positions, inst.indices, ignore) until the atlas
-        // is done.
-        let e = unsafe { xatlas::AddMesh(atlas.0, &decl) };
-        if e != 0 {
-            return Err(format!("xatlas rejected node {} (error {e})", inst.node));
-        }
+    // Welded as the flat charts are: 10⁻⁶ of the faces' size, at most 1/100 texel.
+    let faces: Vec<charts::Tri> =
+        curved.iter().map(|&g| charts::Tri { slot: 0, tri: 0, p: tris[g as usize].p }).collect();
+    let eps = (1e-6 * extent as f64).max(f64::MIN_POSITIVE).min(0.01 / tpu as f64);
+    let (ids, points) = charts::weld(&faces, eps);
+    let origin = origin.as_dvec3();
+    let positions: Vec<[f32; 3]> =
+        points.iter().map(|p| ((*p - origin) / extent as f64).as_vec3().to_array()).collect();
+    let decl = xatlas::MeshDecl {
+        vertexCount: positions.len() as u32,
+        vertexPositionData: positions.as_ptr() as *const _,
+        vertexPositionStride: 12,
+        vertexNormalData: std::ptr::null(),
+        vertexNormalStride: 0,
+        vertexUvData: std::ptr::null(),
+        vertexUvStride: 0,
+        indexCount: ids.len() as u32,
+        indexData: ids.as_ptr() as *const _,
+        indexOffset: 0,
+        indexFormat: xatlas::INDEX_FORMAT_UINT32,
+        faceIgnoreData: std::ptr::null(),
+    };
+    // SAFETY: the decl's pointers (positions, ids) stay alive until the atlas is done.
+    let e = unsafe { xatlas::AddMesh(atlas.0, &decl) };
+    if e != 0 {
+        let node = scene.instances[insts[0]].node;
+        return Err(format!("xatlas rejected the curved faces of node {node}'s material (error {e})"));
     }
     // Bounding chart area keeps xatlas's chart growth fast on big meshes.
     let chart_opts = xatlas::ChartOptions { maxChartArea: 256.0 * 256.0 / (tpu_x * tpu_x), ..Default::default() };
@@ -631,23 +648,18 @@ fn run_xatlas(
         xatlas::ParameterizeCharts(atlas.0, None, None, std::ptr::null_mut());
         xatlas::PackCharts(atlas.0, pack, None, std::ptr::null_mut());
     }
-    Ok(atlas.meshes())
+    Ok(atlas.meshes().into_iter().next().unwrap_or_default())
 }
 
 /// The charts of xatlas's output: faces connected through its output vertices (split along its
 /// seams), each scaled back to the requested density; faces it left out or flattened are orphans.
-fn charts_of(meshes: &XatlasMeshes, tris: &[charts::Tri], curved: &[u32], tpu: f32) -> (Vec<Chart>, Vec<u32>) {
-    let mut base = vec![0u32; meshes.len() + 1];
-    for (k, (v, _)) in meshes.iter().enumerate() {
-        base[k + 1] = base[k] + v.len() as u32;
-    }
-    let mut sets = charts::Dsu::new(base[meshes.len()] as usize);
+fn charts_of(mesh: &XatlasMesh, tris: &[charts::Tri], curved: &[u32], tpu: f32) -> (Vec<Chart>, Vec<u32>) {
+    let (verts, idx) = mesh;
+    let mut sets = charts::Dsu::new(verts.len());
     let mut orphans = Vec::new();
     let mut faces: Vec<(u32, [u32; 3], [Vec2; 3])> = Vec::new();
-    for &g in curved {
-        let t = &tris[g as usize];
-        let (verts, idx) = &meshes[t.slot as usize];
-        let vi = [0, 1, 2].map(|k| idx[3 * t.tri as usize + k]);
+    for (k, &g) in curved.iter().enumerate() {
+        let vi = [0, 1, 2].map(|c| idx.get(3 * k + c).copied().unwrap_or(u32::MAX));
         if vi.iter().any(|&v| v as usize >= verts.len() || verts[v as usize].atlasIndex < 0) {
             orphans.push(g);
             continue;
@@ -657,10 +669,9 @@ fn charts_of(meshes: &XatlasMeshes, tris: &[charts::Tri], curved: &[u32], tpu: f
             orphans.push(g);
             continue;
         }
-        let gv = vi.map(|v| base[t.slot as usize] + v);
-        sets.union(gv[0], gv[1]);
-        sets.union(gv[0], gv[2]);
-        faces.push((g, gv, uv));
+        sets.union(vi[0], vi[1]);
+        sets.union(vi[0], vi[2]);
+        faces.push((g, vi, uv));
     }
     let mut chart_of_root: HashMap<u32, usize> = HashMap::new();
     let mut out: Vec<Chart> = Vec::new();

@@ -21,10 +21,12 @@ fn pandora_gets_surface_charts_tight_atlases_a_balanced_audit_and_a_preview_from
     let s = settings();
     let b = bake_in_memory(&path, &s).expect("pandora bakes");
     let r = &b.report;
-    // A level keeps its density: 71,000 m² of surface take 12 times the budget.
+    // A level gets the preset's level density (71,000 m² at 3 texels per metre take fewer texels
+    // than LEVEL_BUDGET_FACTOR budgets).
     let area: f64 = r.materials.iter().map(|m| m.area).sum();
-    let expected = (bake::unwrap::LEVEL_BUDGET_FACTOR * s.unwrap.texel_budget as f64 / area).sqrt();
-    assert!((r.texels_per_unit as f64 / expected - 1.0).abs() < 0.02, "{} texels per metre", r.texels_per_unit);
+    let level = bake::unwrap::level_density(s.unwrap.texel_budget);
+    assert!(area * (level as f64).powi(2) < bake::unwrap::LEVEL_BUDGET_FACTOR * s.unwrap.texel_budget as f64);
+    assert_eq!(r.texels_per_unit, level);
     // A level casts at most the preset's level hemicube; one set lower stays lower.
     assert!(r.level);
     assert_eq!((r.hemicube_resolution, s.hemicube_for(true), s.hemicube_for(false)), (4, 4, 4));
@@ -45,6 +47,10 @@ fn pandora_gets_surface_charts_tight_atlases_a_balanced_audit_and_a_preview_from
     assert!(covered.abs_diff(elements) * 1000 <= elements, "packer {covered}, rasterizer {elements}");
     let utilization = covered as f64 / texels as f64;
     assert!(utilization > 0.8, "utilization {utilization:.3}");
+    // Their borders cost at most 30 % more texels than the surface's area × density².
+    let called_for: f64 =
+        r.materials.iter().filter_map(|m| m.atlas.as_ref()).map(|a| a.covered_texels as f64 / a.border_overhead).sum();
+    assert!(covered as f64 <= 1.3 * called_for, "covered {covered}, area × density² {called_for:.0}");
     // Every atlas of at least 32×32 is at least 70 % covered.
     for m in r.materials.iter().filter(|m| m.width >= 32 && m.height >= 32) {
         let u = m.atlas.as_ref().unwrap().utilization;
@@ -64,6 +70,7 @@ fn pandora_in_shared_pages_fills_one_page_that_every_material_names_and_keeps_it
     let path = shared_scenes().join("calinou_pandora/pandora.gltf");
     let mut s = settings();
     s.preview = false;
+    s.unwrap.max_resolution = 2048;
     let own = bake_in_memory(&path, &s).expect("pandora bakes");
     s.unwrap.atlas = bake::unwrap::AtlasMode::Shared;
     let dir = tempfile::tempdir().unwrap();
@@ -72,7 +79,7 @@ fn pandora_in_shared_pages_fills_one_page_that_every_material_names_and_keeps_it
         serde_json::from_str(&std::fs::read_to_string(dir.path().join(f)).unwrap()).unwrap()
     };
     let (r, doc) = (read("report.json"), read("pandora.gltf"));
-    // 293,000 covered texels fit one page of 1024²: all 206 materials share it.
+    // 810,000 covered texels fit one page of 2048²: all 206 materials share it.
     let pages = r["pages"].as_array().unwrap();
     assert_eq!(pages.len(), 1, "{pages:?}");
     let page = &pages[0];
@@ -81,10 +88,13 @@ fn pandora_in_shared_pages_fills_one_page_that_every_material_names_and_keeps_it
     assert_eq!(mats.len(), 206);
     assert_eq!(page["materials"].as_array().unwrap().len(), 206);
     let (w, h) = (page["width"].as_u64().unwrap(), page["height"].as_u64().unwrap());
-    assert!(w <= 1024 && h <= 1024, "{w}×{h}");
-    // Packed together the charts leave fewer holes than 206 atlases do (91.5 % there).
+    assert!(w <= 2048 && h <= 2048, "{w}×{h}");
+    // Packed together the charts leave fewer holes than 206 atlases do (95 % there).
     let u = page["atlas"]["utilization"].as_f64().unwrap();
     assert!(u > 0.9, "page utilization {u:.3}");
+    // Over all its charts, the median chart (point charts left out) holds at least 16 texels.
+    let median = page["atlas"]["median_chart_texels"].as_f64().unwrap();
+    assert!(median >= 16.0, "median chart {median} texels");
     let (pw, ph, _) = bake::lightmap::read_exr(&dir.path().join(file)).unwrap();
     assert_eq!((pw as u64, ph as u64), (w, h));
     // Every material's MOZ_lightmap names the page's image.

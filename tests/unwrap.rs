@@ -103,3 +103,60 @@ fn islands_under_a_texel_take_one_texel_each_and_keep_their_area() {
         assert!((e.area - 6e-4).abs() < 1e-7, "a bolt's texel holds its six faces: {} m²", e.area);
     }
 }
+
+#[test]
+fn a_trim_thinner_than_a_texel_takes_one_row_for_all_its_faces_and_keeps_its_area() {
+    // A 4 m floor and a skirting trim 2 cm deep, 4 cm tall and 3.5 m long lying apart on it, at 3
+    // texels per metre: each of the trim's faces is thinner than a texel. One row of texels along
+    // it holds all of them (a row per face took four rows and two point charts for the ends).
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = common::SceneBuilder::default();
+    let m = sb.material(common::Mat::diffuse(0.5));
+    let v = |x: f32, z: f32| glam::Vec3::new(x, 0.0, z);
+    sb.quad([v(0.0, 4.0), v(4.0, 4.0), v(4.0, 0.0), v(0.0, 0.0)], m, 1);
+    sb.cube(glam::Vec3::new(0.25, 0.0, 0.25), glam::Vec3::new(0.27, 0.04, 3.75), m, false, 1);
+    let sc = scene::load(&sb.write(dir.path(), "trim.gltf")).unwrap();
+    let mut s = Settings::default();
+    s.unwrap.texels_per_unit = Some(3.0);
+    let uw = unwrap::unwrap(&sc, &s.unwrap).unwrap();
+    let (_, st) = only_atlas(&uw);
+    assert_eq!((st.flat_charts, st.strip_charts, st.point_charts, st.curved_charts), (1, 1, 0, 0));
+    let tx = raster::build(&sc, &uw, s.patch_size);
+    let floor_chart = uw.uvs[0].chart[0];
+    let trim: Vec<_> = tx.elements.iter().filter(|e| e.chart != floor_chart).collect();
+    // 3.5 m at 3 texels per metre: 10.5 texels, read in 12 texel centres of one row.
+    assert!(trim.iter().all(|e| e.y == trim[0].y), "one row");
+    assert!((11..=12).contains(&trim.len()), "{} texels", trim.len());
+    let area: f64 = trim.iter().map(|e| e.area as f64).sum();
+    let expected = 2.0 * (0.02 * 0.04 + 0.02 * 3.5 + 0.04 * 3.5);
+    assert!((area - expected).abs() < 1e-4, "the row's texels hold {area} m² of {expected}");
+}
+
+#[test]
+fn a_smooth_pillar_of_separate_quads_unwraps_into_a_few_curved_charts() {
+    // An octagonal pillar (45° facets, radius 0.35 m, 4 m tall) in 8 rings, every quad its own
+    // mesh: xatlas grows charts over shared vertices only, and unwelded it charted each of the 64
+    // quads alone (point charts and strips at 2 texels per metre).
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = common::SceneBuilder::default();
+    let m = sb.material(common::Mat::diffuse(0.5));
+    let r = 0.35f32;
+    let at = |k: u32, y: f32| {
+        let a = k as f32 * std::f32::consts::FRAC_PI_4;
+        glam::Vec3::new(r * a.cos(), y, r * a.sin())
+    };
+    for ring in 0..8 {
+        let (ya, yb) = (ring as f32 * 0.5, (ring + 1) as f32 * 0.5);
+        for k in 0..8 {
+            sb.quad([at(k + 1, ya), at(k, ya), at(k, yb), at(k + 1, yb)], m, 1);
+        }
+    }
+    let sc = scene::load(&sb.write(dir.path(), "pillar.gltf")).unwrap();
+    let mut s = Settings::default();
+    s.unwrap.texels_per_unit = Some(2.0);
+    let uw = unwrap::unwrap(&sc, &s.unwrap).unwrap();
+    let (_, st) = only_atlas(&uw);
+    assert!(st.charts <= 4 && st.curved_charts == st.charts, "{st:?}");
+    // 8.6 m² at 2 texels per metre call for 34 texels.
+    assert!(st.border_overhead < 2.0, "{st:?}");
+}

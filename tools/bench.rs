@@ -314,11 +314,15 @@ fn production(root: &Path) {
     println!("\n| pandora, --sky 1,1,1 | texels | per metre | hemicube | hemicube rays per texel | interpolated | unwrap | BVH | form factors | solve (sweeps) | total | peak | per texel |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut points = Vec::new();
-    for budget in [16384u32, 524288, 1048576] {
+    // Budgets spread over the surface, and the default: a level's density (no budget given).
+    for budget in [Some(131072u32), None, Some(1048576)] {
         let t = Instant::now();
+        let flags: Vec<String> = budget.map(|b| vec!["--texel-budget".to_string(), b.to_string()]).unwrap_or_default();
         let status = std::process::Command::new(&exe)
             .arg(&input)
-            .args(["--quiet", "--no-preview", "--sky", "1,1,1", "--texel-budget", &budget.to_string(), "--out"])
+            .args(["--quiet", "--no-preview", "--sky", "1,1,1"])
+            .args(&flags)
+            .arg("--out")
             .arg(&out)
             .status()
             .expect("bake runs");
@@ -330,7 +334,8 @@ fn production(root: &Path) {
         let time = |stage: &str| r["timings"][stage].as_f64().unwrap_or(f64::NAN);
         let peak = r["peak_memory_mib"].as_f64().unwrap_or(f64::NAN);
         println!(
-            "| budget {budget} | {texels} | {:.2} | {} | {:.0} | {:.0} % | {:.1} s | {:.1} s | {:.1} s | {:.1} s ({}) | {wall:.1} s | {peak:.0} MiB | {:.2} KiB |",
+            "| {} | {texels} | {:.2} | {} | {:.0} | {:.0} % | {:.1} s | {:.1} s | {:.1} s | {:.1} s ({}) | {wall:.1} s | {peak:.0} MiB | {:.2} KiB |",
+            budget.map_or("default".to_string(), |b| format!("budget {b}")),
             r["texels_per_unit"].as_f64().unwrap_or(f64::NAN),
             r["hemicube_resolution"],
             r["rays"].as_f64().unwrap_or(f64::NAN) / texels,
