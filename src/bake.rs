@@ -1206,13 +1206,13 @@ mod tests {
         assert!(!level && (d as f64 - (1_048_576.0 / area).sqrt()).abs() < 1e-4);
         assert!(unwrap::is_level_scale(area, triangles));
         // A level past LEVEL_BUDGET_FACTOR budgets at its density spreads that many texels.
-        let (d, _) = unwrap::default_density(16_384, Some(3.0), 1e7, 1_000_000);
+        let (d, _) = unwrap::default_density(16_384, Some(3.2), 1e7, 1_000_000);
         assert!(((d as f64).powi(2) * 1e7 / (unwrap::LEVEL_BUDGET_FACTOR * 16_384.0) - 1.0).abs() < 1e-4);
         // It never gets less than the budget spread over its surface.
-        let (d, _) = unwrap::default_density(1 << 26, Some(3.0), area, triangles);
+        let (d, _) = unwrap::default_density(1 << 26, Some(3.2), area, triangles);
         assert!((d as f64 - ((1u64 << 26) as f64 / area).sqrt()).abs() < 1e-3);
         // A box (12 triangles) or a small dense object (under 4096 m²) is not of a level's scale.
         assert!(!unwrap::is_level_scale(1e6, 12) && !unwrap::is_level_scale(30.0, 100_000));
-        assert!(!unwrap::default_density(16_384, Some(3.0), 30.0, 100_000).1);
+        assert!(!unwrap::default_density(16_384, Some(3.2), 30.0, 100_000).1);
     }
 }

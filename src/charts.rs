@@ -255,7 +255,7 @@ pub fn build(tris: &[Tri], tpu: f64, extent: f64, hard_angle_deg: f64) -> Charti
     let (regions, region_of) = mesh.regions(&mut flat);
     let tpu2 = tpu * tpu;
     let (flat_regions, mut curved) = mesh.classify(&regions, &region_of, tpu2);
-    let (islands, lines, in_point) = mesh.point_islands(tpu);
+    let (islands, in_point) = mesh.point_islands(tpu);
     curved.retain(|&t| !in_point[t as usize]);
 
     let mut charts: Vec<Chart> = Vec::new();
@@ -267,9 +267,6 @@ pub fn build(tris: &[Tri], tpu: f64, extent: f64, hard_angle_deg: f64) -> Charti
     }
     for members in &islands {
         charts.push(point_chart(tris, members, tpu2));
-    }
-    for (members, axes) in &lines {
-        charts.push(line_chart(tris, members, axes, tpu));
     }
     Charting { charts, curved, degenerate }
 }
@@ -478,14 +475,11 @@ impl<'a> Welded<'a> {
         (flat_regions, curved)
     }
 
-    /// Islands under a texel (bolts, detail props): connected by welded vertices at any angle,
-    /// smaller than a texel in area and under two texels across. Each becomes one point chart,
-    /// whatever its faces' charts would have been. Islands thinner than a texel across but longer
-    /// (skirting trims, rails, cables, thin beams) become one row of texels along their length,
-    /// shared by all their faces ([`line_chart`]), instead of a row per face. Returns the point
-    /// islands' triangles (in order of their first triangle), the line islands' triangles with
-    /// their axes, and which triangles lie in either.
-    fn point_islands(&self, tpu: f64) -> (Vec<Vec<u32>>, Vec<LineIsland>, Vec<bool>) {
+    /// Islands under a texel (bolts, trims, detail props): connected by welded vertices at any
+    /// angle, smaller than a texel in area and under two texels across. Each becomes one point
+    /// chart, whatever its faces' charts would have been. Returns the islands' triangles (in order
+    /// of their first triangle) and which triangles lie in one.
+    fn point_islands(&self, tpu: f64) -> (Vec<Vec<u32>>, Vec<bool>) {
         let n = self.tris.len();
         let tpu2 = tpu * tpu;
         let mut island = Dsu::new(n);
@@ -512,9 +506,6 @@ impl<'a> Welded<'a> {
         let mut slot_of: HashMap<u32, usize> = HashMap::new();
         let mut islands: Vec<Vec<u32>> = Vec::new();
         let mut in_point = vec![false; n];
-        // Every other island's triangles, for the line test.
-        let mut rest_of: HashMap<u32, usize> = HashMap::new();
-        let mut rest: Vec<Vec<u32>> = Vec::new();
         for t in self.lives() {
             let r = island.find(t as u32);
             if is_point_island(r) {
@@ -524,58 +515,9 @@ impl<'a> Welded<'a> {
                     islands.len() - 1
                 });
                 islands[k].push(t as u32);
-            } else {
-                let k = *rest_of.entry(r).or_insert_with(|| {
-                    rest.push(Vec::new());
-                    rest.len() - 1
-                });
-                rest[k].push(t as u32);
             }
         }
-        let mut lines = Vec::new();
-        for members in rest {
-            if let Some(axes) = self.line_axes(&members, tpu) {
-                for &t in &members {
-                    in_point[t as usize] = true;
-                }
-                lines.push((members, axes));
-            }
-        }
-        (islands, lines, in_point)
-    }
-
-    /// The axes of an island thinner than a texel in both directions across its longest one (and
-    /// at least two texels long, and not flat), or None. The long axis runs between the two corners farthest
-    /// apart (found from any corner, then from the farthest), the second axis towards the corner
-    /// farthest from that line.
-    fn line_axes(&self, members: &[u32], tpu: f64) -> Option<LineAxes> {
-        // A flat island is one strip already, projected without distortion.
-        let n0 = self.normal[members[0] as usize];
-        if members.iter().all(|&t| self.normal[t as usize].dot(n0) >= self.tol.cos_coplanar) {
-            return None;
-        }
-        let corners = || members.iter().flat_map(|&t| (0..3).map(move |k| self.corner(t as usize, k)));
-        let first = corners().next()?;
-        let far = |from: DVec3| corners().fold(from, |m, p| if p.distance(from) > m.distance(from) { p } else { m });
-        let a = far(first);
-        let b = far(a);
-        let long = b - a;
-        if long.length() * tpu < 2.0 {
-            return None;
-        }
-        let along = long.normalize();
-        let off = |p: DVec3| (p - a) - along * (p - a).dot(along);
-        let side = corners().map(off).fold(DVec3::ZERO, |m, v| if v.length() > m.length() { v } else { m });
-        let across = if side.length() > 0.0 { side.normalize() } else { along.any_orthonormal_vector() };
-        let third = along.cross(across);
-        let span = |axis: DVec3| {
-            let (lo, hi) = corners().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-                let x = (p - a).dot(axis);
-                (lo.min(x), hi.max(x))
-            });
-            (hi - lo) * tpu
-        };
-        (span(across) < 1.0 && span(third) < 1.0).then_some(LineAxes { origin: a, along, across, third })
+        (islands, in_point)
     }
 
     /// The charts of one flat region (`members`, normal `rn`): its faces projected on its plane,
@@ -719,52 +661,6 @@ pub fn point_chart(tris: &[Tri], members: &[u32], tpu2: f64) -> Chart {
         })
         .collect();
     Chart { kind: ChartKind::Point, members: members.to_vec(), uv, texel_area: area.iter().sum::<f64>() * tpu2 }
-}
-
-/// A line island's triangles and axes.
-type LineIsland = (Vec<u32>, LineAxes);
-
-/// The frame of a line island (see [`line_chart`]).
-pub struct LineAxes {
-    origin: DVec3,
-    along: DVec3,
-    across: DVec3,
-    third: DVec3,
-}
-
-/// One row of texels for an island thinner than a texel across: every corner maps to its
-/// position along the island's axis (texels), its cross-section squeezed to within
-/// [`POINT_HALF`] of the row's centres. A texel of the row holds the stretch of every face of the
-/// island inside it, as a point chart holds a whole island. The map is linear in 3D, so each
-/// triangle's area spreads over the row as its surface does (the rasterizer gives each triangle
-/// its true area); a small share of one cross axis in u keeps the end caps, which lie across the
-/// axis, from mapping to nothing.
-pub fn line_chart(tris: &[Tri], members: &[u32], axes: &LineAxes, tpu: f64) -> Chart {
-    let cross = |p: DVec3| {
-        let d = p - axes.origin;
-        (d.dot(axes.along) * tpu, d.dot(axes.across) * tpu, d.dot(axes.third) * tpu)
-    };
-    let raw: Vec<[(f64, f64); 3]> = members
-        .iter()
-        .map(|&t| {
-            tris[t as usize].p.map(|p| {
-                let (x, y, z) = cross(p.as_dvec3());
-                (x + 0.25 * y, y + 0.618 * z)
-            })
-        })
-        .collect();
-    let (lo, hi) =
-        raw.iter().flatten().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &(_, v)| (lo.min(v), hi.max(v)));
-    let f = if hi > lo { 2.0 * POINT_HALF as f64 / (hi - lo) } else { 0.0 };
-    let uv = raw
-        .iter()
-        .map(|t| t.map(|(u, v)| Vec2::new(u as f32, (0.5 - POINT_HALF as f64 + (v - lo) * f) as f32)))
-        .collect();
-    let texel_area = members.iter().map(|&t| tri_area(&tris[t as usize])).sum::<f64>() * tpu * tpu;
-    let mut c = Chart { kind: ChartKind::Strip, members: members.to_vec(), uv, texel_area };
-    let lo_u = c.uv.iter().flatten().fold(f32::INFINITY, |m, p| m.min(p.x));
-    c.uv.iter_mut().flatten().for_each(|p| p.x -= lo_u);
-    c
 }
 
 /// Turns charts thinner than a texel into strips: the thin side along v, squeezed into

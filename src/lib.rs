@@ -65,8 +65,8 @@ mod xatlas;
 
 mod bake;
 pub use bake::{
-    bake, bake_in_memory, bake_in_memory_with, bake_with, form_factor_settings, load_scene, Baked, EmitterSampling,
-    Interpolation, Knobs, Observer, Quality, Settings, Units,
+    bake, bake_in_memory, bake_in_memory_with, bake_with, form_factor_settings, level_hemicube, level_interpolation,
+    load_scene, Baked, EmitterSampling, Interpolation, Knobs, Observer, Quality, Settings, Units,
 };
 
 use std::path::PathBuf;

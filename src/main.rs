@@ -28,9 +28,10 @@ struct Args {
     quality: bake::Quality,
     /// Lightmap texels for the whole scene, spread evenly over its surface area (independent of the
     /// scene's units). A level (over 4096 m² of surface in more than 4096 triangles; glTF lengths
-    /// are metres) gets the preset's level density instead: 3 texels per metre at medium (33 cm
-    /// texels; 1.06 at draft, 4.24 at high, 6 at ultra), up to 40 times the preset's budget. Given
-    /// explicitly, the budget is spread over a level too. Default from --quality: 16384 at medium.
+    /// are metres) gets the preset's level density instead: 3.2 texels per metre at medium (31 cm
+    /// texels; 1.13 at draft, 4.53 at high, 6.4 at ultra), up to 48 times the preset's budget.
+    /// Given explicitly, the budget is spread over a level too. Default from --quality: 16384 at
+    /// medium.
     #[arg(long)]
     texel_budget: Option<u32>,
     /// Fixed texel density in texels per world unit; overrides --texel-budget.

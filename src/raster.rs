@@ -69,6 +69,24 @@ pub struct Texels {
     /// Elements whose sample point lay inside geometry and was moved to a visible part of their
     /// texel (see [`prepare_for_gather`]).
     pub relocated: u32,
+    /// For the elements of squeezed charts (point charts and strips), sorted by
+    /// element: the faces their texel holds, each with its share of the area and the centroid of
+    /// that share, which the burial probe tests one by one (a point of the texel off its centre
+    /// row lies on no face).
+    pub squeezed_pieces: Vec<(u32, SqueezedPiece)>,
+}
+
+/// One face's share of a squeezed texel (see [`Texels::squeezed_pieces`]).
+#[derive(Clone, Copy, Debug)]
+pub struct SqueezedPiece {
+    /// Scene instance.
+    pub instance: u32,
+    /// Triangle within the instance.
+    pub triangle: u32,
+    /// World-space area of the face inside the texel.
+    pub area: f32,
+    /// World-space centroid of that part.
+    pub point: Vec3,
 }
 
 struct Claim {
@@ -87,7 +105,7 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
     let mut patch_members: Vec<Vec<u32>> = Vec::new();
     for (ai, atlas) in unwrap.atlases.iter().enumerate() {
         let (w, h) = (atlas.width, atlas.height);
-        let (claims, mut pieces) = claim_texels(scene, unwrap, atlas);
+        let (claims, mut pieces, mut squeezed) = claim_texels(scene, unwrap, atlas);
         let mut grid = vec![u32::MAX; (w * h) as usize];
         for y in 0..h {
             for x in 0..w {
@@ -104,6 +122,9 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
                 let ei = t.elements.len() as u32;
                 if let Some(list) = pieces.remove(&(y * w + x)) {
                     t.emitter_pieces.extend(list.into_iter().map(|p| (ei, p)));
+                }
+                if let Some(list) = squeezed.remove(&(y * w + x)) {
+                    t.squeezed_pieces.extend(list.into_iter().map(|p| (ei, p)));
                 }
                 patch_members[el.patch as usize].push(ei);
                 grid[(y * w + x) as usize] = ei;
@@ -127,19 +148,28 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
 /// Per texel (y·width + x), the world-space pieces of surface of an emissive texel.
 type Pieces = HashMap<u32, Vec<Vec<Vec3>>>;
 
+/// Per texel (y·width + x) of a squeezed chart, the faces it holds.
+type Squeezed = HashMap<u32, Vec<SqueezedPiece>>;
+
 /// Per texel of `atlas`, the claim of the triangles covering it (the surface area they bring, and
 /// the one covering most of it); per texel of an emissive triangle, its pieces of surface in world
-/// space.
-fn claim_texels(scene: &Scene, unwrap: &Unwrap, atlas: &crate::unwrap::AtlasInfo) -> (Vec<Option<Claim>>, Pieces) {
+/// space; per texel of a squeezed chart, the faces it holds.
+fn claim_texels(
+    scene: &Scene,
+    unwrap: &Unwrap,
+    atlas: &crate::unwrap::AtlasInfo,
+) -> (Vec<Option<Claim>>, Pieces, Squeezed) {
     let (w, h) = (atlas.width, atlas.height);
     let size = Vec2::new(w as f32, h as f32);
     let mut claims: Vec<Option<Claim>> = (0..w * h).map(|_| None).collect();
     let mut pieces = Pieces::new();
+    let mut squeezed = Squeezed::new();
     for &ii in &atlas.instances {
         let inst = &scene.instances[ii];
         let u = &unwrap.uvs[ii];
         let emits = scene.materials[inst.material].emission.max_element() > 0.0;
         for tri in 0..inst.triangle_count() {
+            let thin = atlas.squeezed.get(u.chart[tri] as usize).copied().unwrap_or(false);
             let px = u.corners(tri).map(|c| c * size);
             let uv_area = 0.5 * (px[1] - px[0]).perp_dot(px[2] - px[0]).abs();
             let [a, b, c] = inst.triangle(tri);
@@ -158,6 +188,12 @@ fn claim_texels(scene: &Scene, unwrap: &Unwrap, atlas: &crate::unwrap::AtlasInfo
                         })
                         .collect();
                     pieces.entry(y * w + x).or_default().push(world);
+                }
+                if thin {
+                    let bary = barycentric(px, centroid);
+                    let point = a * bary.x + b * bary.y + c * bary.z;
+                    let piece = SqueezedPiece { instance: ii as u32, triangle: tri as u32, area: cov * scale, point };
+                    squeezed.entry(y * w + x).or_default().push(piece);
                 }
                 let slot = &mut claims[(y * w + x) as usize];
                 match slot {
@@ -183,7 +219,7 @@ fn claim_texels(scene: &Scene, unwrap: &Unwrap, atlas: &crate::unwrap::AtlasInfo
             });
         }
     }
-    (claims, pieces)
+    (claims, pieces, squeezed)
 }
 
 /// The element of texel (x, y) of atlas `ai`, sampled at the centroid of its claiming triangle's
@@ -356,10 +392,17 @@ fn is_buried(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> bool {
 /// grid of bars, lost 0.61 % of its light in the audit.
 fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
     use rayon::prelude::*;
-    let moved: Vec<Option<(Vec3, f32)>> = t
+    let pieces = &t.squeezed_pieces;
+    let moved: Vec<Option<Moved>> = t
         .elements
         .par_iter()
-        .map(|e| {
+        .enumerate()
+        .map(|(i, e)| {
+            let lo = pieces.partition_point(|(k, _)| (*k as usize) < i);
+            let hi = pieces.partition_point(|(k, _)| (*k as usize) <= i);
+            if lo < hi {
+                return squeezed_visibility(e, &pieces[lo..hi], scene, tracer, offset);
+            }
             let inst = &scene.instances[e.instance as usize];
             let atlas = &unwrap.atlases[e.atlas as usize];
             let size = Vec2::new(atlas.width as f32, atlas.height as f32);
@@ -406,17 +449,70 @@ fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crat
             }
             let visible = open.len() as f32 / grid.len() as f32;
             let position = if buried { open[0] } else { e.position };
-            (buried || visible < 1.0).then_some((position, visible))
+            (buried || visible < 1.0).then_some(Moved { position, visible, onto: None })
         })
         .collect();
     for (e, m) in t.elements.iter_mut().zip(moved) {
-        if let Some((p, visible)) = m {
-            e.position = p;
-            e.area *= visible;
+        if let Some(m) = m {
+            e.position = m.position;
+            e.area *= m.visible;
+            if let Some((instance, triangle, n)) = m.onto {
+                (e.instance, e.triangle, e.face_normal, e.normal) = (instance, triangle, n, n);
+            }
             t.relocated += 1;
         }
     }
     // Patch areas are summed again from their elements' by the split that follows.
+}
+
+/// Where a texel partly inside geometry samples, and the visible share of its area; `onto` is the
+/// face it moved to (instance, triangle, face normal) when that is another face.
+struct Moved {
+    position: Vec3,
+    visible: f32,
+    onto: Option<(u32, u32, Vec3)>,
+}
+
+/// The burial probe of a squeezed texel, face by face: each face's share is probed at its
+/// centroid (lifted along its own normal), the buried shares are taken off the area, and the
+/// sample point moves to the largest open share when its own is buried or smaller. A bolt's
+/// point chart holds the face it stands on, inside the slab below it; a strip's texel holds
+/// stretches of one thin face, each probed where it is. All buried: the texel keeps its point and
+/// area, as the grid probe does. (The grid probe maps a texel's points through the face's
+/// squeezed UVs, a texel's width off the row landing metres off the face.)
+fn squeezed_visibility(
+    e: &Element,
+    pieces: &[(u32, SqueezedPiece)],
+    scene: &Scene,
+    tracer: &crate::trace::Tracer,
+    offset: f32,
+) -> Option<Moved> {
+    let total: f32 = pieces.iter().map(|(_, p)| p.area).sum();
+    let mut open_area = 0.0f32;
+    let mut best: Option<(f32, &SqueezedPiece, Vec3)> = None;
+    let mut own_open = true;
+    for (_, p) in pieces {
+        let n = scene.instances[p.instance as usize].face_normal(p.triangle as usize);
+        let open = !is_buried(tracer, p.point + n * offset, n);
+        if open {
+            open_area += p.area;
+            if best.is_none_or(|(a, _, _)| p.area > a) {
+                best = Some((p.area, p, n));
+            }
+        } else if p.instance == e.instance && p.triangle == e.triangle {
+            own_open = false;
+        }
+    }
+    let (_, piece, n) = best?;
+    let own_is_best = own_open && piece.instance == e.instance && piece.triangle == e.triangle;
+    if own_is_best && open_area >= total {
+        return None;
+    }
+    let visible = if total > 0.0 { (open_area / total).min(1.0) } else { 1.0 };
+    if own_is_best {
+        return Some(Moved { position: e.position, visible, onto: None });
+    }
+    Some(Moved { position: piece.point, visible, onto: Some((piece.instance, piece.triangle, n)) })
 }
 
 /// Splits every patch into groups of elements that see each other, so that no patch spans an

@@ -102,6 +102,11 @@ pub struct AtlasInfo {
     /// UVs. Dilation fills a footprint's uncovered texels from its own chart only.
     #[serde(skip)]
     pub owner: Vec<u32>,
+    /// Per chart id, whether its texels are squeezed (point charts and strips: a texel
+    /// holds faces squeezed within [`charts::POINT_HALF`] of its centre row, so a point of the
+    /// texel off that row is on no face); empty for kept UVs.
+    #[serde(skip)]
+    pub squeezed: Vec<bool>,
 }
 
 /// The unwrap of a whole scene.
@@ -224,16 +229,17 @@ pub const LEVEL_AREA: f64 = 4096.0;
 
 /// How many times the texel budget a level's surface may take at its level density; past that,
 /// the texels of this many budgets are spread over it.
-pub const LEVEL_BUDGET_FACTOR: f64 = 40.0;
+pub const LEVEL_BUDGET_FACTOR: f64 = 48.0;
 
-/// A level's density at the default budget (16,384 texels), texels per metre: 33 cm texels.
-pub const LEVEL_DENSITY: f32 = 3.0;
+/// A level's density at the default budget (16,384 texels), texels per metre: 31 cm texels.
+pub const LEVEL_DENSITY: f32 = 3.2;
 
 /// The level density the presets set for their budget: [`LEVEL_DENSITY`] at 16,384 texels,
-/// scaling as the square root of the budget (draft 2,048: 1.06; high 32,768: 4.24; ultra 65,536:
-/// 6 texels per metre). At 3 texels per metre the shared level pandora's charts cover 1.27 times
-/// its surface × density² and its median chart holds 36 texels; at the 1.67 texels per metre that
-/// 16,384 × 12 texels gave it, 1.46 times and 16 (tools/README.md).
+/// scaling as the square root of the budget (draft 2,048: 1.13; high 32,768: 4.53; ultra 65,536:
+/// 6.4 texels per metre). At 3.2 texels per metre the shared level pandora's charts cover 1.27
+/// times its surface × density² and its median chart holds 42 texels, the synthetic level's 1.29
+/// and 18; at the 1.67 texels per metre that 16,384 × 12 texels gave pandora, 1.46 times and 16
+/// (tools/README.md).
 pub fn level_density(budget: u32) -> f32 {
     LEVEL_DENSITY * (budget as f32 / 16384.0).sqrt()
 }
@@ -283,6 +289,7 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
                 stats: None,
                 material_stats: Vec::new(),
                 owner: Vec::new(),
+                squeezed: Vec::new(),
             };
             pages.push((vec![g], page));
         }
@@ -439,6 +446,7 @@ fn assemble(
             stats: page.stats,
             material_stats: page.material_stats,
             owner: page.owner,
+            squeezed: page.squeezed,
         });
     }
     Unwrap {
@@ -823,6 +831,7 @@ struct PageLayout {
     stats: Option<AtlasStats>,
     material_stats: Vec<AtlasStats>,
     owner: Vec<u32>,
+    squeezed: Vec<bool>,
 }
 
 /// Per-atlas figures for the report and the bench.
@@ -942,5 +951,11 @@ fn layout(scene: &Scene, members: &[(&[usize], &Charted)], packed: &pack::Packed
     for m in &mut material_stats {
         m.utilization = stats.utilization;
     }
-    PageLayout { uvs, width: w, height: h, stats: Some(stats), material_stats, owner }
+    // Chart ids: the members' charts in order, then one per member for its faces with no area.
+    let mut squeezed: Vec<bool> = members
+        .iter()
+        .flat_map(|(_, c)| c.charts.iter().map(|c| matches!(c.kind, ChartKind::Point | ChartKind::Strip)))
+        .collect();
+    squeezed.resize(total_charts + members.len(), false);
+    PageLayout { uvs, width: w, height: h, stats: Some(stats), material_stats, owner, squeezed }
 }

@@ -21,7 +21,7 @@ fn pandora_gets_surface_charts_tight_atlases_a_balanced_audit_and_a_preview_from
     let s = settings();
     let b = bake_in_memory(&path, &s).expect("pandora bakes");
     let r = &b.report;
-    // A level gets the preset's level density (71,000 m² at 3 texels per metre take fewer texels
+    // A level gets the preset's level density (71,000 m² at 3.2 texels per metre take fewer texels
     // than LEVEL_BUDGET_FACTOR budgets).
     let area: f64 = r.materials.iter().map(|m| m.area).sum();
     let level = bake::unwrap::level_density(s.unwrap.texel_budget);
@@ -79,7 +79,7 @@ fn pandora_in_shared_pages_fills_one_page_that_every_material_names_and_keeps_it
         serde_json::from_str(&std::fs::read_to_string(dir.path().join(f)).unwrap()).unwrap()
     };
     let (r, doc) = (read("report.json"), read("pandora.gltf"));
-    // 810,000 covered texels fit one page of 2048²: all 206 materials share it.
+    // 920,000 covered texels fit one page of 2048²: all 206 materials share it.
     let pages = r["pages"].as_array().unwrap();
     assert_eq!(pages.len(), 1, "{pages:?}");
     let page = &pages[0];

@@ -105,34 +105,6 @@ fn islands_under_a_texel_take_one_texel_each_and_keep_their_area() {
 }
 
 #[test]
-fn a_trim_thinner_than_a_texel_takes_one_row_for_all_its_faces_and_keeps_its_area() {
-    // A 4 m floor and a skirting trim 2 cm deep, 4 cm tall and 3.5 m long lying apart on it, at 3
-    // texels per metre: each of the trim's faces is thinner than a texel. One row of texels along
-    // it holds all of them (a row per face took four rows and two point charts for the ends).
-    let dir = tempfile::tempdir().unwrap();
-    let mut sb = common::SceneBuilder::default();
-    let m = sb.material(common::Mat::diffuse(0.5));
-    let v = |x: f32, z: f32| glam::Vec3::new(x, 0.0, z);
-    sb.quad([v(0.0, 4.0), v(4.0, 4.0), v(4.0, 0.0), v(0.0, 0.0)], m, 1);
-    sb.cube(glam::Vec3::new(0.25, 0.0, 0.25), glam::Vec3::new(0.27, 0.04, 3.75), m, false, 1);
-    let sc = scene::load(&sb.write(dir.path(), "trim.gltf")).unwrap();
-    let mut s = Settings::default();
-    s.unwrap.texels_per_unit = Some(3.0);
-    let uw = unwrap::unwrap(&sc, &s.unwrap).unwrap();
-    let (_, st) = only_atlas(&uw);
-    assert_eq!((st.flat_charts, st.strip_charts, st.point_charts, st.curved_charts), (1, 1, 0, 0));
-    let tx = raster::build(&sc, &uw, s.patch_size);
-    let floor_chart = uw.uvs[0].chart[0];
-    let trim: Vec<_> = tx.elements.iter().filter(|e| e.chart != floor_chart).collect();
-    // 3.5 m at 3 texels per metre: 10.5 texels, read in 12 texel centres of one row.
-    assert!(trim.iter().all(|e| e.y == trim[0].y), "one row");
-    assert!((11..=12).contains(&trim.len()), "{} texels", trim.len());
-    let area: f64 = trim.iter().map(|e| e.area as f64).sum();
-    let expected = 2.0 * (0.02 * 0.04 + 0.02 * 3.5 + 0.04 * 3.5);
-    assert!((area - expected).abs() < 1e-4, "the row's texels hold {area} m² of {expected}");
-}
-
-#[test]
 fn a_smooth_pillar_of_separate_quads_unwraps_into_a_few_curved_charts() {
     // An octagonal pillar (45° facets, radius 0.35 m, 4 m tall) in 8 rings, every quad its own
     // mesh: xatlas grows charts over shared vertices only, and unwelded it charted each of the 64
@@ -159,4 +131,39 @@ fn a_smooth_pillar_of_separate_quads_unwraps_into_a_few_curved_charts() {
     assert!(st.charts <= 4 && st.curved_charts == st.charts, "{st:?}");
     // 8.6 m² at 2 texels per metre call for 34 texels.
     assert!(st.border_overhead < 2.0, "{st:?}");
+}
+
+#[test]
+fn a_bolt_on_a_slab_counts_the_faces_it_shows_and_not_the_one_it_stands_on() {
+    // A 4 m slab 0.2 m thick (a closed box) with twelve 1 cm bolts standing on it: each bolt is a
+    // point chart whose one texel holds its six faces. The burial probe tests them face by face:
+    // the bottom face lies on the slab (its lifted point is inside the slab), so the texel counts
+    // the five open faces only. Probed on the texel's grid instead, points off the squeezed
+    // faces' row land nowhere near the bolt.
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = common::SceneBuilder::default();
+    let m = sb.material(common::Mat::diffuse(0.5));
+    sb.cube(glam::Vec3::new(0.0, -0.2, 0.0), glam::Vec3::new(4.0, 0.0, 4.0), m, false, 1);
+    for k in 0..12 {
+        let lo = glam::Vec3::new(0.3 * k as f32 + 0.2, 0.0, 1.0 + 0.1 * k as f32);
+        sb.cube(lo, lo + glam::Vec3::splat(0.01), m, false, 1);
+    }
+    let path = sb.write(dir.path(), "slab.gltf");
+    let s = Settings { sky: [1.0; 3], hemicube_resolution: 4, preview: false, ..Settings::default() };
+    let b = bake::bake_in_memory(&path, &s).unwrap();
+    let sc = scene::load(&path).unwrap();
+    let small = |i: u32| {
+        let inst = &sc.instances[i as usize];
+        let (lo, hi) = (0..inst.triangle_count())
+            .flat_map(|t| inst.triangle(t))
+            .fold((glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY), |(lo, hi), p| (lo.min(p), hi.max(p)));
+        (hi - lo).max_element() < 0.02
+    };
+    let bolts: Vec<_> = b.texels.elements.iter().filter(|e| small(e.instance)).collect();
+    assert_eq!(bolts.len(), 12, "one texel per bolt");
+    for e in bolts {
+        assert!((e.area - 5e-4).abs() < 1e-7, "a bolt's texel holds its five open faces: {} m²", e.area);
+        assert!(e.face_normal.y > -0.5, "it samples an open face, not the one on the slab: {}", e.face_normal);
+    }
+    assert!(b.report.energy.balance_error < 0.005, "{}", b.report.energy.balance_error);
 }
