@@ -111,13 +111,13 @@ impl Dsu {
 
 /// Welds corner positions closer than `eps`: returns a welded id per corner (3 per triangle) and
 /// the welded positions.
-pub(crate) fn weld(tris: &[Tri], eps: f64) -> (Vec<u32>, Vec<DVec3>) {
+pub(crate) fn weld(tris: impl IntoIterator<Item = [Vec3; 3]>, eps: f64) -> (Vec<u32>, Vec<DVec3>) {
     let cell = |p: DVec3| ((p.x / eps).floor() as i64, (p.y / eps).floor() as i64, (p.z / eps).floor() as i64);
     let mut grid: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
     let mut points: Vec<DVec3> = Vec::new();
-    let mut ids = Vec::with_capacity(tris.len() * 3);
+    let mut ids = Vec::new();
     for t in tris {
-        for p in t.p {
+        for p in t {
             let p = p.as_dvec3();
             let c = cell(p);
             let mut found = None;
@@ -288,7 +288,7 @@ struct Welded<'a> {
 
 impl<'a> Welded<'a> {
     fn new(tris: &'a [Tri], tol: Tol) -> Welded<'a> {
-        let (ids, points) = weld(tris, tol.weld);
+        let (ids, points) = weld(tris.iter().map(|t| t.p), tol.weld);
         let n = tris.len();
         let normal: Vec<DVec3> = (0..n)
             .map(|t| {

@@ -490,7 +490,6 @@ fn squeezed_visibility(
     let total: f32 = pieces.iter().map(|(_, p)| p.area).sum();
     let mut open_area = 0.0f32;
     let mut best: Option<(f32, &SqueezedPiece, Vec3)> = None;
-    let mut own_open = true;
     for (_, p) in pieces {
         let n = scene.instances[p.instance as usize].face_normal(p.triangle as usize);
         let open = !is_buried(tracer, p.point + n * offset, n);
@@ -499,12 +498,11 @@ fn squeezed_visibility(
             if best.is_none_or(|(a, _, _)| p.area > a) {
                 best = Some((p.area, p, n));
             }
-        } else if p.instance == e.instance && p.triangle == e.triangle {
-            own_open = false;
         }
     }
+    // The best share is an open one: the texel's own face is open when it is the best.
     let (_, piece, n) = best?;
-    let own_is_best = own_open && piece.instance == e.instance && piece.triangle == e.triangle;
+    let own_is_best = piece.instance == e.instance && piece.triangle == e.triangle;
     if own_is_best && open_area >= total {
         return None;
     }

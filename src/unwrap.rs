@@ -312,8 +312,8 @@ fn density(scene: &Scene, s: &UnwrapSettings) -> Result<(f32, bool, bool), Strin
         return Err("the scene's triangles have no surface area".into());
     }
     let triangles: usize = scene.instances.iter().map(|i| i.triangle_count()).sum();
-    let (spread, level_rule) = default_density(s.texel_budget, s.level_density, total_area, triangles);
-    let tpu = s.texels_per_unit.unwrap_or(spread);
+    let (density, level_rule) = default_density(s.texel_budget, s.level_density, total_area, triangles);
+    let tpu = s.texels_per_unit.unwrap_or(density);
     // Under the budget rule a material whose charts cover far more texels than its share gets a
     // lower density; a fixed density, or a level's, stays the same on every material.
     let refit = s.texels_per_unit.is_none() && !level_rule;
@@ -619,10 +619,8 @@ fn run_xatlas(
     let origin = if lo.is_finite() { lo } else { scene.bounds.0 };
     let tpu_x = tpu * extent;
     // Welded as the flat charts are: 10⁻⁶ of the faces' size, at most 1/100 texel.
-    let faces: Vec<charts::Tri> =
-        curved.iter().map(|&g| charts::Tri { slot: 0, tri: 0, p: tris[g as usize].p }).collect();
     let eps = (1e-6 * extent as f64).max(f64::MIN_POSITIVE).min(0.01 / tpu as f64);
-    let (ids, points) = charts::weld(&faces, eps);
+    let (ids, points) = charts::weld(curved.iter().map(|&g| tris[g as usize].p), eps);
     let origin = origin.as_dvec3();
     let positions: Vec<[f32; 3]> =
         points.iter().map(|p| ((*p - origin) / extent as f64).as_vec3().to_array()).collect();
