@@ -177,7 +177,7 @@ pub fn level_interpolation(spread: f32, stride: u32) -> Interpolation {
 }
 
 /// How many times the preset's interpolation spread a level takes (see [`level_interpolation`]).
-const LEVEL_SPREAD: f32 = 5.0;
+const LEVEL_SPREAD: f32 = 2.5;
 
 impl Settings {
     /// The interpolation a scene is gathered with: `interpolate` and `interpolate_stride`, or

@@ -109,3 +109,72 @@ fn a_plane_under_the_sky_casts_only_its_lattice_corners_and_every_texel_gets_pi_
         assert!(worst < 1e-4, "stride {stride}: a texel is {worst:e} off π·L");
     }
 }
+
+#[test]
+fn interpolation_judges_texels_by_an_estimate_of_all_their_light_not_its_first_bounce() {
+    // A grey room open to a uniform sky through its whole roof: the walls' first bounce (the sky
+    // they see) falls from the roof's edge to the floor, while the light the room reflects, a large
+    // share of the total at reflectance 0.7, fills it evenly. The estimate corners are judged by
+    // must follow the solved irradiance, which the first bounce alone does not.
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = common::SceneBuilder::default();
+    let grey = sb.material(common::Mat::diffuse(0.7));
+    let v = glam::Vec3::new;
+    let p = |x: f32, y: f32, z: f32| v(x * 4.0, y * 2.0, z * 4.0);
+    // Floor and four walls facing in; no roof.
+    let faces = [
+        [p(0., 0., 0.), p(1., 0., 0.), p(1., 0., 1.), p(0., 0., 1.)],
+        [p(0., 0., 0.), p(0., 1., 0.), p(1., 1., 0.), p(1., 0., 0.)],
+        [p(0., 0., 1.), p(1., 0., 1.), p(1., 1., 1.), p(0., 1., 1.)],
+        [p(0., 0., 0.), p(0., 0., 1.), p(0., 1., 1.), p(0., 1., 0.)],
+        [p(1., 0., 0.), p(1., 1., 0.), p(1., 1., 1.), p(1., 0., 1.)],
+    ];
+    for mut f in faces {
+        f.reverse();
+        sb.quad(f, grey, 4);
+    }
+    let path = sb.write(dir.path(), "open_room.gltf");
+    let mut s = settings(0.1);
+    s.sky = [1.0; 3];
+    let b = bake_in_memory(&path, &s).unwrap();
+    let n = b.texels.elements.len();
+    assert_eq!(b.rows.estimate.len(), n);
+    let lum = |v: glam::Vec3| (v.x + v.y + v.z) as f64 / 3.0;
+    let cast: Vec<usize> = (0..n).filter(|&e| b.rows.anchors[e].is_none() && b.rows.estimate[e] > 0.0).collect();
+    assert!(cast.len() > n / 10, "{} of {n} texels cast", cast.len());
+    let solved = cast.iter().map(|&e| lum(b.solution.irradiance[e])).sum::<f64>() / cast.len() as f64;
+    let off = |f: &dyn Fn(usize) -> f64| {
+        cast.iter().map(|&e| (f(e) - lum(b.solution.irradiance[e])).abs()).sum::<f64>() / cast.len() as f64 / solved
+    };
+    let estimate = off(&|e| b.rows.estimate[e] as f64);
+    let first = off(&|e| std::f64::consts::PI * b.rows.escaped[e] as f64);
+    eprintln!("mean |Δ| from the solved irradiance: estimate {estimate:.3}, first bounce {first:.3}");
+    assert!(estimate < 0.05, "the estimate is {estimate} off the solved irradiance");
+    assert!(first > 4.0 * estimate, "the first bounce is {first} off, the estimate {estimate}");
+}
+
+#[test]
+fn a_cell_with_a_corner_off_a_triangular_chart_blends_its_other_three() {
+    // One triangle under a uniform sky: its chart is not a rectangle, so the cells along its long
+    // edge have a corner off the chart. Their texels take the blend of the three corners on it
+    // (one weight zero, the others renormalised: still π·L) instead of casting.
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = common::SceneBuilder::default();
+    let grey = sb.material(common::Mat::diffuse(0.5));
+    let v = glam::Vec3::new;
+    sb.triangle([v(0., 0., 0.), v(0., 0., 1.), v(1., 0., 0.)], grey);
+    let path = sb.write(dir.path(), "triangle.gltf");
+    let mut s = settings(0.1);
+    s.unwrap.texel_budget = 1024;
+    s.sky = [1.0; 3];
+    s.interpolate_stride = 4;
+    let b = bake_in_memory(&path, &s).unwrap();
+    let three = b.rows.anchors.iter().flatten().filter(|a| a.w.iter().filter(|&&w| w == 0.0).count() == 1).count();
+    assert!(three > 0, "no texel blends three corners ({} interpolated)", b.rows.interpolated);
+    for a in b.rows.anchors.iter().flatten() {
+        assert!((a.w.iter().sum::<f32>() - 1.0).abs() < 1e-5, "{a:?}");
+    }
+    let worst =
+        b.solution.irradiance.iter().map(|h| (h.x as f64 / std::f64::consts::PI - 1.0).abs()).fold(0.0, f64::max);
+    assert!(worst < 1e-4, "a texel is {worst:e} off π·L");
+}

@@ -9,15 +9,25 @@ use rayon::prelude::*;
 /// Hemicube interpolation (after ands/lightmapper's selective interpolation): each chart is
 /// covered by cells of `stride` texels on a lattice of its own (starting at its first texel and
 /// ending at its last, so that a rectangular chart's borders are lattice lines too). The cells'
-/// corners cast first; a cell whose four corners are of the chart, unoccluded, facing the same
-/// way, and agree in first-bounce irradiance to `threshold` gives every texel inside it (of the
-/// same chart, unoccluded, facing the same way) the bilinear blend of the corners' hemicube
-/// gathers instead of a hemicube of its own. A cell that fails is split in four at its midpoints,
-/// whose new corners cast next, down to cells of adjacent texels. Shadow edges and contacts, where
-/// corners disagree, keep their own hemicubes; smooth light is cast at one texel in `stride`² .
+/// corners cast first; a cell whose corners (all four, or three where the fourth lies off the
+/// chart) are unoccluded, face the same way, and agree in estimated irradiance to `threshold`
+/// gives every texel inside it (of the same chart, unoccluded, facing the same way) the bilinear
+/// blend of the corners' hemicube gathers instead of a hemicube of its own (with three corners,
+/// the blend's weights renormalised over them). A cell that fails is split in four at its
+/// midpoints, whose new corners cast next, down to cells of adjacent texels. Shadow edges and
+/// contacts, where corners disagree, keep their own hemicubes; smooth light is cast at one texel
+/// in `stride`².
+///
+/// The irradiance corners are judged by is an estimate of all the light they will gather, not
+/// only its first bounce: after the first casts, a few sweeps of the system on their rows give
+/// every patch an estimated radiosity, and each cast texel's gather of it (with the sky) is what
+/// is compared. Judged by the first bounce alone, a room lit through a window refined wherever
+/// the window's direct light changed, even where the room's bounced light, the larger share there,
+/// made the total vary by little; and a corner that saw one sky pixel more than its neighbour
+/// split a cell in the dark.
 #[derive(Clone, Copy, Debug)]
 pub struct Interpolate<'a> {
-    /// Largest spread (max − min) of the corners' first-bounce irradiance, relative to their mean,
+    /// Largest spread (max − min) of the corners' estimated irradiance, relative to their mean,
     /// at which a cell is interpolated.
     pub threshold: f32,
     /// The coarsest cells' side in texels (2: every other texel casts at first).
@@ -180,10 +190,17 @@ impl<'t> Refinement<'t> {
         next
     }
 
-    /// Whether these cast texels (all present) face the same way, lost little to back faces and
-    /// agree in first-bounce irradiance.
+    /// Whether these cast texels (a cell's four corners, one of which may be off the chart, or an
+    /// edge's two ends) face the same way, lost little to back faces and agree in estimated
+    /// irradiance.
     fn agrees(&self, k: &[Option<u32>], i: &Interpolate, level: f64, probe: &[f64], lost: &[f32]) -> bool {
-        let Some(k) = k.iter().copied().collect::<Option<Vec<u32>>>() else { return false };
+        // A cell's corner may lie off the chart (a chart that is not a rectangle): the other three
+        // span it. Two ends of an edge must both be there.
+        let present: Vec<u32> = k.iter().flatten().copied().collect();
+        if present.len() < k.len() - (k.len() == 4) as usize {
+            return false;
+        }
+        let k = present;
         let el = &self.texels.elements;
         let n0 = el[k[0] as usize].normal;
         if k.iter().any(|&e| !self.cast[e as usize] || !usable(&el[e as usize]) || el[e as usize].normal.dot(n0) <= 0.9)
@@ -231,10 +248,14 @@ impl<'t> Refinement<'t> {
         }
     }
 
-    /// Gives each texel of the agreeing cell `c` that does not cast its corners' bilinear blend.
+    /// Gives each texel of the agreeing cell `c` that does not cast its corners' bilinear blend
+    /// (over the corners on the chart).
     fn fill(&mut self, c: &Cell) {
-        let Some(k) = self.corners(c).into_iter().collect::<Option<Vec<u32>>>() else { return };
-        let n0 = self.texels.elements[k[0] as usize].normal;
+        let corners = self.corners(c);
+        let Some(&any) = corners.iter().flatten().next() else { return };
+        let present = corners.map(|k| k.is_some());
+        let k = corners.map(|k| k.unwrap_or(any));
+        let n0 = self.texels.elements[any as usize].normal;
         let (wx, wy) = ((c.x1 - c.x0).max(1) as f32, (c.y1 - c.y0).max(1) as f32);
         for y in c.y0..=c.y1 {
             for x in c.x0..=c.x1 {
@@ -244,7 +265,17 @@ impl<'t> Refinement<'t> {
                     continue;
                 }
                 let (fx, fy) = ((x - c.x0) as f32 / wx, (y - c.y0) as f32 / wy);
-                let w = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
+                let mut w = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
+                for j in 0..4 {
+                    if !present[j] {
+                        w[j] = 0.0;
+                    }
+                }
+                let sum: f32 = w.iter().sum();
+                if sum <= 0.0 {
+                    continue;
+                }
+                w = w.map(|x| x / sum);
                 self.anchors[e as usize] = Some(Anchors { at: [k[0], k[1], k[2], k[3]], w });
             }
         }

@@ -2,6 +2,7 @@
 //! delta form factor goes to the patch the ray hits ("sum the pixels per patch"). Rows are sparse:
 //! an element sees few patches compared with all of them.
 
+use crate::raster::Texels;
 pub use crate::rows::{encode_row, RowEntries};
 use crate::rows::{RowStore, BLOCK_OVERHEAD};
 use glam::{DVec3, Vec3};
@@ -45,6 +46,10 @@ pub struct Rows {
     /// Per element (empty without interpolation): the cast texels whose hemicube gathers it
     /// blends instead of casting its own.
     pub anchors: Vec<Option<Anchors>>,
+    /// Per element (empty without interpolation): the irradiance (mean of R, G and B) by which
+    /// interpolation judged its hemicube's gather, the estimate of all the light it gathers
+    /// ([`Interpolate`]); zero where it cast no hemicube.
+    pub estimate: Vec<f32>,
     /// Per element: fraction of its hemicube that escapes the scene.
     pub escaped: Vec<f32>,
     /// Per element: fraction that lands on back faces, or on surface the lightmap does not cover;
@@ -197,13 +202,15 @@ pub fn compute(
         budget,
         step,
         interpolate,
-        // What the anchors' hemicubes gather first, by which interpolation judges them.
-        pb0: b0.map(|b0| patch_means(texels, &b0)),
+        // What the anchors' hemicubes gather first: by it they are judged until the estimate.
+        pb: b0.map(|b0| patch_means(texels, &b0)),
+        albedo: interpolate.map(|_| patch_albedo(texels)),
         sampling,
         with_sky,
         full: false,
         cast: 0,
         probe: vec![0.0f64; if interpolate.is_some() { n } else { 0 }],
+        reflected: vec![0.0f64; if interpolate.is_some() { n } else { 0 }],
         done,
     };
     match interpolate {
@@ -211,6 +218,7 @@ pub fn compute(
         Some(i) => {
             let (mut refine, first) = Refinement::new(texels, caster.unwrap, i.stride);
             pass.run(&first, &mut out);
+            pass.estimate(&first, &out);
             // Dark texels beside bright ones are told apart by the scene's light level, not their own.
             let level = first.iter().map(|&e| pass.probe[e]).sum::<f64>() / first.len().max(1) as f64;
             loop {
@@ -222,12 +230,26 @@ pub fn compute(
             }
             let rest = refine.leftovers();
             pass.run(&rest, &mut out);
+            out.estimate = pass.probe.iter().map(|&h| h as f32).collect();
             out.anchors = refine.finish(&mut out);
             done(out.interpolated as u64);
         }
     }
     out.rays = pass.cast as u64 * caster.cube.len() as u64;
     out
+}
+
+/// Sweeps of the estimate interpolation judges texels by ([`HemicubePass::estimate`]): each carries
+/// the uniform start's light one bounce further. On the shared level pandora at production density
+/// (1.28 M texels) 1, 2, 4 and 8 sweeps cast 188, 186, 190 and 200 M rays; 4 and 8 measured 4.60 %
+/// and 4.57 % error, a difference the measure does not resolve (only respacing hemicube 10's pixels
+/// moved it by 0.2 points).
+const ESTIMATE_SWEEPS: usize = 4;
+
+/// Per patch, its elements' mean reflectance, by area.
+fn patch_albedo(texels: &Texels) -> Vec<DVec3> {
+    let albedo: Vec<DVec3> = texels.elements.iter().map(|e| e.albedo.as_dvec3()).collect();
+    patch_means(texels, &albedo)
 }
 
 /// Every element's row to the sampled emitters, kept while they fit a quarter of `budget`. With
@@ -279,8 +301,11 @@ struct HemicubePass<'a, 'c> {
     budget: Option<usize>,
     step: usize,
     interpolate: Option<&'a Interpolate<'a>>,
-    /// Per patch, the mean first-bounce radiosity (with interpolation).
-    pb0: Option<Vec<DVec3>>,
+    /// Per patch (with interpolation), the radiosity the hemicubes' gathers are judged by: the
+    /// first-bounce radiosity, then the estimate ([`HemicubePass::estimate`]).
+    pb: Option<Vec<DVec3>>,
+    /// Per patch (with interpolation), the mean reflectance of its elements.
+    albedo: Option<Vec<DVec3>>,
     sampling: bool,
     with_sky: bool,
     /// The budget is spent: no more row is kept.
@@ -290,10 +315,71 @@ struct HemicubePass<'a, 'c> {
     /// First-bounce irradiance of every element cast so far (the anchors' tells whether a texel
     /// between them can be interpolated); empty without interpolation.
     probe: Vec<f64>,
+    /// Per element cast so far: the share of its hemicube that lands on patches, weighted by their
+    /// reflectance (what it gathers of light reflected everywhere alike).
+    reflected: Vec<f64>,
     done: &'a (dyn Fn(u64) + Sync),
 }
 
 impl HemicubePass<'_, '_> {
+    /// The estimate interpolation judges texels by (see [`Interpolate`]): every patch's radiosity
+    /// from the hemicubes cast so far (`cast`), `ESTIMATE_SWEEPS` sweeps of the
+    /// system on their rows from a start where every patch receives the scene's mean irradiance
+    /// (the first gather's, taken through the geometric series of the bounces at the reflectance
+    /// the hemicubes see). `probe` becomes each cast texel's estimated irradiance, and later casts
+    /// are judged by the same estimate.
+    fn estimate(&mut self, cast: &[usize], out: &Rows) {
+        let (Some(i), Some(pb0), Some(albedo)) = (self.interpolate, self.pb.as_ref(), self.albedo.as_ref()) else {
+            return;
+        };
+        let texels = self.caster.texels;
+        let count = cast.len().max(1) as f64;
+        let first = cast.iter().map(|&e| self.probe[e]).sum::<f64>() / count;
+        // The share of a hemicube that returns light, capped short of a closed white room's 1.
+        let returns = (cast.iter().map(|&e| self.reflected[e]).sum::<f64>() / count).min(0.99);
+        let mean = first / (1.0 - returns);
+        let sky = |e: usize| -> DVec3 {
+            let l = if self.with_sky { out.sky[e].as_dvec3() } else { i.sky.as_dvec3() * out.escaped[e] as f64 };
+            l * std::f64::consts::PI
+        };
+        let np = texels.patch_area.len();
+        let mut pb: Vec<DVec3> = (0..np).map(|p| pb0[p] + albedo[p] * mean).collect();
+        let caster = self.caster;
+        let mut h = vec![DVec3::ZERO; cast.len()];
+        for _ in 0..ESTIMATE_SWEEPS {
+            h.par_iter_mut().with_min_len(256).zip(cast).for_each(|(h, &e)| {
+                let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + pb[p as usize] * w as f64);
+                // A row a memory limit left out is cast again, as the solve does: the estimate, and
+                // so the lightmaps, do not depend on which rows were kept.
+                let gathered = match out.rows.get(e) {
+                    Some(row) => sum(row),
+                    None => caster.with_row(e, |bytes, _, _| sum(RowEntries::new(bytes))),
+                };
+                *h = gathered + sky(e);
+            });
+            let mut sums = vec![(DVec3::ZERO, 0.0f64); np];
+            let (mut all, mut area) = (DVec3::ZERO, 0.0);
+            for (&e, h) in cast.iter().zip(&h) {
+                let el = &texels.elements[e];
+                let a = el.area as f64;
+                let s = &mut sums[el.patch as usize];
+                s.0 += *h * a;
+                s.1 += a;
+                all += *h * a;
+                area += a;
+            }
+            // A patch none of whose texels cast yet receives the mean of those that did.
+            let mean = if area > 0.0 { all / area } else { DVec3::splat(mean) };
+            for (p, (sum, a)) in sums.iter().enumerate() {
+                pb[p] = pb0[p] + albedo[p] * if *a > 0.0 { *sum / *a } else { mean };
+            }
+        }
+        for (&e, h) in cast.iter().zip(&h) {
+            self.probe[e] = (h.x + h.y + h.z) / 3.0;
+        }
+        self.pb = Some(pb);
+    }
+
     fn run(&mut self, list: &[usize], out: &mut Rows) {
         let (caster, budget) = (self.caster, self.budget);
         for chunk in list.chunks(self.step) {
@@ -302,17 +388,21 @@ impl HemicubePass<'_, '_> {
             let mean = if kept > 0 { out.bytes as f64 / kept as f64 } else { 0.0 };
             self.full |= budget.is_some_and(|b| out.bytes as f64 + mean * chunk.len() as f64 > b as f64);
             let keep = !self.full;
-            let (interpolate, pb0, with_sky, done) = (self.interpolate, &self.pb0, self.with_sky, self.done);
+            let (interpolate, pb, albedo, with_sky, done) =
+                (self.interpolate, &self.pb, &self.albedo, self.with_sky, self.done);
             let made = in_blocks(chunk, keep, &|e, block| {
                 let r = caster.with_row(e, |bytes, entries, seen| {
-                    let h0 = match (interpolate, pb0) {
-                        (Some(i), Some(pb)) => {
-                            let h = RowEntries::new(bytes).fold(DVec3::ZERO, |h, (p, w)| h + pb[p as usize] * w as f64);
+                    let h0 = match (interpolate, pb, albedo) {
+                        (Some(i), Some(pb), Some(albedo)) => {
+                            let (h, a) = RowEntries::new(bytes).fold((DVec3::ZERO, 0.0), |(h, a), (p, w)| {
+                                let rho = albedo[p as usize];
+                                (h + pb[p as usize] * w as f64, a + (rho.x + rho.y + rho.z) / 3.0 * w as f64)
+                            });
                             let sky = if with_sky { seen.sky } else { i.sky.as_dvec3() * seen.escaped };
                             let h = h + sky * std::f64::consts::PI;
-                            (h.x + h.y + h.z) / 3.0
+                            ((h.x + h.y + h.z) / 3.0, a)
                         }
-                        _ => 0.0,
+                        _ => (0.0, 0.0),
                     };
                     block.extend_from_slice(bytes);
                     (entries, (seen, h0))
@@ -342,7 +432,7 @@ impl HemicubePass<'_, '_> {
                         out.sky[e] = seen.sky.as_vec3();
                     }
                     if !self.probe.is_empty() {
-                        self.probe[e] = h0;
+                        (self.probe[e], self.reflected[e]) = h0;
                     }
                 }
             }
