@@ -168,7 +168,8 @@ pub struct Interpolation {
 /// A preset's interpolation in a level: `LEVEL_SPREAD` times its spread on cells twice as wide
 /// (interpolation off stays off). A level's error is its texels' footprint, and its light varies
 /// slowly over most of a wall: on the shared level pandora at production density (3.9 texels per
-/// metre) this casts 0.66× the rays for 4.9 % more error (tools/curve/README.md).
+/// metre) this casts 190 M rays instead of the preset's 387 M for 4.60 % error instead of 4.47 %
+/// (crate docs, "A level's interpolation").
 pub fn level_interpolation(spread: f32, stride: u32) -> Interpolation {
     if spread <= 0.0 {
         return Interpolation { spread, stride };
@@ -890,9 +891,9 @@ impl Audit {
 }
 
 /// Bytes per element held beside the kept rows while they are (the pass's own buffers, about 70
-/// bytes; the solve's two f64 vectors and its f32 radiosity, 60; the lightmaps and the writer come
-/// after the rows are let go).
-const ROWS_RESERVE: f64 = 128.0;
+/// bytes; the solve's three f64 vectors, the Chebyshev semi-iteration's previous iterate among
+/// them, and its f32 radiosity, 84; the lightmaps and the writer come after the rows are let go).
+const ROWS_RESERVE: f64 = 160.0;
 
 /// Bytes the kept form-factor rows may take under a peak limit of `max_mib`: what is left after the
 /// memory in use now and [`ROWS_RESERVE`] per element.

@@ -69,13 +69,13 @@ struct Args {
     #[arg(long)]
     tolerance: Option<f64>,
     /// Hemicube interpolation: each chart's lattice cells (see --interpolate-stride) cast at their
-    /// corners first; a cell whose corners' first-bounce irradiance agrees within this relative
-    /// spread gives the texels inside it their bilinear blend instead of a hemicube of their own;
-    /// 0 casts every texel.
-    /// Default from --quality: 0.1 at medium; a level (as for --hemicube) takes five times the
-    /// preset's spread on cells of twice its stride (0.5 on cells of 4 at medium): on the shared
-    /// level pandora at 3.9 texels per metre 0.66× the rays for 4.9 % more error. Given
-    /// explicitly, this or --interpolate-stride holds everywhere.
+    /// corners first; a cell whose corners' estimated irradiance (all the light they gather, from
+    /// a few sweeps on the first casts' rows) agrees within this relative spread gives the texels
+    /// inside it their bilinear blend instead of a hemicube of their own; 0 casts every texel.
+    /// Default from --quality: 0.1 at medium; a level (as for --hemicube) takes 2.5 times the
+    /// preset's spread on cells of twice its stride (0.25 on cells of 4 at medium): on the shared
+    /// level pandora at 3.9 texels per metre 190 M rays instead of 387 M for 4.60 % error instead
+    /// of 4.47 %. Given explicitly, this or --interpolate-stride holds everywhere.
     #[arg(long, value_name = "SPREAD", value_parser = parse_spread)]
     interpolate: Option<f32>,
     /// The side in texels of the coarsest interpolation cells: their corners cast first, and a cell

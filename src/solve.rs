@@ -6,6 +6,16 @@
 //! at the rate q ≈ ρ·(1 − escape); the remaining error after a sweep whose change was r is about
 //! r·q/(1 − q), which is what the stopping test bounds, so a slowly converging scene (ρ near 1)
 //! is not stopped early by a small per-sweep change.
+//!
+//! Where three plain sweeps show a rate between 0.3 and 0.95 (most scenes: a level, a lit room),
+//! the sweeps from the fourth on are steps of the Chebyshev semi-iteration on [−σ, σ], σ the rate
+//! read off them (5 % up): by reciprocity (Aᵢ·Fᵢⱼ = Aⱼ·Fⱼᵢ) M = ρ·F is similar to a symmetric
+//! matrix, up to the hemicube's quadrature, so its eigenvalues are real and lie in [−σ, σ] (two
+//! facing walls passing light back and forth give the negative ones), and light falls by
+//! σ/(1 + √(1 − σ²)) a sweep instead of σ: 0.46 instead of 0.67 on the shared level pandora, 14
+//! sweeps to the tolerance 1e-4 instead of 16 (5.9e-5 off the power of a solve to 1e-7, which
+//! takes 33). An eigenvalue beyond σ but inside (−1, 1) still decays, more slowly. The stopping
+//! test bounds the error by the residual over 1 − σ.
 
 use crate::formfactor::patch_means;
 use crate::raster::Texels;
@@ -73,7 +83,8 @@ fn change_and_power(texels: &Texels, y: &[DVec3], x: &impl Fn(usize) -> DVec3) -
 /// per-channel ratio q of successive changes has settled, the remaining geometric tail
 /// Δ·q/(1 − q) is added at once (Aitken extrapolation along the dominant mode, the role of the
 /// "ambient" or overshooting term of progressive radiosity), and plain sweeps continue from
-/// there; the tolerance is only tested after a plain sweep. When q stays at 1 (a closed scene that
+/// there; the tolerance is only tested after a plain sweep (the Chebyshev semi-iteration, in the
+/// module docs, takes over instead where the rate is under 0.95). When q stays at 1 (a closed scene that
 /// reflects everything has no finite solution) the solve stops with `converged: false` and
 /// finite values instead of iterating forever.
 pub fn solve(
@@ -94,6 +105,7 @@ pub fn solve(
     let mut converged = false;
     let mut rate = Rate::default();
     let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
+    let mut chebyshev: Option<Chebyshev> = None;
     loop {
         let pb = patch_means(texels, &b);
         // The previous sweep's irradiance is not needed while the next is gathered.
@@ -116,10 +128,32 @@ pub fn solve(
             if p.y > 0.0 { c.y / p.y } else { 0.0 },
             if p.z > 0.0 { c.z / p.z } else { 0.0 },
         );
-        let (residual_now, f) = rate.step(c, rel);
-        residual = residual_now;
         last_change = rel.max_element();
-        if f == DVec3::ZERO {
+        let f = if let Some(cheb) = chebyshev.as_ref() {
+            // The error is at most the residual over 1 − σ (the step that follows only lowers
+            // it; counting that on the rate's theory or its observed fall stopped pandora a sweep
+            // early, 1.2e-4 off a tight solve's power at tolerance 1e-4).
+            residual = last_change / (1.0 - cheb.sigma);
+            DVec3::ZERO
+        } else {
+            let (residual_now, f) = rate.step(c, rel);
+            residual = residual_now;
+            f
+        };
+        if let Some(cheb) = chebyshev.as_mut() {
+            let w = cheb.next_weight();
+            b.par_iter_mut().zip(cheb.previous.par_iter_mut()).with_min_len(256).enumerate().for_each(|(k, (b, p))| {
+                let x = (next(k) * w + *p * (1.0 - w)).max(DVec3::ZERO);
+                *p = *b;
+                *b = x;
+            });
+        } else if let Some(sigma) = rate.chebyshev_sigma(sweeps) {
+            // The rate has been read off three sweeps: from here each sweep is a step of the
+            // Chebyshev semi-iteration on [−σ, σ] (this sweep the plain one it starts from).
+            let previous = b.clone();
+            b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
+            chebyshev = Some(Chebyshev { sigma, weight: 1.0, previous });
+        } else if f == DVec3::ZERO {
             b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
         } else {
             b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| {
@@ -131,7 +165,8 @@ pub fn solve(
             note = Some("the iteration diverged".to_string());
             break;
         }
-        if rate.since_extrapolation > 0 && rate.hist.len() >= 2 && residual < s.tolerance {
+        let settled = chebyshev.is_some() || (rate.since_extrapolation > 0 && rate.hist.len() >= 2);
+        if settled && residual < s.tolerance {
             converged = true;
             break;
         }
@@ -152,6 +187,25 @@ pub fn solve(
     Solution { radiosity, irradiance, sweeps, last_change, residual, converged, note }
 }
 
+/// The Chebyshev semi-iteration (Golub and Varga 1961) for B = E + M·B where M's eigenvalues lie in
+/// [−σ, σ]: x_{k+1} = ω_{k+1}·(E + M·x_k) + (1 − ω_{k+1})·x_{k−1}, with ω_2 = 1/(1 − σ²/2) and
+/// ω_{k+1} = 1/(1 − σ²·ω_k/4). Its error falls by σ/(1 + √(1 − σ²)) a sweep instead of σ.
+struct Chebyshev {
+    sigma: f64,
+    /// The last weight used (1 for the plain sweep the iteration starts from).
+    weight: f64,
+    /// The iterate before the current one.
+    previous: Vec<DVec3>,
+}
+
+impl Chebyshev {
+    fn next_weight(&mut self) -> f64 {
+        let s2 = self.sigma * self.sigma;
+        self.weight = if self.weight == 1.0 { 1.0 / (1.0 - s2 / 2.0) } else { 1.0 / (1.0 - s2 * self.weight / 4.0) };
+        self.weight
+    }
+}
+
 /// The solve's convergence rate: per-channel absolute changes since the last extrapolation, the
 /// settled rate of the dominant mode, and how long the rate has stayed at 1.
 #[derive(Default)]
@@ -163,6 +217,34 @@ struct Rate {
 }
 
 impl Rate {
+    /// The σ the Chebyshev semi-iteration runs with once three plain sweeps have shown the rate:
+    /// the largest ratio of successive changes over them, 5 % up (a σ above the true one only
+    /// slows the iteration; one below it leaves modes between the two to the plain rate). `None`
+    /// before, after an extrapolation, where the rate has settled already, or where light
+    /// converges so slowly (0.95 and up: ρ near 1,
+    /// scenes that may have no finite solution) or so fast (under 0.3) that the extrapolation and
+    /// plain sweeps are left to it.
+    fn chebyshev_sigma(&self, sweeps: u32) -> Option<f64> {
+        if sweeps != 4 || self.hist.len() != 4 || self.since_extrapolation != 4 {
+            return None;
+        }
+        let h = &self.hist;
+        let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { 0.0 };
+        let ratios: Vec<f64> = (1..4)
+            .map(|k| {
+                let (a, b) = (h[k], h[k - 1]);
+                ratio(a.x, b.x).max(ratio(a.y, b.y)).max(ratio(a.z, b.z))
+            })
+            .collect();
+        // One slow mode already rules (a white furnace, any uniform room): the extrapolation
+        // removes it at once, where the semi-iteration would take sweeps.
+        if ratios[2] > 0.5 && (ratios[2] - ratios[1]).abs() < 2e-3 * ratios[2] {
+            return None;
+        }
+        let q = ratios.iter().copied().fold(0.0, f64::max);
+        (0.3..0.95).contains(&q).then(|| (q * 1.05).min(0.99))
+    }
+
     /// Takes a sweep's absolute change `c` and relative change `rel` (per channel); returns the
     /// estimated remaining error and the per-channel extrapolation factor (zero: a plain sweep).
     fn step(&mut self, c: DVec3, rel: DVec3) -> (f64, DVec3) {
@@ -207,5 +289,81 @@ impl Rate {
             }
         }
         (residual, f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::raster::Element;
+
+    /// `n` elements of unit area, each its own patch, with reflectance `rho` and element 0 emitting.
+    fn chain(n: usize, rho: f32) -> Texels {
+        let element = |k: usize| Element {
+            atlas: 0,
+            x: k as u32,
+            y: 0,
+            position: Vec3::ZERO,
+            normal: Vec3::Z,
+            face_normal: Vec3::Z,
+            area: 1.0,
+            albedo: Vec3::splat(rho),
+            emission: if k == 0 { Vec3::splat(1.0 / std::f32::consts::PI) } else { Vec3::ZERO },
+            instance: 0,
+            triangle: 0,
+            chart: 0,
+            patch: k as u32,
+            straddles: false,
+            hidden: false,
+        };
+        Texels {
+            elements: (0..n).map(element).collect(),
+            patch_area: vec![1.0; n],
+            patch_start: (0..=n as u32).collect(),
+            patch_elements: (0..n as u32).collect(),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_spectrum_of_both_signs_converges_at_the_chebyshev_rate_to_the_exact_solution() {
+        // Patches in a row, each seeing its two neighbours with form factor a (reciprocal: a
+        // symmetric F whose eigenvalues 2a·cos(kπ/(n + 1)) fill (−2a, 2a), as facing walls that
+        // pass light back and forth give). Plain sweeps fall at ρ·2a = 0.72 per sweep.
+        let (n, rho, a) = (40usize, 0.9f32, 0.4f64);
+        let texels = chain(n, rho);
+        let gather = |pb: &[DVec3]| -> Vec<DVec3> {
+            (0..n)
+                .map(|i| {
+                    let left = if i > 0 { pb[i - 1] } else { DVec3::ZERO };
+                    let right = if i + 1 < n { pb[i + 1] } else { DVec3::ZERO };
+                    (left + right) * a
+                })
+                .collect()
+        };
+        let tolerance = 1e-6;
+        let s = SolveSettings { tolerance, max_sweeps: 1000 };
+        let sol = solve(&texels, &gather, &|_| Vec3::ZERO, &s);
+        assert!(sol.converged, "{:?}", sol.note);
+        // The exact answer: (I − ρF)·B = E, tridiagonal, by the Thomas algorithm.
+        let (off, e0) = (-(rho as f64) * a, 1.0);
+        let (mut c, mut d) = (vec![0.0; n], vec![0.0; n]);
+        for i in 0..n {
+            let rhs = if i == 0 { e0 } else { 0.0 };
+            let m = 1.0 - if i > 0 { off * c[i - 1] } else { 0.0 };
+            c[i] = off / m;
+            d[i] = (rhs - if i > 0 { off * d[i - 1] } else { 0.0 }) / m;
+        }
+        let mut exact = vec![0.0; n];
+        for i in (0..n).rev() {
+            exact[i] = d[i] - if i + 1 < n { c[i] * exact[i + 1] } else { 0.0 };
+        }
+        let power: f64 = exact.iter().sum();
+        let off_by: f64 = (0..n).map(|i| (sol.radiosity[i].x as f64 - exact[i]).abs()).sum::<f64>() / power;
+        let q = rho as f64 * 2.0 * a * (std::f64::consts::PI / (n + 1) as f64).cos();
+        let plain = ((tolerance * (1.0 - q) / q).ln() / q.ln()).ceil() as u32;
+        eprintln!("{} sweeps (plain iteration about {plain}), {off_by:.2e} off the exact power", sol.sweeps);
+        assert!(off_by < tolerance, "{off_by:e} off the exact solution");
+        assert!(sol.sweeps * 2 <= plain, "{} sweeps where plain iteration takes about {plain}", sol.sweeps);
     }
 }

@@ -66,10 +66,10 @@ EXTRA_SWEEPS = {"texel-budget@hemicube24": ({"hemicube": 24}, "texel-budget", [2
 SPP_FACTOR = {"cornell": 1, "yard": 8, "lamps": 1, "pandora": 1}
 # The shared level (pandora, under a uniform sky): the default preset, and knobs swept around the
 # production density (--texel-budget 1048576: 1.25 M texels, 3.9 texels per metre) with what a
-# level casts by default (hemicube 12, spread 0.5 on cells of 4; the knobs are given explicitly).
+# level casts by default (hemicube 12, spread 0.25 on cells of 4; the knobs are given explicitly).
 LEVEL = os.path.join(os.path.dirname(REPO), "shared", "scenes", "calinou_pandora", "pandora.gltf")
-LEVEL_BASE = {"texel-budget": 1048576, "hemicube": 12, "interpolate": 0.5, "interpolate-stride": 4}
-LEVEL_SWEEPS = {"hemicube": [8, 12, 16], "interpolate": [0.1, 0.3, 0.5, 1.0]}
+LEVEL_BASE = {"texel-budget": 1048576, "hemicube": 12, "interpolate": 0.25, "interpolate-stride": 4}
+LEVEL_SWEEPS = {"hemicube": [8, 12, 16], "interpolate": [0.1, 0.25, 0.5, 1.0]}
 QUICK_SWEEPS = {"texel-budget": [1024, 4096], "hemicube": [8, 16], "patch-size": [2], "tolerance": [1e-2],
                 "interpolate": [0.3], "emitter-sampling": ["off"]}
 

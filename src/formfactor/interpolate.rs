@@ -138,7 +138,7 @@ impl<'t> Refinement<'t> {
         [self.at(c, c.x0, c.y0), self.at(c, c.x1, c.y0), self.at(c, c.x0, c.y1), self.at(c, c.x1, c.y1)]
     }
 
-    /// Judges every pending cell by its corners' first-bounce irradiance `probe` (and what they
+    /// Judges every pending cell by its corners' estimated irradiance `probe` (and what they
     /// lost to back faces): a cell that agrees interpolates its texels, one that does not is split.
     /// Returns the elements that cast next (the split cells' new corners), in element order.
     pub(super) fn step(&mut self, i: &Interpolate, level: f64, probe: &[f64], lost: &[f32]) -> Vec<usize> {
