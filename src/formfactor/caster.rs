@@ -405,7 +405,9 @@ impl<'a> Caster<'a> {
         h
     }
 
-    fn gather_own(&self, rows: &Rows, e: usize, patch_b: &[DVec3]) -> DVec3 {
+    /// Element `e`'s gather of `patch_b` through its kept row, or its row cast again where it was
+    /// not kept.
+    pub(super) fn gather_own(&self, rows: &Rows, e: usize, patch_b: &[DVec3]) -> DVec3 {
         let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + patch_b[p as usize] * w as f64);
         match rows.row(e) {
             Some(row) => sum(row),

@@ -348,13 +348,9 @@ impl HemicubePass<'_, '_> {
         let mut h = vec![DVec3::ZERO; cast.len()];
         for _ in 0..ESTIMATE_SWEEPS {
             h.par_iter_mut().with_min_len(256).zip(cast).for_each(|(h, &e)| {
-                let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + pb[p as usize] * w as f64);
                 // A row a memory limit left out is cast again, as the solve does: the estimate, and
                 // so the lightmaps, do not depend on which rows were kept.
-                let gathered = match out.rows.get(e) {
-                    Some(row) => sum(row),
-                    None => caster.with_row(e, |bytes, _, _| sum(RowEntries::new(bytes))),
-                };
+                let gathered = caster.gather_own(out, e, &pb);
                 *h = gathered + sky(e);
             });
             let mut sums = vec![(DVec3::ZERO, 0.0f64); np];
