@@ -178,3 +178,37 @@ fn a_cell_with_a_corner_off_a_triangular_chart_blends_its_other_three() {
         b.solution.irradiance.iter().map(|h| (h.x as f64 / std::f64::consts::PI - 1.0).abs()).fold(0.0, f64::max);
     assert!(worst < 1e-4, "a texel is {worst:e} off π·L");
 }
+
+#[test]
+fn a_finest_cell_with_two_corners_on_the_chart_blends_them_by_distance() {
+    // A long, shallow triangle: along its long edge the smallest cells (2 × 2 texel steps) keep
+    // only two corners on the chart. Where those agree, the cell's texels on the chart blend the two by
+    // inverse squared distance (two weights, the other two zero) instead of casting.
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = common::SceneBuilder::default();
+    let grey = sb.material(common::Mat::diffuse(0.5));
+    let v = glam::Vec3::new;
+    sb.triangle([v(0., 0., 0.), v(0., 0., 0.3), v(1., 0., 0.)], grey);
+    let path = sb.write(dir.path(), "triangle.gltf");
+    let mut s = settings(0.1);
+    s.unwrap.texel_budget = 1024;
+    s.sky = [1.0; 3];
+    s.interpolate_stride = 2;
+    let b = bake_in_memory(&path, &s).unwrap();
+    let pairs: Vec<_> = b
+        .rows
+        .anchors
+        .iter()
+        .flatten()
+        .filter(|a| a.w[2] == 0.0 && a.w[3] == 0.0 && a.w[0] > 0.0 && a.w[1] > 0.0 && a.at[0] != a.at[1])
+        .collect();
+    assert!(!pairs.is_empty(), "no texel blends two corners ({} interpolated)", b.rows.interpolated);
+    for a in &pairs {
+        assert!((a.w[0] + a.w[1] - 1.0).abs() < 1e-5, "{a:?}");
+        // Both anchors cast their own hemicubes.
+        assert!(b.rows.anchors[a.at[0] as usize].is_none() && b.rows.anchors[a.at[1] as usize].is_none());
+    }
+    let worst =
+        b.solution.irradiance.iter().map(|h| (h.x as f64 / std::f64::consts::PI - 1.0).abs()).fold(0.0, f64::max);
+    assert!(worst < 1e-4, "a texel is {worst:e} off π·L");
+}

@@ -46,6 +46,12 @@ fn main() {
         large(root);
         return;
     }
+    // `--coherence`: raw traversal of a level's hemicube rays, a texel's at a time or a
+    // direction's for a run of neighbouring texels at a time.
+    if std::env::args().any(|a| a == "--coherence") {
+        coherence(root);
+        return;
+    }
     // `--production`: pandora from the default density to production density (1.25 M texels).
     if std::env::args().any(|a| a == "--production") {
         production(root);
@@ -307,6 +313,60 @@ fn large(root: &Path) {
 /// The shared level pandora under `--sky 1,1,1` from the default budget to production density
 /// (`--texel-budget 1048576`: 1.25 M texels, 3.9 texels per metre): rays per texel, the stages'
 /// times, the peak, and how the cost grows with the texels (one bake each).
+/// Raw closest-hit traversal of pandora's hemicube rays (hemicube 12, the first 200k texels at
+/// the default density): every texel's rays in turn, against runs of `run` neighbouring texels
+/// (element order follows the charts' rows) traced one direction at a time. Medians of 5
+/// interleaved runs.
+fn coherence(root: &Path) {
+    let path = root.join("../shared/scenes/calinou_pandora/pandora.gltf");
+    let settings = Settings { sky: [1.0; 3], ..Default::default() };
+    let sc = scene::load(&path).expect("scene loads");
+    let uw = unwrap::unwrap(&sc, &settings.unwrap).expect("unwraps");
+    let mut tx = raster::build(&sc, &uw, settings.patch_size);
+    let tracer = Tracer::build(&sc);
+    let cube = Hemicube::new(12);
+    let ff = form_factor_settings(&sc, &settings);
+    raster::prepare_for_gather(&mut tx, &sc, &uw, &tracer, ff.offset);
+    let frames: Vec<ElementFrame> = tx.elements.iter().take(200_000).map(|e| ElementFrame::new(e, &ff)).collect();
+    let rays = (frames.len() * cube.directions.len()) as f64;
+    println!(
+        "threads {}, {} texels, {} rays each\n",
+        rayon::current_num_threads(),
+        frames.len(),
+        cube.directions.len()
+    );
+    println!("| order | hits | time | Mray/s |");
+    println!("|---|---|---|---|");
+    let runs = [1usize, 4, 16, 64];
+    let mut times = vec![Vec::new(); runs.len()];
+    let mut hits = vec![0u64; runs.len()];
+    for _ in 0..5 {
+        for (k, &run) in runs.iter().enumerate() {
+            let t = Instant::now();
+            hits[k] = frames
+                .par_chunks(run)
+                .with_min_len((64 / run).max(1))
+                .map(|group| {
+                    let mut n = 0u64;
+                    for d in &cube.directions {
+                        for f in group {
+                            n += tracer.closest(f.origin, f.direction(*d)).is_some() as u64;
+                        }
+                    }
+                    n
+                })
+                .sum();
+            times[k].push(t.elapsed().as_secs_f64());
+        }
+    }
+    for (k, &run) in runs.iter().enumerate() {
+        let m = median(times[k].clone());
+        let order =
+            if run == 1 { "texel by texel".to_string() } else { format!("direction by direction over {run} texels") };
+        println!("| {order} | {} | {m:.3} s | {:.2} |", hits[k], rays / m / 1e6);
+    }
+}
+
 fn production(root: &Path) {
     let exe = bake_exe();
     let input = root.join("../shared/scenes/calinou_pandora/pandora.gltf");

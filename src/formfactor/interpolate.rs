@@ -14,7 +14,8 @@ use rayon::prelude::*;
 /// gives every texel inside it (of the same chart, unoccluded, facing the same way) the bilinear
 /// blend of the corners' hemicube gathers instead of a hemicube of its own (with three corners,
 /// the blend's weights renormalised over them). A cell that fails is split in four at its
-/// midpoints, whose new corners cast next, down to cells of adjacent texels. Shadow edges and
+/// midpoints, whose new corners cast next, down to cells of two texel steps (where two agreeing
+/// corners on the chart, the others off it, blend by inverse squared distance). Shadow edges and
 /// contacts, where corners disagree, keep their own hemicubes; smooth light is cast at one texel
 /// in `stride`².
 ///
@@ -200,7 +201,12 @@ impl<'t> Refinement<'t> {
         if present.len() < k.len() - (k.len() == 4) as usize {
             return false;
         }
-        let k = present;
+        self.all_agree(&present, i, level, probe, lost)
+    }
+
+    /// Whether the cast texels `k` face the same way, lost little to back faces and agree in
+    /// estimated irradiance.
+    fn all_agree(&self, k: &[u32], i: &Interpolate, level: f64, probe: &[f64], lost: &[f32]) -> bool {
         let el = &self.texels.elements;
         let n0 = el[k[0] as usize].normal;
         if k.iter().any(|&e| !self.cast[e as usize] || !usable(&el[e as usize]) || el[e as usize].normal.dot(n0) <= 0.9)
@@ -215,12 +221,33 @@ impl<'t> Refinement<'t> {
     }
 
     /// A failing cell of at most 2 × 2 texel steps: a texel halfway along one of its edges takes
-    /// the mean of the edge's two ends where they agree; every other texel of the cell casts.
+    /// the mean of the edge's two ends where they agree; where only two corners lie on the chart
+    /// (its edge crosses the cell) and they agree, the cell's texels on the chart blend the two by
+    /// inverse squared distance; every other texel of the cell casts.
     fn finest(&mut self, c: &Cell, i: &Interpolate, level: f64, probe: &[f64], lost: &[f32], next: &mut Vec<usize>) {
+        let at = [(c.x0, c.y0), (c.x1, c.y0), (c.x0, c.y1), (c.x1, c.y1)];
+        let present: Vec<(u32, (u32, u32))> =
+            self.corners(c).into_iter().zip(at).filter_map(|(k, xy)| k.map(|k| (k, xy))).collect();
+        let pair = match present[..] {
+            [a, b] if self.all_agree(&[a.0, b.0], i, level, probe, lost) => Some([a, b]),
+            _ => None,
+        };
         for y in c.y0..=c.y1 {
             for x in c.x0..=c.x1 {
                 let Some(e) = self.at(c, x, y) else { continue };
                 if self.cast[e as usize] || self.anchors[e as usize].is_some() {
+                    continue;
+                }
+                let n = self.texels.elements[e as usize].normal;
+                if let Some([(a, pa), (b, pb)]) =
+                    pair.filter(|p| self.texels.elements[p[0].0 as usize].normal.dot(n) > 0.9)
+                {
+                    // Corners are cast, so neither lies at this texel.
+                    let inverse =
+                        |(cx, cy): (u32, u32)| 1.0 / ((cx as f32 - x as f32).powi(2) + (cy as f32 - y as f32).powi(2));
+                    let (wa, wb) = (inverse(pa), inverse(pb));
+                    let w = [wa / (wa + wb), wb / (wa + wb), 0.0, 0.0];
+                    self.anchors[e as usize] = Some(Anchors { at: [a, b, a, b], w });
                     continue;
                 }
                 let inside_x = x > c.x0 && x < c.x1;
@@ -230,7 +257,6 @@ impl<'t> Refinement<'t> {
                     (false, true) => Some([self.at(c, x, c.y0), self.at(c, x, c.y1)]),
                     _ => None,
                 };
-                let n = self.texels.elements[e as usize].normal;
                 match ends {
                     Some(k)
                         if self.agrees(&k, i, level, probe, lost)
