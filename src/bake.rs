@@ -168,7 +168,7 @@ pub struct Interpolation {
 /// A preset's interpolation in a level: `LEVEL_SPREAD` times its spread on cells twice as wide
 /// (interpolation off stays off). A level's error is its texels' footprint, and its light varies
 /// slowly over most of a wall: on the shared level pandora at production density (3.9 texels per
-/// metre) this casts 190 M rays instead of the preset's 387 M for 4.60 % error instead of 4.47 %
+/// metre) this casts 186 M rays instead of the preset's 387 M for 4.60 % error instead of 4.47 %
 /// (crate docs, "A level's interpolation").
 pub fn level_interpolation(spread: f32, stride: u32) -> Interpolation {
     if spread <= 0.0 {

@@ -74,7 +74,7 @@ struct Args {
     /// inside it their bilinear blend instead of a hemicube of their own; 0 casts every texel.
     /// Default from --quality: 0.1 at medium; a level (as for --hemicube) takes 2.5 times the
     /// preset's spread on cells of twice its stride (0.25 on cells of 4 at medium): on the shared
-    /// level pandora at 3.9 texels per metre 190 M rays instead of 387 M for 4.60 % error instead
+    /// level pandora at 3.9 texels per metre 186 M rays instead of 387 M for 4.60 % error instead
     /// of 4.47 %. Given explicitly, this or --interpolate-stride holds everywhere.
     #[arg(long, value_name = "SPREAD", value_parser = parse_spread)]
     interpolate: Option<f32>,
