@@ -153,48 +153,49 @@ fn interpolation_judges_texels_by_an_estimate_of_all_their_light_not_its_first_b
     assert!(first > 4.0 * estimate, "the first bounce is {first} off, the estimate {estimate}");
 }
 
-#[test]
-fn a_cell_with_a_corner_off_a_triangular_chart_blends_its_other_three() {
-    // One triangle under a uniform sky: its chart is not a rectangle, so the cells along its long
-    // edge have a corner off the chart. Their texels take the blend of the three corners on it
-    // (one weight zero, the others renormalised: still π·L) instead of casting.
+/// One grey triangle, legs 1 and `height`, under a uniform sky of radiance 1, baked at 1024 texels
+/// with spread 0.1 on cells of `stride`.
+fn triangle_under_sky(height: f32, stride: u32) -> bake::Baked {
     let dir = tempfile::tempdir().unwrap();
     let mut sb = common::SceneBuilder::default();
     let grey = sb.material(common::Mat::diffuse(0.5));
     let v = glam::Vec3::new;
-    sb.triangle([v(0., 0., 0.), v(0., 0., 1.), v(1., 0., 0.)], grey);
+    sb.triangle([v(0., 0., 0.), v(0., 0., height), v(1., 0., 0.)], grey);
     let path = sb.write(dir.path(), "triangle.gltf");
     let mut s = settings(0.1);
     s.unwrap.texel_budget = 1024;
     s.sky = [1.0; 3];
-    s.interpolate_stride = 4;
-    let b = bake_in_memory(&path, &s).unwrap();
-    let three = b.rows.anchors.iter().flatten().filter(|a| a.w.iter().filter(|&&w| w == 0.0).count() == 1).count();
-    assert!(three > 0, "no texel blends three corners ({} interpolated)", b.rows.interpolated);
-    for a in b.rows.anchors.iter().flatten() {
-        assert!((a.w.iter().sum::<f32>() - 1.0).abs() < 1e-5, "{a:?}");
-    }
+    s.interpolate_stride = stride;
+    bake_in_memory(&path, &s).unwrap()
+}
+
+/// Nothing but the sky in view: every texel's irradiance is π·L, interpolated or cast.
+fn assert_every_texel_gets_pi_l(b: &bake::Baked) {
     let worst =
         b.solution.irradiance.iter().map(|h| (h.x as f64 / std::f64::consts::PI - 1.0).abs()).fold(0.0, f64::max);
     assert!(worst < 1e-4, "a texel is {worst:e} off π·L");
 }
 
 #[test]
+fn a_cell_with_a_corner_off_a_triangular_chart_blends_its_other_three() {
+    // One triangle under a uniform sky: its chart is not a rectangle, so the cells along its long
+    // edge have a corner off the chart. Their texels take the blend of the three corners on it
+    // (one weight zero, the others renormalised: still π·L) instead of casting.
+    let b = triangle_under_sky(1.0, 4);
+    let three = b.rows.anchors.iter().flatten().filter(|a| a.w.iter().filter(|&&w| w == 0.0).count() == 1).count();
+    assert!(three > 0, "no texel blends three corners ({} interpolated)", b.rows.interpolated);
+    for a in b.rows.anchors.iter().flatten() {
+        assert!((a.w.iter().sum::<f32>() - 1.0).abs() < 1e-5, "{a:?}");
+    }
+    assert_every_texel_gets_pi_l(&b);
+}
+
+#[test]
 fn a_finest_cell_with_two_corners_on_the_chart_blends_them_by_distance() {
     // A long, shallow triangle: along its long edge the smallest cells (2 × 2 texel steps) keep
-    // only two corners on the chart. Where those agree, the cell's texels on the chart blend the two by
-    // inverse squared distance (two weights, the other two zero) instead of casting.
-    let dir = tempfile::tempdir().unwrap();
-    let mut sb = common::SceneBuilder::default();
-    let grey = sb.material(common::Mat::diffuse(0.5));
-    let v = glam::Vec3::new;
-    sb.triangle([v(0., 0., 0.), v(0., 0., 0.3), v(1., 0., 0.)], grey);
-    let path = sb.write(dir.path(), "triangle.gltf");
-    let mut s = settings(0.1);
-    s.unwrap.texel_budget = 1024;
-    s.sky = [1.0; 3];
-    s.interpolate_stride = 2;
-    let b = bake_in_memory(&path, &s).unwrap();
+    // only two corners on the chart. Where those agree, the cell's texels on the chart blend the
+    // two by inverse squared distance (two weights, the other two zero) instead of casting.
+    let b = triangle_under_sky(0.3, 2);
     let pairs: Vec<_> = b
         .rows
         .anchors
@@ -208,7 +209,5 @@ fn a_finest_cell_with_two_corners_on_the_chart_blends_them_by_distance() {
         // Both anchors cast their own hemicubes.
         assert!(b.rows.anchors[a.at[0] as usize].is_none() && b.rows.anchors[a.at[1] as usize].is_none());
     }
-    let worst =
-        b.solution.irradiance.iter().map(|h| (h.x as f64 / std::f64::consts::PI - 1.0).abs()).fold(0.0, f64::max);
-    assert!(worst < 1e-4, "a texel is {worst:e} off π·L");
+    assert_every_texel_gets_pi_l(&b);
 }

@@ -39,6 +39,23 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// A scene's texels, unwrap, BVH and form-factor settings, prepared as a bake prepares them
+/// (visibility-split patches, straddling texels marked), with emitter sampling off so that the
+/// hemicube casts every ray a raw traversal of the same texels does.
+fn prepared(
+    path: &Path,
+    settings: &Settings,
+) -> (raster::Texels, unwrap::Unwrap, Tracer, formfactor::FormFactorSettings) {
+    let sc = scene::load(path).expect("scene loads");
+    let uw = unwrap::unwrap(&sc, &settings.unwrap).expect("unwraps");
+    let mut tx = raster::build(&sc, &uw, settings.patch_size);
+    let tracer = Tracer::build(&sc);
+    let mut ff = form_factor_settings(&sc, settings);
+    ff.sample_emitters = false;
+    raster::prepare_for_gather(&mut tx, &sc, &uw, &tracer, ff.offset);
+    (tx, uw, tracer, ff)
+}
+
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     // `--large`: the large scenes' tables alone (stage times and peaks, the unwrap's figures).
@@ -73,16 +90,8 @@ fn main() {
     let mut stage_rows = Vec::new();
     for path in &scenes {
         let name = path.file_name().unwrap().to_string_lossy().to_string();
-        let sc = scene::load(path).expect("scene loads");
-        let uw = unwrap::unwrap(&sc, &settings.unwrap).expect("unwraps");
-        let mut tx = raster::build(&sc, &uw, settings.patch_size);
-        let tracer = Tracer::build(&sc);
+        let (tx, uw, tracer, ff) = prepared(path, &settings);
         let cube = Hemicube::new(settings.hemicube_resolution);
-        let mut ff = form_factor_settings(&sc, &settings);
-        // The same rays as the raw traversal below: the hemicube's alone, no emitter shadow rays.
-        ff.sample_emitters = false;
-        // The same preparation as a bake: visibility-split patches, straddling texels marked.
-        raster::prepare_for_gather(&mut tx, &sc, &uw, &tracer, ff.offset);
         let (mut pass, mut raw, mut raw2) = (Vec::new(), Vec::new(), Vec::new());
         let mut rays = 0u64;
         for _ in 0..5 {
@@ -310,9 +319,6 @@ fn large(root: &Path) {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// The shared level pandora under `--sky 1,1,1` from the default budget to production density
-/// (`--texel-budget 1048576`: 1.25 M texels, 3.9 texels per metre): rays per texel, the stages'
-/// times, the peak, and how the cost grows with the texels (one bake each).
 /// Raw closest-hit traversal of pandora's hemicube rays (hemicube 12, the first 200k texels at
 /// the default density): every texel's rays in turn, against runs of `run` neighbouring texels
 /// (element order follows the charts' rows) traced one direction at a time. Medians of 5
@@ -320,13 +326,8 @@ fn large(root: &Path) {
 fn coherence(root: &Path) {
     let path = root.join("../shared/scenes/calinou_pandora/pandora.gltf");
     let settings = Settings { sky: [1.0; 3], ..Default::default() };
-    let sc = scene::load(&path).expect("scene loads");
-    let uw = unwrap::unwrap(&sc, &settings.unwrap).expect("unwraps");
-    let mut tx = raster::build(&sc, &uw, settings.patch_size);
-    let tracer = Tracer::build(&sc);
+    let (tx, _, tracer, ff) = prepared(&path, &settings);
     let cube = Hemicube::new(12);
-    let ff = form_factor_settings(&sc, &settings);
-    raster::prepare_for_gather(&mut tx, &sc, &uw, &tracer, ff.offset);
     let frames: Vec<ElementFrame> = tx.elements.iter().take(200_000).map(|e| ElementFrame::new(e, &ff)).collect();
     let rays = (frames.len() * cube.directions.len()) as f64;
     println!(
@@ -367,6 +368,9 @@ fn coherence(root: &Path) {
     }
 }
 
+/// The shared level pandora under `--sky 1,1,1` from the default budget to production density
+/// (`--texel-budget 1048576`: 1.25 M texels, 3.9 texels per metre): rays per texel, the stages'
+/// times, the peak, and how the cost grows with the texels (one bake each).
 fn production(root: &Path) {
     let exe = bake_exe();
     let input = root.join("../shared/scenes/calinou_pandora/pandora.gltf");
