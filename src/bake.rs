@@ -895,11 +895,18 @@ impl Audit {
 /// them, and its f32 radiosity, 84; the lightmaps and the writer come after the rows are let go).
 const ROWS_RESERVE: f64 = 160.0;
 
+/// MiB held back besides [`ROWS_RESERVE`] for what grows after the rows are decided whatever the
+/// scene: the code and libraries the later stages fault in, thread stacks, the allocator's slack.
+/// The process's own resident pages vary by 0.3 MiB between identical bakes (the Cornell box's
+/// load stage peaked at 5.95–6.21 MiB); without it, two of six bakes of the Cornell box under
+/// `--max-memory 15` peaked 0.01–0.03 MiB over the limit.
+const FIXED_RESERVE_MIB: f64 = 0.5;
+
 /// Bytes the kept form-factor rows may take under a peak limit of `max_mib`: what is left after the
-/// memory in use now and [`ROWS_RESERVE`] per element.
+/// memory in use now, [`FIXED_RESERVE_MIB`] and [`ROWS_RESERVE`] per element.
 fn rows_budget(max_mib: u64, elements: usize) -> usize {
     let now = crate::report::current_memory_mib().unwrap_or(0.0);
-    let left = max_mib as f64 * 1048576.0 - now * 1048576.0 - elements as f64 * ROWS_RESERVE;
+    let left = (max_mib as f64 - now - FIXED_RESERVE_MIB) * 1048576.0 - elements as f64 * ROWS_RESERVE;
     left.max(0.0) as usize
 }
 
