@@ -298,12 +298,24 @@ fn straddles(
 /// Marks straddling and hidden elements. Straddling: the texel corners (clamped into the triangle
 /// and lifted by `offset`) are tested against the sample point, one ray each. Hidden: a ray from the
 /// lifted sample point back onto the surface meets another triangle first.
-pub fn mark_visibility(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
+///
+/// `corners_seen` marks the elements whose sample point the burial probe already saw every corner
+/// from ([`relocate_buried`] casts the same test and leaves those texels where they are): they do
+/// not straddle, and their corners are not cast again.
+pub fn mark_visibility(
+    t: &mut Texels,
+    scene: &Scene,
+    unwrap: &Unwrap,
+    tracer: &crate::trace::Tracer,
+    offset: f32,
+    corners_seen: &[bool],
+) {
     use rayon::prelude::*;
     let flags: Vec<(bool, bool)> = t
         .elements
         .par_iter()
-        .map(|e| {
+        .enumerate()
+        .map(|(i, e)| {
             let inst = &scene.instances[e.instance as usize];
             let u = &unwrap.uvs[e.instance as usize];
             let atlas = &unwrap.atlases[e.atlas as usize];
@@ -312,11 +324,10 @@ pub fn mark_visibility(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
             let px = u.corners(tri).map(|c| c * size);
             let corners = inst.triangle(tri);
             let from = e.position + e.face_normal * offset;
-            let hidden = match tracer.closest(from, -e.face_normal) {
+            let hidden = match tracer.closest_within(from, -e.face_normal, 2.0 * offset) {
                 Some(hit) => {
                     let r = tracer.tris[hit.tri as usize];
-                    hit.t < 2.0 * offset
-                        && (r.instance != e.instance || r.triangle != e.triangle)
+                    (r.instance != e.instance || r.triangle != e.triangle)
                         && tracer.face_normals[hit.tri as usize].dot(e.face_normal) > 0.0
                         && {
                             // A neighbouring triangle of the same surface at the shared edge is not a cover.
@@ -328,7 +339,8 @@ pub fn mark_visibility(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
                 }
                 None => false,
             };
-            (straddles(e, px, corners, from, tracer, offset), hidden)
+            let seen = corners_seen[i];
+            (!seen && straddles(e, px, corners, from, tracer, offset), hidden)
         })
         .collect();
     for (e, (s, h)) in t.elements.iter_mut().zip(flags) {
@@ -341,9 +353,9 @@ pub fn mark_visibility(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &
 /// geometry, patches split where their texels cannot see each other, and the texels that straddle
 /// an occluder or lie under a cover marked.
 pub fn prepare_for_gather(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
-    relocate_buried(t, scene, unwrap, tracer, offset);
+    let corners_seen = relocate_buried(t, scene, unwrap, tracer, offset);
     split_patches_by_visibility(t, tracer, offset);
-    mark_visibility(t, scene, unwrap, tracer, offset);
+    mark_visibility(t, scene, unwrap, tracer, offset, &corners_seen);
 }
 
 /// Rays of the burial probe: the face normal and eight directions 60° from it.
@@ -390,10 +402,16 @@ fn is_buried(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> bool {
 /// one whose point lies beside it gathers the light of its open part over its whole area, while
 /// the emitters' hemicubes see only the open parts: EmissiveStrengthTest, whose backdrop carries a
 /// grid of bars, lost 0.61 % of its light in the audit.
-fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
+fn relocate_buried(
+    t: &mut Texels,
+    scene: &Scene,
+    unwrap: &Unwrap,
+    tracer: &crate::trace::Tracer,
+    offset: f32,
+) -> Vec<bool> {
     use rayon::prelude::*;
     let pieces = &t.squeezed_pieces;
-    let moved: Vec<Option<Moved>> = t
+    let moved: Vec<(Option<Moved>, bool)> = t
         .elements
         .par_iter()
         .enumerate()
@@ -401,7 +419,7 @@ fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crat
             let lo = pieces.partition_point(|(k, _)| (*k as usize) < i);
             let hi = pieces.partition_point(|(k, _)| (*k as usize) <= i);
             if lo < hi {
-                return squeezed_visibility(e, &pieces[lo..hi], scene, tracer, offset);
+                return (squeezed_visibility(e, &pieces[lo..hi], scene, tracer, offset), false);
             }
             let inst = &scene.instances[e.instance as usize];
             let atlas = &unwrap.atlases[e.atlas as usize];
@@ -430,7 +448,7 @@ fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crat
                     len > 0.0 && tracer.any_hit(from, d / len, len * (1.0 - 1e-4))
                 });
             if !buried && !straddles {
-                return None;
+                return (None, true);
             }
             let centre = Vec2::new(e.x as f32 + 0.5, e.y as f32 + 0.5);
             let mut grid: Vec<Vec2> = (0..16)
@@ -445,13 +463,14 @@ fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crat
                 .filter(|&p| !is_buried(tracer, p + e.face_normal * offset, e.face_normal))
                 .collect();
             if open.is_empty() {
-                return None;
+                return (None, false);
             }
             let visible = open.len() as f32 / grid.len() as f32;
             let position = if buried { open[0] } else { e.position };
-            (buried || visible < 1.0).then_some(Moved { position, visible, onto: None })
+            ((buried || visible < 1.0).then_some(Moved { position, visible, onto: None }), false)
         })
         .collect();
+    let (moved, corners_seen): (Vec<Option<Moved>>, Vec<bool>) = moved.into_iter().unzip();
     for (e, m) in t.elements.iter_mut().zip(moved) {
         if let Some(m) = m {
             e.position = m.position;
@@ -463,6 +482,7 @@ fn relocate_buried(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crat
         }
     }
     // Patch areas are summed again from their elements' by the split that follows.
+    corners_seen
 }
 
 /// Where a texel partly inside geometry samples, and the visible share of its area; `onto` is the
