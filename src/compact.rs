@@ -30,6 +30,10 @@ const FOLLOWED: &[&str] = &[
     "EXT_texture_webp",
     "EXT_mesh_gpu_instancing",
     "MOZ_lightmap",
+    "KHR_draco_mesh_compression",
+    "EXT_meshopt_compression",
+    "KHR_meshopt_compression",
+    "KHR_animation_pointer",
 ];
 
 /// Every place that holds an accessor index, as a mutable reference.
@@ -119,6 +123,9 @@ pub fn compact(root: &mut Value, bin: Vec<u8>) -> Vec<u8> {
     for img in root.get("images").and_then(Value::as_array).into_iter().flatten() {
         mark(img.get("bufferView"));
     }
+    for p in draco_streams(root) {
+        mark(Some(p));
+    }
     let view_map: BTreeMap<u64, u64> =
         (0..n_views).filter(|&i| view_used[i]).enumerate().map(|(new, old)| (old as u64, new as u64)).collect();
 
@@ -137,6 +144,20 @@ pub fn compact(root: &mut Value, bin: Vec<u8>) -> Vec<u8> {
         let mut nv = v.clone();
         nv["byteOffset"] = json!(packed.len());
         packed.extend_from_slice(bin.get(off..off + len).unwrap_or(&[]));
+        // A meshopt view keeps its compressed stream as well (in the one buffer, as the export
+        // merged it).
+        for name in crate::decode::MESHOPT {
+            if let Some(m) = nv.pointer_mut(&format!("/extensions/{name}")) {
+                let off = m["byteOffset"].as_u64().unwrap_or(0) as usize;
+                let len = m["byteLength"].as_u64().unwrap_or(0) as usize;
+                while !packed.len().is_multiple_of(4) {
+                    packed.push(0);
+                }
+                m["buffer"] = json!(0);
+                m["byteOffset"] = json!(packed.len());
+                packed.extend_from_slice(bin.get(off..off + len).unwrap_or(&[]));
+            }
+        }
         views.push(nv);
     }
     while !packed.len().is_multiple_of(4) {
@@ -155,9 +176,26 @@ pub fn compact(root: &mut Value, bin: Vec<u8>) -> Vec<u8> {
             remap(v, &view_map);
         }
     }
+    for m in root.get_mut("meshes").and_then(Value::as_array_mut).into_iter().flatten() {
+        for p in m.get_mut("primitives").and_then(Value::as_array_mut).into_iter().flatten() {
+            if let Some(v) = p.pointer_mut(&format!("/extensions/{}/bufferView", crate::decode::DRACO)) {
+                remap(v, &view_map);
+            }
+        }
+    }
     root["accessors"] = json!(accessors);
     root["bufferViews"] = json!(views);
     packed
+}
+
+/// The buffer views of the Draco streams primitives still hold.
+fn draco_streams(root: &Value) -> impl Iterator<Item = &Value> {
+    root.get("meshes")
+        .and_then(Value::as_array)
+        .into_iter()
+        .flatten()
+        .flat_map(|m| m.get("primitives").and_then(Value::as_array).into_iter().flatten())
+        .filter_map(|p| p.pointer(&format!("/extensions/{}/bufferView", crate::decode::DRACO)))
 }
 
 #[cfg(test)]

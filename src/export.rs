@@ -239,6 +239,16 @@ fn merge_buffers(scene: &Scene, root: &mut Value, w: &mut Writer) {
             let off = v["byteOffset"].as_u64().unwrap_or(0) as usize;
             v["buffer"] = json!(0);
             v["byteOffset"] = json!(base.get(bi).copied().unwrap_or(0) + off);
+            // A meshopt view's compressed stream moves with its buffer; the view's own place now
+            // holds the decoded bytes (its fallback buffer was filled by the loader).
+            for name in crate::decode::MESHOPT {
+                if let Some(m) = v.pointer_mut(&format!("/extensions/{name}")) {
+                    let bi = m["buffer"].as_u64().unwrap_or(0) as usize;
+                    let off = m["byteOffset"].as_u64().unwrap_or(0) as usize;
+                    m["buffer"] = json!(0);
+                    m["byteOffset"] = json!(base.get(bi).copied().unwrap_or(0) + off);
+                }
+            }
         }
     }
 }
@@ -379,6 +389,14 @@ fn rewrite_primitive(
     prim["indices"] = json!(idx);
     if let Some(o) = prim.as_object_mut() {
         o.remove("mode");
+        // Its attributes and indices are plain accessors now: a Draco stream left on it would
+        // override them in any loader that reads Draco.
+        if let Some(ext) = o.get_mut("extensions").and_then(Value::as_object_mut) {
+            ext.remove(crate::decode::DRACO);
+            if ext.is_empty() {
+                o.remove("extensions");
+            }
+        }
     }
     Ok(())
 }
@@ -450,6 +468,7 @@ fn finish(mut root: Value, mut w: Writer, n_views: usize, plan: &ExportPlan, dir
     root["accessors"] = json!(accs);
 
     let bin = crate::compact::compact(&mut root, std::mem::take(&mut w.bin));
+    drop_unused_compression(&mut root);
     if plan.glb {
         // The GLB's BIN chunk is buffer 0, which then has no uri.
         root["buffers"] = json!([{"byteLength": bin.len()}]);
@@ -464,6 +483,45 @@ fn finish(mut root: Value, mut w: Writer, n_views: usize, plan: &ExportPlan, dir
     std::fs::write(dir.join(format!("{}.gltf", plan.stem)), text)
         .map_err(|e| format!("cannot write {}.gltf: {e}", plan.stem))?;
     Ok(())
+}
+
+/// The compression extensions the written document no longer needs: Draco once no primitive
+/// holds a stream, meshopt from the required list always (every view's place holds its decoded
+/// bytes, so any loader reads the file) and from the used list once no view is compressed.
+fn drop_unused_compression(root: &mut Value) {
+    let draco_left = root["meshes"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .flat_map(|m| m["primitives"].as_array().into_iter().flatten())
+        .any(|p| p.pointer(&format!("/extensions/{}", crate::decode::DRACO)).is_some());
+    let meshopt_left = |name: &str| {
+        root["bufferViews"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .any(|v| v.pointer(&format!("/extensions/{name}")).is_some())
+    };
+    let mut gone: Vec<&str> = Vec::new();
+    if !draco_left {
+        gone.push(crate::decode::DRACO);
+    }
+    let unused_meshopt: Vec<&str> = crate::decode::MESHOPT.into_iter().filter(|n| !meshopt_left(n)).collect();
+    for key in ["extensionsUsed", "extensionsRequired"] {
+        let Some(list) = root.get_mut(key).and_then(Value::as_array_mut) else { continue };
+        list.retain(|e| {
+            let e = e.as_str().unwrap_or("");
+            let meshopt =
+                crate::decode::MESHOPT.contains(&e) && (key == "extensionsRequired" || unused_meshopt.contains(&e));
+            !gone.contains(&e) && !meshopt
+        });
+        if list.is_empty() {
+            if let Some(o) = root.as_object_mut() {
+                o.remove(key);
+            }
+        }
+    }
+    // Buffers are written anew by the caller: no fallback flag survives.
 }
 
 /// A binary glTF: header, JSON chunk (space-padded), BIN chunk (zero-padded).

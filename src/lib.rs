@@ -43,6 +43,7 @@
 pub mod accessor;
 pub mod charts;
 pub mod compact;
+pub mod decode;
 pub mod export;
 pub mod formfactor;
 pub mod hemicube;

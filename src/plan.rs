@@ -223,6 +223,15 @@ fn source_effects(plan: &Plan, scene: &Scene, settings: &Settings) -> Vec<Effect
         },
     );
     effect(
+        "compressed input",
+        scene.decoded.any(),
+        if scene.decoded.any() {
+            format!("decoded {}", scene.decoded.describe())
+        } else {
+            "plain buffers and PNG/JPEG images: nothing to decode".into()
+        },
+    );
+    effect(
         "textures",
         !textures.is_empty(),
         if textures.is_empty() {

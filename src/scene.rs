@@ -17,6 +17,14 @@ pub const SUPPORTED_REQUIRED: &[&str] = &[
     "KHR_texture_transform",
     "KHR_materials_unlit",
     "KHR_mesh_quantization",
+    "EXT_meshopt_compression",
+    "KHR_meshopt_compression",
+    "KHR_draco_mesh_compression",
+    "KHR_texture_basisu",
+    "EXT_texture_webp",
+    "KHR_materials_pbrSpecularGlossiness",
+    "KHR_materials_variants",
+    "KHR_animation_pointer",
 ];
 
 /// A Lambertian view of a glTF material.
@@ -133,6 +141,8 @@ pub struct Scene {
     pub warnings: Vec<String>,
     /// KHR_lights_punctual lights placed in the scene, in world space.
     pub lights: Vec<PunctualLight>,
+    /// What the loader decoded from compressed buffer views and primitives.
+    pub decoded: crate::decode::Decoded,
     /// The document's first camera (lowest camera index) placed in the scene, if any.
     pub camera: Option<SceneCamera>,
 }
@@ -219,18 +229,19 @@ fn err(path: &Path, msg: impl Into<String>) -> Error {
 
 /// Loads a .gltf or .glb file.
 pub fn load(path: &Path) -> Result<Scene, Error> {
-    let (json, document, buffers) = read_document(path)?;
+    let (json, document, buffers, decoded) = read_document(path)?;
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut warnings = Vec::new();
 
     // Materials, with the default material appended lazily.
     let mut materials = Vec::new();
-    let mut images: Vec<Image> = Vec::new();
-    let mut image_slot: HashMap<(usize, bool), usize> = HashMap::new();
+    let mut decoded = decoded;
+    let mut store = ImageStore { images: Vec::new(), slots: HashMap::new(), decoded: &mut decoded };
     let mut used_names: HashMap<String, usize> = HashMap::new();
     for m in document.materials() {
-        materials.push(load_material(path, &base, &buffers, &m, &mut images, &mut image_slot, &mut used_names)?);
+        materials.push(load_material(path, &base, &buffers, &m, &mut store, &mut used_names)?);
     }
+    let images = store.images;
     let mut walk = Walk { materials, used_names, warnings: &mut warnings };
     let (instances, lights, camera) = walk.nodes(path, &document, &buffers)?;
     let mut materials = walk.materials;
@@ -252,12 +263,18 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
         instances,
         warnings,
         lights,
+        decoded,
         camera,
     })
 }
 
-/// The file's JSON as written, the document the gltf crate validated, and its buffers.
-fn read_document(path: &Path) -> Result<(serde_json::Value, gltf::Document, Vec<Vec<u8>>), Error> {
+/// What [`read_document`] returns.
+type ReadDocument = (serde_json::Value, gltf::Document, Vec<Vec<u8>>, crate::decode::Decoded);
+
+/// The file's JSON as written, the document the gltf crate validated (compressed data decoded:
+/// [`crate::decode`]), its buffers, and what was decoded.
+fn read_document(path: &Path) -> Result<ReadDocument, Error> {
+    use crate::decode;
     let bytes = std::fs::read(path).map_err(|e| err(path, format!("cannot read: {e}")))?;
     let (json_bytes, blob): (Vec<u8>, Option<Vec<u8>>) = if bytes.starts_with(b"glTF") {
         let glb = gltf::binary::Glb::from_slice(&bytes).map_err(|e| err(path, format!("is not a valid .glb: {e}")))?;
@@ -267,8 +284,7 @@ fn read_document(path: &Path) -> Result<(serde_json::Value, gltf::Document, Vec<
     };
     let json: serde_json::Value =
         serde_json::from_slice(&json_bytes).map_err(|e| err(path, format!("is not valid JSON: {e}")))?;
-    // Refuse what cannot be read before anything else complains about its consequences
-    // (a Draco mesh has accessors without buffer views, for one).
+    // Refuse what cannot be read before anything else complains about its consequences.
     if let Some(req) = json.get("extensionsRequired").and_then(|v| v.as_array()) {
         for ext in req.iter().filter_map(|v| v.as_str()) {
             if !SUPPORTED_REQUIRED.contains(&ext) {
@@ -276,13 +292,25 @@ fn read_document(path: &Path) -> Result<(serde_json::Value, gltf::Document, Vec<
             }
         }
     }
-    // What the gltf crate validates: the same document, with the required extensions it does not
-    // know itself (but this loader reads) taken off the list, and empty scenes given their empty
-    // node list (glTF allows a scene without "nodes").
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let mut buffers = decode::load_buffers(&json, &base, blob).map_err(|e| err(path, e))?;
+    let mut decoded = decode::Decoded::default();
+    decode::decode_meshopt(&json, &mut buffers, &mut decoded).map_err(|e| err(path, e))?;
+    // What the gltf crate validates: the same document with the required extensions it does not
+    // know itself (but this loader reads) taken off the list, Draco primitives' accessors pointed
+    // at their decoded data, textures at their KTX2 or WebP images, no animations (a bake does not
+    // read them, and the parser rejects some that are valid, such as KHR_animation_pointer's
+    // channels without a node; the export carries them over as JSON), and empty scenes given their
+    // empty node list (glTF allows a scene without "nodes").
     let mut for_gltf = json.clone();
     if let Some(req) = for_gltf.get_mut("extensionsRequired").and_then(|v| v.as_array_mut()) {
-        req.retain(|v| v.as_str() != Some("KHR_mesh_quantization"));
+        req.retain(|v| v.as_str().is_some_and(|s| gltf::json::extensions::ENABLED_EXTENSIONS.contains(&s)));
     }
+    if let Some(o) = for_gltf.as_object_mut() {
+        o.remove("animations");
+    }
+    decode::decode_draco(&mut for_gltf, &mut buffers, &mut decoded).map_err(|e| err(path, e))?;
+    decode::point_textures_at_extension_images(&mut for_gltf);
     if let Some(scenes) = for_gltf.get_mut("scenes").and_then(|v| v.as_array_mut()) {
         for sc in scenes.iter_mut().filter(|s| s.is_object()) {
             if sc.get("nodes").is_none() {
@@ -293,13 +321,7 @@ fn read_document(path: &Path) -> Result<(serde_json::Value, gltf::Document, Vec<
     let root: gltf::json::Root =
         serde_json::from_value(for_gltf).map_err(|e| err(path, format!("is not valid glTF JSON: {e}")))?;
     let document = gltf::Document::from_json(root).map_err(|e| err(path, describe_gltf_error(e)))?;
-    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    let buffers = gltf::import_buffers(&document, Some(&base), blob)
-        .map_err(|e| err(path, format!("cannot load buffers: {}", describe_gltf_error(e))))?
-        .into_iter()
-        .map(|d| d.0)
-        .collect::<Vec<_>>();
-    Ok((json, document, buffers))
+    Ok((json, document, buffers, decoded))
 }
 
 /// The bounds of what the instances' triangles use (zero without any).
@@ -500,19 +522,32 @@ fn default_gltf_material(used: &mut HashMap<String, usize>) -> Material {
 }
 
 #[allow(clippy::too_many_arguments)]
+/// The images decoded so far, each glTF image once, and the tally of their encodings.
+struct ImageStore<'d> {
+    images: Vec<Image>,
+    /// (glTF image, sRGB) → index into `images`.
+    slots: HashMap<(usize, bool), usize>,
+    decoded: &'d mut crate::decode::Decoded,
+}
+
 fn load_material(
     path: &Path,
     base: &Path,
     buffers: &[Vec<u8>],
     m: &gltf::Material,
-    images: &mut Vec<Image>,
-    slots: &mut HashMap<(usize, bool), usize>,
+    store: &mut ImageStore,
     used: &mut HashMap<String, usize>,
 ) -> Result<Material, Error> {
     let idx = m.index().unwrap_or(0);
     let pbr = m.pbr_metallic_roughness();
-    let bc = pbr.base_color_factor();
-    let metallic = pbr.metallic_factor().clamp(0.0, 1.0);
+    // Specular-glossiness (older Blender and Sketchfab exports), where given, holds the diffuse
+    // colour itself: its diffuse factor and texture are the reflectance, its specular the lobe a
+    // diffuse bake leaves out (as it leaves out metallic-roughness's).
+    let spec_gloss = m.pbr_specular_glossiness();
+    let (bc, base_texture, metallic) = match &spec_gloss {
+        Some(sg) => (sg.diffuse_factor(), sg.diffuse_texture(), 0.0),
+        None => (pbr.base_color_factor(), pbr.base_color_texture(), pbr.metallic_factor().clamp(0.0, 1.0)),
+    };
     let albedo = Vec3::new(bc[0], bc[1], bc[2]) * (1.0 - metallic);
     let emission = Vec3::from(m.emissive_factor()) * m.emissive_strength().unwrap_or(1.0);
     for (what, v) in [("albedo", albedo), ("emission", emission)] {
@@ -528,14 +563,14 @@ fn load_material(
         let texture = info.texture();
         let source = texture.source();
         let key = (source.index(), true);
-        let image = match slots.get(&key) {
+        let image = match store.slots.get(&key) {
             Some(&s) => s,
             None => {
-                let data = decode_image(&source, base, buffers)
+                let data = decode_image(&source, base, buffers, store.decoded)
                     .map_err(|e| err(path, format!("material {idx}: cannot decode image {}: {e}", source.index())))?;
-                images.push(Image::from_rgba8(&data, true));
-                slots.insert(key, images.len() - 1);
-                images.len() - 1
+                store.images.push(Image::from_rgba8(&data, true));
+                store.slots.insert(key, store.images.len() - 1);
+                store.images.len() - 1
             }
         };
         let (uv_from_texcoord, tex_coord) = match info.texture_transform() {
@@ -556,7 +591,7 @@ fn load_material(
     // A texture multiplied into a zero factor carries nothing: do not decode it.
     // A MASK material's texture also carries its cut-outs.
     let mask = m.alpha_mode() == gltf::material::AlphaMode::Mask;
-    let albedo_texture = tex(pbr.base_color_texture(), albedo.max_element() > 0.0 || mask)?;
+    let albedo_texture = tex(base_texture, albedo.max_element() > 0.0 || mask)?;
     let emission_texture = tex(m.emissive_texture(), emission.max_element() > 0.0)?;
     let name = unique_name(m.name().unwrap_or(&format!("material{idx}")), used);
     Ok(Material {
@@ -667,6 +702,13 @@ fn load_primitive(
         }
         _ => Vec::new(),
     };
+    // Each triangle starts at its lowest vertex index (winding kept): the same triangles give the
+    // same bake whichever corner a file lists first (meshopt's index codec rotates them).
+    let mut indices = indices;
+    for t in indices.chunks_exact_mut(3) {
+        let first = (0..3).min_by_key(|&k| t[k]).unwrap_or(0);
+        t.rotate_left(first);
+    }
     Ok(Instance {
         node: node.index(),
         mesh: mesh.index(),
@@ -702,10 +744,19 @@ fn image_bytes(image: &gltf::Image, base: &Path, buffers: &[Vec<u8>]) -> Result<
     }
 }
 
-fn decode_image(image: &gltf::Image, base: &Path, buffers: &[Vec<u8>]) -> Result<image::RgbaImage, String> {
+fn decode_image(
+    image: &gltf::Image,
+    base: &Path,
+    buffers: &[Vec<u8>],
+    decoded: &mut crate::decode::Decoded,
+) -> Result<image::RgbaImage, String> {
     let bytes = image_bytes(image, base, buffers)?;
-    let img = image::load_from_memory(&bytes).map_err(|e| e.to_string())?;
-    Ok(img.to_rgba8())
+    match crate::decode::image_format(&bytes) {
+        "KTX2" => decoded.ktx2_images += 1,
+        "WebP" => decoded.webp_images += 1,
+        _ => {}
+    }
+    crate::decode::decode_image_bytes(&bytes)
 }
 
 /// Every `.gltf` and `.glb` file under `dir`, recursively, in sorted order (unreadable folders are

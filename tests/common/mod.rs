@@ -40,8 +40,9 @@ pub struct SceneBuilder {
     lights: Vec<(Value, [f32; 3], [f32; 4])>,
     /// Per mesh: TEXCOORD_0 (a quad's own (u, v) grid), written for meshes of textured materials.
     uvs: Vec<Vec<[f32; 2]>>,
-    /// alphaMode MASK materials: (material, PNG bytes of the base colour texture, alphaCutoff).
-    masks: Vec<(usize, Vec<u8>, f32)>,
+    /// Textured materials: (material, PNG bytes of the base colour texture, alphaCutoff for an
+    /// alphaMode MASK material, `None` for an opaque one).
+    masks: Vec<(usize, Vec<u8>, Option<f32>)>,
     /// Cameras: (camera JSON, translation, rotation quaternion).
     cameras: Vec<(Value, [f32; 3], [f32; 4])>,
     /// Double-sided materials.
@@ -167,7 +168,12 @@ impl SceneBuilder {
     /// Makes `material` alphaMode MASK with `png` as its base colour texture (read through each
     /// quad's own (u, v): corner 0 at (0, 0), corner 1 at (1, 0), corner 3 at (0, 1)).
     pub fn mask(&mut self, material: usize, png: Vec<u8>, cutoff: f32) {
-        self.masks.push((material, png, cutoff));
+        self.masks.push((material, png, Some(cutoff)));
+    }
+
+    /// Gives the opaque `material` `png` as its base colour texture (read as [`Self::mask`]'s).
+    pub fn texture(&mut self, material: usize, png: Vec<u8>) {
+        self.masks.push((material, png, None));
     }
 
     /// A glTF camera (its JSON, e.g. `{"type": "perspective", "perspective": {"yfov": 0.5, "znear": 0.01}}`)
@@ -244,8 +250,10 @@ impl SceneBuilder {
                     v["doubleSided"] = json!(true);
                 }
                 if let Some(k) = self.masks.iter().position(|k| k.0 == i) {
-                    v["alphaMode"] = json!("MASK");
-                    v["alphaCutoff"] = json!(self.masks[k].2);
+                    if let Some(cutoff) = self.masks[k].2 {
+                        v["alphaMode"] = json!("MASK");
+                        v["alphaCutoff"] = json!(cutoff);
+                    }
                     v["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": k});
                 }
                 if m.emission.iter().any(|&e| e > 0.0) {
@@ -329,7 +337,8 @@ pub fn corpus_files() -> Vec<PathBuf> {
 }
 
 /// Files the corpus README lists as broken: out-of-range indices, missing .bin, node cycles,
-/// NaN/Inf positions, wrong JSON types, no scene, required compression.
+/// NaN/Inf positions, wrong JSON types, no scene. (Draco-compressed files, once refused, bake:
+/// tests/compressed.rs.)
 pub const BROKEN: &[&str] = &[
     "BoxWithInfinites.glb",
     "IncorrectVertexArrays/Cube.gltf",
@@ -338,14 +347,12 @@ pub const BROKEN: &[&str] = &[
     "MissingBin/BoxTextured.gltf",
     "RecursiveNodes.gltf",
     "NoScene.gltf",
-    "draco/2CylinderEngine.gltf",
     "badArray.gltf",
     "badExtension.gltf",
     "badNumber.gltf",
     "badObject.gltf",
     "badString.gltf",
     "badUint.gltf",
-    "khronos_Duck_glTF-Draco/Duck.gltf",
 ];
 
 /// Whether `p` is one of the [`BROKEN`] files.

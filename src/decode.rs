@@ -1,0 +1,437 @@
+//! What optimised glTF files compress, decoded before the document is read: buffer views in
+//! `EXT_meshopt_compression` (or its ratified twin `KHR_meshopt_compression`), primitives in
+//! `KHR_draco_mesh_compression`, and the buffers themselves (data URIs, files beside the glTF, a
+//! GLB's BIN chunk, and meshopt's fallback buffers, which hold no data of their own).
+//!
+//! The loader hands the gltf crate a document in which every accessor reads plain bytes: a
+//! meshopt view is decoded into the place its fallback buffer reserves for it, and a Draco
+//! primitive's accessors get buffer views of their own over a new buffer holding the decoded
+//! points and faces. The file's own JSON is left as written: the export edits that, and carries
+//! what it does not rewrite through compressed ([`crate::export`]). Images in KTX2 (Basis
+//! Universal) and WebP are decoded where the loader reads textures ([`decode_image_bytes`]).
+
+use serde_json::{json, Value};
+use std::path::Path;
+
+/// The meshopt extensions: the vendor one gltfpack and glTF-Transform write, and its ratified
+/// successor (the same bitstreams and fields).
+pub const MESHOPT: [&str; 2] = ["EXT_meshopt_compression", "KHR_meshopt_compression"];
+/// The Draco extension.
+pub const DRACO: &str = "KHR_draco_mesh_compression";
+
+/// What was decoded, for the plan and the report.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Decoded {
+    /// Buffer views decoded from meshopt streams.
+    pub meshopt_views: usize,
+    /// Their compressed and decoded sizes in bytes.
+    pub meshopt_bytes: (usize, usize),
+    /// Primitives decoded from Draco streams.
+    pub draco_primitives: usize,
+    /// Their compressed and decoded sizes in bytes.
+    pub draco_bytes: (usize, usize),
+    /// Images the bake read that were KTX2 (Basis Universal), transcoded to RGBA.
+    pub ktx2_images: usize,
+    /// Images the bake read that were WebP.
+    pub webp_images: usize,
+}
+
+impl Decoded {
+    /// Whether anything was decoded.
+    pub fn any(&self) -> bool {
+        self.meshopt_views > 0 || self.draco_primitives > 0 || self.ktx2_images > 0 || self.webp_images > 0
+    }
+
+    /// What was decoded, by extension, in one line (empty when nothing was).
+    pub fn describe(&self) -> String {
+        let kib = |b: usize| b as f64 / 1024.0;
+        let mut parts = Vec::new();
+        if self.meshopt_views > 0 {
+            parts.push(format!(
+                "{} meshopt buffer views ({:.1} → {:.1} KiB)",
+                self.meshopt_views,
+                kib(self.meshopt_bytes.0),
+                kib(self.meshopt_bytes.1)
+            ));
+        }
+        if self.draco_primitives > 0 {
+            parts.push(format!(
+                "{} Draco primitives ({:.1} → {:.1} KiB)",
+                self.draco_primitives,
+                kib(self.draco_bytes.0),
+                kib(self.draco_bytes.1)
+            ));
+        }
+        if self.ktx2_images > 0 {
+            parts.push(format!("{} KTX2 images (KHR_texture_basisu, transcoded to RGBA)", self.ktx2_images));
+        }
+        if self.webp_images > 0 {
+            parts.push(format!("{} WebP images (EXT_texture_webp)", self.webp_images));
+        }
+        parts.join(", ")
+    }
+}
+
+fn usize_at(v: &Value, key: &str) -> Option<usize> {
+    v.get(key).and_then(Value::as_u64).map(|n| n as usize)
+}
+
+/// The extension object `name` of `v`, if present.
+fn extension<'a>(v: &'a Value, name: &str) -> Option<&'a Value> {
+    v.get("extensions").and_then(|e| e.get(name))
+}
+
+/// The meshopt extension of a buffer view or buffer, whichever name it goes by.
+fn meshopt_of(v: &Value) -> Option<&Value> {
+    MESHOPT.iter().find_map(|n| extension(v, n))
+}
+
+/// Every buffer's bytes: a data URI, a file beside the glTF (percent-decoded, relative to
+/// `base`), the GLB's BIN chunk (buffer 0 without a URI), or, for a meshopt fallback buffer,
+/// zeros for the decoded views to fill.
+pub fn load_buffers(json: &Value, base: &Path, mut blob: Option<Vec<u8>>) -> Result<Vec<Vec<u8>>, String> {
+    use base64::Engine;
+    let mut out = Vec::new();
+    for (i, b) in json.get("buffers").and_then(Value::as_array).into_iter().flatten().enumerate() {
+        let declared = usize_at(b, "byteLength").ok_or_else(|| format!("buffer {i} has no byteLength"))?;
+        let fallback = meshopt_of(b).and_then(|m| m.get("fallback")).and_then(Value::as_bool) == Some(true);
+        let bytes = match b.get("uri").and_then(Value::as_str) {
+            Some(uri) if uri.starts_with("data:") => {
+                let (_, payload) =
+                    uri.split_once(";base64,").ok_or_else(|| format!("buffer {i}: its data URI is not base64"))?;
+                base64::engine::general_purpose::STANDARD
+                    .decode(payload)
+                    .map_err(|e| format!("buffer {i}: bad base64 in its data URI: {e}"))?
+            }
+            Some(uri) => {
+                let rel = urlencoding::decode(uri).map_err(|e| format!("buffer {i}: bad URI {uri}: {e}"))?;
+                std::fs::read(base.join(&*rel)).map_err(|e| format!("cannot read buffer {i} ({rel}): {e}"))?
+            }
+            None if i == 0 && blob.is_some() => blob.take().unwrap_or_default(),
+            None if fallback => {
+                // Only the decoded views' bytes will be read; the rest stays zero.
+                if declared > 1 << 31 {
+                    return Err(format!("buffer {i}: a meshopt fallback of {declared} bytes is too large"));
+                }
+                vec![0; declared]
+            }
+            None => return Err(format!("buffer {i} has no data: no URI, and it is not a .glb's BIN chunk")),
+        };
+        if bytes.len() < declared {
+            return Err(format!("buffer {i} holds {} bytes, fewer than its byteLength {declared}", bytes.len()));
+        }
+        out.push(bytes);
+    }
+    Ok(out)
+}
+
+/// A buffer view's bytes as the JSON places them.
+fn view_bytes<'a>(json: &Value, buffers: &'a [Vec<u8>], view: usize) -> Result<&'a [u8], String> {
+    let v =
+        json.get("bufferViews").and_then(|v| v.get(view)).ok_or_else(|| format!("bufferView {view} does not exist"))?;
+    slice(
+        buffers,
+        usize_at(v, "buffer").unwrap_or(usize::MAX),
+        usize_at(v, "byteOffset").unwrap_or(0),
+        usize_at(v, "byteLength").unwrap_or(0),
+    )
+    .ok_or_else(|| format!("bufferView {view} runs past its buffer"))
+}
+
+fn slice(buffers: &[Vec<u8>], buffer: usize, offset: usize, len: usize) -> Option<&[u8]> {
+    buffers.get(buffer)?.get(offset..offset.checked_add(len)?)
+}
+
+/// Decodes every meshopt-compressed buffer view into the bytes its view places (its fallback
+/// buffer, or a buffer of its own whose data it then replaces with the same values).
+pub fn decode_meshopt(json: &Value, buffers: &mut [Vec<u8>], record: &mut Decoded) -> Result<(), String> {
+    let views = json.get("bufferViews").and_then(Value::as_array).cloned().unwrap_or_default();
+    let mut decoded: Vec<(usize, usize, Vec<u8>)> = Vec::new();
+    for (i, v) in views.iter().enumerate() {
+        let Some(m) = meshopt_of(v) else { continue };
+        let what = |msg: String| format!("bufferView {i} (meshopt): {msg}");
+        let count = usize_at(m, "count").ok_or_else(|| what("no count".into()))?;
+        let stride = usize_at(m, "byteStride").ok_or_else(|| what("no byteStride".into()))?;
+        let len = usize_at(m, "byteLength").ok_or_else(|| what("no byteLength".into()))?;
+        let src =
+            slice(buffers, usize_at(m, "buffer").unwrap_or(usize::MAX), usize_at(m, "byteOffset").unwrap_or(0), len)
+                .ok_or_else(|| what("its compressed data runs past its buffer".into()))?;
+        let mode = m.get("mode").and_then(Value::as_str).unwrap_or("");
+        let filter = m.get("filter").and_then(Value::as_str).unwrap_or("NONE");
+        let size = count.checked_mul(stride).filter(|&s| s <= 1 << 31).ok_or_else(|| what("too large".into()))?;
+        if usize_at(v, "byteLength").unwrap_or(0) < size {
+            return Err(what(format!("{count} elements of {stride} bytes do not fit its byteLength")));
+        }
+        let mut out = vec![0u8; size];
+        // The decoders read only within `src` and write only within `out`; their own checks of the
+        // stream return an error, but sizes they assert on are checked here first.
+        let rc = match mode {
+            "ATTRIBUTES" => {
+                if stride == 0 || stride > 256 || !stride.is_multiple_of(4) {
+                    return Err(what(format!("byteStride {stride} is not a multiple of 4 up to 256")));
+                }
+                unsafe {
+                    meshopt::ffi::meshopt_decodeVertexBuffer(
+                        out.as_mut_ptr().cast(),
+                        count,
+                        stride,
+                        src.as_ptr(),
+                        src.len(),
+                    )
+                }
+            }
+            "TRIANGLES" | "INDICES" => {
+                if stride != 2 && stride != 4 {
+                    return Err(what(format!("index byteStride {stride} is neither 2 nor 4")));
+                }
+                if mode == "TRIANGLES" && !count.is_multiple_of(3) {
+                    return Err(what(format!("{count} triangle indices are not a multiple of 3")));
+                }
+                let f = if mode == "TRIANGLES" {
+                    meshopt::ffi::meshopt_decodeIndexBuffer
+                } else {
+                    meshopt::ffi::meshopt_decodeIndexSequence
+                };
+                unsafe { f(out.as_mut_ptr().cast(), count, stride, src.as_ptr(), src.len()) }
+            }
+            other => return Err(what(format!("unknown mode {other:?}"))),
+        };
+        if rc != 0 {
+            return Err(what(format!("the {mode} stream does not decode (error {rc})")));
+        }
+        let ok_stride = match filter {
+            "NONE" => true,
+            "OCTAHEDRAL" | "COLOR" => stride == 4 || stride == 8,
+            "QUATERNION" => stride == 8,
+            "EXPONENTIAL" => stride.is_multiple_of(4),
+            other => return Err(what(format!("unknown filter {other:?}"))),
+        };
+        if !ok_stride || (filter != "NONE" && mode != "ATTRIBUTES") {
+            return Err(what(format!("filter {filter} does not apply to {mode} of byteStride {stride}")));
+        }
+        let p = out.as_mut_ptr().cast();
+        unsafe {
+            match filter {
+                "OCTAHEDRAL" => meshopt::ffi::meshopt_decodeFilterOct(p, count, stride),
+                "QUATERNION" => meshopt::ffi::meshopt_decodeFilterQuat(p, count, stride),
+                "EXPONENTIAL" => meshopt::ffi::meshopt_decodeFilterExp(p, count, stride),
+                "COLOR" => meshopt::ffi::meshopt_decodeFilterColor(p, count, stride),
+                _ => {}
+            }
+        }
+        record.meshopt_views += 1;
+        record.meshopt_bytes.0 += len;
+        record.meshopt_bytes.1 += size;
+        decoded.push((usize_at(v, "buffer").unwrap_or(usize::MAX), usize_at(v, "byteOffset").unwrap_or(0), out));
+    }
+    // Written after all are decoded: a view's place never overwrites another's compressed stream.
+    for (i, (b, off, bytes)) in decoded.into_iter().enumerate() {
+        let dst = buffers
+            .get_mut(b)
+            .and_then(|d| d.get_mut(off..off + bytes.len()))
+            .ok_or_else(|| format!("meshopt view {i}: its place runs past buffer {b}"))?;
+        dst.copy_from_slice(&bytes);
+    }
+    Ok(())
+}
+
+/// glTF componentType → (bytes, the Draco data type that decodes to it).
+fn component(code: u64) -> Option<(usize, draco_core::draco_types::DataType)> {
+    use draco_core::draco_types::DataType::*;
+    Some(match code {
+        5120 => (1, Int8),
+        5121 => (1, Uint8),
+        5122 => (2, Int16),
+        5123 => (2, Uint16),
+        5125 => (4, Uint32),
+        5126 => (4, Float32),
+        _ => return None,
+    })
+}
+
+fn components_of(t: &str) -> Option<usize> {
+    Some(match t {
+        "SCALAR" => 1,
+        "VEC2" => 2,
+        "VEC3" => 3,
+        "VEC4" => 4,
+        _ => return None,
+    })
+}
+
+/// Decodes every Draco-compressed primitive: its points and faces go to a new buffer, and in
+/// `for_gltf` (the document the gltf crate reads) its accessors get buffer views over them.
+pub fn decode_draco(for_gltf: &mut Value, buffers: &mut Vec<Vec<u8>>, record: &mut Decoded) -> Result<(), String> {
+    use draco_core::geometry_indices::PointIndex;
+    let mut blob: Vec<u8> = Vec::new();
+    let mut new_views: Vec<Value> = Vec::new();
+    let n_views = for_gltf.get("bufferViews").and_then(Value::as_array).map_or(0, Vec::len);
+    let new_buffer = for_gltf.get("buffers").and_then(Value::as_array).map_or(0, Vec::len);
+    // Accessor index → (view, count, componentType): what its new view holds.
+    let mut placed: Vec<(usize, usize, usize, u64)> = Vec::new();
+    let meshes = for_gltf.get("meshes").and_then(Value::as_array).cloned().unwrap_or_default();
+    let accessors = for_gltf.get("accessors").and_then(Value::as_array).cloned().unwrap_or_default();
+    let view_of = |bytes: &[u8], blob: &mut Vec<u8>, new_views: &mut Vec<Value>| -> usize {
+        while !blob.len().is_multiple_of(4) {
+            blob.push(0);
+        }
+        new_views.push(json!({"buffer": new_buffer, "byteOffset": blob.len(), "byteLength": bytes.len()}));
+        blob.extend_from_slice(bytes);
+        n_views + new_views.len() - 1
+    };
+    for (mi, mesh) in meshes.iter().enumerate() {
+        for (pi, prim) in mesh.get("primitives").and_then(Value::as_array).into_iter().flatten().enumerate() {
+            let Some(d) = extension(prim, DRACO) else { continue };
+            let what = |msg: String| format!("mesh {mi} primitive {pi} (Draco): {msg}");
+            let view = usize_at(d, "bufferView").ok_or_else(|| what("no bufferView".into()))?;
+            let stream = view_bytes(for_gltf, buffers, view).map_err(&what)?;
+            let acc = |i: Option<usize>| i.and_then(|i| accessors.get(i).map(|a| (i, a)));
+            let indices = acc(usize_at(prim, "indices"));
+            let max_points = prim
+                .get("attributes")
+                .and_then(Value::as_object)
+                .into_iter()
+                .flatten()
+                .filter_map(|(_, a)| acc(a.as_u64().map(|n| n as usize)))
+                .filter_map(|(_, a)| usize_at(a, "count"))
+                .max()
+                .unwrap_or(0);
+            let max_faces = indices.and_then(|(_, a)| usize_at(a, "count")).unwrap_or(max_points) / 3 + 1;
+            let limits = draco_core::decode_limits::DecodeLimits::default()
+                .with_max_points(max_points as u64 + 1)
+                .with_max_faces(max_faces as u64)
+                .with_max_decoded_bytes((max_points as u64 + 1) * 256);
+            let mut buf = draco_core::decoder_buffer::DecoderBuffer::new(stream).with_limits(limits);
+            let mut mesh_out = draco_core::mesh::Mesh::new();
+            draco_core::mesh_decoder::MeshDecoder::new()
+                .decode(&mut buf, &mut mesh_out)
+                .map_err(|e| what(format!("the stream does not decode: {e}")))?;
+            let n_points = mesh_out.num_points();
+            let before = blob.len();
+            if let Some((ai, a)) = indices {
+                let faces: Vec<u8> = mesh_out.faces().iter().flatten().flat_map(|p| p.0.to_le_bytes()).collect();
+                if faces.iter().len() / 4 != usize_at(a, "count").unwrap_or(0) {
+                    return Err(what(format!(
+                        "{} faces decoded where its indices accessor {ai} counts {} indices",
+                        mesh_out.num_faces(),
+                        usize_at(a, "count").unwrap_or(0)
+                    )));
+                }
+                let v = view_of(&faces, &mut blob, &mut new_views);
+                placed.push((ai, v, faces.len() / 4, 5125));
+            }
+            let attrs = d.get("attributes").and_then(Value::as_object).cloned().unwrap_or_default();
+            for (name, id) in &attrs {
+                let Some(ai) = prim.get("attributes").and_then(|a| a.get(name)).and_then(Value::as_u64) else {
+                    continue;
+                };
+                let (ai, a) =
+                    acc(Some(ai as usize)).ok_or_else(|| what(format!("{name}: accessor {ai} does not exist")))?;
+                let id = id.as_u64().ok_or_else(|| what(format!("{name}: the Draco attribute id is not a number")))?;
+                let att = mesh_out
+                    .attribute_by_unique_id(id as u32)
+                    .ok_or_else(|| what(format!("{name}: the stream has no attribute {id}")))?;
+                let code = a.get("componentType").and_then(Value::as_u64).unwrap_or(0);
+                let (size, want) = component(code).ok_or_else(|| what(format!("{name}: componentType {code}")))?;
+                let n = a.get("type").and_then(Value::as_str).and_then(components_of);
+                let n = n.ok_or_else(|| what(format!("{name}: accessor {ai} is not a scalar or vector")))?;
+                if usize_at(a, "count") != Some(n_points) {
+                    return Err(what(format!(
+                        "{name}: {n_points} points decoded where accessor {ai} counts {}",
+                        usize_at(a, "count").unwrap_or(0)
+                    )));
+                }
+                let bytes: Vec<u8> = if att.data_type() == want && att.num_components() as usize == n {
+                    let (data, stride) = (att.buffer().data(), att.byte_stride() as usize);
+                    let mut bytes = Vec::with_capacity(n_points * n * size);
+                    for p in 0..n_points {
+                        let vi = att.mapped_index(PointIndex(p as u32)).0 as usize;
+                        let at = vi.saturating_mul(stride);
+                        let value = data
+                            .get(at..at.saturating_add(n * size))
+                            .ok_or_else(|| what(format!("{name}: point {p} has no value")))?;
+                        bytes.extend_from_slice(value);
+                    }
+                    bytes
+                } else if code == 5126 {
+                    att.read_f32s(n_points, n).iter().flat_map(|f| f.to_le_bytes()).collect()
+                } else {
+                    return Err(what(format!(
+                        "{name}: decodes as {:?} × {}, not accessor {ai}'s componentType {code} × {n}",
+                        att.data_type(),
+                        att.num_components()
+                    )));
+                };
+                let v = view_of(&bytes, &mut blob, &mut new_views);
+                placed.push((ai, v, n_points, code));
+            }
+            record.draco_primitives += 1;
+            record.draco_bytes.0 += stream.len();
+            record.draco_bytes.1 += blob.len() - before;
+        }
+    }
+    if placed.is_empty() {
+        return Ok(());
+    }
+    for (ai, v, count, code) in placed {
+        let a = &mut for_gltf["accessors"][ai];
+        if let Some(o) = a.as_object_mut() {
+            o.remove("byteOffset");
+            o.remove("sparse");
+        }
+        a["bufferView"] = json!(v);
+        a["count"] = json!(count);
+        a["componentType"] = json!(code);
+    }
+    let mut views = for_gltf.get("bufferViews").and_then(Value::as_array).cloned().unwrap_or_default();
+    views.extend(new_views);
+    for_gltf["bufferViews"] = json!(views);
+    let mut bufs = for_gltf.get("buffers").and_then(Value::as_array).cloned().unwrap_or_default();
+    bufs.push(json!({"byteLength": blob.len()}));
+    for_gltf["buffers"] = json!(bufs);
+    buffers.push(blob);
+    Ok(())
+}
+
+/// The image a texture shows, by the extensions that give it one: a loader that reads KTX2 and
+/// WebP takes theirs over the plain `source` (often a small fallback, or absent).
+pub const IMAGE_EXTENSIONS: [&str; 2] = ["KHR_texture_basisu", "EXT_texture_webp"];
+
+/// In `for_gltf`, every texture's `source` becomes the image its KTX2 or WebP extension names.
+pub fn point_textures_at_extension_images(for_gltf: &mut Value) {
+    for t in for_gltf.get_mut("textures").and_then(Value::as_array_mut).into_iter().flatten() {
+        let ext = IMAGE_EXTENSIONS.iter().find_map(|n| extension(t, n).and_then(|e| e.get("source")).cloned());
+        if let Some(s) = ext {
+            t["source"] = s;
+        }
+    }
+}
+
+/// The encoding of an image's bytes, by their signature.
+pub fn image_format(bytes: &[u8]) -> &'static str {
+    if bytes.starts_with(KTX2) {
+        "KTX2"
+    } else if bytes.len() >= 12 && &bytes[..4] == b"RIFF" && &bytes[8..12] == b"WEBP" {
+        "WebP"
+    } else {
+        "other"
+    }
+}
+
+const KTX2: &[u8] = b"\xABKTX 20\xBB\r\n\x1A\n";
+
+/// Decodes an image's encoded bytes to 8-bit RGBA: PNG, JPEG and WebP through the `image` crate,
+/// KTX2 (Basis Universal, ETC1S or UASTC) through a transcoder to RGBA, its base level.
+pub fn decode_image_bytes(bytes: &[u8]) -> Result<image::RgbaImage, String> {
+    if bytes.starts_with(KTX2) {
+        let t = basisu::Transcoder::new(bytes).map_err(|e| format!("not a Basis Universal KTX2: {e:?}"))?;
+        let info = t.image_level_info(0).map_err(|e| format!("KTX2 has no base level: {e:?}"))?;
+        let rgba = t
+            .transcode(0, basisu::TargetFormat::Rgba32, basisu::DecodeFlags::NONE)
+            .map_err(|e| format!("KTX2 does not transcode: {e:?}"))?;
+        return image::RgbaImage::from_raw(info.width, info.height, rgba)
+            .ok_or_else(|| "KTX2 transcoded to the wrong size".to_string());
+    }
+    let img = image::load_from_memory(bytes).map_err(|e| e.to_string())?;
+    Ok(img.to_rgba8())
+}
