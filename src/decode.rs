@@ -435,3 +435,107 @@ pub fn decode_image_bytes(bytes: &[u8]) -> Result<image::RgbaImage, String> {
     let img = image::load_from_memory(bytes).map_err(|e| e.to_string())?;
     Ok(img.to_rgba8())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A document with one meshopt view of `count` elements of `stride` bytes in `mode`, its
+    /// stream in buffer 0 and its place in the fallback buffer 1.
+    fn doc(stream_len: usize, count: usize, stride: usize, mode: &str, filter: &str) -> Value {
+        json!({
+            "buffers": [
+                {"byteLength": stream_len},
+                {"byteLength": count * stride, "extensions": {"EXT_meshopt_compression": {"fallback": true}}}
+            ],
+            "bufferViews": [{"buffer": 1, "byteLength": count * stride, "byteStride": stride,
+                "extensions": {"EXT_meshopt_compression": {"buffer": 0, "byteLength": stream_len,
+                    "byteStride": stride, "count": count, "mode": mode, "filter": filter}}}]
+        })
+    }
+
+    fn fallback(doc: &Value, stream: Vec<u8>) -> Vec<Vec<u8>> {
+        let n = doc["buffers"][1]["byteLength"].as_u64().unwrap() as usize;
+        vec![stream, vec![0; n]]
+    }
+
+    #[test]
+    fn meshopt_vertex_and_index_streams_decode_into_their_fallback_place() {
+        let vertices: Vec<[f32; 3]> = (0..50).map(|i| [i as f32 * 0.5, (i * i) as f32, -(i as f32)]).collect();
+        let stream = meshopt::encoding::encode_vertex_buffer(&vertices).unwrap();
+        let d = doc(stream.len(), vertices.len(), 12, "ATTRIBUTES", "NONE");
+        let mut buffers = fallback(&d, stream);
+        let mut record = Decoded::default();
+        decode_meshopt(&d, &mut buffers, &mut record).unwrap();
+        assert_eq!(buffers[1], bytemuck::cast_slice::<[f32; 3], u8>(&vertices));
+        assert_eq!((record.meshopt_views, record.meshopt_bytes.1), (1, 600));
+
+        let indices: Vec<u32> = vec![0, 1, 2, 2, 1, 3, 3, 1, 4, 4, 5, 3];
+        let stream = meshopt::encoding::encode_index_buffer(&indices, 6).unwrap();
+        let d = doc(stream.len(), indices.len(), 4, "TRIANGLES", "NONE");
+        let mut buffers = fallback(&d, stream);
+        decode_meshopt(&d, &mut buffers, &mut Decoded::default()).unwrap();
+        let decoded: &[u32] = bytemuck::cast_slice(&buffers[1]);
+        // The codec keeps each triangle and its winding, possibly from another corner.
+        for (a, b) in decoded.chunks(3).zip(indices.chunks(3)) {
+            let rotations = [[a[0], a[1], a[2]], [a[1], a[2], a[0]], [a[2], a[0], a[1]]];
+            assert!(rotations.contains(&[b[0], b[1], b[2]]), "{a:?} is not {b:?} turned");
+        }
+    }
+
+    #[test]
+    fn a_truncated_or_malformed_meshopt_stream_is_an_error_naming_the_view() {
+        let vertices: Vec<[f32; 4]> = (0..40).map(|i| [i as f32; 4]).collect();
+        let stream = meshopt::encoding::encode_vertex_buffer(&vertices).unwrap();
+        let cut = stream[..stream.len() / 2].to_vec();
+        let d = doc(cut.len(), vertices.len(), 16, "ATTRIBUTES", "NONE");
+        let e = decode_meshopt(&d, &mut fallback(&d, cut), &mut Decoded::default()).unwrap_err();
+        assert!(e.contains("bufferView 0") && e.contains("does not decode"), "{e}");
+        // Sizes the decoders would assert on are refused before they run.
+        for (stride, mode, filter, says) in [
+            (6, "ATTRIBUTES", "NONE", "multiple of 4"),
+            (3, "TRIANGLES", "NONE", "neither 2 nor 4"),
+            (16, "ATTRIBUTES", "QUATERNION", "does not apply"),
+            (16, "STRIPS", "NONE", "unknown mode"),
+            (16, "ATTRIBUTES", "SWIZZLE", "unknown filter"),
+        ] {
+            let d = doc(stream.len(), 40, stride, mode, filter);
+            let e = decode_meshopt(&d, &mut fallback(&d, stream.clone()), &mut Decoded::default()).unwrap_err();
+            assert!(e.contains(says), "{stride} {mode} {filter}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_buffer_without_data_is_an_error_unless_it_is_a_meshopt_fallback() {
+        let d = json!({"buffers": [{"byteLength": 8}]});
+        let e = load_buffers(&d, Path::new("."), None).unwrap_err();
+        assert!(e.contains("buffer 0 has no data"), "{e}");
+        let d = json!({"buffers": [{"byteLength": 8, "extensions": {"EXT_meshopt_compression": {"fallback": true}}}]});
+        assert_eq!(load_buffers(&d, Path::new("."), None).unwrap(), vec![vec![0u8; 8]]);
+        let d = json!({"buffers": [{"byteLength": 8, "uri": "data:application/octet-stream;base64,AAAA"}]});
+        let e = load_buffers(&d, Path::new("."), None).unwrap_err();
+        assert!(e.contains("fewer than its byteLength"), "{e}");
+    }
+
+    #[test]
+    fn a_draco_stream_that_does_not_decode_is_an_error_naming_the_primitive() {
+        let mut d = json!({
+            "buffers": [{"byteLength": 16}],
+            "bufferViews": [{"buffer": 0, "byteLength": 16}],
+            "accessors": [{"componentType": 5126, "count": 3, "type": "VEC3"}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0},
+                "extensions": {"KHR_draco_mesh_compression": {"bufferView": 0, "attributes": {"POSITION": 0}}}}]}]
+        });
+        let mut buffers = vec![b"DRACO\x02\x02\x01\x01\x00\x00\x00garbage".to_vec()];
+        let e = decode_draco(&mut d, &mut buffers, &mut Decoded::default()).unwrap_err();
+        assert!(e.starts_with("mesh 0 primitive 0 (Draco)"), "{e}");
+    }
+
+    #[test]
+    fn image_signatures_tell_ktx2_and_webp_apart() {
+        assert_eq!(image_format(b"\xABKTX 20\xBB\r\n\x1A\nrest"), "KTX2");
+        assert_eq!(image_format(b"RIFF\x10\x00\x00\x00WEBPVP8L"), "WebP");
+        assert_eq!(image_format(b"\x89PNG\r\n\x1a\n"), "other");
+        assert!(decode_image_bytes(b"\xABKTX 20\xBB\r\n\x1A\ntruncated").is_err());
+    }
+}

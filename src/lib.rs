@@ -13,7 +13,7 @@
 //!
 //! | stage | module | in → out |
 //! |---|---|---|
-//! | load | [`scene`] | glTF file → world-space triangles per node instance, Lambertian materials, only the textures a bake reads |
+//! | load | [`scene`] with [`decode`] | glTF file (meshopt, Draco, KTX2 and WebP decoded) → world-space triangles per node instance, Lambertian materials, only the textures a bake reads |
 //! | plan | [`plan`] | scene + settings → which effects to simulate, each with its reason |
 //! | unwrap | [`unwrap`] with [`charts`], [`pack`] | instances → flat, curved (xatlas), strip and point charts → one filter-safe atlas per material (or shared pages, or the input's `TEXCOORD_1`) |
 //! | texels | [`raster`] on [`texel`] | atlases → elements (exact texel/triangle clipping) and patches |

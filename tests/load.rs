@@ -126,3 +126,37 @@ fn srgb_base_colour_texture_is_decoded_to_linear() {
         assert!((lin[k] - bake::texture::srgb_to_linear(p[k] as f32 / 255.0)).abs() < 1e-6);
     }
 }
+
+/// Total triangle area and the bounds of a loaded scene.
+fn area_and_bounds(s: &bake::scene::Scene) -> (f64, Vec3, Vec3) {
+    let area = s
+        .instances
+        .iter()
+        .flat_map(|i| (0..i.triangle_count()).map(move |t| i.triangle(t)))
+        .map(|[a, b, c]| 0.5 * (b - a).cross(c - a).length() as f64)
+        .sum();
+    (area, s.bounds.0, s.bounds.1)
+}
+
+#[test]
+fn khronos_draco_duck_decodes_to_the_plain_ducks_triangles_within_its_quantisation() {
+    let plain = load(&shared_scenes().join("khronos_Duck_glTF-Binary/Duck.glb")).unwrap();
+    let draco = load(&shared_scenes().join("khronos_Duck_glTF-Draco/Duck.gltf")).unwrap();
+    assert_eq!((draco.decoded.draco_primitives, plain.decoded.draco_primitives), (1, 0));
+    assert_eq!(triangles(&draco), triangles(&plain));
+    let (a0, lo0, hi0) = area_and_bounds(&plain);
+    let (a1, lo1, hi1) = area_and_bounds(&draco);
+    // Draco's default position quantisation: 11 bits over the largest extent. A corner moves by at
+    // most half a step along each axis.
+    let step = (hi0 - lo0).max_element() / 2047.0;
+    assert!((lo1 - lo0).abs().max_element() <= 0.5 * step && (hi1 - hi0).abs().max_element() <= 0.5 * step);
+    let perimeter: f64 = plain
+        .instances
+        .iter()
+        .flat_map(|i| (0..i.triangle_count()).map(move |t| i.triangle(t)))
+        .map(|[a, b, c]| ((b - a).length() + (c - b).length() + (a - c).length()) as f64)
+        .sum();
+    assert!((a1 - a0).abs() <= perimeter * (0.5 * step as f64) * 3f64.sqrt(), "area {a0} → {a1}");
+    // Its texture coordinates and normals were decoded too: the material reads the same texture.
+    assert_eq!(draco.materials[0].albedo_texture.is_some(), plain.materials[0].albedo_texture.is_some());
+}
