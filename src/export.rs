@@ -335,7 +335,12 @@ fn write_primitives(
             if atlas.kept_existing_uvs {
                 continue;
             }
-            rewrite_primitive(scene, prim, u, set, n_accessors, w, &accessors)?;
+            // The file's corner order: the loader turned each triangle to start at its lowest index.
+            let mut indices = u.indices.clone();
+            for (t, &k) in indices.chunks_exact_mut(3).zip(&inst.turned) {
+                t.rotate_right(k as usize);
+            }
+            rewrite_primitive(scene, prim, (u, &indices), set, n_accessors, w, &accessors)?;
         }
     }
     if !new_meshes.is_empty() {
@@ -346,11 +351,11 @@ fn write_primitives(
 }
 
 /// The attributes of `prim` regathered through the unwrap's vertex map, its lightmap UVs in set
-/// `set` (and every lower set it lacks), and its new indices.
+/// `set` (and every lower set it lacks), and its new `indices` (into the unwrap's vertices).
 fn rewrite_primitive(
     scene: &Scene,
     prim: &mut Value,
-    u: &crate::unwrap::InstanceUv,
+    (u, indices): (&crate::unwrap::InstanceUv, &[u32]),
     set: usize,
     n_accessors: usize,
     w: &mut Writer,
@@ -385,7 +390,7 @@ fn rewrite_primitive(
             prim["attributes"][key] = json!(lm);
         }
     }
-    let idx = n_accessors + w.accessor(&index_accessor(&u.indices, u.uv.len()), Some(34963), false);
+    let idx = n_accessors + w.accessor(&index_accessor(indices, u.uv.len()), Some(34963), false);
     prim["indices"] = json!(idx);
     if let Some(o) = prim.as_object_mut() {
         o.remove("mode");

@@ -35,6 +35,8 @@ pub struct Plan {
     pub blend_materials: usize,
     /// Double-sided materials.
     pub double_sided_materials: usize,
+    /// Materials with a KHR_materials_transmission factor above 0 (baked opaque).
+    pub transmitting_materials: usize,
     /// Area-weighted mean reflectance (largest channel; base colour factor × the texture's mean).
     pub mean_reflectance: f64,
     /// Bounces that can still carry more than the tolerance: ⌈ln(tolerance) / ln(ρ̄)⌉ (an upper
@@ -95,6 +97,7 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
     let mask_materials = mats().filter(|&m| matches!(scene.materials[m].alpha, Alpha::Mask(_))).count();
     let blend_materials = mats().filter(|&m| scene.materials[m].alpha == Alpha::Blend).count();
     let double_sided_materials = mats().filter(|&m| scene.materials[m].double_sided).count();
+    let transmitting_materials = mats().filter(|&m| scene.materials[m].transmission > 0.0).count();
     let mean_reflectance = mean_reflectance(scene, &used, &area);
     let reflects = mats().any(|m| scene.materials[m].albedo.max_element() > 0.0);
     let tol = settings.solve.tolerance.clamp(1e-12, 0.5);
@@ -119,6 +122,7 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
         mask_materials,
         blend_materials,
         double_sided_materials,
+        transmitting_materials,
         mean_reflectance,
         bounces,
         gather,
@@ -247,8 +251,8 @@ fn source_effects(plan: &Plan, scene: &Scene, settings: &Settings) -> Vec<Effect
 fn cost_effects(plan: &Plan, settings: &Settings, reflects: bool) -> Vec<Effect> {
     let (emissive, shining) = (plan.emissive_materials, plan.lights.iter().sum::<usize>());
     let has_sky = settings.sky.iter().any(|&x| x > 0.0) || settings.sky_map.is_some();
-    let (mask_materials, blend_materials, double_sided_materials) =
-        (plan.mask_materials, plan.blend_materials, plan.double_sided_materials);
+    let (mask_materials, blend_materials, double_sided_materials, transmitting) =
+        (plan.mask_materials, plan.blend_materials, plan.double_sided_materials, plan.transmitting_materials);
     let (gather, emits, bounces, mean_reflectance) = (plan.gather, plan.emits, plan.bounces, plan.mean_reflectance);
     let mut effects = Vec::new();
     let mut effect = |name, on, reason: String| effects.push(Effect { name, on, reason });
@@ -264,6 +268,16 @@ fn cost_effects(plan: &Plan, settings: &Settings, reflects: bool) -> Vec<Effect>
             )
         },
     );
+    if transmitting > 0 {
+        effect(
+            "transmission",
+            false,
+            format!(
+                "{} with KHR_materials_transmission: baked opaque, light does not pass through them",
+                plural(transmitting, "material"),
+            ),
+        );
+    }
     if blend_materials > 0 {
         effect(
             "alpha blend",

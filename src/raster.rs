@@ -324,10 +324,11 @@ pub fn mark_visibility(
             let px = u.corners(tri).map(|c| c * size);
             let corners = inst.triangle(tri);
             let from = e.position + e.face_normal * offset;
-            let hidden = match tracer.closest_within(from, -e.face_normal, 2.0 * offset) {
+            let hidden = match tracer.closest(from, -e.face_normal) {
                 Some(hit) => {
                     let r = tracer.tris[hit.tri as usize];
-                    (r.instance != e.instance || r.triangle != e.triangle)
+                    hit.t < 2.0 * offset
+                        && (r.instance != e.instance || r.triangle != e.triangle)
                         && tracer.face_normals[hit.tri as usize].dot(e.face_normal) > 0.0
                         && {
                             // A neighbouring triangle of the same surface at the shared edge is not a cover.
@@ -435,18 +436,8 @@ fn relocate_buried(
             };
             let from = e.position + e.face_normal * offset;
             let buried = is_buried(tracer, from, e.face_normal);
-            // The corner test of [`mark_visibility`], with the corners' barycentrics renormalised
-            // once more (the same points to rounding; sharing that test changes pandora's bytes).
-            let straddles = !buried
-                && [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].iter().any(|&(dx, dy)| {
-                    let q = Vec2::new(e.x as f32 + dx, e.y as f32 + dy);
-                    let b = barycentric(px, q).max(Vec3::ZERO);
-                    let b = b / (b.x + b.y + b.z).max(f32::MIN_POSITIVE);
-                    let p = corners[0] * b.x + corners[1] * b.y + corners[2] * b.z + e.face_normal * offset;
-                    let d = p - from;
-                    let len = d.length();
-                    len > 0.0 && tracer.any_hit(from, d / len, len * (1.0 - 1e-4))
-                });
+            // The corner test of [`mark_visibility`], which then need not cast it again.
+            let straddles = !buried && straddles(e, px, corners, from, tracer, offset);
             if !buried && !straddles {
                 return (None, true);
             }

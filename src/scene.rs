@@ -48,6 +48,9 @@ pub struct Material {
     pub alpha: Alpha,
     /// baseColorFactor's alpha (multiplied by the base colour texture's alpha).
     pub alpha_factor: f32,
+    /// KHR_materials_transmission's factor (0 without it): light the surface lets through. The
+    /// bake does not simulate it yet; the plan says so.
+    pub transmission: f32,
 }
 
 impl Material {
@@ -96,6 +99,9 @@ pub struct Instance {
     pub indices: Vec<u32>,
     /// True when the node's transform mirrors (negative determinant): front faces wind clockwise.
     pub mirrored: bool,
+    /// Per triangle, how many places its corners were turned left so that it starts at its lowest
+    /// vertex index (the export turns them back: the file's corner order is kept).
+    pub turned: Vec<u8>,
 }
 
 impl Instance {
@@ -518,6 +524,7 @@ fn default_gltf_material(used: &mut HashMap<String, usize>) -> Material {
         double_sided: false,
         alpha: Alpha::Opaque,
         alpha_factor: 1.0,
+        transmission: 0.0,
     }
 }
 
@@ -608,6 +615,7 @@ fn load_material(
             gltf::material::AlphaMode::Blend => Alpha::Blend,
         },
         alpha_factor: bc[3],
+        transmission: m.transmission().map_or(0.0, |t| t.transmission_factor()),
     })
 }
 
@@ -705,9 +713,11 @@ fn load_primitive(
     // Each triangle starts at its lowest vertex index (winding kept): the same triangles give the
     // same bake whichever corner a file lists first (meshopt's index codec rotates them).
     let mut indices = indices;
+    let mut turned = Vec::with_capacity(indices.len() / 3);
     for t in indices.chunks_exact_mut(3) {
         let first = (0..3).min_by_key(|&k| t[k]).unwrap_or(0);
         t.rotate_left(first);
+        turned.push(first as u8);
     }
     Ok(Instance {
         node: node.index(),
@@ -719,6 +729,7 @@ fn load_primitive(
         texcoords,
         indices,
         mirrored: world.determinant() < 0.0,
+        turned,
     })
 }
 

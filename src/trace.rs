@@ -202,15 +202,7 @@ impl Tracer {
     #[inline]
     pub fn closest(&self, origin: Vec3, dir: Vec3) -> Option<Hit> {
         let bvh = self.bvh.as_ref()?;
-        self.closest_unit(bvh, self.to_unit(origin), dir, f32::INFINITY)
-    }
-
-    /// [`Tracer::closest`] up to distance `tmax`: a test for what lies just under a point
-    /// traverses only the nodes that reach that far.
-    #[inline]
-    pub fn closest_within(&self, origin: Vec3, dir: Vec3, tmax: f32) -> Option<Hit> {
-        let bvh = self.bvh.as_ref()?;
-        self.closest_unit(bvh, self.to_unit(origin), dir, tmax / self.scale)
+        self.closest_unit(bvh, self.to_unit(origin), dir)
     }
 
     /// [`Tracer::closest`] for many rays from one origin, in order: `f(k, dir, hit)` for the k-th
@@ -229,7 +221,7 @@ impl Tracer {
         };
         let o = self.to_unit(origin);
         for (k, dir) in dirs.enumerate() {
-            f(k, dir, self.closest_unit(bvh, o, dir, f32::INFINITY));
+            f(k, dir, self.closest_unit(bvh, o, dir));
         }
     }
 
@@ -239,10 +231,10 @@ impl Tracer {
         Vec3A::from((p - self.origin) / self.scale)
     }
 
-    /// The closest hit from `o` (in the unit box) along `dir`, nearer than `tmax` (unit box).
+    /// The closest hit from `o` (in the unit box) along `dir`.
     #[inline(always)]
-    fn closest_unit(&self, bvh: &CwBvh, o: Vec3A, dir: Vec3, tmax: f32) -> Option<Hit> {
-        let ray = Ray::new(o, unsigned_zeros(dir), 0.0, tmax);
+    fn closest_unit(&self, bvh: &CwBvh, o: Vec3A, dir: Vec3) -> Option<Hit> {
+        let ray = Ray::new(o, unsigned_zeros(dir), 0.0, f32::INFINITY);
         let mut hit = RayHit::none();
         if bvh.ray_traverse(ray, &mut hit, |r, id| self.intersect(r, id)) {
             let slot = hit.primitive_id as usize;

@@ -251,6 +251,124 @@ fn lossy_webp_and_ktx2_twins_move_the_light_by_no_more_than_their_reflectance_er
     }
 }
 
+/// The Khronos glTF-Validator's error count on a file.
+fn validator_errors(file: &Path) -> (u64, Value) {
+    let o = Command::new("node")
+        .arg(repo().join("tools/validate.mjs"))
+        .arg(file)
+        .current_dir(repo().join("tools"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "validator on {}: {}", file.display(), String::from_utf8_lossy(&o.stderr));
+    let report: Value = serde_json::from_slice(&o.stdout).unwrap();
+    (report["issues"]["numErrors"].as_u64().unwrap(), report)
+}
+
+/// The lit floor scene with a node animation (a translation track of 40 keys) in a second buffer.
+fn animated_scene(dir: &Path) -> PathBuf {
+    use base64::Engine;
+    let mut sb = SceneBuilder::default();
+    let floor = sb.material(Mat::diffuse(0.5));
+    let light = sb.material(Mat::emitter(5.0, 0.0));
+    sb.quad([Vec3::new(-2., 0., -2.), Vec3::new(-2., 0., 2.), Vec3::new(2., 0., 2.), Vec3::new(2., 0., -2.)], floor, 2);
+    sb.quad(
+        [Vec3::new(-0.5, 2., -0.5), Vec3::new(0.5, 2., -0.5), Vec3::new(0.5, 2., 0.5), Vec3::new(-0.5, 2., 0.5)],
+        light,
+        1,
+    );
+    let mut doc = sb.json();
+    let times: Vec<f32> = (0..40).map(|k| k as f32 / 10.0).collect();
+    let moves: Vec<[f32; 3]> = (0..40).map(|k| [0.0, (k as f32 * 0.3).sin() * 0.1, 0.0]).collect();
+    let mut bin: Vec<u8> = bytemuck::cast_slice(&times).to_vec();
+    bin.extend_from_slice(bytemuck::cast_slice(&moves));
+    let (views, accessors) = (doc["bufferViews"].as_array().unwrap().len(), doc["accessors"].as_array().unwrap().len());
+    let uri =
+        format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bin));
+    doc["buffers"].as_array_mut().unwrap().push(serde_json::json!({"byteLength": bin.len(), "uri": uri}));
+    let v = doc["bufferViews"].as_array_mut().unwrap();
+    v.push(serde_json::json!({"buffer": 1, "byteOffset": 0, "byteLength": 160}));
+    v.push(serde_json::json!({"buffer": 1, "byteOffset": 160, "byteLength": 480}));
+    let a = doc["accessors"].as_array_mut().unwrap();
+    a.push(serde_json::json!({"bufferView": views, "componentType": 5126, "count": 40, "type": "SCALAR", "min": [0.0], "max": [3.9]}));
+    a.push(serde_json::json!({"bufferView": views + 1, "componentType": 5126, "count": 40, "type": "VEC3"}));
+    doc["animations"] = serde_json::json!([{"samplers": [{"input": accessors, "output": accessors + 1}],
+        "channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}]}]);
+    let p = dir.join("animated.gltf");
+    std::fs::write(&p, serde_json::to_string(&doc).unwrap()).unwrap();
+    p
+}
+
+fn an_animation_left_compressed_keeps_its_meshopt_stream_and_gains_its_decoded_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = twin("meshopt", &animated_scene(dir.path()), &dir.path().join("animated-meshopt.glb"));
+    let out = dir.path().join("baked");
+    let mut s = settings();
+    s.glb = true;
+    bake::bake(&t, &out, &s).unwrap_or_else(|e| panic!("{e}"));
+    let baked = out.join("animated-meshopt.glb");
+    let bytes = std::fs::read(&baked).unwrap();
+    let glb = gltf::binary::Glb::from_slice(&bytes).unwrap();
+    let doc: Value = serde_json::from_slice(&glb.json).unwrap();
+    let used = doc["extensionsUsed"].to_string();
+    assert!(used.contains("EXT_meshopt_compression"), "the animation's views stay compressed: {used}");
+    assert!(!doc["extensionsRequired"].to_string().contains("meshopt"), "{}", doc["extensionsRequired"]);
+    let compressed = doc["bufferViews"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|v| v["extensions"]["EXT_meshopt_compression"].is_object())
+        .count();
+    assert!(compressed >= 1, "{}", doc["bufferViews"]);
+    let (errors, report) = validator_errors(&baked);
+    assert_eq!(errors, 0, "{report}");
+    let keys = |p: &Path| -> Vec<u8> {
+        let o = Command::new("node")
+            .arg("-e")
+            .arg(format!(
+                "import('@gltf-transform/core').then(async ({{NodeIO}}) => {{ const {{ALL_EXTENSIONS}} = await import('@gltf-transform/extensions'); \
+                 const {{MeshoptDecoder}} = await import('meshoptimizer'); await MeshoptDecoder.ready; \
+                 const io = new NodeIO().registerExtensions(ALL_EXTENSIONS).registerDependencies({{'meshopt.decoder': MeshoptDecoder}}); \
+                 const d = await io.read({:?}); const s = d.getRoot().listAnimations()[0].listSamplers()[0]; \
+                 console.log(JSON.stringify([Array.from(s.getInput().getArray()), Array.from(s.getOutput().getArray())])); }})",
+                p.to_string_lossy()
+            ))
+            .current_dir(repo().join("tools"))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        o.stdout
+    };
+    // Any loader reads the same animation: glTF Transform decodes it from the stream, a loader
+    // without meshopt reads the view's own bytes.
+    let decoded: Value = serde_json::from_slice(&keys(&baked)).unwrap();
+    assert_eq!(keys(&baked), keys(&t), "the same keys as the twin's");
+    let bin = glb.bin.as_deref().unwrap();
+    let sampler = &doc["animations"][0]["samplers"][0];
+    for (k, which) in ["input", "output"].iter().enumerate() {
+        let a = &doc["accessors"][sampler[which].as_u64().unwrap() as usize];
+        let v = &doc["bufferViews"][a["bufferView"].as_u64().unwrap() as usize];
+        let start = v["byteOffset"].as_u64().unwrap_or(0) as usize + a["byteOffset"].as_u64().unwrap_or(0) as usize;
+        let n = a["count"].as_u64().unwrap() as usize * [1, 3][k];
+        let (size, value): (usize, fn(&[u8]) -> f64) = match a["componentType"].as_u64().unwrap() {
+            5126 => (4, |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64),
+            // glTF Transform hands quantised tracks over as their stored integers.
+            5122 => (2, |b| i16::from_le_bytes([b[0], b[1]]) as f64),
+            5123 => (2, |b| u16::from_le_bytes([b[0], b[1]]) as f64),
+            5120 => (1, |b| b[0] as i8 as f64),
+            5121 => (1, |b| b[0] as f64),
+            c => panic!("componentType {c}"),
+        };
+        let stride = v["byteStride"].as_u64().map_or(size * [1, 3][k], |s| s as usize);
+        let per = [1, 3][k];
+        let plain: Vec<f64> = (0..n).map(|i| value(&bin[start + (i / per) * stride + (i % per) * size..])).collect();
+        let js: Vec<f64> = decoded[k].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        assert_eq!(plain.len(), js.len());
+        for (p, j) in plain.iter().zip(&js) {
+            assert!((p - j).abs() <= 1e-6 * j.abs().max(1.0), "{which}: fallback {p} against decoded {j}");
+        }
+    }
+}
+
 fn main() {
     let found =
         ["@gltf-transform/core", "@gltf-transform/functions", "meshoptimizer", "draco3dgltf", "sharp", "ktx2-encoder"]
@@ -275,6 +393,11 @@ fn main() {
             "lossless_webp_twin_bakes_to_the_same_lightmap_bytes",
             tool,
             lossless_webp_twin_bakes_to_the_same_lightmap_bytes,
+        ),
+        (
+            "an_animation_left_compressed_keeps_its_meshopt_stream_and_gains_its_decoded_bytes",
+            tool,
+            an_animation_left_compressed_keeps_its_meshopt_stream_and_gains_its_decoded_bytes,
         ),
         (
             "lossy_webp_and_ktx2_twins_move_the_light_by_no_more_than_their_reflectance_error",

@@ -48,9 +48,30 @@ fn without(v: &Value, keys: &[&str]) -> Value {
     v
 }
 
+/// Compression the output no longer needs (baked primitives are written plain): Draco goes from
+/// both lists when no primitive keeps a stream, meshopt from the required list (its views hold
+/// their decoded bytes) and from the used list when no view keeps a stream.
+fn without_spent_compression(list: Option<&Value>, output: &Value, required: bool) -> Option<Value> {
+    let draco_left = output.to_string().contains("\"KHR_draco_mesh_compression\":{");
+    let meshopt_left = |n: &str| output["bufferViews"].to_string().contains(&format!("\"{n}\""));
+    let kept: Vec<Value> = list?
+        .as_array()?
+        .iter()
+        .filter(|e| match e.as_str().unwrap_or("") {
+            "KHR_draco_mesh_compression" => draco_left,
+            n @ ("EXT_meshopt_compression" | "KHR_meshopt_compression") => !required && meshopt_left(n),
+            _ => true,
+        })
+        .cloned()
+        .collect();
+    (!kept.is_empty()).then_some(Value::Array(kept))
+}
+
 fn compare(input: &Scene, output: &Scene) {
     let (a, b) = (&input.json, &output.json);
-    for key in ["asset", "scene", "scenes", "cameras", "extensions", "extras", "extensionsRequired", "skins"] {
+    let required = without_spent_compression(a.get("extensionsRequired"), b, true);
+    assert_eq!(required.as_ref(), b.get("extensionsRequired"), "extensionsRequired changed");
+    for key in ["asset", "scene", "scenes", "cameras", "extensions", "extras", "skins"] {
         if key == "skins" {
             for (sa, sb) in a[key].as_array().into_iter().flatten().zip(b[key].as_array().into_iter().flatten()) {
                 assert_eq!(without(sa, &["inverseBindMatrices"]), without(sb, &["inverseBindMatrices"]));
@@ -62,7 +83,8 @@ fn compare(input: &Scene, output: &Scene) {
         }
         assert_eq!(a.get(key), b.get(key), "{key} changed");
     }
-    let used_in: Vec<&Value> = a["extensionsUsed"].as_array().map(|v| v.iter().collect()).unwrap_or_default();
+    let used_in = without_spent_compression(a.get("extensionsUsed"), b, false).unwrap_or(Value::Array(vec![]));
+    let used_in: Vec<&Value> = used_in.as_array().map(|v| v.iter().collect()).unwrap_or_default();
     let used_out: Vec<&Value> = b["extensionsUsed"].as_array().unwrap().iter().collect();
     assert_eq!(used_in[..], used_out[..used_in.len()], "extensionsUsed keeps the input's list in order");
     assert_eq!(used_out[used_in.len()..].iter().filter(|v| **v != "MOZ_lightmap").count(), 0);
@@ -113,7 +135,15 @@ fn compare(input: &Scene, output: &Scene) {
                 continue;
             }
             let strip = ["attributes", "indices", "mode", "targets", "material"];
-            assert_eq!(without(p, &strip), without(q, &strip), "primitive properties");
+            // A Draco stream is taken off a primitive the bake rewrote (its accessors are plain).
+            let mut p_plain = without(p, &strip);
+            if let Some(e) = p_plain.get_mut("extensions").and_then(Value::as_object_mut) {
+                e.remove("KHR_draco_mesh_compression");
+                if e.is_empty() {
+                    p_plain.as_object_mut().unwrap().remove("extensions");
+                }
+            }
+            assert_eq!(p_plain, without(q, &strip), "primitive properties");
             match p.get("material") {
                 Some(m) => assert_eq!(Some(m), q.get("material")),
                 None => assert!(q.get("material").is_some(), "the default material is made explicit"),

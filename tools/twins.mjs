@@ -19,7 +19,7 @@
 //   ktx2-etc1s        every texture as KTX2 ETC1S (KHR_texture_basisu), without mipmaps
 import { NodeIO } from '@gltf-transform/core';
 import { ALL_EXTENSIONS, EXTMeshoptCompression, EXTTextureWebP, KHRDracoMeshCompression } from '@gltf-transform/extensions';
-import { meshopt, draco, textureCompress } from '@gltf-transform/functions';
+import { meshopt, draco, textureCompress, unpartition } from '@gltf-transform/functions';
 import { MeshoptEncoder, MeshoptDecoder } from 'meshoptimizer';
 import draco3d from 'draco3dgltf';
 import sharp from 'sharp';
@@ -91,4 +91,6 @@ switch (kind) {
     console.error(`unknown kind ${kind}`);
     process.exit(2);
 }
+// A .glb holds one buffer.
+if (output.endsWith('.glb')) await doc.transform(unpartition());
 await io.write(output, doc);
