@@ -160,3 +160,88 @@ fn khronos_draco_duck_decodes_to_the_plain_ducks_triangles_within_its_quantisati
     // Its texture coordinates and normals were decoded too: the material reads the same texture.
     assert_eq!(draco.materials[0].albedo_texture.is_some(), plain.materials[0].albedo_texture.is_some());
 }
+
+/// A lit floor (material 0 grey, material 1 the emitter) as JSON, to which tests add extensions.
+fn floor_scene() -> serde_json::Value {
+    let mut sb = common::SceneBuilder::default();
+    let floor = sb.material(common::Mat::diffuse(0.5));
+    let light = sb.material(common::Mat::emitter(5.0, 0.0));
+    sb.quad([Vec3::new(-2., 0., -2.), Vec3::new(-2., 0., 2.), Vec3::new(2., 0., 2.), Vec3::new(2., 0., -2.)], floor, 2);
+    sb.quad(
+        [Vec3::new(-0.5, 2., -0.5), Vec3::new(0.5, 2., -0.5), Vec3::new(0.5, 2., 0.5), Vec3::new(-0.5, 2., 0.5)],
+        light,
+        1,
+    );
+    sb.json()
+}
+
+fn require(doc: &mut serde_json::Value, ext: &str) {
+    for key in ["extensionsUsed", "extensionsRequired"] {
+        if doc.get(key).is_none() {
+            doc[key] = serde_json::json!([]);
+        }
+        doc[key].as_array_mut().unwrap().push(serde_json::json!(ext));
+    }
+}
+
+fn write(dir: &std::path::Path, doc: &serde_json::Value) -> std::path::PathBuf {
+    let p = dir.join("scene.gltf");
+    std::fs::write(&p, serde_json::to_string(doc).unwrap()).unwrap();
+    p
+}
+
+#[test]
+fn specular_glossiness_materials_reflect_their_diffuse_colour() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut doc = floor_scene();
+    require(&mut doc, "KHR_materials_pbrSpecularGlossiness");
+    doc["materials"][0]["extensions"] = serde_json::json!({"KHR_materials_pbrSpecularGlossiness": {
+        "diffuseFactor": [0.2, 0.4, 0.6, 1.0], "specularFactor": [1.0, 1.0, 1.0], "glossinessFactor": 0.5}});
+    let s = load(&write(dir.path(), &doc)).unwrap();
+    assert_eq!(s.materials[0].albedo, Vec3::new(0.2, 0.4, 0.6), "the diffuse factor, not the base colour's 0.5");
+}
+
+#[test]
+fn variants_bake_the_default_material_and_travel_with_the_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut doc = floor_scene();
+    require(&mut doc, "KHR_materials_variants");
+    doc["extensions"]["KHR_materials_variants"] = serde_json::json!({"variants": [{"name": "dark"}]});
+    let mut dark = doc["materials"][0].clone();
+    dark["name"] = serde_json::json!("dark");
+    dark["pbrMetallicRoughness"]["baseColorFactor"] = serde_json::json!([0.05, 0.05, 0.05, 1.0]);
+    doc["materials"].as_array_mut().unwrap().push(dark);
+    let mapping = serde_json::json!({"mappings": [{"material": 2, "variants": [0]}]});
+    doc["meshes"][0]["primitives"][0]["extensions"] = serde_json::json!({"KHR_materials_variants": mapping});
+    let input = write(dir.path(), &doc);
+    let s = load(&input).unwrap();
+    let floor = s.instances.iter().find(|i| i.mesh == 0).unwrap();
+    assert_eq!(s.materials[floor.material].albedo, Vec3::splat(0.5), "the default material is baked");
+    let out = dir.path().join("baked");
+    let mut settings = common::bakeable::quick();
+    settings.sky = [0.0; 3];
+    bake::bake(&input, &out, &settings).unwrap();
+    let baked: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("scene.gltf")).unwrap()).unwrap();
+    assert_eq!(baked["extensions"]["KHR_materials_variants"], doc["extensions"]["KHR_materials_variants"]);
+    assert_eq!(baked["meshes"][0]["primitives"][0]["extensions"]["KHR_materials_variants"], mapping);
+    assert_eq!(baked["materials"][2]["name"], "dark");
+    assert!(baked["extensionsRequired"].to_string().contains("KHR_materials_variants"));
+}
+
+#[test]
+fn animation_pointer_channels_without_a_node_load_and_are_carried_over() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut doc = floor_scene();
+    require(&mut doc, "KHR_animation_pointer");
+    // Any accessor will do for a channel the bake never reads: the floor's first two.
+    doc["animations"] = serde_json::json!([{"samplers": [{"input": 0, "output": 1}], "channels": [{"sampler": 0,
+        "target": {"path": "pointer", "extensions": {"KHR_animation_pointer": {"pointer": "/materials/0/emissiveFactor"}}}}]}]);
+    let input = write(dir.path(), &doc);
+    assert!(load(&input).is_ok(), "a channel without a node is valid with KHR_animation_pointer");
+    let out = dir.path().join("baked");
+    let mut settings = common::bakeable::quick();
+    settings.sky = [0.0; 3];
+    bake::bake(&input, &out, &settings).unwrap();
+    let baked: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("scene.gltf")).unwrap()).unwrap();
+    assert_eq!(baked["animations"][0]["channels"], doc["animations"][0]["channels"]);
+}
