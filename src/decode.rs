@@ -44,23 +44,15 @@ impl Decoded {
 
     /// What was decoded, by extension, in one line (empty when nothing was).
     pub fn describe(&self) -> String {
-        let kib = |b: usize| b as f64 / 1024.0;
         let mut parts = Vec::new();
+        let sized = |n: usize, what: &str, (from, to): (usize, usize)| {
+            format!("{n} {what} ({:.1} → {:.1} KiB)", from as f64 / 1024.0, to as f64 / 1024.0)
+        };
         if self.meshopt_views > 0 {
-            parts.push(format!(
-                "{} meshopt buffer views ({:.1} → {:.1} KiB)",
-                self.meshopt_views,
-                kib(self.meshopt_bytes.0),
-                kib(self.meshopt_bytes.1)
-            ));
+            parts.push(sized(self.meshopt_views, "meshopt buffer views", self.meshopt_bytes));
         }
         if self.draco_primitives > 0 {
-            parts.push(format!(
-                "{} Draco primitives ({:.1} → {:.1} KiB)",
-                self.draco_primitives,
-                kib(self.draco_bytes.0),
-                kib(self.draco_bytes.1)
-            ));
+            parts.push(sized(self.draco_primitives, "Draco primitives", self.draco_bytes));
         }
         if self.ktx2_images > 0 {
             parts.push(format!("{} KTX2 images (KHR_texture_basisu, transcoded to RGBA)", self.ktx2_images));
@@ -310,7 +302,7 @@ pub fn decode_draco(for_gltf: &mut Value, buffers: &mut Vec<Vec<u8>>, record: &m
             let before = blob.len();
             if let Some((ai, a)) = indices {
                 let faces: Vec<u8> = mesh_out.faces().iter().flatten().flat_map(|p| p.0.to_le_bytes()).collect();
-                if faces.iter().len() / 4 != usize_at(a, "count").unwrap_or(0) {
+                if faces.len() / 4 != usize_at(a, "count").unwrap_or(0) {
                     return Err(what(format!(
                         "{} faces decoded where its indices accessor {ai} counts {} indices",
                         mesh_out.num_faces(),

@@ -267,16 +267,7 @@ fn validator_errors(file: &Path) -> (u64, Value) {
 /// The lit floor scene with a node animation (a translation track of 40 keys) in a second buffer.
 fn animated_scene(dir: &Path) -> PathBuf {
     use base64::Engine;
-    let mut sb = SceneBuilder::default();
-    let floor = sb.material(Mat::diffuse(0.5));
-    let light = sb.material(Mat::emitter(5.0, 0.0));
-    sb.quad([Vec3::new(-2., 0., -2.), Vec3::new(-2., 0., 2.), Vec3::new(2., 0., 2.), Vec3::new(2., 0., -2.)], floor, 2);
-    sb.quad(
-        [Vec3::new(-0.5, 2., -0.5), Vec3::new(0.5, 2., -0.5), Vec3::new(0.5, 2., 0.5), Vec3::new(-0.5, 2., 0.5)],
-        light,
-        1,
-    );
-    let mut doc = sb.json();
+    let mut doc = common::bakeable::lit_floor().json();
     let times: Vec<f32> = (0..40).map(|k| k as f32 / 10.0).collect();
     let moves: Vec<[f32; 3]> = (0..40).map(|k| [0.0, (k as f32 * 0.3).sin() * 0.1, 0.0]).collect();
     let mut bin: Vec<u8> = bytemuck::cast_slice(&times).to_vec();

@@ -163,16 +163,7 @@ fn khronos_draco_duck_decodes_to_the_plain_ducks_triangles_within_its_quantisati
 
 /// A lit floor (material 0 grey, material 1 the emitter) as JSON, to which tests add extensions.
 fn floor_scene() -> serde_json::Value {
-    let mut sb = common::SceneBuilder::default();
-    let floor = sb.material(common::Mat::diffuse(0.5));
-    let light = sb.material(common::Mat::emitter(5.0, 0.0));
-    sb.quad([Vec3::new(-2., 0., -2.), Vec3::new(-2., 0., 2.), Vec3::new(2., 0., 2.), Vec3::new(2., 0., -2.)], floor, 2);
-    sb.quad(
-        [Vec3::new(-0.5, 2., -0.5), Vec3::new(0.5, 2., -0.5), Vec3::new(0.5, 2., 0.5), Vec3::new(-0.5, 2., 0.5)],
-        light,
-        1,
-    );
-    sb.json()
+    common::bakeable::lit_floor().json()
 }
 
 fn require(doc: &mut serde_json::Value, ext: &str) {

@@ -20,9 +20,9 @@ pub fn quick() -> Settings {
     s
 }
 
-/// A lit floor, and a material-less tile shown by two nodes (node 2 and node 3), written to
-/// `dir/instanced.gltf`.
-pub fn instanced_scene(dir: &Path) -> PathBuf {
+/// A 4 × 4 floor of reflectance 0.5 (mesh 0, material 0) under a 1 × 1 emitter of 5 at height 2
+/// (mesh 1, material 1).
+pub fn lit_floor() -> SceneBuilder {
     let mut sb = SceneBuilder::default();
     let floor = sb.material(Mat::diffuse(0.5));
     let light = sb.material(Mat::emitter(5.0, 0.0));
@@ -32,6 +32,13 @@ pub fn instanced_scene(dir: &Path) -> PathBuf {
         light,
         1,
     );
+    sb
+}
+
+/// A lit floor, and a material-less tile shown by two nodes (node 2 and node 3), written to
+/// `dir/instanced.gltf`.
+pub fn instanced_scene(dir: &Path) -> PathBuf {
+    let mut sb = lit_floor();
     sb.quad_with(
         [Vec3::new(0., 0.5, 0.), Vec3::new(0., 0.5, 0.3), Vec3::new(0.3, 0.5, 0.3), Vec3::new(0.3, 0.5, 0.)],
         None,
