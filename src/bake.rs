@@ -674,10 +674,11 @@ fn form_factors(
 
 /// Irradiance from the sky at element `i`. A uniform sky of radiance L gives irradiance π·L through
 /// the whole hemisphere, so π·L times the escaping fraction through the element's hemicube.
+/// Through transmissive surfaces the sky is seen dimmed by their transmittance, per channel.
 fn sky_incident(rows: &Rows, light: &Lighting, i: usize) -> Vec3 {
     match rows.sky.get(i) {
         Some(&l) if light.sky_map.is_some() => l * std::f32::consts::PI,
-        _ => light.sky * (std::f32::consts::PI * rows.escaped[i]),
+        _ => light.sky * (std::f32::consts::PI * (rows.escaped[i] + rows.escaped_through(i))),
     }
 }
 
@@ -874,16 +875,23 @@ impl Audit {
             m.area += area;
             add(&mut m.energy, h * area);
             add(&mut energy.emitted, (e.emission * std::f32::consts::PI).as_dvec3() * area);
-            add(&mut energy.sky, sky_incident(rows, a.light, i).as_dvec3() * area);
+            let tau = a.texels.transmittance.get(i).copied().unwrap_or(Vec3::ZERO).as_dvec3();
+            let sky = sky_incident(rows, a.light, i).as_dvec3();
+            add(&mut energy.sky, sky * area);
             add(&mut energy.lights, a.direct[i].as_dvec3() * area);
-            add(&mut energy.absorbed, (Vec3::ONE - e.albedo).as_dvec3() * h * area);
-            add(&mut energy.escaped, b * area * rows.escaped[i] as f64);
-            add(&mut energy.absorbed_back_faces, b * area * rows.absorbed_unmapped[i] as f64);
+            add(&mut energy.absorbed, ((Vec3::ONE - e.albedo).as_dvec3() - tau) * h * area);
+            add(&mut energy.escaped, b * area * (rows.escaped[i] as f64 + rows.escaped_through(i).as_dvec3()));
+            add(
+                &mut energy.absorbed_back_faces,
+                b * area * (rows.absorbed_unmapped[i] as f64 + rows.lost_through(i).as_dvec3()),
+            );
+            add(&mut energy.passed_on, tau * (sky + a.direct[i].as_dvec3()) * area);
             esc_w += rows.escaped[i] as f64 * area;
             area_total += area;
         }
         let sum3 = |x: [f64; 3]| x[0] + x[1] + x[2];
-        let out = sum3(energy.absorbed) + sum3(energy.escaped) + sum3(energy.absorbed_back_faces);
+        let out =
+            sum3(energy.absorbed) + sum3(energy.escaped) + sum3(energy.absorbed_back_faces) + sum3(energy.passed_on);
         let power_in = sum3(energy.emitted) + sum3(energy.sky) + sum3(energy.lights);
         energy.balance_error = (power_in - out).abs() / power_in.max(f64::MIN_POSITIVE);
         Audit { energy, hidden, escaped_fraction: esc_w / area_total.max(f64::MIN_POSITIVE) }

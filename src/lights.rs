@@ -71,10 +71,9 @@ pub fn direct(lights: &[PunctualLight], texels: &Texels, tracer: &Tracer, offset
                 let origin = e.position + e.face_normal * offset;
                 rays += 1;
                 let tmax = if dist.is_finite() { dist - 2.0 * offset } else { f32::INFINITY };
-                if tmax > 0.0 && tracer.any_hit(origin, l, tmax) {
-                    continue;
-                }
-                h += irr;
+                // Through transmissive surfaces the light arrives dimmed and tinted.
+                let through = if tmax > 0.0 { tracer.transmittance(origin, l, tmax) } else { Vec3::ONE };
+                h += irr * through;
             }
             (h, rays)
         })

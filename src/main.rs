@@ -385,6 +385,12 @@ fn print_stages(r: &bake::report::Report) {
         sum(e.escaped),
         sum(e.absorbed_back_faces)
     );
+    if sum(e.passed_on) > 0.0 {
+        println!(
+            "                passed on through transmissive surfaces {:.4e} (counted again where it lands)",
+            sum(e.passed_on)
+        );
+    }
 }
 
 const AFTER_HELP: &str = "\

@@ -35,7 +35,8 @@ pub struct Plan {
     pub blend_materials: usize,
     /// Double-sided materials.
     pub double_sided_materials: usize,
-    /// Materials with a KHR_materials_transmission factor above 0 (baked opaque).
+    /// Materials with a KHR_materials_transmission factor above 0 and a base colour that is not
+    /// black: light passes through them.
     pub transmitting_materials: usize,
     /// Area-weighted mean reflectance (largest channel; base colour factor × the texture's mean).
     pub mean_reflectance: f64,
@@ -97,7 +98,7 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
     let mask_materials = mats().filter(|&m| matches!(scene.materials[m].alpha, Alpha::Mask(_))).count();
     let blend_materials = mats().filter(|&m| scene.materials[m].alpha == Alpha::Blend).count();
     let double_sided_materials = mats().filter(|&m| scene.materials[m].double_sided).count();
-    let transmitting_materials = mats().filter(|&m| scene.materials[m].transmission > 0.0).count();
+    let transmitting_materials = mats().filter(|&m| scene.materials[m].transmits()).count();
     let mean_reflectance = mean_reflectance(scene, &used, &area);
     let reflects = mats().any(|m| scene.materials[m].albedo.max_element() > 0.0);
     let tol = settings.solve.tolerance.clamp(1e-12, 0.5);
@@ -268,16 +269,18 @@ fn cost_effects(plan: &Plan, settings: &Settings, reflects: bool) -> Vec<Effect>
             )
         },
     );
-    if transmitting > 0 {
-        effect(
-            "transmission",
-            false,
+    effect(
+        "transmission",
+        transmitting > 0,
+        if transmitting == 0 {
+            "no material lets light through (KHR_materials_transmission): every ray stops at the first surface".into()
+        } else {
             format!(
-                "{} with KHR_materials_transmission: baked opaque, light does not pass through them",
+                "{} with KHR_materials_transmission: light passes straight through them (a thin pane) in proportion to transmission × base colour, per channel, and (1 − transmission) × base colour reflects diffusely; hemicube, shadow and sky rays go on through them",
                 plural(transmitting, "material"),
-            ),
-        );
-    }
+            )
+        },
+    );
     if blend_materials > 0 {
         effect(
             "alpha blend",

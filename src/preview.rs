@@ -263,19 +263,30 @@ pub fn sample_lightmap(lm: &Lightmap, uv: Vec2) -> Vec3 {
 }
 
 /// What one primary ray sees: linear radiance, and whether it ended on a non-emissive surface.
+/// Through a transmissive surface (KHR_materials_transmission) the ray goes on, and what lies
+/// behind is added dimmed by its transmittance.
 fn shade(inp: &Inputs, mut origin: Vec3, dir: Vec3) -> (Vec3, bool) {
+    let (mut seen, mut through) = (Vec3::ZERO, Vec3::ONE);
+    let mut lit = false;
+    let mut panes = 0;
     for _ in 0..64 {
         let Some(hit) = inp.tracer.closest(origin, dir) else {
             let sky = inp.sky_map.map_or(inp.sky, |m| m.radiance(dir));
-            return (sky, false);
+            return (seen + through * sky, lit);
         };
         let tri = inp.tracer.tris[hit.tri as usize];
         let (ii, t) = (tri.instance as usize, tri.triangle as usize);
         let inst = &inp.scene.instances[ii];
         let m = &inp.scene.materials[inst.material];
         let point = origin + dir * hit.t;
+        let transmits = m.transmits() && panes < crate::trace::MAX_PANES;
         if !m.double_sided && dir.dot(inp.tracer.face_normals[hit.tri as usize]) > 0.0 {
-            // A single-sided surface seen from behind is culled, as engines do.
+            // A single-sided surface seen from behind is culled, as engines do (a pane's back
+            // still dims what it lets through).
+            if transmits {
+                through *= inp.tracer.transmittance_at(hit.tri, hit.u, hit.v);
+                panes += 1;
+            }
             origin = point + dir * inp.offset;
             continue;
         }
@@ -291,11 +302,17 @@ fn shade(inp: &Inputs, mut origin: Vec3, dir: Vec3) -> (Vec3, bool) {
                 None => Vec2::ZERO,
             }
         };
-        let (albedo, emission) = m.at(&inp.scene.images, texcoord);
-        let l = albedo * irradiance * std::f32::consts::FRAC_1_PI + emission;
-        return (l, emission.max_element() <= 0.0);
+        let s = m.at(&inp.scene.images, texcoord);
+        seen += through * (s.albedo * irradiance * std::f32::consts::FRAC_1_PI + s.emission);
+        lit |= s.emission.max_element() <= 0.0;
+        if !transmits || s.transmittance.max_element() <= 0.0 {
+            return (seen, lit);
+        }
+        through *= s.transmittance;
+        panes += 1;
+        origin = point + dir * inp.offset;
     }
-    (Vec3::ZERO, false)
+    (seen, lit)
 }
 
 /// Luminance (Rec. 709 weights).

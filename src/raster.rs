@@ -66,6 +66,9 @@ pub struct Texels {
     /// surface their texel holds (the texel square clipped to each triangle it overlaps), which
     /// direct emitter sampling integrates over.
     pub emitter_pieces: Vec<(u32, Vec<Vec3>)>,
+    /// Per element, the share of light passing straight through it (KHR_materials_transmission,
+    /// [`crate::scene::Surface::transmittance`]); empty when no material lets light through.
+    pub transmittance: Vec<Vec3>,
     /// Elements whose sample point lay inside geometry and was moved to a visible part of their
     /// texel (see [`prepare_for_gather`]).
     pub relocated: u32,
@@ -101,6 +104,7 @@ struct Claim {
 /// `patch_size`×`patch_size` texels.
 pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
     let mut t = Texels::default();
+    let transmits = scene.materials.iter().any(|m| m.transmits());
     let mut patch_of: HashMap<(u32, u32, u32, u32), u32> = HashMap::new();
     let mut patch_members: Vec<Vec<u32>> = Vec::new();
     for (ai, atlas) in unwrap.atlases.iter().enumerate() {
@@ -112,7 +116,10 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
                 let Some(cl) = &claims[(y * w + x) as usize] else {
                     continue;
                 };
-                let mut el = element_of(scene, unwrap, ai, cl, x, y);
+                let (mut el, tau) = element_of(scene, unwrap, ai, cl, x, y);
+                if transmits {
+                    t.transmittance.push(tau);
+                }
                 let key = (ai as u32, el.chart, x / patch_size.max(1), y / patch_size.max(1));
                 let next = patch_of.len() as u32;
                 el.patch = *patch_of.entry(key).or_insert(next);
@@ -223,8 +230,8 @@ fn claim_texels(
 }
 
 /// The element of texel (x, y) of atlas `ai`, sampled at the centroid of its claiming triangle's
-/// coverage (its patch still to be set).
-fn element_of(scene: &Scene, unwrap: &Unwrap, ai: usize, cl: &Claim, x: u32, y: u32) -> Element {
+/// coverage (its patch still to be set), and its transmittance.
+fn element_of(scene: &Scene, unwrap: &Unwrap, ai: usize, cl: &Claim, x: u32, y: u32) -> (Element, Vec3) {
     let atlas = &unwrap.atlases[ai];
     let size = Vec2::new(atlas.width as f32, atlas.height as f32);
     let inst = &scene.instances[cl.instance as usize];
@@ -256,8 +263,8 @@ fn element_of(scene: &Scene, unwrap: &Unwrap, ai: usize, cl: &Claim, x: u32, y: 
             None => Vec2::ZERO,
         }
     };
-    let (albedo, emission) = m.at(&scene.images, texcoord);
-    Element {
+    let surface = m.at(&scene.images, texcoord);
+    let el = Element {
         atlas: ai as u32,
         x,
         y,
@@ -265,15 +272,16 @@ fn element_of(scene: &Scene, unwrap: &Unwrap, ai: usize, cl: &Claim, x: u32, y: 
         normal,
         face_normal,
         area: cl.area,
-        albedo,
-        emission,
+        albedo: surface.albedo,
+        emission: surface.emission,
         instance: cl.instance,
         triangle: cl.triangle,
         chart: u.chart[tri],
         patch: 0,
         straddles: false,
         hidden: false,
-    }
+    };
+    (el, surface.transmittance)
 }
 
 /// Whether a corner of element `e`'s texel (clamped into its triangle `px` → `corners`, lifted by

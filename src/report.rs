@@ -100,14 +100,20 @@ pub struct Energy {
     pub sky: [f64; 3],
     /// Σ (direct irradiance from punctual lights)·A: the lights' power that lands on surfaces.
     pub lights: [f64; 3],
-    /// Σ (1 − ρ)·H·A: absorbed by surfaces.
+    /// Σ (1 − ρ − τ)·H·A: absorbed by surfaces (τ the transmittance of a surface that lets light
+    /// through, KHR_materials_transmission).
     pub absorbed: [f64; 3],
     /// Σ B·A·(escaping fraction): left the scene.
     pub escaped: [f64; 3],
     /// Σ B·A·(fraction onto back faces of single-sided surfaces): absorbed there.
     pub absorbed_back_faces: [f64; 3],
-    /// |emitted + sky + lights − absorbed − escaped − back faces| / (emitted + sky + lights), over all
-    /// channels.
+    /// Σ τ·(sky and punctual-light irradiance)·A over surfaces that let light through: the part of
+    /// the sky's and the lights' power that such a surface passes on, counted again in `sky` and
+    /// `lights` where it lands behind it (light from emitters and other surfaces passes on
+    /// uncounted: it is counted once, where it lands). Zero without transmissive surfaces.
+    pub passed_on: [f64; 3],
+    /// |emitted + sky + lights − absorbed − escaped − back faces − passed on| / (emitted + sky +
+    /// lights), over all channels.
     pub balance_error: f64,
 }
 

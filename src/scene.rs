@@ -25,6 +25,7 @@ pub const SUPPORTED_REQUIRED: &[&str] = &[
     "KHR_materials_pbrSpecularGlossiness",
     "KHR_materials_variants",
     "KHR_animation_pointer",
+    "KHR_materials_transmission",
 ];
 
 /// A Lambertian view of a glTF material.
@@ -48,22 +49,48 @@ pub struct Material {
     pub alpha: Alpha,
     /// baseColorFactor's alpha (multiplied by the base colour texture's alpha).
     pub alpha_factor: f32,
-    /// KHR_materials_transmission's factor (0 without it): light the surface lets through. The
-    /// bake does not simulate it yet; the plan says so.
+    /// KHR_materials_transmission's factor (0 without it), clamped to [0, 1]: the share of the
+    /// dielectric's diffuse lobe replaced by light passing straight through ([`Surface`]).
     pub transmission: f32,
+    /// KHR_materials_transmission's texture (linear; its red channel multiplies `transmission`).
+    pub transmission_texture: Option<TextureRef>,
+}
+
+/// What a material is at one surface point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Surface {
+    /// Diffuse reflectance: (1 − transmission) × base colour × (1 − metallic).
+    pub albedo: Vec3,
+    /// Emitted radiance.
+    pub emission: Vec3,
+    /// Share of the light arriving on either face that passes straight through, per channel:
+    /// transmission × base colour × (1 − metallic) (KHR_materials_transmission's specular BTDF,
+    /// tinted by the base colour, taken as a thin pane with no refraction and no roughness).
+    pub transmittance: Vec3,
 }
 
 impl Material {
-    /// Diffuse reflectance and emitted radiance at a surface point whose TEXCOORD_n is
+    /// Reflectance, emitted radiance and transmittance at a surface point whose TEXCOORD_n is
     /// `texcoord(n)` (factors × textures, clamped to [0, 1] and to ≥ 0).
-    pub fn at(&self, images: &[Image], texcoord: impl Fn(u32) -> Vec2) -> (Vec3, Vec3) {
+    pub fn at(&self, images: &[Image], texcoord: impl Fn(u32) -> Vec2) -> Surface {
         let sample = |t: &TextureRef| {
             let s = t.sample(images, texcoord(t.tex_coord));
             Vec3::new(s[0], s[1], s[2])
         };
-        let albedo = self.albedo * self.albedo_texture.as_ref().map_or(Vec3::ONE, sample);
+        let base = (self.albedo * self.albedo_texture.as_ref().map_or(Vec3::ONE, sample)).clamp(Vec3::ZERO, Vec3::ONE);
         let emission = self.emission * self.emission_texture.as_ref().map_or(Vec3::ONE, sample);
-        (albedo.clamp(Vec3::ZERO, Vec3::ONE), emission.max(Vec3::ZERO))
+        let t = if self.transmission > 0.0 {
+            (self.transmission * self.transmission_texture.as_ref().map_or(1.0, |t| sample(t).x)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        Surface { albedo: base * (1.0 - t), emission: emission.max(Vec3::ZERO), transmittance: base * t }
+    }
+
+    /// Whether any light may pass through the material (a transmission factor and a base colour
+    /// above zero).
+    pub fn transmits(&self) -> bool {
+        self.transmission > 0.0 && self.albedo.max_element() > 0.0
     }
 }
 
@@ -525,6 +552,7 @@ fn default_gltf_material(used: &mut HashMap<String, usize>) -> Material {
         alpha: Alpha::Opaque,
         alpha_factor: 1.0,
         transmission: 0.0,
+        transmission_texture: None,
     }
 }
 
@@ -562,20 +590,21 @@ fn load_material(
             return Err(err(path, format!("material {idx} has an invalid {what} {v:?}")));
         }
     }
-    let mut tex = |info: Option<gltf::texture::Info>, wanted: bool| -> Result<Option<TextureRef>, Error> {
+    // Colour textures are sRGB, the transmission texture linear (one decoded image per use).
+    let mut tex = |info: Option<gltf::texture::Info>, wanted: bool, srgb: bool| -> Result<Option<TextureRef>, Error> {
         let Some(info) = info else { return Ok(None) };
         if !wanted {
             return Ok(None);
         }
         let texture = info.texture();
         let source = texture.source();
-        let key = (source.index(), true);
+        let key = (source.index(), srgb);
         let image = match store.slots.get(&key) {
             Some(&s) => s,
             None => {
                 let data = decode_image(&source, base, buffers, store.decoded)
                     .map_err(|e| err(path, format!("material {idx}: cannot decode image {}: {e}", source.index())))?;
-                store.images.push(Image::from_rgba8(&data, true));
+                store.images.push(Image::from_rgba8(&data, srgb));
                 store.slots.insert(key, store.images.len() - 1);
                 store.images.len() - 1
             }
@@ -598,8 +627,19 @@ fn load_material(
     // A texture multiplied into a zero factor carries nothing: do not decode it.
     // A MASK material's texture also carries its cut-outs.
     let mask = m.alpha_mode() == gltf::material::AlphaMode::Mask;
-    let albedo_texture = tex(base_texture, albedo.max_element() > 0.0 || mask)?;
-    let emission_texture = tex(m.emissive_texture(), emission.max_element() > 0.0)?;
+    let albedo_texture = tex(base_texture, albedo.max_element() > 0.0 || mask, true)?;
+    let emission_texture = tex(m.emissive_texture(), emission.max_element() > 0.0, true)?;
+    let transmission = m.transmission().map_or(0.0, |t| t.transmission_factor());
+    if !transmission.is_finite() {
+        return Err(err(path, format!("material {idx} has an invalid transmission factor {transmission}")));
+    }
+    let transmission = transmission.clamp(0.0, 1.0);
+    // Without a base colour nothing passes, whatever the factor.
+    let transmission_texture = tex(
+        m.transmission().and_then(|t| t.transmission_texture()),
+        transmission > 0.0 && albedo.max_element() > 0.0,
+        false,
+    )?;
     let name = unique_name(m.name().unwrap_or(&format!("material{idx}")), used);
     Ok(Material {
         gltf_index: m.index(),
@@ -615,7 +655,8 @@ fn load_material(
             gltf::material::AlphaMode::Blend => Alpha::Blend,
         },
         alpha_factor: bc[3],
-        transmission: m.transmission().map_or(0.0, |t| t.transmission_factor()),
+        transmission,
+        transmission_texture,
     })
 }
 

@@ -1,7 +1,7 @@
 //! Ray queries over the scene's world-space triangles: an obvhs compressed wide BVH, shared
 //! read-only by all rayon threads.
 
-use crate::scene::{Alpha, Scene};
+use crate::scene::{Alpha, Material, Scene};
 use crate::texture::{Image, TextureRef};
 use glam::Vec2;
 use glam::{Vec3, Vec3A};
@@ -67,11 +67,28 @@ pub struct Tracer {
     slot_mask: Vec<u32>,
     /// Alpha-masked triangles.
     masks: Vec<MaskTri>,
-    /// The scene's decoded images (only when there are masks).
+    /// Per triangle (index into `tris`): index into `panes`, `u32::MAX` for a triangle that lets
+    /// no light through (empty when no material transmits).
+    pane_of_tri: Vec<u32>,
+    /// Triangles of materials that let light through (KHR_materials_transmission).
+    panes: Vec<PaneTri>,
+    /// The scene's materials (only when there are panes).
+    materials: Vec<Material>,
+    /// The scene's decoded images (only when there are masks or panes).
     images: Vec<Image>,
     /// Alpha tests done.
     alpha_tests: AtomicU64,
 }
+
+/// A triangle of a material that lets light through: its corners' texture coordinates in every
+/// set, for the transmittance at a hit.
+struct PaneTri {
+    uv: Vec<[Vec2; 3]>,
+    material: u32,
+}
+
+/// Most transmissive surfaces a ray passes through before what is left of it counts as absorbed.
+pub const MAX_PANES: usize = 8;
 
 /// A triangle of an alphaMode MASK material: rays pass where its alpha is below the cutoff.
 struct MaskTri {
@@ -113,6 +130,9 @@ impl Tracer {
             face_normals,
             slot_mask: Vec::new(),
             masks: Vec::new(),
+            pane_of_tri: Vec::new(),
+            panes: Vec::new(),
+            materials: Vec::new(),
             images: Vec::new(),
             alpha_tests: AtomicU64::new(0),
         };
@@ -160,8 +180,30 @@ impl Tracer {
                 })
                 .collect();
         }
-        let images = if masks.is_empty() { Vec::new() } else { scene.images.clone() };
+        let mut panes = Vec::new();
+        let mut pane_of_tri = Vec::new();
+        if scene.materials.iter().any(|m| m.transmits()) {
+            pane_of_tri = tris
+                .iter()
+                .map(|r| {
+                    let inst = &scene.instances[r.instance as usize];
+                    if !scene.materials[inst.material].transmits() {
+                        return u32::MAX;
+                    }
+                    let corner = |k: usize| inst.indices[3 * r.triangle as usize + k] as usize;
+                    let uv = inst.texcoords.iter().map(|tc| [0, 1, 2].map(|k| tc[corner(k)])).collect();
+                    panes.push(PaneTri { uv, material: inst.material as u32 });
+                    panes.len() as u32 - 1
+                })
+                .collect();
+        }
+        let images = if masks.is_empty() && panes.is_empty() { Vec::new() } else { scene.images.clone() };
         let mut t = empty(tris, face_normals);
+        if !panes.is_empty() {
+            t.materials = scene.materials.clone();
+        }
+        t.pane_of_tri = pane_of_tri;
+        t.panes = panes;
         t.bvh = Some(bvh);
         t.slots = slots;
         t.slot_to_tri = slot_to_tri;
@@ -190,6 +232,88 @@ impl Tracer {
             f32::INFINITY
         } else {
             t
+        }
+    }
+
+    /// Whether any triangle lets light through.
+    #[inline]
+    pub fn has_panes(&self) -> bool {
+        !self.panes.is_empty()
+    }
+
+    /// Whether triangle `tri` (index into `tris`) lets light through.
+    #[inline]
+    pub fn transmits(&self, tri: u32) -> bool {
+        self.pane_of_tri.get(tri as usize).is_some_and(|&p| p != u32::MAX)
+    }
+
+    /// The share of light passing through triangle `tri` at barycentrics (u, v), per channel (zero
+    /// for a triangle that lets none through).
+    pub fn transmittance_at(&self, tri: u32, u: f32, v: f32) -> Vec3 {
+        let Some(&p) = self.pane_of_tri.get(tri as usize).filter(|&&p| p != u32::MAX) else {
+            return Vec3::ZERO;
+        };
+        let pane = &self.panes[p as usize];
+        let texcoord = |set: u32| match pane.uv.get(set as usize) {
+            Some(c) => c[0] * (1.0 - u - v) + c[1] * u + c[2] * v,
+            None => Vec2::ZERO,
+        };
+        self.materials[pane.material as usize].at(&self.images, texcoord).transmittance
+    }
+
+    /// The closest hit along `origin + t·dir` beyond distance `after` (a surface hit there
+    /// excluded: the next one behind a transmissive hit).
+    pub fn closest_beyond(&self, origin: Vec3, dir: Vec3, after: f32) -> Option<Hit> {
+        let bvh = self.bvh.as_ref()?;
+        let tmin = after / self.scale;
+        // Past the surface just hit by a few ulps of its distance, and by an absolute step in
+        // the unit box for a hit at the origin.
+        let tmin = tmin + tmin * 1e-5 + 1e-7;
+        let ray = Ray::new(self.to_unit(origin), unsigned_zeros(dir), tmin, f32::INFINITY);
+        let mut hit = RayHit::none();
+        if bvh.ray_traverse(ray, &mut hit, |r, id| self.intersect(r, id)) {
+            let slot = hit.primitive_id as usize;
+            let uv = self.slots[slot].compute_barycentric(&ray);
+            Some(Hit { tri: self.slot_to_tri[slot], t: hit.t * self.scale, u: uv.x, v: uv.y })
+        } else {
+            None
+        }
+    }
+
+    /// The share of light that travels from `origin` along `dir` for `tmax` (a shadow ray), per
+    /// channel: zero when an opaque surface lies in the way, else the product of the
+    /// transmittances of the transmissive surfaces crossed (one without any: [`Tracer::any_hit`]).
+    pub fn transmittance(&self, origin: Vec3, dir: Vec3, tmax: f32) -> Vec3 {
+        if self.panes.is_empty() {
+            return if self.any_hit(origin, dir, tmax) { Vec3::ZERO } else { Vec3::ONE };
+        }
+        let Some(bvh) = self.bvh.as_ref() else {
+            return Vec3::ONE;
+        };
+        let ray = Ray::new(self.to_unit(origin), unsigned_zeros(dir), 0.0, tmax / self.scale);
+        let mut through = Vec3::ONE;
+        let mut crossed = 0;
+        // Every triangle along the ray is tested once; a transmissive one lets the traversal go on
+        // and dims what goes through it, anything else (or a ray dimmed to nothing) stops it.
+        let missed = bvh.ray_traverse_miss(ray, |r, id| {
+            let t = self.intersect(r, id);
+            let tri = self.slot_to_tri[id];
+            if t == f32::INFINITY || !self.transmits(tri) {
+                return t;
+            }
+            let b = self.slots[id].compute_barycentric(r);
+            through *= self.transmittance_at(tri, b.x, b.y);
+            crossed += 1;
+            if through.max_element() <= 0.0 || crossed > MAX_PANES {
+                t
+            } else {
+                f32::INFINITY
+            }
+        });
+        if missed {
+            through
+        } else {
+            Vec3::ZERO
         }
     }
 

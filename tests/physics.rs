@@ -4,7 +4,7 @@ mod common;
 
 use bake::{bake_in_memory, Settings};
 use common::{mean_irradiance, point_to_polygon, Mat, SceneBuilder};
-use glam::Vec3;
+use glam::{DVec3, Vec3};
 use std::f64::consts::PI;
 
 fn settings(budget: u32, hemicube: u32) -> Settings {
@@ -206,4 +206,152 @@ fn a_sky_map_bright_above_gives_two_thirds_pi_l_upward_and_nothing_downward() {
     eprintln!("upward plate worst {worst_up:.2e} off 2πL0/3; downward plate at most {brightest_down:.2e}");
     assert!(worst_up < 0.01, "{worst_up}");
     assert!(brightest_down < 1e-3 * want, "{brightest_down}");
+}
+
+/// A pane's base colour and transmission factor, and the transmittance they make per channel.
+const PANE_BASE: [f32; 3] = [1.0, 0.5, 0.25];
+const PANE_FACTOR: f32 = 0.8;
+
+fn pane_tau() -> [f64; 3] {
+    PANE_BASE.map(|c| (c * PANE_FACTOR) as f64)
+}
+
+/// Material `m` made a pane: KHR_materials_transmission with PANE_FACTOR over PANE_BASE.
+fn pane(sb: &mut SceneBuilder) -> usize {
+    let m = sb.material(Mat { albedo: PANE_BASE, emission: [0.0; 3], strength: 1.0 });
+    sb.transmission(m, PANE_FACTOR);
+    m
+}
+
+/// A pane over z = 0.5 beyond the unit square on every side, facing +z. Its diagonal is not the
+/// square's: rays between two texel grids symmetric about x = y would cross x = y exactly where
+/// the two triangles of a pane along it meet, and the ray–triangle test is not watertight there.
+fn pane_over_the_unit_square(sb: &mut SceneBuilder, glass: usize) {
+    let v = Vec3::new;
+    sb.quad([v(-0.93, -1.07, 0.5), v(2.11, -1.07, 0.5), v(2.11, 1.96, 0.5), v(-0.93, 1.96, 0.5)], glass, 1);
+}
+
+/// The parallel plates of [`check_plates`] with a pane halfway between them, facing the emitter:
+/// everything the receiver sees of the emitter it sees through the pane.
+fn check_plates_through_a_pane(sample_emitters: bool) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let black = sb.material(Mat::diffuse(0.0));
+    let light = sb.material(Mat::emitter(1.0, 0.0));
+    let glass = pane(&mut sb);
+    let v = Vec3::new;
+    sb.quad([v(0., 0., 0.), v(1., 0., 0.), v(1., 1., 0.), v(0., 1., 0.)], black, 1);
+    let emitter = [v(0., 0., 1.), v(0., 1., 1.), v(1., 1., 1.), v(1., 0., 1.)];
+    sb.quad(emitter, light, 1);
+    pane_over_the_unit_square(&mut sb, glass);
+    let path = sb.write(dir.path(), "pane.gltf");
+    let mut s = settings(4096, 64);
+    if !sample_emitters {
+        s.emitter_sampling = bake::EmitterSampling::Off;
+    }
+    let b = bake_in_memory(&path, &s).unwrap();
+    let tau = pane_tau();
+    let f_analytic = 0.199825;
+    let mut worst = 0.0f64;
+    let (mut sum, mut area) = (DVec3::ZERO, 0.0);
+    for (i, e) in b.texels.elements.iter().enumerate() {
+        if b.scene.instances[e.instance as usize].material != 0 {
+            continue;
+        }
+        let h = b.solution.irradiance[i].as_dvec3();
+        sum += h * e.area as f64;
+        area += e.area as f64;
+        let f = point_to_polygon(e.position, e.face_normal, &emitter);
+        for (c, t) in h.to_array().iter().zip(tau) {
+            worst = worst.max((c - t * PI * f).abs() / (t * PI * f_analytic));
+        }
+    }
+    let mean = sum / area;
+    let balance = b.report.energy.balance_error;
+    eprintln!(
+        "plates through a pane (sampling {sample_emitters}): mean {mean:?}, worst {worst:.4}, balance {balance:.2e}"
+    );
+    for (c, t) in mean.to_array().iter().zip(tau) {
+        let expected = t * PI * f_analytic;
+        assert!((c - expected).abs() / expected < 5e-3, "mean H {mean:?} vs τ·πLF = {expected} (τ {t})");
+    }
+    // The plates' own per-texel tolerance at hemicube resolution 64.
+    assert!(worst < 0.03, "worst texel deviates {:.2} % of the mean from τ × Lambert's formula", worst * 100.0);
+    let energy = &b.report.energy;
+    assert!(energy.balance_error < 5e-3, "the audit does not balance: {energy:?}");
+}
+
+#[test]
+fn a_pane_between_an_emitter_and_a_wall_passes_transmission_times_base_colour_per_channel() {
+    check_plates_through_a_pane(true);
+}
+
+#[test]
+fn a_pane_between_an_emitter_and_a_wall_passes_its_share_through_the_hemicube_too() {
+    check_plates_through_a_pane(false);
+}
+
+#[test]
+fn a_directional_light_through_a_pane_arrives_dimmed_by_its_transmittance() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let black = sb.material(Mat::diffuse(0.0));
+    let glass = pane(&mut sb);
+    let v = Vec3::new;
+    sb.quad([v(0., 0., 0.), v(1., 0., 0.), v(1., 1., 0.), v(0., 1., 0.)], black, 1);
+    pane_over_the_unit_square(&mut sb, glass);
+    // Straight down (lights shine along their node's −Z).
+    sb.light(serde_json::json!({"type": "directional", "intensity": 100.0}), v(0., 0., 5.), glam::Quat::IDENTITY);
+    let path = sb.write(dir.path(), "sunlit_pane.gltf");
+    let b = bake_in_memory(&path, &settings(1024, 16)).unwrap();
+    let tau = pane_tau();
+    let mut floor = 0;
+    for (i, e) in b.texels.elements.iter().enumerate() {
+        let h = b.solution.irradiance[i].as_dvec3();
+        let expected: [f64; 3] = if b.scene.instances[e.instance as usize].material == 0 {
+            floor += 1;
+            tau.map(|t| 100.0 * t)
+        } else {
+            // The pane itself is lit in full from above.
+            [100.0; 3]
+        };
+        for (c, x) in h.to_array().iter().zip(expected) {
+            assert!((c - x).abs() <= 1e-5 * x, "texel {i} at {:?}: {h:?}, expected {expected:?}", e.position);
+        }
+    }
+    assert!(floor > 0);
+}
+
+#[test]
+fn a_floor_inside_a_glass_box_sees_the_sky_through_it_and_the_audit_balances() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let black = sb.material(Mat::diffuse(0.0));
+    let glass = pane(&mut sb);
+    let v = Vec3::new;
+    sb.quad([v(-0.5, -0.5, 0.1), v(0.5, -0.5, 0.1), v(0.5, 0.5, 0.1), v(-0.5, 0.5, 0.1)], black, 1);
+    // Facing out: the floor sees the backs of its faces, the sky their fronts.
+    sb.cube(v(-1., -1., 0.), v(1., 1., 1.), glass, false, 1);
+    let path = sb.write(dir.path(), "glass_box.gltf");
+    let mut s = settings(2048, 16);
+    s.sky = [1.0, 2.0, 4.0];
+    let b = bake_in_memory(&path, &s).unwrap();
+    let tau = pane_tau();
+    let mut floor = 0;
+    for (i, e) in b.texels.elements.iter().enumerate() {
+        if b.scene.instances[e.instance as usize].material != 0 {
+            continue;
+        }
+        floor += 1;
+        let h = b.solution.irradiance[i].as_dvec3();
+        for ((c, t), l) in h.to_array().iter().zip(tau).zip(s.sky) {
+            let expected = PI * l as f64 * t;
+            assert!((c - expected).abs() <= 1e-5 * expected, "floor texel {i}: {h:?}, expected π·L·τ");
+        }
+    }
+    assert!(floor > 0);
+    // The sky the box passes on is counted again on the floor; the audit takes it off once.
+    let energy = &b.report.energy;
+    assert!(energy.passed_on.iter().all(|&p| p > 0.0), "{energy:?}");
+    assert!(energy.balance_error < 1e-4, "the audit does not balance: {energy:?}");
 }

@@ -5,7 +5,7 @@ use super::{hash, FormFactorSettings, Rows};
 use crate::hemicube::{frame, Hemicube};
 use crate::raster::{Element, Texels};
 use crate::rows::{encode_row_with, RowEntries, Scratch, HEMICUBE_MANTISSA};
-use crate::trace::{Hit, Tracer};
+use crate::trace::{Hit, Tracer, MAX_PANES};
 use crate::unwrap::Unwrap;
 use glam::{DVec3, Vec2, Vec3};
 use rayon::prelude::*;
@@ -62,6 +62,13 @@ pub struct Seen {
     pub sky: DVec3,
     /// Fraction that lands on sampled emitters and is dropped (see [`EmitterSampling`]).
     pub sampled: f64,
+    /// Per channel, the weight that escapes the scene through transmissive surfaces (their
+    /// transmittances multiplied in).
+    pub escaped_through: DVec3,
+    /// Per channel, the weight absorbed by back faces behind transmissive surfaces, by the backs of
+    /// transmissive surfaces themselves (what they do not let through) and by unmapped surface
+    /// behind them.
+    pub lost_through: DVec3,
 }
 
 /// What a ray's hit needs of the element a lightmap texel holds, laid out per atlas texel so that
@@ -185,6 +192,11 @@ struct RowBuffers {
 thread_local! {
     /// Per thread, a hemicube's hits and their rays, reused from cast to cast.
     static HITS: std::cell::RefCell<Vec<(Hit, u32)>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// Per thread, a hemicube's hits behind transmissive surfaces, their rays and what the
+    /// surfaces let through.
+    static THROUGH: std::cell::RefCell<Vec<(Hit, u32, Vec3)>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// Per thread, a row's entries behind transmissive surfaces, summed by patch.
+    static TINTED: std::cell::RefCell<Vec<(u32, DVec3)>> = const { std::cell::RefCell::new(Vec::new()) };
     /// Per thread, reused from row to row.
     static ROW_SUMS: std::cell::RefCell<RowBuffers> = std::cell::RefCell::new(RowBuffers::default());
 }
@@ -276,100 +288,186 @@ impl<'a> Caster<'a> {
     }
 
     /// Casts element `e`'s hemicube; `hit(patch, weight)` is told every ray that lands on a patch,
-    /// in ray order.
-    pub fn cast(&self, e: usize, mut hit: impl FnMut(u32, f64)) -> Seen {
+    /// in ray order, and `tinted(patch, weight × transmittance)` every ray that lands on one
+    /// through transmissive surfaces ([`Caster::cast_through`]).
+    pub fn cast(&self, e: usize, mut hit: impl FnMut(u32, f64), mut tinted: impl FnMut(u32, DVec3)) -> Seen {
         let (texels, tracer, s) = (self.texels, self.tracer, self.settings);
         let frame = ElementFrame::new(&texels.elements[e], s);
         let origin = frame.origin;
         let mut seen = Seen::default();
+        let panes = tracer.has_panes();
         HITS.with_borrow_mut(|hits| {
-            // The rays first, then the texels they hit: the traversal runs in a loop of its own,
-            // and the lookups of a whole hemicube overlap each other's cache misses.
-            hits.clear();
-            let (weights, sky) = (&self.cube.weights, &s.sky);
-            let dirs = self.cube.directions.iter().map(|d| frame.direction(*d));
-            tracer.closest_from(origin, dirs, |k, dir, found| {
-                let w = weights[k] as f64;
-                match found {
-                    None => {
-                        seen.escaped += w;
-                        if let Some(map) = sky {
-                            seen.sky += map.radiance(dir).as_dvec3() * w;
+            THROUGH.with_borrow_mut(|through| {
+                // The rays first, then the texels they hit: the traversal runs in a loop of its own,
+                // and the lookups of a whole hemicube overlap each other's cache misses.
+                hits.clear();
+                through.clear();
+                let (weights, sky) = (&self.cube.weights, &s.sky);
+                let dirs = self.cube.directions.iter().map(|d| frame.direction(*d));
+                tracer.closest_from(origin, dirs, |k, dir, found| {
+                    let w = weights[k] as f64;
+                    match found {
+                        None => {
+                            seen.escaped += w;
+                            if let Some(map) = sky {
+                                seen.sky += map.radiance(dir).as_dvec3() * w;
+                            }
                         }
+                        Some(h) if panes && tracer.transmits(h.tri) => {
+                            // A transmissive surface: its front face is gathered as any other's,
+                            // and the ray goes on through it, dimmed.
+                            let front = dir.dot(tracer.face_normals[h.tri as usize]) < 0.0;
+                            if front {
+                                hits.push((h, k as u32));
+                            }
+                            self.cast_through(origin, dir, h, w, front, k as u32, &mut seen, through);
+                        }
+                        // An element is one-sided: it gathers through its front hemisphere and sends
+                        // from its front face only. A back face (double-sided or not) therefore
+                        // absorbs and emits nothing; treating it as the front texel would let a
+                        // double-sided emitter light what lies behind it without paying for it.
+                        Some(h) if dir.dot(tracer.face_normals[h.tri as usize]) >= 0.0 => seen.lost += w,
+                        Some(h) => hits.push((h, k as u32)),
                     }
-                    // An element is one-sided: it gathers through its front hemisphere and sends
-                    // from its front face only. A back face (double-sided or not) therefore
-                    // absorbs and emits nothing; treating it as the front texel would let a
-                    // double-sided emitter light what lies behind it without paying for it.
-                    Some(h) if dir.dot(tracer.face_normals[h.tri as usize]) >= 0.0 => seen.lost += w,
-                    Some(h) => hits.push((h, k as u32)),
+                });
+                for (h, k) in hits.iter() {
+                    let (dir, w) = (frame.direction(self.cube.directions[*k as usize]), self.cube.weights[*k as usize]);
+                    let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
+                    match self.element_at_hit(h, at) {
+                        // Gathered by its shadow rays ([`Caster::sample`]).
+                        Some(c) if c.sampled() => seen.sampled += w as f64,
+                        Some(c) => hit(c.patch, w as f64),
+                        None => seen.lost += w as f64,
+                    }
                 }
-            });
-            for (h, k) in hits.iter() {
-                let (dir, w) = (frame.direction(self.cube.directions[*k as usize]), self.cube.weights[*k as usize]);
-                let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
-                match self.element_at_hit(h, at) {
-                    // Gathered by its shadow rays ([`Caster::sample`]).
-                    Some(c) if c.sampled() => seen.sampled += w as f64,
-                    Some(c) => hit(c.patch, w as f64),
-                    None => seen.lost += w as f64,
+                for (h, k, tau) in through.iter() {
+                    let (dir, w) = (frame.direction(self.cube.directions[*k as usize]), self.cube.weights[*k as usize]);
+                    let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
+                    let w = tau.as_dvec3() * w as f64;
+                    match self.element_at_hit(h, at) {
+                        // Its shadow rays pass the same surfaces ([`Caster::sample`]).
+                        Some(c) if c.sampled() => {}
+                        Some(c) => tinted(c.patch, w),
+                        None => seen.lost_through += w,
+                    }
                 }
-            }
+            })
         });
         seen
     }
 
+    /// Follows a hemicube ray of weight `w` through the transmissive surface it hit (`h`, from
+    /// the front or not): what lies behind is seen dimmed by the transmittance, surfaces it meets
+    /// go to `through` with the transmittance so far, the sky beyond is seen tinted. Light a back
+    /// face does not let through is absorbed there (elements are one-sided: the back of a pane
+    /// reflects nothing), as is what is left after [`MAX_PANES`] surfaces.
+    #[allow(clippy::too_many_arguments)]
+    fn cast_through(
+        &self,
+        origin: Vec3,
+        dir: Vec3,
+        mut h: Hit,
+        w: f64,
+        mut front: bool,
+        k: u32,
+        seen: &mut Seen,
+        through: &mut Vec<(Hit, u32, Vec3)>,
+    ) {
+        let tracer = self.tracer;
+        let mut tau = Vec3::ONE;
+        for _ in 0..MAX_PANES {
+            let here = tracer.transmittance_at(h.tri, h.u, h.v);
+            if !front {
+                seen.lost_through += (tau * (Vec3::ONE - here)).as_dvec3() * w;
+            }
+            tau *= here;
+            if tau.max_element() <= 0.0 {
+                return;
+            }
+            let Some(next) = tracer.closest_beyond(origin, dir, h.t) else {
+                seen.escaped_through += tau.as_dvec3() * w;
+                if let Some(map) = &self.settings.sky {
+                    seen.sky += (map.radiance(dir) * tau).as_dvec3() * w;
+                }
+                return;
+            };
+            front = dir.dot(tracer.face_normals[next.tri as usize]) < 0.0;
+            if front {
+                through.push((next, k, tau));
+            }
+            if !tracer.transmits(next.tri) {
+                if !front {
+                    seen.lost_through += tau.as_dvec3() * w;
+                }
+                return;
+            }
+            h = next;
+        }
+        seen.lost_through += tau.as_dvec3() * w;
+    }
+
     /// Sums what `fill` adds per patch (in its order: the same sums whatever the thread) and
-    /// encodes the row; `f` is handed the encoding, its entry count and what `fill` returned.
+    /// encodes the row; `f` is handed the encoding, its entry count, what `fill` returned and the
+    /// tinted entries `fill` pushed (light through transmissive surfaces), summed per patch in
+    /// patch order.
     pub(super) fn encoded<X, R>(
         &self,
         mantissa: u32,
-        fill: impl FnOnce(&mut Sums) -> X,
-        f: impl FnOnce(&[u8], usize, X) -> R,
+        fill: impl FnOnce(&mut Sums, &mut Vec<(u32, DVec3)>) -> X,
+        f: impl FnOnce(&[u8], usize, X, &[(u32, DVec3)]) -> R,
     ) -> R {
         let n_patches = self.texels.patch_area.len();
-        ROW_SUMS.with_borrow_mut(|RowBuffers { acc, touched, bytes, scratch }| {
-            // All zero since the previous row; grown once per thread, not zeroed per job.
-            if acc.len() < n_patches {
-                acc.resize(n_patches, 0.0);
-            }
-            // A hemicube adds at most a weight per ray, an emitter row one per target.
-            let most = self.cube.len().max(self.emitters.targets.len()) + 1;
-            if touched.len() < most {
-                touched.resize(most, 0);
-            }
-            let mut sums = Sums { acc, touched, n: 0 };
-            let x = fill(&mut sums);
-            let n = sums.n;
-            let touched = &mut touched[..n];
-            // In patch order: a row touching a good share of all patches reads them off the
-            // accumulator in order, a sparse one sorts what it touched (the same row either way).
-            let mut row = std::mem::take(&mut scratch.row);
-            row.clear();
-            if touched.len() * 8 >= n_patches {
-                row.extend(
-                    acc[..n_patches]
-                        .iter_mut()
-                        .enumerate()
-                        .filter(|(_, w)| **w != 0.0)
-                        .map(|(p, w)| (p as u32, std::mem::take(w))),
-                );
-            } else {
-                touched.sort_unstable();
-                row.extend(touched.iter().map(|&p| (p, std::mem::take(&mut acc[p as usize]))));
-            }
-            bytes.clear();
-            encode_row_with(&row, mantissa, bytes, scratch);
-            let n = row.len();
-            scratch.row = row;
-            f(bytes, n, x)
+        TINTED.with_borrow_mut(|tinted| {
+            ROW_SUMS.with_borrow_mut(|RowBuffers { acc, touched, bytes, scratch }| {
+                // All zero since the previous row; grown once per thread, not zeroed per job.
+                if acc.len() < n_patches {
+                    acc.resize(n_patches, 0.0);
+                }
+                // A hemicube adds at most a weight per ray, an emitter row one per target.
+                let most = self.cube.len().max(self.emitters.targets.len()) + 1;
+                if touched.len() < most {
+                    touched.resize(most, 0);
+                }
+                let mut sums = Sums { acc, touched, n: 0 };
+                tinted.clear();
+                let x = fill(&mut sums, tinted);
+                merge_by_patch(tinted);
+                let n = sums.n;
+                let touched = &mut touched[..n];
+                // In patch order: a row touching a good share of all patches reads them off the
+                // accumulator in order, a sparse one sorts what it touched (the same row either way).
+                let mut row = std::mem::take(&mut scratch.row);
+                row.clear();
+                if touched.len() * 8 >= n_patches {
+                    row.extend(
+                        acc[..n_patches]
+                            .iter_mut()
+                            .enumerate()
+                            .filter(|(_, w)| **w != 0.0)
+                            .map(|(p, w)| (p as u32, std::mem::take(w))),
+                    );
+                } else {
+                    touched.sort_unstable();
+                    row.extend(touched.iter().map(|&p| (p, std::mem::take(&mut acc[p as usize]))));
+                }
+                bytes.clear();
+                encode_row_with(&row, mantissa, bytes, scratch);
+                let n = row.len();
+                scratch.row = row;
+                f(bytes, n, x, tinted)
+            })
         })
     }
 
     /// Casts element `e`'s hemicube, sums its rays per patch and encodes the row; `f` is handed the
-    /// encoding, its entry count and what else the hemicube saw.
-    pub fn with_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, Seen) -> R) -> R {
-        self.encoded(HEMICUBE_MANTISSA, |sums| self.cast(e, |p, w| sums.add(p, w)), f)
+    /// encoding, its entry count, what else the hemicube saw and its tinted entries (patches seen
+    /// through transmissive surfaces).
+    pub fn with_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, Seen, &[(u32, DVec3)]) -> R) -> R {
+        self.encoded(
+            HEMICUBE_MANTISSA,
+            |sums, tinted| self.cast(e, |p, w| sums.add(p, w), |p, w| tinted.push((p, w))),
+            f,
+        )
     }
 
     /// Irradiance gathered by every element from patch radiosities `patch_b`, each row read once:
@@ -398,8 +496,9 @@ impl<'a> Caster<'a> {
             h.par_iter_mut().with_min_len(256).enumerate().for_each(|(e, h)| {
                 *h += match rows.emitter_row(e) {
                     Some(row) => sum(row),
-                    None => self.with_emitter_row(e, |bytes, _, _| sum(RowEntries::new(bytes))),
-                }
+                    None => self.with_emitter_row(e, |bytes, _, _, _| sum(RowEntries::new(bytes))),
+                };
+                *h += rows.tinted_emitter_gather(e, patch_b);
             });
         }
         h
@@ -409,9 +508,31 @@ impl<'a> Caster<'a> {
     /// not kept.
     pub(super) fn gather_own(&self, rows: &Rows, e: usize, patch_b: &[DVec3]) -> DVec3 {
         let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + patch_b[p as usize] * w as f64);
-        match rows.row(e) {
-            Some(row) => sum(row),
-            None => self.with_row(e, |bytes, _, _| sum(RowEntries::new(bytes))),
+        // Tinted entries are always kept: a row cast again leaves its own aside.
+        rows.tinted_gather(e, patch_b)
+            + match rows.row(e) {
+                Some(row) => sum(row),
+                None => self.with_row(e, |bytes, _, _, _| sum(RowEntries::new(bytes))),
+            }
+    }
+}
+
+/// Sums entries of the same patch (in the order they came: the same sums whatever the thread),
+/// in place, leaving them in patch order.
+fn merge_by_patch(list: &mut Vec<(u32, DVec3)>) {
+    if list.len() < 2 {
+        return;
+    }
+    list.sort_by_key(|e| e.0);
+    let mut n = 0;
+    for k in 0..list.len() {
+        if n > 0 && list[n - 1].0 == list[k].0 {
+            let w = list[k].1;
+            list[n - 1].1 += w;
+        } else {
+            list[n] = list[k];
+            n += 1;
         }
     }
+    list.truncate(n);
 }

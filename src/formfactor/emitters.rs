@@ -157,8 +157,10 @@ impl Caster<'_> {
     /// Element `e`'s shadow rays to the texels of the sampled emitters: `hit(patch, form factor)`
     /// for each one it sees, in target order. The form factor is Lambert's formula over the
     /// texel's pieces of surface from the sample point on the surface (so that a closed scene's
-    /// form factors sum to exactly 1); the ray runs between the lifted points. Returns the rays.
-    pub fn sample(&self, e: usize, mut hit: impl FnMut(u32, f64)) -> u64 {
+    /// form factors sum to exactly 1); the ray runs between the lifted points. A texel seen
+    /// through transmissive surfaces goes to `tinted(patch, form factor × transmittance)` instead.
+    /// Returns the rays.
+    pub fn sample(&self, e: usize, mut hit: impl FnMut(u32, f64), mut tinted: impl FnMut(u32, DVec3)) -> u64 {
         let (texels, tracer, s) = (self.texels, self.tracer, self.settings);
         let el = &texels.elements[e];
         let origin = el.position + el.face_normal * s.offset;
@@ -176,7 +178,8 @@ impl Caster<'_> {
                 continue;
             }
             rays += 1;
-            if tracer.any_hit(origin, dir, r * (1.0 - 1e-4)) {
+            let through = tracer.transmittance(origin, dir, r * (1.0 - 1e-4));
+            if through.max_element() <= 0.0 {
                 continue;
             }
             let f = if t.pieces.is_empty() {
@@ -186,17 +189,24 @@ impl Caster<'_> {
                 let pieces = &texels.emitter_pieces[t.pieces.start as usize..t.pieces.end as usize];
                 pieces.iter().map(|q| point_to_polygon(el.position, el.normal, &q.1)).sum()
             };
-            if f > 0.0 {
+            if f > 0.0 && through == Vec3::ONE {
                 hit(t.patch, f);
+            } else if f > 0.0 {
+                tinted(t.patch, through.as_dvec3() * f);
             }
         }
         rays
     }
 
     /// Element `e`'s row to the sampled emitters ([`Caster::sample`]), encoded like a hemicube
-    /// row; `f` is handed the encoding, its entry count and the shadow rays cast.
-    pub fn with_emitter_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, u64) -> R) -> R {
-        self.encoded(EMITTER_MANTISSA, |sums| self.sample(e, |p, w| sums.add(p, w)), f)
+    /// row; `f` is handed the encoding, its entry count, the shadow rays cast and the tinted
+    /// entries (emitter texels seen through transmissive surfaces).
+    pub fn with_emitter_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, u64, &[(u32, DVec3)]) -> R) -> R {
+        self.encoded(
+            EMITTER_MANTISSA,
+            |sums, tinted| self.sample(e, |p, w| sums.add(p, w), |p, w| tinted.push((p, w))),
+            f,
+        )
     }
 }
 

@@ -1,6 +1,6 @@
 //! Hemicube interpolation: texels between agreeing anchors take their mean instead of casting.
 
-use super::Rows;
+use super::{Rows, Tinted};
 use crate::raster::{Element, Texels};
 use crate::unwrap::Unwrap;
 use glam::{DVec3, Vec3};
@@ -337,6 +337,20 @@ impl<'t> Refinement<'t> {
             }
             if with_sky {
                 out.sky[e] = (0..4).map(|k| out.sky[a.at[k] as usize] * a.w[k]).sum::<Vec3>();
+            }
+            if !out.tinted.is_empty() {
+                // What it sees through panes, blended as the rest (its gather through them is
+                // its anchors' blend with the rest of theirs).
+                let blend = |f: &dyn Fn(usize) -> Vec3| (0..4).map(|k| f(a.at[k] as usize) * a.w[k]).sum::<Vec3>();
+                let (escaped, lost) = (blend(&|k| out.escaped_through(k)), blend(&|k| out.lost_through(k)));
+                if escaped != Vec3::ZERO || lost != Vec3::ZERO {
+                    out.tinted[e] = Some(Box::new(Tinted {
+                        escaped,
+                        lost,
+                        emitters: out.tinted[e].take().map(|t| t.emitters).unwrap_or_default(),
+                        ..Default::default()
+                    }));
+                }
             }
             out.interpolated += 1;
         }

@@ -62,6 +62,38 @@ pub struct Rows {
     /// Per element, with an environment sky: Σ over escaping rays of weight × sky radiance, so the
     /// sky's irradiance is π times it (empty without one).
     pub sky: Vec<Vec3>,
+    /// Per element (empty when no surface lets light through): what it sees through transmissive
+    /// surfaces, where it sees any.
+    pub tinted: Vec<Option<Box<Tinted>>>,
+}
+
+/// What an element sees through transmissive surfaces (KHR_materials_transmission): form factors
+/// with the transmittances along the way multiplied in, per channel, so light through a tinted
+/// pane keeps its tint. Kept uncompressed beside the rows (16 bytes an entry) and never left out
+/// for a memory limit: only the texels that look through a pane have them.
+#[derive(Clone, Debug, Default)]
+pub struct Tinted {
+    /// (patch, weight per channel) of the hemicube rays, in patch order.
+    pub hemicube: Box<[(u32, Vec3)]>,
+    /// (patch, form factor × transmittance) of the shadow rays to sampled emitters, in patch order.
+    pub emitters: Box<[(u32, Vec3)]>,
+    /// Weight per channel of the hemicube that escapes the scene through transmissive surfaces.
+    pub escaped: Vec3,
+    /// Weight per channel absorbed behind or by the back of transmissive surfaces ([`Seen::lost_through`]).
+    pub lost: Vec3,
+}
+
+impl Tinted {
+    /// Heap bytes it takes (its box, its two lists and their allocator headers).
+    fn bytes(&self) -> usize {
+        let list = |l: &[(u32, Vec3)]| if l.is_empty() { 0 } else { l.len() * 16 + BLOCK_OVERHEAD };
+        std::mem::size_of::<Tinted>() + BLOCK_OVERHEAD + list(&self.hemicube) + list(&self.emitters)
+    }
+}
+
+/// A tinted list as kept: f32 weights.
+fn as_kept(list: &[(u32, DVec3)]) -> Box<[(u32, Vec3)]> {
+    list.iter().map(|&(p, w)| (p, w.as_vec3())).collect()
 }
 
 impl Rows {
@@ -90,12 +122,48 @@ impl Rows {
         self.rows.get(e)
     }
 
+    /// What element `e` sees through transmissive surfaces, if anything.
+    pub fn tinted(&self, e: usize) -> Option<&Tinted> {
+        self.tinted.get(e).and_then(|t| t.as_deref())
+    }
+
+    /// Per channel, the share of element `e`'s hemicube that escapes through transmissive surfaces.
+    pub fn escaped_through(&self, e: usize) -> Vec3 {
+        self.tinted(e).map_or(Vec3::ZERO, |t| t.escaped)
+    }
+
+    /// Per channel, the share of element `e`'s hemicube absorbed behind or by the backs of
+    /// transmissive surfaces.
+    pub fn lost_through(&self, e: usize) -> Vec3 {
+        self.tinted(e).map_or(Vec3::ZERO, |t| t.lost)
+    }
+
+    /// Element `e`'s gather of `patch_b` through transmissive surfaces by its hemicube.
+    pub(crate) fn tinted_gather(&self, e: usize, patch_b: &[DVec3]) -> DVec3 {
+        self.tinted(e).map_or(DVec3::ZERO, |t| sum_tinted(&t.hemicube, patch_b))
+    }
+
+    /// Element `e`'s gather of `patch_b` through transmissive surfaces by its emitter row.
+    pub(crate) fn tinted_emitter_gather(&self, e: usize, patch_b: &[DVec3]) -> DVec3 {
+        self.tinted(e).map_or(DVec3::ZERO, |t| sum_tinted(&t.emitters, patch_b))
+    }
+
+    /// Element `e`'s record of what it sees through transmissive surfaces, made where missing.
+    fn tinted_mut(&mut self, e: usize) -> &mut Tinted {
+        self.tinted[e].get_or_insert_with(Box::default)
+    }
+
     /// Lets go of the encoded rows once the solve is done (the per-element shares stay); a gather
     /// after it would cast every row again.
     pub fn release_rows(&mut self) {
         self.rows.release();
         self.emitter_rows.release();
     }
+}
+
+/// Σ B·w over a tinted list, per channel.
+fn sum_tinted(list: &[(u32, Vec3)], patch_b: &[DVec3]) -> DVec3 {
+    list.iter().fold(DVec3::ZERO, |h, &(p, w)| h + patch_b[p as usize] * w.as_dvec3())
 }
 
 pub(crate) fn hash(mut x: u64) -> u64 {
@@ -188,6 +256,7 @@ pub fn compute(
         escaped: vec![0.0; n],
         absorbed_unmapped: vec![0.0; n],
         sky: if with_sky { vec![Vec3::ZERO; n] } else { Vec::new() },
+        tinted: if caster.tracer.has_panes() { (0..n).map(|_| None).collect() } else { Vec::new() },
         ..Default::default()
     };
     let step = if budget.is_some() { STEP } else { UNBOUNDED_STEP };
@@ -267,19 +336,25 @@ fn emitter_pass(caster: &Caster, budget: Option<usize>, step: usize, mut b0: Opt
     let all: Vec<usize> = (0..n).collect();
     for chunk in all.chunks(step) {
         let made = in_blocks(chunk, true, &|e, block| {
-            caster.with_emitter_row(e, |bytes, entries, rays| {
+            caster.with_emitter_row(e, |bytes, entries, rays, tinted| {
                 let h = pe0.as_ref().map_or(DVec3::ZERO, |pe| {
                     RowEntries::new(bytes).fold(DVec3::ZERO, |h, (p, w)| h + pe[p as usize] * w as f64)
+                        + tinted.iter().fold(DVec3::ZERO, |h, &(p, w)| h + pe[p as usize] * w)
                 });
                 block.extend_from_slice(bytes);
-                (entries, (rays, h))
+                (entries, (rays, h, (!tinted.is_empty()).then(|| as_kept(tinted))))
             })
         });
-        for (elements, (block, rows)) in chunk.chunks(BLOCK).zip(made) {
-            for (&e, &(_, _, (rays, h))) in elements.iter().zip(&rows) {
-                out.emitter_rays += rays;
+        for (elements, (block, mut rows)) in chunk.chunks(BLOCK).zip(made) {
+            for (&e, (_, _, (rays, h, tinted))) in elements.iter().zip(&mut rows) {
+                out.emitter_rays += *rays;
                 if let Some(b0) = b0.as_deref_mut() {
-                    b0[e] += texels.elements[e].albedo.as_dvec3() * h;
+                    b0[e] += texels.elements[e].albedo.as_dvec3() * *h;
+                }
+                if let Some(list) = tinted.take() {
+                    let t = out.tinted_mut(e);
+                    t.emitters = list;
+                    out.bytes += t.bytes();
                 }
             }
             let cost = block.as_ref().map_or(0, |b| b.len() + BLOCK_OVERHEAD);
@@ -387,12 +462,16 @@ impl HemicubePass<'_, '_> {
             let (interpolate, pb, albedo, with_sky, done) =
                 (self.interpolate, &self.pb, &self.albedo, self.with_sky, self.done);
             let made = in_blocks(chunk, keep, &|e, block| {
-                let r = caster.with_row(e, |bytes, entries, seen| {
+                let r = caster.with_row(e, |bytes, entries, seen, tinted| {
                     let h0 = match (interpolate, pb, albedo) {
                         (Some(i), Some(pb), Some(albedo)) => {
                             let (h, a) = RowEntries::new(bytes).fold((DVec3::ZERO, 0.0), |(h, a), (p, w)| {
                                 let rho = albedo[p as usize];
                                 (h + pb[p as usize] * w as f64, a + (rho.x + rho.y + rho.z) / 3.0 * w as f64)
+                            });
+                            let (h, a) = tinted.iter().fold((h, a), |(h, a), &(p, w)| {
+                                let rho = albedo[p as usize] * w;
+                                (h + pb[p as usize] * w, a + (rho.x + rho.y + rho.z) / 3.0)
                             });
                             let sky = if with_sky { seen.sky } else { i.sky.as_dvec3() * seen.escaped };
                             let h = h + sky * std::f64::consts::PI;
@@ -401,7 +480,7 @@ impl HemicubePass<'_, '_> {
                         _ => (0.0, 0.0),
                     };
                     block.extend_from_slice(bytes);
-                    (entries, (seen, h0))
+                    (entries, (seen, h0, (!tinted.is_empty()).then(|| as_kept(tinted))))
                 });
                 done(1);
                 r
@@ -418,7 +497,15 @@ impl HemicubePass<'_, '_> {
                     _ => out.recast += elements.len(),
                 }
                 self.cast += elements.len();
-                for (&e, &(_, _, (seen, h0))) in elements.iter().zip(&rows) {
+                for (&e, (_, _, (seen, h0, tinted))) in elements.iter().zip(rows) {
+                    if tinted.is_some() || seen.escaped_through != DVec3::ZERO || seen.lost_through != DVec3::ZERO {
+                        let t = out.tinted_mut(e);
+                        let before = t.bytes();
+                        t.hemicube = tinted.unwrap_or_default();
+                        t.escaped = seen.escaped_through.as_vec3();
+                        t.lost = seen.lost_through.as_vec3();
+                        out.bytes += t.bytes() - before;
+                    }
                     out.escaped[e] = seen.escaped as f32;
                     out.absorbed_unmapped[e] = seen.lost as f32;
                     if self.sampling {

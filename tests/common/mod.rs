@@ -47,6 +47,8 @@ pub struct SceneBuilder {
     cameras: Vec<(Value, [f32; 3], [f32; 4])>,
     /// Double-sided materials.
     double_sided: Vec<usize>,
+    /// Materials with KHR_materials_transmission: (material, transmissionFactor).
+    transmission: Vec<(usize, f32)>,
 }
 
 impl SceneBuilder {
@@ -187,6 +189,11 @@ impl SceneBuilder {
         self.double_sided.push(material);
     }
 
+    /// Gives `material` KHR_materials_transmission with `factor`.
+    pub fn transmission(&mut self, material: usize, factor: f32) {
+        self.transmission.push((material, factor));
+    }
+
     pub fn json(&self) -> Value {
         let mut bin: Vec<u8> = Vec::new();
         let mut views = Vec::new();
@@ -260,6 +267,9 @@ impl SceneBuilder {
                     v["emissiveFactor"] = json!(m.emission);
                     v["extensions"] = json!({"KHR_materials_emissive_strength": {"emissiveStrength": m.strength}});
                 }
+                if let Some((_, t)) = self.transmission.iter().find(|k| k.0 == i) {
+                    v["extensions"]["KHR_materials_transmission"] = json!({"transmissionFactor": t});
+                }
                 v
             })
             .collect();
@@ -269,6 +279,9 @@ impl SceneBuilder {
             self.masks.iter().map(|k| json!({"uri": format!("data:image/png;base64,{}", b64(&k.1))})).collect();
         let textures: Vec<Value> = (0..self.masks.len()).map(|k| json!({"source": k, "sampler": 0})).collect();
         let mut used = vec!["KHR_materials_emissive_strength"];
+        if !self.transmission.is_empty() {
+            used.push("KHR_materials_transmission");
+        }
         let mut extensions = json!({});
         if !self.lights.is_empty() {
             used.push("KHR_lights_punctual");
