@@ -35,7 +35,8 @@ pub struct Material {
     pub gltf_index: Option<usize>,
     /// Name for file names and reports (unique within the scene).
     pub name: String,
-    /// Diffuse reflectance factor: baseColorFactor.rgb × (1 − metallicFactor), clamped to [0, 1].
+    /// Diffuse colour factor: baseColorFactor.rgb × (1 − metallicFactor), clamped to [0, 1]. It
+    /// all reflects, unless the material lets light through ([`Material::at`] splits it).
     pub albedo: Vec3,
     /// Base colour texture (sRGB), multiplied into `albedo`.
     pub albedo_texture: Option<TextureRef>,

@@ -236,3 +236,42 @@ fn animation_pointer_channels_without_a_node_load_and_are_carried_over() {
     let baked: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("scene.gltf")).unwrap()).unwrap();
     assert_eq!(baked["animations"][0]["channels"], doc["animations"][0]["channels"]);
 }
+
+#[test]
+fn a_required_transmission_is_read_with_its_texture_and_the_plan_says_light_passes() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut doc = floor_scene();
+    require(&mut doc, "KHR_materials_transmission");
+    // A 1 × 1 linear texture of red 128: transmission 0.5 × 128/255 (not sRGB-decoded).
+    let img = image::RgbaImage::from_pixel(1, 1, image::Rgba([128, 0, 0, 255]));
+    let mut png = Vec::new();
+    image::DynamicImage::ImageRgba8(img)
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    use base64::Engine;
+    let uri = format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(&png));
+    doc["images"] = serde_json::json!([{"uri": uri}]);
+    doc["textures"] = serde_json::json!([{"source": 0}]);
+    doc["materials"][0]["extensions"] = serde_json::json!({"KHR_materials_transmission": {
+        "transmissionFactor": 0.5, "transmissionTexture": {"index": 0}}});
+    let input = write(dir.path(), &doc);
+    let s = load(&input).unwrap();
+    let m = &s.materials[0];
+    assert!(m.transmits() && m.transmission == 0.5 && m.transmission_texture.is_some());
+    let surface = m.at(&s.images, |_| glam::Vec2::ZERO);
+    let t = 0.5 * 128.0 / 255.0;
+    assert!((surface.transmittance - m.albedo * t).abs().max_element() < 1e-6, "{surface:?}");
+    assert!((surface.albedo - m.albedo * (1.0 - t)).abs().max_element() < 1e-6, "{surface:?}");
+    let out = dir.path().join("baked");
+    let mut settings = common::bakeable::quick();
+    settings.sky = [0.0; 3];
+    let report = bake::bake(&input, &out, &settings).unwrap();
+    let effect = report.plan.effects.iter().find(|e| e.name == "transmission").unwrap();
+    assert!(effect.on && effect.reason.contains("passes straight through"), "{effect:?}");
+    let baked: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("scene.gltf")).unwrap()).unwrap();
+    assert_eq!(
+        baked["materials"][0]["extensions"]["KHR_materials_transmission"],
+        doc["materials"][0]["extensions"]["KHR_materials_transmission"]
+    );
+    assert!(baked["extensionsRequired"].to_string().contains("KHR_materials_transmission"));
+}

@@ -355,3 +355,47 @@ fn a_floor_inside_a_glass_box_sees_the_sky_through_it_and_the_audit_balances() {
     assert!(energy.passed_on.iter().all(|&p| p > 0.0), "{energy:?}");
     assert!(energy.balance_error < 1e-4, "the audit does not balance: {energy:?}");
 }
+
+#[test]
+fn a_room_divided_by_a_tinted_pane_bakes_balanced_and_the_same_bytes_with_one_or_two_threads() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let grey = sb.material(Mat::diffuse(0.6));
+    let light = sb.material(Mat::emitter(4.0, 0.0));
+    let glass = pane(&mut sb);
+    let v = Vec3::new;
+    sb.cube(v(0., 0., 0.), v(2., 1., 1.), grey, true, 2);
+    // A lamp on the ceiling of the half x < 1, and a pane across the room at x = 1.03 facing it.
+    sb.quad([v(0.3, 0.3, 0.99), v(0.3, 0.7, 0.99), v(0.7, 0.7, 0.99), v(0.7, 0.3, 0.99)], light, 1);
+    sb.quad([v(1.03, 0., 0.), v(1.03, 0., 1.), v(1.03, 1., 1.), v(1.03, 1., 0.)], glass, 1);
+    let path = sb.write(dir.path(), "divided_room.gltf");
+    let run = |threads: usize| {
+        let out = dir.path().join(format!("t{threads}"));
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let report = pool.install(|| bake::bake(&path, &out, &settings(4096, 16))).unwrap();
+        (out, report)
+    };
+    let ((a, report), (b, _)) = (run(1), run(2));
+    // The hard cases' tolerance (measured: 0.54 %, the same room without the pane 0.55 %, with an
+    // opaque one 0.91 %: at this coarse a bake the lamp 1 cm under the ceiling dominates).
+    assert!(report.energy.balance_error < 1e-2, "{:?}", report.energy);
+    for f in ["divided_room.gltf", "divided_room.bin", "preview.png", "lightmaps/m0.exr", "lightmaps/m2.exr"] {
+        assert_eq!(std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap(), "{f} differs");
+    }
+    // Behind the pane the walls are lit, and tinted: red passes 0.8, blue 0.2.
+    let baked = bake_in_memory(&path, &settings(4096, 16)).unwrap();
+    let (mut front, mut behind) = (DVec3::ZERO, DVec3::ZERO);
+    for (i, e) in baked.texels.elements.iter().enumerate() {
+        if baked.scene.instances[e.instance as usize].material != grey {
+            continue;
+        }
+        let h = baked.solution.irradiance[i].as_dvec3() * e.area as f64;
+        if e.position.x > 1.1 {
+            behind += h;
+        } else if e.position.x < 0.95 {
+            front += h;
+        }
+    }
+    let (r, g, bl) = (behind.x / front.x, behind.y / front.y, behind.z / front.z);
+    assert!(r > g && g > bl && bl > 0.0, "behind/front per channel {r} {g} {bl}");
+}

@@ -217,3 +217,50 @@ fn web_variant_png_lightmaps_times_their_intensity_give_the_exr_irradiance() {
     let r = report(&out);
     assert_eq!(r["web"]["file"], "CornellBox.web.gltf");
 }
+
+#[test]
+fn a_pane_in_front_of_a_plate_shows_its_own_reflection_plus_the_plate_dimmed_by_its_transmittance() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let grey = sb.material(Mat::diffuse(0.5));
+    // KHR_materials_transmission 0.8 over base colour (1, 0.5, 0.25).
+    let glass = sb.material(Mat { albedo: [1.0, 0.5, 0.25], emission: [0.0; 3], strength: 1.0 });
+    sb.transmission(glass, 0.8);
+    let v = Vec3::new;
+    sb.quad([v(0., 0., 0.), v(1., 0., 0.), v(1., 1., 0.), v(0., 1., 0.)], grey, 1);
+    // Wide enough that the plate sees the sky through it almost everywhere, off-centre diagonals.
+    sb.quad([v(-9.3, -10.7, 1.5), v(10.9, -10.7, 1.5), v(10.9, 9.6, 1.5), v(-9.3, 9.6, 1.5)], glass, 1);
+    let cam =
+        serde_json::json!({"type": "perspective", "perspective": {"yfov": 0.5, "aspectRatio": 1.0, "znear": 0.01}});
+    sb.camera(cam, v(0.5, 0.5, 3.0), Quat::IDENTITY);
+    let path = sb.write(dir.path(), "pane.gltf");
+    let mut s = settings();
+    s.sky = SKY;
+    // Fine enough near the horizon for the pane's edges (hemicube 8's lowest row spans 0–11°).
+    s.hemicube_resolution = 32;
+    let b = bake_in_memory(&path, &s).unwrap();
+    let (_, pic) = b.preview(&s);
+    let (mut h, mut area) = (Vec3::ZERO, 0.0);
+    for (i, e) in b.texels.elements.iter().enumerate() {
+        if b.scene.instances[e.instance as usize].material == grey {
+            h += b.solution.irradiance[i] * e.area;
+            area += e.area;
+        }
+    }
+    let plate = 0.5 * h / area / std::f32::consts::PI;
+    let tau = Vec3::new(1.0, 0.5, 0.25) * 0.8;
+    // The pane sees the sky alone: it shows (1 − 0.8) × base × L.
+    let expected = Vec3::new(1.0, 0.5, 0.25) * 0.2 * Vec3::from(SKY) + tau * plate;
+    let c = centre(&pic);
+    assert!((c - expected).abs().max_element() < 2e-3 * expected.max_element(), "centre {c} vs {expected}");
+    // The plate sees the sky through the pane, and past its edges (rays below 8.5° of the horizon)
+    // untinted: Lambert's formula for the share F the pane covers, to the hemicube's quadrature
+    // of its edges.
+    let f = common::point_to_polygon(
+        v(0.5, 0.5, 0.0),
+        Vec3::Z,
+        &[v(-9.3, -10.7, 1.5), v(10.9, -10.7, 1.5), v(10.9, 9.6, 1.5), v(-9.3, 9.6, 1.5)],
+    ) as f32;
+    let seen = Vec3::from(SKY) * 0.5 * (tau * f + Vec3::splat(1.0 - f));
+    assert!((plate - seen).abs().max_element() < 0.02 * plate.max_element(), "plate {plate} vs {seen} (F = {f})");
+}
