@@ -283,10 +283,17 @@ impl Tracer {
     /// The share of light that travels from `origin` along `dir` for `tmax` (a shadow ray), per
     /// channel: zero when an opaque surface lies in the way, else the product of the
     /// transmittances of the transmissive surfaces crossed (one without any: [`Tracer::any_hit`]).
+    #[inline]
     pub fn transmittance(&self, origin: Vec3, dir: Vec3, tmax: f32) -> Vec3 {
         if self.panes.is_empty() {
             return if self.any_hit(origin, dir, tmax) { Vec3::ZERO } else { Vec3::ONE };
         }
+        self.through_panes(origin, dir, tmax)
+    }
+
+    /// [`Tracer::transmittance`] in a scene with transmissive surfaces.
+    #[inline(never)]
+    fn through_panes(&self, origin: Vec3, dir: Vec3, tmax: f32) -> Vec3 {
         let Some(bvh) = self.bvh.as_ref() else {
             return Vec3::ONE;
         };

@@ -11,7 +11,7 @@ use std::path::Path;
 use std::time::Instant;
 
 /// A refusal's reason without what names one file's parts: the message past a leading "mesh M
-/// primitive P:" or "material M:", up to its first colon, digits as `#`.
+/// primitive P:" or "material M:", up to its first colon, each run of digits as `#`.
 fn reason_class(why: &str) -> String {
     let mut w = why;
     for prefix in ["mesh ", "material "] {
@@ -22,7 +22,15 @@ fn reason_class(why: &str) -> String {
         }
     }
     let head = w.split(':').next().unwrap_or(w);
-    head.chars().map(|c| if c.is_ascii_digit() { '#' } else { c }).collect::<String>().replace("##", "#")
+    let mut out = String::new();
+    for c in head.chars() {
+        if !c.is_ascii_digit() {
+            out.push(c);
+        } else if !out.ends_with('#') {
+            out.push('#');
+        }
+    }
+    out
 }
 
 fn main() {

@@ -189,8 +189,12 @@ struct RowBuffers {
     scratch: Scratch,
 }
 
+/// Marks a hemicube hit on a transmissive surface (the ray index's top bit).
+const PANE_HIT: u32 = 1 << 31;
+
 thread_local! {
-    /// Per thread, a hemicube's hits and their rays, reused from cast to cast.
+    /// Per thread, a hemicube's hits and their rays (with [`PANE_HIT`] on transmissive surfaces),
+    /// reused from cast to cast.
     static HITS: std::cell::RefCell<Vec<(Hit, u32)>> = const { std::cell::RefCell::new(Vec::new()) };
     /// Per thread, a hemicube's hits behind transmissive surfaces, their rays and what the
     /// surfaces let through.
@@ -297,51 +301,63 @@ impl<'a> Caster<'a> {
         let mut seen = Seen::default();
         let panes = tracer.has_panes();
         HITS.with_borrow_mut(|hits| {
-            THROUGH.with_borrow_mut(|through| {
-                // The rays first, then the texels they hit: the traversal runs in a loop of its own,
-                // and the lookups of a whole hemicube overlap each other's cache misses.
-                hits.clear();
-                through.clear();
-                let (weights, sky) = (&self.cube.weights, &s.sky);
-                let dirs = self.cube.directions.iter().map(|d| frame.direction(*d));
-                tracer.closest_from(origin, dirs, |k, dir, found| {
-                    let w = weights[k] as f64;
-                    match found {
-                        None => {
-                            seen.escaped += w;
-                            if let Some(map) = sky {
-                                seen.sky += map.radiance(dir).as_dvec3() * w;
-                            }
+            // The rays first, then the texels they hit: the traversal runs in a loop of its own,
+            // and the lookups of a whole hemicube overlap each other's cache misses.
+            hits.clear();
+            let (weights, sky) = (&self.cube.weights, &s.sky);
+            let dirs = self.cube.directions.iter().map(|d| frame.direction(*d));
+            tracer.closest_from(origin, dirs, |k, dir, found| {
+                let w = weights[k] as f64;
+                match found {
+                    None => {
+                        seen.escaped += w;
+                        if let Some(map) = sky {
+                            seen.sky += map.radiance(dir).as_dvec3() * w;
                         }
-                        Some(h) if panes && tracer.transmits(h.tri) => {
-                            // A transmissive surface: its front face is gathered as any other's,
-                            // and the ray goes on through it, dimmed.
-                            let front = dir.dot(tracer.face_normals[h.tri as usize]) < 0.0;
-                            if front {
-                                hits.push((h, k as u32));
-                            }
-                            self.cast_through(origin, dir, h, w, front, k as u32, &mut seen, through);
-                        }
-                        // An element is one-sided: it gathers through its front hemisphere and sends
-                        // from its front face only. A back face (double-sided or not) therefore
-                        // absorbs and emits nothing; treating it as the front texel would let a
-                        // double-sided emitter light what lies behind it without paying for it.
-                        Some(h) if dir.dot(tracer.face_normals[h.tri as usize]) >= 0.0 => seen.lost += w,
-                        Some(h) => hits.push((h, k as u32)),
                     }
-                });
+                    // A transmissive surface, from either side: followed through below.
+                    Some(h) if panes && tracer.transmits(h.tri) => hits.push((h, k as u32 | PANE_HIT)),
+                    // An element is one-sided: it gathers through its front hemisphere and sends
+                    // from its front face only. A back face (double-sided or not) therefore
+                    // absorbs and emits nothing; treating it as the front texel would let a
+                    // double-sided emitter light what lies behind it without paying for it.
+                    Some(h) if dir.dot(tracer.face_normals[h.tri as usize]) >= 0.0 => seen.lost += w,
+                    Some(h) => hits.push((h, k as u32)),
+                }
+            });
+            let mut landed = |h: &Hit, k: u32, seen: &mut Seen| {
+                let (dir, w) = (frame.direction(self.cube.directions[k as usize]), self.cube.weights[k as usize]);
+                let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
+                match self.element_at_hit(h, at) {
+                    // Gathered by its shadow rays ([`Caster::sample`]).
+                    Some(c) if c.sampled() => seen.sampled += w as f64,
+                    Some(c) => hit(c.patch, w as f64),
+                    None => seen.lost += w as f64,
+                }
+            };
+            if !panes {
                 for (h, k) in hits.iter() {
-                    let (dir, w) = (frame.direction(self.cube.directions[*k as usize]), self.cube.weights[*k as usize]);
-                    let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
-                    match self.element_at_hit(h, at) {
-                        // Gathered by its shadow rays ([`Caster::sample`]).
-                        Some(c) if c.sampled() => seen.sampled += w as f64,
-                        Some(c) => hit(c.patch, w as f64),
-                        None => seen.lost += w as f64,
+                    landed(h, *k, &mut seen);
+                }
+                return;
+            }
+            THROUGH.with_borrow_mut(|through| {
+                through.clear();
+                for (h, k) in hits.iter() {
+                    let (k, pane) = (*k & !PANE_HIT, *k & PANE_HIT != 0);
+                    let front = !pane || self.cube_dir(&frame, k).dot(tracer.face_normals[h.tri as usize]) < 0.0;
+                    // A transmissive surface's front face is gathered as any other's, and the ray
+                    // goes on through it.
+                    if front {
+                        landed(h, k, &mut seen);
+                    }
+                    if pane {
+                        let (dir, w) = (self.cube_dir(&frame, k), self.cube.weights[k as usize] as f64);
+                        self.cast_through(origin, dir, *h, w, front, k, &mut seen, through);
                     }
                 }
                 for (h, k, tau) in through.iter() {
-                    let (dir, w) = (frame.direction(self.cube.directions[*k as usize]), self.cube.weights[*k as usize]);
+                    let (dir, w) = (self.cube_dir(&frame, *k), self.cube.weights[*k as usize]);
                     let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
                     let w = tau.as_dvec3() * w as f64;
                     match self.element_at_hit(h, at) {
@@ -354,6 +370,12 @@ impl<'a> Caster<'a> {
             })
         });
         seen
+    }
+
+    /// World direction of hemicube ray `k` from `frame`.
+    #[inline]
+    fn cube_dir(&self, frame: &ElementFrame, k: u32) -> Vec3 {
+        frame.direction(self.cube.directions[k as usize])
     }
 
     /// Follows a hemicube ray of weight `w` through the transmissive surface it hit (`h`, from

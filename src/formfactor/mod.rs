@@ -414,7 +414,11 @@ impl HemicubePass<'_, '_> {
         let returns = (cast.iter().map(|&e| self.reflected[e]).sum::<f64>() / count).min(0.99);
         let mean = first / (1.0 - returns);
         let sky = |e: usize| -> DVec3 {
-            let l = if self.with_sky { out.sky[e].as_dvec3() } else { i.sky.as_dvec3() * out.escaped[e] as f64 };
+            let l = if self.with_sky {
+                out.sky[e].as_dvec3()
+            } else {
+                i.sky.as_dvec3() * (out.escaped[e] as f64 + out.escaped_through(e).as_dvec3())
+            };
             l * std::f64::consts::PI
         };
         let np = texels.patch_area.len();
@@ -473,7 +477,11 @@ impl HemicubePass<'_, '_> {
                                 let rho = albedo[p as usize] * w;
                                 (h + pb[p as usize] * w, a + (rho.x + rho.y + rho.z) / 3.0)
                             });
-                            let sky = if with_sky { seen.sky } else { i.sky.as_dvec3() * seen.escaped };
+                            let sky = if with_sky {
+                                seen.sky
+                            } else {
+                                i.sky.as_dvec3() * (seen.escaped + seen.escaped_through)
+                            };
                             let h = h + sky * std::f64::consts::PI;
                             ((h.x + h.y + h.z) / 3.0, a)
                         }
