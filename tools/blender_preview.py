@@ -6,10 +6,12 @@ optionally renders the preview picture headless or saves a .blend.
     blender --python tools/blender_preview.py -- baked/Scene.gltf      (opens it to look around)
 
 Each baked material becomes what an engine draws with a lightmap and no other light:
-emission = base colour × (1 − metallic factor) × lightmap × intensity / π + the material's own
-emission, read through the
-lightmap UV map (TEXCOORD_1 is "UVMap.001" after Blender's import). Single-sided materials are
-see-through from behind, as glTF viewers cull back faces. EXR lightmaps are read as linear data,
+emission = base colour × (1 − metallic factor) × (1 − transmission factor) × lightmap × intensity
+/ π + the material's own emission, read through the lightmap UV map (TEXCOORD_1 is "UVMap.001"
+after Blender's import); a KHR_materials_transmission material also lets what lies behind it
+show through, dimmed by base colour × transmission × (1 − metallic) (its factors: a transmission
+texture is not read). Single-sided materials are see-through from behind, as glTF viewers cull
+back faces (a transmissive one still dims). EXR lightmaps are read as linear data,
 the PNG lightmaps of a --web variant as sRGB. The viewport's Material Preview and Rendered modes
 then show the bake.
 
@@ -145,7 +147,7 @@ def feed(tree, value_socket, target):
         target.default_value = tuple(val)[:3] if hasattr(val, "__len__") else (val, val, val)
 
 
-def wire(mat, moz, image, uv_name, double_sided, diffuse):
+def wire(mat, moz, image, uv_name, double_sided, diffuse, transmit):
     tree = mat.node_tree
     nodes, links = tree.nodes, tree.links
     bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
@@ -196,9 +198,26 @@ def wire(mat, moz, image, uv_name, double_sided, diffuse):
     shader.inputs["Strength"].default_value = 1.0
     links.new(total.outputs["Vector"], shader.inputs["Color"])
     surface = shader.outputs["Emission"]
+    passing = None
+    if transmit > 0.0:
+        # KHR_materials_transmission: what lies behind shows through, dimmed by
+        # τ = base colour × transmission × (1 − metallic), as preview.png draws it.
+        tau = nodes.new("ShaderNodeVectorMath")
+        tau.operation = "SCALE"
+        feed(tree, base, tau.inputs[0])
+        tau.inputs["Scale"].default_value = transmit
+        passing = nodes.new("ShaderNodeBsdfTransparent")
+        links.new(tau.outputs["Vector"], passing.inputs["Color"])
+        both = nodes.new("ShaderNodeAddShader")
+        links.new(surface, both.inputs[0])
+        links.new(passing.outputs["BSDF"], both.inputs[1])
+        surface = both.outputs["Shader"]
     if not double_sided:
         geometry = nodes.new("ShaderNodeNewGeometry")
+        # A single-sided surface seen from behind is culled, but a pane's back still dims.
         clear = nodes.new("ShaderNodeBsdfTransparent")
+        if passing is not None:
+            links.new(tau.outputs["Vector"], clear.inputs["Color"])
         mix = nodes.new("ShaderNodeMixShader")
         links.new(geometry.outputs["Backfacing"], mix.inputs["Fac"])
         links.new(surface, mix.inputs[1])
@@ -260,9 +279,13 @@ def main():
         uri = urllib.parse.unquote(doc["images"][source]["uri"])
         image = bpy.data.images.load(os.path.join(base, uri), check_existing=True)
         image.colorspace_settings.name = "sRGB" if uri.lower().endswith(".png") else "Non-Color"
-        metallic = float(gm.get("pbrMetallicRoughness", {}).get("metallicFactor", 1.0))
+        metallic = min(max(float(gm.get("pbrMetallicRoughness", {}).get("metallicFactor", 1.0)), 0.0), 1.0)
+        t = gm.get("extensions", {}).get("KHR_materials_transmission", {}).get("transmissionFactor", 0.0)
+        t = min(max(float(t), 0.0), 1.0)
         sided = bool(gm.get("doubleSided", False))
-        wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, min(max(1.0 - metallic, 0.0), 1.0))
+        # The diffuse share of the base colour: (1 − metallic) less what transmission lets through.
+        diffuse, transmit = (1.0 - metallic) * (1.0 - t), (1.0 - metallic) * t
+        wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, diffuse, transmit)
         wired += 1
     print(f"blender_preview: {wired} material(s) wired to their lightmaps")
 

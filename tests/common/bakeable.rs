@@ -1,6 +1,6 @@
 //! The scenes every end-to-end check runs on: every corpus scene that bakes (emitter-less ones
-//! under a uniform sky), the fixture, and a generated scene with an instanced mesh and a
-//! material-less primitive.
+//! under a uniform sky), the fixture, a generated scene with an instanced mesh and a
+//! material-less primitive, and one seen through a tinted pane.
 
 use super::{corpus_files, fixtures, is_broken, Mat, SceneBuilder};
 use bake::Settings;
@@ -48,9 +48,27 @@ pub fn instanced_scene(dir: &Path) -> PathBuf {
     sb.write(dir, "instanced.gltf")
 }
 
-/// Writes the generated scene into `dir` and returns all inputs of up to `max_triangles`.
+/// A lit floor seen by its camera through a single-sided tinted pane between it and the light
+/// (`KHR_materials_transmission` 0.8 over base colour (1, 0.5, 0.25), facing the camera),
+/// written to `dir/glass.gltf`.
+pub fn glass_scene(dir: &Path) -> PathBuf {
+    let mut sb = lit_floor();
+    let glass = sb.material(Mat { albedo: [1.0, 0.5, 0.25], emission: [0.0; 3], strength: 1.0 });
+    sb.transmission(glass, 0.8);
+    let v = Vec3::new;
+    // Tilted towards the camera, over half the floor.
+    sb.quad([v(-1.7, 0.4, -1.9), v(-1.7, 0.4, 1.9), v(0.3, 1.6, 1.9), v(0.3, 1.6, -1.9)], glass, 1);
+    let cam =
+        serde_json::json!({"type": "perspective", "perspective": {"yfov": 0.9, "aspectRatio": 1.5, "znear": 0.01}});
+    // At (−4, 3, 0) looking at the floor's centre: turned −90° about Y, then pitched down 36.87°.
+    let r = glam::Quat::from_rotation_y(-std::f32::consts::FRAC_PI_2) * glam::Quat::from_rotation_x(-0.6435);
+    sb.camera(cam, v(-4.0, 3.0, 0.0), r);
+    sb.write(dir, "glass.gltf")
+}
+
+/// Writes the generated scenes into `dir` and returns all inputs of up to `max_triangles`.
 pub fn inputs(dir: &Path, max_triangles: usize) -> Vec<PathBuf> {
-    let mut v = vec![fixtures().join("cornell_box/CornellBox.glb"), instanced_scene(dir)];
+    let mut v = vec![fixtures().join("cornell_box/CornellBox.glb"), instanced_scene(dir), glass_scene(dir)];
     for p in corpus_files() {
         if is_broken(&p) {
             continue;
