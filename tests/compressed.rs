@@ -43,9 +43,13 @@ fn settings() -> bake::Settings {
     s
 }
 
-/// Bakes `input` into `out`; returns each lightmap's bytes by file name and the report.
+/// Bakes `input` into `out`; returns each lightmap's bytes by file name and the report. The
+/// output, whatever the input's compression, is valid glTF: the validator finds no error.
 fn bake_it(input: &Path, out: &Path) -> (BTreeMap<String, Vec<u8>>, Value) {
     bake::bake(input, out, &settings()).unwrap_or_else(|e| panic!("{e}"));
+    let baked = out.join(format!("{}.gltf", input.file_stem().unwrap().to_string_lossy()));
+    let (errors, validation) = validator_errors(&baked);
+    assert_eq!(errors, 0, "{}: {validation}", baked.display());
     let maps = std::fs::read_dir(out.join("lightmaps"))
         .unwrap()
         .map(|e| e.unwrap().path())
