@@ -94,6 +94,12 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
         if let Some(t) = &mat.emission_texture {
             textures.push(format!("emission of {} (image {})", mat.name, t.image));
         }
+        if let Some((_, _, t)) = &mat.metallic {
+            textures.push(format!("metallic of {} (image {})", mat.name, t.image));
+        }
+        if let Some(t) = mat.transmission_texture.as_ref().filter(|_| mat.transmits()) {
+            textures.push(format!("transmission of {} (image {})", mat.name, t.image));
+        }
     }
     let mask_materials = mats().filter(|&m| matches!(scene.materials[m].alpha, Alpha::Mask(_))).count();
     let blend_materials = mats().filter(|&m| scene.materials[m].alpha == Alpha::Blend).count();
@@ -160,6 +166,13 @@ fn mean_reflectance(scene: &Scene, used: &[bool], area: &[f64]) -> f64 {
     let reflectance = |m: usize| -> [f64; 3] {
         let mat = &scene.materials[m];
         let mut r = mat.albedo.to_array().map(f64::from);
+        if let Some((colour, factor, t)) = &mat.metallic {
+            // The texture's mean metallic share in place of the bound.
+            let img = &scene.images[t.image];
+            let n = img.pixels.len().max(1) as f64;
+            let diffuse = img.pixels.iter().map(|p| 1.0 - (factor * p[2]).clamp(0.0, 1.0) as f64).sum::<f64>() / n;
+            r = colour.to_array().map(|c| c as f64 * diffuse);
+        }
         if let Some(t) = &mat.albedo_texture {
             let img = &scene.images[t.image];
             let n = img.pixels.len().max(1) as f64;

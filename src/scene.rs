@@ -36,8 +36,13 @@ pub struct Material {
     /// Name for file names and reports (unique within the scene).
     pub name: String,
     /// Diffuse colour factor: baseColorFactor.rgb × (1 − metallicFactor), clamped to [0, 1]. It
-    /// all reflects, unless the material lets light through ([`Material::at`] splits it).
+    /// all reflects, unless the material lets light through ([`Material::at`] splits it). With a
+    /// metallic texture, the most any point of it can be: baseColorFactor.rgb × (1 − the least
+    /// metallic the texture makes it).
     pub albedo: Vec3,
+    /// With a metallic texture: baseColorFactor.rgb and metallicFactor, which the texture's blue
+    /// channel multiplies at each point (`None` without one: `albedo` is the factor then).
+    pub metallic: Option<(Vec3, f32, TextureRef)>,
     /// Base colour texture (sRGB), multiplied into `albedo`.
     pub albedo_texture: Option<TextureRef>,
     /// Emitted radiance: emissiveFactor × emissiveStrength.
@@ -78,7 +83,15 @@ impl Material {
             let s = t.sample(images, texcoord(t.tex_coord));
             Vec3::new(s[0], s[1], s[2])
         };
-        let base = (self.albedo * self.albedo_texture.as_ref().map_or(Vec3::ONE, sample)).clamp(Vec3::ZERO, Vec3::ONE);
+        let base_texture = self.albedo_texture.as_ref().map_or(Vec3::ONE, sample);
+        let base = match &self.metallic {
+            None => (self.albedo * base_texture).clamp(Vec3::ZERO, Vec3::ONE),
+            // The metallic share at this point (metallicRoughnessTexture's blue channel).
+            Some((colour, factor, t)) => {
+                let metal = (factor * sample(t).z).clamp(0.0, 1.0);
+                (*colour * base_texture).clamp(Vec3::ZERO, Vec3::ONE) * (1.0 - metal)
+            }
+        };
         let emission = self.emission * self.emission_texture.as_ref().map_or(Vec3::ONE, sample);
         let t = if self.transmission > 0.0 {
             (self.transmission * self.transmission_texture.as_ref().map_or(1.0, |t| sample(t).x)).clamp(0.0, 1.0)
@@ -552,6 +565,7 @@ fn default_gltf_material(used: &mut HashMap<String, usize>) -> Material {
         double_sided: false,
         alpha: Alpha::Opaque,
         alpha_factor: 1.0,
+        metallic: None,
         transmission: 0.0,
         transmission_texture: None,
     }
@@ -580,11 +594,17 @@ fn load_material(
     // colour itself: its diffuse factor and texture are the reflectance, its specular the lobe a
     // diffuse bake leaves out (as it leaves out metallic-roughness's).
     let spec_gloss = m.pbr_specular_glossiness();
-    let (bc, base_texture, metallic) = match &spec_gloss {
-        Some(sg) => (sg.diffuse_factor(), sg.diffuse_texture(), 0.0),
-        None => (pbr.base_color_factor(), pbr.base_color_texture(), pbr.metallic_factor().clamp(0.0, 1.0)),
+    let (bc, base_texture, metallic, metallic_texture) = match &spec_gloss {
+        Some(sg) => (sg.diffuse_factor(), sg.diffuse_texture(), 0.0, None),
+        None => (
+            pbr.base_color_factor(),
+            pbr.base_color_texture(),
+            pbr.metallic_factor().clamp(0.0, 1.0),
+            pbr.metallic_roughness_texture(),
+        ),
     };
-    let albedo = Vec3::new(bc[0], bc[1], bc[2]) * (1.0 - metallic);
+    let colour = Vec3::new(bc[0], bc[1], bc[2]);
+    let albedo = colour * (1.0 - metallic);
     let emission = Vec3::from(m.emissive_factor()) * m.emissive_strength().unwrap_or(1.0);
     for (what, v) in [("albedo", albedo), ("emission", emission)] {
         if !v.is_finite() || v.min_element() < 0.0 {
@@ -592,7 +612,11 @@ fn load_material(
         }
     }
     // Colour textures are sRGB, the transmission texture linear (one decoded image per use).
-    let mut tex = |info: Option<gltf::texture::Info>, wanted: bool, srgb: bool| -> Result<Option<TextureRef>, Error> {
+    let tex = |store: &mut ImageStore,
+               info: Option<gltf::texture::Info>,
+               wanted: bool,
+               srgb: bool|
+     -> Result<Option<TextureRef>, Error> {
         let Some(info) = info else { return Ok(None) };
         if !wanted {
             return Ok(None);
@@ -628,8 +652,19 @@ fn load_material(
     // A texture multiplied into a zero factor carries nothing: do not decode it.
     // A MASK material's texture also carries its cut-outs.
     let mask = m.alpha_mode() == gltf::material::AlphaMode::Mask;
-    let albedo_texture = tex(base_texture, albedo.max_element() > 0.0 || mask, true)?;
-    let emission_texture = tex(m.emissive_texture(), emission.max_element() > 0.0, true)?;
+    // A metallic factor with a texture (what Blender writes for a textured metallic map): the
+    // texture's blue channel says how metallic each point is, so the diffuse colour can be there
+    // even where the factor alone leaves none.
+    let metallic_texture = tex(store, metallic_texture, metallic > 0.0 && colour.max_element() > 0.0, false)?;
+    let albedo = match &metallic_texture {
+        Some(t) => {
+            let least = store.images[t.image].pixels.iter().map(|p| p[2]).fold(1.0f32, f32::min);
+            colour * (1.0 - metallic * least.clamp(0.0, 1.0))
+        }
+        None => albedo,
+    };
+    let albedo_texture = tex(store, base_texture, albedo.max_element() > 0.0 || mask, true)?;
+    let emission_texture = tex(store, m.emissive_texture(), emission.max_element() > 0.0, true)?;
     let transmission = m.transmission().map_or(0.0, |t| t.transmission_factor());
     if !transmission.is_finite() {
         return Err(err(path, format!("material {idx} has an invalid transmission factor {transmission}")));
@@ -637,6 +672,7 @@ fn load_material(
     let transmission = transmission.clamp(0.0, 1.0);
     // Without a base colour nothing passes, whatever the factor.
     let transmission_texture = tex(
+        store,
         m.transmission().and_then(|t| t.transmission_texture()),
         transmission > 0.0 && albedo.max_element() > 0.0,
         false,
@@ -656,6 +692,7 @@ fn load_material(
             gltf::material::AlphaMode::Blend => Alpha::Blend,
         },
         alpha_factor: bc[3],
+        metallic: metallic_texture.filter(|_| albedo.max_element() > 0.0).map(|t| (colour, metallic, t)),
         transmission,
         transmission_texture,
     })

@@ -275,3 +275,37 @@ fn a_required_transmission_is_read_with_its_texture_and_the_plan_says_light_pass
     );
     assert!(baked["extensionsRequired"].to_string().contains("KHR_materials_transmission"));
 }
+
+#[test]
+fn a_metallic_texture_makes_only_its_metallic_texels_black_under_a_metallic_factor_of_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut doc = floor_scene();
+    // 2 × 1, linear: blue 0 on the left (dielectric), 255 on the right (metal); roughness in green.
+    let img = image::RgbaImage::from_fn(2, 1, |x, _| image::Rgba([0, 128, if x == 0 { 0 } else { 255 }, 255]));
+    let mut png = Vec::new();
+    image::DynamicImage::ImageRgba8(img)
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    use base64::Engine;
+    let uri = format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(&png));
+    doc["images"] = serde_json::json!([{"uri": uri}]);
+    doc["textures"] = serde_json::json!([{"source": 0}]);
+    doc["materials"][0]["pbrMetallicRoughness"]["metallicFactor"] = serde_json::json!(1.0);
+    doc["materials"][0]["pbrMetallicRoughness"]["metallicRoughnessTexture"] = serde_json::json!({"index": 0});
+    let input = write(dir.path(), &doc);
+    let s = load(&input).unwrap();
+    let m = &s.materials[0];
+    assert!(m.metallic.is_some(), "the texture is read where the factor alone leaves no diffuse colour");
+    assert_eq!(m.albedo, Vec3::splat(0.5), "its least metallic texel bounds the colour");
+    // At the two texel centres: the base colour where blue is 0, nothing where it is 1.
+    let left = m.at(&s.images, |_| glam::Vec2::new(0.25, 0.5));
+    let right = m.at(&s.images, |_| glam::Vec2::new(0.75, 0.5));
+    assert!((left.albedo - Vec3::splat(0.5)).abs().max_element() < 1e-6, "{left:?}");
+    assert!(right.albedo.max_element() < 1e-6, "{right:?}");
+    let plan = bake::plan::analyse(&s, &common::bakeable::quick());
+    assert!(plan.textures.iter().any(|t| t.starts_with("metallic of")), "{:?}", plan.textures);
+    // With metallicFactor 0 the texture changes nothing and is not decoded.
+    doc["materials"][0]["pbrMetallicRoughness"]["metallicFactor"] = serde_json::json!(0.0);
+    let s = load(&write(dir.path(), &doc)).unwrap();
+    assert!(s.materials[0].metallic.is_none() && s.images.is_empty());
+}

@@ -432,8 +432,16 @@ fn picture_difference(a: &image::RgbImage, b: &image::RgbImage) -> (f64, f64, u8
 fn blender_3_4_renders_the_wired_lightmaps_like_preview_png() {
     // Automatic camera, the file's camera (perspective with a parent, and an aspect ratio of 1),
     // base colour and emissive textures, a fully metallic default material, a tinted pane the
-    // camera looks through.
-    let wanted = ["CornellBox.glb", "Duck.glb", "MultiUVTest.glb", "Cameras.gltf", "BoxTextured.gltf", "glass.gltf"];
+    // camera looks through, a metallicRoughness texture under metallicFactor 1.
+    let wanted = [
+        "CornellBox.glb",
+        "Duck.glb",
+        "MultiUVTest.glb",
+        "Cameras.gltf",
+        "BoxTextured.gltf",
+        "glass.gltf",
+        "TwoSidedPlane.gltf",
+    ];
     let dir = tempfile::tempdir().unwrap();
     let mut seen = BTreeSet::new();
     for (input, out) in bakes() {

@@ -6,8 +6,9 @@ optionally renders the preview picture headless or saves a .blend.
     blender --python tools/blender_preview.py -- baked/Scene.gltf      (opens it to look around)
 
 Each baked material becomes what an engine draws with a lightmap and no other light:
-emission = base colour × (1 − metallic factor) × (1 − transmission factor) × lightmap × intensity
-/ π + the material's own emission, read through the lightmap UV map (TEXCOORD_1 is "UVMap.001"
+emission = base colour × (1 − metallic) × (1 − transmission factor) × lightmap × intensity / π
++ the material's own emission (metallic as Blender's importer wires it: the factor × the
+metallicRoughness texture's blue channel), read through the lightmap UV map (TEXCOORD_1 is "UVMap.001"
 after Blender's import); a KHR_materials_transmission material also lets what lies behind it
 show through, dimmed by base colour × transmission × (1 − metallic) (its factors: a transmission
 texture is not read). Single-sided materials are see-through from behind, as glTF viewers cull
@@ -147,15 +148,27 @@ def feed(tree, value_socket, target):
         target.default_value = tuple(val)[:3] if hasattr(val, "__len__") else (val, val, val)
 
 
-def wire(mat, moz, image, uv_name, double_sided, diffuse, transmit):
+def feed_value(tree, value_socket, target):
+    """Links a scalar source into `target`, or sets its default value."""
+    src, val = value_socket
+    if src is not None:
+        tree.links.new(src, target)
+    else:
+        target.default_value = float(val)
+
+
+def wire(mat, moz, image, uv_name, double_sided, transmission):
     tree = mat.node_tree
     nodes, links = tree.nodes, tree.links
     bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
     base = (None, (1.0, 1.0, 1.0, 1.0))
     emission = (None, (0.0, 0.0, 0.0, 1.0))
     strength = (None, 0.0)
+    metallic = (None, 1.0)
     if bsdf is not None:
         base = source_of(tree, bsdf.inputs["Base Color"])
+        # The importer wires metallicFactor × the metallicRoughness texture's blue channel here.
+        metallic = source_of(tree, bsdf.inputs["Metallic"])
         em_name = "Emission Color" if "Emission Color" in bsdf.inputs else "Emission"
         emission = source_of(tree, bsdf.inputs[em_name])
         if "Emission Strength" in bsdf.inputs:
@@ -179,8 +192,18 @@ def wire(mat, moz, image, uv_name, double_sided, diffuse, transmit):
     scaled = nodes.new("ShaderNodeVectorMath")
     scaled.operation = "SCALE"
     links.new(albedo_times_light.outputs["Vector"], scaled.inputs[0])
-    # The bake's diffuse reflectance is base colour × (1 − metallicFactor).
-    scaled.inputs["Scale"].default_value = float(moz.get("intensity", 1.0)) * diffuse / math.pi
+    # The bake's diffuse reflectance is base colour × (1 − metallic) × (1 − transmission), the
+    # metallic share read at each point where a texture gives it.
+    dielectric = nodes.new("ShaderNodeMath")
+    dielectric.operation = "SUBTRACT"
+    dielectric.use_clamp = True
+    dielectric.inputs[0].default_value = 1.0
+    feed_value(tree, metallic, dielectric.inputs[1])
+    diffuse = nodes.new("ShaderNodeMath")
+    diffuse.operation = "MULTIPLY"
+    links.new(dielectric.outputs["Value"], diffuse.inputs[0])
+    diffuse.inputs[1].default_value = float(moz.get("intensity", 1.0)) * (1.0 - transmission) / math.pi
+    links.new(diffuse.outputs["Value"], scaled.inputs["Scale"])
 
     own = nodes.new("ShaderNodeVectorMath")
     own.operation = "SCALE"
@@ -199,13 +222,17 @@ def wire(mat, moz, image, uv_name, double_sided, diffuse, transmit):
     links.new(total.outputs["Vector"], shader.inputs["Color"])
     surface = shader.outputs["Emission"]
     passing = None
-    if transmit > 0.0:
+    if transmission > 0.0:
         # KHR_materials_transmission: what lies behind shows through, dimmed by
         # τ = base colour × transmission × (1 − metallic), as preview.png draws it.
+        share = nodes.new("ShaderNodeMath")
+        share.operation = "MULTIPLY"
+        links.new(dielectric.outputs["Value"], share.inputs[0])
+        share.inputs[1].default_value = transmission
         tau = nodes.new("ShaderNodeVectorMath")
         tau.operation = "SCALE"
         feed(tree, base, tau.inputs[0])
-        tau.inputs["Scale"].default_value = transmit
+        links.new(share.outputs["Value"], tau.inputs["Scale"])
         passing = nodes.new("ShaderNodeBsdfTransparent")
         links.new(tau.outputs["Vector"], passing.inputs["Color"])
         both = nodes.new("ShaderNodeAddShader")
@@ -279,13 +306,10 @@ def main():
         uri = urllib.parse.unquote(doc["images"][source]["uri"])
         image = bpy.data.images.load(os.path.join(base, uri), check_existing=True)
         image.colorspace_settings.name = "sRGB" if uri.lower().endswith(".png") else "Non-Color"
-        metallic = min(max(float(gm.get("pbrMetallicRoughness", {}).get("metallicFactor", 1.0)), 0.0), 1.0)
         t = gm.get("extensions", {}).get("KHR_materials_transmission", {}).get("transmissionFactor", 0.0)
         t = min(max(float(t), 0.0), 1.0)
         sided = bool(gm.get("doubleSided", False))
-        # The diffuse share of the base colour: (1 − metallic) less what transmission lets through.
-        diffuse, transmit = (1.0 - metallic) * (1.0 - t), (1.0 - metallic) * t
-        wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, diffuse, transmit)
+        wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, t)
         wired += 1
     print(f"blender_preview: {wired} material(s) wired to their lightmaps")
 
