@@ -175,6 +175,16 @@ fn require(doc: &mut serde_json::Value, ext: &str) {
     }
 }
 
+/// `img` as a PNG data URI.
+fn png_uri(img: image::RgbaImage) -> String {
+    use base64::Engine;
+    let mut png = Vec::new();
+    image::DynamicImage::ImageRgba8(img)
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(&png))
+}
+
 fn write(dir: &std::path::Path, doc: &serde_json::Value) -> std::path::PathBuf {
     let p = dir.join("scene.gltf");
     std::fs::write(&p, serde_json::to_string(doc).unwrap()).unwrap();
@@ -244,13 +254,7 @@ fn a_required_transmission_is_read_with_its_texture_and_the_plan_says_light_pass
     require(&mut doc, "KHR_materials_transmission");
     // A 1 × 1 linear texture of red 128: transmission 0.5 × 128/255 (not sRGB-decoded).
     let img = image::RgbaImage::from_pixel(1, 1, image::Rgba([128, 0, 0, 255]));
-    let mut png = Vec::new();
-    image::DynamicImage::ImageRgba8(img)
-        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .unwrap();
-    use base64::Engine;
-    let uri = format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(&png));
-    doc["images"] = serde_json::json!([{"uri": uri}]);
+    doc["images"] = serde_json::json!([{"uri": png_uri(img)}]);
     doc["textures"] = serde_json::json!([{"source": 0}]);
     doc["materials"][0]["extensions"] = serde_json::json!({"KHR_materials_transmission": {
         "transmissionFactor": 0.5, "transmissionTexture": {"index": 0}}});
@@ -282,13 +286,7 @@ fn a_metallic_texture_makes_only_its_metallic_texels_black_under_a_metallic_fact
     let mut doc = floor_scene();
     // 2 × 1, linear: blue 0 on the left (dielectric), 255 on the right (metal); roughness in green.
     let img = image::RgbaImage::from_fn(2, 1, |x, _| image::Rgba([0, 128, if x == 0 { 0 } else { 255 }, 255]));
-    let mut png = Vec::new();
-    image::DynamicImage::ImageRgba8(img)
-        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .unwrap();
-    use base64::Engine;
-    let uri = format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(&png));
-    doc["images"] = serde_json::json!([{"uri": uri}]);
+    doc["images"] = serde_json::json!([{"uri": png_uri(img)}]);
     doc["textures"] = serde_json::json!([{"source": 0}]);
     doc["materials"][0]["pbrMetallicRoughness"]["metallicFactor"] = serde_json::json!(1.0);
     doc["materials"][0]["pbrMetallicRoughness"]["metallicRoughnessTexture"] = serde_json::json!({"index": 0});
