@@ -268,16 +268,7 @@ impl Tracer {
         let tmin = after / self.scale;
         // Past the surface just hit by a few ulps of its distance, and by an absolute step in
         // the unit box for a hit at the origin.
-        let tmin = tmin + tmin * 1e-5 + 1e-7;
-        let ray = Ray::new(self.to_unit(origin), unsigned_zeros(dir), tmin, f32::INFINITY);
-        let mut hit = RayHit::none();
-        if bvh.ray_traverse(ray, &mut hit, |r, id| self.intersect(r, id)) {
-            let slot = hit.primitive_id as usize;
-            let uv = self.slots[slot].compute_barycentric(&ray);
-            Some(Hit { tri: self.slot_to_tri[slot], t: hit.t * self.scale, u: uv.x, v: uv.y })
-        } else {
-            None
-        }
+        self.closest_after(bvh, self.to_unit(origin), dir, tmin + tmin * 1e-5 + 1e-7)
     }
 
     /// The share of light that travels from `origin` along `dir` for `tmax` (a shadow ray), per
@@ -365,7 +356,13 @@ impl Tracer {
     /// The closest hit from `o` (in the unit box) along `dir`.
     #[inline(always)]
     fn closest_unit(&self, bvh: &CwBvh, o: Vec3A, dir: Vec3) -> Option<Hit> {
-        let ray = Ray::new(o, unsigned_zeros(dir), 0.0, f32::INFINITY);
+        self.closest_after(bvh, o, dir, 0.0)
+    }
+
+    /// The closest hit from `o` (in the unit box) along `dir` beyond unit distance `tmin`.
+    #[inline(always)]
+    fn closest_after(&self, bvh: &CwBvh, o: Vec3A, dir: Vec3, tmin: f32) -> Option<Hit> {
+        let ray = Ray::new(o, unsigned_zeros(dir), tmin, f32::INFINITY);
         let mut hit = RayHit::none();
         if bvh.ray_traverse(ray, &mut hit, |r, id| self.intersect(r, id)) {
             let slot = hit.primitive_id as usize;
