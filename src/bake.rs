@@ -69,6 +69,8 @@ pub struct Settings {
     pub level_interpolation: Option<Interpolation>,
     /// Whether small emitters are gathered by shadow rays (see [`formfactor::EmitterSampling`]).
     pub emitter_sampling: EmitterSampling,
+    /// Where the form-factor rows are kept between bakes (see [`crate::cache`]).
+    pub cache: crate::cache::Location,
 }
 
 /// How emissive surfaces are gathered.
@@ -256,6 +258,7 @@ impl Default for Settings {
             interpolate_stride: 2,
             level_interpolation: Some(level_interpolation(interpolate, 2)),
             emitter_sampling: EmitterSampling::Auto,
+            cache: crate::cache::Location::Beside,
         }
     }
 }
@@ -369,24 +372,66 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
 
 /// [`bake_in_memory`], reporting the plan and each stage to `obs`.
 pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer) -> Result<Baked, Error> {
-    bake_stages(input, settings, obs, true)
+    let crate::cache::Location::Dir(dir) = &settings.cache else {
+        return bake_stages(input, settings, obs, true, None);
+    };
+    let dir = absolute(dir);
+    let io = CacheIo { read: dir.clone(), write: sibling(&dir, "tmp") };
+    let baked = bake_stages(input, settings, obs, true, Some(&io));
+    finish_cache(&io, &dir, baked.is_ok()).map_err(|m| out_err(&dir, m))?;
+    baked
+}
+
+/// `.<name>.<what>-<pid>` beside `path`.
+fn sibling(path: &Path, what: &str) -> PathBuf {
+    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "cache".into());
+    path.with_file_name(format!(".{name}.{what}-{}", std::process::id()))
+}
+
+/// Moves a `--cache DIR` written beside it into place once the bake succeeded (and the cache was
+/// written), or removes it.
+fn finish_cache(io: &CacheIo, dir: &Path, ok: bool) -> Result<(), String> {
+    if ok && io.write.join("manifest.json").exists() {
+        return swap_into_place(&io.write, dir, &sibling(dir, "old"))
+            .map_err(|e| format!("cannot move the cache into place: {e}"));
+    }
+    let _ = std::fs::remove_dir_all(&io.write);
+    Ok(())
 }
 
 /// The bake's stages in the order of the crate's pipeline table, each a function taking the
 /// previous stages' output; without `keep_rows` the encoded form-factor rows are let go as soon as
 /// the solve is done (the lightmaps and the writer then do not add to their peak).
-fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows: bool) -> Result<Baked, Error> {
+fn bake_stages(
+    input: &Path,
+    settings: &Settings,
+    obs: &dyn Observer,
+    keep_rows: bool,
+    cache_io: Option<&CacheIo>,
+) -> Result<Baked, Error> {
     let mut clock = Clock::start();
     obs.stage("load", 0);
     let scene = load_scene(input)?;
     (clock.timings.load, clock.peaks.load) = clock.lap();
-    let light = lighting(&scene, input, settings)?;
-    obs.plan(&light.plan);
+    let mut light = lighting(&scene, input, settings)?;
+    // Reading the cache counts as the unwrap's time: on a hit it is what the unwrap becomes.
     clock.restart();
+    let mut cache = open_cache(&scene, input, settings, cache_io)?;
+    if let (Some(c), Some(io)) = (&cache, cache_io) {
+        light.plan.effects.push(crate::cache::plan_effect(c.opened.state, &c.opened.why, &io.read));
+    }
+    obs.plan(&light.plan);
 
     obs.stage("unwrap", 0);
-    let unwrap =
-        unwrap::unwrap(&scene, &settings.unwrap).map_err(|m| Error::Input { path: input.to_path_buf(), message: m })?;
+    let cached = cache.as_mut().and_then(|c| c.opened.geometry.take());
+    let (unwrap, cached_texels) = match cached {
+        Some(g) => (g.unwrap, Some(g.texels)),
+        None => (
+            unwrap::unwrap(&scene, &settings.unwrap)
+                .map_err(|m| Error::Input { path: input.to_path_buf(), message: m })?,
+            None,
+        ),
+    };
     (clock.timings.unwrap, clock.peaks.unwrap) = clock.lap();
 
     obs.stage("texels", 0);
@@ -398,7 +443,10 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
     }
 
     obs.stage("bvh", 0);
-    let (tracer, ff) = bvh(&scene, &unwrap, &mut texels, settings, &light);
+    let (tracer, ff) = bvh(&scene, &unwrap, &mut texels, settings, &light, cached_texels, cache.as_mut());
+    if let Some(c) = cache.as_mut() {
+        c.write_geometry(&unwrap, &texels)?;
+    }
     (clock.timings.bvh, clock.peaks.bvh) = clock.lap();
 
     if !scene.lights.is_empty() {
@@ -409,9 +457,20 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
 
     let gather = gathers(&light, &texels, &direct);
     let cube = Hemicube::new(if gather { settings.hemicube_for(unwrap.level) } else { 2 });
-    let caster = formfactor::Caster::new(&texels, &unwrap, &tracer, &cube, &ff);
+    if let Some(c) = cache.as_mut().filter(|_| !gather) {
+        c.turn_off("no hemicube gather runs (see the plan): there are no form factors to keep");
+    }
+    let writer = cache.as_mut().and_then(|c| c.writer.take());
+    let mut caster = formfactor::Caster::new(&texels, &unwrap, &tracer, &cube, &ff);
+    if let Some(c) = cache.as_ref().filter(|c| c.opened.state != "off") {
+        caster.memo = Some(&c.opened.memo);
+    }
     let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
     let mut rows = form_factors(&caster, &direct, gather, budget, settings, obs);
+    let cache_report = match cache.as_ref() {
+        Some(c) => c.write_rows(writer, &rows, texels.elements.len(), input)?,
+        None => crate::report::CacheReport { state: "off".into(), why: "--no-cache".into(), bytes: 0 },
+    };
     (clock.timings.form_factors, clock.peaks.form_factors) = clock.lap();
     // The pass's own buffers are gone: their pages go back before the solve allocates its vectors.
     crate::report::return_free_memory();
@@ -464,6 +523,7 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
         solution: &solution,
         tracer: &tracer,
         rows_report: RowsReport::new(&rows, texels.elements.len(), settings, unwrap.level, budget),
+        cache: cache_report,
         emitters,
         shadow_rays,
         clock,
@@ -477,6 +537,96 @@ fn bake_stages(input: &Path, settings: &Settings, obs: &dyn Observer, keep_rows:
     Ok(Baked { scene, unwrap, texels, rows, solution, lightmaps, lightmap_files, report, tracer, sky_map, offset })
 }
 
+/// Where a bake reads its cache and where it writes the next one (a folder of its own, moved into
+/// place by the caller).
+pub struct CacheIo {
+    /// The cache to read.
+    pub read: PathBuf,
+    /// Where the new cache is written.
+    pub write: PathBuf,
+}
+
+/// The bake cache for this scene and these settings: read where its key matches, a miss saying why
+/// where it does not, off where the rows could not all be kept.
+fn open_cache(
+    scene: &Scene,
+    input: &Path,
+    settings: &Settings,
+    io: Option<&CacheIo>,
+) -> Result<Option<CacheState>, Error> {
+    let Some(io) = io else { return Ok(None) };
+    let key =
+        crate::cache::key(scene, settings).map_err(|message| Error::Input { path: input.to_path_buf(), message })?;
+    if settings.max_memory.is_some() {
+        let why = "--max-memory bounds what the rows may take, and the cache would hold them all";
+        return Ok(Some(CacheState {
+            opened: crate::cache::Opened::off(why),
+            key,
+            writer: None,
+            dir: io.write.clone(),
+        }));
+    }
+    let opened = crate::cache::open(&io.read, &key, input);
+    let writer =
+        crate::cache::Writer::new(&io.write).map_err(|m| Error::Output { path: io.write.clone(), message: m })?;
+    Ok(Some(CacheState { opened, key, writer: Some(writer), dir: io.write.clone() }))
+}
+
+/// The cache as read, and the one being written.
+struct CacheState {
+    opened: crate::cache::Opened,
+    key: crate::cache::Key,
+    writer: Option<crate::cache::Writer>,
+    /// Where it is written.
+    dir: PathBuf,
+}
+
+impl CacheState {
+    fn err(&self, message: String) -> Error {
+        Error::Output { path: self.dir.clone(), message }
+    }
+
+    /// Nothing is read or written, for `why`.
+    fn turn_off(&mut self, why: &str) {
+        self.opened = crate::cache::Opened::off(why);
+        self.writer = None;
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+
+    fn write_geometry(&mut self, unwrap: &crate::unwrap::Unwrap, texels: &Texels) -> Result<(), Error> {
+        let Some(w) = self.writer.as_mut() else { return Ok(()) };
+        w.geometry(&self.opened, unwrap, texels).map_err(|m| Error::Output { path: self.dir.clone(), message: m })
+    }
+
+    /// Writes the rows and the manifest, lets go of the rows read, and reports.
+    fn write_rows(
+        &self,
+        writer: Option<crate::cache::Writer>,
+        rows: &Rows,
+        elements: usize,
+        input: &Path,
+    ) -> Result<crate::report::CacheReport, Error> {
+        use crate::cache::Kind;
+        let memo = &self.opened.memo;
+        let (h, e) = (memo.added_len(Kind::Hemicube), memo.added_len(Kind::Emitters));
+        let why = match self.opened.state {
+            "hit" if h + e > 0 => format!(
+                "{}; {h} hemicube and {e} emitter row(s) cast and added (this light refines interpolation elsewhere)",
+                self.opened.why
+            ),
+            "hit" => format!("{}; nothing cast", self.opened.why),
+            _ => self.opened.why.clone(),
+        };
+        let mut bytes = 0;
+        if let Some(mut w) = writer {
+            w.rows(&self.opened, elements, &|kind, e, len| rows.raw(kind, e, len)).map_err(|m| self.err(m))?;
+            bytes = w.finish(&self.key, input, elements).map_err(|m| self.err(m))?;
+        }
+        self.opened.memo.release();
+        Ok(crate::report::CacheReport { state: self.opened.state.into(), why, bytes })
+    }
+}
+
 /// What the report is made of: the stages' output and what the bake decided and measured.
 struct ReportInputs<'a> {
     input: &'a Path,
@@ -488,6 +638,7 @@ struct ReportInputs<'a> {
     solution: &'a Solution,
     tracer: &'a Tracer,
     rows_report: RowsReport,
+    cache: crate::report::CacheReport,
     emitters: crate::report::EmittersReport,
     shadow_rays: u64,
     clock: Clock,
@@ -514,6 +665,7 @@ fn report(r: ReportInputs) -> Report {
         patches: r.texels.patch_area.len(),
         form_factors: rows.entries,
         rows: r.rows_report,
+        cache: r.cache,
         emitters: r.emitters,
         rays: rows.rays,
         escaped_fraction: r.audit.escaped_fraction,
@@ -625,17 +777,29 @@ fn lighting(scene: &Scene, input: &Path, settings: &Settings) -> Result<Lighting
 
 /// The BVH, the form-factor settings it implies, and the texels made ready for the gather (those
 /// partly inside geometry relocated, those under another surface marked).
+/// With `cached` (the cache's prepared texels), they are taken instead, with this bake's materials.
 fn bvh(
     scene: &Scene,
     unwrap: &Unwrap,
     texels: &mut Texels,
     settings: &Settings,
     light: &Lighting,
+    cached: Option<Texels>,
+    cache: Option<&mut CacheState>,
 ) -> (Tracer, FormFactorSettings) {
     let tracer = Tracer::build(scene);
     let mut ff = form_factor_settings(scene, settings);
     ff.sky = light.sky_map.clone();
-    raster::prepare_for_gather(texels, scene, unwrap, &tracer, ff.offset);
+    match cached.and_then(|c| crate::cache::adopt(c, texels)) {
+        Some(prepared) => *texels = prepared,
+        None => {
+            if let Some(c) = cache.filter(|c| c.opened.state == "hit") {
+                // The cache's texels are not this unwrap's: nothing in it can be trusted.
+                c.opened = crate::cache::Opened::miss("its texels do not match its unwrap (corrupt); rebuilt".into());
+            }
+            raster::prepare_for_gather(texels, scene, unwrap, &tracer, ff.offset);
+        }
+    }
     (tracer, ff)
 }
 
@@ -985,28 +1149,49 @@ pub fn bake_with(input: &Path, out: &Path, settings: &Settings, obs: &dyn Observ
             ),
         ));
     }
-    let mut baked = bake_stages(input, settings, obs, false)?;
-    // Writing reads the lightmaps, the scene and its BVH: the rows and the per-texel solution are
-    // let go first, so the pictures and encoders do not add to the solve's peak.
-    baked.release_solve_data();
-    crate::report::return_free_memory();
-    obs.stage("write", 0);
-    let t = Instant::now();
     let parent = out_abs.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
     std::fs::create_dir_all(&parent).map_err(|e| out_err(out, format!("cannot create {}: {e}", parent.display())))?;
     let name = out_abs.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "baked".into());
     tidy_after_killed_bakes(&parent, &name, &out_abs);
     let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    let result = write_all(&mut baked, &tmp, settings, t);
-    if let Err(m) = result {
+    // The cache is read from the output folder (or `--cache DIR`) and written into the new one as
+    // the bake goes (or beside DIR), moved into place with it.
+    let cache_io = match &settings.cache {
+        crate::cache::Location::Beside => Some(CacheIo { read: out_abs.join(".cache"), write: tmp.join(".cache") }),
+        crate::cache::Location::Dir(d) => {
+            let d = absolute(d);
+            if let (Some(p), Some(n)) = (d.parent(), d.file_name()) {
+                tidy_after_killed_bakes(p, &n.to_string_lossy(), &d);
+            }
+            Some(CacheIo { read: d.clone(), write: sibling(&d, "tmp") })
+        }
+        crate::cache::Location::Off => None,
+    };
+    let fail = |e: Error| {
         let _ = std::fs::remove_dir_all(&tmp);
-        return Err(out_err(out, m));
+        if let Some(io) = &cache_io {
+            let _ = std::fs::remove_dir_all(&io.write);
+        }
+        e
+    };
+    let mut baked = bake_stages(input, settings, obs, false, cache_io.as_ref()).map_err(fail)?;
+    // Writing reads the lightmaps, the scene and its BVH: the rows and the per-texel solution are
+    // let go first, so the pictures and encoders do not add to the solve's peak.
+    baked.release_solve_data();
+    crate::report::return_free_memory();
+    obs.stage("write", 0);
+    let t = Instant::now();
+    if let Err(m) = write_all(&mut baked, &tmp, settings, t) {
+        return Err(fail(out_err(out, m)));
     }
     let old = parent.join(format!(".{name}.old-{}", std::process::id()));
     if let Err(e) = swap_into_place(&tmp, &out_abs, &old) {
         let _ = std::fs::remove_dir_all(&tmp);
-        return Err(out_err(out, format!("cannot move the bake into place: {e}")));
+        return Err(fail(out_err(out, format!("cannot move the bake into place: {e}"))));
+    }
+    if let (crate::cache::Location::Dir(d), Some(io)) = (&settings.cache, &cache_io) {
+        finish_cache(io, &absolute(d), true).map_err(|m| out_err(d, m))?;
     }
     Ok(baked.report)
 }

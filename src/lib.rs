@@ -41,6 +41,7 @@
 #![deny(missing_docs)]
 
 pub mod accessor;
+pub mod cache;
 pub mod charts;
 pub mod compact;
 pub mod decode;

@@ -2,7 +2,7 @@
 
 use bake::unwrap::UnwrapMode;
 use clap::Parser;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Bake diffuse global illumination (hemicube radiosity) into lightmaps for a glTF 2.0 scene.
 ///
@@ -95,6 +95,15 @@ struct Args {
     /// hemicube otherwise. off: always the hemicube.
     #[arg(long, value_enum, default_value_t = bake::EmitterSampling::Auto)]
     emitter_sampling: bake::EmitterSampling,
+    /// Keep the form-factor rows between bakes in DIR instead of OUT/.cache. A re-bake whose
+    /// geometry and unwrap and form-factor settings match reads them instead of casting them (a
+    /// change of light, emission, colour or sky re-bakes in a fraction of the time, to the same
+    /// bytes); one that does not says why and rebuilds it.
+    #[arg(long, value_name = "DIR", conflicts_with = "no_cache")]
+    cache: Option<PathBuf>,
+    /// Neither read nor write a bake cache.
+    #[arg(long)]
+    no_cache: bool,
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -148,7 +157,22 @@ fn main() {
     if args.plan {
         match bake::load_scene(&args.input) {
             Ok(scene) => {
-                for line in bake::plan::analyse(&scene, &s).lines(&args.input.display().to_string()) {
+                let mut plan = bake::plan::analyse(&scene, &s);
+                let dir = match &s.cache {
+                    bake::cache::Location::Beside => Some(args.out.join(".cache")),
+                    bake::cache::Location::Dir(d) => Some(d.clone()),
+                    bake::cache::Location::Off => None,
+                };
+                let cache = match (&dir, bake::cache::key(&scene, &s)) {
+                    (None, _) => bake::cache::plan_effect("off", "--no-cache", Path::new("")),
+                    (Some(d), Ok(key)) => match bake::cache::peek(d, &key, &args.input) {
+                        Ok(holds) => bake::cache::plan_effect("hit", &holds, d),
+                        Err(why) => bake::cache::plan_effect("miss", why.trim_end_matches("; rebuilt"), d),
+                    },
+                    (Some(d), Err(why)) => bake::cache::plan_effect("miss", &why, d),
+                };
+                plan.effects.push(cache);
+                for line in plan.lines(&args.input.display().to_string()) {
                     println!("{line}");
                 }
                 return;
@@ -202,6 +226,11 @@ impl Args {
         s.sky_map = args.sky_exr.clone();
         s.units = args.units;
         s.max_memory = args.max_memory;
+        s.cache = match (&args.cache, args.no_cache) {
+            (_, true) => bake::cache::Location::Off,
+            (Some(d), false) => bake::cache::Location::Dir(d.clone()),
+            (None, false) => bake::cache::Location::Beside,
+        };
         s.emitter_sampling = args.emitter_sampling;
         if let Some(v) = args.interpolate {
             s.interpolate = v;
@@ -252,13 +281,14 @@ fn print_summary(args: &Args, r: &bake::report::Report) {
     }
     println!("  {:<18}      {}", "emitters", r.emitters.decision);
     println!("  {:<18}      {}", "form-factor rows", r.rows.decision);
+    println!("  {:<18}      {}: {}", "cache", r.cache.state, r.cache.why);
     if args.verbose {
         print_stages(r);
     }
     let t = &r.timings;
     let total = t.load + t.unwrap + t.texels + t.bvh + t.lights + t.form_factors + t.solve + t.write;
     println!(
-        "baked {} → {}: {} texels ({:.3} per unit), {} rays, {} sweeps, {:.2} s, energy balance {:.2} %",
+        "baked {} → {}: {} texels ({:.3} per unit), {} rays, {} sweeps, {:.2} s, cache {}, energy balance {:.2} %",
         args.input.display(),
         args.out.display(),
         r.elements,
@@ -266,6 +296,7 @@ fn print_summary(args: &Args, r: &bake::report::Report) {
         r.rays,
         r.solver.sweeps,
         total,
+        r.cache.state,
         100.0 * r.energy.balance_error
     );
 }

@@ -12,7 +12,7 @@ use glam::{Vec2, Vec3};
 use std::collections::HashMap;
 
 /// A radiosity element: one lightmap texel's piece of surface.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Element {
     /// Atlas index.
     pub atlas: u32,
@@ -50,7 +50,7 @@ pub struct Element {
 }
 
 /// All elements and patches of a scene.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct Texels {
     /// Elements in atlas-major, row-major order.
     pub elements: Vec<Element>,
@@ -80,7 +80,7 @@ pub struct Texels {
 }
 
 /// One face's share of a squeezed texel (see [`Texels::squeezed_pieces`]).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
 pub struct SqueezedPiece {
     /// Scene instance.
     pub instance: u32,

@@ -7,7 +7,7 @@ use serde::Serialize;
 pub struct Timings {
     /// Reading and decoding the glTF.
     pub load: f64,
-    /// Lightmap UVs.
+    /// Lightmap UVs (with a bake cache, reading it too: on a hit, reading it is the whole stage).
     pub unwrap: f64,
     /// Rasterizing texels into elements.
     pub texels: f64,
@@ -232,6 +232,8 @@ pub struct Report {
     pub form_factors: usize,
     /// What the form-factor rows take, and whether a memory limit left some out.
     pub rows: RowsReport,
+    /// Whether the form-factor rows came from the bake cache, and why (see [`crate::cache`]).
+    pub cache: CacheReport,
     /// How emissive surfaces are gathered: by shadow rays to their texels or through the hemicube.
     pub emitters: EmittersReport,
     /// Hemicube rays cast.
@@ -277,6 +279,19 @@ pub struct EmittersReport {
     pub sampled_texels: usize,
     /// The decision in one line.
     pub decision: String,
+}
+
+/// The bake cache: `state` is "hit" (its key matched: rows read instead of cast), "miss" (none,
+/// or stale, foreign, truncated or corrupt: rebuilt) or "off"; `why` says which in one line;
+/// `bytes` is what the cache written for the next bake takes.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct CacheReport {
+    /// "hit", "miss" or "off".
+    pub state: String,
+    /// Why, in one line.
+    pub why: String,
+    /// Bytes of the cache written (0 when none is).
+    pub bytes: u64,
 }
 
 /// The form-factor rows' memory.

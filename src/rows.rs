@@ -333,12 +333,18 @@ impl Iterator for RowEntries<'_> {
     }
 }
 
+/// The block index of rows read in place from a shared file.
+const SHARED: u32 = u32::MAX - 1;
+
 /// Rows kept in blocks: each block holds the rows of a few consecutive elements of the pass back
 /// to back (one allocation for all of them), and each element notes its block and where its row
 /// starts, or that it has none kept.
 #[derive(Clone, Debug, Default)]
 pub struct RowStore {
     blocks: Vec<Box<[u8]>>,
+    /// A bake cache's file whose rows are read in place (see [`crate::cache`]): elements whose
+    /// block is [`SHARED`] have their row there.
+    shared: Option<std::sync::Arc<Vec<u8>>>,
     /// Per element: (block, byte offset); block `u32::MAX` where the row was not kept.
     at: Vec<(u32, u32)>,
     /// Whether the rows were let go ([`RowStore::release`]): no row is kept since.
@@ -348,14 +354,14 @@ pub struct RowStore {
 impl RowStore {
     /// `n` elements, none with a row kept.
     pub fn new(n: usize) -> RowStore {
-        RowStore { blocks: Vec::new(), at: vec![(u32::MAX, 0); n], released: false }
+        RowStore { blocks: Vec::new(), shared: None, at: vec![(u32::MAX, 0); n], released: false }
     }
 
     /// `n` elements whose rows are all empty.
     pub fn all_empty(n: usize) -> RowStore {
         let mut empty = Vec::new();
         encode_row(&[], 0, &mut empty);
-        RowStore { blocks: vec![empty.into()], at: vec![(0, 0); n], released: false }
+        RowStore { blocks: vec![empty.into()], shared: None, at: vec![(0, 0); n], released: false }
     }
 
     /// Whether it never held any element (a store let go still counts its elements, all of them
@@ -373,11 +379,35 @@ impl RowStore {
         self.blocks.push(block);
     }
 
+    /// Reads rows in place from `file` (a bake cache's, see [`RowStore::set_shared`]).
+    pub fn share(&mut self, file: std::sync::Arc<Vec<u8>>) {
+        self.shared = Some(file);
+    }
+
+    /// Element `e`'s row is in the shared file, from byte `start`.
+    pub fn set_shared(&mut self, e: usize, start: u32) {
+        self.at[e] = (SHARED, start);
+    }
+
+    fn block(&self, b: u32) -> Option<&[u8]> {
+        if b == SHARED {
+            self.shared.as_deref().map(|v| &v[..])
+        } else {
+            self.blocks.get(b as usize).map(|b| &b[..])
+        }
+    }
+
     /// Element `e`'s row, or `None` where it was not kept.
     pub fn get(&self, e: usize) -> Option<RowEntries<'_>> {
         let (b, start) = *self.at.get(e)?;
-        let block = self.blocks.get(b as usize)?;
+        let block = self.block(b)?;
         Some(RowEntries::new(&block[start as usize..]))
+    }
+
+    /// The `len` bytes of element `e`'s row, or `None` where it was not kept.
+    pub fn raw(&self, e: usize, len: usize) -> Option<&[u8]> {
+        let (b, start) = *self.at.get(e)?;
+        self.block(b)?.get(start as usize..start as usize + len)
     }
 
     /// Lets go of every block (what the solve needed); no row is kept afterwards, so a gather

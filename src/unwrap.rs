@@ -57,7 +57,7 @@ pub struct UnwrapSettings {
 }
 
 /// The lightmap UVs of one instance.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct InstanceUv {
     /// Lightmap UV per output vertex, normalized to [0, 1] (glTF convention, v down).
     pub uv: Vec<Vec2>,
@@ -79,7 +79,7 @@ impl InstanceUv {
 
 /// One lightmap atlas (a page): the image that one material's instances share, or, with
 /// [`AtlasMode::Shared`], several materials'.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct AtlasInfo {
     /// Indices into `Scene::materials`, in increasing order.
     pub materials: Vec<usize>,
@@ -100,17 +100,15 @@ pub struct AtlasInfo {
     pub material_stats: Vec<AtlasStats>,
     /// Per texel, the chart whose footprint holds it (u32::MAX: none), row-major; empty for kept
     /// UVs. Dilation fills a footprint's uncovered texels from its own chart only.
-    #[serde(skip)]
     pub owner: Vec<u32>,
     /// Per chart id, whether its texels are squeezed (point charts and strips: a texel
     /// holds faces squeezed within [`charts::POINT_HALF`] of its centre row, so a point of the
     /// texel off that row is on no face); empty for kept UVs.
-    #[serde(skip)]
     pub squeezed: Vec<bool>,
 }
 
 /// The unwrap of a whole scene.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Unwrap {
     /// One atlas per material that has triangles.
     pub atlases: Vec<AtlasInfo>,
@@ -833,7 +831,7 @@ struct PageLayout {
 }
 
 /// Per-atlas figures for the report and the bench.
-#[derive(Clone, Debug, Default, serde::Serialize)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct AtlasStats {
     /// Charts (flat, curved and point charts).
     pub charts: u32,

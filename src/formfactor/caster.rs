@@ -147,6 +147,9 @@ pub struct Caster<'a> {
     pub emitters: EmitterSampling,
     cells: Vec<Vec<HitCell>>,
     tris: Vec<HitTri>,
+    /// The bake cache's rows, read instead of casting where it holds them; the pass adds the rows
+    /// it casts (see [`crate::cache`]).
+    pub memo: Option<&'a crate::cache::Memo>,
 }
 
 /// Per scene triangle: its lightmap UVs in texels (corner 0 and the edges to corners 1 and 2), atlas
@@ -232,7 +235,7 @@ impl<'a> Caster<'a> {
                 HitTri { p0, e1: p1 - p0, e2: p2 - p0, atlas: ai as u32, chart: u.chart[t] }
             })
             .collect();
-        Caster { texels, unwrap, tracer, cube, settings, emitters, cells, tris }
+        Caster { texels, unwrap, tracer, cube, settings, emitters, cells, tris, memo: None }
     }
 
     /// Maps a hit on a triangle to the element whose texel holds that point.
@@ -485,6 +488,16 @@ impl<'a> Caster<'a> {
     /// encoding, its entry count, what else the hemicube saw and its tinted entries (patches seen
     /// through transmissive surfaces).
     pub fn with_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, Seen, &[(u32, DVec3)]) -> R) -> R {
+        let mut f = Some(f);
+        if let Some(r) = self.memo.and_then(|m| {
+            m.with(crate::cache::Kind::Hemicube, e, |rec| {
+                let (bytes, entries, seen, tinted) = crate::cache::read_hemicube(rec);
+                f.take().map(|f| f(bytes, entries, seen, &tinted))
+            })
+        }) {
+            return r.expect("called once");
+        }
+        let f = f.expect("not called");
         self.encoded(
             HEMICUBE_MANTISSA,
             |sums, tinted| self.cast(e, |p, w| sums.add(p, w), |p, w| tinted.push((p, w))),

@@ -2,6 +2,7 @@
 //! delta form factor goes to the patch the ray hits ("sum the pixels per patch"). Rows are sparse:
 //! an element sees few patches compared with all of them.
 
+use crate::cache::{Added, Kind};
 use crate::raster::Texels;
 pub use crate::rows::{encode_row, RowEntries};
 use crate::rows::{RowStore, BLOCK_OVERHEAD};
@@ -153,6 +154,14 @@ impl Rows {
         self.tinted[e].get_or_insert_with(Box::default)
     }
 
+    /// Element `e`'s encoded row of `kind` as kept, `len` bytes of it (see [`crate::cache`]).
+    pub fn raw(&self, kind: Kind, e: usize, len: usize) -> Option<&[u8]> {
+        match kind {
+            Kind::Hemicube => self.rows.raw(e, len),
+            Kind::Emitters => self.emitter_rows.raw(e, len),
+        }
+    }
+
     /// Lets go of the encoded rows once the solve is done (the per-element shares stay); a gather
     /// after it would cast every row again.
     pub fn release_rows(&mut self) {
@@ -266,6 +275,10 @@ pub fn compute(
     if sampling {
         emitter_pass(caster, budget, step, b0.as_mut(), &mut out);
     }
+    // Rows the bake cache holds are read in place from its file, not copied.
+    if let Some(f) = caster.memo.and_then(|m| m.file(Kind::Hemicube)) {
+        out.rows.share(f);
+    }
     let mut pass = HemicubePass {
         caster,
         budget,
@@ -330,23 +343,38 @@ fn emitter_pass(caster: &Caster, budget: Option<usize>, step: usize, mut b0: Opt
     let n = texels.elements.len();
     let pe0 = b0.as_deref().map(|b0| patch_means(texels, b0));
     out.emitter_rows = RowStore::new(n);
+    // Rows the bake cache holds are read in place from its file, not copied.
+    if let Some(f) = caster.memo.and_then(|m| m.file(Kind::Emitters)) {
+        out.emitter_rows.share(f);
+    }
     out.sampled_share = vec![0.0; n];
     let share = budget.map(|b| b / 4);
     let mut emitter_full = false;
     let all: Vec<usize> = (0..n).collect();
     for chunk in all.chunks(step) {
         let made = in_blocks(chunk, true, &|e, block| {
+            let shared = caster.memo.and_then(|m| m.row_at(Kind::Emitters, e));
             caster.with_emitter_row(e, |bytes, entries, rays, tinted| {
+                if let (None, Some(m)) = (shared, caster.memo) {
+                    let tail = crate::cache::emitter_tail(rays, tinted);
+                    m.add(
+                        Kind::Emitters,
+                        Added { e: e as u32, entries: entries as u32, len: bytes.len() as u32, tail },
+                    );
+                }
                 let h = pe0.as_ref().map_or(DVec3::ZERO, |pe| {
                     RowEntries::new(bytes).fold(DVec3::ZERO, |h, (p, w)| h + pe[p as usize] * w as f64)
                         + tinted.iter().fold(DVec3::ZERO, |h, &(p, w)| h + pe[p as usize] * w)
                 });
-                block.extend_from_slice(bytes);
-                (entries, (rays, h, (!tinted.is_empty()).then(|| as_kept(tinted))))
+                if shared.is_none() {
+                    block.extend_from_slice(bytes);
+                }
+                let shared = shared.map(|at| (at, bytes.len()));
+                (entries, (rays, h, (!tinted.is_empty()).then(|| as_kept(tinted)), shared))
             })
         });
         for (elements, (block, mut rows)) in chunk.chunks(BLOCK).zip(made) {
-            for (&e, (_, _, (rays, h, tinted))) in elements.iter().zip(&mut rows) {
+            for (&e, (_, _, (rays, h, tinted, _))) in elements.iter().zip(&mut rows) {
                 out.emitter_rays += *rays;
                 if let Some(b0) = b0.as_deref_mut() {
                     b0[e] += texels.elements[e].albedo.as_dvec3() * *h;
@@ -365,6 +393,12 @@ fn emitter_pass(caster: &Caster, budget: Option<usize>, step: usize, mut b0: Opt
                 out.bytes += cost;
                 out.entries += rows.iter().map(|r| r.1).sum::<usize>();
                 out.emitter_rows.add_block(block, elements.iter().zip(&rows).map(|(&e, r)| (e, r.0)));
+                for (&e, (_, _, (_, _, _, shared))) in elements.iter().zip(&rows) {
+                    if let Some((at, len)) = *shared {
+                        out.emitter_rows.set_shared(e, at);
+                        out.bytes += len;
+                    }
+                }
             }
         }
     }
@@ -466,7 +500,13 @@ impl HemicubePass<'_, '_> {
             let (interpolate, pb, albedo, with_sky, done) =
                 (self.interpolate, &self.pb, &self.albedo, self.with_sky, self.done);
             let made = in_blocks(chunk, keep, &|e, block| {
+                let shared = caster.memo.and_then(|m| m.row_at(Kind::Hemicube, e));
                 let r = caster.with_row(e, |bytes, entries, seen, tinted| {
+                    if let (None, Some(m)) = (shared, caster.memo) {
+                        let tail = crate::cache::hemicube_tail(&seen, tinted);
+                        let (entries, len) = (entries as u32, bytes.len() as u32);
+                        m.add(Kind::Hemicube, Added { e: e as u32, entries, len, tail });
+                    }
                     let h0 = match (interpolate, pb, albedo) {
                         (Some(i), Some(pb), Some(albedo)) => {
                             let (h, a) = RowEntries::new(bytes).fold((DVec3::ZERO, 0.0), |(h, a), (p, w)| {
@@ -487,8 +527,11 @@ impl HemicubePass<'_, '_> {
                         }
                         _ => (0.0, 0.0),
                     };
-                    block.extend_from_slice(bytes);
-                    (entries, (seen, h0, (!tinted.is_empty()).then(|| as_kept(tinted))))
+                    if shared.is_none() {
+                        block.extend_from_slice(bytes);
+                    }
+                    let shared = shared.map(|at| (at, bytes.len()));
+                    (entries, (seen, h0, (!tinted.is_empty()).then(|| as_kept(tinted)), shared))
                 });
                 done(1);
                 r
@@ -501,11 +544,17 @@ impl HemicubePass<'_, '_> {
                         out.bytes += cost;
                         out.entries += rows.iter().map(|r| r.1).sum::<usize>();
                         out.rows.add_block(block, elements.iter().zip(&rows).map(|(&e, r)| (e, r.0)));
+                        for (&e, (_, _, (_, _, _, shared))) in elements.iter().zip(&rows) {
+                            if let Some((at, len)) = *shared {
+                                out.rows.set_shared(e, at);
+                                out.bytes += len;
+                            }
+                        }
                     }
                     _ => out.recast += elements.len(),
                 }
                 self.cast += elements.len();
-                for (&e, (_, _, (seen, h0, tinted))) in elements.iter().zip(rows) {
+                for (&e, (_, _, (seen, h0, tinted, _))) in elements.iter().zip(rows) {
                     if tinted.is_some() || seen.escaped_through != DVec3::ZERO || seen.lost_through != DVec3::ZERO {
                         let t = out.tinted_mut(e);
                         let before = t.bytes();

@@ -1,0 +1,903 @@
+//! The bake cache: the form-factor rows kept between bakes, keyed by exactly what they depend on.
+//!
+//! A texel's hemicube row and its row to the sampled emitters depend on the scene's geometry (the
+//! triangles, the nodes' transforms, the normals and texture coordinates), on what shapes the
+//! rays' paths (alpha masks, the transmittance of transmissive surfaces, which surfaces emit,
+//! since sampled emitters are gathered apart), on the unwrap and form-factor settings and on the
+//! format. They never depend on how bright anything is: the light's colour and intensity, an
+//! emissive strength, a reflectance, the uniform sky. A bake whose [`Key`] matches a cache reads
+//! each texel's row from it instead of casting it, bit for bit what the cast would give, so its
+//! output is the same bytes as a bake without the cache.
+//!
+//! Which texels cast a hemicube depends on the light, though: interpolation refines where the
+//! estimated irradiance changes (see [`crate::formfactor::Interpolate`]). A re-bake after a light
+//! change may want a texel's row that the cache does not hold; it casts that one and adds it, so
+//! the cache grows toward the union of every lighting's needs and is never wrong.
+//!
+//! On disk (`OUT/.cache/` or `--cache DIR`): `manifest.json` (the key's parts, the element count,
+//! each file's size and BLAKE3 checksum) and one record file per kind of row, `hemicube.rows` and
+//! `emitters.rows`: a 24-byte header (magic `BAKEROWS`, format, kind, element count, record count)
+//! then per texel that has a row, in element order, its element index, its record's length and the
+//! record. A record file covers a contiguous range of elements (`first..=last` in the manifest),
+//! so a bake split by texel range writes one file per range and a merge reads them in order.
+
+use crate::formfactor::Seen;
+use crate::scene::{Alpha, Scene};
+use glam::DVec3;
+use std::path::{Path, PathBuf};
+
+/// The on-disk format; a cache of another format is rebuilt.
+pub const FORMAT: u32 = 1;
+
+/// Where the cache lives.
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Location {
+    /// `OUT/.cache/`, moved into place with the output.
+    #[default]
+    Beside,
+    /// A folder of its own (`--cache DIR`), replaced in one step.
+    Dir(PathBuf),
+    /// No cache (`--no-cache`).
+    Off,
+}
+
+/// The hash of what the rows depend on, in named parts so that a stale cache can say which changed.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Key {
+    /// Triangles, transforms, normals, texture coordinates, which material each primitive has.
+    pub geometry: String,
+    /// Alpha masks, double-sidedness, transmittance, which surfaces emit.
+    pub surfaces: String,
+    /// Unwrap and form-factor settings, the environment sky's pixels.
+    pub settings: String,
+}
+
+/// A BLAKE3 hasher with helpers for the scene's arrays.
+struct H(blake3::Hasher);
+
+impl H {
+    fn new(domain: &str) -> H {
+        let mut h = blake3::Hasher::new();
+        h.update(domain.as_bytes());
+        h.update(&FORMAT.to_le_bytes());
+        H(h)
+    }
+    fn bytes(&mut self, b: &[u8]) {
+        self.0.update(&(b.len() as u64).to_le_bytes());
+        self.0.update(b);
+    }
+    fn u64(&mut self, v: u64) {
+        self.0.update(&v.to_le_bytes());
+    }
+    fn f32s(&mut self, v: &[f32]) {
+        self.bytes(bytemuck::cast_slice(v));
+    }
+    fn text(&mut self, s: &str) {
+        self.bytes(s.as_bytes());
+    }
+    fn image(&mut self, scene: &Scene, t: &crate::texture::TextureRef) {
+        self.text(&format!("{:?} {:?} {:?} {}", t.uv_from_texcoord, t.wrap_s, t.wrap_t, t.tex_coord));
+        match scene.images.get(t.image) {
+            Some(img) => {
+                self.u64(img.width as u64);
+                self.u64(img.height as u64);
+                self.bytes(bytemuck::cast_slice(&img.pixels));
+            }
+            None => self.u64(u64::MAX),
+        }
+    }
+    fn hex(self) -> String {
+        self.0.finalize().to_hex().to_string()
+    }
+}
+
+/// The key of `scene` baked with `settings`: everything the rows depend on and nothing else.
+pub fn key(scene: &Scene, settings: &crate::bake::Settings) -> Result<Key, String> {
+    let mut g = H::new("geometry");
+    g.u64(scene.instances.len() as u64);
+    g.u64(scene.materials.len() as u64);
+    for inst in &scene.instances {
+        g.u64(inst.material as u64);
+        g.u64(inst.mirrored as u64);
+        g.f32s(bytemuck::cast_slice(&inst.positions));
+        match &inst.normals {
+            Some(n) => g.f32s(bytemuck::cast_slice(n)),
+            None => g.u64(u64::MAX),
+        }
+        g.u64(inst.texcoords.len() as u64);
+        for tc in &inst.texcoords {
+            g.f32s(bytemuck::cast_slice(tc));
+        }
+        g.bytes(bytemuck::cast_slice(&inst.indices));
+        g.bytes(&inst.turned);
+    }
+    let mut s = H::new("surfaces");
+    for m in &scene.materials {
+        s.u64(m.double_sided as u64);
+        match m.alpha {
+            Alpha::Mask(cutoff) => {
+                // The mask cuts rays: its cutoff, factor and the base colour texture's alpha.
+                s.text("mask");
+                s.f32s(&[cutoff, m.alpha_factor]);
+                if let Some(t) = &m.albedo_texture {
+                    s.image(scene, t);
+                }
+            }
+            Alpha::Opaque => s.text("opaque"),
+            Alpha::Blend => s.text("blend"),
+        }
+        if m.transmits() {
+            // Rays through a pane carry its transmittance: transmission × base colour × (1 − metallic).
+            s.text("transmits");
+            s.f32s(&[m.transmission, m.albedo.x, m.albedo.y, m.albedo.z]);
+            for t in [&m.transmission_texture, &m.albedo_texture].into_iter().flatten() {
+                s.image(scene, t);
+            }
+            if let Some((c, f, t)) = &m.metallic {
+                s.f32s(&[c.x, c.y, c.z, *f]);
+                s.image(scene, t);
+            }
+        }
+        // Which texels emit decides which are sampled directly; how brightly does not.
+        let emits = m.emission.max_element() > 0.0;
+        s.u64(emits as u64);
+        if let (true, Some(t)) = (emits, &m.emission_texture) {
+            s.image(scene, t);
+        }
+    }
+    let mut k = H::new("settings");
+    k.text(env!("CARGO_PKG_VERSION"));
+    k.text(&format!(
+        "{:?} patch {} hemicube {} level {:?} offset {} rotate {} emitters {:?}",
+        settings.unwrap,
+        settings.patch_size,
+        settings.hemicube_resolution,
+        settings.level_hemicube,
+        settings.ray_offset,
+        settings.rotate_hemicubes,
+        settings.emitter_sampling
+    ));
+    if let Some(p) = &settings.sky_map {
+        // Escaping rays gather the environment's radiance by direction in the pass.
+        let bytes = std::fs::read(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
+        k.bytes(&bytes);
+    }
+    Ok(Key { geometry: g.hex(), surfaces: s.hex(), settings: k.hex() })
+}
+
+/// One record file as written in the manifest.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+struct FileEntry {
+    name: String,
+    bytes: u64,
+    records: u64,
+    first: u64,
+    last: u64,
+    blake3: String,
+}
+
+/// `manifest.json`.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+struct Manifest {
+    format: u32,
+    version: String,
+    input: String,
+    key: Key,
+    elements: u64,
+    files: Vec<FileEntry>,
+}
+
+const MAGIC: &[u8; 8] = b"BAKEROWS";
+const HEADER: usize = 24;
+
+/// The two kinds of row.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    /// Hemicube rows and what else the hemicube saw.
+    Hemicube = 0,
+    /// Rows to the sampled emitters.
+    Emitters = 1,
+}
+
+impl Kind {
+    fn file(self) -> &'static str {
+        match self {
+            Kind::Hemicube => "hemicube.rows",
+            Kind::Emitters => "emitters.rows",
+        }
+    }
+}
+
+/// Records of one kind, by element.
+#[derive(Default)]
+pub struct Records {
+    bytes: std::sync::Arc<Vec<u8>>,
+    /// Per element: where its record starts (its length before it), `u64::MAX` where none.
+    at: Vec<u64>,
+    count: usize,
+}
+
+impl Records {
+    /// Element `e`'s record.
+    pub fn get(&self, e: usize) -> Option<&[u8]> {
+        let at = *self.at.get(e)? as usize;
+        if at == u64::MAX as usize {
+            return None;
+        }
+        let len = u32::from_le_bytes(self.bytes[at..at + 4].try_into().ok()?) as usize;
+        Some(&self.bytes[at + 4..at + 4 + len])
+    }
+
+    /// Where element `e`'s encoded row starts in the file, where it has a record.
+    fn row_at(&self, e: usize) -> Option<u32> {
+        let at = *self.at.get(e)?;
+        // The record's length, then its row's entry count and length, then the row.
+        (at != u64::MAX).then_some(at as u32 + 12)
+    }
+
+    /// Whether element `e` has a record.
+    pub fn has(&self, e: usize) -> bool {
+        self.at.get(e).is_some_and(|&a| a != u64::MAX)
+    }
+
+    /// Records held.
+    pub fn len(&self) -> usize {
+        self.count
+    }
+
+    /// Whether none is held.
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+
+    /// Parses a record file of `kind` for `elements` elements.
+    fn parse(bytes: Vec<u8>, kind: Kind, elements: usize) -> Result<Records, String> {
+        let bad = |what: &str| format!("{} is corrupt ({what})", kind.file());
+        if bytes.len() < HEADER || &bytes[..8] != MAGIC {
+            return Err(bad("no header"));
+        }
+        let word = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().unwrap_or_default());
+        if word(8) != FORMAT || word(12) != kind as u32 || word(16) as usize != elements {
+            return Err(bad("its header does not match the manifest"));
+        }
+        let count = word(20) as usize;
+        let mut at = vec![u64::MAX; elements];
+        let (mut i, mut last) = (HEADER, None);
+        for _ in 0..count {
+            if i + 8 > bytes.len() {
+                return Err(bad("a record runs past its end"));
+            }
+            let e = word(i) as usize;
+            let len = word(i + 4) as usize;
+            if e >= elements || last.is_some_and(|l| e <= l) || i + 8 + len > bytes.len() {
+                return Err(bad("a record is out of order or runs past its end"));
+            }
+            at[e] = (i + 4) as u64;
+            last = Some(e);
+            i += 8 + len;
+        }
+        if i != bytes.len() {
+            return Err(bad("bytes after its last record"));
+        }
+        Ok(Records { bytes: std::sync::Arc::new(bytes), at, count })
+    }
+
+    /// Writes the record file of these records and `added`, in element order; `raw(e, len)` is
+    /// an added element's encoded row as the pass kept it.
+    fn write_with<'r>(
+        &self,
+        kind: Kind,
+        elements: usize,
+        added: &mut [Added],
+        raw: &dyn Fn(usize, usize) -> Option<&'r [u8]>,
+        out: &mut dyn std::io::Write,
+    ) -> std::io::Result<()> {
+        added.sort_unstable_by_key(|r| r.e);
+        out.write_all(MAGIC)?;
+        for w in [FORMAT, kind as u32, elements as u32, (self.count + added.len()) as u32] {
+            out.write_all(&w.to_le_bytes())?;
+        }
+        let mut new = added.iter().peekable();
+        for e in 0..elements {
+            if let Some(a) = new.next_if(|a| a.e as usize == e) {
+                let bytes = raw(e, a.len as usize)
+                    .ok_or_else(|| std::io::Error::other(format!("the row of texel {e} was not kept")))?;
+                let len = 8 + bytes.len() + a.tail.len();
+                out.write_all(&(e as u32).to_le_bytes())?;
+                out.write_all(&(len as u32).to_le_bytes())?;
+                out.write_all(&a.entries.to_le_bytes())?;
+                out.write_all(&a.len.to_le_bytes())?;
+                out.write_all(bytes)?;
+                out.write_all(&a.tail)?;
+            } else if let Some(rec) = self.get(e) {
+                out.write_all(&(e as u32).to_le_bytes())?;
+                out.write_all(&(rec.len() as u32).to_le_bytes())?;
+                out.write_all(rec)?;
+            }
+        }
+        Ok(())
+    }
+
+    #[cfg(test)]
+    fn file_with<'r>(
+        &self,
+        kind: Kind,
+        elements: usize,
+        added: &mut [Added],
+        raw: &dyn Fn(usize, usize) -> Option<&'r [u8]>,
+    ) -> Vec<u8> {
+        let mut v = Vec::new();
+        self.write_with(kind, elements, added, raw, &mut v).unwrap();
+        v
+    }
+}
+
+/// A row this bake cast, as the cache keeps it until it is written: the row's encoding stays in the
+/// pass's rows (no second copy), with its entry count and length, and the rest of its record.
+pub struct Added {
+    /// Element.
+    pub e: u32,
+    /// Entries of its row.
+    pub entries: u32,
+    /// Bytes of its encoded row.
+    pub len: u32,
+    /// The record after the row: tinted entries and what else the hemicube saw (or the shadow rays).
+    pub tail: Box<[u8]>,
+}
+
+/// Whether rows are read in place from this file (offsets within it fit the rows' 32 bits; a
+/// larger file's rows are copied as they are read).
+fn in_place(r: &Records) -> bool {
+    r.bytes.len() <= u32::MAX as usize
+}
+
+/// The rows a bake reads from its cache, and those it adds.
+#[derive(Default)]
+pub struct Memo {
+    /// Hemicube records.
+    hemicube: std::sync::RwLock<Records>,
+    /// Emitter-row records.
+    emitters: std::sync::RwLock<Records>,
+    /// Records cast by this bake (not in the cache it read).
+    added_hemicube: std::sync::Mutex<Vec<Added>>,
+    /// Emitter-row records cast by this bake.
+    added_emitters: std::sync::Mutex<Vec<Added>>,
+}
+
+impl Memo {
+    fn held(&self, kind: Kind) -> std::sync::RwLockReadGuard<'_, Records> {
+        match kind {
+            Kind::Hemicube => &self.hemicube,
+            Kind::Emitters => &self.emitters,
+        }
+        .read()
+        .unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn added(&self, kind: Kind) -> std::sync::MutexGuard<'_, Vec<Added>> {
+        match kind {
+            Kind::Hemicube => &self.added_hemicube,
+            Kind::Emitters => &self.added_emitters,
+        }
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// `f` of element `e`'s record of `kind`, where the cache holds one.
+    pub fn with<R>(&self, kind: Kind, e: usize, f: impl FnOnce(&[u8]) -> R) -> Option<R> {
+        self.held(kind).get(e).map(f)
+    }
+
+    /// The file of `kind` the cache read, which the pass's rows share instead of copying them.
+    pub fn file(&self, kind: Kind) -> Option<std::sync::Arc<Vec<u8>>> {
+        let r = self.held(kind);
+        (!r.is_empty() && in_place(&r)).then(|| r.bytes.clone())
+    }
+
+    /// Where element `e`'s row of `kind` starts in [`Memo::file`], where the cache holds it.
+    pub fn row_at(&self, kind: Kind, e: usize) -> Option<u32> {
+        let r = self.held(kind);
+        r.row_at(e).filter(|_| in_place(&r))
+    }
+
+    /// Whether the cache holds element `e`'s record of `kind`.
+    pub fn has(&self, kind: Kind, e: usize) -> bool {
+        self.held(kind).has(e)
+    }
+
+    /// Records of `kind` the cache held.
+    pub fn len(&self, kind: Kind) -> usize {
+        self.held(kind).len()
+    }
+
+    /// Records of `kind` this bake added.
+    pub fn added_len(&self, kind: Kind) -> usize {
+        self.added(kind).len()
+    }
+
+    /// Keeps what the record of a row cast by this bake needs besides the row.
+    pub fn add(&self, kind: Kind, added: Added) {
+        self.added(kind).push(added);
+    }
+
+    /// Lets go of every record (once the cache is written and the pass is done).
+    pub fn release(&self) {
+        for l in [&self.hemicube, &self.emitters] {
+            *l.write().unwrap_or_else(|p| p.into_inner()) = Records::default();
+        }
+        for l in [&self.added_hemicube, &self.added_emitters] {
+            *l.lock().unwrap_or_else(|p| p.into_inner()) = Vec::new();
+        }
+    }
+}
+
+/// The unwrap and the texels made ready for the gather (relocated, patches split by visibility,
+/// covered ones marked): geometry alone decides them. Their reflectance, emission and
+/// transmittance are the bake's own, taken from a fresh rasterization ([`Geometry::adopt`]).
+#[derive(serde::Serialize, serde::Deserialize)]
+pub struct Geometry {
+    /// Lightmap UVs and atlases.
+    pub unwrap: crate::unwrap::Unwrap,
+    /// Elements and patches as the form-factor pass reads them.
+    pub texels: crate::raster::Texels,
+}
+
+/// The cached prepared texels `cached` with `fresh`'s reflectance, emission and transmittance (a
+/// rasterization of the same unwrap under this bake's materials), or `None` where the two are not
+/// of the same texels.
+pub fn adopt(mut cached: crate::raster::Texels, fresh: &crate::raster::Texels) -> Option<crate::raster::Texels> {
+    if cached.elements.len() != fresh.elements.len() || cached.transmittance.len() != fresh.transmittance.len() {
+        return None;
+    }
+    for (c, f) in cached.elements.iter_mut().zip(&fresh.elements) {
+        // (A relocated texel's sample point may have moved to another triangle of its texel.)
+        if (c.atlas, c.x, c.y, c.chart) != (f.atlas, f.x, f.y, f.chart) {
+            return None;
+        }
+        (c.albedo, c.emission) = (f.albedo, f.emission);
+    }
+    cached.transmittance.clone_from(&fresh.transmittance);
+    Some(cached)
+}
+
+/// What a bake found in its cache.
+pub struct Opened {
+    /// "hit", "miss" or "off".
+    pub state: &'static str,
+    /// Why, in one line.
+    pub why: String,
+    /// The cache's rows (empty on a miss).
+    pub memo: Memo,
+    /// The cache's unwrap and prepared texels (taken by the bake on a hit).
+    pub geometry: Option<Geometry>,
+    /// The cache's folder, where it was read (files with nothing added are linked from it).
+    pub dir: Option<PathBuf>,
+    files: Vec<FileEntry>,
+}
+
+impl Opened {
+    /// No cache.
+    pub fn off(why: &str) -> Opened {
+        Opened { state: "off", why: why.into(), memo: Memo::default(), geometry: None, dir: None, files: Vec::new() }
+    }
+
+    /// A miss, saying why.
+    pub fn miss(why: String) -> Opened {
+        Opened { state: "miss", ..Opened::off(&why) }
+    }
+}
+
+const GEOMETRY: &str = "geometry.bin";
+
+/// Reads the cache in `dir` for a bake with `key`; a missing, stale, foreign, truncated or corrupt
+/// one is a miss saying why.
+pub fn open(dir: &Path, key: &Key, input: &Path) -> Opened {
+    match read(dir, key, input) {
+        Ok((memo, geometry, files)) => {
+            let why = format!(
+                "the unwrap, {} texels, {} hemicube and {} emitter row(s) read from {}",
+                geometry.texels.elements.len(),
+                memo.len(Kind::Hemicube),
+                memo.len(Kind::Emitters),
+                dir.display()
+            );
+            Opened { state: "hit", why, memo, geometry: Some(geometry), dir: Some(dir.to_path_buf()), files }
+        }
+        Err(why) => Opened::miss(why),
+    }
+}
+
+/// The plan's line for the cache: what a bake will reuse, or why it will build it.
+pub fn plan_effect(state: &str, why: &str, dir: &Path) -> crate::plan::Effect {
+    let reason = match state {
+        "hit" => format!(
+            "reuse: {why} (a bake of the same geometry and unwrap and form-factor settings); direct light, the rows a new light asks for, and the solve run"
+        ),
+        "miss" => format!("build: {why}; the unwrap, the texels and every row cast are kept in {} for the next bake", dir.display()),
+        _ => format!("off: {why}"),
+    };
+    crate::plan::Effect { name: "cache", on: state != "off", reason }
+}
+
+/// What [`open`] would find, from the manifest alone (for `--plan`): `Ok` with what it holds where
+/// the key matches.
+pub fn peek(dir: &Path, key: &Key, input: &Path) -> Result<String, String> {
+    let m = manifest(dir, key, input)?;
+    let records = |name: &str| m.files.iter().find(|f| f.name == name).map_or(0, |f| f.records);
+    Ok(format!(
+        "the unwrap, {} texels, {} hemicube and {} emitter row(s) in {}",
+        m.elements,
+        records(Kind::Hemicube.file()),
+        records(Kind::Emitters.file()),
+        dir.display()
+    ))
+}
+
+/// The manifest in `dir`, where it is of this format and `key`.
+fn manifest(dir: &Path, key: &Key, input: &Path) -> Result<Manifest, String> {
+    let path = dir.join("manifest.json");
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(format!("no cache in {} yet", dir.display())),
+        Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
+    };
+    let m: Manifest =
+        serde_json::from_str(&text).map_err(|e| format!("{} is corrupt ({e}); rebuilt", path.display()))?;
+    if m.format != FORMAT {
+        return Err(format!("the cache is of format {} (this build reads {FORMAT}); rebuilt", m.format));
+    }
+    if m.key.geometry != key.geometry && m.input != input.display().to_string() {
+        return Err(format!("the cache was made for another scene ({}); rebuilt", m.input));
+    }
+    let changed: Vec<&str> = [
+        (m.key.geometry != key.geometry, "geometry"),
+        (m.key.surfaces != key.surfaces, "alpha masks, transmittance or which surfaces emit"),
+        (m.key.settings != key.settings, "unwrap or form-factor settings"),
+    ]
+    .into_iter()
+    .filter_map(|(c, what)| c.then_some(what))
+    .collect();
+    if !changed.is_empty() {
+        return Err(format!("stale: the {} changed since it was made; rebuilt", changed.join(" and the ")));
+    }
+    Ok(m)
+}
+
+/// A file of the cache, its size and checksum checked against the manifest's.
+fn checked(dir: &Path, f: &FileEntry) -> Result<Vec<u8>, String> {
+    let p = dir.join(&f.name);
+    let bytes = std::fs::read(&p).map_err(|e| format!("cannot read {}: {e}; rebuilt", p.display()))?;
+    if (bytes.len() as u64) < f.bytes {
+        return Err(format!("{} is truncated ({} of {} bytes); rebuilt", p.display(), bytes.len(), f.bytes));
+    }
+    if bytes.len() as u64 != f.bytes || blake3::hash(&bytes).to_hex().as_str() != f.blake3 {
+        return Err(format!("{} is corrupt (its checksum does not match); rebuilt", p.display()));
+    }
+    Ok(bytes)
+}
+
+fn read(dir: &Path, key: &Key, input: &Path) -> Result<(Memo, Geometry, Vec<FileEntry>), String> {
+    let m = manifest(dir, key, input)?;
+    let path = dir.join("manifest.json");
+    let g = m
+        .files
+        .iter()
+        .find(|f| f.name == GEOMETRY)
+        .ok_or(format!("{} lists no {GEOMETRY}; rebuilt", path.display()))?;
+    let geometry: Geometry = postcard::from_bytes(&checked(dir, g)?)
+        .map_err(|e| format!("{} is corrupt ({e}); rebuilt", dir.join(GEOMETRY).display()))?;
+    let elements = geometry.texels.elements.len();
+    if m.elements as usize != elements {
+        return Err(format!(
+            "{} is corrupt (it holds {elements} texels, the manifest {}); rebuilt",
+            dir.join(GEOMETRY).display(),
+            m.elements
+        ));
+    }
+    let mut memo = Memo::default();
+    for kind in [Kind::Hemicube, Kind::Emitters] {
+        let Some(f) = m.files.iter().find(|f| f.name == kind.file()) else { continue };
+        let r = Records::parse(checked(dir, f)?, kind, elements).map_err(|w| format!("{w}; rebuilt"))?;
+        match kind {
+            Kind::Hemicube => memo.hemicube = r.into(),
+            Kind::Emitters => memo.emitters = r.into(),
+        }
+    }
+    Ok((memo, geometry, m.files))
+}
+
+/// A writer that counts and hashes what goes through it.
+struct Hashed<W: std::io::Write> {
+    w: W,
+    h: blake3::Hasher,
+    n: u64,
+}
+
+impl<W: std::io::Write> std::io::Write for Hashed<W> {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        let k = self.w.write(b)?;
+        self.h.update(&b[..k]);
+        self.n += k as u64;
+        Ok(k)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.w.flush()
+    }
+}
+
+/// The cache being written, file by file, into a folder of its own (moved into place with the
+/// output); the manifest, written last, makes it whole.
+pub struct Writer {
+    dir: PathBuf,
+    files: Vec<FileEntry>,
+}
+
+impl Writer {
+    /// Starts an empty cache in `dir` (what was there is removed).
+    pub fn new(dir: &Path) -> Result<Writer, String> {
+        let _ = std::fs::remove_dir_all(dir);
+        std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        Ok(Writer { dir: dir.to_path_buf(), files: Vec::new() })
+    }
+
+    /// Streams a file through `fill`; returns its entry.
+    fn file(
+        &mut self,
+        name: &str,
+        records: u64,
+        elements: usize,
+        fill: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+    ) -> Result<(), String> {
+        let path = self.dir.join(name);
+        let err = |e: std::io::Error| format!("cannot write {}: {e}", path.display());
+        let f = std::fs::File::create(&path).map_err(err)?;
+        let mut w = Hashed { w: std::io::BufWriter::new(f), h: blake3::Hasher::new(), n: 0 };
+        fill(&mut w).map_err(err)?;
+        std::io::Write::flush(&mut w).map_err(err)?;
+        let last = elements.saturating_sub(1) as u64;
+        let blake3 = w.h.finalize().to_hex().to_string();
+        self.files.push(FileEntry { name: name.into(), bytes: w.n, records, first: 0, last, blake3 });
+        Ok(())
+    }
+
+    /// Links `name` from the cache that was read, where nothing in it changed; false where it
+    /// cannot be.
+    fn link(&mut self, opened: &Opened, name: &str) -> bool {
+        let (Some(from), Some(entry)) = (&opened.dir, opened.files.iter().find(|f| f.name == name)) else {
+            return false;
+        };
+        let (src, dst) = (from.join(name), self.dir.join(name));
+        if std::fs::hard_link(&src, &dst).is_ok() || std::fs::copy(&src, &dst).is_ok() {
+            self.files.push(entry.clone());
+            return true;
+        }
+        false
+    }
+
+    /// The unwrap and the prepared texels: linked from the cache read on a hit, written otherwise.
+    pub fn geometry(
+        &mut self,
+        opened: &Opened,
+        unwrap: &crate::unwrap::Unwrap,
+        texels: &crate::raster::Texels,
+    ) -> Result<(), String> {
+        if opened.state == "hit" && self.link(opened, GEOMETRY) {
+            return Ok(());
+        }
+        #[derive(serde::Serialize)]
+        struct GeometryRef<'a> {
+            unwrap: &'a crate::unwrap::Unwrap,
+            texels: &'a crate::raster::Texels,
+        }
+        let n = texels.elements.len();
+        self.file(GEOMETRY, n as u64, n, |w| {
+            postcard::to_io(&GeometryRef { unwrap, texels }, w).map(|_| ()).map_err(std::io::Error::other)
+        })
+    }
+
+    /// The rows read and those this bake added (`raw(kind, e, len)`: an added row's encoding as
+    /// the pass kept it); a file with nothing added is linked.
+    pub fn rows<'r>(
+        &mut self,
+        opened: &Opened,
+        elements: usize,
+        raw: &dyn Fn(Kind, usize, usize) -> Option<&'r [u8]>,
+    ) -> Result<(), String> {
+        let memo = &opened.memo;
+        for kind in [Kind::Hemicube, Kind::Emitters] {
+            let mut added = std::mem::take(&mut *memo.added(kind));
+            let old = memo.held(kind);
+            if old.is_empty() && added.is_empty() {
+                continue;
+            }
+            if added.is_empty() && opened.state == "hit" && self.link(opened, kind.file()) {
+                continue;
+            }
+            let records = (old.len() + added.len()) as u64;
+            let raw = |e: usize, len: usize| raw(kind, e, len);
+            self.file(kind.file(), records, elements, |w| old.write_with(kind, elements, &mut added, &raw, w))?;
+        }
+        Ok(())
+    }
+
+    /// Writes the manifest; returns the cache's bytes.
+    pub fn finish(self, key: &Key, input: &Path, elements: usize) -> Result<u64, String> {
+        let m = Manifest {
+            format: FORMAT,
+            version: env!("CARGO_PKG_VERSION").into(),
+            input: input.display().to_string(),
+            key: key.clone(),
+            elements: elements as u64,
+            files: self.files,
+        };
+        let text = serde_json::to_string_pretty(&m).map_err(|e| e.to_string())?;
+        std::fs::write(self.dir.join("manifest.json"), &text)
+            .map_err(|e| format!("cannot write the cache's manifest: {e}"))?;
+        Ok(m.files.iter().map(|f| f.bytes).sum::<u64>() + text.len() as u64)
+    }
+}
+
+/// Little-endian writer of records.
+struct Out(Vec<u8>);
+
+impl Out {
+    fn u32(&mut self, v: u32) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn f64(&mut self, v: f64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn v3(&mut self, v: DVec3) {
+        self.f64(v.x);
+        self.f64(v.y);
+        self.f64(v.z);
+    }
+    fn tinted(&mut self, tinted: &[(u32, DVec3)]) {
+        self.u32(tinted.len() as u32);
+        for &(p, w) in tinted {
+            self.u32(p);
+            self.v3(w);
+        }
+    }
+}
+
+/// Little-endian reader of records (checked when the file was parsed; a short one reads zeros).
+struct In<'a>(&'a [u8], usize);
+
+impl<'a> In<'a> {
+    fn take(&mut self, n: usize) -> &'a [u8] {
+        let s = self.0.get(self.1..self.1 + n).unwrap_or(&[]);
+        self.1 += n;
+        s
+    }
+    fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take(4).try_into().unwrap_or_default())
+    }
+    fn f64(&mut self) -> f64 {
+        f64::from_le_bytes(self.take(8).try_into().unwrap_or_default())
+    }
+    fn v3(&mut self) -> DVec3 {
+        DVec3::new(self.f64(), self.f64(), self.f64())
+    }
+    fn row(&mut self) -> (&'a [u8], usize, Vec<(u32, DVec3)>) {
+        let entries = self.u32() as usize;
+        let len = self.u32() as usize;
+        let bytes = self.take(len);
+        let n = self.u32() as usize;
+        let tinted = (0..n).map(|_| (self.u32(), self.v3())).collect();
+        (bytes, entries, tinted)
+    }
+}
+
+/// A hemicube row's record: its encoding, entry count, tinted entries and what else it saw, every
+/// float at full precision (interpolation judges texels by them).
+pub fn hemicube_record(bytes: &[u8], entries: usize, seen: &Seen, tinted: &[(u32, DVec3)]) -> Box<[u8]> {
+    record(bytes, entries, &hemicube_tail(seen, tinted))
+}
+
+/// A record: the row's entry count, its length, its encoding, then `tail`.
+fn record(bytes: &[u8], entries: usize, tail: &[u8]) -> Box<[u8]> {
+    let mut o = Out(Vec::with_capacity(bytes.len() + 8 + tail.len()));
+    o.u32(entries as u32);
+    o.u32(bytes.len() as u32);
+    o.0.extend_from_slice(bytes);
+    o.0.extend_from_slice(tail);
+    o.0.into_boxed_slice()
+}
+
+/// What a hemicube record holds after its row.
+pub fn hemicube_tail(seen: &Seen, tinted: &[(u32, DVec3)]) -> Box<[u8]> {
+    let mut o = Out(Vec::with_capacity(40 + tinted.len() * 28));
+    o.tinted(tinted);
+    // Twelve floats, most of them zero (no sky map, no pane): a mask of those kept, then them.
+    let floats = seen_floats(seen);
+    let mask = floats.iter().enumerate().fold(0u16, |m, (k, v)| if v.to_bits() != 0 { m | 1 << k } else { m });
+    o.0.extend_from_slice(&mask.to_le_bytes());
+    for v in floats.into_iter().filter(|v| v.to_bits() != 0) {
+        o.f64(v);
+    }
+    o.0.into_boxed_slice()
+}
+
+/// A hemicube's [`Seen`] as twelve floats.
+fn seen_floats(s: &Seen) -> [f64; 12] {
+    let (a, b, c) = (s.sky, s.escaped_through, s.lost_through);
+    [s.escaped, s.lost, s.sampled, a.x, a.y, a.z, b.x, b.y, b.z, c.x, c.y, c.z]
+}
+
+/// The parts of a hemicube record.
+pub fn read_hemicube(rec: &[u8]) -> (&[u8], usize, Seen, Vec<(u32, DVec3)>) {
+    let mut i = In(rec, 0);
+    let (bytes, entries, tinted) = i.row();
+    let mask = u16::from_le_bytes(i.take(2).try_into().unwrap_or_default());
+    let f: [f64; 12] = std::array::from_fn(|k| if mask & 1 << k != 0 { i.f64() } else { 0.0 });
+    let v = |k: usize| DVec3::new(f[k], f[k + 1], f[k + 2]);
+    let seen = Seen { escaped: f[0], lost: f[1], sampled: f[2], sky: v(3), escaped_through: v(6), lost_through: v(9) };
+    (bytes, entries, seen, tinted)
+}
+
+/// An emitter row's record: its encoding, entry count, shadow rays and tinted entries.
+pub fn emitter_record(bytes: &[u8], entries: usize, rays: u64, tinted: &[(u32, DVec3)]) -> Box<[u8]> {
+    record(bytes, entries, &emitter_tail(rays, tinted))
+}
+
+/// What an emitter record holds after its row.
+pub fn emitter_tail(rays: u64, tinted: &[(u32, DVec3)]) -> Box<[u8]> {
+    let mut o = Out(Vec::with_capacity(12 + tinted.len() * 28));
+    o.tinted(tinted);
+    o.f64(f64::from_bits(rays));
+    o.0.into_boxed_slice()
+}
+
+/// The parts of an emitter record.
+pub fn read_emitter(rec: &[u8]) -> (&[u8], usize, u64, Vec<(u32, DVec3)>) {
+    let mut i = In(rec, 0);
+    let (bytes, entries, tinted) = i.row();
+    (bytes, entries, i.f64().to_bits(), tinted)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn records_read_back_bit_for_bit_and_files_merge_in_element_order() {
+        let seen = Seen {
+            escaped: 0.1,
+            lost: 1.0 / 3.0,
+            sky: DVec3::new(1e-300, 2.0, f64::MIN_POSITIVE),
+            sampled: 0.25,
+            escaped_through: DVec3::splat(0.7),
+            lost_through: DVec3::new(0.0, -0.0, 5.0),
+        };
+        let tinted = [(3u32, DVec3::new(0.1, 0.2, 0.3)), (9, DVec3::splat(1.0 / 7.0))];
+        let rec = hemicube_record(&[1, 2, 3], 2, &seen, &tinted);
+        let (b, n, s, t) = read_hemicube(&rec);
+        assert_eq!((b, n, &t[..]), (&[1u8, 2, 3][..], 2, &tinted[..]));
+        assert_eq!(format!("{s:?}"), format!("{seen:?}"));
+        assert_eq!(s.lost_through.y.to_bits(), (-0.0f64).to_bits());
+        let rec = emitter_record(&[7], 1, u64::MAX - 5, &[]);
+        assert_eq!(read_emitter(&rec), (&[7u8][..], 1, u64::MAX - 5, Vec::new()));
+
+        let rows: [&[u8]; 5] = [&[7], &[], &[], &[9, 9], &[8, 8, 8]];
+        let raw = |e: usize, len: usize| Some(&rows[e][..len]);
+        let added =
+            |e: u32| Added { e, entries: 1, len: rows[e as usize].len() as u32, tail: Box::from(&[e as u8][..]) };
+        let old =
+            Records::parse(Records::default().file_with(Kind::Hemicube, 5, &mut [added(3)], &raw), Kind::Hemicube, 5)
+                .unwrap();
+        let file = old.file_with(Kind::Hemicube, 5, &mut [added(4), added(0)], &raw);
+        let r = Records::parse(file.clone(), Kind::Hemicube, 5).unwrap();
+        // Each record: entry count, row length, the row, the tail.
+        let rec = |e: u8, row: &[u8]| [&[1u8, 0, 0, 0], &[row.len() as u8, 0, 0, 0][..], row, &[e]].concat();
+        assert_eq!((r.len(), r.get(1), r.get(2)), (3, None, None));
+        assert_eq!(r.get(0), Some(&rec(0, &[7])[..]));
+        assert_eq!(r.get(3), Some(&rec(3, &[9, 9])[..]));
+        assert_eq!(r.get(4), Some(&rec(4, &[8, 8, 8])[..]));
+        // A cut file and a foreign header are refused.
+        assert!(Records::parse(file[..file.len() - 1].to_vec(), Kind::Hemicube, 5).is_err());
+        assert!(Records::parse(file.clone(), Kind::Emitters, 5).is_err());
+        assert!(Records::parse(file, Kind::Hemicube, 6).is_err());
+    }
+}
