@@ -440,3 +440,39 @@ fn atlas_shared_writes_one_page_for_the_cornell_box_that_all_its_materials_name(
     let image = doc["textures"][*textures.first().unwrap() as usize]["source"].as_u64().unwrap() as usize;
     assert_eq!(doc["images"][image]["uri"], "lightmaps/page_0.exr");
 }
+
+#[test]
+fn a_second_bake_into_the_same_folder_says_cache_hit_in_its_plan_and_summary_and_no_cache_says_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let run = |extra: &[&str]| {
+        let o = bake()
+            .arg(fixtures().join("cornell_box/CornellBox.glb"))
+            .args(["--quality", "draft", "--no-preview", "--out"])
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stdout).unwrap()
+    };
+    let plan_line =
+        |s: &str| s.lines().find(|l| l.trim_start().starts_with("cache ") && l.contains(':')).unwrap_or("").to_string();
+    let first = run(&[]);
+    assert!(first.lines().last().unwrap().contains("cache miss"), "{first}");
+    assert!(plan_line(&first).contains("build: no cache in"), "{first}");
+    let second = run(&[]);
+    assert!(second.lines().last().unwrap().contains("cache hit"), "{second}");
+    assert!(plan_line(&second).contains("reuse: the unwrap"), "{second}");
+    // --plan alone reads the manifest and says the same.
+    let o = bake()
+        .arg(fixtures().join("cornell_box/CornellBox.glb"))
+        .args(["--quality", "draft", "--plan", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stdout).contains("reuse: the unwrap"), "{}", String::from_utf8_lossy(&o.stdout));
+    let off = run(&["--no-cache"]);
+    assert!(off.lines().last().unwrap().contains("cache off"), "{off}");
+    assert!(!out.join(".cache").exists(), "--no-cache writes none and the folder it replaced had the only one");
+}

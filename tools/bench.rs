@@ -74,6 +74,12 @@ fn main() {
         production(root);
         return;
     }
+    // `--relight`: a full bake against re-bakes through the cache after a light-only and a
+    // material-only change.
+    if std::env::args().any(|a| a == "--relight") {
+        relight(root);
+        return;
+    }
     let scenes: Vec<PathBuf> = vec![
         root.join("fixtures/cornell_box/CornellBox.glb"),
         root.join("../shared/scenes/khronos_LightsPunctualLamp_glTF/LightsPunctualLamp.gltf"),
@@ -416,6 +422,132 @@ fn production(root: &Path) {
     let _ = std::fs::remove_dir_all(&out);
     let slope = log_slope(&points);
     println!("\ncost grows as texels^{slope:.2} on pandora (least-squares slope of log time against log texels)");
+}
+
+/// A copy of the glTF document `input` (a .gltf with its buffer files, or a .glb) in `dir`, its
+/// JSON changed by `edit`.
+fn edited_copy(input: &Path, dir: &Path, edit: &dyn Fn(&mut serde_json::Value)) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let bytes = std::fs::read(input).unwrap();
+    let out = dir.join(input.file_name().unwrap());
+    if bytes.starts_with(b"glTF") {
+        // GLB: header, JSON chunk, BIN chunk; the JSON is padded to 4 bytes with spaces.
+        let len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+        let mut json: serde_json::Value = serde_json::from_slice(&bytes[20..20 + len]).unwrap();
+        edit(&mut json);
+        let mut text = serde_json::to_vec(&json).unwrap();
+        while text.len() % 4 != 0 {
+            text.push(b' ');
+        }
+        let rest = &bytes[20 + len..];
+        let mut glb = Vec::new();
+        glb.extend_from_slice(&bytes[..8]);
+        glb.extend_from_slice(&((12 + 8 + text.len() + rest.len()) as u32).to_le_bytes());
+        glb.extend_from_slice(&(text.len() as u32).to_le_bytes());
+        glb.extend_from_slice(b"JSON");
+        glb.extend_from_slice(&text);
+        glb.extend_from_slice(rest);
+        std::fs::write(&out, glb).unwrap();
+    } else {
+        let mut json: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+        edit(&mut json);
+        for b in json["buffers"].as_array().cloned().unwrap_or_default() {
+            if let Some(uri) = b["uri"].as_str().filter(|u| !u.starts_with("data:")) {
+                std::fs::copy(input.with_file_name(uri), dir.join(uri)).unwrap();
+            }
+        }
+        std::fs::write(&out, serde_json::to_vec(&json).unwrap()).unwrap();
+    }
+    out
+}
+
+/// Scales every material's emissive factor (`emissive`) or base colour factor (otherwise) by `k`.
+fn scale_materials(json: &mut serde_json::Value, emissive: bool, k: f64) {
+    for m in json["materials"].as_array_mut().into_iter().flatten() {
+        let (key, n, default) =
+            if emissive { ("/emissiveFactor", 3, 0.0) } else { ("/pbrMetallicRoughness/baseColorFactor", 3, 1.0) };
+        if emissive && m.pointer(key).is_none() {
+            continue;
+        }
+        if m.pointer(key).is_none() {
+            m["pbrMetallicRoughness"]["baseColorFactor"] = serde_json::json!([1.0, 1.0, 1.0, 1.0]);
+        }
+        let f = m.pointer_mut(key).and_then(|v| v.as_array_mut()).unwrap();
+        for c in f.iter_mut().take(n) {
+            *c = serde_json::json!(c.as_f64().unwrap_or(default) * k);
+        }
+    }
+}
+
+/// The cache's re-bake against a full bake: the Cornell box (medians of 5 interleaved runs) and
+/// pandora under the sky (one run each), each change baked into the folder the full bake wrote
+/// (and its cache), with `--no-preview` as the production table.
+fn relight(root: &Path) {
+    let exe = bake_exe();
+    let tmp = std::env::temp_dir().join(format!("bake-bench-relight-{}", std::process::id()));
+    println!("\n| scene | texels | full bake (miss) | after a light change (hit) | ratio | after a material change (hit) | ratio | solve | cache | peak full / hit |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    let cornell = root.join("fixtures/cornell_box/CornellBox.glb");
+    let pandora = root.join("../shared/scenes/calinou_pandora/pandora.gltf");
+    // (name, input, flags, light change: another input or other flags, runs)
+    let cases: [(&str, &Path, Vec<&str>, bool, usize); 2] = [
+        ("Cornell box (emission × 0.5; base colours × 0.8)", &cornell, vec![], true, 5),
+        ("pandora, --sky 1,1,1 (sky 0.8,0.9,1; base colours × 0.8)", &pandora, vec!["--sky", "1,1,1"], false, 1),
+    ];
+    for (name, input, flags, emissive, runs) in cases {
+        let lit = if emissive {
+            edited_copy(input, &tmp.join("light"), &|j| scale_materials(j, true, 0.5))
+        } else {
+            input.to_path_buf()
+        };
+        let painted = edited_copy(input, &tmp.join("paint"), &|j| scale_materials(j, false, 0.8));
+        let bake = |input: &Path, flags: &[&str], out: &Path| -> serde_json::Value {
+            let t = Instant::now();
+            let status = std::process::Command::new(&exe)
+                .arg(input)
+                .args(["--quiet", "--no-preview"])
+                .args(flags)
+                .arg("--out")
+                .arg(out)
+                .status()
+                .expect("bake runs");
+            assert!(status.success(), "bake of {} failed", input.display());
+            let mut r: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+            r["wall"] = serde_json::json!(t.elapsed().as_secs_f64());
+            r
+        };
+        let light_flags: Vec<&str> = if emissive { flags.clone() } else { vec!["--sky", "0.8,0.9,1"] };
+        let (mut full, mut light, mut paint, mut solve) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut last = (serde_json::Value::Null, serde_json::Value::Null);
+        for k in 0..runs {
+            let out = tmp.join(format!("out{k}"));
+            let _ = std::fs::remove_dir_all(&out);
+            let f = bake(input, &flags, &out);
+            assert_eq!(f["cache"]["state"], "miss");
+            let l = bake(&lit, &light_flags, &out);
+            let p = bake(&painted, &flags, &out);
+            assert!(l["cache"]["state"] == "hit" && p["cache"]["state"] == "hit", "{} / {}", l["cache"], p["cache"]);
+            full.push(f["wall"].as_f64().unwrap());
+            light.push(l["wall"].as_f64().unwrap());
+            paint.push(p["wall"].as_f64().unwrap());
+            solve.push(l["timings"]["solve"].as_f64().unwrap());
+            last = (f, l);
+        }
+        let (f, l, p) = (median(full), median(light), median(paint));
+        let (rf, rl) = last;
+        println!(
+            "| {name} | {} | {f:.2} s | {l:.2} s | {:.1} % | {p:.2} s | {:.1} % | {:.2} s | {:.0} MB | {:.0} / {:.0} MiB |",
+            rf["elements"],
+            100.0 * l / f,
+            100.0 * p / f,
+            median(solve),
+            rf["cache"]["bytes"].as_f64().unwrap_or(0.0) / 1e6,
+            rf["peak_memory_mib"].as_f64().unwrap_or(f64::NAN),
+            rl["peak_memory_mib"].as_f64().unwrap_or(f64::NAN),
+        );
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
 }
 
 /// The shared-page columns: pages, their sizes, covered over page texels, the median chart over
