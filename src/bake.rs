@@ -71,6 +71,8 @@ pub struct Settings {
     pub emitter_sampling: EmitterSampling,
     /// Where the form-factor rows are kept between bakes (see [`crate::cache`]).
     pub cache: crate::cache::Location,
+    /// Also bake one lightmap set per light group (see [`crate::groups`]).
+    pub light_groups: bool,
 }
 
 /// How emissive surfaces are gathered.
@@ -259,6 +261,7 @@ impl Default for Settings {
             level_interpolation: Some(level_interpolation(interpolate, 2)),
             emitter_sampling: EmitterSampling::Auto,
             cache: crate::cache::Location::Beside,
+            light_groups: false,
         }
     }
 }
@@ -287,6 +290,18 @@ pub struct Baked {
     pub sky_map: Option<std::sync::Arc<crate::sky::EnvMap>>,
     /// The ray offset used (world units).
     pub offset: f32,
+    /// With `--light-groups`, each group's lightmaps (same atlases as `lightmaps`).
+    pub groups: Vec<GroupLightmaps>,
+}
+
+/// One light group's lightmaps.
+pub struct GroupLightmaps {
+    /// The group.
+    pub group: crate::groups::Group,
+    /// One per atlas, as [`Baked::lightmaps`].
+    pub lightmaps: Vec<Lightmap>,
+    /// File per atlas, relative to the output folder (`lightmaps/<material>.<group>.exr`).
+    pub files: Vec<String>,
 }
 
 impl Baked {
@@ -484,6 +499,21 @@ fn bake_stages(
         solve::direct_only(&texels, &incident)
     };
     (clock.timings.solve, clock.peaks.solve) = clock.lap();
+    let group_irradiance: Vec<(crate::groups::Group, Vec<Vec3>)> = if settings.light_groups {
+        obs.stage("light groups", 0);
+        let groups = crate::groups::groups(&scene, light.has_sky);
+        let g = GroupInputs { scene: &scene, texels: &texels, rows: &rows, light: &light, caster: &caster, gather };
+        groups
+            .into_iter()
+            .map(|grp| {
+                let h = g.irradiance(&grp, &solution.schedule);
+                (grp, h)
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    (clock.timings.light_groups, clock.peaks.light_groups) = clock.lap();
     let emitters = emitters_report(&caster, gather);
     if !keep_rows {
         rows.release_rows();
@@ -493,6 +523,15 @@ fn bake_stages(
     let mut warnings = scene.warnings.clone();
     let invalid = check_solution(&solution, &texels, &rows, &mut warnings);
     let (lightmaps, lightmap_files) = lightmaps(&scene, &unwrap, &texels, &solution, &invalid, settings);
+    let groups: Vec<GroupLightmaps> = group_irradiance
+        .into_iter()
+        .map(|(group, irradiance)| {
+            let s = Solution { irradiance, radiosity: Vec::new(), schedule: Vec::new(), ..solution.clone_stats() };
+            let (maps, _) = self::lightmaps(&scene, &unwrap, &texels, &s, &invalid, settings);
+            let files = lightmap_files.iter().map(|f| crate::groups::file_of(f, &group.name)).collect();
+            GroupLightmaps { group, lightmaps: maps, files }
+        })
+        .collect();
     let MaterialReports { mut materials, report_of, pages } = material_reports(&scene, &unwrap, &lightmap_files);
     let inputs = AuditInputs {
         scene: &scene,
@@ -534,7 +573,60 @@ fn bake_stages(
         warnings,
     });
     let (sky_map, offset) = (light.sky_map, ff.offset);
-    Ok(Baked { scene, unwrap, texels, rows, solution, lightmaps, lightmap_files, report, tracer, sky_map, offset })
+    let mut report = report;
+    report.light_groups = groups
+        .iter()
+        .map(|g| crate::report::LightGroupReport {
+            name: g.group.name.clone(),
+            sources: g.group.sources.clone(),
+            files: g.files.clone(),
+        })
+        .collect();
+    Ok(Baked {
+        scene,
+        unwrap,
+        texels,
+        rows,
+        solution,
+        lightmaps,
+        lightmap_files,
+        report,
+        tracer,
+        sky_map,
+        offset,
+        groups,
+    })
+}
+
+/// What a light group's solve reads.
+struct GroupInputs<'a> {
+    scene: &'a Scene,
+    texels: &'a Texels,
+    rows: &'a Rows,
+    light: &'a Lighting,
+    caster: &'a formfactor::Caster<'a>,
+    gather: bool,
+}
+
+impl GroupInputs<'_> {
+    /// The irradiance of group `g` alone: its emissive materials' exitance, its lights' direct
+    /// light and (if it holds the sky) the sky's, through the full solve's own steps.
+    fn irradiance(&self, g: &crate::groups::Group, schedule: &[crate::solve::Step]) -> Vec<Vec3> {
+        let (scene, texels) = (self.scene, self.texels);
+        let lights: Vec<_> = g.lights.iter().map(|&i| scene.lights[i].clone()).collect();
+        let (direct, _) = lights::direct(&lights, texels, self.caster.tracer, self.caster.settings.offset);
+        let exitance = |k: usize| {
+            let e = &texels.elements[k];
+            if g.materials[scene.instances[e.instance as usize].material] {
+                (e.emission * std::f32::consts::PI).as_dvec3()
+            } else {
+                DVec3::ZERO
+            }
+        };
+        let incident = |k: usize| if g.sky { sky_incident(self.rows, self.light, k) } else { Vec3::ZERO } + direct[k];
+        let schedule = if self.gather { schedule } else { &[] };
+        crate::solve::replay(texels, &|pb| self.caster.gather_all(self.rows, pb), &exitance, &incident, schedule)
+    }
 }
 
 /// Where a bake reads its cache and where it writes the next one (a folder of its own, moved into
@@ -691,6 +783,7 @@ fn report(r: ReportInputs) -> Report {
         },
         materials: r.materials,
         pages: r.pages,
+        light_groups: Vec::new(),
         warnings: r.warnings,
         peak_memory_mib: crate::report::peak_memory_mib(),
         pictures: None,
@@ -1285,6 +1378,11 @@ fn write_all(baked: &mut Baked, dir: &Path, settings: &Settings, t: Instant) -> 
     // After the document: a re-baked input's old lightmaps are copied with it and must be replaced.
     for (lm, file) in baked.lightmaps.iter().zip(&baked.lightmap_files) {
         lightmap::write_exr(lm, &dir.join(file))?;
+    }
+    for g in &baked.groups {
+        for (lm, file) in g.lightmaps.iter().zip(&g.files) {
+            lightmap::write_exr(lm, &dir.join(file))?;
+        }
     }
     if settings.web {
         baked.report.web = Some(write_web(baked, dir, &stem, settings.glb)?);

@@ -47,6 +47,7 @@ pub mod compact;
 pub mod decode;
 pub mod export;
 pub mod formfactor;
+pub mod groups;
 pub mod hemicube;
 pub mod lightmap;
 pub mod lights;

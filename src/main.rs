@@ -104,6 +104,12 @@ struct Args {
     /// Neither read nor write a bake cache.
     #[arg(long)]
     no_cache: bool,
+    /// Also write one lightmap per material and light group (lightmaps/<material>.<group>.exr),
+    /// from the same form factors: by default each KHR_lights_punctual light, each emissive
+    /// material and the sky is a group, and a node's or material's extras.bake_group string merges
+    /// sources under one name. A material's groups sum to its full lightmap; an engine mixes them.
+    #[arg(long)]
+    light_groups: bool,
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -226,6 +232,7 @@ impl Args {
         s.sky_map = args.sky_exr.clone();
         s.units = args.units;
         s.max_memory = args.max_memory;
+        s.light_groups = args.light_groups;
         s.cache = match (&args.cache, args.no_cache) {
             (_, true) => bake::cache::Location::Off,
             (Some(d), false) => bake::cache::Location::Dir(d.clone()),
@@ -282,11 +289,16 @@ fn print_summary(args: &Args, r: &bake::report::Report) {
     println!("  {:<18}      {}", "emitters", r.emitters.decision);
     println!("  {:<18}      {}", "form-factor rows", r.rows.decision);
     println!("  {:<18}      {}: {}", "cache", r.cache.state, r.cache.why);
+    if !r.light_groups.is_empty() {
+        let names: Vec<String> =
+            r.light_groups.iter().map(|g| format!("{} ({})", g.name, g.sources.join(", "))).collect();
+        println!("  {:<18}      {}", "light groups", names.join("; "));
+    }
     if args.verbose {
         print_stages(r);
     }
     let t = &r.timings;
-    let total = t.load + t.unwrap + t.texels + t.bvh + t.lights + t.form_factors + t.solve + t.write;
+    let total = t.load + t.unwrap + t.texels + t.bvh + t.lights + t.form_factors + t.solve + t.light_groups + t.write;
     println!(
         "baked {} → {}: {} texels ({:.3} per unit), {} rays, {} sweeps, {:.2} s, cache {}, energy balance {:.2} %",
         args.input.display(),
@@ -404,6 +416,14 @@ fn print_stages(r: &bake::report::Report) {
         s.residual,
         if s.converged { "converged" } else { "NOT converged" }
     );
+    if !r.light_groups.is_empty() {
+        println!(
+            "  light groups  {:>8.3} s  {} groups, each through the solve's {} sweeps",
+            t.light_groups,
+            r.light_groups.len(),
+            s.sweeps
+        );
+    }
     println!("  write         {:>8.3} s  (pictures {:.3} s)", t.write, t.preview);
     let sum = |x: [f64; 3]| x.iter().sum::<f64>();
     let e = &r.energy;

@@ -19,6 +19,8 @@ pub struct Timings {
     pub form_factors: f64,
     /// The radiosity solve.
     pub solve: f64,
+    /// With `--light-groups`, every group's solve (its direct light and the full solve's steps).
+    pub light_groups: f64,
     /// Lightmaps, glTF and report.
     pub write: f64,
     /// preview.png and lightmaps.png (part of `write`).
@@ -43,6 +45,8 @@ pub struct StagePeaks {
     pub form_factors: Option<f64>,
     /// After the solve.
     pub solve: Option<f64>,
+    /// After the light groups' solves.
+    pub light_groups: Option<f64>,
     /// After writing (the bake's whole peak).
     pub write: Option<f64>,
 }
@@ -266,6 +270,9 @@ pub struct Report {
     pub pictures: Option<Pictures>,
     /// The web-ready variant, with `--web`.
     pub web: Option<WebReport>,
+    /// With `--light-groups`: each group, what it holds and its lightmap files (see
+    /// [`crate::groups`]).
+    pub light_groups: Vec<LightGroupReport>,
     /// Warnings.
     pub warnings: Vec<String>,
 }
@@ -279,6 +286,17 @@ pub struct EmittersReport {
     pub sampled_texels: usize,
     /// The decision in one line.
     pub decision: String,
+}
+
+/// One light group in the report.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LightGroupReport {
+    /// Its name, as in its file names.
+    pub name: String,
+    /// What it holds: `light <name>`, `material <name>`, `sky`.
+    pub sources: Vec<String>,
+    /// Its lightmaps, one per page (`lightmaps/<material>.<name>.exr`).
+    pub files: Vec<String>,
 }
 
 /// The bake cache: `state` is "hit" (its key matched: rows read instead of cast), "miss" (none,

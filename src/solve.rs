@@ -48,6 +48,38 @@ pub struct Solution {
     pub converged: bool,
     /// Why the solve stopped without converging.
     pub note: Option<String>,
+    /// What each sweep did, in order: [`replay`] applies the same linear steps to another
+    /// right-hand side (a light group's), so that groups sum to the whole.
+    pub schedule: Vec<Step>,
+}
+
+impl Solution {
+    /// The solve's figures without its per-element vectors or schedule.
+    pub fn clone_stats(&self) -> Solution {
+        Solution {
+            radiosity: Vec::new(),
+            irradiance: Vec::new(),
+            sweeps: self.sweeps,
+            last_change: self.last_change,
+            residual: self.residual,
+            converged: self.converged,
+            note: self.note.clone(),
+            schedule: Vec::new(),
+        }
+    }
+}
+
+/// What a sweep of the solve did with the radiosity it gathered, `next` = E + ρ·H.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Step {
+    /// B ← next.
+    Plain,
+    /// B ← max(0, next + (next − B)·f), per channel (the geometric tail added at once).
+    Extrapolated(DVec3),
+    /// The Chebyshev semi-iteration starts: the previous iterate is kept, B ← next.
+    ChebyshevStart,
+    /// B ← max(0, ω·next + (1 − ω)·previous), the previous iterate ← B.
+    Weighted(f64),
 }
 
 /// The answer when nothing is gathered (no emissive surface, no sky, nothing reflects): irradiance is
@@ -60,7 +92,16 @@ pub fn direct_only(texels: &Texels, incident: &(dyn Fn(usize) -> Vec3 + Sync)) -
         .zip(&irradiance)
         .map(|(e, h)| e.emission * std::f32::consts::PI + e.albedo * *h)
         .collect();
-    Solution { radiosity, irradiance, sweeps: 0, last_change: 0.0, residual: 0.0, converged: true, note: None }
+    Solution {
+        radiosity,
+        irradiance,
+        sweeps: 0,
+        last_change: 0.0,
+        residual: 0.0,
+        converged: true,
+        note: None,
+        schedule: Vec::new(),
+    }
 }
 
 /// Per-channel Σ A·|x − y| and Σ A·x, with x the next radiosity of each element and y the current.
@@ -106,6 +147,7 @@ pub fn solve(
     let mut rate = Rate::default();
     let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
     let mut chebyshev: Option<Chebyshev> = None;
+    let mut schedule = Vec::new();
     loop {
         let pb = patch_means(texels, &b);
         // The previous sweep's irradiance is not needed while the next is gathered.
@@ -119,6 +161,7 @@ pub fn solve(
         if !reflects {
             // Nothing reflects: the first gather is the answer, no bounce carries energy.
             b.par_iter_mut().enumerate().for_each(|(k, b)| *b = next(k));
+            schedule.push(Step::Plain);
             (last_change, residual, converged) = (0.0, 0.0, true);
             break;
         }
@@ -142,6 +185,7 @@ pub fn solve(
         };
         if let Some(cheb) = chebyshev.as_mut() {
             let w = cheb.next_weight();
+            schedule.push(Step::Weighted(w));
             b.par_iter_mut().zip(cheb.previous.par_iter_mut()).with_min_len(256).enumerate().for_each(|(k, (b, p))| {
                 let x = (next(k) * w + *p * (1.0 - w)).max(DVec3::ZERO);
                 *p = *b;
@@ -153,9 +197,12 @@ pub fn solve(
             let previous = b.clone();
             b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
             chebyshev = Some(Chebyshev { sigma, weight: 1.0, previous });
+            schedule.push(Step::ChebyshevStart);
         } else if f == DVec3::ZERO {
             b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
+            schedule.push(Step::Plain);
         } else {
+            schedule.push(Step::Extrapolated(f));
             b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| {
                 let x = next(k);
                 *b = (x + (x - *b) * f).max(DVec3::ZERO)
@@ -184,7 +231,54 @@ pub fn solve(
     let radiosity = b.iter().map(|v| v.as_vec3()).collect();
     drop(b);
     let irradiance = h.iter().map(|v| v.as_vec3()).collect();
-    Solution { radiosity, irradiance, sweeps, last_change, residual, converged, note }
+    Solution { radiosity, irradiance, sweeps, last_change, residual, converged, note, schedule }
+}
+
+/// The irradiance of another right-hand side (a light group's exitance and incident light) by the
+/// very steps `schedule` of a solve, each sweep the same linear map: right-hand sides that sum to
+/// the solve's give irradiances that sum to its (up to the clamp at zero, which acts only where an
+/// over-relaxed step would make radiosity negative), and one that equals it gives the same bits.
+/// An empty schedule (no gather) gives the incident light.
+pub fn replay(
+    texels: &Texels,
+    gather: &(dyn Fn(&[DVec3]) -> Vec<DVec3> + Sync),
+    exitance: &(dyn Fn(usize) -> DVec3 + Sync),
+    incident: &(dyn Fn(usize) -> Vec3 + Sync),
+    schedule: &[Step],
+) -> Vec<Vec3> {
+    let n = texels.elements.len();
+    if schedule.is_empty() {
+        return (0..n).map(incident).collect();
+    }
+    let mut b: Vec<DVec3> = (0..n).map(exitance).collect();
+    let mut h = vec![DVec3::ZERO; n];
+    let mut previous = Vec::new();
+    for step in schedule {
+        let pb = patch_means(texels, &b);
+        drop(std::mem::take(&mut h));
+        h = gather(&pb);
+        h.par_iter_mut().enumerate().for_each(|(k, h)| *h += incident(k).as_dvec3());
+        let next = |k: usize| exitance(k) + texels.elements[k].albedo.as_dvec3() * h[k];
+        match *step {
+            Step::Plain => b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k)),
+            Step::ChebyshevStart => {
+                previous = b.clone();
+                b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
+            }
+            Step::Weighted(w) => {
+                b.par_iter_mut().zip(previous.par_iter_mut()).with_min_len(256).enumerate().for_each(|(k, (b, p))| {
+                    let x = (next(k) * w + *p * (1.0 - w)).max(DVec3::ZERO);
+                    *p = *b;
+                    *b = x;
+                })
+            }
+            Step::Extrapolated(f) => b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| {
+                let x = next(k);
+                *b = (x + (x - *b) * f).max(DVec3::ZERO)
+            }),
+        }
+    }
+    h.iter().map(|v| v.as_vec3()).collect()
 }
 
 /// The Chebyshev semi-iteration (Golub and Varga 1961) for B = E + M·B where M's eigenvalues lie in

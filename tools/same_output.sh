@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Same input, same output across a code change: bakes a set of scenes with the `bake` of git
 # revision REV (default: HEAD) and with the working tree's, and compares every output file byte
-# for byte; report.json is compared without what a run cannot repeat (timings, memory peaks, the
+# for byte; report.json is compared without what a run cannot repeat (timings, memory peaks, the cache, the
 # input's path). Prints one line per scene and exits non-zero on any difference.
 #
 #   tools/same_output.sh [REV] [--all]    # --all: every scene of ../shared/scenes that bakes
@@ -40,7 +40,8 @@ else
 fi
 strip='import json,sys
 r=json.load(open(sys.argv[1]))
-for k in ("timings","stage_peak_mib","peak_memory_mib","input"): r.pop(k,None)
+for k in ("timings","stage_peak_mib","peak_memory_mib","input","cache"): r.pop(k,None)
+r.get("plan",{})["effects"]=[e for e in r.get("plan",{}).get("effects",[]) if e.get("name")!="cache"]
 print(json.dumps(r,sort_keys=True))'
 bad=0
 for s in "${scenes[@]}"; do
@@ -58,8 +59,9 @@ for s in "${scenes[@]}"; do
     echo "DIFFERENT exit codes: $s"; bad=1; continue
   fi
   [ -d "$work/new" ] || { echo "same (refused): $s"; continue; }
-  diff_files=$(cd "$work/new" && find . -type f ! -name report.json | sort | while read -r f; do cmp -s "$f" "$work/old/$f" || echo "$f"; done)
-  if ! cmp -s <(cd "$work/old" && find . -type f | sort) <(cd "$work/new" && find . -type f | sort); then
+  # The bake cache (.cache/) is not output: it holds the bake's own state and the input's path.
+  diff_files=$(cd "$work/new" && find . -type f ! -name report.json ! -path './.cache/*' | sort | while read -r f; do cmp -s "$f" "$work/old/$f" || echo "$f"; done)
+  if ! cmp -s <(cd "$work/old" && find . -type f ! -path './.cache/*' | sort) <(cd "$work/new" && find . -type f ! -path './.cache/*' | sort); then
     diff_files="(the file lists differ) $diff_files"
   fi
   if [ -n "$diff_files" ] || ! cmp -s <(python3 -c "$strip" "$work/old/report.json") <(python3 -c "$strip" "$work/new/report.json"); then
