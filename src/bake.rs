@@ -435,6 +435,8 @@ fn bake_stages(
     if let (Some(c), Some(io)) = (&cache, cache_io) {
         light.plan.effects.push(crate::cache::plan_effect(c.opened.state, &c.opened.why, &io.read));
     }
+    let groups = settings.light_groups.then(|| crate::groups::groups(&scene, light.has_sky));
+    light.plan.effects.push(crate::groups::plan_effect(groups.as_deref()));
     obs.plan(&light.plan);
 
     obs.stage("unwrap", 0);
@@ -499,9 +501,8 @@ fn bake_stages(
         solve::direct_only(&texels, &incident)
     };
     (clock.timings.solve, clock.peaks.solve) = clock.lap();
-    let group_irradiance: Vec<(crate::groups::Group, Vec<Vec3>)> = if settings.light_groups {
+    let group_irradiance: Vec<(crate::groups::Group, Vec<Vec3>)> = if let Some(groups) = groups {
         obs.stage("light groups", 0);
-        let groups = crate::groups::groups(&scene, light.has_sky);
         let g = GroupInputs { scene: &scene, texels: &texels, rows: &rows, light: &light, caster: &caster, gather };
         groups
             .into_iter()

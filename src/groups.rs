@@ -106,6 +106,20 @@ pub fn groups(scene: &Scene, has_sky: bool) -> Vec<Group> {
     out
 }
 
+/// The plan's line for light groups: the groups and what each holds, or that one lightmap set is
+/// baked.
+pub fn plan_effect(groups: Option<&[Group]>) -> crate::plan::Effect {
+    let reason = match groups {
+        Some([]) => "--light-groups, but nothing in the scene emits light".to_string(),
+        Some(gs) => {
+            let each: Vec<String> = gs.iter().map(|g| format!("{} ({})", g.name, g.sources.join(", "))).collect();
+            format!("{} group(s), a lightmap each per material, through the same solve: {}", gs.len(), each.join("; "))
+        }
+        None => "one lightmap per material (--light-groups bakes one per light, emissive material and the sky)".into(),
+    };
+    crate::plan::Effect { name: "light groups", on: groups.is_some_and(|g| !g.is_empty()), reason }
+}
+
 /// `lightmaps/<x>.exr` → `lightmaps/<x>.<group>.exr`.
 pub fn file_of(lightmap_file: &str, group: &str) -> String {
     match lightmap_file.strip_suffix(".exr") {

@@ -76,6 +76,16 @@ fn bakes() -> &'static [(PathBuf, PathBuf)] {
                     shared.join(format!("{}.gltf", input.file_stem().unwrap().to_string_lossy())),
                 ));
             }
+            // The glass scene (an emitter and the sky) again with `--light-groups`: the Blender
+            // script sums its groups' lightmaps, each at its slider's 1, into the full one.
+            if input.file_name().is_some_and(|n| n == "glass.gltf") {
+                let mut s = quick();
+                s.light_groups = true;
+                let groups = dir.join(format!("groups{i}"));
+                let r = bake::bake(&input, &groups, &s).unwrap_or_else(|e| panic!("{e}"));
+                assert_eq!(r.light_groups.len(), 2, "the emitter and the sky");
+                all.push((input.clone(), groups.join("glass.gltf")));
+            }
         }
         all
     })
@@ -474,6 +484,33 @@ fn blender_3_4_renders_the_wired_lightmaps_like_preview_png() {
         );
         assert!((m_theirs - m_ours).abs() <= 0.03 * m_ours, "{name}: mean brightness {m_theirs} vs {m_ours}");
         assert!(median <= 1 && p99 <= 3, "{name}: pictures differ (median {median}, 99th percentile {p99})");
+        // A light-groups bake: its sliders scale what they name. The emitter's group at 0 leaves
+        // the floor to the sky, darker than both; the sky's at 0 leaves it to the emitter.
+        let report: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.parent().unwrap().join("report.json")).unwrap()).unwrap();
+        for g in report["light_groups"].as_array().into_iter().flatten() {
+            let group = g["name"].as_str().unwrap();
+            let dimmed = dir.path().join(format!("{group}-off.png"));
+            let o = run_limited(
+                Command::new("blender")
+                    .args(["-b", "--factory-startup", "--python"])
+                    .arg(repo().join("tools/blender_preview.py"))
+                    .arg("--")
+                    .arg(out)
+                    .arg("--render")
+                    .arg(&dimmed)
+                    .args(["--group", &format!("{group}=0")]),
+                &format!("Blender render of {name} without {group}"),
+                TOOL_LIMIT,
+            );
+            assert!(o.status.success(), "{name} without {group}: {}", String::from_utf8_lossy(&o.stderr));
+            let (_, m_off, _, _) = picture_difference(&ours, &image::open(&dimmed).unwrap().to_rgb8());
+            eprintln!("{name}: group {group} at 0: mean {m_off:.2}");
+            assert!(
+                m_off < 0.97 * m_theirs && m_off > 0.0,
+                "{name}: group {group} at 0 gives mean {m_off} of {m_theirs}"
+            );
+        }
     }
     assert_eq!(seen.len(), wanted.len(), "every wanted scene is among the bakes: {seen:?}");
 }

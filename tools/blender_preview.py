@@ -2,7 +2,7 @@
 optionally renders the preview picture headless or saves a .blend.
 
     blender -b --factory-startup --python tools/blender_preview.py -- baked/Scene.gltf \
-        [--render OUT.png] [--save OUT.blend] [--samples 16]
+        [--render OUT.png] [--save OUT.blend] [--samples 16] [--group NAME=VALUE ...]
     blender --python tools/blender_preview.py -- baked/Scene.gltf      (opens it to look around)
 
 Each baked material becomes what an engine draws with a lightmap and no other light:
@@ -15,6 +15,12 @@ texture is not read). Single-sided materials are see-through from behind, as glT
 back faces (a transmissive one still dims). EXR lightmaps are read as linear data,
 the PNG lightmaps of a --web variant as sRGB. The viewport's Material Preview and Rendered modes
 then show the bake.
+
+A bake with --light-groups (report.json's light_groups) is wired as the sum of each group's
+lightmap times a slider: the scene's custom property bake_group_<name> (Scene properties >
+Custom Properties, 0 to 10, 1 at first: all at 1 is the full lightmap), which a driver feeds into
+every material; move one to dim or brighten that group's lights, emitters or sky. --group NAME=VALUE
+sets a slider from the command line (for --render and --save).
 
 --render uses the camera and exposure that `bake` stored in report.json (beside the glTF) for
 preview.png, the "Standard" view transform, Cycles on the CPU with a 1-pixel box filter, and a
@@ -45,11 +51,18 @@ from mathutils import Matrix
 
 def parse_args(argv):
     args = argv[argv.index("--") + 1 :] if "--" in argv else argv[1:]
-    opts = {"scene": None, "render": None, "save": None, "samples": 16}
+    opts = {"scene": None, "render": None, "save": None, "samples": 16, "groups": {}}
     i = 0
     while i < len(args):
         a = args[i]
-        if a in ("--render", "--save", "--samples"):
+        if a == "--group":
+            name, _, k = (args[i + 1] if i + 1 < len(args) else "").partition("=")
+            try:
+                opts["groups"][name] = float(k)
+            except ValueError:
+                sys.exit(f"blender_preview: --group needs NAME=VALUE, got {args[i + 1:i + 2]}")
+            i += 2
+        elif a in ("--render", "--save", "--samples"):
             if i + 1 >= len(args):
                 sys.exit(f"blender_preview: {a} needs a value")
             opts[a[2:]] = args[i + 1]
@@ -157,7 +170,24 @@ def feed_value(tree, value_socket, target):
         target.default_value = float(val)
 
 
-def wire(mat, moz, image, uv_name, double_sided, transmission):
+def drive(node, prop):
+    """Drives a Value node by the scene's custom property `prop` (an averaging driver of one
+    variable: no Python expression, so it runs without auto-run scripts)."""
+    node.outputs[0].default_value = float(bpy.context.scene[prop])
+    fc = node.outputs[0].driver_add("default_value")
+    d = fc.driver
+    d.type = "AVERAGE"
+    v = d.variables.new()
+    v.name = "k"
+    v.type = "SINGLE_PROP"
+    v.targets[0].id_type = "SCENE"
+    v.targets[0].id = bpy.context.scene
+    v.targets[0].data_path = f'["{prop}"]'
+
+
+def wire(mat, moz, image, uv_name, double_sided, transmission, groups=()):
+    """Wires `image` (or, with light `groups`, the sum of each group's lightmap image scaled by its
+    slider: (image, scene property) pairs) into `mat` as preview.png draws it."""
     tree = mat.node_tree
     nodes, links = tree.nodes, tree.links
     bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
@@ -178,17 +208,42 @@ def wire(mat, moz, image, uv_name, double_sided, transmission):
 
     uv = nodes.new("ShaderNodeUVMap")
     uv.uv_map = uv_name
-    tex = nodes.new("ShaderNodeTexImage")
-    tex.image = image
-    tex.interpolation = "Linear"
-    tex.extension = "EXTEND"
-    tex.label = "lightmap"
-    links.new(uv.outputs["UV"], tex.inputs["Vector"])
+
+    def texture(img, label):
+        tex = nodes.new("ShaderNodeTexImage")
+        tex.image = img
+        tex.interpolation = "Linear"
+        tex.extension = "EXTEND"
+        tex.label = label
+        links.new(uv.outputs["UV"], tex.inputs["Vector"])
+        return tex.outputs["Color"]
+
+    if groups:
+        # Σ k_g · lightmap_g: the groups sum to the full lightmap, each slider scales its sources.
+        light = None
+        for img, prop in groups:
+            k = nodes.new("ShaderNodeValue")
+            k.label = prop
+            drive(k, prop)
+            part = nodes.new("ShaderNodeVectorMath")
+            part.operation = "SCALE"
+            links.new(texture(img, "lightmap " + prop), part.inputs[0])
+            links.new(k.outputs["Value"], part.inputs["Scale"])
+            if light is None:
+                light = part.outputs["Vector"]
+            else:
+                add = nodes.new("ShaderNodeVectorMath")
+                add.operation = "ADD"
+                links.new(light, add.inputs[0])
+                links.new(part.outputs["Vector"], add.inputs[1])
+                light = add.outputs["Vector"]
+    else:
+        light = texture(image, "lightmap")
 
     albedo_times_light = nodes.new("ShaderNodeVectorMath")
     albedo_times_light.operation = "MULTIPLY"
     feed(tree, base, albedo_times_light.inputs[0])
-    links.new(tex.outputs["Color"], albedo_times_light.inputs[1])
+    links.new(light, albedo_times_light.inputs[1])
     scaled = nodes.new("ShaderNodeVectorMath")
     scaled.operation = "SCALE"
     links.new(albedo_times_light.outputs["Vector"], scaled.inputs[0])
@@ -295,8 +350,24 @@ def main():
     doc, raw = read_document(path)
     base = os.path.dirname(path)
     materials = doc.get("materials", [])
+    report_path = os.path.join(base, "report.json")
+    report = None
+    if os.path.exists(report_path):
+        with open(report_path) as f:
+            report = json.load(f)
+    # Light groups (--light-groups): a slider per group, a scene custom property from 0 to 10.
+    groups = (report or {}).get("light_groups") or []
+    lightmap_index = {m.get("lightmap"): k for k, m in enumerate((report or {}).get("materials", []))}
+    imported = import_tagged(path, doc, raw)
+    unknown = set(opts["groups"]) - {g["name"] for g in groups}
+    if unknown:
+        sys.exit(f"blender_preview: no light group {', '.join(sorted(unknown))} in {report_path}")
+    for g in groups:
+        prop = "bake_group_" + g["name"]
+        bpy.context.scene[prop] = opts["groups"].get(g["name"], 1.0)
+        bpy.context.scene.id_properties_ui(prop).update(min=0.0, max=10.0, soft_min=0.0, soft_max=10.0)
     wired = 0
-    for mat, gi in import_tagged(path, doc, raw).items():
+    for mat, gi in imported.items():
         gm = materials[gi]
         mat.name = gm.get("name") or "Material"
         moz = gm.get("extensions", {}).get("MOZ_lightmap")
@@ -309,17 +380,24 @@ def main():
         t = gm.get("extensions", {}).get("KHR_materials_transmission", {}).get("transmissionFactor", 0.0)
         t = min(max(float(t), 0.0), 1.0)
         sided = bool(gm.get("doubleSided", False))
-        wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, t)
+        parts = []
+        k = lightmap_index.get(uri)
+        if groups and k is not None:
+            for g in groups:
+                img = bpy.data.images.load(os.path.join(base, g["files"][k]), check_existing=True)
+                img.colorspace_settings.name = "Non-Color"
+                parts.append((img, "bake_group_" + g["name"]))
+        wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, t, parts)
         wired += 1
     print(f"blender_preview: {wired} material(s) wired to their lightmaps")
+    if groups:
+        names = ", ".join("bake_group_" + g["name"] for g in groups)
+        print(f"blender_preview: {len(groups)} light group slider(s) in Scene properties > Custom Properties: {names}")
 
     scene = bpy.context.scene
     if opts["render"]:
-        report_path = os.path.join(base, "report.json")
-        if not os.path.exists(report_path):
+        if report is None:
             sys.exit(f"blender_preview: {report_path} not found (needed for the camera and exposure)")
-        with open(report_path) as f:
-            report = json.load(f)
         preview = (report.get("pictures") or {}).get("preview")
         if not preview:
             sys.exit("blender_preview: the bake wrote no preview.png (--no-preview), so it stored no camera")
