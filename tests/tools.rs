@@ -485,7 +485,8 @@ fn blender_3_4_renders_the_wired_lightmaps_like_preview_png() {
         assert!((m_theirs - m_ours).abs() <= 0.03 * m_ours, "{name}: mean brightness {m_theirs} vs {m_ours}");
         assert!(median <= 1 && p99 <= 3, "{name}: pictures differ (median {median}, 99th percentile {p99})");
         // A light-groups bake: its sliders scale what they name. The emitter's group at 0 leaves
-        // the floor to the sky, darker than both; the sky's at 0 leaves it to the emitter.
+        // the floor to the sky, the sky's at 0 leaves it to the emitter: each is darker than both
+        // (Cycles renders the same picture twice here: a fixed seed, no adaptive sampling).
         let report: Value =
             serde_json::from_str(&std::fs::read_to_string(out.parent().unwrap().join("report.json")).unwrap()).unwrap();
         for g in report["light_groups"].as_array().into_iter().flatten() {
