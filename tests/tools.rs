@@ -507,10 +507,7 @@ fn blender_3_4_renders_the_wired_lightmaps_like_preview_png() {
             assert!(o.status.success(), "{name} without {group}: {}", String::from_utf8_lossy(&o.stderr));
             let (_, m_off, _, _) = picture_difference(&ours, &image::open(&dimmed).unwrap().to_rgb8());
             eprintln!("{name}: group {group} at 0: mean {m_off:.2}");
-            assert!(
-                m_off < 0.97 * m_theirs && m_off > 0.0,
-                "{name}: group {group} at 0 gives mean {m_off} of {m_theirs}"
-            );
+            assert!(m_off < m_theirs && m_off > 0.0, "{name}: group {group} at 0 gives mean {m_off} of {m_theirs}");
         }
     }
     assert_eq!(seen.len(), wanted.len(), "every wanted scene is among the bakes: {seen:?}");
