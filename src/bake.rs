@@ -1243,6 +1243,13 @@ pub fn bake_with(input: &Path, out: &Path, settings: &Settings, obs: &dyn Observ
             ),
         ));
     }
+    if let crate::cache::Location::Dir(d) = &settings.cache {
+        let d = absolute(d);
+        if d.starts_with(&out_abs) || out_abs.starts_with(&d) {
+            let why = "--cache must lie outside the output folder (its default, OUT/.cache, moves with the output)";
+            return Err(out_err(out, format!("{why}; {} does not", d.display())));
+        }
+    }
     let parent = out_abs.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
     std::fs::create_dir_all(&parent).map_err(|e| out_err(out, format!("cannot create {}: {e}", parent.display())))?;
     let name = out_abs.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "baked".into());

@@ -233,3 +233,18 @@ fn a_truncated_corrupt_or_foreign_format_cache_is_rebuilt_saying_why_and_the_out
         assert_eq!(r.cache.state, "hit", "rebuilt after {what}: {}", r.cache.why);
     }
 }
+
+#[test]
+fn a_cache_folder_inside_the_output_or_holding_it_is_refused_and_nothing_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = scene(&dir.path().join("src"), BASE);
+    let out = dir.path().join("out");
+    for cache in [out.clone(), out.join("rows"), dir.path().to_path_buf()] {
+        let mut s = settings(1.0);
+        s.cache = bake::cache::Location::Dir(cache.clone());
+        let e = bake::bake(&input, &out, &s).unwrap_err();
+        assert_eq!(e.exit_code(), 4, "{e}");
+        assert!(e.to_string().contains("--cache must lie outside the output folder"), "{e}");
+        assert!(!out.exists() && !cache.join("manifest.json").exists(), "nothing written for {}", cache.display());
+    }
+}
