@@ -462,7 +462,7 @@ fn bake_stages(
     obs.stage("bvh", 0);
     let (tracer, ff) = bvh(&scene, &unwrap, &mut texels, settings, &light, cached_texels, cache.as_mut());
     if let Some(c) = cache.as_mut() {
-        c.write_geometry(&unwrap, &texels)?;
+        c.write_geometry(&unwrap, &texels);
     }
     (clock.timings.bvh, clock.peaks.bvh) = clock.lap();
 
@@ -484,9 +484,9 @@ fn bake_stages(
     }
     let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
     let mut rows = form_factors(&caster, &direct, gather, budget, settings, obs);
-    let cache_report = match cache.as_ref() {
-        Some(c) => c.write_rows(writer, &rows, texels.elements.len(), input)?,
-        None => crate::report::CacheReport { state: "off".into(), why: "--no-cache".into(), bytes: 0 },
+    let (cache_report, cache_warning) = match cache.as_ref() {
+        Some(c) => c.write_rows(writer, &rows, texels.elements.len(), input),
+        None => (crate::report::CacheReport { state: "off".into(), why: "--no-cache".into(), bytes: 0 }, None),
     };
     (clock.timings.form_factors, clock.peaks.form_factors) = clock.lap();
     // The pass's own buffers are gone: their pages go back before the solve allocates its vectors.
@@ -522,6 +522,7 @@ fn bake_stages(
     }
 
     let mut warnings = scene.warnings.clone();
+    warnings.extend(cache_warning);
     let invalid = check_solution(&solution, &texels, &rows, &mut warnings);
     let (lightmaps, lightmap_files) = lightmaps(&scene, &unwrap, &texels, &solution, &invalid, settings);
     let groups: Vec<GroupLightmaps> = group_irradiance
@@ -657,12 +658,15 @@ fn open_cache(
             key,
             writer: None,
             dir: io.write.clone(),
+            unwritten: None,
         }));
     }
     let opened = crate::cache::open(&io.read, &key, input);
-    let writer =
-        crate::cache::Writer::new(&io.write).map_err(|m| Error::Output { path: io.write.clone(), message: m })?;
-    Ok(Some(CacheState { opened, key, writer: Some(writer), dir: io.write.clone() }))
+    let (writer, unwritten) = match crate::cache::Writer::new(&io.write) {
+        Ok(w) => (Some(w), None),
+        Err(m) => (None, Some(m)),
+    };
+    Ok(Some(CacheState { opened, key, writer, dir: io.write.clone(), unwritten }))
 }
 
 /// The cache as read, and the one being written.
@@ -672,13 +676,11 @@ struct CacheState {
     writer: Option<crate::cache::Writer>,
     /// Where it is written.
     dir: PathBuf,
+    /// Why it could not be written.
+    unwritten: Option<String>,
 }
 
 impl CacheState {
-    fn err(&self, message: String) -> Error {
-        Error::Output { path: self.dir.clone(), message }
-    }
-
     /// Nothing is read or written, for `why`.
     fn turn_off(&mut self, why: &str) {
         self.opened = crate::cache::Opened::off(why);
@@ -686,9 +688,15 @@ impl CacheState {
         let _ = std::fs::remove_dir_all(&self.dir);
     }
 
-    fn write_geometry(&mut self, unwrap: &crate::unwrap::Unwrap, texels: &Texels) -> Result<(), Error> {
-        let Some(w) = self.writer.as_mut() else { return Ok(()) };
-        w.geometry(&self.opened, unwrap, texels).map_err(|m| Error::Output { path: self.dir.clone(), message: m })
+    /// Writes the unwrap and the prepared texels; a cache that cannot be written is not a failed
+    /// bake: it is left out, and the report says why.
+    fn write_geometry(&mut self, unwrap: &crate::unwrap::Unwrap, texels: &Texels) {
+        let Some(w) = self.writer.as_mut() else { return };
+        if let Err(m) = w.geometry(&self.opened, unwrap, texels) {
+            self.writer = None;
+            let _ = std::fs::remove_dir_all(&self.dir);
+            self.unwritten = Some(m);
+        }
     }
 
     /// Writes the rows and the manifest, lets go of the rows read, and reports.
@@ -698,7 +706,7 @@ impl CacheState {
         rows: &Rows,
         elements: usize,
         input: &Path,
-    ) -> Result<crate::report::CacheReport, Error> {
+    ) -> (crate::report::CacheReport, Option<String>) {
         use crate::cache::Kind;
         let memo = &self.opened.memo;
         let (h, e) = (memo.added_len(Kind::Hemicube), memo.added_len(Kind::Emitters));
@@ -711,12 +719,26 @@ impl CacheState {
             _ => self.opened.why.clone(),
         };
         let mut bytes = 0;
+        let mut unwritten = self.unwritten.clone();
         if let Some(mut w) = writer {
-            w.rows(&self.opened, elements, &|kind, e, len| rows.raw(kind, e, len)).map_err(|m| self.err(m))?;
-            bytes = w.finish(&self.key, input, elements).map_err(|m| self.err(m))?;
+            let written = w
+                .rows(&self.opened, elements, &|kind, e, len| rows.raw(kind, e, len))
+                .and_then(|()| w.finish(&self.key, input, elements));
+            match written {
+                Ok(b) => bytes = b,
+                Err(m) => {
+                    let _ = std::fs::remove_dir_all(&self.dir);
+                    unwritten = Some(m);
+                }
+            }
         }
         self.opened.memo.release();
-        Ok(crate::report::CacheReport { state: self.opened.state.into(), why, bytes })
+        let why = match &unwritten {
+            Some(m) => format!("{why}; no cache written ({m})"),
+            None => why,
+        };
+        let warning = unwritten.map(|m| format!("the bake cache was not written: {m}"));
+        (crate::report::CacheReport { state: self.opened.state.into(), why, bytes }, warning)
     }
 }
 

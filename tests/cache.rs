@@ -248,3 +248,18 @@ fn a_cache_folder_inside_the_output_or_holding_it_is_refused_and_nothing_is_writ
         assert!(!out.exists() && !cache.join("manifest.json").exists(), "nothing written for {}", cache.display());
     }
 }
+
+#[test]
+fn a_cache_that_cannot_be_written_leaves_the_bake_whole_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = scene(&dir.path().join("src"), BASE);
+    let blocker = dir.path().join("a-file");
+    std::fs::write(&blocker, b"not a folder").unwrap();
+    let mut s = settings(1.0);
+    s.cache = bake::cache::Location::Dir(blocker.join("cache"));
+    let out = dir.path().join("out");
+    let r = bake::bake(&input, &out, &s).unwrap();
+    assert!(r.cache.why.contains("no cache written") && r.cache.bytes == 0, "{}", r.cache.why);
+    assert!(r.warnings.iter().any(|w| w.starts_with("the bake cache was not written")), "{:?}", r.warnings);
+    same(&output(&out), &full(&input, &settings(1.0), &dir.path().join("full")), "without a cache");
+}
