@@ -504,13 +504,16 @@ fn bake_stages(
     let group_irradiance: Vec<(crate::groups::Group, Vec<Vec3>)> = if let Some(groups) = groups {
         obs.stage("light groups", 0);
         let g = GroupInputs { scene: &scene, texels: &texels, rows: &rows, light: &light, caster: &caster, gather };
-        groups
-            .into_iter()
-            .map(|grp| {
-                let h = g.irradiance(&grp, &solution.schedule);
-                (grp, h)
-            })
-            .collect()
+        // Groups go through the sweeps together, as many at a time as 256 MiB of their vectors
+        // allow (three f64 vectors and an f32 one per texel each), each row decoded once a sweep.
+        let per_group = texels.elements.len().max(1) * 84;
+        let batch = ((256usize << 20) / per_group).clamp(1, 16);
+        let mut out = Vec::new();
+        for chunk in groups.chunks(batch) {
+            let h = g.irradiance(chunk, &solution.schedule);
+            out.extend(chunk.iter().cloned().zip(h));
+        }
+        out
     } else {
         Vec::new()
     };
@@ -611,23 +614,46 @@ struct GroupInputs<'a> {
 }
 
 impl GroupInputs<'_> {
-    /// The irradiance of group `g` alone: its emissive materials' exitance, its lights' direct
-    /// light and (if it holds the sky) the sky's, through the full solve's own steps.
-    fn irradiance(&self, g: &crate::groups::Group, schedule: &[crate::solve::Step]) -> Vec<Vec3> {
+    /// The irradiance of each group of `gs` alone: its emissive materials' exitance, its lights'
+    /// direct light and (if it holds the sky) the sky's, through the full solve's own steps.
+    fn irradiance(&self, gs: &[crate::groups::Group], schedule: &[crate::solve::Step]) -> Vec<Vec<Vec3>> {
         let (scene, texels) = (self.scene, self.texels);
-        let lights: Vec<_> = g.lights.iter().map(|&i| scene.lights[i].clone()).collect();
-        let (direct, _) = lights::direct(&lights, texels, self.caster.tracer, self.caster.settings.offset);
-        let exitance = |k: usize| {
-            let e = &texels.elements[k];
-            if g.materials[scene.instances[e.instance as usize].material] {
-                (e.emission * std::f32::consts::PI).as_dvec3()
-            } else {
-                DVec3::ZERO
-            }
-        };
-        let incident = |k: usize| if g.sky { sky_incident(self.rows, self.light, k) } else { Vec3::ZERO } + direct[k];
+        let direct: Vec<Vec<Vec3>> = gs
+            .iter()
+            .map(|g| {
+                let lights: Vec<_> = g.lights.iter().map(|&i| scene.lights[i].clone()).collect();
+                lights::direct(&lights, texels, self.caster.tracer, self.caster.settings.offset).0
+            })
+            .collect();
+        let exitance: Vec<Box<dyn Fn(usize) -> DVec3 + Sync>> = gs
+            .iter()
+            .map(|g| {
+                Box::new(move |k: usize| {
+                    let e = &texels.elements[k];
+                    if g.materials[scene.instances[e.instance as usize].material] {
+                        (e.emission * std::f32::consts::PI).as_dvec3()
+                    } else {
+                        DVec3::ZERO
+                    }
+                }) as Box<dyn Fn(usize) -> DVec3 + Sync>
+            })
+            .collect();
+        let incident: Vec<Box<dyn Fn(usize) -> Vec3 + Sync>> = gs
+            .iter()
+            .zip(&direct)
+            .map(|(g, direct)| {
+                Box::new(move |k: usize| {
+                    (if g.sky { sky_incident(self.rows, self.light, k) } else { Vec3::ZERO }) + direct[k]
+                }) as Box<dyn Fn(usize) -> Vec3 + Sync>
+            })
+            .collect();
+        let sides: Vec<crate::solve::Side> = exitance
+            .iter()
+            .zip(&incident)
+            .map(|(e, i)| crate::solve::Side { exitance: e.as_ref(), incident: i.as_ref() })
+            .collect();
         let schedule = if self.gather { schedule } else { &[] };
-        crate::solve::replay(texels, &|pb| self.caster.gather_all(self.rows, pb), &exitance, &incident, schedule)
+        crate::solve::replay(texels, &|pb| self.caster.gather_all_many(self.rows, pb), &sides, schedule)
     }
 }
 

@@ -234,51 +234,64 @@ pub fn solve(
     Solution { radiosity, irradiance, sweeps, last_change, residual, converged, note, schedule }
 }
 
-/// The irradiance of another right-hand side (a light group's exitance and incident light) by the
-/// very steps `schedule` of a solve, each sweep the same linear map: right-hand sides that sum to
-/// the solve's give irradiances that sum to its (up to the clamp at zero, which acts only where an
-/// over-relaxed step would make radiosity negative), and one that equals it gives the same bits.
-/// An empty schedule (no gather) gives the incident light.
+/// A right-hand side of the system: per element its exitance and its incident light.
+pub struct Side<'a> {
+    /// Exitance (π × emission) per element.
+    pub exitance: &'a (dyn Fn(usize) -> DVec3 + Sync),
+    /// Incident light (direct and sky) per element.
+    pub incident: &'a (dyn Fn(usize) -> Vec3 + Sync),
+}
+
+/// The irradiance of other right-hand sides (light groups' exitance and incident light) by the
+/// very steps `schedule` of a solve, each sweep the same linear map, all sides through each sweep's
+/// one gather (`gather` takes every side's patch radiosities): sides that sum to the solve's give
+/// irradiances that sum to its (up to the clamp at zero, which acts only where an over-relaxed
+/// step would make radiosity negative), and one that equals it gives the same bits. An empty
+/// schedule (no gather) gives the incident light.
 pub fn replay(
     texels: &Texels,
-    gather: &(dyn Fn(&[DVec3]) -> Vec<DVec3> + Sync),
-    exitance: &(dyn Fn(usize) -> DVec3 + Sync),
-    incident: &(dyn Fn(usize) -> Vec3 + Sync),
+    gather: &(dyn Fn(&[Vec<DVec3>]) -> Vec<Vec<DVec3>> + Sync),
+    sides: &[Side],
     schedule: &[Step],
-) -> Vec<Vec3> {
+) -> Vec<Vec<Vec3>> {
     let n = texels.elements.len();
     if schedule.is_empty() {
-        return (0..n).map(incident).collect();
+        return sides.iter().map(|s| (0..n).map(s.incident).collect()).collect();
     }
-    let mut b: Vec<DVec3> = (0..n).map(exitance).collect();
-    let mut h = vec![DVec3::ZERO; n];
-    let mut previous = Vec::new();
+    let mut b: Vec<Vec<DVec3>> = sides.iter().map(|s| (0..n).map(s.exitance).collect()).collect();
+    let mut h: Vec<Vec<DVec3>> = Vec::new();
+    let mut previous: Vec<Vec<DVec3>> = vec![Vec::new(); sides.len()];
     for step in schedule {
-        let pb = patch_means(texels, &b);
+        let pb: Vec<Vec<DVec3>> = b.iter().map(|b| patch_means(texels, b)).collect();
         drop(std::mem::take(&mut h));
         h = gather(&pb);
-        h.par_iter_mut().enumerate().for_each(|(k, h)| *h += incident(k).as_dvec3());
-        let next = |k: usize| exitance(k) + texels.elements[k].albedo.as_dvec3() * h[k];
-        match *step {
-            Step::Plain => b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k)),
-            Step::ChebyshevStart => {
-                previous = b.clone();
-                b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
+        for (((s, h), b), previous) in sides.iter().zip(&mut h).zip(&mut b).zip(&mut previous) {
+            h.par_iter_mut().enumerate().for_each(|(k, h)| *h += (s.incident)(k).as_dvec3());
+            let h = &*h;
+            let next = |k: usize| (s.exitance)(k) + texels.elements[k].albedo.as_dvec3() * h[k];
+            match *step {
+                Step::Plain => b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k)),
+                Step::ChebyshevStart => {
+                    *previous = b.clone();
+                    b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
+                }
+                Step::Weighted(w) => {
+                    b.par_iter_mut().zip(previous.par_iter_mut()).with_min_len(256).enumerate().for_each(
+                        |(k, (b, p))| {
+                            let x = (next(k) * w + *p * (1.0 - w)).max(DVec3::ZERO);
+                            *p = *b;
+                            *b = x;
+                        },
+                    )
+                }
+                Step::Extrapolated(f) => b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| {
+                    let x = next(k);
+                    *b = (x + (x - *b) * f).max(DVec3::ZERO)
+                }),
             }
-            Step::Weighted(w) => {
-                b.par_iter_mut().zip(previous.par_iter_mut()).with_min_len(256).enumerate().for_each(|(k, (b, p))| {
-                    let x = (next(k) * w + *p * (1.0 - w)).max(DVec3::ZERO);
-                    *p = *b;
-                    *b = x;
-                })
-            }
-            Step::Extrapolated(f) => b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| {
-                let x = next(k);
-                *b = (x + (x - *b) * f).max(DVec3::ZERO)
-            }),
         }
     }
-    h.iter().map(|v| v.as_vec3()).collect()
+    h.iter().map(|h| h.iter().map(|v| v.as_vec3()).collect()).collect()
 }
 
 /// The Chebyshev semi-iteration (Golub and Varga 1961) for B = E + M·B where M's eigenvalues lie in

@@ -539,6 +539,61 @@ impl<'a> Caster<'a> {
         h
     }
 
+    /// [`Caster::gather_all`] for several right-hand sides at once (light groups): each row is
+    /// decoded once and summed into every side, each in the same order as its own gather, so each
+    /// side's irradiance is bit for bit what `gather_all` gives it.
+    pub fn gather_all_many(&self, rows: &Rows, patch_b: &[Vec<DVec3>]) -> Vec<Vec<DVec3>> {
+        let (n, k) = (self.texels.elements.len(), patch_b.len());
+        let interpolated = |e: usize| matches!(rows.anchors.get(e), Some(Some(_)));
+        let mut flat = vec![DVec3::ZERO; n * k];
+        if k == 0 {
+            return Vec::new();
+        }
+        let into = |row: RowEntries, out: &mut [DVec3]| {
+            for (p, w) in row {
+                for (o, pb) in out.iter_mut().zip(patch_b) {
+                    *o += pb[p as usize] * w as f64;
+                }
+            }
+        };
+        flat.par_chunks_mut(k).with_min_len(64).enumerate().for_each(|(e, h)| {
+            if interpolated(e) {
+                return;
+            }
+            match rows.row(e) {
+                Some(row) => into(row, h),
+                None => self.with_row(e, |bytes, _, _, _| into(RowEntries::new(bytes), h)),
+            }
+            // Tinted entries are always kept: a row cast again leaves its own aside.
+            for (o, pb) in h.iter_mut().zip(patch_b) {
+                *o = rows.tinted_gather(e, pb) + *o;
+            }
+        });
+        if rows.interpolated > 0 {
+            for e in 0..n {
+                if let Some(a) = rows.anchors[e] {
+                    for g in 0..k {
+                        flat[e * k + g] = (0..4).map(|j| flat[a.at[j] as usize * k + g] * a.w[j] as f64).sum::<DVec3>();
+                    }
+                }
+            }
+        }
+        if !rows.emitter_rows.is_empty() {
+            flat.par_chunks_mut(k).with_min_len(64).enumerate().for_each(|(e, h)| {
+                let mut sums = vec![DVec3::ZERO; k];
+                match rows.emitter_row(e) {
+                    Some(row) => into(row, &mut sums),
+                    None => self.with_emitter_row(e, |bytes, _, _, _| into(RowEntries::new(bytes), &mut sums)),
+                }
+                for ((o, s), pb) in h.iter_mut().zip(sums).zip(patch_b) {
+                    *o += s;
+                    *o += rows.tinted_emitter_gather(e, pb);
+                }
+            });
+        }
+        (0..k).map(|g| (0..n).map(|e| flat[e * k + g]).collect()).collect()
+    }
+
     /// Element `e`'s gather of `patch_b` through its kept row, or its row cast again where it was
     /// not kept.
     pub(super) fn gather_own(&self, rows: &Rows, e: usize, patch_b: &[DVec3]) -> DVec3 {
