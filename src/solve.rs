@@ -234,6 +234,9 @@ pub fn solve(
     Solution { radiosity, irradiance, sweeps, last_change, residual, converged, note, schedule }
 }
 
+/// A gather of several right-hand sides at once: each side's patch radiosities → its irradiance.
+pub type GatherMany<'a> = dyn Fn(&[Vec<DVec3>]) -> Vec<Vec<DVec3>> + Sync + 'a;
+
 /// A right-hand side of the system: per element its exitance and its incident light.
 pub struct Side<'a> {
     /// Exitance (π × emission) per element.
@@ -248,12 +251,7 @@ pub struct Side<'a> {
 /// irradiances that sum to its (up to the clamp at zero, which acts only where an over-relaxed
 /// step would make radiosity negative), and one that equals it gives the same bits. An empty
 /// schedule (no gather) gives the incident light.
-pub fn replay(
-    texels: &Texels,
-    gather: &(dyn Fn(&[Vec<DVec3>]) -> Vec<Vec<DVec3>> + Sync),
-    sides: &[Side],
-    schedule: &[Step],
-) -> Vec<Vec<Vec3>> {
+pub fn replay(texels: &Texels, gather: &GatherMany, sides: &[Side], schedule: &[Step]) -> Vec<Vec<Vec3>> {
     let n = texels.elements.len();
     if schedule.is_empty() {
         return sides.iter().map(|s| (0..n).map(s.incident).collect()).collect();
