@@ -8,7 +8,8 @@
 //! through the very steps of the full solve ([`crate::solve::replay`]: the same sweeps, the same
 //! extrapolation and Chebyshev weights), so the groups of a material sum to its full lightmap
 //! (to float rounding, and where no over-relaxed step was clamped at zero), and a group that holds
-//! every source gives the full lightmap's bits.
+//! every source gives the full lightmap's bits. Groups share each sweep's gather
+//! ([`crate::formfactor::Caster::gather_all_many`]): every row is decoded once for all of them.
 //!
 //! By default every shining `KHR_lights_punctual` light is a group (named by the light; the nodes
 //! that place one light share it), every emissive material that some primitive uses is a group
