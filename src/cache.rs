@@ -434,7 +434,7 @@ impl Memo {
 
 /// The unwrap and the texels made ready for the gather (relocated, patches split by visibility,
 /// covered ones marked): geometry alone decides them. Their reflectance, emission and
-/// transmittance are the bake's own, taken from a fresh rasterization ([`Geometry::adopt`]).
+/// transmittance are the bake's own, taken from a fresh rasterization ([`adopt`]).
 #[derive(serde::Serialize, serde::Deserialize)]
 pub struct Geometry {
     /// Lightmap UVs and atlases.
