@@ -147,6 +147,8 @@ pub fn solve(
     let mut rate = Rate::default();
     let reflects = texels.elements.iter().any(|e| e.albedo.max_element() > 0.0);
     let mut chebyshev: Option<Chebyshev> = None;
+    // The iterate before the current one, once the Chebyshev semi-iteration runs.
+    let mut previous = Vec::new();
     let mut schedule = Vec::new();
     loop {
         let pb = patch_means(texels, &b);
@@ -183,31 +185,20 @@ pub fn solve(
             residual = residual_now;
             f
         };
-        if let Some(cheb) = chebyshev.as_mut() {
-            let w = cheb.next_weight();
-            schedule.push(Step::Weighted(w));
-            b.par_iter_mut().zip(cheb.previous.par_iter_mut()).with_min_len(256).enumerate().for_each(|(k, (b, p))| {
-                let x = (next(k) * w + *p * (1.0 - w)).max(DVec3::ZERO);
-                *p = *b;
-                *b = x;
-            });
+        let step = if let Some(cheb) = chebyshev.as_mut() {
+            Step::Weighted(cheb.next_weight())
         } else if let Some(sigma) = rate.chebyshev_sigma(sweeps) {
             // The rate has been read off three sweeps: from here each sweep is a step of the
             // Chebyshev semi-iteration on [−σ, σ] (this sweep the plain one it starts from).
-            let previous = b.clone();
-            b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
-            chebyshev = Some(Chebyshev { sigma, weight: 1.0, previous });
-            schedule.push(Step::ChebyshevStart);
+            chebyshev = Some(Chebyshev { sigma, weight: 1.0 });
+            Step::ChebyshevStart
         } else if f == DVec3::ZERO {
-            b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
-            schedule.push(Step::Plain);
+            Step::Plain
         } else {
-            schedule.push(Step::Extrapolated(f));
-            b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| {
-                let x = next(k);
-                *b = (x + (x - *b) * f).max(DVec3::ZERO)
-            });
-        }
+            Step::Extrapolated(f)
+        };
+        step.apply(&mut b, &mut previous, next);
+        schedule.push(step);
         if !residual.is_finite() || b.iter().any(|v| !v.is_finite()) {
             note = Some("the iteration diverged".to_string());
             break;
@@ -232,6 +223,31 @@ pub fn solve(
     drop(b);
     let irradiance = h.iter().map(|v| v.as_vec3()).collect();
     Solution { radiosity, irradiance, sweeps, last_change, residual, converged, note, schedule }
+}
+
+impl Step {
+    /// Applies the step to radiosity `b` given `next(k)` = E + ρ·H of element k (`previous`: the
+    /// iterate before `b`, kept by the Chebyshev steps).
+    fn apply(self, b: &mut Vec<DVec3>, previous: &mut Vec<DVec3>, next: impl Fn(usize) -> DVec3 + Sync) {
+        match self {
+            Step::Plain => b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k)),
+            Step::ChebyshevStart => {
+                *previous = b.clone();
+                b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
+            }
+            Step::Weighted(w) => {
+                b.par_iter_mut().zip(previous.par_iter_mut()).with_min_len(256).enumerate().for_each(|(k, (b, p))| {
+                    let x = (next(k) * w + *p * (1.0 - w)).max(DVec3::ZERO);
+                    *p = *b;
+                    *b = x;
+                })
+            }
+            Step::Extrapolated(f) => b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| {
+                let x = next(k);
+                *b = (x + (x - *b) * f).max(DVec3::ZERO)
+            }),
+        }
+    }
 }
 
 /// A gather of several right-hand sides at once: each side's patch radiosities → its irradiance.
@@ -267,26 +283,7 @@ pub fn replay(texels: &Texels, gather: &GatherMany, sides: &[Side], schedule: &[
             h.par_iter_mut().enumerate().for_each(|(k, h)| *h += (s.incident)(k).as_dvec3());
             let h = &*h;
             let next = |k: usize| (s.exitance)(k) + texels.elements[k].albedo.as_dvec3() * h[k];
-            match *step {
-                Step::Plain => b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k)),
-                Step::ChebyshevStart => {
-                    *previous = b.clone();
-                    b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| *b = next(k));
-                }
-                Step::Weighted(w) => {
-                    b.par_iter_mut().zip(previous.par_iter_mut()).with_min_len(256).enumerate().for_each(
-                        |(k, (b, p))| {
-                            let x = (next(k) * w + *p * (1.0 - w)).max(DVec3::ZERO);
-                            *p = *b;
-                            *b = x;
-                        },
-                    )
-                }
-                Step::Extrapolated(f) => b.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, b)| {
-                    let x = next(k);
-                    *b = (x + (x - *b) * f).max(DVec3::ZERO)
-                }),
-            }
+            step.apply(b, previous, next);
         }
     }
     h.iter().map(|h| h.iter().map(|v| v.as_vec3()).collect()).collect()
@@ -299,8 +296,6 @@ struct Chebyshev {
     sigma: f64,
     /// The last weight used (1 for the plain sweep the iteration starts from).
     weight: f64,
-    /// The iterate before the current one.
-    previous: Vec<DVec3>,
 }
 
 impl Chebyshev {

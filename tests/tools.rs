@@ -439,6 +439,22 @@ fn picture_difference(a: &image::RgbImage, b: &image::RgbImage) -> (f64, f64, u8
     (mean(a), mean(b), d[d.len() / 2], d[d.len() * 99 / 100])
 }
 
+/// Blender 3.4 rendering the bake `out` through tools/blender_preview.py into `png`.
+fn preview_render(out: &Path, png: &Path, extra: &[&str], what: &str) -> Output {
+    run_limited(
+        Command::new("blender")
+            .args(["-b", "--factory-startup", "--python"])
+            .arg(repo().join("tools/blender_preview.py"))
+            .arg("--")
+            .arg(out)
+            .arg("--render")
+            .arg(png)
+            .args(extra),
+        what,
+        TOOL_LIMIT,
+    )
+}
+
 fn blender_3_4_renders_the_wired_lightmaps_like_preview_png() {
     // Automatic camera, the file's camera (perspective with a parent, and an aspect ratio of 1),
     // base colour and emissive textures, a fully metallic default material, a tinted pane the
@@ -461,17 +477,7 @@ fn blender_3_4_renders_the_wired_lightmaps_like_preview_png() {
         }
         seen.insert(name.clone());
         let render = dir.path().join(format!("{}.png", out.parent().unwrap().file_name().unwrap().to_string_lossy()));
-        let o = run_limited(
-            Command::new("blender")
-                .args(["-b", "--factory-startup", "--python"])
-                .arg(repo().join("tools/blender_preview.py"))
-                .arg("--")
-                .arg(out)
-                .arg("--render")
-                .arg(&render),
-            &format!("Blender preview render of {name}"),
-            TOOL_LIMIT,
-        );
+        let o = preview_render(out, &render, &[], &format!("Blender preview render of {name}"));
         assert!(o.status.success() && render.is_file(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
         let ours = image::open(out.parent().unwrap().join("preview.png")).unwrap().to_rgb8();
         let theirs = image::open(&render).unwrap().to_rgb8();
@@ -492,17 +498,11 @@ fn blender_3_4_renders_the_wired_lightmaps_like_preview_png() {
         for g in report["light_groups"].as_array().into_iter().flatten() {
             let group = g["name"].as_str().unwrap();
             let dimmed = dir.path().join(format!("{group}-off.png"));
-            let o = run_limited(
-                Command::new("blender")
-                    .args(["-b", "--factory-startup", "--python"])
-                    .arg(repo().join("tools/blender_preview.py"))
-                    .arg("--")
-                    .arg(out)
-                    .arg("--render")
-                    .arg(&dimmed)
-                    .args(["--group", &format!("{group}=0")]),
+            let o = preview_render(
+                out,
+                &dimmed,
+                &["--group", &format!("{group}=0")],
                 &format!("Blender render of {name} without {group}"),
-                TOOL_LIMIT,
             );
             assert!(o.status.success(), "{name} without {group}: {}", String::from_utf8_lossy(&o.stderr));
             let (_, m_off, _, _) = picture_difference(&ours, &image::open(&dimmed).unwrap().to_rgb8());

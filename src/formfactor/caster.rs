@@ -488,16 +488,14 @@ impl<'a> Caster<'a> {
     /// encoding, its entry count, what else the hemicube saw and its tinted entries (patches seen
     /// through transmissive surfaces).
     pub fn with_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, Seen, &[(u32, DVec3)]) -> R) -> R {
-        let mut f = Some(f);
-        if let Some(r) = self.memo.and_then(|m| {
-            m.with(crate::cache::Kind::Hemicube, e, |rec| {
+        let kind = crate::cache::Kind::Hemicube;
+        if let Some(m) = self.memo.filter(|m| m.has(kind, e)) {
+            let r = m.with(kind, e, |rec| {
                 let (bytes, entries, seen, tinted) = crate::cache::read_hemicube(rec);
-                f.take().map(|f| f(bytes, entries, seen, &tinted))
-            })
-        }) {
-            return r.expect("called once");
+                f(bytes, entries, seen, &tinted)
+            });
+            return r.expect("the cache holds it");
         }
-        let f = f.expect("not called");
         self.encoded(
             HEMICUBE_MANTISSA,
             |sums, tinted| self.cast(e, |p, w| sums.add(p, w), |p, w| tinted.push((p, w))),

@@ -202,16 +202,14 @@ impl Caster<'_> {
     /// row; `f` is handed the encoding, its entry count, the shadow rays cast and the tinted
     /// entries (emitter texels seen through transmissive surfaces).
     pub fn with_emitter_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, u64, &[(u32, DVec3)]) -> R) -> R {
-        let mut f = Some(f);
-        if let Some(r) = self.memo.and_then(|m| {
-            m.with(crate::cache::Kind::Emitters, e, |rec| {
+        let kind = crate::cache::Kind::Emitters;
+        if let Some(m) = self.memo.filter(|m| m.has(kind, e)) {
+            let r = m.with(kind, e, |rec| {
                 let (bytes, entries, rays, tinted) = crate::cache::read_emitter(rec);
-                f.take().map(|f| f(bytes, entries, rays, &tinted))
-            })
-        }) {
-            return r.expect("called once");
+                f(bytes, entries, rays, &tinted)
+            });
+            return r.expect("the cache holds it");
         }
-        let f = f.expect("not called");
         self.encoded(
             EMITTER_MANTISSA,
             |sums, tinted| self.sample(e, |p, w| sums.add(p, w), |p, w| tinted.push((p, w))),
