@@ -13,6 +13,7 @@ use crate::trace::Tracer;
 use crate::unwrap::{self, Unwrap, UnwrapMode, UnwrapSettings};
 use crate::Error;
 use glam::{DVec3, Vec3};
+use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -1432,14 +1433,14 @@ fn write_all(baked: &mut Baked, dir: &Path, settings: &Settings, t: Instant) -> 
     };
     crate::export::write(&baked.scene, &plan, dir)?;
     // After the document: a re-baked input's old lightmaps are copied with it and must be replaced.
-    for (lm, file) in baked.lightmaps.iter().zip(&baked.lightmap_files) {
-        lightmap::write_exr(lm, &dir.join(file))?;
-    }
-    for g in &baked.groups {
-        for (lm, file) in g.lightmaps.iter().zip(&g.files) {
-            lightmap::write_exr(lm, &dir.join(file))?;
-        }
-    }
+    // Every file is encoded on its own (a level has hundreds): in parallel, the same bytes.
+    let files: Vec<(&Lightmap, &String)> = baked
+        .lightmaps
+        .iter()
+        .zip(&baked.lightmap_files)
+        .chain(baked.groups.iter().flat_map(|g| g.lightmaps.iter().zip(&g.files)))
+        .collect();
+    files.par_iter().try_for_each(|(lm, file)| lightmap::write_exr(lm, &dir.join(file)))?;
     if settings.web {
         baked.report.web = Some(write_web(baked, dir, &stem, settings.glb)?);
     }
