@@ -9,7 +9,6 @@ use crate::scene::Scene;
 pub use crate::texel::{barycentric, barycentric_unclamped, for_each_covered, texel_overlap, texel_piece};
 use crate::unwrap::Unwrap;
 use glam::{Vec2, Vec3};
-use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// A radiosity element: one lightmap texel's piece of surface.
@@ -106,25 +105,40 @@ struct Claim {
 pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
     let mut t = Texels::default();
     let transmits = scene.materials.iter().any(|m| m.transmits());
-    // Atlases are rasterized on their own (a level has hundreds), in parallel, and joined in
-    // order: element and patch numbers are the same as one after another.
-    let parts: Vec<AtlasTexels> = (0..unwrap.atlases.len())
-        .into_par_iter()
-        .map(|ai| atlas_texels(scene, unwrap, ai, patch_size, transmits))
-        .collect();
-    t.elements.reserve_exact(parts.iter().map(|p| p.elements.len()).sum());
+    let mut patch_of: HashMap<(u32, u32, u32, u32), u32> = HashMap::new();
     let mut patch_members: Vec<Vec<u32>> = Vec::new();
-    for part in parts {
-        let (e0, p0) = (t.elements.len() as u32, patch_members.len() as u32);
-        t.elements.extend(part.elements.into_iter().map(|mut el| {
-            el.patch += p0;
-            el
-        }));
-        t.transmittance.extend(part.transmittance);
-        t.emitter_pieces.extend(part.emitter_pieces.into_iter().map(|(e, p)| (e + e0, p)));
-        t.squeezed_pieces.extend(part.squeezed_pieces.into_iter().map(|(e, p)| (e + e0, p)));
-        patch_members.extend(part.patch_members.into_iter().map(|m| m.into_iter().map(|e| e + e0).collect()));
-        t.grids.push(part.grid.into_iter().map(|e| if e == u32::MAX { e } else { e + e0 }).collect());
+    for (ai, atlas) in unwrap.atlases.iter().enumerate() {
+        let (w, h) = (atlas.width, atlas.height);
+        let (claims, mut pieces, mut squeezed) = claim_texels(scene, unwrap, atlas);
+        let mut grid = vec![u32::MAX; (w * h) as usize];
+        for y in 0..h {
+            for x in 0..w {
+                let Some(cl) = &claims[(y * w + x) as usize] else {
+                    continue;
+                };
+                let (mut el, tau) = element_of(scene, unwrap, ai, cl, x, y);
+                if transmits {
+                    t.transmittance.push(tau);
+                }
+                let key = (ai as u32, el.chart, x / patch_size.max(1), y / patch_size.max(1));
+                let next = patch_of.len() as u32;
+                el.patch = *patch_of.entry(key).or_insert(next);
+                if el.patch as usize == patch_members.len() {
+                    patch_members.push(Vec::new());
+                }
+                let ei = t.elements.len() as u32;
+                if let Some(list) = pieces.remove(&(y * w + x)) {
+                    t.emitter_pieces.extend(list.into_iter().map(|p| (ei, p)));
+                }
+                if let Some(list) = squeezed.remove(&(y * w + x)) {
+                    t.squeezed_pieces.extend(list.into_iter().map(|p| (ei, p)));
+                }
+                patch_members[el.patch as usize].push(ei);
+                grid[(y * w + x) as usize] = ei;
+                t.elements.push(el);
+            }
+        }
+        t.grids.push(grid);
     }
     t.patch_start.push(0);
     for members in &patch_members {
@@ -135,59 +149,6 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
     // Pushed one by one, the elements' capacity doubled past their count (up to half again their
     // size): trimmed before the rows are allocated.
     t.elements.shrink_to_fit();
-    t
-}
-
-/// One atlas's part of [`Texels`], its element and patch numbers counted from 0.
-struct AtlasTexels {
-    elements: Vec<Element>,
-    transmittance: Vec<Vec3>,
-    grid: Vec<u32>,
-    patch_members: Vec<Vec<u32>>,
-    emitter_pieces: Vec<(u32, Vec<Vec3>)>,
-    squeezed_pieces: Vec<(u32, SqueezedPiece)>,
-}
-
-fn atlas_texels(scene: &Scene, unwrap: &Unwrap, ai: usize, patch_size: u32, transmits: bool) -> AtlasTexels {
-    let atlas = &unwrap.atlases[ai];
-    let (w, h) = (atlas.width, atlas.height);
-    let (claims, mut pieces, mut squeezed) = claim_texels(scene, unwrap, atlas);
-    let mut t = AtlasTexels {
-        elements: Vec::new(),
-        transmittance: Vec::new(),
-        grid: vec![u32::MAX; (w * h) as usize],
-        patch_members: Vec::new(),
-        emitter_pieces: Vec::new(),
-        squeezed_pieces: Vec::new(),
-    };
-    let mut patch_of: HashMap<(u32, u32, u32), u32> = HashMap::new();
-    for y in 0..h {
-        for x in 0..w {
-            let Some(cl) = &claims[(y * w + x) as usize] else {
-                continue;
-            };
-            let (mut el, tau) = element_of(scene, unwrap, ai, cl, x, y);
-            if transmits {
-                t.transmittance.push(tau);
-            }
-            let key = (el.chart, x / patch_size.max(1), y / patch_size.max(1));
-            let next = patch_of.len() as u32;
-            el.patch = *patch_of.entry(key).or_insert(next);
-            if el.patch as usize == t.patch_members.len() {
-                t.patch_members.push(Vec::new());
-            }
-            let ei = t.elements.len() as u32;
-            if let Some(list) = pieces.remove(&(y * w + x)) {
-                t.emitter_pieces.extend(list.into_iter().map(|p| (ei, p)));
-            }
-            if let Some(list) = squeezed.remove(&(y * w + x)) {
-                t.squeezed_pieces.extend(list.into_iter().map(|p| (ei, p)));
-            }
-            t.patch_members[el.patch as usize].push(ei);
-            t.grid[(y * w + x) as usize] = ei;
-            t.elements.push(el);
-        }
-    }
     t
 }
 
