@@ -273,7 +273,7 @@ impl<'a> RowEntries<'a> {
     }
 
     /// 57 or more bits from the current position on (zeros past the end).
-    #[inline]
+    #[inline(always)]
     fn peek(&self) -> u64 {
         let b = self.pos >> 3;
         let word = match self.bytes.get(b..b + 8) {
@@ -292,7 +292,7 @@ impl<'a> RowEntries<'a> {
 impl Iterator for RowEntries<'_> {
     type Item = (u32, f32);
 
-    #[inline]
+    #[inline(always)]
     fn next(&mut self) -> Option<(u32, f32)> {
         if self.left == 0 {
             return None;

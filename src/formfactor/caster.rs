@@ -7,7 +7,7 @@ use crate::raster::{Element, Texels};
 use crate::rows::{encode_row_with, RowEntries, Scratch, HEMICUBE_MANTISSA};
 use crate::trace::{Hit, Tracer, MAX_PANES};
 use crate::unwrap::Unwrap;
-use glam::{DVec3, Vec2, Vec3};
+use glam::{DVec3, Vec2, Vec3, Vec3A};
 use rayon::prelude::*;
 
 /// An element's hemicube placement: ray origin and the frame that maps hemicube directions to world.
@@ -511,10 +511,11 @@ impl<'a> Caster<'a> {
     pub fn gather_all(&self, rows: &Rows, patch_b: &[DVec3]) -> Vec<DVec3> {
         let n = self.texels.elements.len();
         let interpolated = |e: usize| matches!(rows.anchors.get(e), Some(Some(_)));
+        let pb = compact(patch_b);
         let mut h: Vec<DVec3> = (0..n)
             .into_par_iter()
             .with_min_len(256)
-            .map(|e| if interpolated(e) { DVec3::ZERO } else { self.gather_own(rows, e, patch_b) })
+            .map(|e| if interpolated(e) { DVec3::ZERO } else { self.gather_own(rows, e, patch_b, &pb) })
             .collect();
         if rows.interpolated > 0 {
             // In place: anchors cast their own hemicubes, they are never interpolated themselves.
@@ -525,7 +526,7 @@ impl<'a> Caster<'a> {
             }
         }
         if !rows.emitter_rows.is_empty() {
-            let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + patch_b[p as usize] * w as f64);
+            let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + term(&pb, p, w));
             h.par_iter_mut().with_min_len(256).enumerate().for_each(|(e, h)| {
                 *h += match rows.emitter_row(e) {
                     Some(row) => sum(row),
@@ -547,10 +548,11 @@ impl<'a> Caster<'a> {
         if k == 0 {
             return Vec::new();
         }
+        let compacted: Vec<Vec<Vec3A>> = patch_b.iter().map(|b| compact(b)).collect();
         let into = |row: RowEntries, out: &mut [DVec3]| {
             for (p, w) in row {
-                for (o, pb) in out.iter_mut().zip(patch_b) {
-                    *o += pb[p as usize] * w as f64;
+                for (o, pb) in out.iter_mut().zip(&compacted) {
+                    *o += term(pb, p, w);
                 }
             }
         };
@@ -592,10 +594,10 @@ impl<'a> Caster<'a> {
         (0..k).map(|g| (0..n).map(|e| flat[e * k + g]).collect()).collect()
     }
 
-    /// Element `e`'s gather of `patch_b` through its kept row, or its row cast again where it was
-    /// not kept.
-    pub(super) fn gather_own(&self, rows: &Rows, e: usize, patch_b: &[DVec3]) -> DVec3 {
-        let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + patch_b[p as usize] * w as f64);
+    /// Element `e`'s gather of the patch radiosities (`pb` their [`compact`] copy) through its kept
+    /// row, or its row cast again where it was not kept.
+    pub(super) fn gather_own(&self, rows: &Rows, e: usize, patch_b: &[DVec3], pb: &[Vec3A]) -> DVec3 {
+        let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + term(pb, p, w));
         // Tinted entries are always kept: a row cast again leaves its own aside.
         rows.tinted_gather(e, patch_b)
             + match rows.row(e) {
@@ -603,6 +605,20 @@ impl<'a> Caster<'a> {
                 None => self.with_row(e, |bytes, _, _, _| sum(RowEntries::new(bytes))),
             }
     }
+}
+
+/// Patch radiosities as the rows' sums read them: in single precision, 16 bytes a patch, so that
+/// a level's patches (117,475 on pandora: 1.9 MB instead of 2.8) stay nearer the cores' caches
+/// while a row's entries jump between them; each product and the sum are still taken in double
+/// precision. A sweep's gather is bound by these loads: 0.25 → 0.17 s a sweep on pandora.
+pub(crate) fn compact(patch_b: &[DVec3]) -> Vec<Vec3A> {
+    patch_b.iter().map(|b| b.as_vec3a()).collect()
+}
+
+/// A row entry's share of the gather.
+#[inline(always)]
+fn term(pb: &[Vec3A], p: u32, w: f32) -> DVec3 {
+    pb[p as usize].as_dvec3() * w as f64
 }
 
 /// Sums entries of the same patch (in the order they came: the same sums whatever the thread),

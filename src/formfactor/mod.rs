@@ -460,10 +460,11 @@ impl HemicubePass<'_, '_> {
         let caster = self.caster;
         let mut h = vec![DVec3::ZERO; cast.len()];
         for _ in 0..ESTIMATE_SWEEPS {
+            let compact = caster::compact(&pb);
             h.par_iter_mut().with_min_len(256).zip(cast).for_each(|(h, &e)| {
                 // A row a memory limit left out is cast again, as the solve does: the estimate, and
                 // so the lightmaps, do not depend on which rows were kept.
-                let gathered = caster.gather_own(out, e, &pb);
+                let gathered = caster.gather_own(out, e, &pb, &compact);
                 *h = gathered + sky(e);
             });
             let mut sums = vec![(DVec3::ZERO, 0.0f64); np];
