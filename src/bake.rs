@@ -74,6 +74,10 @@ pub struct Settings {
     pub cache: crate::cache::Location,
     /// Also bake one lightmap set per light group (see [`crate::groups`]).
     pub light_groups: bool,
+    /// A bake split across machines: this run's part (see [`crate::shard`]). Left out of the
+    /// report: a merged bake's is the same as one bake's.
+    #[serde(skip)]
+    pub split: Option<formfactor::Split>,
 }
 
 /// How emissive surfaces are gathered.
@@ -263,6 +267,7 @@ impl Default for Settings {
             emitter_sampling: EmitterSampling::Auto,
             cache: crate::cache::Location::Beside,
             light_groups: false,
+            split: None,
         }
     }
 }
@@ -389,11 +394,11 @@ pub fn bake_in_memory(input: &Path, settings: &Settings) -> Result<Baked, Error>
 /// [`bake_in_memory`], reporting the plan and each stage to `obs`.
 pub fn bake_in_memory_with(input: &Path, settings: &Settings, obs: &dyn Observer) -> Result<Baked, Error> {
     let crate::cache::Location::Dir(dir) = &settings.cache else {
-        return bake_stages(input, settings, obs, true, None);
+        return bake_stages(input, settings, obs, true, None, None).map(Stages::baked);
     };
     let dir = absolute(dir);
     let io = CacheIo { read: dir.clone(), write: sibling(&dir, "tmp") };
-    let baked = bake_stages(input, settings, obs, true, Some(&io));
+    let baked = bake_stages(input, settings, obs, true, Some(&io), None).map(Stages::baked);
     finish_cache(&io, &dir, baked.is_ok()).map_err(|m| out_err(&dir, m))?;
     baked
 }
@@ -424,7 +429,8 @@ fn bake_stages(
     obs: &dyn Observer,
     keep_rows: bool,
     cache_io: Option<&CacheIo>,
-) -> Result<Baked, Error> {
+    shards: Option<&Path>,
+) -> Result<Stages, Error> {
     let mut clock = Clock::start();
     obs.stage("load", 0);
     let scene = load_scene(input)?;
@@ -432,7 +438,10 @@ fn bake_stages(
     let mut light = lighting(&scene, input, settings)?;
     // Reading the cache counts as the unwrap's time: on a hit it is what the unwrap becomes.
     clock.restart();
-    let mut cache = open_cache(&scene, input, settings, cache_io)?;
+    let mut cache = match (settings.split, shards) {
+        (Some(split), Some(dir)) => Some(open_shards(&scene, input, settings, split, dir, cache_io)?),
+        _ => open_cache(&scene, input, settings, cache_io)?,
+    };
     if let (Some(c), Some(io)) = (&cache, cache_io) {
         light.plan.effects.push(crate::cache::plan_effect(c.opened.state, &c.opened.why, &io.read));
     }
@@ -484,7 +493,25 @@ fn bake_stages(
         caster.memo = Some(&c.opened.memo);
     }
     let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
-    let mut rows = form_factors(&caster, &direct, gather, budget, settings, obs);
+    let lighting = crate::shard::lighting(&texels, &direct, settings, unwrap.level);
+    if let (Some((theirs, first)), Some(_)) = (cache.as_ref().and_then(|c| c.lighting.as_ref()), settings.split) {
+        if *theirs != lighting {
+            let why = "was cast under other light, materials or interpolation settings than this run";
+            return Err(Error::Input { path: PathBuf::from(first), message: why.into() });
+        }
+    }
+    let (mut rows, stopped) = form_factors(&caster, &direct, gather, budget, settings, obs)
+        .map_err(|message| Error::Input { path: shards.map_or(input.to_path_buf(), Path::to_path_buf), message })?;
+    if let (Some(stopped), Some(dir), Some(c), Some(formfactor::Split::Shard { index, count, .. })) =
+        (stopped, shards, cache.as_ref(), settings.split)
+    {
+        let geometry = (stopped.round == 0).then_some((&unwrap, &texels));
+        let out = crate::shard::Written { dir, key: &c.key, input, lighting: &lighting, geometry, index, count };
+        (clock.timings.form_factors, clock.peaks.form_factors) = clock.lap();
+        let report =
+            crate::shard::write(&out, &c.opened.memo, &rows, &stopped, &clock.timings).map_err(|m| out_err(dir, m))?;
+        return Ok(Stages::Shard(report));
+    }
     let (cache_report, cache_warning) = match cache.as_ref() {
         Some(c) => c.write_rows(writer, &rows, texels.elements.len(), input),
         None => (crate::report::CacheReport { state: "off".into(), why: "--no-cache".into(), bytes: 0 }, None),
@@ -588,7 +615,7 @@ fn bake_stages(
             files: g.files.clone(),
         })
         .collect();
-    Ok(Baked {
+    Ok(Stages::Baked(Box::new(Baked {
         scene,
         unwrap,
         texels,
@@ -601,7 +628,22 @@ fn bake_stages(
         sky_map,
         offset,
         groups,
-    })
+    })))
+}
+
+/// What [`bake_stages`] ends with: a bake, or a shard's rows written.
+enum Stages {
+    Baked(Box<Baked>),
+    Shard(crate::shard::ShardReport),
+}
+
+impl Stages {
+    fn baked(self) -> Baked {
+        match self {
+            Stages::Baked(b) => *b,
+            Stages::Shard(_) => unreachable!("only a shard run stops after its rows"),
+        }
+    }
 }
 
 /// What a light group's solve reads.
@@ -686,6 +728,7 @@ fn open_cache(
             writer: None,
             dir: io.write.clone(),
             unwritten: None,
+            lighting: None,
         }));
     }
     let opened = crate::cache::open(&io.read, &key, input);
@@ -693,7 +736,46 @@ fn open_cache(
         Ok(w) => (Some(w), None),
         Err(m) => (None, Some(m)),
     };
-    Ok(Some(CacheState { opened, key, writer, dir: io.write.clone(), unwritten }))
+    Ok(Some(CacheState { opened, key, writer, dir: io.write.clone(), unwritten, lighting: None }))
+}
+
+/// A split bake's rows so far, in place of the cache: none for round 0's shards; the rounds
+/// before its own for a later shard (which writes no cache); every round for the merge (which
+/// writes the bake cache of them all, unless `--no-cache`). A missing, foreign or corrupt shard
+/// is an error naming it.
+fn open_shards(
+    scene: &Scene,
+    input: &Path,
+    settings: &Settings,
+    split: formfactor::Split,
+    dir: &Path,
+    io: Option<&CacheIo>,
+) -> Result<CacheState, Error> {
+    let key =
+        crate::cache::key(scene, settings).map_err(|message| Error::Input { path: input.to_path_buf(), message })?;
+    let fail = |message: String| Error::Input { path: dir.to_path_buf(), message };
+    let (count, upto) = match split {
+        formfactor::Split::Shard { round, count, .. } => (Some(count), Some(round)),
+        formfactor::Split::Merge => (None, None),
+    };
+    let (opened, lighting) = if upto == Some(0) {
+        (crate::cache::Opened::miss("round 0 reads no shard".into()), None)
+    } else {
+        let shards = crate::cache::read_shards(dir, &key, input, count, upto).map_err(fail)?;
+        if shards.rounds == 0 {
+            return Err(fail("holds no shard: run the shards first (bake --shard I/N)".into()));
+        }
+        (shards.opened, shards.lighting)
+    };
+    let (writer, unwritten, write_dir) = match (split, io) {
+        (formfactor::Split::Merge, Some(io)) => match crate::cache::Writer::new(&io.write) {
+            Ok(w) => (Some(w), None, io.write.clone()),
+            Err(m) => (None, Some(m), io.write.clone()),
+        },
+        // Nothing to write (and nothing to remove where the cache is turned off).
+        _ => (None, None, PathBuf::new()),
+    };
+    Ok(CacheState { opened, key, writer, dir: write_dir, unwritten, lighting })
 }
 
 /// The cache as read, and the one being written.
@@ -705,6 +787,8 @@ struct CacheState {
     dir: PathBuf,
     /// Why it could not be written.
     unwritten: Option<String>,
+    /// With a split bake's shards: what they were cast under, and the first shard's folder.
+    lighting: Option<(String, String)>,
 }
 
 impl CacheState {
@@ -964,10 +1048,13 @@ fn form_factors(
     budget: Option<usize>,
     settings: &Settings,
     obs: &dyn Observer,
-) -> Rows {
+) -> Result<(Rows, Option<formfactor::Stopped>), String> {
     let texels = caster.texels;
     if !gather {
-        return Rows::empty(texels.elements.len());
+        if settings.split.is_some() {
+            return Err("no hemicube gather runs (see the plan): there is nothing to split".into());
+        }
+        return Ok((Rows::empty(texels.elements.len()), None));
     }
     obs.stage("form factors", texels.elements.len() as u64);
     let b0: Vec<Vec3> =
@@ -976,7 +1063,7 @@ fn form_factors(
     let interp =
         formfactor::Interpolate { threshold: i.spread, stride: i.stride, b0: &b0, sky: Vec3::from(settings.sky) };
     let interp = (i.spread > 0.0).then_some(&interp);
-    formfactor::compute(caster, budget, interp, &|n| obs.advance(n))
+    formfactor::compute_split(caster, budget, interp, &|n| obs.advance(n), settings.split)
 }
 
 /// Irradiance from the sky at element `i`. A uniform sky of radiance L gives irradiance π·L through
@@ -1272,6 +1359,38 @@ fn out_err(out: &Path, message: String) -> Error {
     Error::Output { path: out.to_path_buf(), message }
 }
 
+/// Shard `index` of `count` of round `round` of a bake of `input` split across machines: the
+/// front half (load, unwrap, texels, BVH, the same on every machine), then its share of the
+/// round's hemicubes, written into `out/shards/` (see [`crate::shard`]); nothing else of `out` is
+/// touched. The rounds before must be there.
+pub fn shard(
+    input: &Path,
+    out: &Path,
+    settings: &Settings,
+    obs: &dyn Observer,
+) -> Result<crate::shard::ShardReport, Error> {
+    if !matches!(settings.split, Some(formfactor::Split::Shard { .. })) {
+        return Err(out_err(out, "a shard run needs --shard I/N".into()));
+    }
+    let input_abs = std::fs::canonicalize(input)
+        .map_err(|e| Error::Input { path: input.to_path_buf(), message: format!("cannot read: {e}") })?;
+    let dir = absolute(out).join(crate::shard::DIR);
+    if input_abs.starts_with(absolute(out)) {
+        return Err(out_err(
+            out,
+            format!(
+                "is or contains the input's folder; choose another --out so {} is never overwritten",
+                input.display()
+            ),
+        ));
+    }
+    std::fs::create_dir_all(&dir).map_err(|e| out_err(&dir, format!("cannot create: {e}")))?;
+    match bake_stages(input, settings, obs, false, None, Some(&dir))? {
+        Stages::Shard(r) => Ok(r),
+        Stages::Baked(_) => unreachable!("a shard run stops after its rows"),
+    }
+}
+
 /// Bakes `input` and writes the result into the folder `out`, replacing it only once everything
 /// has been written (a failed or interrupted bake leaves an existing `out` as it was).
 pub fn bake(input: &Path, out: &Path, settings: &Settings) -> Result<Report, Error> {
@@ -1325,7 +1444,9 @@ pub fn bake_with(input: &Path, out: &Path, settings: &Settings, obs: &dyn Observ
         }
         e
     };
-    let mut baked = bake_stages(input, settings, obs, false, cache_io.as_ref()).map_err(fail)?;
+    let shards = settings.split.map(|_| out_abs.join(crate::shard::DIR));
+    let mut baked =
+        bake_stages(input, settings, obs, false, cache_io.as_ref(), shards.as_deref()).map_err(fail)?.baked();
     // Writing reads the lightmaps, the scene and its BVH: the rows and the per-texel solution are
     // let go first, so the pictures and encoders do not add to the solve's peak.
     baked.release_solve_data();

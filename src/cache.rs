@@ -186,6 +186,27 @@ struct Manifest {
     key: Key,
     elements: u64,
     files: Vec<FileEntry>,
+    /// A shard's part in a split bake (see [`crate::shard`]); none in a bake cache.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    shard: Option<ShardInfo>,
+}
+
+/// What a shard's manifest says of its part in a split bake.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ShardInfo {
+    /// The round (from 0).
+    pub round: u32,
+    /// Which shard (from 1).
+    pub index: u32,
+    /// Of how many.
+    pub count: u32,
+    /// Texels of the round, all shards together.
+    pub of: u64,
+    /// Texels this shard cast (its share of the round).
+    pub cast: u64,
+    /// The hash of what decides which texels cast ([`crate::shard::lighting`]): every shard of a
+    /// bake and its merge must agree on it.
+    pub lighting: String,
 }
 
 const MAGIC: &[u8; 8] = b"BAKEROWS";
@@ -317,6 +338,43 @@ impl Records {
             }
         }
         Ok(())
+    }
+
+    /// One record file of every record in `files` (shards' files of `kind`), in element order;
+    /// a texel in two of them is an error naming both.
+    fn union(kind: Kind, elements: usize, files: &[(PathBuf, Records)]) -> Result<Records, String> {
+        if files.is_empty() {
+            return Ok(Records::default());
+        }
+        let count: usize = files.iter().map(|f| f.1.len()).sum();
+        let size: usize = files.iter().map(|f| f.1.bytes.len().saturating_sub(HEADER)).sum();
+        let mut out = Vec::with_capacity(HEADER + size);
+        out.extend_from_slice(MAGIC);
+        for w in [FORMAT, kind as u32, elements as u32, count as u32] {
+            out.extend_from_slice(&w.to_le_bytes());
+        }
+        for e in 0..elements {
+            let mut from: Option<&Path> = None;
+            for (path, r) in files {
+                let Some(rec) = r.get(e) else { continue };
+                if let Some(first) = from {
+                    return Err(format!(
+                        "texel {e}'s {} row is in both {} and {} (a duplicated shard)",
+                        match kind {
+                            Kind::Hemicube => "hemicube",
+                            Kind::Emitters => "emitter",
+                        },
+                        first.display(),
+                        path.display()
+                    ));
+                }
+                from = Some(path);
+                out.extend_from_slice(&(e as u32).to_le_bytes());
+                out.extend_from_slice(&(rec.len() as u32).to_le_bytes());
+                out.extend_from_slice(rec);
+            }
+        }
+        Records::parse(out, kind, elements)
     }
 
     #[cfg(test)]
@@ -607,6 +665,141 @@ fn read(dir: &Path, key: &Key, input: &Path) -> Result<(Memo, Geometry, Vec<File
     Ok((memo, geometry, m.files))
 }
 
+/// The shards of a split bake as read and checked ([`read_shards`]).
+pub struct Shards {
+    /// Their rows, as one cache's (a hit), with the geometry.
+    pub opened: Opened,
+    /// Shards per round.
+    pub count: u32,
+    /// Rounds read.
+    pub rounds: u32,
+    /// What every shard was cast under ([`ShardInfo::lighting`]); none where no shard was read.
+    pub lighting: Option<(String, String)>,
+}
+
+/// `round-R.shard-I-of-N`: a shard's folder.
+pub fn shard_name(round: u32, index: u32, count: u32) -> String {
+    format!("round-{round}.shard-{index}-of-{count}")
+}
+
+/// The folder of the split bake's unwrap and prepared texels (written by round 0's first shard).
+pub const SHARD_GEOMETRY: &str = "geometry";
+
+fn parse_shard_name(name: &str) -> Option<(u32, u32, u32)> {
+    let rest = name.strip_prefix("round-")?;
+    let (r, rest) = rest.split_once(".shard-")?;
+    let (i, n) = rest.split_once("-of-")?;
+    Some((r.parse().ok()?, i.parse().ok()?, n.parse().ok()?))
+}
+
+/// A cache message as a shard's: nothing is rebuilt from a shard.
+fn unrebuilt(m: String) -> String {
+    m.trim_end_matches("; rebuilt").to_string()
+}
+
+/// Reads the split bake's shards in `dir` for a bake with `key`: its geometry and every shard of
+/// the rounds before `upto` (a shard of round `upto`), or of every round there is (the merge),
+/// `count` to a round (or as many as the shards say). A missing, duplicated, foreign, stale or
+/// corrupt shard is an error naming it.
+pub fn read_shards(
+    dir: &Path,
+    key: &Key,
+    input: &Path,
+    count: Option<u32>,
+    upto: Option<u32>,
+) -> Result<Shards, String> {
+    let gdir = dir.join(SHARD_GEOMETRY);
+    if !gdir.join("manifest.json").exists() {
+        return Err(format!("{} is missing (round 0's shard 1 writes it)", gdir.display()));
+    }
+    let gm = manifest(&gdir, key, input).map_err(|m| format!("{}: {}", gdir.display(), unrebuilt(m)))?;
+    let g = gm.files.iter().find(|f| f.name == GEOMETRY).ok_or(format!("{} lists no {GEOMETRY}", gdir.display()))?;
+    let geometry: Geometry = postcard::from_bytes(&checked(&gdir, g).map_err(unrebuilt)?)
+        .map_err(|e| format!("{} is corrupt ({e})", gdir.join(GEOMETRY).display()))?;
+    let elements = geometry.texels.elements.len();
+    let mut found: Vec<(u32, u32, u32, PathBuf)> = Vec::new();
+    let listing = std::fs::read_dir(dir).map_err(|e| format!("cannot read {}: {e}", dir.display()))?;
+    for entry in listing.flatten() {
+        let name = entry.file_name().to_string_lossy().to_string();
+        if let Some((r, i, n)) = parse_shard_name(&name) {
+            found.push((r, i, n, entry.path()));
+        }
+    }
+    found.sort();
+    let count = match count {
+        Some(c) => c,
+        None => found.first().map_or(1, |f| f.2),
+    };
+    let rounds = match upto {
+        Some(u) => u,
+        None => found.iter().map(|f| f.0 + 1).max().unwrap_or(0),
+    };
+    if let Some(other) = found.iter().find(|f| f.2 != count && f.0 < rounds) {
+        return Err(format!(
+            "{} is of a {}-way split, the bake {count}-way: shards of two splits are mixed in {}",
+            other.3.display(),
+            other.2,
+            dir.display()
+        ));
+    }
+    let mut lighting: Option<(String, String)> = None;
+    let mut files: [Vec<(PathBuf, Records)>; 2] = [Vec::new(), Vec::new()];
+    for r in 0..rounds {
+        for i in 1..=count {
+            let path = dir.join(shard_name(r, i, count));
+            let name = path.display().to_string();
+            if !path.join("manifest.json").exists() {
+                return Err(format!("{name} is missing: run round {r}'s shard {i} of {count}"));
+            }
+            let m = manifest(&path, key, input).map_err(|m| format!("{name}: {}", unrebuilt(m)))?;
+            match &m.shard {
+                Some(s) if (s.round, s.index, s.count) == (r, i, count) => {}
+                Some(s) => {
+                    return Err(format!(
+                        "{name} says it is round {}'s shard {} of {} (a copied or renamed shard)",
+                        s.round, s.index, s.count
+                    ))
+                }
+                None => return Err(format!("{name} is not a shard (its manifest says no round)")),
+            }
+            let info = m.shard.as_ref().expect("checked above");
+            if m.elements as usize != elements {
+                return Err(format!("{name} is of {} texels, the geometry {elements}", m.elements));
+            }
+            match &lighting {
+                Some((l, first)) if *l != info.lighting => {
+                    return Err(format!("{name} was cast under other light, materials or interpolation than {first}"))
+                }
+                Some(_) => {}
+                None => lighting = Some((info.lighting.clone(), name.clone())),
+            }
+            for (k, kind) in [Kind::Hemicube, Kind::Emitters].into_iter().enumerate() {
+                let Some(f) = m.files.iter().find(|f| f.name == kind.file()) else { continue };
+                let rec = Records::parse(checked(&path, f).map_err(unrebuilt)?, kind, elements)
+                    .map_err(|w| format!("{name}: {w}"))?;
+                files[k].push((path.clone(), rec));
+            }
+        }
+    }
+    let mut memo = Memo::default();
+    for (k, kind) in [Kind::Hemicube, Kind::Emitters].into_iter().enumerate() {
+        let union = Records::union(kind, elements, &files[k])?;
+        files[k].clear();
+        match kind {
+            Kind::Hemicube => memo.hemicube = union.into(),
+            Kind::Emitters => memo.emitters = union.into(),
+        }
+    }
+    let why = format!(
+        "{rounds} round(s) of {count} shard(s) read from {}: {} hemicube and {} emitter row(s)",
+        dir.display(),
+        memo.len(Kind::Hemicube),
+        memo.len(Kind::Emitters)
+    );
+    let opened = Opened { state: "hit", why, memo, geometry: Some(geometry), dir: None, files: Vec::new() };
+    Ok(Shards { opened, count, rounds, lighting })
+}
+
 /// A writer that counts and hashes what goes through it.
 struct Hashed<W: std::io::Write> {
     w: W,
@@ -631,6 +824,7 @@ impl<W: std::io::Write> std::io::Write for Hashed<W> {
 pub struct Writer {
     dir: PathBuf,
     files: Vec<FileEntry>,
+    shard: Option<ShardInfo>,
 }
 
 impl Writer {
@@ -638,7 +832,12 @@ impl Writer {
     pub fn new(dir: &Path) -> Result<Writer, String> {
         let _ = std::fs::remove_dir_all(dir);
         std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-        Ok(Writer { dir: dir.to_path_buf(), files: Vec::new() })
+        Ok(Writer { dir: dir.to_path_buf(), files: Vec::new(), shard: None })
+    }
+
+    /// The folder it writes.
+    pub fn dir(&self) -> &Path {
+        &self.dir
     }
 
     /// Streams a file through `fill`; returns its entry.
@@ -658,6 +857,32 @@ impl Writer {
         let last = elements.saturating_sub(1) as u64;
         let blake3 = w.h.finalize().to_hex().to_string();
         self.files.push(FileEntry { name: name.into(), bytes: w.n, records, first: 0, last, blake3 });
+        Ok(())
+    }
+
+    /// A shard's rows: those this bake added alone (`raw` as for [`Writer::rows`]), each file
+    /// noting the elements it spans; the manifest, written by [`Writer::finish`], says `info`.
+    pub fn shard_rows<'r>(
+        &mut self,
+        memo: &Memo,
+        elements: usize,
+        raw: &dyn Fn(Kind, usize, usize) -> Option<&'r [u8]>,
+        info: ShardInfo,
+    ) -> Result<(), String> {
+        for kind in [Kind::Hemicube, Kind::Emitters] {
+            let mut added = std::mem::take(&mut *memo.added(kind));
+            added.sort_unstable_by_key(|a| a.e);
+            let span = (added.first().map_or(0, |a| a.e as u64), added.last().map_or(0, |a| a.e as u64));
+            let records = added.len() as u64;
+            let raw = |e: usize, len: usize| raw(kind, e, len);
+            self.file(kind.file(), records, elements, |w| {
+                Records::default().write_with(kind, elements, &mut added, &raw, w)
+            })?;
+            if let Some(f) = self.files.last_mut() {
+                (f.first, f.last) = span;
+            }
+        }
+        self.shard = Some(info);
         Ok(())
     }
 
@@ -730,6 +955,7 @@ impl Writer {
             key: key.clone(),
             elements: elements as u64,
             files: self.files,
+            shard: self.shard,
         };
         let text = serde_json::to_string_pretty(&m).map_err(|e| e.to_string())?;
         std::fs::write(self.dir.join("manifest.json"), &text)

@@ -58,6 +58,7 @@ pub mod raster;
 pub mod report;
 pub mod rows;
 pub mod scene;
+pub mod shard;
 pub mod sky;
 pub mod solve;
 pub mod texel;
@@ -69,7 +70,7 @@ mod xatlas;
 mod bake;
 pub use bake::{
     bake, bake_in_memory, bake_in_memory_with, bake_with, form_factor_settings, level_hemicube, level_interpolation,
-    load_scene, Baked, EmitterSampling, Interpolation, Knobs, Observer, Quality, Settings, Units,
+    load_scene, shard, Baked, EmitterSampling, Interpolation, Knobs, Observer, Quality, Settings, Units,
 };
 
 use std::path::PathBuf;

@@ -110,6 +110,24 @@ struct Args {
     /// sources under one name. A material's groups sum to its full lightmap; an engine mixes them.
     #[arg(long)]
     light_groups: bool,
+    /// Cast shard I of N of one round of a bake split across machines, into OUT/shards/ (rows
+    /// only; nothing else of OUT is touched), then stop. Every shard of a round runs the same
+    /// command with its own I; `--merge` then writes the bake. See README "Baking on a cluster".
+    #[arg(long, value_name = "I/N", value_parser = parse_shard, conflicts_with_all = ["merge", "max_memory", "plan"])]
+    shard: Option<(u32, u32)>,
+    /// The round a --shard casts (from 0): each round's texels are decided by the rows of the rounds
+    /// before, so round R runs once every shard of round R−1 is done. --shard-rounds says how many.
+    #[arg(long, default_value_t = 0, requires = "shard")]
+    round: u32,
+    /// Print how many rounds of shards these settings can take (rounds past the scene's last cast
+    /// nothing), then stop.
+    #[arg(long, conflicts_with_all = ["shard", "merge"])]
+    shard_rounds: bool,
+    /// Merge the shards in OUT/shards/ (every round, all N of each, checked against each other and
+    /// the input): solve and write the bake, byte for byte a single-machine bake's. The shards are
+    /// replaced with the output (OUT/.cache keeps their rows).
+    #[arg(long, conflicts_with_all = ["max_memory", "plan"])]
+    merge: bool,
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -189,7 +207,25 @@ fn main() {
             Err(e) => fail(e),
         }
     }
-    let bars = Bars::new(args.input.display().to_string(), args.quiet);
+    if args.shard_rounds {
+        let strides = [s.interpolation_for(false), s.interpolation_for(true)]
+            .map(|i| (i.spread > 0.0).then_some(i.stride))
+            .map(bake::formfactor::max_rounds);
+        println!("{}", strides.into_iter().max().unwrap_or(1));
+        return;
+    }
+    let mut bars = Bars::new(args.input.display().to_string(), args.quiet);
+    if args.shard.is_some() {
+        bars.no_plan = !args.verbose;
+        let result = bake::shard(&args.input, &args.out, &s, &bars);
+        bars.finish();
+        match result {
+            Ok(r) if !args.quiet => print_shard(&args, &r),
+            Ok(_) => {}
+            Err(e) => fail(e),
+        }
+        return;
+    }
     let result = bake::bake_with(&args.input, &args.out, &s, &bars);
     bars.finish();
     match result {
@@ -197,6 +233,27 @@ fn main() {
         Ok(_) => {}
         Err(e) => fail(e),
     }
+}
+
+fn print_shard(args: &Args, r: &bake::shard::ShardReport) {
+    let t = &r.timings;
+    let secs = t.load + t.unwrap + t.texels + t.bvh + t.lights + t.form_factors;
+    let what = if r.cast == 0 && r.round + 1 > r.rounds {
+        format!("nothing to cast (the pass took {} round(s))", r.rounds)
+    } else {
+        let emitters =
+            if r.emitter_rows > 0 { format!(" and {} emitter row(s)", r.emitter_rows) } else { String::new() };
+        format!("{} of the round's {} hemicubes{emitters} cast", r.cast, r.of)
+    };
+    println!(
+        "shard {}/{} of round {} of {}: {what} → {} ({:.1} MB), {secs:.2} s",
+        r.index,
+        r.count,
+        r.round,
+        args.input.display(),
+        r.dir.display(),
+        r.bytes as f64 / 1e6
+    );
 }
 
 fn fail(e: bake::Error) -> ! {
@@ -236,6 +293,10 @@ impl Args {
         s.units = args.units;
         s.max_memory = args.max_memory;
         s.light_groups = args.light_groups;
+        s.split = match args.shard {
+            Some((index, count)) => Some(bake::formfactor::Split::Shard { round: args.round, index, count }),
+            None => args.merge.then_some(bake::formfactor::Split::Merge),
+        };
         s.cache = match (&args.cache, args.no_cache) {
             (_, true) => bake::cache::Location::Off,
             (Some(d), false) => bake::cache::Location::Dir(d.clone()),
@@ -321,6 +382,8 @@ fn print_summary(args: &Args, r: &bake::report::Report) {
 struct Bars {
     input: String,
     quiet: bool,
+    /// Leave the plan out (a shard, one of many alike, prints it with --verbose only).
+    no_plan: bool,
     draw: bool,
     current: std::sync::Mutex<Option<indicatif::ProgressBar>>,
 }
@@ -329,7 +392,7 @@ impl Bars {
     fn new(input: String, quiet: bool) -> Bars {
         use std::io::IsTerminal;
         let draw = !quiet && std::io::stderr().is_terminal() && std::io::stdout().is_terminal();
-        Bars { input, quiet, draw, current: std::sync::Mutex::new(None) }
+        Bars { input, quiet, no_plan: false, draw, current: std::sync::Mutex::new(None) }
     }
 
     fn finish(&self) {
@@ -341,7 +404,7 @@ impl Bars {
 
 impl bake::Observer for Bars {
     fn plan(&self, plan: &bake::plan::Plan) {
-        if self.quiet {
+        if self.quiet || self.no_plan {
             return;
         }
         let print = || {
@@ -466,6 +529,16 @@ fn parse_spread(s: &str) -> Result<f32, String> {
         Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
         _ => Err("expected a non-negative number (0 turns interpolation off)".into()),
     }
+}
+
+fn parse_shard(v: &str) -> Result<(u32, u32), String> {
+    let bad = || format!("expected I/N with 1 ≤ I ≤ N (e.g. 2/4), got {v:?}");
+    let (i, n) = v.split_once('/').ok_or_else(bad)?;
+    let (i, n): (u32, u32) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+    if i == 0 || i > n {
+        return Err(bad());
+    }
+    Ok((i, n))
 }
 
 fn parse_rgb(s: &str) -> Result<[f32; 3], String> {

@@ -257,6 +257,91 @@ pub fn compute(
     interpolate: Option<&Interpolate>,
     done: &(dyn Fn(u64) + Sync),
 ) -> Rows {
+    match compute_split(caster, budget, interpolate, done, None) {
+        Ok((rows, _)) => rows,
+        Err(m) => unreachable!("an unsplit pass reads no shard: {m}"),
+    }
+}
+
+/// How a bake split across machines takes part in the pass (see [`crate::shard`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Split {
+    /// Shard `index` (from 1) of `count`, casting its share of round `round`'s texels: every row
+    /// of the rounds before is read from the shards of those rounds (the bake cache's memo).
+    Shard {
+        /// The round (from 0).
+        round: u32,
+        /// Which shard (from 1).
+        index: u32,
+        /// Of how many.
+        count: u32,
+    },
+    /// The merge: every row of every round is read from the shards; none is cast.
+    Merge,
+}
+
+/// Where a shard's pass stopped: the round it cast its share of.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Stopped {
+    /// The round.
+    pub round: u32,
+    /// Texels of that round (all shards together).
+    pub of: usize,
+    /// This shard's share of them, as positions in the round's list.
+    pub share: std::ops::Range<usize>,
+    /// Rounds the pass had run before (only less than `round` + 1 where the pass ended sooner:
+    /// the shard then casts nothing).
+    pub rounds: u32,
+}
+
+/// The passes's rounds of casting: each a list of texels whose hemicubes are cast together, and
+/// each decided by the rows of the rounds before it (interpolation's refinement), so the texels of
+/// a round are known only once every row before it is.
+struct Rounds {
+    split: Option<Split>,
+    next: u32,
+}
+
+/// What a pass does with one round's list.
+enum Part {
+    /// Casts (or reads) the whole list.
+    All,
+    /// Casts this shard's share of it, then stops.
+    Share(std::ops::Range<usize>),
+}
+
+impl Rounds {
+    /// What to do with the next round of `len` texels, checking that a split bake holds every row
+    /// a round before its own needs (`held(list)`: those it lacks).
+    fn part(&mut self, list: &[usize], missing: &dyn Fn(&[usize]) -> usize) -> Result<Part, String> {
+        let round = self.next;
+        self.next += 1;
+        let (len, gone) = match self.split {
+            None => return Ok(Part::All),
+            Some(Split::Shard { round: r, index, count }) if r == round => {
+                let at = |i: u32| (list.len() as u64 * i as u64 / count as u64) as usize;
+                return Ok(Part::Share(at(index - 1)..at(index)));
+            }
+            Some(_) => (list.len(), missing(list)),
+        };
+        if gone > 0 {
+            return Err(format!(
+                "round {round} lacks {gone} of its {len} texels' rows: its shards are missing or were made for other light or materials"
+            ));
+        }
+        Ok(Part::All)
+    }
+}
+
+/// [`compute`] for a bake split across machines: a shard casts its share of its round and stops
+/// (returning where); the merge casts nothing. An error says which round's rows are missing.
+pub fn compute_split(
+    caster: &Caster,
+    budget: Option<usize>,
+    interpolate: Option<&Interpolate>,
+    done: &(dyn Fn(u64) + Sync),
+    split: Option<Split>,
+) -> Result<(Rows, Option<Stopped>), String> {
     let texels = caster.texels;
     let n = texels.elements.len();
     let with_sky = caster.settings.sky.is_some();
@@ -272,8 +357,23 @@ pub fn compute(
     // Rows to the sampled emitters first (a few shadow rays per texel), with the light each brings.
     let sampling = !caster.emitters.targets.is_empty();
     let mut b0: Option<Vec<DVec3>> = interpolate.map(|i| i.b0.iter().map(|b| b.as_dvec3()).collect());
-    if sampling {
-        emitter_pass(caster, budget, step, b0.as_mut(), &mut out);
+    let mut rounds = Rounds { split, next: 0 };
+    let held = |kind: Kind| {
+        move |list: &[usize]| caster.memo.map_or(list.len(), |m| list.iter().filter(|&&e| !m.has(kind, e)).count())
+    };
+    let (emitters_held, hemicubes_held) = (held(Kind::Emitters), held(Kind::Hemicube));
+    // The rows to the sampled emitters are cast in the first round, beside the first hemicubes.
+    let all: Vec<usize> = (0..n).collect();
+    let emitters_part = if sampling {
+        let mut r = Rounds { split, next: 0 };
+        Some(r.part(&all, &emitters_held)?)
+    } else {
+        None
+    };
+    match &emitters_part {
+        Some(Part::All) => emitter_pass(caster, budget, step, b0.as_mut(), &mut out, &all),
+        Some(Part::Share(r)) => emitter_pass(caster, budget, step, b0.as_mut(), &mut out, &all[r.clone()]),
+        None => {}
     }
     // Rows the bake cache holds are read in place from its file, not copied.
     if let Some(f) = caster.memo.and_then(|m| m.file(Kind::Hemicube)) {
@@ -295,11 +395,26 @@ pub fn compute(
         reflected: vec![0.0f64; if interpolate.is_some() { n } else { 0 }],
         done,
     };
+    // Each round's list: all of it cast (or read), or a shard's share cast and the pass stopped.
+    macro_rules! round {
+        ($list:expr) => {{
+            let list: &[usize] = $list;
+            match rounds.part(list, &hemicubes_held)? {
+                Part::All => pass.run(list, &mut out),
+                Part::Share(share) => {
+                    pass.run(&list[share.clone()], &mut out);
+                    out.rays = pass.cast as u64 * caster.cube.len() as u64;
+                    let stopped = Stopped { round: rounds.next - 1, of: list.len(), share, rounds: rounds.next };
+                    return Ok((out, Some(stopped)));
+                }
+            }
+        }};
+    }
     match interpolate {
-        None => pass.run(&(0..n).collect::<Vec<_>>(), &mut out),
+        None => round!(&all),
         Some(i) => {
             let (mut refine, first) = Refinement::new(texels, caster.unwrap, i.stride);
-            pass.run(&first, &mut out);
+            round!(&first);
             pass.estimate(&first, &out);
             // Dark texels beside bright ones are told apart by the scene's light level, not their own.
             let level = first.iter().map(|&e| pass.probe[e]).sum::<f64>() / first.len().max(1) as f64;
@@ -308,17 +423,36 @@ pub fn compute(
                 if next.is_empty() {
                     break;
                 }
-                pass.run(&next, &mut out);
+                round!(&next);
             }
             let rest = refine.leftovers();
-            pass.run(&rest, &mut out);
+            round!(&rest);
             out.estimate = pass.probe.iter().map(|&h| h as f32).collect();
             out.anchors = refine.finish(&mut out);
             done(out.interpolated as u64);
         }
     }
     out.rays = pass.cast as u64 * caster.cube.len() as u64;
-    out
+    // A shard whose round lies past the pass's last casts nothing.
+    let stopped = match split {
+        Some(Split::Shard { round, .. }) => Some(Stopped { round, of: 0, share: 0..0, rounds: rounds.next }),
+        _ => None,
+    };
+    Ok((out, stopped))
+}
+
+/// The most rounds a pass can take with interpolation cells of `stride` texels (0: interpolation
+/// off): the first lattice, one round per halving of the cells down to two texels, the finest
+/// cells' texels, the leftovers. A split bake runs this many rounds of shards (those past the
+/// pass's last cast nothing).
+pub fn max_rounds(stride: Option<u32>) -> u32 {
+    let Some(stride) = stride else { return 1 };
+    let (mut d, mut halvings) = (stride.max(1), 0);
+    while d > 2 {
+        d = d.div_ceil(2);
+        halvings += 1;
+    }
+    1 + halvings + 1 + 1
 }
 
 /// Sweeps of the estimate interpolation judges texels by ([`HemicubePass::estimate`]): each carries
@@ -338,7 +472,14 @@ fn patch_albedo(texels: &Texels) -> Vec<DVec3> {
 /// `b0` (interpolation's first-bounce radiosity), each element's adds the bounce of the light its
 /// emitter row brings: the hemicube no longer sees sampled emitters, so what the anchors gather
 /// first, by which interpolation judges them, is that light's bounce.
-fn emitter_pass(caster: &Caster, budget: Option<usize>, step: usize, mut b0: Option<&mut Vec<DVec3>>, out: &mut Rows) {
+fn emitter_pass(
+    caster: &Caster,
+    budget: Option<usize>,
+    step: usize,
+    mut b0: Option<&mut Vec<DVec3>>,
+    out: &mut Rows,
+    list: &[usize],
+) {
     let texels = caster.texels;
     let n = texels.elements.len();
     let pe0 = b0.as_deref().map(|b0| patch_means(texels, b0));
@@ -350,8 +491,7 @@ fn emitter_pass(caster: &Caster, budget: Option<usize>, step: usize, mut b0: Opt
     out.sampled_share = vec![0.0; n];
     let share = budget.map(|b| b / 4);
     let mut emitter_full = false;
-    let all: Vec<usize> = (0..n).collect();
-    for chunk in all.chunks(step) {
+    for chunk in list.chunks(step) {
         let made = in_blocks(chunk, true, &|e, block| {
             let shared = caster.memo.and_then(|m| m.row_at(Kind::Emitters, e));
             caster.with_emitter_row(e, |bytes, entries, rays, tinted| {
