@@ -230,31 +230,37 @@ impl Kind {
     }
 }
 
-/// Records of one kind, by element.
+/// Records of one kind, by element, in one record file or (a split bake's merge) several.
 #[derive(Default)]
 pub struct Records {
-    bytes: std::sync::Arc<Vec<u8>>,
-    /// Per element: where its record starts (its length before it), `u64::MAX` where none.
+    files: Vec<std::sync::Arc<Vec<u8>>>,
+    /// Per element: its file (the top 24 bits) and where its record starts in it (its length
+    /// before it; the low 40 bits), `u64::MAX` where none.
     at: Vec<u64>,
     count: usize,
 }
 
+/// Bits of [`Records::at`] that hold the offset.
+const OFFSET_BITS: u32 = 40;
+
 impl Records {
-    /// Element `e`'s record.
-    pub fn get(&self, e: usize) -> Option<&[u8]> {
-        let at = *self.at.get(e)? as usize;
-        if at == u64::MAX as usize {
-            return None;
-        }
-        let len = u32::from_le_bytes(self.bytes[at..at + 4].try_into().ok()?) as usize;
-        Some(&self.bytes[at + 4..at + 4 + len])
+    fn locate(&self, e: usize) -> Option<(usize, usize)> {
+        let at = *self.at.get(e)?;
+        (at != u64::MAX).then_some(((at >> OFFSET_BITS) as usize, (at & ((1 << OFFSET_BITS) - 1)) as usize))
     }
 
-    /// Where element `e`'s encoded row starts in the file, where it has a record.
-    fn row_at(&self, e: usize) -> Option<u32> {
-        let at = *self.at.get(e)?;
+    /// Element `e`'s record.
+    pub fn get(&self, e: usize) -> Option<&[u8]> {
+        let (k, at) = self.locate(e)?;
+        let bytes = &self.files[k];
+        let len = u32::from_le_bytes(bytes[at..at + 4].try_into().ok()?) as usize;
+        Some(&bytes[at + 4..at + 4 + len])
+    }
+
+    /// Which file element `e`'s encoded row is in and where it starts, where it has a record.
+    fn row_at(&self, e: usize) -> Option<(u32, u32)> {
         // The record's length, then its row's entry count and length, then the row.
-        (at != u64::MAX).then_some(at as u32 + 12)
+        self.locate(e).map(|(k, at)| (k as u32, at as u32 + 12))
     }
 
     /// Whether element `e` has a record.
@@ -274,34 +280,46 @@ impl Records {
 
     /// Parses a record file of `kind` for `elements` elements.
     fn parse(bytes: Vec<u8>, kind: Kind, elements: usize) -> Result<Records, String> {
-        let bad = |what: &str| format!("{} is corrupt ({what})", kind.file());
-        if bytes.len() < HEADER || &bytes[..8] != MAGIC {
-            return Err(bad("no header"));
+        let mut r = Records { files: Vec::new(), at: vec![u64::MAX; elements], count: 0 };
+        r.count = scan(&bytes, kind, elements, &mut |e, at| {
+            r.at[e] = at as u64;
+            Ok(())
+        })
+        .map_err(|what| format!("{} is corrupt ({what})", kind.file()))?;
+        r.files.push(std::sync::Arc::new(bytes));
+        Ok(r)
+    }
+
+    /// The records of several files of `kind` (a split bake's shards), each read in place; a
+    /// texel in two of them is an error naming both.
+    fn union(kind: Kind, elements: usize, files: Vec<(PathBuf, Vec<u8>)>) -> Result<Records, String> {
+        let mut r = Records { files: Vec::new(), at: vec![u64::MAX; elements], count: 0 };
+        for (k, (path, bytes)) in files.iter().enumerate() {
+            let mut twice = None;
+            let at = &mut r.at;
+            r.count += scan(bytes, kind, elements, &mut |e, offset| {
+                if at[e] != u64::MAX {
+                    twice = Some((e, files[(at[e] >> OFFSET_BITS) as usize].0.clone()));
+                    return Err(String::new());
+                }
+                at[e] = (k as u64) << OFFSET_BITS | offset as u64;
+                Ok(())
+            })
+            .map_err(|what| match &twice {
+                Some((e, first)) => format!(
+                    "texel {e}'s {} row is in both {} and {} (a duplicated shard)",
+                    match kind {
+                        Kind::Hemicube => "hemicube",
+                        Kind::Emitters => "emitter",
+                    },
+                    first.display(),
+                    path.display()
+                ),
+                None => format!("{} is corrupt ({what})", path.join(kind.file()).display()),
+            })?;
         }
-        let word = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().unwrap_or_default());
-        if word(8) != FORMAT || word(12) != kind as u32 || word(16) as usize != elements {
-            return Err(bad("its header does not match the manifest"));
-        }
-        let count = word(20) as usize;
-        let mut at = vec![u64::MAX; elements];
-        let (mut i, mut last) = (HEADER, None);
-        for _ in 0..count {
-            if i + 8 > bytes.len() {
-                return Err(bad("a record runs past its end"));
-            }
-            let e = word(i) as usize;
-            let len = word(i + 4) as usize;
-            if e >= elements || last.is_some_and(|l| e <= l) || i + 8 + len > bytes.len() {
-                return Err(bad("a record is out of order or runs past its end"));
-            }
-            at[e] = (i + 4) as u64;
-            last = Some(e);
-            i += 8 + len;
-        }
-        if i != bytes.len() {
-            return Err(bad("bytes after its last record"));
-        }
-        Ok(Records { bytes: std::sync::Arc::new(bytes), at, count })
+        r.files = files.into_iter().map(|(_, b)| std::sync::Arc::new(b)).collect();
+        Ok(r)
     }
 
     /// Writes the record file of these records and `added`, in element order; `raw(e, len)` is
@@ -340,43 +358,6 @@ impl Records {
         Ok(())
     }
 
-    /// One record file of every record in `files` (shards' files of `kind`), in element order;
-    /// a texel in two of them is an error naming both.
-    fn union(kind: Kind, elements: usize, files: &[(PathBuf, Records)]) -> Result<Records, String> {
-        if files.is_empty() {
-            return Ok(Records::default());
-        }
-        let count: usize = files.iter().map(|f| f.1.len()).sum();
-        let size: usize = files.iter().map(|f| f.1.bytes.len().saturating_sub(HEADER)).sum();
-        let mut out = Vec::with_capacity(HEADER + size);
-        out.extend_from_slice(MAGIC);
-        for w in [FORMAT, kind as u32, elements as u32, count as u32] {
-            out.extend_from_slice(&w.to_le_bytes());
-        }
-        for e in 0..elements {
-            let mut from: Option<&Path> = None;
-            for (path, r) in files {
-                let Some(rec) = r.get(e) else { continue };
-                if let Some(first) = from {
-                    return Err(format!(
-                        "texel {e}'s {} row is in both {} and {} (a duplicated shard)",
-                        match kind {
-                            Kind::Hemicube => "hemicube",
-                            Kind::Emitters => "emitter",
-                        },
-                        first.display(),
-                        path.display()
-                    ));
-                }
-                from = Some(path);
-                out.extend_from_slice(&(e as u32).to_le_bytes());
-                out.extend_from_slice(&(rec.len() as u32).to_le_bytes());
-                out.extend_from_slice(rec);
-            }
-        }
-        Records::parse(out, kind, elements)
-    }
-
     #[cfg(test)]
     fn file_with<'r>(
         &self,
@@ -389,6 +370,42 @@ impl Records {
         self.write_with(kind, elements, added, raw, &mut v).unwrap();
         v
     }
+}
+
+/// Reads a record file's header and walks its records, `found(element, where its record's length
+/// starts)` for each, in element order; returns how many, or what is wrong.
+fn scan(
+    bytes: &[u8],
+    kind: Kind,
+    elements: usize,
+    found: &mut dyn FnMut(usize, usize) -> Result<(), String>,
+) -> Result<usize, String> {
+    if bytes.len() < HEADER || &bytes[..8] != MAGIC {
+        return Err("no header".into());
+    }
+    let word = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().unwrap_or_default());
+    if word(8) != FORMAT || word(12) != kind as u32 || word(16) as usize != elements {
+        return Err("its header does not match the manifest".into());
+    }
+    let count = word(20) as usize;
+    let (mut i, mut last) = (HEADER, None);
+    for _ in 0..count {
+        if i + 8 > bytes.len() {
+            return Err("a record runs past its end".into());
+        }
+        let e = word(i) as usize;
+        let len = word(i + 4) as usize;
+        if e >= elements || last.is_some_and(|l| e <= l) || i + 8 + len > bytes.len() {
+            return Err("a record is out of order or runs past its end".into());
+        }
+        found(e, i + 4)?;
+        last = Some(e);
+        i += 8 + len;
+    }
+    if i != bytes.len() {
+        return Err("bytes after its last record".into());
+    }
+    Ok(count)
 }
 
 /// A row this bake cast, as the cache keeps it until it is written: the row's encoding stays in the
@@ -407,7 +424,7 @@ pub struct Added {
 /// Whether rows are read in place from this file (offsets within it fit the rows' 32 bits; a
 /// larger file's rows are copied as they are read).
 fn in_place(r: &Records) -> bool {
-    r.bytes.len() <= u32::MAX as usize
+    r.files.iter().all(|f| f.len() <= u32::MAX as usize)
 }
 
 /// The rows a bake reads from its cache, and those it adds.
@@ -447,14 +464,19 @@ impl Memo {
         self.held(kind).get(e).map(f)
     }
 
-    /// The file of `kind` the cache read, which the pass's rows share instead of copying them.
-    pub fn file(&self, kind: Kind) -> Option<std::sync::Arc<Vec<u8>>> {
+    /// The files of `kind` the cache read, which the pass's rows share instead of copying them.
+    pub fn files(&self, kind: Kind) -> Vec<std::sync::Arc<Vec<u8>>> {
         let r = self.held(kind);
-        (!r.is_empty() && in_place(&r)).then(|| r.bytes.clone())
+        if !r.is_empty() && in_place(&r) {
+            r.files.clone()
+        } else {
+            Vec::new()
+        }
     }
 
-    /// Where element `e`'s row of `kind` starts in [`Memo::file`], where the cache holds it.
-    pub fn row_at(&self, kind: Kind, e: usize) -> Option<u32> {
+    /// Which of [`Memo::files`] element `e`'s row of `kind` is in and where it starts, where the
+    /// cache holds it.
+    pub fn row_at(&self, kind: Kind, e: usize) -> Option<(u32, u32)> {
         let r = self.held(kind);
         r.row_at(e).filter(|_| in_place(&r))
     }
@@ -743,7 +765,7 @@ pub fn read_shards(
         ));
     }
     let mut lighting: Option<(String, String)> = None;
-    let mut files: [Vec<(PathBuf, Records)>; 2] = [Vec::new(), Vec::new()];
+    let mut files: [Vec<(PathBuf, Vec<u8>)>; 2] = [Vec::new(), Vec::new()];
     for r in 0..rounds {
         for i in 1..=count {
             let path = dir.join(shard_name(r, i, count));
@@ -775,16 +797,13 @@ pub fn read_shards(
             }
             for (k, kind) in [Kind::Hemicube, Kind::Emitters].into_iter().enumerate() {
                 let Some(f) = m.files.iter().find(|f| f.name == kind.file()) else { continue };
-                let rec = Records::parse(checked(&path, f).map_err(unrebuilt)?, kind, elements)
-                    .map_err(|w| format!("{name}: {w}"))?;
-                files[k].push((path.clone(), rec));
+                files[k].push((path.clone(), checked(&path, f).map_err(unrebuilt)?));
             }
         }
     }
     let mut memo = Memo::default();
     for (k, kind) in [Kind::Hemicube, Kind::Emitters].into_iter().enumerate() {
-        let union = Records::union(kind, elements, &files[k])?;
-        files[k].clear();
+        let union = Records::union(kind, elements, std::mem::take(&mut files[k]))?;
         match kind {
             Kind::Hemicube => memo.hemicube = union.into(),
             Kind::Emitters => memo.emitters = union.into(),

@@ -516,10 +516,12 @@ Examples:
   bake room.gltf --out baked/ --texel-budget 65536 --hemicube 64     (finer, slower)
   bake yard.glb --out baked/ --sky 0.8,0.9,1.0 --units radiance --web
   bake room.gltf --plan                                            (what would run, and why)
+  bake level.gltf --out baked/ --shard 2/8 --round 0               (one shard of a split bake)
 
 Exit codes:
   0  baked
-  1  the input cannot be used (unreadable, malformed, unsupported required extension, bad values)
+  1  the input cannot be used (unreadable, malformed, unsupported required extension, bad values),
+     or a split bake's shard cannot (missing, mixed, foreign, corrupt)
   2  bad command line
   3  nothing to bake (no triangles, or nothing emits light)
   4  the output folder cannot be written (an existing one is left as it was)";

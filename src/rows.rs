@@ -333,7 +333,7 @@ impl Iterator for RowEntries<'_> {
     }
 }
 
-/// The block index of rows read in place from a shared file.
+/// The block index of rows read in place from shared file 0; file k is `SHARED - k`.
 const SHARED: u32 = u32::MAX - 1;
 
 /// Rows kept in blocks: each block holds the rows of a few consecutive elements of the pass back
@@ -342,9 +342,9 @@ const SHARED: u32 = u32::MAX - 1;
 #[derive(Clone, Debug, Default)]
 pub struct RowStore {
     blocks: Vec<Box<[u8]>>,
-    /// A bake cache's file whose rows are read in place (see [`crate::cache`]): elements whose
-    /// block is [`SHARED`] have their row there.
-    shared: Option<std::sync::Arc<Vec<u8>>>,
+    /// A bake cache's files whose rows are read in place (see [`crate::cache`]; several for a
+    /// split bake's shards): elements whose block is [`SHARED`] − k have their row in file k.
+    shared: Vec<std::sync::Arc<Vec<u8>>>,
     /// Per element: (block, byte offset); block `u32::MAX` where the row was not kept.
     at: Vec<(u32, u32)>,
     /// Whether the rows were let go ([`RowStore::release`]): no row is kept since.
@@ -354,14 +354,14 @@ pub struct RowStore {
 impl RowStore {
     /// `n` elements, none with a row kept.
     pub fn new(n: usize) -> RowStore {
-        RowStore { blocks: Vec::new(), shared: None, at: vec![(u32::MAX, 0); n], released: false }
+        RowStore { blocks: Vec::new(), shared: Vec::new(), at: vec![(u32::MAX, 0); n], released: false }
     }
 
     /// `n` elements whose rows are all empty.
     pub fn all_empty(n: usize) -> RowStore {
         let mut empty = Vec::new();
         encode_row(&[], 0, &mut empty);
-        RowStore { blocks: vec![empty.into()], shared: None, at: vec![(0, 0); n], released: false }
+        RowStore { blocks: vec![empty.into()], shared: Vec::new(), at: vec![(0, 0); n], released: false }
     }
 
     /// Whether it never held any element (a store let go still counts its elements, all of them
@@ -379,19 +379,21 @@ impl RowStore {
         self.blocks.push(block);
     }
 
-    /// Reads rows in place from `file` (a bake cache's, see [`RowStore::set_shared`]).
-    pub fn share(&mut self, file: std::sync::Arc<Vec<u8>>) {
-        self.shared = Some(file);
+    /// Reads rows in place from `files` (a bake cache's, see [`RowStore::set_shared`]).
+    pub fn share(&mut self, files: Vec<std::sync::Arc<Vec<u8>>>) {
+        assert!(files.len() < (u32::MAX / 2) as usize, "as many shared files as blocks");
+        self.shared = files;
     }
 
-    /// Element `e`'s row is in the shared file, from byte `start`.
-    pub fn set_shared(&mut self, e: usize, start: u32) {
-        self.at[e] = (SHARED, start);
+    /// Element `e`'s row is in shared file `file`, from byte `start`.
+    pub fn set_shared(&mut self, e: usize, file: u32, start: u32) {
+        self.at[e] = (SHARED - file, start);
     }
 
     fn block(&self, b: u32) -> Option<&[u8]> {
-        if b == SHARED {
-            self.shared.as_deref().map(|v| &v[..])
+        let k = SHARED.wrapping_sub(b) as usize;
+        if b != u32::MAX && k < self.shared.len() {
+            Some(&self.shared[k][..])
         } else {
             self.blocks.get(b as usize).map(|b| &b[..])
         }

@@ -184,6 +184,19 @@ fn a_duplicated_or_renamed_shard_is_named_and_nothing_is_written() {
     std::fs::rename(shards.join("round-1.shard-2-of-3"), shards.join("round-1.shard-1-of-3")).unwrap();
     std::fs::rename(shards.join("x"), shards.join("round-1.shard-2-of-3")).unwrap();
     refused(&out, &[], "says it is round 1's shard 2 of 3");
+    std::fs::rename(shards.join("round-1.shard-1-of-3"), shards.join("x")).unwrap();
+    std::fs::rename(shards.join("round-1.shard-2-of-3"), shards.join("round-1.shard-1-of-3")).unwrap();
+    std::fs::rename(shards.join("x"), shards.join("round-1.shard-2-of-3")).unwrap();
+    // A shard's rows passed off as another's (its manifest edited to say so): its texels are
+    // then in two shards.
+    let (r0, r1) = (shards.join("round-0.shard-1-of-3"), shards.join("round-1.shard-1-of-3"));
+    std::fs::remove_dir_all(&r1).unwrap();
+    copy_dir(&r0, &r1);
+    let manifest = r1.join("manifest.json");
+    let mut m: serde_json::Value = serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
+    m["shard"]["round"] = 1.into();
+    std::fs::write(&manifest, serde_json::to_vec(&m).unwrap()).unwrap();
+    refused(&out, &[], "row is in both");
     let _ = std::fs::remove_dir_all(&out);
 }
 

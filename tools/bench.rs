@@ -74,6 +74,11 @@ fn main() {
         production(root);
         return;
     }
+    // `--shards`: a split bake of pandora, 1, 2 and 4 shards a round, shard by shard.
+    if std::env::args().any(|a| a == "--shards") {
+        shards(root);
+        return;
+    }
     // `--relight`: a full bake against re-bakes through the cache after a light-only and a
     // material-only change.
     if std::env::args().any(|a| a == "--relight") {
@@ -546,6 +551,85 @@ fn relight(root: &Path) {
             rf["peak_memory_mib"].as_f64().unwrap_or(f64::NAN),
             rl["peak_memory_mib"].as_f64().unwrap_or(f64::NAN),
         );
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+}
+
+/// A split bake of pandora under the sky at the default density (918k texels), with N = 1, 2, 4
+/// shards a round, the shards run one after another on this machine: per round the slowest
+/// shard's time (what a round takes with one machine per shard) and its peak, the shards'
+/// bytes per texel, the merge's time and peak; and a local bake to compare.
+fn shards(root: &Path) {
+    let exe = bake_exe();
+    let input = root.join("../shared/scenes/calinou_pandora/pandora.gltf");
+    let tmp = std::env::temp_dir().join(format!("bake-bench-shards-{}", std::process::id()));
+    let flags = ["--sky", "1,1,1", "--quiet", "--no-preview", "--no-cache"];
+    let run = |args: &[&str], out: &Path| -> (f64, f64) {
+        let t = Instant::now();
+        let o = std::process::Command::new("/usr/bin/time")
+            .arg("-f")
+            .arg("%M")
+            .arg(&exe)
+            .arg(&input)
+            .arg("--out")
+            .arg(out)
+            .args(args)
+            .output()
+            .expect("bake runs");
+        assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        let err = String::from_utf8_lossy(&o.stderr);
+        let kib: f64 = err.lines().last().and_then(|l| l.trim().parse().ok()).unwrap_or(f64::NAN);
+        (t.elapsed().as_secs_f64(), kib / 1024.0)
+    };
+    let local = tmp.join("local");
+    let (t_local, m_local) = run(&flags, &local);
+    let texels =
+        serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(local.join("report.json")).unwrap())
+            .unwrap()["elements"]
+            .as_f64()
+            .unwrap();
+    println!("\nlocal bake: {t_local:.2} s, peak {m_local:.0} MiB, {texels} texels\n");
+    println!("| shards a round | rounds | round 0 (slowest shard) | rounds 1.. (slowest each) | shards' bytes per texel | merge | peak shard / merge | wall with a machine per shard |");
+    println!("|---|---|---|---|---|---|---|---|");
+    let rounds: u32 = {
+        let o =
+            std::process::Command::new(&exe).arg(&input).args(["--sky", "1,1,1", "--shard-rounds"]).output().unwrap();
+        String::from_utf8_lossy(&o.stdout).trim().parse().unwrap()
+    };
+    for n in [1u32, 2, 4] {
+        let out = tmp.join(format!("split{n}"));
+        let _ = std::fs::remove_dir_all(&out);
+        let (mut slowest, mut peak) = (Vec::new(), 0.0f64);
+        for r in 0..rounds {
+            let mut worst = 0.0f64;
+            for i in 1..=n {
+                let (shard, round) = (format!("{i}/{n}"), r.to_string());
+                let mut args = vec!["--shard", &shard, "--round", &round];
+                args.extend(flags);
+                let (t, m) = run(&args, &out);
+                worst = worst.max(t);
+                peak = peak.max(m);
+            }
+            slowest.push(worst);
+        }
+        let bytes: u64 = std::fs::read_dir(out.join("shards"))
+            .unwrap()
+            .flatten()
+            .flat_map(|d| std::fs::read_dir(d.path()).unwrap().flatten())
+            .map(|f| f.metadata().unwrap().len())
+            .sum();
+        let mut args = vec!["--merge"];
+        args.extend(flags);
+        let (t_merge, m_merge) = run(&args, &out);
+        let later: Vec<String> = slowest[1..].iter().map(|t| format!("{t:.1}")).collect();
+        let wall = slowest.iter().sum::<f64>() + t_merge;
+        println!(
+            "| {n} | {rounds} | {:.1} s | {} s | {:.0} B | {t_merge:.1} s | {peak:.0} / {m_merge:.0} MiB | {wall:.1} s |",
+            slowest[0],
+            later.join(" / "),
+            bytes as f64 / texels
+        );
+        let _ = std::fs::remove_dir_all(&out);
     }
     let _ = std::fs::remove_dir_all(&tmp);
 }

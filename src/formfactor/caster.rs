@@ -610,7 +610,7 @@ impl<'a> Caster<'a> {
 /// Patch radiosities as the rows' sums read them: in single precision, 16 bytes a patch, so that
 /// a level's patches (117,475 on pandora: 1.9 MB instead of 2.8) stay nearer the cores' caches
 /// while a row's entries jump between them; each product and the sum are still taken in double
-/// precision. A sweep's gather is bound by these loads: 0.25 → 0.17 s a sweep on pandora.
+/// precision (with the decoder inlined into the sum, a pandora sweep went from 0.26 to 0.17 s).
 pub(crate) fn compact(patch_b: &[DVec3]) -> Vec<Vec3A> {
     patch_b.iter().map(|b| b.as_vec3a()).collect()
 }

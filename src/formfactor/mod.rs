@@ -376,8 +376,8 @@ pub fn compute_split(
         None => {}
     }
     // Rows the bake cache holds are read in place from its file, not copied.
-    if let Some(f) = caster.memo.and_then(|m| m.file(Kind::Hemicube)) {
-        out.rows.share(f);
+    if let Some(m) = caster.memo {
+        out.rows.share(m.files(Kind::Hemicube));
     }
     let mut pass = HemicubePass {
         caster,
@@ -485,8 +485,8 @@ fn emitter_pass(
     let pe0 = b0.as_deref().map(|b0| patch_means(texels, b0));
     out.emitter_rows = RowStore::new(n);
     // Rows the bake cache holds are read in place from its file, not copied.
-    if let Some(f) = caster.memo.and_then(|m| m.file(Kind::Emitters)) {
-        out.emitter_rows.share(f);
+    if let Some(m) = caster.memo {
+        out.emitter_rows.share(m.files(Kind::Emitters));
     }
     out.sampled_share = vec![0.0; n];
     let share = budget.map(|b| b / 4);
@@ -534,8 +534,8 @@ fn emitter_pass(
                 out.entries += rows.iter().map(|r| r.1).sum::<usize>();
                 out.emitter_rows.add_block(block, elements.iter().zip(&rows).map(|(&e, r)| (e, r.0)));
                 for (&e, (_, _, (_, _, _, shared))) in elements.iter().zip(&rows) {
-                    if let Some((at, len)) = *shared {
-                        out.emitter_rows.set_shared(e, at);
+                    if let Some(((file, at), len)) = *shared {
+                        out.emitter_rows.set_shared(e, file, at);
                         out.bytes += len;
                     }
                 }
@@ -686,8 +686,8 @@ impl HemicubePass<'_, '_> {
                         out.entries += rows.iter().map(|r| r.1).sum::<usize>();
                         out.rows.add_block(block, elements.iter().zip(&rows).map(|(&e, r)| (e, r.0)));
                         for (&e, (_, _, (_, _, _, shared))) in elements.iter().zip(&rows) {
-                            if let Some((at, len)) = *shared {
-                                out.rows.set_shared(e, at);
+                            if let Some(((file, at), len)) = *shared {
+                                out.rows.set_shared(e, file, at);
                                 out.bytes += len;
                             }
                         }
