@@ -1,0 +1,119 @@
+//! The three.js viewer (tools/viewer) in a real browser: `node tools/viewer/render.mjs` renders a
+//! bake in headless Chromium through the MOZ_lightmap plugin, from report.json's preview camera
+//! and exposure, and the picture is preview.png's. Needs Node with tools/node_modules (three,
+//! puppeteer-core: `npm install` in tools/) and Debian's chromium: ignored without them, and in
+//! CI a failure.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn chromium() -> PathBuf {
+    std::env::var_os("CHROMIUM").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("/usr/bin/chromium"))
+}
+
+fn ready() -> bool {
+    let modules = root().join("tools/node_modules");
+    modules.join("three/build/three.module.js").is_file()
+        && modules.join("puppeteer-core").is_dir()
+        && chromium().is_file()
+        && Command::new("node").arg("--version").output().is_ok_and(|o| o.status.success())
+}
+
+fn bake(input: &Path, out: &Path, flags: &[&str]) {
+    let o = Command::new(env!("CARGO_BIN_EXE_bake")).arg(input).arg("--out").arg(out).args(flags).output().unwrap();
+    assert!(o.status.success(), "bake {}: {}", input.display(), String::from_utf8_lossy(&o.stderr));
+}
+
+/// Renders `gltf` with the viewer; returns the picture.
+fn render(gltf: &Path, png: &Path) -> image::RgbImage {
+    let o = Command::new("node").arg(root().join("tools/viewer/render.mjs")).arg(gltf).arg(png).output().unwrap();
+    assert!(o.status.success(), "render.mjs {}: {}", gltf.display(), String::from_utf8_lossy(&o.stderr));
+    image::open(png).unwrap().to_rgb8()
+}
+
+/// Mean of each picture, and the median and 99th percentile of |a − b| over all 8-bit values.
+fn difference(a: &image::RgbImage, b: &image::RgbImage) -> (f64, f64, u8, u8) {
+    let mean = |i: &image::RgbImage| i.as_raw().iter().map(|&c| c as f64).sum::<f64>() / i.as_raw().len() as f64;
+    let mut d: Vec<u8> = a.as_raw().iter().zip(b.as_raw()).map(|(x, y)| x.abs_diff(*y)).collect();
+    d.sort_unstable();
+    (mean(a), mean(b), d[d.len() / 2], d[d.len() * 99 / 100])
+}
+
+fn the_viewer_in_headless_chromium_shows_the_bake_as_preview_png_does() {
+    let work = std::env::temp_dir().join(format!("bake-viewer-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&work);
+    let cornell = work.join("cornell");
+    bake(&root().join("fixtures/cornell_box/CornellBox.glb"), &cornell, &["--quiet", "--web"]);
+    let textured = work.join("textured");
+    let boxed = root().join("../shared/scenes/khronos_BoxTextured_glTF/BoxTextured.gltf");
+    bake(&boxed, &textured, &["--quiet", "--sky", "1,1,1"]);
+    // EXR lightmaps on the Cornell box, a base colour texture under the sky, the --web variant's
+    // sRGB PNG lightmaps with their intensities.
+    let cases = [
+        ("Cornell box (EXR)", cornell.join("CornellBox.gltf"), cornell.join("preview.png")),
+        ("BoxTextured under the sky (EXR)", textured.join("BoxTextured.gltf"), textured.join("preview.png")),
+        ("Cornell box --web (PNG)", cornell.join("CornellBox.web.gltf"), cornell.join("preview.png")),
+    ];
+    for (name, gltf, preview) in cases {
+        let ours = render(&gltf, &work.join("three.png"));
+        let theirs = image::open(&preview).unwrap().to_rgb8();
+        assert_eq!(ours.dimensions(), theirs.dimensions(), "{name}: the preview's size");
+        let (m_three, m_preview, median, p99) = difference(&ours, &theirs);
+        eprintln!("{name}: mean {m_three:.2} vs preview.png {m_preview:.2}, |difference| median {median}, 99th percentile {p99}");
+        assert!(m_three > 5.0, "{name}: the picture is black");
+        assert!((m_three / m_preview - 1.0).abs() <= 0.03, "{name}: mean {m_three:.2} against {m_preview:.2}");
+        assert!(median <= 3 && p99 <= 12, "{name}: pictures differ (median {median}, 99th percentile {p99})");
+    }
+    let _ = std::fs::remove_dir_all(&work);
+}
+
+fn the_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_up() {
+    let work = std::env::temp_dir().join(format!("bake-snippet-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&work);
+    let lamp = root().join("../shared/scenes/khronos_LightsPunctualLamp_glTF/LightsPunctualLamp.gltf");
+    bake(&lamp, &work, &["--quiet", "--light-groups", "--no-preview"]);
+    let o = Command::new("node")
+        .arg(root().join("tools/viewer/snippet.mjs"))
+        .arg(root().join("README.md"))
+        .arg(work.join("LightsPunctualLamp.gltf"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "snippet.mjs: {}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (worst, peak) = (r["worst"].as_f64().unwrap(), r["peak"].as_f64().unwrap());
+    eprintln!(
+        "README snippet: every group at 1 against the full lightmap: worst {worst} of peak {peak} ({:.1e})",
+        worst / peak
+    );
+    assert!(peak > 0.0);
+    // The groups and the full lightmap are each rounded to half floats in their EXRs.
+    assert!(worst <= 2e-3 * peak, "the mixed lightmap is not the full one: worst {worst} of {peak}");
+    assert_eq!(r["channel"], 1, "read through TEXCOORD_1");
+    let _ = std::fs::remove_dir_all(&work);
+}
+
+fn main() {
+    use common::trials::{run, Tool};
+    let browser: &'static Tool = Box::leak(Box::new(Tool {
+        what: "Node with tools/node_modules (`cd tools && npm install`) and Debian's chromium",
+        found: ready(),
+    }));
+    run(vec![
+        (
+            "the_viewer_in_headless_chromium_shows_the_bake_as_preview_png_does",
+            browser,
+            the_viewer_in_headless_chromium_shows_the_bake_as_preview_png_does,
+        ),
+        (
+            "the_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_up",
+            browser,
+            the_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_up,
+        ),
+    ])
+}
