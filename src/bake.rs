@@ -74,7 +74,7 @@ pub struct Settings {
     pub cache: crate::cache::Location,
     /// Also bake one lightmap set per light group (see [`crate::groups`]).
     pub light_groups: bool,
-    /// A bake split across machines: this run's part (see [`crate::shard`]). Left out of the
+    /// A bake split across machines: this run's part (see [`mod@crate::shard`]). Left out of the
     /// report: a merged bake's is the same as one bake's.
     #[serde(skip)]
     pub split: Option<formfactor::Split>,
@@ -1361,7 +1361,7 @@ fn out_err(out: &Path, message: String) -> Error {
 
 /// Shard `index` of `count` of round `round` of a bake of `input` split across machines: the
 /// front half (load, unwrap, texels, BVH, the same on every machine), then its share of the
-/// round's hemicubes, written into `out/shards/` (see [`crate::shard`]); nothing else of `out` is
+/// round's hemicubes, written into `out/shards/` (see [`mod@crate::shard`]); nothing else of `out` is
 /// touched. The rounds before must be there.
 pub fn shard(
     input: &Path,

@@ -186,7 +186,7 @@ struct Manifest {
     key: Key,
     elements: u64,
     files: Vec<FileEntry>,
-    /// A shard's part in a split bake (see [`crate::shard`]); none in a bake cache.
+    /// A shard's part in a split bake (see [`mod@crate::shard`]); none in a bake cache.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     shard: Option<ShardInfo>,
 }

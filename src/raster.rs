@@ -308,7 +308,7 @@ fn straddles(
 /// lifted sample point back onto the surface meets another triangle first.
 ///
 /// `corners_seen` marks the elements whose sample point the burial probe already saw every corner
-/// from ([`relocate_buried`] casts the same test and leaves those texels where they are): they do
+/// from (`relocate_buried` casts the same test and leaves those texels where they are): they do
 /// not straddle, and their corners are not cast again.
 pub fn mark_visibility(
     t: &mut Texels,

@@ -296,7 +296,7 @@ impl<'a> Caster<'a> {
 
     /// Casts element `e`'s hemicube; `hit(patch, weight)` is told every ray that lands on a patch,
     /// in ray order, and `tinted(patch, weight × transmittance)` every ray that lands on one
-    /// through transmissive surfaces ([`Caster::cast_through`]).
+    /// through transmissive surfaces (`Caster::cast_through`).
     pub fn cast(&self, e: usize, mut hit: impl FnMut(u32, f64), mut tinted: impl FnMut(u32, DVec3)) -> Seen {
         let (texels, tracer, s) = (self.texels, self.tracer, self.settings);
         let frame = ElementFrame::new(&texels.elements[e], s);

@@ -263,7 +263,7 @@ pub fn compute(
     }
 }
 
-/// How a bake split across machines takes part in the pass (see [`crate::shard`]).
+/// How a bake split across machines takes part in the pass (see [`mod@crate::shard`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Split {
     /// Shard `index` (from 1) of `count`, casting its share of round `round`'s texels: every row
