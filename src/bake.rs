@@ -1372,23 +1372,27 @@ pub fn shard(
     if !matches!(settings.split, Some(formfactor::Split::Shard { .. })) {
         return Err(out_err(out, "a shard run needs --shard I/N".into()));
     }
-    let input_abs = std::fs::canonicalize(input)
-        .map_err(|e| Error::Input { path: input.to_path_buf(), message: format!("cannot read: {e}") })?;
-    let dir = absolute(out).join(crate::shard::DIR);
-    if input_abs.starts_with(absolute(out)) {
-        return Err(out_err(
-            out,
-            format!(
-                "is or contains the input's folder; choose another --out so {} is never overwritten",
-                input.display()
-            ),
-        ));
-    }
+    let dir = output_folder(input, out)?.join(crate::shard::DIR);
     std::fs::create_dir_all(&dir).map_err(|e| out_err(&dir, format!("cannot create: {e}")))?;
     match bake_stages(input, settings, obs, false, None, Some(&dir))? {
         Stages::Shard(r) => Ok(r),
         Stages::Baked(_) => unreachable!("a shard run stops after its rows"),
     }
+}
+
+/// `out` made absolute, where the input can be read and does not lie inside it.
+fn output_folder(input: &Path, out: &Path) -> Result<PathBuf, Error> {
+    let input_abs = std::fs::canonicalize(input)
+        .map_err(|e| Error::Input { path: input.to_path_buf(), message: format!("cannot read: {e}") })?;
+    let out_abs = absolute(out);
+    if input_abs.starts_with(&out_abs) {
+        let why = format!(
+            "is or contains the input's folder; choose another --out so {} is never overwritten",
+            input.display()
+        );
+        return Err(out_err(out, why));
+    }
+    Ok(out_abs)
 }
 
 /// Bakes `input` and writes the result into the folder `out`, replacing it only once everything
@@ -1399,18 +1403,7 @@ pub fn bake(input: &Path, out: &Path, settings: &Settings) -> Result<Report, Err
 
 /// [`bake`], reporting the plan and each stage to `obs`.
 pub fn bake_with(input: &Path, out: &Path, settings: &Settings, obs: &dyn Observer) -> Result<Report, Error> {
-    let input_abs = std::fs::canonicalize(input)
-        .map_err(|e| Error::Input { path: input.to_path_buf(), message: format!("cannot read: {e}") })?;
-    let out_abs = absolute(out);
-    if input_abs.starts_with(&out_abs) {
-        return Err(out_err(
-            out,
-            format!(
-                "is or contains the input's folder; choose another --out so {} is never overwritten",
-                input.display()
-            ),
-        ));
-    }
+    let out_abs = output_folder(input, out)?;
     if let crate::cache::Location::Dir(d) = &settings.cache {
         let d = absolute(d);
         if d.starts_with(&out_abs) || out_abs.starts_with(&d) {

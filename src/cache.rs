@@ -584,6 +584,8 @@ pub fn open(dir: &Path, key: &Key, input: &Path) -> Opened {
             );
             Opened { state: "hit", why, memo, geometry: Some(geometry), dir: Some(dir.to_path_buf()), files }
         }
+        // A cache that is there but cannot be used is rebuilt; the messages say what was wrong.
+        Err(why) if dir.join("manifest.json").exists() => Opened::miss(format!("{why}; rebuilt")),
         Err(why) => Opened::miss(why),
     }
 }
@@ -622,13 +624,12 @@ fn manifest(dir: &Path, key: &Key, input: &Path) -> Result<Manifest, String> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(format!("no cache in {} yet", dir.display())),
         Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
     };
-    let m: Manifest =
-        serde_json::from_str(&text).map_err(|e| format!("{} is corrupt ({e}); rebuilt", path.display()))?;
+    let m: Manifest = serde_json::from_str(&text).map_err(|e| format!("{} is corrupt ({e})", path.display()))?;
     if m.format != FORMAT {
-        return Err(format!("the cache is of format {} (this build reads {FORMAT}); rebuilt", m.format));
+        return Err(format!("the cache is of format {} (this build reads {FORMAT})", m.format));
     }
     if m.key.geometry != key.geometry && m.input != input.display().to_string() {
-        return Err(format!("the cache was made for another scene ({}); rebuilt", m.input));
+        return Err(format!("the cache was made for another scene ({})", m.input));
     }
     let changed: Vec<&str> = [
         (m.key.geometry != key.geometry, "geometry"),
@@ -639,7 +640,7 @@ fn manifest(dir: &Path, key: &Key, input: &Path) -> Result<Manifest, String> {
     .filter_map(|(c, what)| c.then_some(what))
     .collect();
     if !changed.is_empty() {
-        return Err(format!("stale: the {} changed since it was made; rebuilt", changed.join(" and the ")));
+        return Err(format!("stale: the {} changed since it was made", changed.join(" and the ")));
     }
     Ok(m)
 }
@@ -647,12 +648,12 @@ fn manifest(dir: &Path, key: &Key, input: &Path) -> Result<Manifest, String> {
 /// A file of the cache, its size and checksum checked against the manifest's.
 fn checked(dir: &Path, f: &FileEntry) -> Result<Vec<u8>, String> {
     let p = dir.join(&f.name);
-    let bytes = std::fs::read(&p).map_err(|e| format!("cannot read {}: {e}; rebuilt", p.display()))?;
+    let bytes = std::fs::read(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
     if (bytes.len() as u64) < f.bytes {
-        return Err(format!("{} is truncated ({} of {} bytes); rebuilt", p.display(), bytes.len(), f.bytes));
+        return Err(format!("{} is truncated ({} of {} bytes)", p.display(), bytes.len(), f.bytes));
     }
     if bytes.len() as u64 != f.bytes || blake3::hash(&bytes).to_hex().as_str() != f.blake3 {
-        return Err(format!("{} is corrupt (its checksum does not match); rebuilt", p.display()));
+        return Err(format!("{} is corrupt (its checksum does not match)", p.display()));
     }
     Ok(bytes)
 }
@@ -660,17 +661,13 @@ fn checked(dir: &Path, f: &FileEntry) -> Result<Vec<u8>, String> {
 fn read(dir: &Path, key: &Key, input: &Path) -> Result<(Memo, Geometry, Vec<FileEntry>), String> {
     let m = manifest(dir, key, input)?;
     let path = dir.join("manifest.json");
-    let g = m
-        .files
-        .iter()
-        .find(|f| f.name == GEOMETRY)
-        .ok_or(format!("{} lists no {GEOMETRY}; rebuilt", path.display()))?;
+    let g = m.files.iter().find(|f| f.name == GEOMETRY).ok_or(format!("{} lists no {GEOMETRY}", path.display()))?;
     let geometry: Geometry = postcard::from_bytes(&checked(dir, g)?)
-        .map_err(|e| format!("{} is corrupt ({e}); rebuilt", dir.join(GEOMETRY).display()))?;
+        .map_err(|e| format!("{} is corrupt ({e})", dir.join(GEOMETRY).display()))?;
     let elements = geometry.texels.elements.len();
     if m.elements as usize != elements {
         return Err(format!(
-            "{} is corrupt (it holds {elements} texels, the manifest {}); rebuilt",
+            "{} is corrupt (it holds {elements} texels, the manifest {})",
             dir.join(GEOMETRY).display(),
             m.elements
         ));
@@ -678,7 +675,7 @@ fn read(dir: &Path, key: &Key, input: &Path) -> Result<(Memo, Geometry, Vec<File
     let mut memo = Memo::default();
     for kind in [Kind::Hemicube, Kind::Emitters] {
         let Some(f) = m.files.iter().find(|f| f.name == kind.file()) else { continue };
-        let r = Records::parse(checked(dir, f)?, kind, elements).map_err(|w| format!("{w}; rebuilt"))?;
+        let r = Records::parse(checked(dir, f)?, kind, elements)?;
         match kind {
             Kind::Hemicube => memo.hemicube = r.into(),
             Kind::Emitters => memo.emitters = r.into(),
@@ -714,11 +711,6 @@ fn parse_shard_name(name: &str) -> Option<(u32, u32, u32)> {
     Some((r.parse().ok()?, i.parse().ok()?, n.parse().ok()?))
 }
 
-/// A cache message as a shard's: nothing is rebuilt from a shard.
-fn unrebuilt(m: String) -> String {
-    m.trim_end_matches("; rebuilt").to_string()
-}
-
 /// Reads the split bake's shards in `dir` for a bake with `key`: its geometry and every shard of
 /// the rounds before `upto` (a shard of round `upto`), or of every round there is (the merge),
 /// `count` to a round (or as many as the shards say). A missing, duplicated, foreign, stale or
@@ -734,9 +726,9 @@ pub fn read_shards(
     if !gdir.join("manifest.json").exists() {
         return Err(format!("{} is missing (round 0's shard 1 writes it)", gdir.display()));
     }
-    let gm = manifest(&gdir, key, input).map_err(|m| format!("{}: {}", gdir.display(), unrebuilt(m)))?;
+    let gm = manifest(&gdir, key, input).map_err(|m| format!("{}: {m}", gdir.display()))?;
     let g = gm.files.iter().find(|f| f.name == GEOMETRY).ok_or(format!("{} lists no {GEOMETRY}", gdir.display()))?;
-    let geometry: Geometry = postcard::from_bytes(&checked(&gdir, g).map_err(unrebuilt)?)
+    let geometry: Geometry = postcard::from_bytes(&checked(&gdir, g)?)
         .map_err(|e| format!("{} is corrupt ({e})", gdir.join(GEOMETRY).display()))?;
     let elements = geometry.texels.elements.len();
     let mut found: Vec<(u32, u32, u32, PathBuf)> = Vec::new();
@@ -773,7 +765,7 @@ pub fn read_shards(
             if !path.join("manifest.json").exists() {
                 return Err(format!("{name} is missing: run round {r}'s shard {i} of {count}"));
             }
-            let m = manifest(&path, key, input).map_err(|m| format!("{name}: {}", unrebuilt(m)))?;
+            let m = manifest(&path, key, input).map_err(|m| format!("{name}: {m}"))?;
             match &m.shard {
                 Some(s) if (s.round, s.index, s.count) == (r, i, count) => {}
                 Some(s) => {
@@ -797,7 +789,7 @@ pub fn read_shards(
             }
             for (k, kind) in [Kind::Hemicube, Kind::Emitters].into_iter().enumerate() {
                 let Some(f) = m.files.iter().find(|f| f.name == kind.file()) else { continue };
-                files[k].push((path.clone(), checked(&path, f).map_err(unrebuilt)?));
+                files[k].push((path.clone(), checked(&path, f)?));
             }
         }
     }

@@ -191,7 +191,7 @@ fn main() {
                     (None, _) => bake::cache::plan_effect("off", "--no-cache", Path::new("")),
                     (Some(d), Ok(key)) => match bake::cache::peek(d, &key, &args.input) {
                         Ok(holds) => bake::cache::plan_effect("hit", &holds, d),
-                        Err(why) => bake::cache::plan_effect("miss", why.trim_end_matches("; rebuilt"), d),
+                        Err(why) => bake::cache::plan_effect("miss", &why, d),
                     },
                     (Some(d), Err(why)) => bake::cache::plan_effect("miss", &why, d),
                 };

@@ -53,23 +53,7 @@ fn settings(sky: f32) -> bake::Settings {
 
 /// Every file under `dir` but the report (its timings differ) and the cache, by relative path.
 fn output(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut files = BTreeMap::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap().flatten() {
-            let p = e.path();
-            let rel = p.strip_prefix(dir).unwrap().to_path_buf();
-            if rel.starts_with(".cache") || rel == Path::new("report.json") {
-                continue;
-            }
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                files.insert(rel, std::fs::read(&p).unwrap());
-            }
-        }
-    }
-    files
+    common::output_files(dir)
 }
 
 /// A full bake of `input` into a folder of its own, with no cache.

@@ -2,6 +2,8 @@
 //! of a single-machine bake; a missing, duplicated, foreign or corrupt shard is a one-line error
 //! naming it, and the merge then writes nothing.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -60,31 +62,15 @@ fn merge(input: &Path, out: &Path, flags: &[&str]) -> Output {
 /// Every file of an output by relative path, the cache left out, report.json without what a run
 /// cannot repeat (timings, memory, the input's path, the cache, the plan's cache line).
 fn output(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut files = BTreeMap::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap().flatten() {
-            let p = e.path();
-            let rel = p.strip_prefix(dir).unwrap().to_path_buf();
-            if rel.starts_with(".cache") {
-                continue;
-            }
-            if p.is_dir() {
-                stack.push(p);
-            } else if rel == Path::new("report.json") {
-                let mut r: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
-                for k in ["timings", "stage_peak_mib", "peak_memory_mib", "input", "cache"] {
-                    r.as_object_mut().unwrap().remove(k);
-                }
-                if let Some(effects) = r["plan"]["effects"].as_array_mut() {
-                    effects.retain(|e| e["name"] != "cache");
-                }
-                files.insert(rel, serde_json::to_vec_pretty(&r).unwrap());
-            } else {
-                files.insert(rel, std::fs::read(&p).unwrap());
-            }
-        }
+    let mut files = common::output_files(dir);
+    let mut r: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    for k in ["timings", "stage_peak_mib", "peak_memory_mib", "input", "cache"] {
+        r.as_object_mut().unwrap().remove(k);
     }
+    if let Some(effects) = r["plan"]["effects"].as_array_mut() {
+        effects.retain(|e| e["name"] != "cache");
+    }
+    files.insert(PathBuf::from("report.json"), serde_json::to_vec_pretty(&r).unwrap());
     files
 }
 

@@ -5,7 +5,7 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -18,28 +18,6 @@ fn slurm_up() -> bool {
         .args(["-h", "-o", "%T"])
         .output()
         .is_ok_and(|o| o.status.success() && String::from_utf8_lossy(&o.stdout).lines().any(|l| !l.contains("down")))
-}
-
-/// Every output file but the report and the cache, by relative path.
-fn files(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut v = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap().flatten() {
-            let p = e.path();
-            let rel = p.strip_prefix(dir).unwrap().to_path_buf();
-            if rel.starts_with(".cache") || rel == Path::new("report.json") {
-                continue;
-            }
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                v.push((rel, std::fs::read(&p).unwrap()));
-            }
-        }
-    }
-    v.sort();
-    v
 }
 
 fn a_four_shard_bake_submitted_through_sbatch_writes_the_bytes_of_a_local_bake() {
@@ -87,10 +65,10 @@ fn a_four_shard_bake_submitted_through_sbatch_writes_the_bytes_of_a_local_bake()
     assert!(job.contains("JobState=COMPLETED"), "the merge job: {job}\nlogs:\n{}", logs.join("\n"));
     let rounds = logs.iter().filter(|l| l.starts_with("bake-round-")).count();
     assert!(rounds >= 4, "one log per shard and round: {logs:?}");
-    let (a, b) = (files(&local), files(&split));
-    assert_eq!(a.iter().map(|f| &f.0).collect::<Vec<_>>(), b.iter().map(|f| &f.0).collect::<Vec<_>>());
-    for ((name, x), (_, y)) in a.iter().zip(&b) {
-        assert!(x == y, "{} differs from the local bake's", name.display());
+    let (a, b) = (common::output_files(&local), common::output_files(&split));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (name, x) in &a {
+        assert!(x == &b[name], "{} differs from the local bake's", name.display());
     }
     eprintln!(
         "slurm: {} shard logs, merge job {merge} COMPLETED, {} files identical to the local bake",

@@ -311,8 +311,8 @@ enum Part {
 }
 
 impl Rounds {
-    /// What to do with the next round of `len` texels, checking that a split bake holds every row
-    /// a round before its own needs (`held(list)`: those it lacks).
+    /// What to do with the next round's `list`, checking that a split bake holds every row a
+    /// round before its own needs (`missing(list)`: how many it lacks).
     fn part(&mut self, list: &[usize], missing: &dyn Fn(&[usize]) -> usize) -> Result<Part, String> {
         let round = self.next;
         self.next += 1;

@@ -384,3 +384,26 @@ pub fn mean_irradiance(b: &bake::Baked, material: usize) -> f64 {
     }
     num / den
 }
+
+/// Every file of a bake's output folder by relative path, its `.cache/` and `report.json` (whose
+/// timings differ from run to run) left out.
+#[allow(dead_code)]
+pub fn output_files(dir: &Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
+    let mut files = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            let rel = p.strip_prefix(dir).unwrap().to_path_buf();
+            if rel.starts_with(".cache") || rel == Path::new("report.json") {
+                continue;
+            }
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                files.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    files
+}
