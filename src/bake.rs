@@ -30,6 +30,11 @@ pub struct Settings {
     /// The presets set three quarters of their hemicube; `None` (the CLI's explicit `--hemicube`)
     /// keeps `hemicube_resolution` everywhere.
     pub level_hemicube: Option<u32>,
+    /// The hemicube resolution of the texels interpolation's refinement casts (every round after
+    /// the first lattice's corners and the texels that never interpolate); `None`: the gathering
+    /// hemicube's, or in a level whose hemicube the preset set, [`level_refine_hemicube`] of it
+    /// ([`Settings::refine_hemicube_for`]).
+    pub refine_hemicube: Option<u32>,
     /// Patch side in texels (elements receive, patches send).
     pub patch_size: u32,
     /// Solver.
@@ -165,6 +170,18 @@ pub fn level_hemicube(hemicube: u32) -> u32 {
     (hemicube * 3 / 4).div_ceil(2) * 2
 }
 
+/// The hemicube a level's refinement casts with, under its gathering hemicube `hemicube`: five
+/// sixths of it, even (12 → 10, 18 → 16). The first lattice's corners anchor every texel
+/// interpolated between them, so their quadrature error spreads over a cell; a refinement texel
+/// casts where a cell failed and serves itself and its smallest cell. On the shared level pandora
+/// at production density (1.28 M texels, hemicube 12) the refinement at 10 casts 156 M rays
+/// instead of 186 M for 4.65 % error instead of 4.57 %, where hemicube 10 everywhere casts 132 M
+/// for 5.04 % and the refinement at 8 the same 131 M for 4.87 % (crate docs, "A level's
+/// refinement hemicube").
+pub fn level_refine_hemicube(hemicube: u32) -> u32 {
+    (hemicube * 5 / 6).div_ceil(2) * 2
+}
+
 /// Hemicube interpolation's two knobs (see [`formfactor::Interpolate`]).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Interpolation {
@@ -207,6 +224,17 @@ impl Settings {
             _ => self.hemicube_resolution,
         }
     }
+
+    /// The hemicube resolution interpolation's refinement casts with: `refine_hemicube`, or in a
+    /// level whose hemicube the preset set [`level_refine_hemicube`] of its hemicube, or the
+    /// gathering hemicube's.
+    pub fn refine_hemicube_for(&self, level: bool) -> u32 {
+        match (self.refine_hemicube, self.level_hemicube) {
+            (Some(r), _) => r,
+            (None, Some(_)) if level => level_refine_hemicube(self.hemicube_for(level)),
+            _ => self.hemicube_for(level),
+        }
+    }
 }
 
 /// What a lightmap texel holds.
@@ -247,6 +275,7 @@ impl Default for Settings {
             },
             hemicube_resolution,
             level_hemicube: Some(level_hemicube(hemicube_resolution)),
+            refine_hemicube: None,
             patch_size,
             solve: SolveSettings { tolerance, max_sweeps: 10_000 },
             dilate: 4,
@@ -489,6 +518,11 @@ fn bake_stages(
     }
     let writer = cache.as_mut().and_then(|c| c.writer.take());
     let mut caster = formfactor::Caster::new(&texels, &unwrap, &tracer, &cube, &ff);
+    let interpolation = settings.interpolation_for(unwrap.level);
+    let refine_cube = Hemicube::new(settings.refine_hemicube_for(unwrap.level));
+    if gather && interpolation.spread > 0.0 && refine_cube.resolution != cube.resolution {
+        caster.refine = Some((&refine_cube, formfactor::first_round(&texels, &unwrap, interpolation.stride)));
+    }
     if let Some(c) = cache.as_ref().filter(|c| c.opened.state != "off") {
         caster.memo = Some(&c.opened.memo);
     }
@@ -886,6 +920,11 @@ fn report(r: ReportInputs) -> Report {
         texels_per_unit: r.unwrap.texels_per_unit,
         level: r.unwrap.level,
         hemicube_resolution: r.settings.hemicube_for(r.unwrap.level),
+        refine_hemicube_resolution: if r.settings.interpolation_for(r.unwrap.level).spread > 0.0 {
+            r.settings.refine_hemicube_for(r.unwrap.level)
+        } else {
+            r.settings.hemicube_for(r.unwrap.level)
+        },
         interpolation: r.settings.interpolation_for(r.unwrap.level),
         elements: r.texels.elements.len(),
         patches: r.texels.patch_area.len(),
@@ -1638,6 +1677,21 @@ mod tests {
         // A cap, not a setting: a coarser hemicube stays coarser.
         let coarse = Settings { hemicube_resolution: 8, ..Settings::default() };
         assert_eq!(coarse.hemicube_for(true), 8);
+    }
+
+    #[test]
+    fn a_levels_refinement_casts_five_sixths_of_its_hemicube_unless_one_is_set() {
+        let medium = Quality::Medium.settings();
+        assert_eq!((medium.refine_hemicube_for(false), medium.refine_hemicube_for(true)), (16, 10));
+        assert_eq!(Quality::High.settings().refine_hemicube_for(true), 16);
+        // An explicit --hemicube holds everywhere, the refinement's included; an explicit
+        // refinement hemicube holds in any scene.
+        let explicit = Settings { hemicube_resolution: 12, level_hemicube: None, ..Settings::default() };
+        assert_eq!(explicit.refine_hemicube_for(true), 12);
+        let refine = Settings { refine_hemicube: Some(8), ..Settings::default() };
+        assert_eq!((refine.refine_hemicube_for(false), refine.refine_hemicube_for(true)), (8, 8));
+        // Never coarser than the smallest even hemicube.
+        assert_eq!(level_refine_hemicube(2), 2);
     }
 
     #[test]

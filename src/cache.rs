@@ -149,11 +149,12 @@ pub fn key(scene: &Scene, settings: &crate::bake::Settings) -> Result<Key, Strin
     let mut k = H::new("settings");
     k.text(env!("CARGO_PKG_VERSION"));
     k.text(&format!(
-        "{:?} patch {} hemicube {} level {:?} offset {} rotate {} emitters {:?}",
+        "{:?} patch {} hemicube {} level {:?} refine {:?} offset {} rotate {} emitters {:?}",
         settings.unwrap,
         settings.patch_size,
         settings.hemicube_resolution,
         settings.level_hemicube,
+        settings.refine_hemicube,
         settings.ray_offset,
         settings.rotate_hemicubes,
         settings.emitter_sampling

@@ -60,6 +60,13 @@ struct Args {
     /// texels per metre. Given explicitly, it holds everywhere.
     #[arg(long)]
     hemicube: Option<u32>,
+    /// Hemicube resolution of the texels interpolation's refinement casts (every texel after the
+    /// first lattice's corners and the texels that never interpolate). Default: --hemicube's, or
+    /// in a level whose hemicube the preset set five sixths of it (10 under 12): the first
+    /// lattice's corners anchor whole cells, a refinement texel only itself; on the shared level
+    /// pandora at 3.9 texels per metre 156 M rays instead of 186 M for 4.65 % error instead of 4.57 %.
+    #[arg(long, value_name = "N")]
+    refine_hemicube: Option<u32>,
     /// Patch side in texels: texels receive light individually, patches of N×N texels send it.
     /// Default from --quality: 4 at medium.
     #[arg(long)]
@@ -274,6 +281,7 @@ impl Args {
             s.hemicube_resolution = v;
             s.level_hemicube = None;
         }
+        s.refine_hemicube = args.refine_hemicube;
         if let Some(v) = args.patch_size {
             s.patch_size = v;
         }
@@ -345,8 +353,16 @@ fn print_summary(args: &Args, r: &bake::report::Report) {
         } else {
             format!("interpolation {} on cells of {} as asked", i.spread, i.stride)
         };
+        let refine = if r.refine_hemicube_resolution != r.hemicube_resolution {
+            format!(
+                "; the refinement casts hemicube {}: a refinement texel serves itself alone",
+                r.refine_hemicube_resolution
+            )
+        } else {
+            String::new()
+        };
         println!(
-            "  {:<18}      {:.2} texels per metre, hemicube {} {why}; {interpolation}",
+            "  {:<18}      {:.2} texels per metre, hemicube {} {why}; {interpolation}{refine}",
             "level", r.texels_per_unit, r.hemicube_resolution
         );
     }

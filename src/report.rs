@@ -225,6 +225,9 @@ pub struct Report {
     /// Hemicube resolution the gather used (the preset's, capped in a level; see
     /// `Settings::level_hemicube`).
     pub hemicube_resolution: u32,
+    /// Hemicube resolution interpolation's refinement cast with (see
+    /// `Settings::refine_hemicube_for`; `hemicube_resolution` where every texel cast that).
+    pub refine_hemicube_resolution: u32,
     /// The hemicube interpolation the gather used (the preset's, or in a level its level
     /// interpolation; see `Settings::interpolation_for`).
     pub interpolation: crate::bake::Interpolation,

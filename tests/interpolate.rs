@@ -211,3 +211,28 @@ fn a_finest_cell_with_two_corners_on_the_chart_blends_them_by_distance() {
     }
     assert_every_texel_gets_pi_l(&b);
 }
+
+#[test]
+fn the_refinement_casts_its_own_hemicube_after_the_first_lattice_and_keeps_the_light() {
+    // The Cornell box at hemicube 16 with the refinement at 8: the first lattice's corners and the
+    // texels that never interpolate cast 3·16² rays each, every texel the refinement adds after
+    // them 3·8², and the box's light stays within the coarser quadrature's reach of the uniform
+    // bake's.
+    let path = fixtures().join("cornell_box/CornellBox.glb");
+    let uniform = bake_in_memory(&path, &settings(0.1)).unwrap();
+    let mut s = settings(0.1);
+    s.refine_hemicube = Some(8);
+    let refined = bake_in_memory(&path, &s).unwrap();
+    let first = bake::formfactor::first_round(&refined.texels, &refined.unwrap, s.interpolate_stride);
+    let first = first.iter().filter(|&&f| f).count() as u64;
+    let cast = (refined.texels.elements.len() - refined.rows.interpolated) as u64;
+    assert!(first < cast, "the refinement casts: {first} first-round texels of {cast}");
+    assert_eq!(refined.rows.rays, first * 3 * 16 * 16 + (cast - first) * 3 * 8 * 8);
+    assert_eq!(refined.report.refine_hemicube_resolution, 8);
+    assert_eq!(uniform.report.refine_hemicube_resolution, 16);
+    assert_eq!(uniform.rows.rays, (uniform.texels.elements.len() - uniform.rows.interpolated) as u64 * 3 * 16 * 16);
+    assert!(refined.rows.rays < uniform.rows.rays);
+    let lum = |b: &bake::Baked| b.solution.irradiance.iter().map(|h| (h.x + h.y + h.z) as f64).sum::<f64>();
+    let (a, b) = (lum(&uniform), lum(&refined));
+    assert!((a - b).abs() / a < 0.01, "total irradiance {a} uniform, {b} refined at 8");
+}

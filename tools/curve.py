@@ -5,6 +5,11 @@ then writes a CSV, a log-log plot and a Markdown table.
     tools/.venv-ref/bin/python tools/curve.py [--out tools/curve] [--quick] [--cycles | --cycles-from CSV]
                                               [--scenes cornell,yard,lamps] [--knobs hemicube,interpolate,...]
     tools/.venv-ref/bin/python tools/curve.py --scenes pandora     # the shared level: level_accuracy_time.*
+    tools/.venv-ref/bin/python tools/curve.py --scenes pandora --point "--texel-budget 1048576"   # one bake, printed
+
+`--point FLAGS` bakes each scene once with FLAGS (the scene's own, such as pandora's sky, added) and
+prints its time, rays and error, writing nothing: the quick check of one candidate against the
+reference a committed curve was measured with.
 
 Scenes: the Cornell box fixture (an emissive ceiling light, open front), an open yard under a
 uniform sky (ground and blocks) and a closed room lit only by four small, bright emissive tiles.
@@ -66,10 +71,11 @@ EXTRA_SWEEPS = {"texel-budget@hemicube24": ({"hemicube": 24}, "texel-budget", [2
 SPP_FACTOR = {"cornell": 1, "yard": 8, "lamps": 1, "pandora": 1}
 # The shared level (pandora, under a uniform sky): the default preset, and knobs swept around the
 # production density (--texel-budget 1048576: 1.25 M texels, 3.9 texels per metre) with what a
-# level casts by default (hemicube 12, spread 0.25 on cells of 4; the knobs are given explicitly).
+# level casts by default (hemicube 12, spread 0.25 on cells of 4, the refinement at hemicube 10: five
+# sixths of the hemicube, as a level's default; the knobs are given explicitly).
 LEVEL = os.path.join(os.path.dirname(REPO), "shared", "scenes", "calinou_pandora", "pandora.gltf")
 LEVEL_BASE = {"texel-budget": 1048576, "hemicube": 12, "interpolate": 0.25, "interpolate-stride": 4}
-LEVEL_SWEEPS = {"hemicube": [8, 12, 16], "interpolate": [0.1, 0.25, 0.5, 1.0]}
+LEVEL_SWEEPS = {"hemicube": [8, 12, 16], "interpolate": [0.1, 0.25, 0.5, 1.0], "refine-hemicube": [8, 10, 12]}
 QUICK_SWEEPS = {"texel-budget": [1024, 4096], "hemicube": [8, 16], "patch-size": [2], "tolerance": [1e-2],
                 "interpolate": [0.3], "emitter-sampling": ["off"]}
 
@@ -279,6 +285,7 @@ def main():
     ap.add_argument("--spp", type=int, default=8192)
     ap.add_argument("--cycles", action="store_true", help="also bake with Blender Cycles")
     ap.add_argument("--scenes", default="cornell,yard,lamps")
+    ap.add_argument("--point", metavar="FLAGS", help="bake each scene once with these flags and print the row")
     ap.add_argument("--knobs", help="comma-separated knobs to sweep (default: all, and the presets)")
     ap.add_argument("--cycles-from", metavar="CSV",
                     help="take the Cycles rows of an earlier run's CSV instead of baking with Blender again")
@@ -314,10 +321,12 @@ def main():
         level = name == "pandora"
         presets = ["medium"] if level else PRESETS if not args.quick else ["draft", "medium"]
         configs = [("preset", p, ["--quality", p]) for p in presets]
+        if args.point is not None:
+            configs = [("point", args.point, args.point.split())]
         configs = [c for c in configs if wanted is None or "preset" in wanted]
         more = {} if args.quick or level else EXTRA_SWEEPS
-        knob_sweeps = [(k, ({}, k, v)) for k, v in sweeps.items()]
-        if level:
+        knob_sweeps = [(k, ({}, k, v)) for k, v in sweeps.items()] if args.point is None else []
+        if level and args.point is None:
             knob_sweeps = [(f"{k}@production", (LEVEL_BASE, k, v)) for k, v in LEVEL_SWEEPS.items()]
         for label, (base, knob, values) in knob_sweeps + list(more.items()):
             if wanted is not None and label not in wanted and label.split("@")[0] not in wanted:
@@ -326,6 +335,9 @@ def main():
                 k = dict(MEDIUM)
                 k.update(base)
                 k[knob] = v
+                if level and knob != "refine-hemicube":
+                    # The refinement's hemicube follows the hemicube as in a level's default.
+                    k["refine-hemicube"] = -(-(k["hemicube"] * 5 // 6) // 2) * 2
                 configs.append((label, v, flags_for(k)))
         for knob, value, flags in configs:
             out = os.path.join(work, f"{name}-{knob}-{value}")
@@ -360,7 +372,8 @@ def main():
                 print(f"  {'cycles':>13} {samples:>7}: {wall:7.2f} s, error {100 * mean_err:6.2f} % (p95 {100 * p95:6.2f} %)", flush=True)
     # The level's curve is a file of its own: a run of the boxes does not overwrite it, nor it theirs.
     stem = "level_accuracy_time" if set(args.scenes.split(",")) == {"pandora"} else "accuracy_time"
-    write_outputs(rows, args.out, stem)
+    if args.point is None:
+        write_outputs(rows, args.out, stem)
     shutil.rmtree(work, ignore_errors=True)
 
 

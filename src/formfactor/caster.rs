@@ -141,6 +141,10 @@ pub struct Caster<'a> {
     pub tracer: &'a Tracer,
     /// Directions and weights.
     pub cube: &'a Hemicube,
+    /// The hemicube of the texels interpolation's refinement casts, and per element whether it
+    /// cast in the first round (with `cube`); `None`: every texel casts `cube`
+    /// ([`crate::Settings::refine_hemicube_for`]).
+    pub refine: Option<(&'a Hemicube, Vec<bool>)>,
     /// Offset, rotation, sky.
     pub settings: &'a FormFactorSettings,
     /// How emitters are gathered.
@@ -235,7 +239,16 @@ impl<'a> Caster<'a> {
                 HitTri { p0, e1: p1 - p0, e2: p2 - p0, atlas: ai as u32, chart: u.chart[t] }
             })
             .collect();
-        Caster { texels, unwrap, tracer, cube, settings, emitters, cells, tris, memo: None }
+        Caster { texels, unwrap, tracer, cube, refine: None, settings, emitters, cells, tris, memo: None }
+    }
+
+    /// The hemicube element `e` casts: `cube` in the first round, the refinement's after it.
+    #[inline]
+    pub fn cube_of(&self, e: usize) -> &'a Hemicube {
+        match &self.refine {
+            Some((cube, first)) if !first[e] => cube,
+            _ => self.cube,
+        }
     }
 
     /// Maps a hit on a triangle to the element whose texel holds that point.
@@ -303,12 +316,13 @@ impl<'a> Caster<'a> {
         let origin = frame.origin;
         let mut seen = Seen::default();
         let panes = tracer.has_panes();
+        let cube = self.cube_of(e);
         HITS.with_borrow_mut(|hits| {
             // The rays first, then the texels they hit: the traversal runs in a loop of its own,
             // and the lookups of a whole hemicube overlap each other's cache misses.
             hits.clear();
-            let (weights, sky) = (&self.cube.weights, &s.sky);
-            let dirs = self.cube.directions.iter().map(|d| frame.direction(*d));
+            let (weights, sky) = (&cube.weights, &s.sky);
+            let dirs = cube.directions.iter().map(|d| frame.direction(*d));
             tracer.closest_from(origin, dirs, |k, dir, found| {
                 let w = weights[k] as f64;
                 match found {
@@ -329,7 +343,7 @@ impl<'a> Caster<'a> {
                 }
             });
             let mut landed = |h: &Hit, k: u32, seen: &mut Seen| {
-                let (dir, w) = (frame.direction(self.cube.directions[k as usize]), self.cube.weights[k as usize]);
+                let (dir, w) = (frame.direction(cube.directions[k as usize]), cube.weights[k as usize]);
                 let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
                 match self.element_at_hit(h, at) {
                     // Gathered by its shadow rays ([`Caster::sample`]).
@@ -348,19 +362,20 @@ impl<'a> Caster<'a> {
                 through.clear();
                 for (h, k) in hits.iter() {
                     let (k, pane) = (*k & !PANE_HIT, *k & PANE_HIT != 0);
-                    let front = !pane || self.cube_dir(&frame, k).dot(tracer.face_normals[h.tri as usize]) < 0.0;
+                    let front = !pane
+                        || frame.direction(cube.directions[k as usize]).dot(tracer.face_normals[h.tri as usize]) < 0.0;
                     // A transmissive surface's front face is gathered as any other's, and the ray
                     // goes on through it.
                     if front {
                         landed(h, k, &mut seen);
                     }
                     if pane {
-                        let (dir, w) = (self.cube_dir(&frame, k), self.cube.weights[k as usize] as f64);
+                        let (dir, w) = (frame.direction(cube.directions[k as usize]), cube.weights[k as usize] as f64);
                         self.cast_through(origin, dir, *h, w, front, k, &mut seen, through);
                     }
                 }
                 for (h, k, tau) in through.iter() {
-                    let (dir, w) = (self.cube_dir(&frame, *k), self.cube.weights[*k as usize]);
+                    let (dir, w) = (frame.direction(cube.directions[*k as usize]), cube.weights[*k as usize]);
                     let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
                     let w = tau.as_dvec3() * w as f64;
                     match self.element_at_hit(h, at) {
@@ -373,12 +388,6 @@ impl<'a> Caster<'a> {
             })
         });
         seen
-    }
-
-    /// World direction of hemicube ray `k` from `frame`.
-    #[inline]
-    fn cube_dir(&self, frame: &ElementFrame, k: u32) -> Vec3 {
-        frame.direction(self.cube.directions[k as usize])
     }
 
     /// Follows a hemicube ray of weight `w` through the transmissive surface it hit (`h`, from
@@ -449,7 +458,8 @@ impl<'a> Caster<'a> {
                     acc.resize(n_patches, 0.0);
                 }
                 // A hemicube adds at most a weight per ray, an emitter row one per target.
-                let most = self.cube.len().max(self.emitters.targets.len()) + 1;
+                let rays = self.cube.len().max(self.refine.as_ref().map_or(0, |r| r.0.len()));
+                let most = rays.max(self.emitters.targets.len()) + 1;
                 if touched.len() < most {
                     touched.resize(most, 0);
                 }

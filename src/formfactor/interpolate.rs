@@ -76,6 +76,13 @@ pub(super) struct Refinement<'t> {
     pub anchors: Vec<Option<Anchors>>,
 }
 
+/// Per element, whether it casts in interpolation's first round (a corner of its chart's coarsest
+/// lattice, or a texel that cannot be interpolated): those cast the gathering hemicube, the
+/// refinement's texels after them the refinement's ([`crate::Settings::refine_hemicube_for`]).
+pub fn first_round(texels: &Texels, unwrap: &Unwrap, stride: u32) -> Vec<bool> {
+    Refinement::new(texels, unwrap, stride).0.cast
+}
+
 /// Whether element `e` may take part in interpolation: not straddling an occluder, not covered.
 fn usable(el: &Element) -> bool {
     !el.straddles && !el.hidden

@@ -16,7 +16,7 @@ mod interpolate;
 pub use caster::{Caster, ElementFrame, HitCell, Seen};
 pub use emitters::{point_to_polygon, EmitterSampling, MIN_SAMPLED_TEXELS};
 use interpolate::Refinement;
-pub use interpolate::{patch_means, Anchors, Interpolate};
+pub use interpolate::{first_round, patch_means, Anchors, Interpolate};
 
 /// Form-factor rows F[element → patch], one per element, each encoded on its own (see
 /// [`encode_row`]): per entry an Exp-Golomb gap from the previous patch and a 10-bit weight (16 bits
@@ -380,6 +380,7 @@ pub fn compute_split(
         out.rows.share(m.files(Kind::Hemicube));
     }
     let mut pass = HemicubePass {
+        rays: 0,
         caster,
         budget,
         step,
@@ -403,7 +404,7 @@ pub fn compute_split(
                 Part::All => pass.run(list, &mut out),
                 Part::Share(share) => {
                     pass.run(&list[share.clone()], &mut out);
-                    out.rays = pass.cast as u64 * caster.cube.len() as u64;
+                    out.rays = pass.rays;
                     let stopped = Stopped { round: rounds.next - 1, of: list.len(), share, rounds: rounds.next };
                     return Ok((out, Some(stopped)));
                 }
@@ -432,7 +433,7 @@ pub fn compute_split(
             done(out.interpolated as u64);
         }
     }
-    out.rays = pass.cast as u64 * caster.cube.len() as u64;
+    out.rays = pass.rays;
     // A shard whose round lies past the pass's last casts nothing.
     let stopped = match split {
         Some(Split::Shard { round, .. }) => Some(Stopped { round, of: 0, share: 0..0, rounds: rounds.next }),
@@ -546,6 +547,8 @@ fn emitter_pass(
 
 /// The hemicube rows, cast a list of elements at a time, kept while they fit the budget.
 struct HemicubePass<'a, 'c> {
+    /// Hemicube rays cast so far.
+    rays: u64,
     caster: &'a Caster<'c>,
     budget: Option<usize>,
     step: usize,
@@ -632,6 +635,7 @@ impl HemicubePass<'_, '_> {
 
     fn run(&mut self, list: &[usize], out: &mut Rows) {
         let (caster, budget) = (self.caster, self.budget);
+        self.rays += list.iter().map(|&e| caster.cube_of(e).len() as u64).sum::<u64>();
         for chunk in list.chunks(self.step) {
             // Rows of a step that would not fit, judged by the mean row so far, are not even encoded.
             let kept = self.cast - out.recast;
