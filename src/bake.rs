@@ -61,6 +61,8 @@ pub struct Settings {
     pub web: bool,
     /// The preset the knobs came from (explicit flags may have changed some).
     pub quality: Quality,
+    /// Which materials also get a direction map (see [`crate::direction`]).
+    pub directional: crate::direction::Directional,
     /// Peak memory limit in MiB: form-factor rows beyond it are not kept but cast again at every
     /// sweep through the same encoding (slower, bit-identical lightmaps).
     pub max_memory: Option<u64>,
@@ -296,6 +298,7 @@ impl Default for Settings {
             emitter_sampling: EmitterSampling::Auto,
             cache: crate::cache::Location::Beside,
             light_groups: false,
+            directional: crate::direction::Directional::Auto,
             split: None,
         }
     }
@@ -327,6 +330,14 @@ pub struct Baked {
     pub offset: f32,
     /// With `--light-groups`, each group's lightmaps (same atlases as `lightmaps`).
     pub groups: Vec<GroupLightmaps>,
+    /// Direction maps ((d + 1) / 2 per texel, see [`crate::direction`]) and their files, for the
+    /// atlases holding a material that gets one.
+    pub directions: Vec<(Lightmap, String)>,
+    /// Per atlas, its direction map's file, where it has one.
+    pub direction_files: Vec<Option<String>>,
+    /// Per element, d (zero for elements of materials without a direction map); empty when no
+    /// material gets one.
+    pub direction: Vec<Vec3>,
 }
 
 /// One light group's lightmaps.
@@ -476,6 +487,8 @@ fn bake_stages(
     }
     let groups = settings.light_groups.then(|| crate::groups::groups(&scene, light.has_sky));
     light.plan.effects.push(crate::groups::plan_effect(groups.as_deref()));
+    let wanted = crate::direction::wanted(&scene, settings.directional);
+    light.plan.effects.push(crate::direction::plan_effect(&scene, settings.directional, &wanted));
     obs.plan(&light.plan);
 
     obs.stage("unwrap", 0);
@@ -580,6 +593,26 @@ fn bake_stages(
         Vec::new()
     };
     (clock.timings.light_groups, clock.peaks.light_groups) = clock.lap();
+    let want_materials = crate::direction::wanted(&scene, settings.directional);
+    let want: Vec<bool> =
+        texels.elements.iter().map(|e| want_materials[scene.instances[e.instance as usize].material]).collect();
+    let (directions, direction_rays) = if want.iter().any(|&w| w) {
+        obs.stage("directions", 0);
+        let inputs = crate::direction::Inputs {
+            caster: &caster,
+            rows: &rows,
+            radiosity: &solution.radiosity,
+            lights: &scene.lights,
+            sky: Vec3::from(settings.sky),
+            sky_map: light.sky_map.is_some(),
+            gather,
+        };
+        let (d, rays) = crate::direction::gather(&inputs, &want);
+        (Some(d), rays)
+    } else {
+        (None, 0)
+    };
+    (clock.timings.directions, clock.peaks.directions) = clock.lap();
     let emitters = emitters_report(&caster, gather);
     if !keep_rows {
         rows.release_rows();
@@ -599,7 +632,16 @@ fn bake_stages(
             GroupLightmaps { group, lightmaps: maps, files }
         })
         .collect();
+    let (direction_maps, direction_files) =
+        direction_maps(&unwrap, &texels, directions.as_deref(), &want_materials, &invalid, &lightmap_files, settings);
     let MaterialReports { mut materials, report_of, pages } = material_reports(&scene, &unwrap, &lightmap_files);
+    for (ai, a) in unwrap.atlases.iter().enumerate() {
+        for &mi in &a.materials {
+            if let (Some(file), Some(m)) = (&direction_files[ai], materials.get_mut(report_of[mi])) {
+                m.direction = want_materials[mi].then(|| file.clone());
+            }
+        }
+    }
     let inputs = AuditInputs {
         scene: &scene,
         texels: &texels,
@@ -641,6 +683,10 @@ fn bake_stages(
     });
     let (sky_map, offset) = (light.sky_map, ff.offset);
     let mut report = report;
+    report.counters.direction_rays = direction_rays;
+    for (page, file) in report.pages.iter_mut().zip(&direction_files) {
+        page.direction = file.clone();
+    }
     report.light_groups = groups
         .iter()
         .map(|g| crate::report::LightGroupReport {
@@ -662,6 +708,9 @@ fn bake_stages(
         sky_map,
         offset,
         groups,
+        directions: direction_maps,
+        direction_files,
+        direction: directions.unwrap_or_default(),
     })))
 }
 
@@ -948,6 +997,7 @@ fn report(r: ReportInputs) -> Report {
         counters: Counters {
             hemicube_rays: rows.rays,
             shadow_rays: r.shadow_rays,
+            direction_rays: 0,
             emitter_rays: rows.emitter_rays,
             textures_decoded: r.scene.images.len(),
             solver_sweeps: solution.sweeps,
@@ -1096,8 +1146,12 @@ fn form_factors(
         return Ok((Rows::empty(texels.elements.len()), None));
     }
     obs.stage("form factors", texels.elements.len() as u64);
-    let b0: Vec<Vec3> =
-        texels.elements.iter().zip(direct).map(|(e, d)| e.emission * std::f32::consts::PI + e.albedo * *d).collect();
+    let b0: Vec<Vec3> = texels
+        .elements
+        .iter()
+        .zip(direct)
+        .map(|(e, d)| e.emission * std::f32::consts::PI + formfactor::judged(e.albedo) * *d)
+        .collect();
     let i = settings.interpolation_for(caster.unwrap.level);
     let interp =
         formfactor::Interpolate { threshold: i.spread, stride: i.stride, b0: &b0, sky: Vec3::from(settings.sky) };
@@ -1199,6 +1253,36 @@ fn lightmaps(
     (maps, files)
 }
 
+/// Per atlas holding a material that gets one, the direction map ((d + 1) / 2 per texel, dilated
+/// as the lightmap is) and its file name beside the lightmap's (`<x>.exr` → `<x>.dir.exr`).
+fn direction_maps(
+    unwrap: &Unwrap,
+    texels: &Texels,
+    directions: Option<&[Vec3]>,
+    want_materials: &[bool],
+    invalid: &[bool],
+    lightmap_files: &[String],
+    settings: &Settings,
+) -> (Vec<(Lightmap, String)>, Vec<Option<String>>) {
+    let Some(d) = directions else {
+        return (Vec::new(), vec![None; unwrap.atlases.len()]);
+    };
+    let encoded: Vec<Vec3> = d.iter().map(|v| (*v + Vec3::ONE) * 0.5).collect();
+    let mut maps = Vec::new();
+    let mut files = Vec::new();
+    for (ai, a) in unwrap.atlases.iter().enumerate() {
+        if !a.materials.iter().any(|&m| want_materials[m]) {
+            files.push(None);
+            continue;
+        }
+        let f = &lightmap_files[ai];
+        let file = format!("{}.dir.exr", f.strip_suffix(".exr").unwrap_or(f));
+        maps.push((lightmap::build(ai, a, texels, &encoded, invalid, settings.dilate), file.clone()));
+        files.push(Some(file));
+    }
+    (maps, files)
+}
+
 /// One report per baked material, with its texel sums still zero (the audit adds them), and one
 /// per lightmap page.
 fn material_reports(scene: &Scene, unwrap: &Unwrap, lightmap_files: &[String]) -> MaterialReports {
@@ -1214,6 +1298,7 @@ fn material_reports(scene: &Scene, unwrap: &Unwrap, lightmap_files: &[String]) -
                     name: m.name.clone(),
                     gltf_index: m.gltf_index,
                     lightmap: lightmap_files[ai].clone(),
+                    direction: None,
                     width: a.width,
                     height: a.height,
                     tex_coord: sets[mi],
@@ -1229,6 +1314,7 @@ fn material_reports(scene: &Scene, unwrap: &Unwrap, lightmap_files: &[String]) -
         }
         pages.push(crate::report::PageReport {
             lightmap: lightmap_files[ai].clone(),
+            direction: None,
             width: a.width,
             height: a.height,
             materials: a.materials.iter().map(|&mi| scene.materials[mi].name.clone()).collect(),
@@ -1583,6 +1669,7 @@ fn write_all(baked: &mut Baked, dir: &Path, settings: &Settings, t: Instant) -> 
         stem: &stem,
         glb: settings.glb,
         intensity: vec![intensity; baked.lightmaps.len()],
+        direction_files: &baked.direction_files,
     };
     crate::export::write(&baked.scene, &plan, dir)?;
     // After the document: a re-baked input's old lightmaps are copied with it and must be replaced.
@@ -1594,6 +1681,7 @@ fn write_all(baked: &mut Baked, dir: &Path, settings: &Settings, t: Instant) -> 
         .chain(baked.groups.iter().flat_map(|g| g.lightmaps.iter().zip(&g.files)))
         .collect();
     files.par_iter().try_for_each(|(lm, file)| lightmap::write_exr(lm, &dir.join(file)))?;
+    baked.directions.par_iter().try_for_each(|(lm, file)| lightmap::write_exr_half(lm, &dir.join(file)))?;
     if settings.web {
         baked.report.web = Some(write_web(baked, dir, &stem, settings.glb)?);
     }
@@ -1636,6 +1724,7 @@ fn write_web(baked: &Baked, dir: &Path, stem: &str, glb: bool) -> Result<crate::
         stem: &web_stem,
         glb,
         intensity: intensities.clone(),
+        direction_files: &[],
     };
     crate::export::write(&baked.scene, &plan, dir)?;
     let file = format!("{web_stem}.{}", if glb { "glb" } else { "gltf" });

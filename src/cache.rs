@@ -1071,7 +1071,15 @@ pub fn read_hemicube(rec: &[u8]) -> (&[u8], usize, Seen, Vec<(u32, DVec3)>) {
     let mask = u16::from_le_bytes(i.take(2).try_into().unwrap_or_default());
     let f: [f64; 12] = std::array::from_fn(|k| if mask & 1 << k != 0 { i.f64() } else { 0.0 });
     let v = |k: usize| DVec3::new(f[k], f[k + 1], f[k + 2]);
-    let seen = Seen { escaped: f[0], lost: f[1], sampled: f[2], sky: v(3), escaped_through: v(6), lost_through: v(9) };
+    let seen = Seen {
+        escaped: f[0],
+        lost: f[1],
+        sampled: f[2],
+        sky: v(3),
+        escaped_through: v(6),
+        lost_through: v(9),
+        ..Seen::default()
+    };
     (bytes, entries, seen, tinted)
 }
 
@@ -1108,6 +1116,7 @@ mod tests {
             sampled: 0.25,
             escaped_through: DVec3::splat(0.7),
             lost_through: DVec3::new(0.0, -0.0, 5.0),
+            ..Seen::default()
         };
         let tinted = [(3u32, DVec3::new(0.1, 0.2, 0.3)), (9, DVec3::splat(1.0 / 7.0))];
         let rec = hemicube_record(&[1, 2, 3], 2, &seen, &tinted);

@@ -183,6 +183,9 @@ pub struct ExportPlan<'a> {
     /// MOZ_lightmap `intensity` per atlas: what a texel is multiplied by to give irradiance (1 for
     /// irradiance lightmaps, π for radiance ones, the PNG scale for web lightmaps).
     pub intensity: Vec<f64>,
+    /// Direction map file per atlas, where it has one (see [`crate::direction`]): referenced from
+    /// `MOZ_lightmap.extras.direction` of its materials.
+    pub direction_files: &'a [Option<String>],
 }
 
 /// The lightmap UV set index per scene material, as written into MOZ_lightmap.texCoord (1 for
@@ -424,6 +427,12 @@ fn add_lightmaps(scene: &Scene, plan: &ExportPlan, sets: &[usize], root: &mut Va
         images.push(json!({"uri": uri_encode(&plan.lightmap_files[ai]), "name": label}));
         textures.push(json!({"source": images.len() - 1, "sampler": sampler, "name": label}));
         let tex = textures.len() - 1;
+        let direction_texture = plan.direction_files.get(ai).and_then(|f| f.as_ref()).map(|file| {
+            let label = format!("{label} direction");
+            images.push(json!({"uri": uri_encode(file), "name": label}));
+            textures.push(json!({"source": images.len() - 1, "sampler": sampler, "name": label}));
+            textures.len() - 1
+        });
         for &mat_index in &atlas.materials {
             let m = &scene.materials[mat_index];
             let mi = match m.gltf_index {
@@ -447,6 +456,10 @@ fn add_lightmaps(scene: &Scene, plan: &ExportPlan, sets: &[usize], root: &mut Va
             }
             mat["extensions"]["MOZ_lightmap"] =
                 json!({"index": tex, "texCoord": sets[mat_index], "intensity": plan.intensity[ai]});
+            if let Some(dir_tex) = direction_texture {
+                mat["extensions"]["MOZ_lightmap"]["extras"] =
+                    json!({"direction": {"index": dir_tex, "texCoord": sets[mat_index], "encoding": "(d + 1) / 2"}});
+            }
         }
     }
     root["images"] = json!(images);

@@ -45,6 +45,7 @@ pub mod cache;
 pub mod charts;
 pub mod compact;
 pub mod decode;
+pub mod direction;
 pub mod export;
 pub mod formfactor;
 pub mod groups;

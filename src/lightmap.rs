@@ -142,11 +142,25 @@ fn grow(lm: &mut Lightmap, mut filled: Vec<bool>, targets: Option<&[bool]>, pass
 
 /// Writes an RGB float EXR (ZIP-compressed scanlines, row 0 = top).
 pub fn write_exr(lm: &Lightmap, path: &std::path::Path) -> Result<(), String> {
+    write_exr_as(lm, path, |x| x)
+}
+
+/// Writes an RGB half-float EXR, as [`write_exr`] (direction maps: values in [0, 1], where half
+/// floats keep 11 bits, a direction to within 0.03°).
+pub fn write_exr_half(lm: &Lightmap, path: &std::path::Path) -> Result<(), String> {
+    write_exr_as(lm, path, exr::prelude::f16::from_f32)
+}
+
+fn write_exr_as<T: exr::prelude::IntoSample>(
+    lm: &Lightmap,
+    path: &std::path::Path,
+    sample: impl Fn(f32) -> T + Sync,
+) -> Result<(), String> {
     use exr::prelude::*;
     let w = lm.width as usize;
     let channels = SpecificChannels::rgb(|Vec2(x, y): Vec2<usize>| {
         let p = lm.texels[y * w + x];
-        (p[0], p[1], p[2])
+        (sample(p[0]), sample(p[1]), sample(p[2]))
     });
     let enc =
         Encoding { compression: Compression::ZIP16, blocks: Blocks::ScanLines, line_order: LineOrder::Increasing };

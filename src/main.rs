@@ -67,6 +67,12 @@ struct Args {
     /// pandora at 3.9 texels per metre 156 M rays instead of 186 M for 4.65 % error instead of 4.57 %.
     #[arg(long, value_name = "N")]
     refine_hemicube: Option<u32>,
+    /// Direction maps (`lightmaps/<material>.dir.exr`: per texel the irradiance-weighted mean
+    /// direction light arrives from, (d + 1) / 2): auto bakes one for materials with a
+    /// normalTexture, on for every material, off for none. The irradiance lightmaps are the same
+    /// bytes either way.
+    #[arg(long, value_enum, default_value_t = bake::direction::Directional::Auto)]
+    directional: bake::direction::Directional,
     /// Patch side in texels: texels receive light individually, patches of N×N texels send it.
     /// Default from --quality: 4 at medium.
     #[arg(long)]
@@ -282,6 +288,7 @@ impl Args {
             s.level_hemicube = None;
         }
         s.refine_hemicube = args.refine_hemicube;
+        s.directional = args.directional;
         if let Some(v) = args.patch_size {
             s.patch_size = v;
         }

@@ -21,6 +21,8 @@ pub struct Timings {
     pub solve: f64,
     /// With `--light-groups`, every group's solve (its direct light and the full solve's steps).
     pub light_groups: f64,
+    /// The direction maps' gather (see [`crate::direction`]).
+    pub directions: f64,
     /// Lightmaps, glTF and report.
     pub write: f64,
     /// preview.png and lightmaps.png (part of `write`).
@@ -47,6 +49,8 @@ pub struct StagePeaks {
     pub solve: Option<f64>,
     /// After the light groups' solves.
     pub light_groups: Option<f64>,
+    /// After the direction maps' gather.
+    pub directions: Option<f64>,
     /// After writing (the bake's whole peak).
     pub write: Option<f64>,
 }
@@ -130,6 +134,8 @@ pub struct MaterialReport {
     pub gltf_index: Option<usize>,
     /// Lightmap file, relative to the output folder.
     pub lightmap: String,
+    /// Direction map file (see [`crate::direction`]), where the material has one.
+    pub direction: Option<String>,
     /// Image size.
     pub width: u32,
     /// Image size.
@@ -159,6 +165,8 @@ pub struct MaterialReport {
 pub struct PageReport {
     /// Lightmap file, relative to the output folder.
     pub lightmap: String,
+    /// Direction map file (see [`crate::direction`]), where the material has one.
+    pub direction: Option<String>,
     /// Image size.
     pub width: u32,
     /// Image size.
@@ -191,6 +199,8 @@ pub struct Counters {
     pub hemicube_rays: u64,
     /// Shadow rays towards punctual lights.
     pub shadow_rays: u64,
+    /// Hemicube rays cast again after the solve for the direction maps (see [`crate::direction`]).
+    pub direction_rays: u64,
     /// Shadow rays towards directly sampled emitter texels (the form-factor pass).
     pub emitter_rays: u64,
     /// Images decoded (base colour and emissive textures that a bake reads).

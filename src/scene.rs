@@ -60,6 +60,9 @@ pub struct Material {
     pub transmission: f32,
     /// KHR_materials_transmission's texture (linear; its red channel multiplies `transmission`).
     pub transmission_texture: Option<TextureRef>,
+    /// Whether the material has a normalTexture: directional baking's `auto` bakes a direction map
+    /// for it (see [`crate::direction`]). The texture itself is not decoded for the bake.
+    pub normal_map: bool,
 }
 
 /// What a material is at one surface point.
@@ -568,6 +571,7 @@ fn default_gltf_material(used: &mut HashMap<String, usize>) -> Material {
         metallic: None,
         transmission: 0.0,
         transmission_texture: None,
+        normal_map: false,
     }
 }
 
@@ -695,6 +699,7 @@ fn load_material(
         metallic: metallic_texture.filter(|_| albedo.max_element() > 0.0).map(|t| (colour, metallic, t)),
         transmission,
         transmission_texture,
+        normal_map: m.normal_texture().is_some(),
     })
 }
 

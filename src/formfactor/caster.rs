@@ -60,6 +60,10 @@ pub struct Seen {
     pub lost: f64,
     /// Σ weight × sky radiance over escaping rays.
     pub sky: DVec3,
+    /// Σ weight × direction over escaping rays (world space; with a sky map, × the map's
+    /// luminance in that direction): the sky's share of a directional lightmap
+    /// ([`crate::direction`]).
+    pub escaped_dir: DVec3,
     /// Fraction that lands on sampled emitters and is dropped (see [`EmitterSampling`]).
     pub sampled: f64,
     /// Per channel, the weight that escapes the scene through transmissive surfaces (their
@@ -310,7 +314,8 @@ impl<'a> Caster<'a> {
     /// Casts element `e`'s hemicube; `hit(patch, weight)` is told every ray that lands on a patch,
     /// in ray order, and `tinted(patch, weight × transmittance)` every ray that lands on one
     /// through transmissive surfaces (`Caster::cast_through`).
-    pub fn cast(&self, e: usize, mut hit: impl FnMut(u32, f64), mut tinted: impl FnMut(u32, DVec3)) -> Seen {
+    /// `hit` is also told the ray's world direction.
+    pub fn cast(&self, e: usize, mut hit: impl FnMut(u32, f64, Vec3), mut tinted: impl FnMut(u32, DVec3)) -> Seen {
         let (texels, tracer, s) = (self.texels, self.tracer, self.settings);
         let frame = ElementFrame::new(&texels.elements[e], s);
         let origin = frame.origin;
@@ -328,9 +333,13 @@ impl<'a> Caster<'a> {
                 match found {
                     None => {
                         seen.escaped += w;
+                        let mut along = w;
                         if let Some(map) = sky {
-                            seen.sky += map.radiance(dir).as_dvec3() * w;
+                            let l = map.radiance(dir);
+                            seen.sky += l.as_dvec3() * w;
+                            along *= crate::direction::luminance(l) as f64;
                         }
+                        seen.escaped_dir += dir.as_dvec3() * along;
                     }
                     // A transmissive surface, from either side: followed through below.
                     Some(h) if panes && tracer.transmits(h.tri) => hits.push((h, k as u32 | PANE_HIT)),
@@ -348,7 +357,7 @@ impl<'a> Caster<'a> {
                 match self.element_at_hit(h, at) {
                     // Gathered by its shadow rays ([`Caster::sample`]).
                     Some(c) if c.sampled() => seen.sampled += w as f64,
-                    Some(c) => hit(c.patch, w as f64),
+                    Some(c) => hit(c.patch, w as f64, dir),
                     None => seen.lost += w as f64,
                 }
             };
@@ -508,7 +517,7 @@ impl<'a> Caster<'a> {
         }
         self.encoded(
             HEMICUBE_MANTISSA,
-            |sums, tinted| self.cast(e, |p, w| sums.add(p, w), |p, w| tinted.push((p, w))),
+            |sums, tinted| self.cast(e, |p, w, _| sums.add(p, w), |p, w| tinted.push((p, w))),
             f,
         )
     }

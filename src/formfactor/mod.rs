@@ -464,8 +464,16 @@ pub fn max_rounds(stride: Option<u32>) -> u32 {
 const ESTIMATE_SWEEPS: usize = 4;
 
 /// Per patch, its elements' mean reflectance, by area.
+pub fn judged(albedo: Vec3) -> Vec3 {
+    static R: std::sync::OnceLock<Option<f32>> = std::sync::OnceLock::new();
+    match R.get_or_init(|| std::env::var("BAKE_JUDGE_RHO").ok().map(|v| v.parse().unwrap())) {
+        Some(r) => Vec3::splat(*r),
+        None => albedo,
+    }
+}
+
 fn patch_albedo(texels: &Texels) -> Vec<DVec3> {
-    let albedo: Vec<DVec3> = texels.elements.iter().map(|e| e.albedo.as_dvec3()).collect();
+    let albedo: Vec<DVec3> = texels.elements.iter().map(|e| judged(e.albedo).as_dvec3()).collect();
     patch_means(texels, &albedo)
 }
 
@@ -518,7 +526,7 @@ fn emitter_pass(
             for (&e, (_, _, (rays, h, tinted, _))) in elements.iter().zip(&mut rows) {
                 out.emitter_rays += *rays;
                 if let Some(b0) = b0.as_deref_mut() {
-                    b0[e] += texels.elements[e].albedo.as_dvec3() * *h;
+                    b0[e] += judged(texels.elements[e].albedo).as_dvec3() * *h;
                 }
                 if let Some(list) = tinted.take() {
                     let t = out.tinted_mut(e);

@@ -1,0 +1,150 @@
+//! Directional lightmaps: the mean direction light arrives from, per texel, beside the irradiance.
+
+mod common;
+
+use bake::direction::Directional;
+use bake::{bake_in_memory, Settings};
+use common::{Mat, SceneBuilder};
+use glam::Vec3;
+
+fn settings(directional: Directional) -> Settings {
+    let mut s = Settings::default();
+    s.unwrap.texel_budget = 4096;
+    s.directional = directional;
+    s
+}
+
+/// A 0.1 × 0.1 emitter facing down at height 0.5 over a grey 2 × 2 floor; the emitter reflects
+/// nothing, so every bit of the floor's light comes from it.
+fn plate_under_emitter(dir: &std::path::Path) -> std::path::PathBuf {
+    let mut sb = SceneBuilder::default();
+    let grey = sb.material(Mat::diffuse(0.5));
+    let light = sb.material(Mat::emitter(10.0, 0.0));
+    sb.quad([Vec3::new(-1., -1., 0.), Vec3::new(1., -1., 0.), Vec3::new(1., 1., 0.), Vec3::new(-1., 1., 0.)], grey, 1);
+    let (h, s) = (0.5, 0.05);
+    sb.quad([Vec3::new(-s, -s, h), Vec3::new(-s, s, h), Vec3::new(s, s, h), Vec3::new(s, -s, h)], light, 1);
+    sb.write(dir, "plate.gltf")
+}
+
+/// The floor's texels (material 0): (sample point, d).
+fn floor(b: &bake::Baked) -> Vec<(Vec3, Vec3)> {
+    b.texels
+        .elements
+        .iter()
+        .zip(&b.direction)
+        .filter(|(e, _)| b.scene.instances[e.instance as usize].material == 0)
+        .map(|(e, d)| (e.position, *d))
+        .collect()
+}
+
+#[test]
+fn a_plate_under_one_small_emitter_points_at_it_with_full_directionality() {
+    let dir = tempfile::tempdir().unwrap();
+    let b = bake_in_memory(&plate_under_emitter(dir.path()), &settings(Directional::On)).unwrap();
+    let texels = floor(&b);
+    assert!(texels.len() > 1000, "{} floor texels", texels.len());
+    let centre = Vec3::new(0.0, 0.0, 0.5);
+    let (mut worst_angle, mut weakest) = (0.0f32, f32::INFINITY);
+    for (p, d) in &texels {
+        let to = (centre - *p).normalize();
+        worst_angle = worst_angle.max(d.normalize().dot(to).clamp(-1.0, 1.0).acos().to_degrees());
+        weakest = weakest.min(d.length());
+    }
+    // The emitter subtends at most 11° (above the floor's centre), its centre is its light's mean
+    // direction seen from anywhere on the floor to within a fraction of that.
+    eprintln!("{} floor texels: worst {worst_angle:.3}° off the emitter, |d| ≥ {weakest:.5}", texels.len());
+    assert!(worst_angle < 2.0, "a texel's direction is {worst_angle:.2}° off the emitter");
+    assert!(weakest > 0.95, "|d| = {weakest:.4} somewhere: the light comes from one small source");
+}
+
+#[test]
+fn a_plate_under_a_uniform_sky_points_along_its_normal_at_two_thirds() {
+    // Light uniform over the hemisphere arrives cosine-weighted: the mean of cos θ·ω over the mean
+    // of cos θ is (2/3)·n, not zero (see the direction module's docs).
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let grey = sb.material(Mat::diffuse(0.5));
+    sb.quad([Vec3::new(-1., -1., 0.), Vec3::new(1., -1., 0.), Vec3::new(1., 1., 0.), Vec3::new(-1., 1., 0.)], grey, 1);
+    let path = sb.write(dir.path(), "furnace.gltf");
+    let mut s = settings(Directional::On);
+    s.sky = [1.0; 3];
+    let b = bake_in_memory(&path, &s).unwrap();
+    let texels = floor(&b);
+    assert!(!texels.is_empty());
+    let lengths: Vec<f32> = texels.iter().map(|(_, d)| d.length()).collect();
+    eprintln!(
+        "|d| from {:.4} to {:.4}",
+        lengths.iter().cloned().fold(f32::INFINITY, f32::min),
+        lengths.iter().cloned().fold(0.0, f32::max)
+    );
+    for (p, d) in &texels {
+        let angle = d.normalize().dot(Vec3::Z).clamp(-1.0, 1.0).acos().to_degrees();
+        assert!(angle < 0.5, "at {p}: d = {d} is {angle:.2}° off the normal");
+        assert!((d.length() - 2.0 / 3.0).abs() < 0.01, "at {p}: |d| = {:.4}, not 2/3", d.length());
+    }
+}
+
+#[test]
+fn directions_leave_the_irradiance_lightmaps_and_the_audit_as_they_are() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = plate_under_emitter(dir.path());
+    let run = |mode: Directional, name: &str| {
+        let out = dir.path().join(name);
+        let report = bake::bake(&path, &out, &settings(mode)).unwrap();
+        (common::output_files(&out), report)
+    };
+    let (with, with_report) = run(Directional::On, "on");
+    let (without, without_report) = run(Directional::Off, "off");
+    let exr = |files: &std::collections::BTreeMap<std::path::PathBuf, Vec<u8>>| -> Vec<(std::path::PathBuf, Vec<u8>)> {
+        files
+            .iter()
+            .filter(|(p, _)| p.extension().is_some_and(|x| x == "exr") && !p.to_string_lossy().ends_with(".dir.exr"))
+            .map(|(p, b)| (p.clone(), b.clone()))
+            .collect()
+    };
+    assert_eq!(exr(&with).len(), 2);
+    assert!(exr(&with) == exr(&without), "an irradiance lightmap changed with --directional on");
+    let dirs: Vec<_> = with.keys().filter(|p| p.to_string_lossy().ends_with(".dir.exr")).collect();
+    assert_eq!(dirs.len(), 2, "a direction map per material: {dirs:?}");
+    assert!(!without.keys().any(|p| p.to_string_lossy().ends_with(".dir.exr")));
+    let energy = |r: &bake::report::Report| serde_json::to_string(&r.energy).unwrap();
+    assert_eq!(energy(&with_report), energy(&without_report));
+    for (a, b) in with_report.materials.iter().zip(&without_report.materials) {
+        assert_eq!((a.energy, a.texel_sum), (b.energy, b.texel_sum), "{}'s audit", a.name);
+    }
+}
+
+#[test]
+fn auto_bakes_directions_for_normal_mapped_materials_only_and_the_gltf_points_at_them() {
+    // The lamp room: three materials with a normalTexture, all of them lit.
+    let input = common::shared_scenes().join("khronos_LightsPunctualLamp_glTF/LightsPunctualLamp.gltf");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("lamp");
+    let mut s = settings(Directional::Auto);
+    s.preview = false;
+    let report = bake::bake(&input, &out, &s).unwrap();
+    let line = report.plan.effects.iter().find(|e| e.name == "directional").unwrap();
+    assert!(line.on && line.reason.contains("3 material(s) with a normal map"), "{}", line.reason);
+    let doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("LightsPunctualLamp.gltf")).unwrap()).unwrap();
+    for (m, r) in report.materials.iter().enumerate().map(|(k, r)| (r.gltf_index.unwrap_or(k), r)) {
+        let file = r.direction.as_ref().expect("a direction map for a normal-mapped material");
+        assert!(out.join(file).is_file(), "{file}");
+        let moz = &doc["materials"][m]["extensions"]["MOZ_lightmap"];
+        let tex = moz["extras"]["direction"]["index"].as_u64().unwrap() as usize;
+        let image = doc["textures"][tex]["source"].as_u64().unwrap() as usize;
+        assert_eq!(doc["images"][image]["uri"].as_str(), Some(file.as_str()));
+        assert_eq!(moz["extras"]["direction"]["texCoord"], moz["texCoord"]);
+        // The map is (d + 1) / 2 with |d| ≤ 1: every texel within [0, 1], half floats.
+        let (_, _, texels) = bake::lightmap::read_exr(&out.join(file)).unwrap();
+        assert!(texels.iter().flatten().all(|&x| (-1e-3..=1.0 + 1e-3).contains(&x)));
+    }
+    assert!(report.counters.direction_rays > 0);
+    // Without normal maps, auto bakes none and casts nothing more.
+    let plate = plate_under_emitter(dir.path());
+    let r = bake::bake(&plate, &dir.path().join("plate"), &settings(Directional::Auto)).unwrap();
+    assert!(r.materials.iter().all(|m| m.direction.is_none()));
+    assert_eq!(r.counters.direction_rays, 0);
+    let line = r.plan.effects.iter().find(|e| e.name == "directional").unwrap();
+    assert!(!line.on && line.reason.contains("no material has a normal map"), "{}", line.reason);
+}
