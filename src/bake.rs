@@ -227,6 +227,12 @@ impl Settings {
         }
     }
 
+    /// Whether the preview shades normal-mapped materials with their direction maps (and the
+    /// loader decodes the normal maps for it).
+    pub fn shades_normal_maps(&self) -> bool {
+        self.preview && self.directional != crate::direction::Directional::Off
+    }
+
     /// The hemicube resolution interpolation's refinement casts with: `refine_hemicube`, or in a
     /// level whose hemicube the preset set [`level_refine_hemicube`] of its hemicube, or the
     /// gathering hemicube's.
@@ -330,9 +336,9 @@ pub struct Baked {
     pub offset: f32,
     /// With `--light-groups`, each group's lightmaps (same atlases as `lightmaps`).
     pub groups: Vec<GroupLightmaps>,
-    /// Direction maps ((d + 1) / 2 per texel, see [`crate::direction`]) and their files, for the
-    /// atlases holding a material that gets one.
-    pub directions: Vec<(Lightmap, String)>,
+    /// Per atlas, its direction map ((d + 1) / 2 per texel, see [`crate::direction`]) where it
+    /// holds a material that gets one.
+    pub directions: Vec<Option<Lightmap>>,
     /// Per atlas, its direction map's file, where it has one.
     pub direction_files: Vec<Option<String>>,
     /// Per element, d (zero for elements of materials without a direction map); empty when no
@@ -377,6 +383,11 @@ impl Baked {
             sky: Vec3::from(settings.sky),
             sky_map: self.sky_map.as_deref(),
             offset: self.offset,
+            directions: if settings.shades_normal_maps() {
+                self.directions.iter().map(Option::as_ref).collect()
+            } else {
+                Vec::new()
+            },
         };
         let picture = crate::preview::render(&inputs, &view);
         (view, picture)
@@ -386,9 +397,15 @@ impl Baked {
 /// Loads a scene as a bake does: a panic deep inside the gltf crate on hostile input is reported as
 /// a malformed file, not a crash.
 pub fn load_scene(path: &Path) -> Result<Scene, Error> {
+    load_scene_with(path, false)
+}
+
+/// [`load_scene`], decoding normal maps too where `normal_maps` ([`scene::load_with`]: the
+/// preview shades normal-mapped materials with their direction maps).
+pub fn load_scene_with(path: &Path, normal_maps: bool) -> Result<Scene, Error> {
     let prev = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
-    let r = std::panic::catch_unwind(|| scene::load(path));
+    let r = std::panic::catch_unwind(|| scene::load_with(path, normal_maps));
     std::panic::set_hook(prev);
     r.unwrap_or_else(|p| {
         let msg = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()));
@@ -473,7 +490,7 @@ fn bake_stages(
 ) -> Result<Stages, Error> {
     let mut clock = Clock::start();
     obs.stage("load", 0);
-    let scene = load_scene(input)?;
+    let scene = load_scene_with(input, settings.shades_normal_maps())?;
     (clock.timings.load, clock.peaks.load) = clock.lap();
     let mut light = lighting(&scene, input, settings)?;
     // Reading the cache counts as the unwrap's time: on a hit it is what the unwrap becomes.
@@ -543,7 +560,7 @@ fn bake_stages(
     let lighting = crate::shard::lighting(&texels, &direct, settings, unwrap.level);
     if let (Some((theirs, first)), Some(_)) = (cache.as_ref().and_then(|c| c.lighting.as_ref()), settings.split) {
         if *theirs != lighting {
-            let why = "was cast under other light, materials or interpolation settings than this run";
+            let why = "was cast under other light or interpolation settings than this run";
             return Err(Error::Input { path: PathBuf::from(first), message: why.into() });
         }
     }
@@ -1146,12 +1163,7 @@ fn form_factors(
         return Ok((Rows::empty(texels.elements.len()), None));
     }
     obs.stage("form factors", texels.elements.len() as u64);
-    let b0: Vec<Vec3> = texels
-        .elements
-        .iter()
-        .zip(direct)
-        .map(|(e, d)| e.emission * std::f32::consts::PI + formfactor::judged(e.albedo) * *d)
-        .collect();
+    let b0 = formfactor::judged_b0(texels, direct);
     let i = settings.interpolation_for(caster.unwrap.level);
     let interp =
         formfactor::Interpolate { threshold: i.spread, stride: i.stride, b0: &b0, sky: Vec3::from(settings.sky) };
@@ -1263,22 +1275,22 @@ fn direction_maps(
     invalid: &[bool],
     lightmap_files: &[String],
     settings: &Settings,
-) -> (Vec<(Lightmap, String)>, Vec<Option<String>>) {
+) -> (Vec<Option<Lightmap>>, Vec<Option<String>>) {
     let Some(d) = directions else {
-        return (Vec::new(), vec![None; unwrap.atlases.len()]);
+        return (vec![None; unwrap.atlases.len()], vec![None; unwrap.atlases.len()]);
     };
     let encoded: Vec<Vec3> = d.iter().map(|v| (*v + Vec3::ONE) * 0.5).collect();
     let mut maps = Vec::new();
     let mut files = Vec::new();
     for (ai, a) in unwrap.atlases.iter().enumerate() {
         if !a.materials.iter().any(|&m| want_materials[m]) {
+            maps.push(None);
             files.push(None);
             continue;
         }
         let f = &lightmap_files[ai];
-        let file = format!("{}.dir.exr", f.strip_suffix(".exr").unwrap_or(f));
-        maps.push((lightmap::build(ai, a, texels, &encoded, invalid, settings.dilate), file.clone()));
-        files.push(Some(file));
+        maps.push(Some(lightmap::build(ai, a, texels, &encoded, invalid, settings.dilate)));
+        files.push(Some(format!("{}.dir.exr", f.strip_suffix(".exr").unwrap_or(f))));
     }
     (maps, files)
 }
@@ -1681,7 +1693,13 @@ fn write_all(baked: &mut Baked, dir: &Path, settings: &Settings, t: Instant) -> 
         .chain(baked.groups.iter().flat_map(|g| g.lightmaps.iter().zip(&g.files)))
         .collect();
     files.par_iter().try_for_each(|(lm, file)| lightmap::write_exr(lm, &dir.join(file)))?;
-    baked.directions.par_iter().try_for_each(|(lm, file)| lightmap::write_exr_half(lm, &dir.join(file)))?;
+    let directions: Vec<(&Lightmap, &String)> = baked
+        .directions
+        .iter()
+        .zip(&baked.direction_files)
+        .filter_map(|(m, f)| Some((m.as_ref()?, f.as_ref()?)))
+        .collect();
+    directions.par_iter().try_for_each(|(lm, file)| lightmap::write_exr_half(lm, &dir.join(file)))?;
     if settings.web {
         baked.report.web = Some(write_web(baked, dir, &stem, settings.glb)?);
     }

@@ -783,7 +783,7 @@ pub fn read_shards(
             }
             match &lighting {
                 Some((l, first)) if *l != info.lighting => {
-                    return Err(format!("{name} was cast under other light, materials or interpolation than {first}"))
+                    return Err(format!("{name} was cast under other light or interpolation than {first}"))
                 }
                 Some(_) => {}
                 None => lighting = Some((info.lighting.clone(), name.clone())),

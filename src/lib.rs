@@ -71,8 +71,8 @@ mod xatlas;
 mod bake;
 pub use bake::{
     bake, bake_in_memory, bake_in_memory_with, bake_with, form_factor_settings, level_hemicube, level_interpolation,
-    level_refine_hemicube, load_scene, shard, Baked, EmitterSampling, Interpolation, Knobs, Observer, Quality,
-    Settings, Units,
+    level_refine_hemicube, load_scene, load_scene_with, shard, Baked, EmitterSampling, Interpolation, Knobs, Observer,
+    Quality, Settings, Units,
 };
 
 use std::path::PathBuf;

@@ -192,7 +192,7 @@ fn main() {
     }
     let s = args.settings();
     if args.plan {
-        match bake::load_scene(&args.input) {
+        match bake::load_scene_with(&args.input, s.shades_normal_maps()) {
             Ok(scene) => {
                 let mut plan = bake::plan::analyse(&scene, &s);
                 let dir = match &s.cache {

@@ -100,6 +100,10 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
         if let Some(t) = mat.transmission_texture.as_ref().filter(|_| mat.transmits()) {
             textures.push(format!("transmission of {} (image {})", mat.name, t.image));
         }
+        if let Some((t, _)) = &mat.normal_texture {
+            textures
+                .push(format!("normal map of {} (image {}, for the preview's directional shading)", mat.name, t.image));
+        }
     }
     let mask_materials = mats().filter(|&m| matches!(scene.materials[m].alpha, Alpha::Mask(_))).count();
     let blend_materials = mats().filter(|&m| scene.materials[m].alpha == Alpha::Blend).count();

@@ -66,6 +66,22 @@ pub struct Inputs<'a> {
     pub sky_map: Option<&'a EnvMap>,
     /// Ray offset past a skipped back face (world units).
     pub offset: f32,
+    /// Per atlas, its direction map where it has one (empty: no directional shading): a
+    /// normal-mapped material is shaded with it ([`directional_factor`]).
+    pub directions: Vec<Option<&'a Lightmap>>,
+}
+
+/// Below this n_g·d the directional rebalance stops growing (the usual ε of directional lightmaps).
+pub const DIRECTIONAL_EPSILON: f32 = 0.05;
+
+/// The directional-lightmap rebalance of irradiance for shading normal `n` on a surface of normal
+/// `ng` whose light arrives along d (mean direction × directionality, see [`crate::direction`]):
+/// max(0, n·d) / max(ε, nᵍ·d); 1 where no direction was gathered (|d| ≈ 0).
+pub fn directional_factor(n: Vec3, ng: Vec3, d: Vec3) -> f32 {
+    if d.length_squared() < 1e-6 {
+        return 1.0;
+    }
+    n.dot(d).max(0.0) / ng.dot(d).max(DIRECTIONAL_EPSILON)
 }
 
 const AUTO_YFOV: f32 = std::f32::consts::FRAC_PI_4; // 45°
@@ -303,6 +319,32 @@ fn shade(inp: &Inputs, mut origin: Vec3, dir: Vec3) -> (Vec3, bool) {
             }
         };
         let s = m.at(&inp.scene.images, texcoord);
+        let atlas = inp.unwrap.atlas_of_instance[ii];
+        let irradiance = match (&m.normal_texture, inp.directions.get(atlas).copied().flatten()) {
+            (Some((normal_map, scale)), Some(dirs)) => {
+                let d = sample_lightmap(dirs, luv) * 2.0 - Vec3::ONE;
+                let corners = inst.triangle(t);
+                let face = (corners[1] - corners[0]).cross(corners[2] - corners[0]).normalize_or_zero();
+                let ng = match &inst.normals {
+                    Some(n) => (n[src[0] as usize] * w.x + n[src[1] as usize] * w.y + n[src[2] as usize] * w.z)
+                        .normalize_or(face),
+                    None => face,
+                };
+                let uv = |k: usize| match inst.texcoords.get(normal_map.tex_coord as usize) {
+                    Some(tc) => tc[src[k] as usize],
+                    None => Vec2::ZERO,
+                };
+                let n = normal_mapped(
+                    ng,
+                    corners,
+                    [uv(0), uv(1), uv(2)],
+                    normal_map.sample(&inp.scene.images, texcoord(normal_map.tex_coord)),
+                    *scale,
+                );
+                irradiance * directional_factor(n, ng, d)
+            }
+            _ => irradiance,
+        };
         seen += through * (s.albedo * irradiance * std::f32::consts::FRAC_1_PI + s.emission);
         lit |= s.emission.max_element() <= 0.0;
         if !transmits || s.transmittance.max_element() <= 0.0 {
@@ -313,6 +355,29 @@ fn shade(inp: &Inputs, mut origin: Vec3, dir: Vec3) -> (Vec3, bool) {
         origin = point + dir * inp.offset;
     }
     (seen, lit)
+}
+
+/// The shading normal a normal map gives at a point of a triangle (world corners `p`, the normal
+/// map's UVs `uv` at them) of interpolated normal `ng`: the tangent from the UVs' derivatives,
+/// the bitangent ng × tangent (the glTF sample viewer's frame where a primitive has no TANGENT),
+/// the texel's (2·rgb − 1) with x and y scaled by `scale`.
+pub fn normal_mapped(ng: Vec3, p: [Vec3; 3], uv: [Vec2; 3], texel: [f32; 4], scale: f32) -> Vec3 {
+    let (e1, e2) = (p[1] - p[0], p[2] - p[0]);
+    let (d1, d2) = (uv[1] - uv[0], uv[2] - uv[0]);
+    let det = d1.x * d2.y - d2.x * d1.y;
+    if det.abs() < 1e-12 {
+        return ng;
+    }
+    let t = (e1 * d2.y - e2 * d1.y) / det;
+    let t = (t - ng * ng.dot(t)).normalize_or_zero();
+    if t == Vec3::ZERO {
+        return ng;
+    }
+    let b = ng.cross(t);
+    let x = (texel[0] * 2.0 - 1.0) * scale;
+    let y = (texel[1] * 2.0 - 1.0) * scale;
+    let z = texel[2] * 2.0 - 1.0;
+    (t * x + b * y + ng * z).normalize_or(ng)
 }
 
 /// Luminance (Rec. 709 weights).

@@ -63,6 +63,9 @@ pub struct Material {
     /// Whether the material has a normalTexture: directional baking's `auto` bakes a direction map
     /// for it (see [`crate::direction`]). The texture itself is not decoded for the bake.
     pub normal_map: bool,
+    /// The decoded normal map (linear) and its scale, loaded only for the preview's directional
+    /// shading ([`load_with`]).
+    pub normal_texture: Option<(TextureRef, f32)>,
 }
 
 /// What a material is at one surface point.
@@ -279,6 +282,12 @@ fn err(path: &Path, msg: impl Into<String>) -> Error {
 
 /// Loads a .gltf or .glb file.
 pub fn load(path: &Path) -> Result<Scene, Error> {
+    load_with(path, false)
+}
+
+/// [`load`], decoding the materials' normal maps too where `normal_maps` (the preview shades
+/// normal-mapped materials with their direction maps).
+pub fn load_with(path: &Path, normal_maps: bool) -> Result<Scene, Error> {
     let (json, document, buffers, decoded) = read_document(path)?;
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut warnings = Vec::new();
@@ -289,7 +298,7 @@ pub fn load(path: &Path) -> Result<Scene, Error> {
     let mut store = ImageStore { images: Vec::new(), slots: HashMap::new(), decoded: &mut decoded };
     let mut used_names: HashMap<String, usize> = HashMap::new();
     for m in document.materials() {
-        materials.push(load_material(path, &base, &buffers, &m, &mut store, &mut used_names)?);
+        materials.push(load_material(path, &base, &buffers, &m, &mut store, &mut used_names, normal_maps)?);
     }
     let images = store.images;
     let mut walk = Walk { materials, used_names, warnings: &mut warnings };
@@ -572,6 +581,7 @@ fn default_gltf_material(used: &mut HashMap<String, usize>) -> Material {
         transmission: 0.0,
         transmission_texture: None,
         normal_map: false,
+        normal_texture: None,
     }
 }
 
@@ -591,6 +601,7 @@ fn load_material(
     m: &gltf::Material,
     store: &mut ImageStore,
     used: &mut HashMap<String, usize>,
+    normal_maps: bool,
 ) -> Result<Material, Error> {
     let idx = m.index().unwrap_or(0);
     let pbr = m.pbr_metallic_roughness();
@@ -615,17 +626,14 @@ fn load_material(
             return Err(err(path, format!("material {idx} has an invalid {what} {v:?}")));
         }
     }
-    // Colour textures are sRGB, the transmission texture linear (one decoded image per use).
-    let tex = |store: &mut ImageStore,
-               info: Option<gltf::texture::Info>,
-               wanted: bool,
-               srgb: bool|
-     -> Result<Option<TextureRef>, Error> {
-        let Some(info) = info else { return Ok(None) };
-        if !wanted {
-            return Ok(None);
-        }
-        let texture = info.texture();
+    // Colour textures are sRGB, the transmission and normal textures linear (one decoded image per
+    // use).
+    let tex_of = |store: &mut ImageStore,
+                  texture: gltf::texture::Texture,
+                  uv_from_texcoord: glam::Mat3,
+                  tex_coord: u32,
+                  srgb: bool|
+     -> Result<TextureRef, Error> {
         let source = texture.source();
         let key = (source.index(), srgb);
         let image = match store.slots.get(&key) {
@@ -638,20 +646,37 @@ fn load_material(
                 store.images.len() - 1
             }
         };
+        let sampler = texture.sampler();
+        Ok(TextureRef {
+            image,
+            tex_coord,
+            uv_from_texcoord,
+            wrap_s: sampler.wrap_s().into(),
+            wrap_t: sampler.wrap_t().into(),
+        })
+    };
+    let tex = |store: &mut ImageStore,
+               info: Option<gltf::texture::Info>,
+               wanted: bool,
+               srgb: bool|
+     -> Result<Option<TextureRef>, Error> {
+        let Some(info) = info else { return Ok(None) };
+        if !wanted {
+            return Ok(None);
+        }
         let (uv_from_texcoord, tex_coord) = match info.texture_transform() {
             Some(t) => {
                 (texture_transform(t.offset(), t.rotation(), t.scale()), t.tex_coord().unwrap_or(info.tex_coord()))
             }
             None => (glam::Mat3::IDENTITY, info.tex_coord()),
         };
-        let sampler = texture.sampler();
-        Ok(Some(TextureRef {
-            image,
-            tex_coord,
-            uv_from_texcoord,
-            wrap_s: sampler.wrap_s().into(),
-            wrap_t: sampler.wrap_t().into(),
-        }))
+        tex_of(store, info.texture(), uv_from_texcoord, tex_coord, srgb).map(Some)
+    };
+    // The normal map only where the preview shades with a direction map (its KHR_texture_transform
+    // is not read).
+    let normal_texture = match m.normal_texture().filter(|_| normal_maps) {
+        Some(n) => Some((tex_of(store, n.texture(), glam::Mat3::IDENTITY, n.tex_coord(), false)?, n.scale())),
+        None => None,
     };
     // A texture multiplied into a zero factor carries nothing: do not decode it.
     // A MASK material's texture also carries its cut-outs.
@@ -700,6 +725,7 @@ fn load_material(
         transmission,
         transmission_texture,
         normal_map: m.normal_texture().is_some(),
+        normal_texture,
     })
 }
 

@@ -37,7 +37,7 @@
 //! missing (`OUT/shards/round-1.shard-3-of-4 is missing`), a folder of another split mixed in
 //! (`…-of-3` among `…-of-4`), a renamed or copied shard (its manifest says another round or
 //! index), a texel's row in two shards, a shard of another scene or of other geometry or settings
-//! (the cache key), cast under other light, materials or interpolation (the lighting hash), a
+//! (the cache key), cast under other light or interpolation (the lighting hash), a
 //! truncated or corrupt file (size and checksum). Since every decision is replayed from the
 //! same rows by the same code, the merged output is the bytes of a local bake (the tests check it
 //! for 1, 3 and 4 shards).
@@ -54,8 +54,9 @@ use std::path::{Path, PathBuf};
 pub const DIR: &str = "shards";
 
 /// The hash of what decides which texels cast a hemicube beyond the cache key: interpolation's
-/// settings and its first-bounce radiosity (emission, reflectance, the punctual lights' direct
-/// light) and the uniform sky. Every shard of a bake and its merge must agree on it.
+/// settings and its judged first-bounce radiosity (emission and the punctual lights' direct light
+/// at [`crate::formfactor::JUDGED_REFLECTANCE`]: materials' reflectance does not decide) and the
+/// uniform sky. Every shard of a bake and its merge must agree on it.
 pub fn lighting(texels: &Texels, direct: &[Vec3], settings: &crate::bake::Settings, level: bool) -> String {
     let mut h = blake3::Hasher::new();
     h.update(b"lighting");
@@ -65,8 +66,7 @@ pub fn lighting(texels: &Texels, direct: &[Vec3], settings: &crate::bake::Settin
     for v in settings.sky {
         h.update(&v.to_le_bytes());
     }
-    for (e, d) in texels.elements.iter().zip(direct) {
-        let b0 = e.emission * std::f32::consts::PI + e.albedo * *d;
+    for b0 in crate::formfactor::judged_b0(texels, direct) {
         h.update(bytemuck::cast_slice(&[b0.x, b0.y, b0.z]));
     }
     h.finalize().to_hex().to_string()

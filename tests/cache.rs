@@ -120,6 +120,23 @@ fn a_hit_casts_no_ray_the_cache_holds_and_one_the_light_newly_asks_for_is_cast_a
 }
 
 #[test]
+fn a_material_change_casts_nothing_interpolation_judges_every_surface_by_one_grey() {
+    // Which texels cast depends on the geometry and the light alone (interpolation judges every
+    // surface at the judged reflectance, not its own): a floor going from 0.5 to 0.9, then to 0.1,
+    // reads every row, and the bake writes a full bake's bytes.
+    let dir = tempfile::tempdir().unwrap();
+    let (src, out) = (dir.path().join("src"), dir.path().join("out"));
+    bake::bake(&scene(&src, BASE), &out, &settings(1.0)).unwrap();
+    for floor in [0.9, 0.1] {
+        let input = scene(&src, Lighting { floor, ..BASE });
+        let r = bake::bake(&input, &out, &settings(1.0)).unwrap();
+        assert_eq!(r.cache.state, "hit");
+        assert!(r.cache.why.ends_with("nothing cast"), "floor {floor}: {}", r.cache.why);
+        same(&output(&out), &full(&input, &settings(1.0), &dir.path().join(format!("floor{floor}"))), "a darker floor");
+    }
+}
+
+#[test]
 fn a_geometry_or_settings_change_misses_naming_what_changed_and_a_foreign_cache_is_named() {
     let dir = tempfile::tempdir().unwrap();
     let (src, out) = (dir.path().join("src"), dir.path().join("out"));

@@ -148,3 +148,50 @@ fn auto_bakes_directions_for_normal_mapped_materials_only_and_the_gltf_points_at
     let line = r.plan.effects.iter().find(|e| e.name == "directional").unwrap();
     assert!(!line.on && line.reason.contains("no material has a normal map"), "{}", line.reason);
 }
+
+/// A grey floor under a small emitter off to its −x side, its base colour and normal map one
+/// constant texel (`normal`: the tangent-space normal's RGB).
+fn normal_mapped_floor(dir: &std::path::Path, normal: [u8; 3]) -> std::path::PathBuf {
+    let mut sb = SceneBuilder::default();
+    let floor = sb.material(Mat::diffuse(1.0));
+    let light = sb.material(Mat::emitter(10.0, 0.0));
+    sb.quad([Vec3::new(-1., -1., 0.), Vec3::new(1., -1., 0.), Vec3::new(1., 1., 0.), Vec3::new(-1., 1., 0.)], floor, 1);
+    let (x, h, s) = (-1.5, 0.6, 0.05);
+    sb.quad(
+        [Vec3::new(x - s, -s, h), Vec3::new(x - s, s, h), Vec3::new(x + s, s, h), Vec3::new(x + s, -s, h)],
+        light,
+        1,
+    );
+    let img = image::RgbaImage::from_pixel(4, 4, image::Rgba([normal[0], normal[1], normal[2], 255]));
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
+    sb.texture(floor, png);
+    let mut doc = sb.json();
+    doc["materials"][floor]["normalTexture"] = serde_json::json!({"index": 0});
+    let path = dir.join(format!("floor-{}-{}-{}.gltf", normal[0], normal[1], normal[2]));
+    std::fs::write(&path, serde_json::to_vec(&doc).unwrap()).unwrap();
+    path
+}
+
+/// The preview's mean luminance.
+fn preview_mean(path: &std::path::Path, mode: Directional) -> f64 {
+    let s = settings(mode);
+    let b = bake_in_memory(path, &s).unwrap();
+    let (_, picture) = b.preview(&s);
+    picture.pixels.iter().map(|p| bake::preview::luminance(*p) as f64).sum::<f64>() / picture.pixels.len() as f64
+}
+
+#[test]
+fn the_preview_shades_a_normal_map_with_the_direction_where_it_tilts_away_from_the_light() {
+    let dir = tempfile::tempdir().unwrap();
+    // Tilted 30° toward +x, away from the emitter at −x: n·d < nᵍ·d, so the floor darkens.
+    let tilted = normal_mapped_floor(dir.path(), [191, 128, 238]);
+    let (flat_shaded, directional) =
+        (preview_mean(&tilted, Directional::Off), preview_mean(&tilted, Directional::Auto));
+    eprintln!("tilted away: {flat_shaded:.5} without the direction, {directional:.5} with it");
+    assert!(directional < 0.9 * flat_shaded, "{directional} with the direction against {flat_shaded} without");
+    // A flat normal map shades as the irradiance alone.
+    let flat = normal_mapped_floor(dir.path(), [128, 128, 255]);
+    let (a, b) = (preview_mean(&flat, Directional::Off), preview_mean(&flat, Directional::Auto));
+    assert!((a - b).abs() < 0.01 * a, "a flat normal map: {a} without, {b} with the direction");
+}

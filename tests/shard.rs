@@ -202,7 +202,7 @@ fn a_foreign_or_corrupt_shard_or_other_light_is_named_and_nothing_is_written() {
     refused(&out, &[], "is truncated");
     std::fs::write(&rows, &good).unwrap();
     // Cast under another light: the merge under a sky decides other texels than its shards did.
-    refused(&out, &["--sky", "0.5,0.5,0.5"], "was cast under other light, materials or interpolation");
+    refused(&out, &["--sky", "0.5,0.5,0.5"], "was cast under other light or interpolation");
     // Foreign: a shard of another scene.
     let other_scene = root().join("../shared/scenes/khronos_BoxTextured_glTF/BoxTextured.gltf");
     if other_scene.exists() {

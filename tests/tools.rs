@@ -124,12 +124,18 @@ fn validator_finds_nothing_the_bake_introduced_beyond_the_expected_exr_and_light
         let doc: Value = serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap();
         let errors_in = report_in["issues"]["numErrors"].as_u64().unwrap() as usize;
         assert!(after["issues"]["numErrors"].as_u64().unwrap() as usize <= errors_in, "{}: new errors", out.display());
-        // What only MOZ_lightmap uses: its textures, and the lightmap UV sets of baked primitives.
+        // What only MOZ_lightmap uses: its textures (and direction maps), and the lightmap UV sets of
+        // baked primitives.
         let mut lightmap_textures = BTreeSet::new();
         let mut lightmap_sets = BTreeMap::new();
         for (mi, m) in doc["materials"].as_array().unwrap().iter().enumerate() {
             if let Some(moz) = m["extensions"].get("MOZ_lightmap") {
                 lightmap_textures.insert(format!("/textures/{}", moz["index"]));
+                // A direction map is referenced from the extension's extras, which the validator
+                // does not follow either.
+                if let Some(d) = moz["extras"].get("direction") {
+                    lightmap_textures.insert(format!("/textures/{}", d["index"]));
+                }
                 lightmap_sets.insert(mi as u64, moz["texCoord"].as_u64().unwrap());
             }
         }
@@ -467,6 +473,7 @@ fn blender_3_4_renders_the_wired_lightmaps_like_preview_png() {
         "BoxTextured.gltf",
         "glass.gltf",
         "TwoSidedPlane.gltf",
+        "bumps.gltf",
     ];
     let dir = tempfile::tempdir().unwrap();
     let mut seen = BTreeSet::new();

@@ -16,6 +16,11 @@ back faces (a transmissive one still dims). EXR lightmaps are read as linear dat
 the PNG lightmaps of a --web variant as sRGB. The viewport's Material Preview and Rendered modes
 then show the bake.
 
+A material with a direction map (MOZ_lightmap.extras.direction, for normal-mapped materials) and
+a normal map the importer wired in shades as preview.png does: lightmap × max(0, n·d) /
+max(0.05, nᵍ·d), n the normal-mapped normal, nᵍ the surface's own, d the direction map's
+2·texel − 1 turned to Blender's axes.
+
 A bake with --light-groups (report.json's light_groups) is wired as the sum of each group's
 lightmap times a slider: the scene's custom property bake_group_<name> (Scene properties >
 Custom Properties, 0 to 10, 1 at first: all at 1 is the full lightmap), which a driver feeds into
@@ -185,9 +190,10 @@ def drive(node, prop):
     v.targets[0].data_path = f'["{prop}"]'
 
 
-def wire(mat, moz, image, uv_name, double_sided, transmission, groups=()):
+def wire(mat, moz, image, uv_name, double_sided, transmission, groups=(), direction=None):
     """Wires `image` (or, with light `groups`, the sum of each group's lightmap image scaled by its
-    slider: (image, scene property) pairs) into `mat` as preview.png draws it."""
+    slider: (image, scene property) pairs) into `mat` as preview.png draws it; with a `direction`
+    map image and a normal map wired into the material, the lightmap is rebalanced by it."""
     tree = mat.node_tree
     nodes, links = tree.nodes, tree.links
     bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
@@ -239,6 +245,51 @@ def wire(mat, moz, image, uv_name, double_sided, transmission, groups=()):
                 light = add.outputs["Vector"]
     else:
         light = texture(image, "lightmap")
+
+    normal = source_of(tree, bsdf.inputs["Normal"])[0] if bsdf is not None else None
+    if direction is not None and normal is not None:
+        # irradiance × max(0, n·d) / max(ε, nᵍ·d): n the normal-mapped normal (the importer's
+        # Normal Map node), nᵍ the surface's own, d = 2·texel − 1 turned from glTF's +Y up to
+        # Blender's +Z up, as preview.png shades it.
+        d = nodes.new("ShaderNodeVectorMath")
+        d.operation = "MULTIPLY_ADD"
+        links.new(texture(direction, "direction"), d.inputs[0])
+        d.inputs[1].default_value = (2.0, 2.0, 2.0)
+        d.inputs[2].default_value = (-1.0, -1.0, -1.0)
+        xyz = nodes.new("ShaderNodeSeparateXYZ")
+        links.new(d.outputs["Vector"], xyz.inputs["Vector"])
+        flip = nodes.new("ShaderNodeMath")
+        flip.operation = "MULTIPLY"
+        links.new(xyz.outputs["Z"], flip.inputs[0])
+        flip.inputs[1].default_value = -1.0
+        world = nodes.new("ShaderNodeCombineXYZ")
+        links.new(xyz.outputs["X"], world.inputs["X"])
+        links.new(flip.outputs["Value"], world.inputs["Y"])
+        links.new(xyz.outputs["Y"], world.inputs["Z"])
+        surface_normal = nodes.new("ShaderNodeNewGeometry")
+        factor = None
+        for src, floor in ((normal, 0.0), (surface_normal.outputs["Normal"], 0.05)):
+            dot = nodes.new("ShaderNodeVectorMath")
+            dot.operation = "DOT_PRODUCT"
+            links.new(src, dot.inputs[0])
+            links.new(world.outputs["Vector"], dot.inputs[1])
+            clamp = nodes.new("ShaderNodeMath")
+            clamp.operation = "MAXIMUM"
+            links.new(dot.outputs["Value"], clamp.inputs[0])
+            clamp.inputs[1].default_value = floor
+            if factor is None:
+                factor = clamp
+            else:
+                ratio = nodes.new("ShaderNodeMath")
+                ratio.operation = "DIVIDE"
+                links.new(factor.outputs["Value"], ratio.inputs[0])
+                links.new(clamp.outputs["Value"], ratio.inputs[1])
+                factor = ratio
+        rebalanced = nodes.new("ShaderNodeVectorMath")
+        rebalanced.operation = "SCALE"
+        links.new(light, rebalanced.inputs[0])
+        links.new(factor.outputs["Value"], rebalanced.inputs["Scale"])
+        light = rebalanced.outputs["Vector"]
 
     albedo_times_light = nodes.new("ShaderNodeVectorMath")
     albedo_times_light.operation = "MULTIPLY"
@@ -387,7 +438,13 @@ def main():
                 img = bpy.data.images.load(os.path.join(base, g["files"][k]), check_existing=True)
                 img.colorspace_settings.name = "Non-Color"
                 parts.append((img, "bake_group_" + g["name"]))
-        wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, t, parts)
+        direction = None
+        dir_ref = moz.get("extras", {}).get("direction")
+        if dir_ref is not None:
+            dir_uri = urllib.parse.unquote(doc["images"][doc["textures"][dir_ref["index"]]["source"]]["uri"])
+            direction = bpy.data.images.load(os.path.join(base, dir_uri), check_existing=True)
+            direction.colorspace_settings.name = "Non-Color"
+        wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, t, parts, direction)
         wired += 1
     print(f"blender_preview: {wired} material(s) wired to their lightmaps")
     if groups:

@@ -285,6 +285,7 @@ def main():
     ap.add_argument("--spp", type=int, default=8192)
     ap.add_argument("--cycles", action="store_true", help="also bake with Blender Cycles")
     ap.add_argument("--scenes", default="cornell,yard,lamps")
+    ap.add_argument("--binary", help="the bake executable (default: target/release/bake)")
     ap.add_argument("--point", metavar="FLAGS", help="bake each scene once with these flags and print the row")
     ap.add_argument("--knobs", help="comma-separated knobs to sweep (default: all, and the presets)")
     ap.add_argument("--cycles-from", metavar="CSV",
@@ -292,7 +293,7 @@ def main():
     args = ap.parse_args()
     if args.quick:
         args.probes, args.spp = min(args.probes, 300), min(args.spp, 256)
-    binary = os.path.join(REPO, "target", "release", "bake")
+    binary = args.binary or os.path.join(REPO, "target", "release", "bake")
     if not os.path.exists(binary):
         sys.exit("curve: build first: cargo build --release")
     os.makedirs(args.out, exist_ok=True)

@@ -25,7 +25,9 @@ use rayon::prelude::*;
 /// is compared. Judged by the first bounce alone, a room lit through a window refined wherever
 /// the window's direct light changed, even where the room's bounced light, the larger share there,
 /// made the total vary by little; and a corner that saw one sky pixel more than its neighbour
-/// split a cell in the dark.
+/// split a cell in the dark. The estimate bounces light off grey surfaces of
+/// [`super::JUDGED_REFLECTANCE`], not the materials' own, so that which texels cast never depends
+/// on a base colour.
 #[derive(Clone, Copy, Debug)]
 pub struct Interpolate<'a> {
     /// Largest spread (max − min) of the corners' estimated irradiance, relative to their mean,
@@ -33,7 +35,8 @@ pub struct Interpolate<'a> {
     pub threshold: f32,
     /// The coarsest cells' side in texels (2: every other texel casts at first).
     pub stride: u32,
-    /// Per element: radiosity before any bounce (π·emission + ρ·direct light of punctual lights).
+    /// Per element: radiosity before any bounce as interpolation judges it (π·emission + the
+    /// judged reflectance × direct light of punctual lights, [`super::judged_b0`]).
     pub b0: &'a [Vec3],
     /// The uniform sky's radiance (ignored with an environment map, whose radiance rows carry).
     pub sky: Vec3,

@@ -326,7 +326,7 @@ impl Rounds {
         };
         if gone > 0 {
             return Err(format!(
-                "round {round} lacks {gone} of its {len} texels' rows: its shards are missing or were made for other light or materials"
+                "round {round} lacks {gone} of its {len} texels' rows: its shards are missing or were made for other light"
             ));
         }
         Ok(Part::All)
@@ -463,18 +463,31 @@ pub fn max_rounds(stride: Option<u32>) -> u32 {
 /// moved it by 0.2 points).
 const ESTIMATE_SWEEPS: usize = 4;
 
-/// Per patch, its elements' mean reflectance, by area.
-pub fn judged(albedo: Vec3) -> Vec3 {
-    static R: std::sync::OnceLock<Option<f32>> = std::sync::OnceLock::new();
-    match R.get_or_init(|| std::env::var("BAKE_JUDGE_RHO").ok().map(|v| v.parse().unwrap())) {
-        Some(r) => Vec3::splat(*r),
-        None => albedo,
-    }
+/// The reflectance interpolation judges every surface by: its estimate ([`Interpolate`]) bounces
+/// light off grey surfaces of this reflectance, whatever the materials say, so which texels cast
+/// depends on the geometry and the light alone, and a bake after a change of base colours,
+/// textures or metallic factors reads every row from the bake cache (see [`crate::cache`]): a
+/// material change costs the solve, not the pass. A decision needs the light's spread over a cell,
+/// not its level; the reflectance sets how much bounced light, which varies slowly, evens the
+/// corners out. 0.7 is a level's usual mean (the shared level pandora's is 0.700: the same 156 M
+/// rays and 4.65 % error at production density as judged by its own materials; judged at 0.5 it
+/// casts 188 M rays for 4.62 %).
+pub const JUDGED_REFLECTANCE: f32 = 0.7;
+
+/// Per element, the radiosity interpolation judges the first bounce by: π·emission + the judged
+/// reflectance × the punctual lights' direct irradiance `direct`.
+pub fn judged_b0(texels: &Texels, direct: &[Vec3]) -> Vec<Vec3> {
+    texels
+        .elements
+        .iter()
+        .zip(direct)
+        .map(|(e, d)| e.emission * std::f32::consts::PI + *d * JUDGED_REFLECTANCE)
+        .collect()
 }
 
+/// Per patch, the reflectance its gathers are judged by ([`JUDGED_REFLECTANCE`]).
 fn patch_albedo(texels: &Texels) -> Vec<DVec3> {
-    let albedo: Vec<DVec3> = texels.elements.iter().map(|e| judged(e.albedo).as_dvec3()).collect();
-    patch_means(texels, &albedo)
+    vec![DVec3::splat(JUDGED_REFLECTANCE as f64); texels.patch_area.len()]
 }
 
 /// Every element's row to the sampled emitters, kept while they fit a quarter of `budget`. With
@@ -526,7 +539,7 @@ fn emitter_pass(
             for (&e, (_, _, (rays, h, tinted, _))) in elements.iter().zip(&mut rows) {
                 out.emitter_rays += *rays;
                 if let Some(b0) = b0.as_deref_mut() {
-                    b0[e] += judged(texels.elements[e].albedo).as_dvec3() * *h;
+                    b0[e] += *h * JUDGED_REFLECTANCE as f64;
                 }
                 if let Some(list) = tinted.take() {
                     let t = out.tinted_mut(e);

@@ -68,7 +68,12 @@ pub fn glass_scene(dir: &Path) -> PathBuf {
 
 /// Writes the generated scenes into `dir` and returns all inputs of up to `max_triangles`.
 pub fn inputs(dir: &Path, max_triangles: usize) -> Vec<PathBuf> {
-    let mut v = vec![fixtures().join("cornell_box/CornellBox.glb"), instanced_scene(dir), glass_scene(dir)];
+    let mut v = vec![
+        fixtures().join("cornell_box/CornellBox.glb"),
+        fixtures().join("bumps/bumps.gltf"),
+        instanced_scene(dir),
+        glass_scene(dir),
+    ];
     for p in corpus_files() {
         if is_broken(&p) {
             continue;
