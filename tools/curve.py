@@ -325,7 +325,7 @@ def main():
         if args.point is not None:
             configs = [("point", args.point, args.point.split())]
         configs = [c for c in configs if wanted is None or "preset" in wanted]
-        more = {} if args.quick or level else EXTRA_SWEEPS
+        more = {} if args.quick or level or args.point is not None else EXTRA_SWEEPS
         knob_sweeps = [(k, ({}, k, v)) for k, v in sweeps.items()] if args.point is None else []
         if level and args.point is None:
             knob_sweeps = [(f"{k}@production", (LEVEL_BASE, k, v)) for k, v in LEVEL_SWEEPS.items()]

@@ -4,7 +4,7 @@
     python3 tools/make_bumps.py OUT.gltf
 
 A 4 × 4 m floor and a 4 × 2.5 m back wall (metres), both of a grey material whose normalTexture
-is a field of round bumps (tangent-space normals, +Y up as glTF says), lit by a square emissive
+is a field of smooth round bumps (tangent-space normals, +Y up as glTF says), lit by a square emissive
 panel low on the left wall, so light grazes the bumps; and a camera looking at the wall. The
 scene for directional lightmaps (`bake --directional`): without the direction map the bumps
 cannot catch the light. Deterministic, no dependencies beyond the standard library.
@@ -33,21 +33,21 @@ def png(width, height, rows):
 
 
 def normal_map():
-    """Round bumps: a spherical cap per cell, tangent-space normal encoded (n + 1) / 2."""
+    """Round bumps, smooth everywhere (a height field of raised cosines, one per cell, its slope
+    at most about 50°): tangent-space normals encoded (n + 1) / 2."""
     rows = []
     cell = SIZE / BUMPS
+    k = 1.2  # slope scale
     for y in range(SIZE):
         row = []
         for x in range(SIZE):
-            # Image rows go down; the normal map's +Y is up, so v grows against it.
-            cx = (x + 0.5) % cell / cell * 2 - 1
-            cy = -((y + 0.5) % cell / cell * 2 - 1)
-            r2 = cx * cx + cy * cy
-            if r2 < 0.64:
-                h = math.sqrt(1 - r2 / 0.64)
-                n = (cx / 0.8 * 0.9, cy / 0.8 * 0.9, max(h, 0.3))
-            else:
-                n = (0.0, 0.0, 1.0)
+            # Image rows go down; the normal map's +Y is up, so the slope along v is negated.
+            ax = 2 * math.pi * ((x + 0.5) % cell) / cell
+            ay = 2 * math.pi * ((y + 0.5) % cell) / cell
+            # h = (1 - cos ax)(1 - cos ay) / 4; its gradient, per unit of the cell's phase
+            dx = math.sin(ax) * (1 - math.cos(ay)) / 4
+            dy = -(1 - math.cos(ax)) * math.sin(ay) / 4
+            n = (-k * dx, -k * dy, 1.0)
             ln = math.sqrt(sum(c * c for c in n))
             row.extend(round((c / ln + 1) / 2 * 255) for c in n)
         rows.append(row)
