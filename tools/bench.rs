@@ -85,6 +85,11 @@ fn main() {
         relight(root);
         return;
     }
+    // `--directional`: what direction maps add, in time and memory, on normal-mapped scenes.
+    if std::env::args().any(|a| a == "--directional") {
+        directional(root);
+        return;
+    }
     let scenes: Vec<PathBuf> = vec![
         root.join("fixtures/cornell_box/CornellBox.glb"),
         root.join("../shared/scenes/khronos_LightsPunctualLamp_glTF/LightsPunctualLamp.gltf"),
@@ -690,4 +695,54 @@ fn unwrap_figures(r: &serde_json::Value) -> String {
         100.0 * t["unwrap"].as_f64().unwrap_or(0.0) / total,
         r["peak_memory_mib"].as_f64().unwrap_or(f64::NAN)
     )
+}
+
+/// Normal-mapped scenes baked with `--directional off` and `auto`, interleaved, medians of 3 runs:
+/// wall time, the direction gather's own time, its rays and the peaks.
+fn directional(root: &Path) {
+    let exe = bake_exe();
+    let tmp = std::env::temp_dir().join(format!("bake-bench-directional-{}", std::process::id()));
+    let scenes = [
+        ("fixtures/bumps (2 materials, 1 normal-mapped)", root.join("fixtures/bumps/bumps.gltf")),
+        (
+            "LightsPunctualLamp (3 normal-mapped)",
+            root.join("../shared/scenes/khronos_LightsPunctualLamp_glTF/LightsPunctualLamp.gltf"),
+        ),
+    ];
+    println!("\n| scene | texels | off | auto | added | direction gather | direction rays / hemicube rays | peak off / auto |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for (name, input) in scenes {
+        let mut wall = [Vec::new(), Vec::new()];
+        let mut last = [serde_json::Value::Null, serde_json::Value::Null];
+        for _ in 0..3 {
+            for (k, mode) in ["off", "auto"].into_iter().enumerate() {
+                let out = tmp.join(mode);
+                let _ = std::fs::remove_dir_all(&out);
+                let t = Instant::now();
+                let status = std::process::Command::new(&exe)
+                    .arg(&input)
+                    .args(["--quiet", "--no-cache", "--directional", mode, "--out"])
+                    .arg(&out)
+                    .status()
+                    .expect("bake runs");
+                assert!(status.success(), "bake of {} failed", input.display());
+                wall[k].push(t.elapsed().as_secs_f64());
+                last[k] = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+            }
+        }
+        let (off, auto) = (median(wall[0].clone()), median(wall[1].clone()));
+        let r = &last[1];
+        println!(
+            "| {name} | {} | {off:.2} s | {auto:.2} s | {:.2} s ({:+.0} %) | {:.2} s | {:.1} M / {:.1} M | {:.0} / {:.0} MiB |",
+            r["elements"],
+            auto - off,
+            100.0 * (auto - off) / off,
+            r["timings"]["directions"].as_f64().unwrap_or(0.0),
+            r["counters"]["direction_rays"].as_f64().unwrap_or(0.0) / 1e6,
+            r["counters"]["hemicube_rays"].as_f64().unwrap_or(0.0) / 1e6,
+            last[0]["peak_memory_mib"].as_f64().unwrap_or(0.0),
+            r["peak_memory_mib"].as_f64().unwrap_or(0.0),
+        );
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
 }
