@@ -589,10 +589,13 @@ fn default_gltf_material(used: &mut HashMap<String, usize>) -> Material {
 /// The images decoded so far, each glTF image once, and the tally of their encodings.
 struct ImageStore<'d> {
     images: Vec<Image>,
-    /// (glTF image, sRGB) → index into `images`.
-    slots: HashMap<(usize, bool), usize>,
+    /// (glTF image, sRGB, largest side) → index into `images`.
+    slots: HashMap<(usize, bool, u32), usize>,
     decoded: &'d mut crate::decode::Decoded,
 }
+
+/// The largest side, in pixels, of a normal map decoded for the preview (larger ones are resized).
+const NORMAL_MAP_SIDE: u32 = 1024;
 
 fn load_material(
     path: &Path,
@@ -632,15 +635,21 @@ fn load_material(
                   texture: gltf::texture::Texture,
                   uv_from_texcoord: glam::Mat3,
                   tex_coord: u32,
-                  srgb: bool|
+                  srgb: bool,
+                  max_side: u32|
      -> Result<TextureRef, Error> {
         let source = texture.source();
-        let key = (source.index(), srgb);
+        let key = (source.index(), srgb, max_side);
         let image = match store.slots.get(&key) {
             Some(&s) => s,
             None => {
-                let data = decode_image(&source, base, buffers, store.decoded)
+                let mut data = decode_image(&source, base, buffers, store.decoded)
                     .map_err(|e| err(path, format!("material {idx}: cannot decode image {}: {e}", source.index())))?;
+                let side = data.width().max(data.height());
+                if side > max_side {
+                    let (w, h) = (data.width() * max_side / side, data.height() * max_side / side);
+                    data = image::imageops::resize(&data, w.max(1), h.max(1), image::imageops::FilterType::Triangle);
+                }
                 store.images.push(Image::from_rgba8(&data, srgb));
                 store.slots.insert(key, store.images.len() - 1);
                 store.images.len() - 1
@@ -670,12 +679,16 @@ fn load_material(
             }
             None => (glam::Mat3::IDENTITY, info.tex_coord()),
         };
-        tex_of(store, info.texture(), uv_from_texcoord, tex_coord, srgb).map(Some)
+        tex_of(store, info.texture(), uv_from_texcoord, tex_coord, srgb, u32::MAX).map(Some)
     };
     // The normal map only where the preview shades with a direction map (its KHR_texture_transform
-    // is not read).
+    // is not read), at most NORMAL_MAP_SIDE pixels across: a preview picture is a few hundred
+    // pixels wide, and a 2048² map would take 64 MiB as floats.
     let normal_texture = match m.normal_texture().filter(|_| normal_maps) {
-        Some(n) => Some((tex_of(store, n.texture(), glam::Mat3::IDENTITY, n.tex_coord(), false)?, n.scale())),
+        Some(n) => {
+            let t = tex_of(store, n.texture(), glam::Mat3::IDENTITY, n.tex_coord(), false, NORMAL_MAP_SIDE)?;
+            Some((t, n.scale()))
+        }
         None => None,
     };
     // A texture multiplied into a zero factor carries nothing: do not decode it.
