@@ -39,7 +39,7 @@
 //! normal n (from the normal map) differs from the geometric normal nᵍ takes
 //! `irradiance × max(0, n·d) / max(ε, nᵍ·d)`: where n leans toward the light it brightens, away from
 //! it darkens, and with n = nᵍ it is the irradiance. Godot and Unity shaders read the same vector
-//! (Unity's `DecodeDirectionalLightmap` uses (n·d + 0.5) / max(1e-4, |d|) instead, a softer
+//! (Unity's `DecodeDirectionalLightmap` uses (n·d/2 + 0.5) / max(1e-4, |d|) instead, a softer
 //! rebalance of the same data).
 //!
 //! **What one vector loses against L1 spherical harmonics per channel**: a single mean direction
