@@ -504,8 +504,8 @@ fn bake_stages(
     }
     let groups = settings.light_groups.then(|| crate::groups::groups(&scene, light.has_sky));
     light.plan.effects.push(crate::groups::plan_effect(groups.as_deref()));
-    let wanted = crate::direction::wanted(&scene, settings.directional);
-    light.plan.effects.push(crate::direction::plan_effect(&scene, settings.directional, &wanted));
+    let want_materials = crate::direction::wanted(&scene, settings.directional);
+    light.plan.effects.push(crate::direction::plan_effect(&scene, settings.directional, &want_materials));
     obs.plan(&light.plan);
 
     obs.stage("unwrap", 0);
@@ -610,7 +610,6 @@ fn bake_stages(
         Vec::new()
     };
     (clock.timings.light_groups, clock.peaks.light_groups) = clock.lap();
-    let want_materials = crate::direction::wanted(&scene, settings.directional);
     let want: Vec<bool> =
         texels.elements.iter().map(|e| want_materials[scene.instances[e.instance as usize].material]).collect();
     let (directions, direction_rays) = if want.iter().any(|&w| w) {

@@ -50,7 +50,8 @@
 //! more EXRs per material). It is not built here.
 
 use crate::formfactor::{patch_means, Caster, RowEntries, Rows};
-use crate::lights::unoccluded;
+use crate::lights::arriving;
+use crate::preview::luminance;
 use crate::scene::{PunctualLight, Scene};
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
@@ -66,12 +67,6 @@ pub enum Directional {
     On,
     /// None.
     Off,
-}
-
-/// Rec. 709 luminance of linear RGB.
-#[inline]
-pub fn luminance(c: Vec3) -> f32 {
-    0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z
 }
 
 /// Per scene material, whether it gets a direction map under `mode`.
@@ -185,7 +180,7 @@ pub fn gather(inp: &Inputs, want: &[bool]) -> (Vec<Vec3>, u64) {
             // The escaping rays' Σ w·ω (× the map's luminance with a map).
             let scale = if inp.sky_map { 1.0 } else { sky };
             s.along += seen.escaped_dir * scale;
-            s.total += if inp.sky_map { seen.sky.dot(DVec3::new(0.2126, 0.7152, 0.0722)) } else { seen.escaped * sky };
+            s.total += if inp.sky_map { luminance(seen.sky.as_vec3()) as f64 } else { seen.escaped * sky };
             s
         })
         .collect();
@@ -219,14 +214,9 @@ pub fn gather(inp: &Inputs, want: &[bool]) -> (Vec<Vec3>, u64) {
                 None => caster.with_emitter_row(e, |bytes, _, _, _| emitters(RowEntries::new(bytes))),
             }
             for light in inp.lights {
-                let Some((irr, l, dist)) = unoccluded(light, el.position, el.normal) else { continue };
-                if el.face_normal.dot(l) <= 0.0 {
-                    continue;
+                if let Some((h, l)) = arriving(light, el, caster.tracer, caster.settings.offset) {
+                    s.add(l.as_dvec3(), luminance(h) as f64);
                 }
-                let origin = el.position + el.face_normal * caster.settings.offset;
-                let tmax = if dist.is_finite() { dist - 2.0 * caster.settings.offset } else { f32::INFINITY };
-                let through = if tmax > 0.0 { caster.tracer.transmittance(origin, l, tmax) } else { Vec3::ONE };
-                s.add(l.as_dvec3(), luminance(irr * through) as f64);
             }
             if s.total > 0.0 {
                 (s.along / s.total).as_vec3()

@@ -2,7 +2,7 @@
 //! light, in the extension's photometric units (candela for point and spot lights, lux for
 //! directional ones), so the result is illuminance in lux like the rest of the lightmap.
 
-use crate::raster::Texels;
+use crate::raster::{Element, Texels};
 use crate::scene::{LightKind, PunctualLight};
 use crate::trace::Tracer;
 use glam::Vec3;
@@ -51,6 +51,21 @@ pub fn unoccluded(light: &PunctualLight, p: Vec3, n: Vec3) -> Option<(Vec3, Vec3
     Some((at_unit_distance * cos, to_light, dist))
 }
 
+/// The irradiance `light` brings element `e` (through transmissive surfaces, dimmed and tinted by
+/// them) and the unit vector towards it, or `None` where it cannot reach the element's front (its
+/// shadow ray is cast only then; a blocked one gives zero irradiance).
+pub fn arriving(light: &PunctualLight, e: &Element, tracer: &Tracer, offset: f32) -> Option<(Vec3, Vec3)> {
+    // Light arriving at the back of the face is absorbed there (elements are one-sided).
+    let (irr, l, dist) = unoccluded(light, e.position, e.normal)?;
+    if e.face_normal.dot(l) <= 0.0 {
+        return None;
+    }
+    let origin = e.position + e.face_normal * offset;
+    let tmax = if dist.is_finite() { dist - 2.0 * offset } else { f32::INFINITY };
+    let through = if tmax > 0.0 { tracer.transmittance(origin, l, tmax) } else { Vec3::ONE };
+    Some((irr * through, l))
+}
+
 /// Direct irradiance per element from every light, and the number of shadow rays cast.
 pub fn direct(lights: &[PunctualLight], texels: &Texels, tracer: &Tracer, offset: f32) -> (Vec<Vec3>, u64) {
     if lights.is_empty() {
@@ -63,17 +78,10 @@ pub fn direct(lights: &[PunctualLight], texels: &Texels, tracer: &Tracer, offset
         .map(|e| {
             let (mut h, mut rays) = (Vec3::ZERO, 0u64);
             for light in lights {
-                // Light arriving at the back of the face is absorbed there (elements are one-sided).
-                let Some((irr, l, dist)) = unoccluded(light, e.position, e.normal) else { continue };
-                if e.face_normal.dot(l) <= 0.0 {
-                    continue;
+                if let Some((irr, _)) = arriving(light, e, tracer, offset) {
+                    rays += 1;
+                    h += irr;
                 }
-                let origin = e.position + e.face_normal * offset;
-                rays += 1;
-                let tmax = if dist.is_finite() { dist - 2.0 * offset } else { f32::INFINITY };
-                // Through transmissive surfaces the light arrives dimmed and tinted.
-                let through = if tmax > 0.0 { tracer.transmittance(origin, l, tmax) } else { Vec3::ONE };
-                h += irr * through;
             }
             (h, rays)
         })

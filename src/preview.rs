@@ -324,7 +324,7 @@ fn shade(inp: &Inputs, mut origin: Vec3, dir: Vec3) -> (Vec3, bool) {
             (Some((normal_map, scale)), Some(dirs)) => {
                 let d = sample_lightmap(dirs, luv) * 2.0 - Vec3::ONE;
                 let corners = inst.triangle(t);
-                let face = (corners[1] - corners[0]).cross(corners[2] - corners[0]).normalize_or_zero();
+                let face = inp.tracer.face_normals[hit.tri as usize];
                 let ng = match &inst.normals {
                     Some(n) => (n[src[0] as usize] * w.x + n[src[1] as usize] * w.y + n[src[2] as usize] * w.z)
                         .normalize_or(face),

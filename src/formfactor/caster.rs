@@ -337,7 +337,7 @@ impl<'a> Caster<'a> {
                         if let Some(map) = sky {
                             let l = map.radiance(dir);
                             seen.sky += l.as_dvec3() * w;
-                            along *= crate::direction::luminance(l) as f64;
+                            along *= crate::preview::luminance(l) as f64;
                         }
                         seen.escaped_dir += dir.as_dvec3() * along;
                     }
