@@ -63,6 +63,11 @@ pub struct Settings {
     pub quality: Quality,
     /// Which materials also get a direction map (see [`crate::direction`]).
     pub directional: crate::direction::Directional,
+    /// Measure what the direction encodings lose ([`crate::direction::study`]) at shading
+    /// normals tilted [`crate::direction::STUDY_TILTS`], into [`Baked::direction_study`] (the
+    /// bench's `--direction-encodings`; not a CLI flag, and no output changes).
+    #[serde(skip)]
+    pub direction_study: bool,
     /// Peak memory limit in MiB: form-factor rows beyond it are not kept but cast again at every
     /// sweep through the same encoding (slower, bit-identical lightmaps).
     pub max_memory: Option<u64>,
@@ -305,6 +310,7 @@ impl Default for Settings {
             cache: crate::cache::Location::Beside,
             light_groups: false,
             directional: crate::direction::Directional::Auto,
+            direction_study: false,
             split: None,
         }
     }
@@ -344,6 +350,8 @@ pub struct Baked {
     /// Per element, d (zero for elements of materials without a direction map); empty when no
     /// material gets one.
     pub direction: Vec<Vec3>,
+    /// With [`Settings::direction_study`], what each direction encoding loses, per tilt.
+    pub direction_study: Vec<crate::direction::Study>,
 }
 
 /// One light group's lightmaps.
@@ -612,6 +620,7 @@ fn bake_stages(
     (clock.timings.light_groups, clock.peaks.light_groups) = clock.lap();
     let want: Vec<bool> =
         texels.elements.iter().map(|e| want_materials[scene.instances[e.instance as usize].material]).collect();
+    let mut study = Vec::new();
     let (directions, direction_rays) = if want.iter().any(|&w| w) {
         obs.stage("directions", 0);
         let inputs = crate::direction::Inputs {
@@ -624,6 +633,12 @@ fn bake_stages(
             gather,
         };
         let (d, rays) = crate::direction::gather(&inputs, &want);
+        if settings.direction_study {
+            study = crate::direction::STUDY_TILTS
+                .iter()
+                .map(|&tilt| crate::direction::study(&inputs, &want, tilt, crate::direction::STUDY_TEXELS))
+                .collect();
+        }
         (Some(d), rays)
     } else {
         (None, 0)
@@ -727,6 +742,7 @@ fn bake_stages(
         directions: direction_maps,
         direction_files,
         direction: directions.unwrap_or_default(),
+        direction_study: study,
     })))
 }
 

@@ -195,3 +195,59 @@ fn the_preview_shades_a_normal_map_with_the_direction_where_it_tilts_away_from_t
     let (a, b) = (preview_mean(&flat, Directional::Off), preview_mean(&flat, Directional::Auto));
     assert!((a - b).abs() < 0.01 * a, "a flat normal map: {a} without, {b} with the direction");
 }
+
+/// The direction study's error of `encoding` at each of its tilts.
+fn study_errors(b: &bake::Baked, encoding: &str) -> Vec<(f32, f64)> {
+    b.direction_study
+        .iter()
+        .map(|s| (s.tilt_deg, s.encodings.iter().find(|e| e.encoding == encoding).unwrap().luminance))
+        .collect()
+}
+
+#[test]
+fn the_direction_study_finds_one_vector_exact_for_one_source_where_linear_l1_sh_is_not() {
+    // Light from one small emitter: a single direction reconstructs any tilted normal; the
+    // irradiance alone misses the tilt, and L1 SH's linear evaluation reads a point source at
+    // (1 + 2 cos θ)/4 of its cosine (3/4 along the light), the ringing of a truncated expansion.
+    let dir = tempfile::tempdir().unwrap();
+    let path = normal_mapped_floor(dir.path(), [128, 128, 255]);
+    let mut s = settings(Directional::Auto);
+    s.direction_study = true;
+    let b = bake_in_memory(&path, &s).unwrap();
+    assert_eq!(b.direction_study.len(), bake::direction::STUDY_TILTS.len());
+    assert!(b.direction_study[0].texels > 1000, "{} texels studied", b.direction_study[0].texels);
+    let one = study_errors(&b, "one vector (luminance)");
+    let flat = study_errors(&b, "irradiance only");
+    let sh = study_errors(&b, "L1 SH per channel");
+    eprintln!("one vector {one:?}\nirradiance only {flat:?}\nL1 SH {sh:?}");
+    for ((&(tilt, o), &(_, f)), &(_, h)) in one.iter().zip(&flat).zip(&sh) {
+        assert!(o < 0.01, "at {tilt}°: one vector off by {:.2} %", 100.0 * o);
+        assert!(f > 0.05 && f > 10.0 * o, "at {tilt}°: the irradiance alone off by only {:.2} %", 100.0 * f);
+        assert!(h > 0.1, "at {tilt}°: linear L1 SH off by only {:.2} %", 100.0 * h);
+    }
+}
+
+#[test]
+fn the_direction_study_finds_linear_l1_sh_exact_under_a_uniform_sky_and_one_vector_off_by_the_lune() {
+    // Uniform light over the surface's hemisphere, seen by a normal tilted α: (1 + cos α)/2 of
+    // the flat irradiance (the lune both hemispheres share). L1 SH of a hemisphere evaluates to
+    // exactly that; one vector along the normal gives cos α, off by (1 − cos α)/(1 + cos α).
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let grey = sb.material(Mat::diffuse(0.5));
+    sb.quad([Vec3::new(-1., -1., 0.), Vec3::new(1., -1., 0.), Vec3::new(1., 1., 0.), Vec3::new(-1., 1., 0.)], grey, 1);
+    let path = sb.write(dir.path(), "furnace.gltf");
+    let mut s = settings(Directional::On);
+    s.sky = [1.0; 3];
+    s.direction_study = true;
+    let b = bake_in_memory(&path, &s).unwrap();
+    let one = study_errors(&b, "one vector (luminance)");
+    let sh = study_errors(&b, "L1 SH per channel");
+    eprintln!("one vector {one:?}\nL1 SH {sh:?}");
+    for (&(tilt, o), &(_, h)) in one.iter().zip(&sh) {
+        let c = (tilt as f64).to_radians().cos();
+        let expected = (1.0 - c) / (1.0 + c);
+        assert!((o - expected).abs() < 0.005, "at {tilt}°: one vector off by {o:.4}, expected {expected:.4}");
+        assert!(h < 0.005, "at {tilt}°: L1 SH off by {h:.4} under a uniform sky");
+    }
+}

@@ -8,7 +8,9 @@
 //! calls for, the unwrap's share of the bake, the peak). Prints markdown tables; medians of 5
 //! interleaved runs (3 for the sizes, 1 for the large scenes). `--pass` prints the throughput
 //! table alone, `--large` the large scenes' tables alone, `--production` pandora from the default
-//! density to production density (1.25 M texels).
+//! density to production density (1.25 M texels), `--directional` what direction maps add,
+//! `--direction-encodings` what each direction encoding loses at tilted normals
+//! ([`bake::direction::study`]).
 
 use bake::formfactor::{self, ElementFrame};
 use bake::hemicube::Hemicube;
@@ -83,6 +85,12 @@ fn main() {
     // material-only change.
     if std::env::args().any(|a| a == "--relight") {
         relight(root);
+        return;
+    }
+    // `--direction-encodings`: what one direction vector loses against one per channel and L1 SH
+    // per channel, at tilted shading normals ([`bake::direction::study`]).
+    if std::env::args().any(|a| a == "--direction-encodings") {
+        direction_encodings(root);
         return;
     }
     // `--directional`: what direction maps add, in time and memory, on normal-mapped scenes.
@@ -745,4 +753,51 @@ fn directional(root: &Path) {
         );
     }
     let _ = std::fs::remove_dir_all(&tmp);
+}
+
+/// Per scene and tilt, what each direction encoding loses at tilted shading normals against the
+/// texel's own incident light ([`bake::direction::study`]): every material gets a direction here
+/// (`--directional on`), up to 20,000 flat texels, 8 azimuths each.
+fn direction_encodings(root: &Path) {
+    let scenes: [(&str, PathBuf, [f32; 3]); 4] = [
+        ("Cornell box (red and green walls)", root.join("fixtures/cornell_box/CornellBox.glb"), [0.0; 3]),
+        ("fixtures/bumps (one emitter)", root.join("fixtures/bumps/bumps.gltf"), [0.0; 3]),
+        (
+            "LightsPunctualLamp (punctual lights)",
+            root.join("../shared/scenes/khronos_LightsPunctualLamp_glTF/LightsPunctualLamp.gltf"),
+            [0.0; 3],
+        ),
+        ("pandora, --sky 1,1,1", root.join("../shared/scenes/calinou_pandora/pandora.gltf"), [1.0; 3]),
+    ];
+    println!("\n| scene | tilt | texels | encoding | values/texel | luminance error | RGB error | chromaticity error mean / p95 |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for (name, input, sky) in scenes {
+        if !input.exists() {
+            println!("| {name} | (missing: {}) |", input.display());
+            continue;
+        }
+        let settings = Settings {
+            sky,
+            preview: false,
+            directional: bake::direction::Directional::On,
+            direction_study: true,
+            ..Settings::default()
+        };
+        let baked = bake_in_memory(&input, &settings).expect("bake runs");
+        for study in &baked.direction_study {
+            for e in &study.encodings {
+                println!(
+                    "| {name} | {:.0}° | {} | {} | {} | {:.2} % | {:.2} % | {:.4} / {:.4} |",
+                    study.tilt_deg,
+                    study.texels,
+                    e.encoding,
+                    e.values,
+                    100.0 * e.luminance,
+                    100.0 * e.rgb,
+                    e.chroma_mean,
+                    e.chroma_p95
+                );
+            }
+        }
+    }
 }

@@ -315,7 +315,19 @@ impl<'a> Caster<'a> {
     /// in ray order, and `tinted(patch, weight × transmittance)` every ray that lands on one
     /// through transmissive surfaces (`Caster::cast_through`).
     /// `hit` is also told the ray's world direction.
-    pub fn cast(&self, e: usize, mut hit: impl FnMut(u32, f64, Vec3), mut tinted: impl FnMut(u32, DVec3)) -> Seen {
+    pub fn cast(&self, e: usize, hit: impl FnMut(u32, f64, Vec3), tinted: impl FnMut(u32, DVec3)) -> Seen {
+        self.cast_each(e, hit, tinted, |_, _| {})
+    }
+
+    /// [`Caster::cast`], also telling `escaped(weight, direction)` every ray that leaves the
+    /// scene unblocked (the direction study, [`crate::direction::study`], weighs them one by one).
+    pub fn cast_each(
+        &self,
+        e: usize,
+        mut hit: impl FnMut(u32, f64, Vec3),
+        mut tinted: impl FnMut(u32, DVec3),
+        mut escaped: impl FnMut(f64, Vec3),
+    ) -> Seen {
         let (texels, tracer, s) = (self.texels, self.tracer, self.settings);
         let frame = ElementFrame::new(&texels.elements[e], s);
         let origin = frame.origin;
@@ -340,6 +352,7 @@ impl<'a> Caster<'a> {
                             along *= crate::preview::luminance(l) as f64;
                         }
                         seen.escaped_dir += dir.as_dvec3() * along;
+                        escaped(w, dir);
                     }
                     // A transmissive surface, from either side: followed through below.
                     Some(h) if panes && tracer.transmits(h.tri) => hits.push((h, k as u32 | PANE_HIT)),
