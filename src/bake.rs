@@ -529,7 +529,19 @@ fn bake_stages(
     (clock.timings.unwrap, clock.peaks.unwrap) = clock.lap();
 
     obs.stage("texels", 0);
-    let mut texels = raster::build(&scene, &unwrap, settings.patch_size);
+    // The cache's texels, prepared for the gather, take this bake's materials where their
+    // surfaces were read; otherwise the unwrap is rasterized.
+    let resampled = cached_texels.and_then(|mut t| raster::resample(&mut t, &scene, &unwrap).then_some(t));
+    let (mut texels, prepared) = match resampled {
+        Some(t) => (t, true),
+        None => {
+            if let Some(c) = cache.as_mut().filter(|c| c.opened.state == "hit") {
+                // The cache's texels are not this unwrap's: nothing in it can be trusted.
+                c.opened = crate::cache::Opened::miss("its texels do not match its unwrap (corrupt); rebuilt".into());
+            }
+            (raster::build(&scene, &unwrap, settings.patch_size), false)
+        }
+    };
     (clock.timings.texels, clock.peaks.texels) = clock.lap();
     if !light.has_sky && !light.lit && !texels.elements.iter().any(|e| e.emission.max_element() > 0.0) {
         let why = "the emissive surfaces cover no lightmap texel (all-black emissive texture or zero area)";
@@ -537,9 +549,13 @@ fn bake_stages(
     }
 
     obs.stage("bvh", 0);
-    let (tracer, ff) = bvh(&scene, &unwrap, &mut texels, settings, &light, cached_texels, cache.as_mut());
+    let (tracer, ff) = bvh(&scene, &unwrap, &mut texels, settings, &light, prepared);
     if let Some(c) = cache.as_mut() {
         c.write_geometry(&unwrap, &texels);
+    }
+    if settings.split.is_none() {
+        // Written into the cache (a shard writes its geometry when its pass is done).
+        texels.samples = Vec::new();
     }
     (clock.timings.bvh, clock.peaks.bvh) = clock.lap();
 
@@ -565,14 +581,21 @@ fn bake_stages(
         caster.memo = Some(&c.opened.memo);
     }
     let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
-    let lighting = crate::shard::lighting(&texels, &direct, settings, unwrap.level);
+    let lighting = crate::shard::lighting(&texels, &direct, settings, unwrap.level, light.sky_map.as_deref());
     if let (Some((theirs, first)), Some(_)) = (cache.as_ref().and_then(|c| c.lighting.as_ref()), settings.split) {
         if *theirs != lighting {
             let why = "was cast under other light or interpolation settings than this run";
             return Err(Error::Input { path: PathBuf::from(first), message: why.into() });
         }
     }
-    let (mut rows, stopped) = form_factors(&caster, &direct, gather, budget, settings, obs)
+    // The estimate the cache holds serves a bake of the same judged light (not a shard's: its
+    // rounds replay what earlier shards cast).
+    let reuse = cache
+        .as_ref()
+        .and_then(|c| c.opened.estimate.as_ref())
+        .filter(|(l, _)| *l == lighting && settings.split.is_none())
+        .map(|(_, e)| e);
+    let (mut rows, stopped) = form_factors(&caster, &direct, gather, budget, settings, reuse, obs)
         .map_err(|message| Error::Input { path: shards.map_or(input.to_path_buf(), Path::to_path_buf), message })?;
     if let (Some(stopped), Some(dir), Some(c), Some(formfactor::Split::Shard { index, count, .. })) =
         (stopped, shards, cache.as_ref(), settings.split)
@@ -585,7 +608,7 @@ fn bake_stages(
         return Ok(Stages::Shard(report));
     }
     let (cache_report, cache_warning) = match cache.as_ref() {
-        Some(c) => c.write_rows(writer, &rows, texels.elements.len(), input),
+        Some(c) => c.write_rows(writer, &rows, texels.elements.len(), input, &lighting),
         None => (crate::report::CacheReport { state: "off".into(), why: "--no-cache".into(), bytes: 0 }, None),
     };
     (clock.timings.form_factors, clock.peaks.form_factors) = clock.lap();
@@ -932,6 +955,7 @@ impl CacheState {
         rows: &Rows,
         elements: usize,
         input: &Path,
+        lighting: &str,
     ) -> (crate::report::CacheReport, Option<String>) {
         use crate::cache::Kind;
         let memo = &self.opened.memo;
@@ -944,11 +968,17 @@ impl CacheState {
             "hit" => format!("{}; nothing cast", self.opened.why),
             _ => self.opened.why.clone(),
         };
+        let reused = rows.estimated.is_some() && self.opened.estimate.as_ref().is_some_and(|(l, _)| l == lighting);
+        let why = if reused { format!("{why}; interpolation's estimate read (the same judged light)") } else { why };
         let mut bytes = 0;
         let mut unwritten = self.unwritten.clone();
         if let Some(mut w) = writer {
             let written = w
                 .rows(&self.opened, elements, &|kind, e, len| rows.raw(kind, e, len))
+                .and_then(|()| match &rows.estimated {
+                    Some(est) => w.estimate(&self.opened, lighting, est, elements),
+                    None => Ok(()),
+                })
                 .and_then(|()| w.finish(&self.key, input, elements));
             match written {
                 Ok(b) => bytes = b,
@@ -1132,21 +1162,13 @@ fn bvh(
     texels: &mut Texels,
     settings: &Settings,
     light: &Lighting,
-    cached: Option<Texels>,
-    cache: Option<&mut CacheState>,
+    prepared: bool,
 ) -> (Tracer, FormFactorSettings) {
     let tracer = Tracer::build(scene);
     let mut ff = form_factor_settings(scene, settings);
     ff.sky = light.sky_map.clone();
-    match cached.and_then(|c| crate::cache::adopt(c, texels)) {
-        Some(prepared) => *texels = prepared,
-        None => {
-            if let Some(c) = cache.filter(|c| c.opened.state == "hit") {
-                // The cache's texels are not this unwrap's: nothing in it can be trusted.
-                c.opened = crate::cache::Opened::miss("its texels do not match its unwrap (corrupt); rebuilt".into());
-            }
-            raster::prepare_for_gather(texels, scene, unwrap, &tracer, ff.offset);
-        }
+    if !prepared {
+        raster::prepare_for_gather(texels, scene, unwrap, &tracer, ff.offset);
     }
     (tracer, ff)
 }
@@ -1168,6 +1190,7 @@ fn form_factors(
     gather: bool,
     budget: Option<usize>,
     settings: &Settings,
+    reuse: Option<&formfactor::Estimated>,
     obs: &dyn Observer,
 ) -> Result<(Rows, Option<formfactor::Stopped>), String> {
     let texels = caster.texels;
@@ -1178,10 +1201,16 @@ fn form_factors(
         return Ok((Rows::empty(texels.elements.len()), None));
     }
     obs.stage("form factors", texels.elements.len() as u64);
-    let b0 = formfactor::judged_b0(texels, direct);
+    let j = formfactor::judged(texels, direct, Vec3::from(settings.sky), caster.settings.sky.as_deref());
     let i = settings.interpolation_for(caster.unwrap.level);
-    let interp =
-        formfactor::Interpolate { threshold: i.spread, stride: i.stride, b0: &b0, sky: Vec3::from(settings.sky) };
+    let interp = formfactor::Interpolate {
+        threshold: i.spread,
+        stride: i.stride,
+        b0: &j.b0,
+        sky: j.sky,
+        map_scale: j.map_scale,
+        reuse,
+    };
     let interp = (i.spread > 0.0).then_some(&interp);
     formfactor::compute_split(caster, budget, interp, &|n| obs.advance(n), settings.split)
 }

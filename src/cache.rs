@@ -20,6 +20,12 @@
 //! then per texel that has a row, in element order, its element index, its record's length and the
 //! record. A record file covers a contiguous range of elements (`first..=last` in the manifest),
 //! so a bake split by texel range writes one file per range and a merge reads them in order.
+//! Beside them `geometry.bin` (postcard: the unwrap and the texels prepared for the gather, each
+//! texel with where its surface was read, [`crate::raster::Sample`], so that a hit reads this
+//! bake's materials there instead of rasterizing the unwrap again) and `estimate.bin` (postcard:
+//! the judged light's hash, [`crate::shard::lighting`], and interpolation's estimate under it,
+//! [`crate::formfactor::Estimated`]; a bake of the same judged light reads it instead of sweeping
+//! the first lattice's rows again).
 
 use crate::formfactor::Seen;
 use crate::scene::{Alpha, Scene};
@@ -27,7 +33,7 @@ use glam::DVec3;
 use std::path::{Path, PathBuf};
 
 /// The on-disk format; a cache of another format is rebuilt.
-pub const FORMAT: u32 = 1;
+pub const FORMAT: u32 = 2;
 
 /// Where the cache lives.
 #[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
@@ -515,31 +521,14 @@ impl Memo {
 
 /// The unwrap and the texels made ready for the gather (relocated, patches split by visibility,
 /// covered ones marked): geometry alone decides them. Their reflectance, emission and
-/// transmittance are the bake's own, taken from a fresh rasterization ([`adopt`]).
+/// transmittance are the bake's own, read off its materials where the texels' samples say
+/// ([`crate::raster::resample`]).
 #[derive(serde::Serialize, serde::Deserialize)]
 pub struct Geometry {
     /// Lightmap UVs and atlases.
     pub unwrap: crate::unwrap::Unwrap,
     /// Elements and patches as the form-factor pass reads them.
     pub texels: crate::raster::Texels,
-}
-
-/// The cached prepared texels `cached` with `fresh`'s reflectance, emission and transmittance (a
-/// rasterization of the same unwrap under this bake's materials), or `None` where the two are not
-/// of the same texels.
-pub fn adopt(mut cached: crate::raster::Texels, fresh: &crate::raster::Texels) -> Option<crate::raster::Texels> {
-    if cached.elements.len() != fresh.elements.len() || cached.transmittance.len() != fresh.transmittance.len() {
-        return None;
-    }
-    for (c, f) in cached.elements.iter_mut().zip(&fresh.elements) {
-        // (A relocated texel's sample point may have moved to another triangle of its texel.)
-        if (c.atlas, c.x, c.y, c.chart) != (f.atlas, f.x, f.y, f.chart) {
-            return None;
-        }
-        (c.albedo, c.emission) = (f.albedo, f.emission);
-    }
-    cached.transmittance.clone_from(&fresh.transmittance);
-    Some(cached)
 }
 
 /// What a bake found in its cache.
@@ -554,13 +543,24 @@ pub struct Opened {
     pub geometry: Option<Geometry>,
     /// The cache's folder, where it was read (files with nothing added are linked from it).
     pub dir: Option<PathBuf>,
+    /// Interpolation's estimate of the last bake, under the judged light it was made for
+    /// ([`crate::shard::lighting`]).
+    pub estimate: Option<(String, crate::formfactor::Estimated)>,
     files: Vec<FileEntry>,
 }
 
 impl Opened {
     /// No cache.
     pub fn off(why: &str) -> Opened {
-        Opened { state: "off", why: why.into(), memo: Memo::default(), geometry: None, dir: None, files: Vec::new() }
+        Opened {
+            state: "off",
+            why: why.into(),
+            memo: Memo::default(),
+            geometry: None,
+            dir: None,
+            estimate: None,
+            files: Vec::new(),
+        }
     }
 
     /// A miss, saying why.
@@ -571,11 +571,14 @@ impl Opened {
 
 const GEOMETRY: &str = "geometry.bin";
 
+/// Interpolation's estimate and the judged light it was made for ([`Opened::estimate`]).
+const ESTIMATE: &str = "estimate.bin";
+
 /// Reads the cache in `dir` for a bake with `key`; a missing, stale, foreign, truncated or corrupt
 /// one is a miss saying why.
 pub fn open(dir: &Path, key: &Key, input: &Path) -> Opened {
     match read(dir, key, input) {
-        Ok((memo, geometry, files)) => {
+        Ok((memo, geometry, estimate, files)) => {
             let why = format!(
                 "the unwrap, {} texels, {} hemicube and {} emitter row(s) read from {}",
                 geometry.texels.elements.len(),
@@ -583,7 +586,7 @@ pub fn open(dir: &Path, key: &Key, input: &Path) -> Opened {
                 memo.len(Kind::Emitters),
                 dir.display()
             );
-            Opened { state: "hit", why, memo, geometry: Some(geometry), dir: Some(dir.to_path_buf()), files }
+            Opened { state: "hit", why, memo, geometry: Some(geometry), dir: Some(dir.to_path_buf()), estimate, files }
         }
         // A cache that is there but cannot be used is rebuilt; the messages say what was wrong.
         Err(why) if dir.join("manifest.json").exists() => Opened::miss(format!("{why}; rebuilt")),
@@ -659,7 +662,10 @@ fn checked(dir: &Path, f: &FileEntry) -> Result<Vec<u8>, String> {
     Ok(bytes)
 }
 
-fn read(dir: &Path, key: &Key, input: &Path) -> Result<(Memo, Geometry, Vec<FileEntry>), String> {
+/// What [`read`] reads: the rows, the geometry, interpolation's estimate, the files.
+type Read = (Memo, Geometry, Option<(String, crate::formfactor::Estimated)>, Vec<FileEntry>);
+
+fn read(dir: &Path, key: &Key, input: &Path) -> Result<Read, String> {
     let m = manifest(dir, key, input)?;
     let path = dir.join("manifest.json");
     let g = m.files.iter().find(|f| f.name == GEOMETRY).ok_or(format!("{} lists no {GEOMETRY}", path.display()))?;
@@ -682,7 +688,14 @@ fn read(dir: &Path, key: &Key, input: &Path) -> Result<(Memo, Geometry, Vec<File
             Kind::Emitters => memo.emitters = r.into(),
         }
     }
-    Ok((memo, geometry, m.files))
+    let estimate = match m.files.iter().find(|f| f.name == ESTIMATE) {
+        Some(f) => Some(
+            postcard::from_bytes(&checked(dir, f)?)
+                .map_err(|e| format!("{} is corrupt ({e})", dir.join(ESTIMATE).display()))?,
+        ),
+        None => None,
+    };
+    Ok((memo, geometry, estimate, m.files))
 }
 
 /// The shards of a split bake as read and checked ([`read_shards`]).
@@ -808,7 +821,8 @@ pub fn read_shards(
         memo.len(Kind::Hemicube),
         memo.len(Kind::Emitters)
     );
-    let opened = Opened { state: "hit", why, memo, geometry: Some(geometry), dir: None, files: Vec::new() };
+    let opened =
+        Opened { state: "hit", why, memo, geometry: Some(geometry), dir: None, estimate: None, files: Vec::new() };
     Ok(Shards { opened, count, rounds, lighting })
 }
 
@@ -956,6 +970,24 @@ impl Writer {
             self.file(kind.file(), records, elements, |w| old.write_with(kind, elements, &mut added, &raw, w))?;
         }
         Ok(())
+    }
+
+    /// Interpolation's estimate under the judged light `lighting`: linked from the cache read
+    /// where it is the one that was read, written otherwise.
+    pub fn estimate(
+        &mut self,
+        opened: &Opened,
+        lighting: &str,
+        estimated: &crate::formfactor::Estimated,
+        elements: usize,
+    ) -> Result<(), String> {
+        if opened.estimate.as_ref().is_some_and(|(l, e)| l == lighting && e == estimated) && self.link(opened, ESTIMATE)
+        {
+            return Ok(());
+        }
+        self.file(ESTIMATE, 1, elements, |w| {
+            postcard::to_io(&(lighting, estimated), w).map(|_| ()).map_err(std::io::Error::other)
+        })
     }
 
     /// Writes the manifest; returns the cache's bytes.

@@ -9,6 +9,7 @@ use crate::scene::Scene;
 pub use crate::texel::{barycentric, barycentric_unclamped, for_each_covered, texel_overlap, texel_piece};
 use crate::unwrap::Unwrap;
 use glam::{Vec2, Vec3};
+use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// A radiosity element: one lightmap texel's piece of surface.
@@ -77,6 +78,22 @@ pub struct Texels {
     /// that share, which the burial probe tests one by one (a point of the texel off its centre
     /// row lies on no face).
     pub squeezed_pieces: Vec<(u32, SqueezedPiece)>,
+    /// Per element, where its reflectance, emission and transmittance were read off its material
+    /// ([`resample`] reads them there again for other materials); emptied once the bake cache
+    /// holds them.
+    pub samples: Vec<Sample>,
+}
+
+/// Where an element's surface was read: the triangle that claimed its texel and the barycentric
+/// coordinates of the claim's centroid (before any relocation moved the sample point).
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
+pub struct Sample {
+    /// Scene instance.
+    pub instance: u32,
+    /// Triangle within the instance.
+    pub triangle: u32,
+    /// Barycentric coordinates in it.
+    pub bary: Vec3,
 }
 
 /// One face's share of a squeezed texel (see [`Texels::squeezed_pieces`]).
@@ -116,7 +133,8 @@ pub fn build(scene: &Scene, unwrap: &Unwrap, patch_size: u32) -> Texels {
                 let Some(cl) = &claims[(y * w + x) as usize] else {
                     continue;
                 };
-                let (mut el, tau) = element_of(scene, unwrap, ai, cl, x, y);
+                let (mut el, tau, sample) = element_of(scene, unwrap, ai, cl, x, y);
+                t.samples.push(sample);
                 if transmits {
                     t.transmittance.push(tau);
                 }
@@ -229,9 +247,59 @@ fn claim_texels(
     (claims, pieces, squeezed)
 }
 
+/// The surface of instance `ii`'s triangle `tri` at barycentric coordinates `bary`, read off its
+/// material (textures through the triangle's texture coordinates).
+fn surface_at(scene: &Scene, unwrap: &Unwrap, ii: usize, tri: usize, bary: Vec3) -> crate::scene::Surface {
+    let inst = &scene.instances[ii];
+    let u = &unwrap.uvs[ii];
+    let src = [0, 1, 2].map(|k| u.xref[u.indices[3 * tri + k] as usize] as usize);
+    let texcoord = |set: u32| -> Vec2 {
+        match inst.texcoords.get(set as usize) {
+            Some(tc) => tc[src[0]] * bary.x + tc[src[1]] * bary.y + tc[src[2]] * bary.z,
+            None => Vec2::ZERO,
+        }
+    };
+    scene.materials[inst.material].at(&scene.images, texcoord)
+}
+
+/// Reads every element's reflectance, emission and transmittance off this scene's materials again,
+/// where its [`Texels::samples`] say (the bake cache's texels under other materials: what a fresh
+/// rasterization would give, bit for bit, without clipping a texel). False, leaving `t` as it
+/// was, where the samples do not fit the scene and unwrap.
+pub fn resample(t: &mut Texels, scene: &Scene, unwrap: &Unwrap) -> bool {
+    // (The cache's checksums and key vouch for the samples; a mismatch must not index past an
+    // array.)
+    let fits = |s: &Sample| {
+        let (Some(inst), Some(u)) = (scene.instances.get(s.instance as usize), unwrap.uvs.get(s.instance as usize))
+        else {
+            return false;
+        };
+        let Some(corners) = u.indices.get(3 * s.triangle as usize..3 * s.triangle as usize + 3) else {
+            return false;
+        };
+        corners.iter().all(|&v| {
+            u.xref.get(v as usize).is_some_and(|&src| inst.texcoords.iter().all(|tc| (src as usize) < tc.len()))
+        })
+    };
+    if t.samples.len() != t.elements.len() || !t.samples.iter().all(fits) {
+        return false;
+    }
+    let surfaces: Vec<crate::scene::Surface> = t
+        .samples
+        .par_iter()
+        .map(|s| surface_at(scene, unwrap, s.instance as usize, s.triangle as usize, s.bary))
+        .collect();
+    let transmits = scene.materials.iter().any(|m| m.transmits());
+    t.transmittance = if transmits { surfaces.iter().map(|s| s.transmittance).collect() } else { Vec::new() };
+    for (e, s) in t.elements.iter_mut().zip(surfaces) {
+        (e.albedo, e.emission) = (s.albedo, s.emission);
+    }
+    true
+}
+
 /// The element of texel (x, y) of atlas `ai`, sampled at the centroid of its claiming triangle's
-/// coverage (its patch still to be set), and its transmittance.
-fn element_of(scene: &Scene, unwrap: &Unwrap, ai: usize, cl: &Claim, x: u32, y: u32) -> (Element, Vec3) {
+/// coverage (its patch still to be set), its transmittance and where its surface was read.
+fn element_of(scene: &Scene, unwrap: &Unwrap, ai: usize, cl: &Claim, x: u32, y: u32) -> (Element, Vec3, Sample) {
     let atlas = &unwrap.atlases[ai];
     let size = Vec2::new(atlas.width as f32, atlas.height as f32);
     let inst = &scene.instances[cl.instance as usize];
@@ -256,14 +324,7 @@ fn element_of(scene: &Scene, unwrap: &Unwrap, ai: usize, cl: &Claim, x: u32, y: 
         }
         None => face_normal,
     };
-    let m = &scene.materials[inst.material];
-    let texcoord = |set: u32| -> Vec2 {
-        match inst.texcoords.get(set as usize) {
-            Some(tc) => tc[src[0]] * bary.x + tc[src[1]] * bary.y + tc[src[2]] * bary.z,
-            None => Vec2::ZERO,
-        }
-    };
-    let surface = m.at(&scene.images, texcoord);
+    let surface = surface_at(scene, unwrap, cl.instance as usize, tri, bary);
     let el = Element {
         atlas: ai as u32,
         x,
@@ -281,7 +342,7 @@ fn element_of(scene: &Scene, unwrap: &Unwrap, ai: usize, cl: &Claim, x: u32, y: 
         straddles: false,
         hidden: false,
     };
-    (el, surface.transmittance)
+    (el, surface.transmittance, Sample { instance: cl.instance, triangle: cl.triangle, bary })
 }
 
 /// Whether a corner of element `e`'s texel (clamped into its triangle `px` → `corners`, lifted by

@@ -54,20 +54,26 @@ use std::path::{Path, PathBuf};
 pub const DIR: &str = "shards";
 
 /// The hash of what decides which texels cast a hemicube beyond the cache key: interpolation's
-/// settings and its judged first-bounce radiosity (emission and the punctual lights' direct light
-/// at [`crate::formfactor::JUDGED_REFLECTANCE`]: materials' reflectance does not decide) and the
-/// uniform sky. Every shard of a bake and its merge must agree on it.
-pub fn lighting(texels: &Texels, direct: &[Vec3], settings: &crate::bake::Settings, level: bool) -> String {
+/// settings and the light it judges by ([`crate::formfactor::judged`]: each source's first bounce
+/// at [`crate::formfactor::JUDGED_REFLECTANCE`], materials' reflectance does not decide, the
+/// channels' mean over the brightest source's). Every shard of a bake and its merge must agree on
+/// it, and the bake cache's estimate serves a bake of the same.
+pub fn lighting(
+    texels: &Texels,
+    direct: &[Vec3],
+    settings: &crate::bake::Settings,
+    level: bool,
+    map: Option<&crate::sky::EnvMap>,
+) -> String {
     let mut h = blake3::Hasher::new();
     h.update(b"lighting");
     let i = settings.interpolation_for(level);
     h.update(&i.spread.to_le_bytes());
     h.update(&i.stride.to_le_bytes());
-    for v in settings.sky {
-        h.update(&v.to_le_bytes());
-    }
-    for b0 in crate::formfactor::judged_b0(texels, direct) {
-        h.update(bytemuck::cast_slice(&[b0.x, b0.y, b0.z]));
+    let j = crate::formfactor::judged(texels, direct, Vec3::from(settings.sky), map);
+    h.update(bytemuck::cast_slice(&[j.sky.x, j.map_scale]));
+    for b0 in j.b0 {
+        h.update(&b0.x.to_le_bytes());
     }
     h.finalize().to_hex().to_string()
 }

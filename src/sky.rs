@@ -62,6 +62,21 @@ impl EnvMap {
         self
     }
 
+    /// The mean radiance over the sphere (each row weighted by the solid angle its texels cover).
+    pub fn mean(&self) -> Vec3 {
+        let (mut sum, mut weight) = (glam::DVec3::ZERO, 0.0f64);
+        for (y, row) in self.texels.chunks(self.width.max(1)).enumerate() {
+            let w = ((y as f64 + 0.5) / self.height as f64 * std::f64::consts::PI).sin();
+            sum += row.iter().map(|t| t.as_dvec3()).sum::<glam::DVec3>() * w;
+            weight += w * row.len() as f64;
+        }
+        if weight > 0.0 {
+            (sum / weight).as_vec3()
+        } else {
+            Vec3::ZERO
+        }
+    }
+
     /// Radiance arriving from direction `d` (unit, pointing away from the scene), bilinear; wraps
     /// around in longitude.
     pub fn radiance(&self, d: Vec3) -> Vec3 {

@@ -103,18 +103,21 @@ fn a_hit_casts_no_ray_the_cache_holds_and_one_the_light_newly_asks_for_is_cast_a
     bake::bake(&scene(&src, BASE), &out, &settings(1.0)).unwrap();
     let again = bake::bake(&scene(&src, BASE), &out, &settings(1.0)).unwrap();
     assert_eq!(again.cache.state, "hit");
-    assert!(again.cache.why.ends_with("nothing cast"), "the same light needs the same rows: {}", again.cache.why);
+    assert!(again.cache.why.contains("nothing cast"), "the same light needs the same rows: {}", again.cache.why);
+    assert!(again.cache.why.ends_with("interpolation's estimate read (the same judged light)"), "{}", again.cache.why);
     // A much brighter point light moves where interpolation refines: the rows it newly wants are cast
     // and added, and the bake after it needs none.
     let bright = Lighting { light: 400.0, ..BASE };
     let r = bake::bake(&scene(&src, bright), &out, &settings(1.0)).unwrap();
     assert_eq!(r.cache.state, "hit");
     assert!(r.cache.why.contains("hemicube and 0 emitter row(s) cast and added"), "{}", r.cache.why);
+    // Another balance of the point light against the emitter and the sky: estimated again.
+    assert!(!r.cache.why.contains("estimate read"), "{}", r.cache.why);
     same(&output(&out), &full(&scene(&src, bright), &settings(1.0), &dir.path().join("bright")), "with added rows");
     let r = bake::bake(&scene(&src, bright), &out, &settings(1.0)).unwrap();
-    assert!(r.cache.why.ends_with("nothing cast"), "{}", r.cache.why);
+    assert!(r.cache.why.contains("nothing cast"), "{}", r.cache.why);
     let r = bake::bake(&scene(&src, BASE), &out, &settings(1.0)).unwrap();
-    assert!(r.cache.why.ends_with("nothing cast"), "the cache holds both lightings' rows: {}", r.cache.why);
+    assert!(r.cache.why.contains("nothing cast"), "the cache holds both lightings' rows: {}", r.cache.why);
     let reference = full(&scene(&src, BASE), &settings(1.0), &dir.path().join("full"));
     same(&output(&out), &reference, "after the cache grew");
 }
@@ -131,8 +134,51 @@ fn a_material_change_casts_nothing_interpolation_judges_every_surface_by_one_gre
         let input = scene(&src, Lighting { floor, ..BASE });
         let r = bake::bake(&input, &out, &settings(1.0)).unwrap();
         assert_eq!(r.cache.state, "hit");
-        assert!(r.cache.why.ends_with("nothing cast"), "floor {floor}: {}", r.cache.why);
+        assert!(r.cache.why.contains("nothing cast"), "floor {floor}: {}", r.cache.why);
+        assert!(r.cache.why.contains("estimate read"), "floor {floor}: {}", r.cache.why);
         same(&output(&out), &full(&input, &settings(1.0), &dir.path().join(format!("floor{floor}"))), "a darker floor");
+    }
+}
+
+/// A floor and a wall, with an emitter above them of `emission` (none at zero).
+fn single_source(dir: &Path, emission: f32) -> PathBuf {
+    let mut sb = SceneBuilder::default();
+    let floor = sb.material(Mat::diffuse(0.5));
+    let wall = sb.material(Mat::diffuse(0.7));
+    let v = Vec3::new;
+    sb.quad([v(-2., 0., -2.), v(-2., 0., 2.), v(2., 0., 2.), v(2., 0., -2.)], floor, 2);
+    sb.quad([v(-2., 0., -2.), v(2., 0., -2.), v(2., 2., -2.), v(-2., 2., -2.)], wall, 2);
+    if emission > 0.0 {
+        let light = sb.material(Mat::emitter(emission, 0.0));
+        sb.quad([v(-0.5, 2., -0.5), v(0.5, 2., -0.5), v(0.5, 2., 0.5), v(-0.5, 2., 0.5)], light, 1);
+    }
+    std::fs::create_dir_all(dir).unwrap();
+    sb.write(dir, &format!("single-{emission}.gltf"))
+}
+
+#[test]
+fn one_source_of_another_colour_or_strength_reads_interpolations_estimate_and_writes_a_full_bakes_bytes() {
+    // Interpolation judges the channels' mean over the brightest source's: with one source, a sky
+    // of another colour or an emitter of another strength is judged by the same numbers, so the
+    // cache's estimate serves it.
+    let dir = tempfile::tempdir().unwrap();
+    let (src, out) = (dir.path().join("src"), dir.path().join("out"));
+    let open = single_source(&src, 0.0);
+    let sky = |rgb: [f32; 3]| bake::Settings { sky: rgb, ..settings(1.0) };
+    assert_eq!(bake::bake(&open, &out, &sky([1.0; 3])).unwrap().cache.state, "miss");
+    for (k, rgb) in [[0.8, 0.9, 1.0], [3.1, 2.2, 0.7]].into_iter().enumerate() {
+        let r = bake::bake(&open, &out, &sky(rgb)).unwrap();
+        assert!(r.cache.why.contains("estimate read"), "sky {rgb:?}: {}", r.cache.why);
+        same(&output(&out), &full(&open, &sky(rgb), &dir.path().join(format!("sky{k}"))), "another sky");
+    }
+    let (out, lamp) = (dir.path().join("lamp"), single_source(&src, 5.0));
+    assert_eq!(bake::bake(&lamp, &out, &settings(0.0)).unwrap().cache.state, "miss");
+    for emission in [3.7, 11.0] {
+        let input = single_source(&src, emission);
+        let r = bake::bake(&input, &out, &settings(0.0)).unwrap();
+        assert!(r.cache.why.contains("estimate read"), "emission {emission}: {}", r.cache.why);
+        let reference = full(&input, &settings(0.0), &dir.path().join(format!("lamp{emission}")));
+        same(&output(&out), &reference, "another emission");
     }
 }
 
@@ -180,7 +226,7 @@ fn a_truncated_corrupt_or_foreign_format_cache_is_rebuilt_saying_why_and_the_out
     let reference = full(&input, &settings(1.0), &dir.path().join("full"));
     bake::bake(&input, &out, &settings(1.0)).unwrap();
     let cache = out.join(".cache");
-    let damages: [(&str, Damage, &str); 6] = [
+    let damages: [(&str, Damage, &str); 7] = [
         (
             "a flipped byte in the geometry",
             &|c| {
@@ -223,6 +269,16 @@ fn a_truncated_corrupt_or_foreign_format_cache_is_rebuilt_saying_why_and_the_out
             "of format 999",
         ),
         ("a missing row file", &|c| std::fs::remove_file(c.join("emitters.rows")).unwrap(), "cannot read"),
+        (
+            "a flipped byte in interpolation's estimate",
+            &|c| {
+                let mut b = std::fs::read(c.join("estimate.bin")).unwrap();
+                let k = b.len() - 5;
+                b[k] ^= 0x04;
+                std::fs::write(c.join("estimate.bin"), &b).unwrap();
+            },
+            "estimate.bin is corrupt (its checksum does not match)",
+        ),
     ];
     for (what, damage, says) in damages {
         damage(&cache);

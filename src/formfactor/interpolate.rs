@@ -35,11 +35,16 @@ pub struct Interpolate<'a> {
     pub threshold: f32,
     /// The coarsest cells' side in texels (2: every other texel casts at first).
     pub stride: u32,
-    /// Per element: radiosity before any bounce as interpolation judges it (π·emission + the
-    /// judged reflectance × direct light of punctual lights, [`super::judged_b0`]).
+    /// Per element: radiosity before any bounce as interpolation judges it ([`super::judged`]).
     pub b0: &'a [Vec3],
-    /// The uniform sky's radiance (ignored with an environment map, whose radiance rows carry).
+    /// The uniform sky's radiance as judged (ignored with an environment map, whose radiance rows
+    /// carry).
     pub sky: Vec3,
+    /// What the rows' sky-map radiance is multiplied by to be judged.
+    pub map_scale: f32,
+    /// The estimate a bake of the same geometry and judged light made (the bake cache's, see
+    /// [`super::Estimated`]): taken instead of sweeping the first round's rows again.
+    pub reuse: Option<&'a super::Estimated>,
 }
 
 /// An interpolated texel's four cast texels and their bilinear weights.

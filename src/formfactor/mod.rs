@@ -51,6 +51,8 @@ pub struct Rows {
     /// interpolation judged its hemicube's gather, the estimate of all the light it gathers
     /// ([`Interpolate`]); zero where it cast no hemicube.
     pub estimate: Vec<f32>,
+    /// The estimate after the first round, for the bake cache (none without interpolation).
+    pub estimated: Option<Estimated>,
     /// Per element: fraction of its hemicube that escapes the scene.
     pub escaped: Vec<f32>,
     /// Per element: fraction that lands on back faces, or on surface the lightmap does not cover;
@@ -416,7 +418,15 @@ pub fn compute_split(
         Some(i) => {
             let (mut refine, first) = Refinement::new(texels, caster.unwrap, i.stride);
             round!(&first);
-            pass.estimate(&first, &out);
+            let np = texels.patch_area.len();
+            match i.reuse.filter(|r| r.probe.len() == first.len() && r.pb.len() == np) {
+                Some(r) => pass.reuse(&first, r),
+                None => pass.estimate(&first, &out),
+            }
+            out.estimated = Some(Estimated {
+                probe: first.iter().map(|&e| pass.probe[e]).collect(),
+                pb: pass.pb.clone().unwrap_or_default(),
+            });
             // Dark texels beside bright ones are told apart by the scene's light level, not their own.
             let level = first.iter().map(|&e| pass.probe[e]).sum::<f64>() / first.len().max(1) as f64;
             loop {
@@ -474,15 +484,57 @@ const ESTIMATE_SWEEPS: usize = 4;
 /// casts 188 M rays for 4.62 %).
 pub const JUDGED_REFLECTANCE: f32 = 0.7;
 
-/// Per element, the radiosity interpolation judges the first bounce by: π·emission + the judged
-/// reflectance × the punctual lights' direct irradiance `direct`.
-pub fn judged_b0(texels: &Texels, direct: &[Vec3]) -> Vec<Vec3> {
-    texels
+/// Interpolation's estimate after the first round ([`Interpolate`]): a function of the first
+/// round's rows (the geometry, the bake cache's key) and of the judged light
+/// ([`crate::shard::lighting`]) alone, so the bake cache keeps it beside the rows and a bake of
+/// the same geometry and judged light takes it instead of sweeping the rows again (on the shared
+/// level pandora 0.3 s of a 2.5 s re-bake).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Estimated {
+    /// The first round's texels' estimated irradiance (the channels' mean), in the round's order.
+    pub probe: Vec<f64>,
+    /// Every patch's estimated radiosity.
+    pub pb: Vec<DVec3>,
+}
+
+/// The light interpolation judges texels by ([`judged`]).
+#[derive(Clone, Debug)]
+pub struct Judged {
+    /// Per element, its first-bounce radiosity as judged: the mean over R, G and B of π·emission
+    /// plus [`JUDGED_REFLECTANCE`] × the punctual lights' direct irradiance, over the brightest
+    /// source's, in all three channels.
+    pub b0: Vec<Vec3>,
+    /// The uniform sky's radiance as judged, in the same units (zero with a sky map).
+    pub sky: Vec3,
+    /// What the sky map's radiance is multiplied by to be judged (one over the brightest source;
+    /// zero without a map).
+    pub map_scale: f32,
+}
+
+/// The light interpolation judges texels by: per element its first-bounce radiosity, and the sky,
+/// each the mean of its three channels over the brightest source's (the largest of any element's
+/// first bounce, the uniform sky, the sky map's mean).
+///
+/// Interpolation compares irradiance estimates relative to their own level, and its estimate
+/// bounces light off one grey ([`JUDGED_REFLECTANCE`]), so its decisions depend on the channels'
+/// mean alone and are the same under any scale of the whole light. Judged this way they are so
+/// bit for bit where a scene has one source: a sky of another colour or strength, or an emitter's
+/// emission scaled, judges every texel by the same numbers (the brightest source is exactly 1),
+/// and the bake cache's estimate of the last bake serves the next ([`crate::cache`]).
+pub fn judged(texels: &Texels, direct: &[Vec3], sky: Vec3, map: Option<&crate::sky::EnvMap>) -> Judged {
+    let mono = |v: Vec3| (v.x + v.y + v.z) / 3.0;
+    let raw: Vec<f32> = texels
         .elements
         .iter()
         .zip(direct)
-        .map(|(e, d)| e.emission * std::f32::consts::PI + *d * JUDGED_REFLECTANCE)
-        .collect()
+        .map(|(e, d)| mono(e.emission * std::f32::consts::PI + *d * JUDGED_REFLECTANCE))
+        .collect();
+    let sky = if map.is_some() { 0.0 } else { mono(sky) };
+    let map_mean = map.map_or(0.0, |m| mono(m.mean()));
+    let n = raw.iter().copied().fold(sky.max(map_mean), f32::max);
+    let n = if n > 0.0 && n.is_finite() { n } else { 1.0 };
+    let map_scale = if map.is_some() { 1.0 / n } else { 0.0 };
+    Judged { b0: raw.iter().map(|&b| Vec3::splat(b / n)).collect(), sky: Vec3::splat(sky / n), map_scale }
 }
 
 /// Per patch, the reflectance its gathers are judged by ([`JUDGED_REFLECTANCE`]).
@@ -613,7 +665,7 @@ impl HemicubePass<'_, '_> {
         let mean = first / (1.0 - returns);
         let sky = |e: usize| -> DVec3 {
             let l = if self.with_sky {
-                out.sky[e].as_dvec3()
+                out.sky[e].as_dvec3() * i.map_scale as f64
             } else {
                 i.sky.as_dvec3() * (out.escaped[e] as f64 + out.escaped_through(e).as_dvec3())
             };
@@ -654,6 +706,15 @@ impl HemicubePass<'_, '_> {
         self.pb = Some(pb);
     }
 
+    /// The estimate of a bake of the same geometry and judged light, as [`HemicubePass::estimate`]
+    /// would make it again.
+    fn reuse(&mut self, cast: &[usize], r: &Estimated) {
+        for (&e, &p) in cast.iter().zip(&r.probe) {
+            self.probe[e] = p;
+        }
+        self.pb = Some(r.pb.clone());
+    }
+
     fn run(&mut self, list: &[usize], out: &mut Rows) {
         let (caster, budget) = (self.caster, self.budget);
         self.rays += list.iter().map(|&e| caster.cube_of(e).len() as u64).sum::<u64>();
@@ -684,7 +745,7 @@ impl HemicubePass<'_, '_> {
                                 (h + pb[p as usize] * w, a + (rho.x + rho.y + rho.z) / 3.0)
                             });
                             let sky = if with_sky {
-                                seen.sky
+                                seen.sky * i.map_scale as f64
                             } else {
                                 i.sky.as_dvec3() * (seen.escaped + seen.escaped_through)
                             };
