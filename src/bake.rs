@@ -543,6 +543,9 @@ fn bake_stages(
         }
     };
     (clock.timings.texels, clock.peaks.texels) = clock.lap();
+    if texels.elements.len() >= crate::report::LARGE_BAKE_TEXELS {
+        crate::report::large_buffers_to_system();
+    }
     if !light.has_sky && !light.lit && !texels.elements.iter().any(|e| e.emission.max_element() > 0.0) {
         let why = "the emissive surfaces cover no lightmap texel (all-black emissive texture or zero area)";
         return Err(nothing_to_bake(input, why.into()));
@@ -1736,20 +1739,30 @@ fn write_all(baked: &mut Baked, dir: &Path, settings: &Settings, t: Instant) -> 
         .zip(&baked.lightmap_files)
         .chain(baked.groups.iter().flat_map(|g| g.lightmaps.iter().zip(&g.files)))
         .collect();
-    files.par_iter().try_for_each(|(lm, file)| lightmap::write_exr(lm, &dir.join(file)))?;
     let directions: Vec<(&Lightmap, &String)> = baked
         .directions
         .iter()
         .zip(&baked.direction_files)
         .filter_map(|(m, f)| Some((m.as_ref()?, f.as_ref()?)))
         .collect();
-    directions.par_iter().try_for_each(|(lm, file)| lightmap::write_exr_half(lm, &dir.join(file)))?;
+    // The pictures are drawn while the lightmaps are encoded.
+    let (written, (pictures, preview_time)) = rayon::join(
+        || -> Result<(), String> {
+            files.par_iter().try_for_each(|(lm, file)| lightmap::write_exr(lm, &dir.join(file)))?;
+            directions.par_iter().try_for_each(|(lm, file)| lightmap::write_exr_half(lm, &dir.join(file)))
+        },
+        || {
+            let tp = Instant::now();
+            (write_pictures(baked, dir, settings), tp.elapsed().as_secs_f64())
+        },
+    );
+    written?;
+    let pictures = pictures?;
     if settings.web {
         baked.report.web = Some(write_web(baked, dir, &stem, settings.glb)?);
     }
-    let tp = Instant::now();
-    baked.report.pictures = Some(write_pictures(baked, dir, settings)?);
-    baked.report.timings.preview = tp.elapsed().as_secs_f64();
+    baked.report.pictures = Some(pictures);
+    baked.report.timings.preview = preview_time;
     baked.report.timings.write = t.elapsed().as_secs_f64();
     baked.report.peak_memory_mib = crate::report::peak_memory_mib();
     baked.report.stage_peak_mib.write = baked.report.peak_memory_mib;

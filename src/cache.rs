@@ -437,10 +437,10 @@ fn in_place(r: &Records) -> bool {
 /// The rows a bake reads from its cache, and those it adds.
 #[derive(Default)]
 pub struct Memo {
-    /// Hemicube records.
-    hemicube: std::sync::RwLock<Records>,
+    /// Hemicube records (read without a lock: every lookup of the pass goes through them).
+    hemicube: Records,
     /// Emitter-row records.
-    emitters: std::sync::RwLock<Records>,
+    emitters: Records,
     /// Records cast by this bake (not in the cache it read).
     added_hemicube: std::sync::Mutex<Vec<Added>>,
     /// Emitter-row records cast by this bake.
@@ -448,13 +448,11 @@ pub struct Memo {
 }
 
 impl Memo {
-    fn held(&self, kind: Kind) -> std::sync::RwLockReadGuard<'_, Records> {
+    fn held(&self, kind: Kind) -> &Records {
         match kind {
             Kind::Hemicube => &self.hemicube,
             Kind::Emitters => &self.emitters,
         }
-        .read()
-        .unwrap_or_else(|p| p.into_inner())
     }
 
     fn added(&self, kind: Kind) -> std::sync::MutexGuard<'_, Vec<Added>> {
@@ -474,7 +472,7 @@ impl Memo {
     /// The files of `kind` the cache read, which the pass's rows share instead of copying them.
     pub fn files(&self, kind: Kind) -> Vec<std::sync::Arc<Vec<u8>>> {
         let r = self.held(kind);
-        if !r.is_empty() && in_place(&r) {
+        if !r.is_empty() && in_place(r) {
             r.files.clone()
         } else {
             Vec::new()
@@ -485,7 +483,7 @@ impl Memo {
     /// cache holds it.
     pub fn row_at(&self, kind: Kind, e: usize) -> Option<(u32, u32)> {
         let r = self.held(kind);
-        r.row_at(e).filter(|_| in_place(&r))
+        r.row_at(e).filter(|_| in_place(r))
     }
 
     /// Whether the cache holds element `e`'s record of `kind`.
@@ -508,11 +506,10 @@ impl Memo {
         self.added(kind).push(added);
     }
 
-    /// Lets go of every record (once the cache is written and the pass is done).
+    /// Lets go of the records this bake added (once the cache is written). The records read stay
+    /// until the bake is done: they are read without a lock, and their files are the rows' own
+    /// buffers; what they add is their index, 8 bytes a texel and kind.
     pub fn release(&self) {
-        for l in [&self.hemicube, &self.emitters] {
-            *l.write().unwrap_or_else(|p| p.into_inner()) = Records::default();
-        }
         for l in [&self.added_hemicube, &self.added_emitters] {
             *l.lock().unwrap_or_else(|p| p.into_inner()) = Vec::new();
         }
@@ -669,32 +666,42 @@ fn read(dir: &Path, key: &Key, input: &Path) -> Result<Read, String> {
     let m = manifest(dir, key, input)?;
     let path = dir.join("manifest.json");
     let g = m.files.iter().find(|f| f.name == GEOMETRY).ok_or(format!("{} lists no {GEOMETRY}", path.display()))?;
-    let geometry: Geometry = postcard::from_bytes(&checked(dir, g)?)
-        .map_err(|e| format!("{} is corrupt ({e})", dir.join(GEOMETRY).display()))?;
-    let elements = geometry.texels.elements.len();
-    if m.elements as usize != elements {
+    let elements = m.elements as usize;
+    // The geometry is decoded while the rows are read and checked.
+    let (geometry, rest) = rayon::join(
+        || -> Result<Geometry, String> {
+            postcard::from_bytes(&checked(dir, g)?)
+                .map_err(|e| format!("{} is corrupt ({e})", dir.join(GEOMETRY).display()))
+        },
+        || -> Result<(Memo, Option<(String, crate::formfactor::Estimated)>), String> {
+            let mut memo = Memo::default();
+            for kind in [Kind::Hemicube, Kind::Emitters] {
+                let Some(f) = m.files.iter().find(|f| f.name == kind.file()) else { continue };
+                let r = Records::parse(checked(dir, f)?, kind, elements)?;
+                match kind {
+                    Kind::Hemicube => memo.hemicube = r,
+                    Kind::Emitters => memo.emitters = r,
+                }
+            }
+            let estimate = match m.files.iter().find(|f| f.name == ESTIMATE) {
+                Some(f) => Some(
+                    postcard::from_bytes(&checked(dir, f)?)
+                        .map_err(|e| format!("{} is corrupt ({e})", dir.join(ESTIMATE).display()))?,
+                ),
+                None => None,
+            };
+            Ok((memo, estimate))
+        },
+    );
+    let geometry = geometry?;
+    if geometry.texels.elements.len() != elements {
         return Err(format!(
-            "{} is corrupt (it holds {elements} texels, the manifest {})",
+            "{} is corrupt (it holds {} texels, the manifest {elements})",
             dir.join(GEOMETRY).display(),
-            m.elements
+            geometry.texels.elements.len()
         ));
     }
-    let mut memo = Memo::default();
-    for kind in [Kind::Hemicube, Kind::Emitters] {
-        let Some(f) = m.files.iter().find(|f| f.name == kind.file()) else { continue };
-        let r = Records::parse(checked(dir, f)?, kind, elements)?;
-        match kind {
-            Kind::Hemicube => memo.hemicube = r.into(),
-            Kind::Emitters => memo.emitters = r.into(),
-        }
-    }
-    let estimate = match m.files.iter().find(|f| f.name == ESTIMATE) {
-        Some(f) => Some(
-            postcard::from_bytes(&checked(dir, f)?)
-                .map_err(|e| format!("{} is corrupt ({e})", dir.join(ESTIMATE).display()))?,
-        ),
-        None => None,
-    };
+    let (memo, estimate) = rest?;
     Ok((memo, geometry, estimate, m.files))
 }
 
@@ -811,8 +818,8 @@ pub fn read_shards(
     for (k, kind) in [Kind::Hemicube, Kind::Emitters].into_iter().enumerate() {
         let union = Records::union(kind, elements, std::mem::take(&mut files[k]))?;
         match kind {
-            Kind::Hemicube => memo.hemicube = union.into(),
-            Kind::Emitters => memo.emitters = union.into(),
+            Kind::Hemicube => memo.hemicube = union,
+            Kind::Emitters => memo.emitters = union,
         }
     }
     let why = format!(

@@ -370,6 +370,23 @@ pub fn return_free_memory() {
     }
 }
 
+/// Texels from which a bake fixes the allocator's mmap threshold ([`large_buffers_to_system`]).
+pub const LARGE_BAKE_TEXELS: usize = 1 << 18;
+
+/// Makes every allocation of 4 MiB or more its own mapping, returned to the system when freed.
+/// glibc raises its mmap threshold to the largest mapped block freed (up to 32 MiB); after a
+/// level's first stage buffers are let go, the next ones come from the heap and stay in it, and
+/// the peak grows by what they held (pandora at 918k texels: 440 MiB against 416 with the
+/// threshold fixed, the same time). A small bake keeps glibc's default: fresh mappings cost page
+/// faults that weigh on a 40 ms re-bake. Elsewhere a no-op.
+pub fn large_buffers_to_system() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets one of the allocator's tunables.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 4 << 20);
+    }
+}
+
 fn proc_status_mib(key: &str) -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with(key))?;

@@ -358,7 +358,16 @@ pub fn compute_split(
     let step = if budget.is_some() { STEP } else { UNBOUNDED_STEP };
     // Rows to the sampled emitters first (a few shadow rays per texel), with the light each brings.
     let sampling = !caster.emitters.targets.is_empty();
-    let mut b0: Option<Vec<DVec3>> = interpolate.map(|i| i.b0.iter().map(|b| b.as_dvec3()).collect());
+    // Interpolation's first lattice, and the estimate a bake of the same judged light made of it.
+    let lattice = interpolate.map(|i| Refinement::new(texels, caster.unwrap, i.stride));
+    let np = texels.patch_area.len();
+    let reuse = match (interpolate, &lattice) {
+        (Some(i), Some((_, first))) => i.reuse.filter(|r| r.probe.len() == first.len() && r.pb.len() == np),
+        _ => None,
+    };
+    // The first bounce the estimate starts from (judged), unless the estimate is reused.
+    let mut b0: Option<Vec<DVec3>> =
+        interpolate.filter(|_| reuse.is_none()).map(|i| i.b0.iter().map(|b| b.as_dvec3()).collect());
     let mut rounds = Rounds { split, next: 0 };
     let held = |kind: Kind| {
         move |list: &[usize]| caster.memo.map_or(list.len(), |m| list.iter().filter(|&&e| !m.has(kind, e)).count())
@@ -416,10 +425,9 @@ pub fn compute_split(
     match interpolate {
         None => round!(&all),
         Some(i) => {
-            let (mut refine, first) = Refinement::new(texels, caster.unwrap, i.stride);
+            let (mut refine, first) = lattice.expect("a lattice where interpolation runs");
             round!(&first);
-            let np = texels.patch_area.len();
-            match i.reuse.filter(|r| r.probe.len() == first.len() && r.pb.len() == np) {
+            match reuse {
                 Some(r) => pass.reuse(&first, r),
                 None => pass.estimate(&first, &out),
             }
