@@ -497,7 +497,7 @@ fn scale_materials(json: &mut serde_json::Value, emissive: bool, k: f64) {
     }
 }
 
-/// The cache's re-bake against a full bake: the Cornell box (medians of 5 interleaved runs) and
+/// The cache's re-bake against a full bake: the Cornell box (medians of 15 interleaved runs) and
 /// pandora under the sky (one run each), each change baked into the folder the full bake wrote
 /// (and its cache), with `--no-preview` as the production table.
 fn relight(root: &Path) {
@@ -509,7 +509,7 @@ fn relight(root: &Path) {
     let pandora = root.join("../shared/scenes/calinou_pandora/pandora.gltf");
     // (name, input, flags, light change: another input or other flags, runs)
     let cases: [(&str, &Path, Vec<&str>, bool, usize); 2] = [
-        ("Cornell box (emission × 0.5; base colours × 0.8)", &cornell, vec![], true, 5),
+        ("Cornell box (emission × 0.5; base colours × 0.8)", &cornell, vec![], true, 15),
         ("pandora, --sky 1,1,1 (sky 0.8,0.9,1; base colours × 0.8)", &pandora, vec!["--sky", "1,1,1"], false, 1),
     ];
     for (name, input, flags, emissive, runs) in cases {
