@@ -56,8 +56,9 @@ pub const DIR: &str = "shards";
 /// The hash of what decides which texels cast a hemicube beyond the cache key: interpolation's
 /// settings and the light it judges by ([`crate::formfactor::judged`]: each source's first bounce
 /// at [`crate::formfactor::JUDGED_REFLECTANCE`], materials' reflectance does not decide, the
-/// channels' mean over the brightest source's). Every shard of a bake and its merge must agree on
-/// it, and the bake cache's estimate serves a bake of the same.
+/// channels' mean over the brightest source's), and how this build judges (the judged reflectance,
+/// the estimate's sweeps, the version). Every shard of a bake and its merge must agree on it, and
+/// the bake cache's estimate serves a bake of the same.
 pub fn lighting(
     texels: &Texels,
     direct: &[Vec3],
@@ -67,6 +68,10 @@ pub fn lighting(
 ) -> String {
     let mut h = blake3::Hasher::new();
     h.update(b"lighting");
+    // How this build judges (an estimate made by another rule must not be read).
+    h.update(&crate::formfactor::JUDGED_REFLECTANCE.to_le_bytes());
+    h.update(&(crate::formfactor::ESTIMATE_SWEEPS as u32).to_le_bytes());
+    h.update(env!("CARGO_PKG_VERSION").as_bytes());
     let i = settings.interpolation_for(level);
     h.update(&i.spread.to_le_bytes());
     h.update(&i.stride.to_le_bytes());

@@ -479,7 +479,7 @@ pub fn max_rounds(stride: Option<u32>) -> u32 {
 /// (1.28 M texels) 1, 2, 4 and 8 sweeps cast 188, 186, 190 and 200 M rays; 4 and 8 measured 4.60 %
 /// and 4.57 % error, a difference the measure does not resolve (only respacing hemicube 10's pixels
 /// moved it by 0.2 points).
-const ESTIMATE_SWEEPS: usize = 4;
+pub(crate) const ESTIMATE_SWEEPS: usize = 4;
 
 /// The reflectance interpolation judges every surface by: its estimate ([`Interpolate`]) bounces
 /// light off grey surfaces of this reflectance, whatever the materials say, so which texels cast
