@@ -584,7 +584,9 @@ fn bake_stages(
         caster.memo = Some(&c.opened.memo);
     }
     let budget = settings.max_memory.map(|m| rows_budget(m, texels.elements.len()));
-    let lighting = crate::shard::lighting(&texels, &direct, settings, unwrap.level, light.sky_map.as_deref());
+    // The light interpolation judges by, once: the pass reads it, its hash keys the estimate.
+    let judged = formfactor::judged(&texels, &direct, Vec3::from(settings.sky), light.sky_map.as_deref());
+    let lighting = crate::shard::lighting(&judged, settings, unwrap.level);
     if let (Some((theirs, first)), Some(_)) = (cache.as_ref().and_then(|c| c.lighting.as_ref()), settings.split) {
         if *theirs != lighting {
             let why = "was cast under other light or interpolation settings than this run";
@@ -598,7 +600,8 @@ fn bake_stages(
         .and_then(|c| c.opened.estimate.as_ref())
         .filter(|(l, _)| *l == lighting && settings.split.is_none())
         .map(|(_, e)| e);
-    let (mut rows, stopped) = form_factors(&caster, &direct, gather, budget, settings, reuse, obs)
+    let reused = reuse.is_some();
+    let (mut rows, stopped) = form_factors(&caster, &judged, gather, budget, settings, reuse, obs)
         .map_err(|message| Error::Input { path: shards.map_or(input.to_path_buf(), Path::to_path_buf), message })?;
     if let (Some(stopped), Some(dir), Some(c), Some(formfactor::Split::Shard { index, count, .. })) =
         (stopped, shards, cache.as_ref(), settings.split)
@@ -611,7 +614,7 @@ fn bake_stages(
         return Ok(Stages::Shard(report));
     }
     let (cache_report, cache_warning) = match cache.as_ref() {
-        Some(c) => c.write_rows(writer, &rows, texels.elements.len(), input, &lighting),
+        Some(c) => c.write_rows(writer, &rows, texels.elements.len(), input, &lighting, reused),
         None => (crate::report::CacheReport { state: "off".into(), why: "--no-cache".into(), bytes: 0 }, None),
     };
     (clock.timings.form_factors, clock.peaks.form_factors) = clock.lap();
@@ -959,6 +962,7 @@ impl CacheState {
         elements: usize,
         input: &Path,
         lighting: &str,
+        reused: bool,
     ) -> (crate::report::CacheReport, Option<String>) {
         use crate::cache::Kind;
         let memo = &self.opened.memo;
@@ -971,7 +975,6 @@ impl CacheState {
             "hit" => format!("{}; nothing cast", self.opened.why),
             _ => self.opened.why.clone(),
         };
-        let reused = rows.estimated.is_some() && self.opened.estimate.as_ref().is_some_and(|(l, _)| l == lighting);
         let why = if reused { format!("{why}; interpolation's estimate read (the same judged light)") } else { why };
         let mut bytes = 0;
         let mut unwritten = self.unwritten.clone();
@@ -1189,7 +1192,7 @@ fn gathers(light: &Lighting, texels: &Texels, direct: &[Vec3]) -> bool {
 /// The form-factor rows: every element's hemicube (or its interpolation), when there is a gather.
 fn form_factors(
     caster: &formfactor::Caster,
-    direct: &[Vec3],
+    j: &formfactor::Judged,
     gather: bool,
     budget: Option<usize>,
     settings: &Settings,
@@ -1204,7 +1207,6 @@ fn form_factors(
         return Ok((Rows::empty(texels.elements.len()), None));
     }
     obs.stage("form factors", texels.elements.len() as u64);
-    let j = formfactor::judged(texels, direct, Vec3::from(settings.sky), caster.settings.sky.as_deref());
     let i = settings.interpolation_for(caster.unwrap.level);
     let interp = formfactor::Interpolate {
         threshold: i.spread,

@@ -47,7 +47,6 @@ use crate::formfactor::{Rows, Stopped};
 use crate::raster::Texels;
 use crate::report::Timings;
 use crate::unwrap::Unwrap;
-use glam::Vec3;
 use std::path::{Path, PathBuf};
 
 /// The folder of an output that holds its shards.
@@ -59,13 +58,7 @@ pub const DIR: &str = "shards";
 /// channels' mean over the brightest source's), and how this build judges (the judged reflectance,
 /// the estimate's sweeps, the version). Every shard of a bake and its merge must agree on it, and
 /// the bake cache's estimate serves a bake of the same.
-pub fn lighting(
-    texels: &Texels,
-    direct: &[Vec3],
-    settings: &crate::bake::Settings,
-    level: bool,
-    map: Option<&crate::sky::EnvMap>,
-) -> String {
+pub fn lighting(j: &crate::formfactor::Judged, settings: &crate::bake::Settings, level: bool) -> String {
     let mut h = blake3::Hasher::new();
     h.update(b"lighting");
     // How this build judges (an estimate made by another rule must not be read).
@@ -75,9 +68,8 @@ pub fn lighting(
     let i = settings.interpolation_for(level);
     h.update(&i.spread.to_le_bytes());
     h.update(&i.stride.to_le_bytes());
-    let j = crate::formfactor::judged(texels, direct, Vec3::from(settings.sky), map);
     h.update(bytemuck::cast_slice(&[j.sky.x, j.map_scale]));
-    for b0 in j.b0 {
+    for b0 in &j.b0 {
         h.update(&b0.x.to_le_bytes());
     }
     h.finalize().to_hex().to_string()

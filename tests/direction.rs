@@ -26,6 +26,17 @@ fn plate_under_emitter(dir: &std::path::Path) -> std::path::PathBuf {
     sb.write(dir, "plate.gltf")
 }
 
+/// A grey 2 × 2 plate alone under a uniform sky of radiance 1, and settings that give every
+/// material a direction map.
+fn plate_under_a_uniform_sky(dir: &std::path::Path) -> (std::path::PathBuf, Settings) {
+    let mut sb = SceneBuilder::default();
+    let grey = sb.material(Mat::diffuse(0.5));
+    sb.quad([Vec3::new(-1., -1., 0.), Vec3::new(1., -1., 0.), Vec3::new(1., 1., 0.), Vec3::new(-1., 1., 0.)], grey, 1);
+    let mut s = settings(Directional::On);
+    s.sky = [1.0; 3];
+    (sb.write(dir, "furnace.gltf"), s)
+}
+
 /// The floor's texels (material 0): (sample point, d).
 fn floor(b: &bake::Baked) -> Vec<(Vec3, Vec3)> {
     b.texels
@@ -62,12 +73,7 @@ fn a_plate_under_a_uniform_sky_points_along_its_normal_at_two_thirds() {
     // Light uniform over the hemisphere arrives cosine-weighted: the mean of cos θ·ω over the mean
     // of cos θ is (2/3)·n, not zero (see the direction module's docs).
     let dir = tempfile::tempdir().unwrap();
-    let mut sb = SceneBuilder::default();
-    let grey = sb.material(Mat::diffuse(0.5));
-    sb.quad([Vec3::new(-1., -1., 0.), Vec3::new(1., -1., 0.), Vec3::new(1., 1., 0.), Vec3::new(-1., 1., 0.)], grey, 1);
-    let path = sb.write(dir.path(), "furnace.gltf");
-    let mut s = settings(Directional::On);
-    s.sky = [1.0; 3];
+    let (path, s) = plate_under_a_uniform_sky(dir.path());
     let b = bake_in_memory(&path, &s).unwrap();
     let texels = floor(&b);
     assert!(!texels.is_empty());
@@ -233,12 +239,7 @@ fn the_direction_study_finds_linear_l1_sh_exact_under_a_uniform_sky_and_one_vect
     // the flat irradiance (the lune both hemispheres share). L1 SH of a hemisphere evaluates to
     // exactly that; one vector along the normal gives cos α, off by (1 − cos α)/(1 + cos α).
     let dir = tempfile::tempdir().unwrap();
-    let mut sb = SceneBuilder::default();
-    let grey = sb.material(Mat::diffuse(0.5));
-    sb.quad([Vec3::new(-1., -1., 0.), Vec3::new(1., -1., 0.), Vec3::new(1., 1., 0.), Vec3::new(-1., 1., 0.)], grey, 1);
-    let path = sb.write(dir.path(), "furnace.gltf");
-    let mut s = settings(Directional::On);
-    s.sky = [1.0; 3];
+    let (path, mut s) = plate_under_a_uniform_sky(dir.path());
     s.direction_study = true;
     let b = bake_in_memory(&path, &s).unwrap();
     let one = study_errors(&b, "one vector (luminance)");
