@@ -68,6 +68,10 @@ pub struct Settings {
     /// bench's `--direction-encodings`; not a CLI flag, and no output changes).
     #[serde(skip)]
     pub direction_study: bool,
+    /// The most the kept rows may take decoded for the sweeps ([`formfactor::Rows::decode`];
+    /// [`DECODED_ROWS_MAX`]; not a CLI flag: the same bits either way, only faster).
+    #[serde(skip)]
+    pub decoded_rows_max: usize,
     /// Peak memory limit in MiB: form-factor rows beyond it are not kept but cast again at every
     /// sweep through the same encoding (slower, bit-identical lightmaps).
     pub max_memory: Option<u64>,
@@ -311,6 +315,7 @@ impl Default for Settings {
             light_groups: false,
             directional: crate::direction::Directional::Auto,
             direction_study: false,
+            decoded_rows_max: DECODED_ROWS_MAX,
             split: None,
         }
     }
@@ -623,6 +628,11 @@ fn bake_stages(
 
     obs.stage("solve", 0);
     clock.restart();
+    // Small bakes' rows are decoded once for the sweeps (not under --max-memory: its budget went
+    // to keeping rows).
+    if gather && settings.max_memory.is_none() {
+        rows.decode(settings.decoded_rows_max);
+    }
     let incident = |i: usize| sky_incident(&rows, &light, i) + direct[i];
     let solution = if gather {
         solve::solve(&texels, &|pb| caster.gather_all(&rows, pb), &incident, &settings.solve)
@@ -1082,6 +1092,10 @@ fn report(r: ReportInputs) -> Report {
     }
 }
 
+/// The most the kept rows may take decoded for the sweeps by default ([`formfactor::Rows::decode`]):
+/// a small bake's (the Cornell box's 12.5 MiB) are, a level's (pandora's 390 MiB) stay encoded.
+pub const DECODED_ROWS_MAX: usize = 64 << 20;
+
 /// Each stage's time and the peak memory after it.
 struct Clock {
     since: Instant,
@@ -1516,6 +1530,18 @@ impl crate::report::RowsReport {
                 rows.bytes as f64 / rows.entries.max(1) as f64
             ),
         };
+        if rows.rays > 0 && settings.max_memory.is_none() {
+            let mib = |b: usize| b as f64 / 1048576.0;
+            decision += &if rows.decoded > 0 {
+                format!("; decoded for the sweeps ({:.1} MiB more)", mib(rows.decoded))
+            } else {
+                format!(
+                    "; read encoded at every sweep (decoded they would take {:.1} MiB, over the {:.0} MiB a bake decodes)",
+                    mib(rows.decoded_size()),
+                    mib(settings.decoded_rows_max)
+                )
+            };
+        }
         if rows.emitter_recast > 0 {
             decision +=
                 &format!("; {} texels' rows to the sampled emitters sampled again at every sweep", rows.emitter_recast);
@@ -1535,6 +1561,7 @@ impl crate::report::RowsReport {
             recast: rows.recast,
             interpolated: rows.interpolated,
             mib,
+            decoded_mib: (rows.decoded > 0).then(|| rows.decoded as f64 / 1048576.0),
             budget_mib: budget.map(|b| b as f64 / 1048576.0),
             decision,
         }

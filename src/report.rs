@@ -336,6 +336,8 @@ pub struct RowsReport {
     pub interpolated: usize,
     /// MiB the kept rows take.
     pub mib: f64,
+    /// MiB the kept rows took decoded for the sweeps (none where they were read encoded).
+    pub decoded_mib: Option<f64>,
     /// MiB the rows were allowed under --max-memory (after what else the bake holds).
     pub budget_mib: Option<f64>,
     /// The decision in one line.

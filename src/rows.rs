@@ -406,6 +406,11 @@ impl RowStore {
         Some(RowEntries::new(&block[start as usize..]))
     }
 
+    /// Whether element `e`'s row is kept.
+    pub fn has(&self, e: usize) -> bool {
+        self.at.get(e).is_some_and(|&(b, _)| self.block(b).is_some())
+    }
+
     /// The `len` bytes of element `e`'s row, or `None` where it was not kept.
     pub fn raw(&self, e: usize, len: usize) -> Option<&[u8]> {
         let (b, start) = *self.at.get(e)?;
@@ -417,6 +422,76 @@ impl RowStore {
     pub fn release(&mut self) {
         let released = !self.is_empty();
         *self = RowStore { released, ..RowStore::default() };
+    }
+}
+
+/// Rows decoded once into flat arrays (4 bytes of patch and 4 of weight an entry instead of the
+/// encoding's 1.7–2.5): a sweep then sums them without reading a bit stream. The weights are the
+/// very f32s [`RowEntries`] yields, in the same order, so a sum over either is the same bits.
+#[derive(Clone, Debug, Default)]
+pub struct FlatRows {
+    /// Per element the index of its first entry, and one past the last element's.
+    start: Vec<u32>,
+    patch: Vec<u32>,
+    weight: Vec<f32>,
+}
+
+impl FlatRows {
+    /// Every element's row of `store` decoded (none for those `without(e)` says have none), or
+    /// `None` where some other element's row is not kept.
+    pub fn of(store: &RowStore, without: &(dyn Fn(usize) -> bool + Sync)) -> Option<FlatRows> {
+        use rayon::prelude::*;
+        let n = store.at.len();
+        let counts: Option<Vec<u32>> =
+            (0..n).into_par_iter().map(|e| if without(e) { Some(0) } else { store.get(e).map(|r| r.left) }).collect();
+        let counts = counts?;
+        let total: usize = counts.iter().map(|&c| c as usize).sum();
+        if total >= u32::MAX as usize {
+            return None;
+        }
+        let mut start = Vec::with_capacity(n + 1);
+        let mut at = 0u32;
+        start.push(0);
+        for c in &counts {
+            at += c;
+            start.push(at);
+        }
+        drop(counts);
+        let (mut patch, mut weight) = (vec![0u32; total], vec![0f32; total]);
+        // Elements a task decodes, and the slices of the arrays that are theirs.
+        const CHUNK: usize = 512;
+        let mut tasks = Vec::with_capacity(n.div_ceil(CHUNK));
+        let (mut p, mut w) = (&mut patch[..], &mut weight[..]);
+        for first in (0..n).step_by(CHUNK) {
+            let last = (first + CHUNK).min(n);
+            let len = (start[last] - start[first]) as usize;
+            let (ph, pt) = p.split_at_mut(len);
+            let (wh, wt) = w.split_at_mut(len);
+            (p, w) = (pt, wt);
+            tasks.push((first..last, ph, wh));
+        }
+        tasks.into_par_iter().for_each(|(elements, p, w)| {
+            let mut k = 0;
+            for e in elements.filter(|&e| !without(e)) {
+                for (q, x) in store.get(e).expect("counted above") {
+                    (p[k], w[k]) = (q, x);
+                    k += 1;
+                }
+            }
+        });
+        Some(FlatRows { start, patch, weight })
+    }
+
+    /// Element `e`'s (patch, form factor) entries in ascending patch order.
+    #[inline]
+    pub fn entries(&self, e: usize) -> impl Iterator<Item = (u32, f32)> + '_ {
+        let (a, b) = (self.start[e] as usize, self.start[e + 1] as usize);
+        self.patch[a..b].iter().copied().zip(self.weight[a..b].iter().copied())
+    }
+
+    /// Heap bytes it takes.
+    pub fn bytes(&self) -> usize {
+        (self.start.len() + self.patch.len() + self.weight.len()) * 4
     }
 }
 

@@ -381,8 +381,11 @@ fn max_memory_keeps_the_peak_under_the_limit_and_the_lightmaps_unchanged() {
     let peak = free["peak_memory_mib"].as_f64().unwrap();
     let rows = free["rows"]["mib"].as_f64().unwrap();
     assert!(rows > 1.0, "rows take {rows} MiB");
-    // A limit that holds half the rows.
-    let limit = (peak - rows / 2.0).floor() as u64;
+    // Unlimited, the rows are also decoded for the sweeps, which a limit does not do: a limit
+    // that holds half the rows is half of them below the peak without the decoded copy.
+    let decoded = free["rows"]["decoded_mib"].as_f64().unwrap();
+    assert!(decoded > 4.0 * rows, "decoded {decoded} MiB against {rows} encoded");
+    let limit = (peak - decoded - rows / 2.0).floor() as u64;
     let (stdout, tight) = run("tight", &["--max-memory", &limit.to_string()]);
     let kept = tight["rows"]["kept"].as_u64().unwrap();
     let recast = tight["rows"]["recast"].as_u64().unwrap();

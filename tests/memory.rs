@@ -95,3 +95,58 @@ fn a_bake_without_kept_rows_writes_the_same_lightmaps() {
         assert!(a.texels == b.texels, "lightmaps differ");
     }
 }
+
+#[test]
+fn rows_decoded_for_the_sweeps_gather_the_same_bits_as_read_encoded() {
+    let s = small();
+    let sc = scene::load(&fixtures().join("cornell_box/CornellBox.glb")).unwrap();
+    let uw = unwrap::unwrap(&sc, &s.unwrap).unwrap();
+    let mut tx = raster::build(&sc, &uw, s.patch_size);
+    let tracer = Tracer::build(&sc);
+    let cube = Hemicube::new(s.hemicube_resolution);
+    let ff = form_factor_settings(&sc, &s);
+    raster::prepare_for_gather(&mut tx, &sc, &uw, &tracer, ff.offset);
+    let caster = Caster::new(&tx, &uw, &tracer, &cube, &ff);
+    let encoded = formfactor::compute(&caster, None, None, &|_| {});
+    let mut decoded = encoded.clone();
+    // It declines where the decoded rows would not fit, and where some rows are cast again.
+    assert!(!decoded.clone().decode(decoded.decoded_size() - 1));
+    assert!(!formfactor::compute(&caster, Some(encoded.bytes / 2), None, &|_| {}).decode(usize::MAX));
+    assert!(decoded.decode(decoded.decoded_size()));
+    // 8 bytes an entry (patch and weight) and 4 an element and kind, emitter rows included.
+    let n = tx.elements.len();
+    assert_eq!(decoded.decoded, encoded.entries * 8 + 2 * (n + 1) * 4);
+    let pb: Vec<DVec3> = (0..tx.patch_area.len())
+        .map(|p| DVec3::new(1.0 + p as f64, 0.5 + (p as f64).sqrt(), 1.0 / (1.0 + p as f64)))
+        .collect();
+    let (a, b) = (caster.gather_all(&encoded, &pb), caster.gather_all(&decoded, &pb));
+    let twice: Vec<DVec3> = pb.iter().map(|b| *b * 2.0).collect();
+    let sides = [pb.clone(), twice];
+    let (am, bm) = (caster.gather_all_many(&encoded, &sides), caster.gather_all_many(&decoded, &sides));
+    for e in 0..n {
+        assert_eq!(a[e], b[e], "element {e}");
+        assert_eq!((am[0][e], am[1][e]), (bm[0][e], bm[1][e]), "element {e} of the light groups' gather");
+    }
+    assert!(a.iter().any(|h| *h != DVec3::ZERO));
+}
+
+#[test]
+fn a_bake_whose_rows_stay_encoded_writes_the_same_lightmaps_as_one_that_decodes_them() {
+    // Interpolated texels, sampled emitter rows and the sky: every kind of row the sweeps read.
+    let path = fixtures().join("cornell_box/CornellBox.glb");
+    let mut s = Settings::default();
+    s.unwrap.texel_budget = 4096;
+    s.sky = [0.3, 0.4, 0.5];
+    let decoded = bake_in_memory(&path, &s).unwrap();
+    s.decoded_rows_max = 0;
+    let encoded = bake_in_memory(&path, &s).unwrap();
+    let (d, e) = (&decoded.report.rows, &encoded.report.rows);
+    assert!(decoded.rows.interpolated > 0 && d.decoded_mib.is_some_and(|m| m > 0.0), "{}", d.decision);
+    assert!(d.decision.contains("decoded for the sweeps"), "{}", d.decision);
+    assert!(e.decoded_mib.is_none() && e.decision.contains("read encoded at every sweep"), "{}", e.decision);
+    assert_eq!(decoded.solution.sweeps, encoded.solution.sweeps);
+    assert!(decoded.solution.radiosity == encoded.solution.radiosity, "radiosities differ");
+    for (a, b) in decoded.lightmaps.iter().zip(&encoded.lightmaps) {
+        assert!(a.texels == b.texels, "lightmaps differ");
+    }
+}

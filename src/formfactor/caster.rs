@@ -558,11 +558,11 @@ impl<'a> Caster<'a> {
             }
         }
         if !rows.emitter_rows.is_empty() {
-            let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + term(&pb, p, w));
+            let add = |h: DVec3, (p, w): (u32, f32)| h + term(&pb, p, w);
             h.par_iter_mut().with_min_len(256).enumerate().for_each(|(e, h)| {
-                *h += match rows.emitter_row(e) {
-                    Some(row) => sum(row),
-                    None => self.with_emitter_row(e, |bytes, _, _, _| sum(RowEntries::new(bytes))),
+                *h += match rows.fold_emitter_row(e, DVec3::ZERO, add) {
+                    Some(sum) => sum,
+                    None => self.with_emitter_row(e, |bytes, _, _, _| RowEntries::new(bytes).fold(DVec3::ZERO, add)),
                 };
                 *h += rows.tinted_emitter_gather(e, patch_b);
             });
@@ -581,20 +581,18 @@ impl<'a> Caster<'a> {
             return Vec::new();
         }
         let compacted: Vec<Vec<Vec3A>> = patch_b.iter().map(|b| compact(b)).collect();
-        let into = |row: RowEntries, out: &mut [DVec3]| {
-            for (p, w) in row {
-                for (o, pb) in out.iter_mut().zip(&compacted) {
-                    *o += term(pb, p, w);
-                }
+        let add = |out: &mut [DVec3], (p, w): (u32, f32)| {
+            for (o, pb) in out.iter_mut().zip(&compacted) {
+                *o += term(pb, p, w);
             }
         };
+        let into = |row: RowEntries, out: &mut [DVec3]| row.for_each(|x| add(out, x));
         flat.par_chunks_mut(k).with_min_len(64).enumerate().for_each(|(e, h)| {
             if interpolated(e) {
                 return;
             }
-            match rows.row(e) {
-                Some(row) => into(row, h),
-                None => self.with_row(e, |bytes, _, _, _| into(RowEntries::new(bytes), h)),
+            if rows.fold_row(e, (), |(), x| add(h, x)).is_none() {
+                self.with_row(e, |bytes, _, _, _| into(RowEntries::new(bytes), h));
             }
             // Tinted entries are always kept: a row cast again leaves its own aside.
             for (o, pb) in h.iter_mut().zip(patch_b) {
@@ -613,9 +611,8 @@ impl<'a> Caster<'a> {
         if !rows.emitter_rows.is_empty() {
             flat.par_chunks_mut(k).with_min_len(64).enumerate().for_each(|(e, h)| {
                 let mut sums = vec![DVec3::ZERO; k];
-                match rows.emitter_row(e) {
-                    Some(row) => into(row, &mut sums),
-                    None => self.with_emitter_row(e, |bytes, _, _, _| into(RowEntries::new(bytes), &mut sums)),
+                if rows.fold_emitter_row(e, (), |(), x| add(&mut sums, x)).is_none() {
+                    self.with_emitter_row(e, |bytes, _, _, _| into(RowEntries::new(bytes), &mut sums));
                 }
                 for ((o, s), pb) in h.iter_mut().zip(sums).zip(patch_b) {
                     *o += s;
@@ -629,12 +626,12 @@ impl<'a> Caster<'a> {
     /// Element `e`'s gather of the patch radiosities (`pb` their [`compact`] copy) through its kept
     /// row, or its row cast again where it was not kept.
     pub(super) fn gather_own(&self, rows: &Rows, e: usize, patch_b: &[DVec3], pb: &[Vec3A]) -> DVec3 {
-        let sum = |row: RowEntries| row.fold(DVec3::ZERO, |h, (p, w)| h + term(pb, p, w));
+        let add = |h: DVec3, (p, w): (u32, f32)| h + term(pb, p, w);
         // Tinted entries are always kept: a row cast again leaves its own aside.
         rows.tinted_gather(e, patch_b)
-            + match rows.row(e) {
-                Some(row) => sum(row),
-                None => self.with_row(e, |bytes, _, _, _| sum(RowEntries::new(bytes))),
+            + match rows.fold_row(e, DVec3::ZERO, add) {
+                Some(sum) => sum,
+                None => self.with_row(e, |bytes, _, _, _| RowEntries::new(bytes).fold(DVec3::ZERO, add)),
             }
     }
 }

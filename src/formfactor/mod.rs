@@ -4,7 +4,7 @@
 
 use crate::cache::{Added, Kind};
 use crate::raster::Texels;
-pub use crate::rows::{encode_row, RowEntries};
+pub use crate::rows::{encode_row, FlatRows, RowEntries};
 use crate::rows::{RowStore, BLOCK_OVERHEAD};
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
@@ -68,6 +68,10 @@ pub struct Rows {
     /// Per element (empty when no surface lets light through): what it sees through transmissive
     /// surfaces, where it sees any.
     pub tinted: Vec<Option<Box<Tinted>>>,
+    /// The kept hemicube and emitter rows decoded for the sweeps ([`Rows::decode`]), where they fit.
+    flat: Option<Box<(FlatRows, Option<FlatRows>)>>,
+    /// Bytes the decoded rows took (0 where they were not decoded); kept once they are let go.
+    pub decoded: usize,
 }
 
 /// What an element sees through transmissive surfaces (KHR_materials_transmission): form factors
@@ -107,6 +111,53 @@ impl Rows {
             escaped: vec![0.0; elements],
             absorbed_unmapped: vec![0.0; elements],
             ..Default::default()
+        }
+    }
+
+    /// Bytes every kept row takes decoded ([`Rows::decode`]): 8 an entry, 4 an element and kind.
+    pub fn decoded_size(&self) -> usize {
+        let kinds = if self.emitter_rows.is_empty() { 1 } else { 2 };
+        self.entries * 8 + kinds * (self.escaped.len() + 1) * 4
+    }
+
+    /// Decodes every kept row once for the sweeps that follow, where every row is kept (none cast
+    /// again) and decoded they take at most `max_bytes`: whether they were. Each gather then
+    /// reads the same weights, in the same order, without their bit stream: the same sums.
+    pub fn decode(&mut self, max_bytes: usize) -> bool {
+        if self.recast > 0 || self.emitter_recast > 0 || self.decoded_size() > max_bytes {
+            return false;
+        }
+        let interpolated = |e: usize| matches!(self.anchors.get(e), Some(Some(_)));
+        let Some(hemicube) = FlatRows::of(&self.rows, &interpolated) else { return false };
+        let emitters = if self.emitter_rows.is_empty() {
+            None
+        } else {
+            match FlatRows::of(&self.emitter_rows, &|_| false) {
+                Some(f) => Some(f),
+                None => return false,
+            }
+        };
+        self.decoded = hemicube.bytes() + emitters.as_ref().map_or(0, FlatRows::bytes);
+        self.flat = Some(Box::new((hemicube, emitters)));
+        true
+    }
+
+    /// `f` folded over element `e`'s hemicube row from `init`, or `None` where it was not kept.
+    #[inline]
+    pub fn fold_row<T>(&self, e: usize, init: T, f: impl FnMut(T, (u32, f32)) -> T) -> Option<T> {
+        match self.flat.as_deref() {
+            Some((flat, _)) if self.rows.has(e) => Some(flat.entries(e).fold(init, f)),
+            _ => Some(self.rows.get(e)?.fold(init, f)),
+        }
+    }
+
+    /// `f` folded over element `e`'s emitter row from `init` (`init` without emitter sampling),
+    /// or `None` where it was not kept.
+    #[inline]
+    pub fn fold_emitter_row<T>(&self, e: usize, init: T, f: impl FnMut(T, (u32, f32)) -> T) -> Option<T> {
+        match self.flat.as_deref() {
+            Some((_, Some(flat))) => Some(flat.entries(e).fold(init, f)),
+            _ => Some(self.emitter_row(e)?.fold(init, f)),
         }
     }
 
@@ -167,6 +218,7 @@ impl Rows {
     /// Lets go of the encoded rows once the solve is done (the per-element shares stay); a gather
     /// after it would cast every row again.
     pub fn release_rows(&mut self) {
+        self.flat = None;
         self.rows.release();
         self.emitter_rows.release();
     }
