@@ -1093,7 +1093,7 @@ fn report(r: ReportInputs) -> Report {
 }
 
 /// The most the kept rows may take decoded for the sweeps by default ([`formfactor::Rows::decode`]):
-/// a small bake's (the Cornell box's 12.5 MiB) are, a level's (pandora's 390 MiB) stay encoded.
+/// a small bake's (the Cornell box's 12.5 MiB) are, a level's (pandora's 378 MiB) stay encoded.
 pub const DECODED_ROWS_MAX: usize = 64 << 20;
 
 /// Each stage's time and the peak memory after it.
