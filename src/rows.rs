@@ -437,14 +437,12 @@ pub struct FlatRows {
 }
 
 impl FlatRows {
-    /// Every element's row of `store` decoded (none for those `without(e)` says have none), or
-    /// `None` where some other element's row is not kept.
-    pub fn of(store: &RowStore, without: &(dyn Fn(usize) -> bool + Sync)) -> Option<FlatRows> {
+    /// Every kept row of `store` decoded (an element without one has no entries here), or `None`
+    /// where they hold 2³² entries or more.
+    pub fn of(store: &RowStore) -> Option<FlatRows> {
         use rayon::prelude::*;
         let n = store.at.len();
-        let counts: Option<Vec<u32>> =
-            (0..n).into_par_iter().map(|e| if without(e) { Some(0) } else { store.get(e).map(|r| r.left) }).collect();
-        let counts = counts?;
+        let counts: Vec<u32> = (0..n).into_par_iter().map(|e| store.get(e).map_or(0, |r| r.left)).collect();
         let total: usize = counts.iter().map(|&c| c as usize).sum();
         if total >= u32::MAX as usize {
             return None;
@@ -472,8 +470,8 @@ impl FlatRows {
         }
         tasks.into_par_iter().for_each(|(elements, p, w)| {
             let mut k = 0;
-            for e in elements.filter(|&e| !without(e)) {
-                for (q, x) in store.get(e).expect("counted above") {
+            for e in elements {
+                for (q, x) in store.get(e).into_iter().flatten() {
                     (p[k], w[k]) = (q, x);
                     k += 1;
                 }

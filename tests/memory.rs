@@ -109,9 +109,8 @@ fn rows_decoded_for_the_sweeps_gather_the_same_bits_as_read_encoded() {
     let caster = Caster::new(&tx, &uw, &tracer, &cube, &ff);
     let encoded = formfactor::compute(&caster, None, None, &|_| {});
     let mut decoded = encoded.clone();
-    // It declines where the decoded rows would not fit, and where some rows are cast again.
+    // It declines where the decoded rows would not fit.
     assert!(!decoded.clone().decode(decoded.decoded_size() - 1));
-    assert!(!formfactor::compute(&caster, Some(encoded.bytes / 2), None, &|_| {}).decode(usize::MAX));
     assert!(decoded.decode(decoded.decoded_size()));
     // 8 bytes an entry (patch and weight) and 4 an element and kind, emitter rows included.
     let n = tx.elements.len();
@@ -128,6 +127,13 @@ fn rows_decoded_for_the_sweeps_gather_the_same_bits_as_read_encoded() {
         assert_eq!((am[0][e], am[1][e]), (bm[0][e], bm[1][e]), "element {e} of the light groups' gather");
     }
     assert!(a.iter().any(|h| *h != DVec3::ZERO));
+    // Where a budget left rows out, those decoded are read decoded and the others cast again.
+    let mut half = formfactor::compute(&caster, Some(encoded.bytes / 2), None, &|_| {});
+    assert!(half.recast > 0 && half.decode(usize::MAX) && half.decoded < decoded.decoded);
+    let h = caster.gather_all(&half, &pb);
+    for e in 0..n {
+        assert_eq!(a[e], h[e], "element {e} with half the rows kept");
+    }
 }
 
 #[test]

@@ -120,19 +120,18 @@ impl Rows {
         self.entries * 8 + kinds * (self.escaped.len() + 1) * 4
     }
 
-    /// Decodes every kept row once for the sweeps that follow, where every row is kept (none cast
-    /// again) and decoded they take at most `max_bytes`: whether they were. Each gather then
-    /// reads the same weights, in the same order, without their bit stream: the same sums.
+    /// Decodes every kept row once for the sweeps that follow, where decoded they take at most
+    /// `max_bytes`: whether they were. Each gather then reads the same weights, in the same
+    /// order, without their bit stream: the same sums (a row not kept is cast again as before).
     pub fn decode(&mut self, max_bytes: usize) -> bool {
-        if self.recast > 0 || self.emitter_recast > 0 || self.decoded_size() > max_bytes {
+        if self.decoded_size() > max_bytes {
             return false;
         }
-        let interpolated = |e: usize| matches!(self.anchors.get(e), Some(Some(_)));
-        let Some(hemicube) = FlatRows::of(&self.rows, &interpolated) else { return false };
+        let Some(hemicube) = FlatRows::of(&self.rows) else { return false };
         let emitters = if self.emitter_rows.is_empty() {
             None
         } else {
-            match FlatRows::of(&self.emitter_rows, &|_| false) {
+            match FlatRows::of(&self.emitter_rows) {
                 Some(f) => Some(f),
                 None => return false,
             }
@@ -156,7 +155,7 @@ impl Rows {
     #[inline]
     pub fn fold_emitter_row<T>(&self, e: usize, init: T, f: impl FnMut(T, (u32, f32)) -> T) -> Option<T> {
         match self.flat.as_deref() {
-            Some((_, Some(flat))) => Some(flat.entries(e).fold(init, f)),
+            Some((_, Some(flat))) if self.emitter_rows.has(e) => Some(flat.entries(e).fold(init, f)),
             _ => Some(self.emitter_row(e)?.fold(init, f)),
         }
     }
