@@ -347,7 +347,9 @@ fn print_summary(args: &Args, r: &bake::report::Report) {
         let s = args.settings();
         let asked = s.hemicube_resolution;
         let why = if r.hemicube_resolution < asked {
-            format!("instead of {asked}: a level's error is its texels' footprint")
+            format!(
+                "instead of {asked}: a level's error is its texels' footprint (--hemicube {asked} for a final bake: surfaces that see the sky through small openings mottle less)"
+            )
         } else {
             "as asked".to_string()
         };
