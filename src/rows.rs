@@ -471,7 +471,10 @@ impl FlatRows {
         tasks.into_par_iter().for_each(|(elements, p, w)| {
             let mut k = 0;
             for e in elements {
-                for (q, x) in store.get(e).into_iter().flatten() {
+                // Not `into_iter().flatten()`: through it the decoder is not inlined (the Cornell
+                // box's solve took about 3 ms longer).
+                let Some(row) = store.get(e) else { continue };
+                for (q, x) in row {
                     (p[k], w[k]) = (q, x);
                     k += 1;
                 }
