@@ -492,7 +492,13 @@ impl FlatRows {
 
     /// Heap bytes it takes.
     pub fn bytes(&self) -> usize {
-        (self.start.len() + self.patch.len() + self.weight.len()) * 4
+        FlatRows::size(self.patch.len(), self.start.len() - 1)
+    }
+
+    /// Heap bytes `entries` entries of `elements` elements' rows take decoded: 8 an entry (patch
+    /// and weight), 4 an element and one more (where each row starts).
+    pub fn size(entries: usize, elements: usize) -> usize {
+        entries * 8 + (elements + 1) * 4
     }
 }
 

@@ -47,8 +47,8 @@ fn every_row_with_its_escaped_and_lost_share_accounts_for_the_whole_hemicube() {
     assert!(rows.entries > 0 && rows.bytes < 2 * rows.entries + 16 * b.texels.elements.len());
 }
 
-#[test]
-fn rows_left_out_by_a_budget_are_cast_again_with_bit_identical_irradiance() {
+/// The Cornell box at [`small`], ready to cast: `f` gets its texels and caster.
+fn with_cornell_caster(f: impl FnOnce(&raster::Texels, &Caster)) {
     let s = small();
     let sc = scene::load(&fixtures().join("cornell_box/CornellBox.glb")).unwrap();
     let uw = unwrap::unwrap(&sc, &s.unwrap).unwrap();
@@ -58,27 +58,38 @@ fn rows_left_out_by_a_budget_are_cast_again_with_bit_identical_irradiance() {
     let ff = form_factor_settings(&sc, &s);
     raster::prepare_for_gather(&mut tx, &sc, &uw, &tracer, ff.offset);
     let caster = Caster::new(&tx, &uw, &tracer, &cube, &ff);
-    let all = formfactor::compute(&caster, None, None, &|_| {});
-    let half = formfactor::compute(&caster, Some(all.bytes / 2), None, &|_| {});
-    let none = formfactor::compute(&caster, Some(0), None, &|_| {});
-    let n = tx.elements.len();
-    assert!(half.bytes <= all.bytes / 2 && half.recast > 0 && half.recast < n, "{} of {n} recast", half.recast);
-    assert_eq!(none.recast, n);
-    assert_eq!(none.bytes, 0);
-    assert_eq!(
-        (half.escaped.clone(), half.absorbed_unmapped.clone()),
-        (all.escaped.clone(), all.absorbed_unmapped.clone())
-    );
-    // Patch radiosities that differ everywhere, so any difference in a row would show.
-    let pb: Vec<DVec3> = (0..tx.patch_area.len())
+    f(&tx, &caster);
+}
+
+/// Patch radiosities that differ everywhere, so any difference in a row would show.
+fn distinct_patch_radiosities(tx: &raster::Texels) -> Vec<DVec3> {
+    (0..tx.patch_area.len())
         .map(|p| DVec3::new(1.0 + p as f64, 0.5 + (p as f64).sqrt(), 1.0 / (1.0 + p as f64)))
-        .collect();
-    let (h_all, h_half, h_none) =
-        (caster.gather_all(&all, &pb), caster.gather_all(&half, &pb), caster.gather_all(&none, &pb));
-    for e in 0..n {
-        assert_eq!(h_all[e], h_half[e], "element {e}");
-        assert_eq!(h_all[e], h_none[e], "element {e}");
-    }
+        .collect()
+}
+
+#[test]
+fn rows_left_out_by_a_budget_are_cast_again_with_bit_identical_irradiance() {
+    with_cornell_caster(|tx, caster| {
+        let all = formfactor::compute(caster, None, None, &|_| {});
+        let half = formfactor::compute(caster, Some(all.bytes / 2), None, &|_| {});
+        let none = formfactor::compute(caster, Some(0), None, &|_| {});
+        let n = tx.elements.len();
+        assert!(half.bytes <= all.bytes / 2 && half.recast > 0 && half.recast < n, "{} of {n} recast", half.recast);
+        assert_eq!(none.recast, n);
+        assert_eq!(none.bytes, 0);
+        assert_eq!(
+            (half.escaped.clone(), half.absorbed_unmapped.clone()),
+            (all.escaped.clone(), all.absorbed_unmapped.clone())
+        );
+        let pb = distinct_patch_radiosities(tx);
+        let (h_all, h_half, h_none) =
+            (caster.gather_all(&all, &pb), caster.gather_all(&half, &pb), caster.gather_all(&none, &pb));
+        for e in 0..n {
+            assert_eq!(h_all[e], h_half[e], "element {e}");
+            assert_eq!(h_all[e], h_none[e], "element {e}");
+        }
+    });
 }
 
 #[test]
@@ -98,42 +109,33 @@ fn a_bake_without_kept_rows_writes_the_same_lightmaps() {
 
 #[test]
 fn rows_decoded_for_the_sweeps_gather_the_same_bits_as_read_encoded() {
-    let s = small();
-    let sc = scene::load(&fixtures().join("cornell_box/CornellBox.glb")).unwrap();
-    let uw = unwrap::unwrap(&sc, &s.unwrap).unwrap();
-    let mut tx = raster::build(&sc, &uw, s.patch_size);
-    let tracer = Tracer::build(&sc);
-    let cube = Hemicube::new(s.hemicube_resolution);
-    let ff = form_factor_settings(&sc, &s);
-    raster::prepare_for_gather(&mut tx, &sc, &uw, &tracer, ff.offset);
-    let caster = Caster::new(&tx, &uw, &tracer, &cube, &ff);
-    let encoded = formfactor::compute(&caster, None, None, &|_| {});
-    let mut decoded = encoded.clone();
-    // It declines where the decoded rows would not fit.
-    assert!(!decoded.clone().decode(decoded.decoded_size() - 1));
-    assert!(decoded.decode(decoded.decoded_size()));
-    // 8 bytes an entry (patch and weight) and 4 an element and kind, emitter rows included.
-    let n = tx.elements.len();
-    assert_eq!(decoded.decoded, encoded.entries * 8 + 2 * (n + 1) * 4);
-    let pb: Vec<DVec3> = (0..tx.patch_area.len())
-        .map(|p| DVec3::new(1.0 + p as f64, 0.5 + (p as f64).sqrt(), 1.0 / (1.0 + p as f64)))
-        .collect();
-    let (a, b) = (caster.gather_all(&encoded, &pb), caster.gather_all(&decoded, &pb));
-    let twice: Vec<DVec3> = pb.iter().map(|b| *b * 2.0).collect();
-    let sides = [pb.clone(), twice];
-    let (am, bm) = (caster.gather_all_many(&encoded, &sides), caster.gather_all_many(&decoded, &sides));
-    for e in 0..n {
-        assert_eq!(a[e], b[e], "element {e}");
-        assert_eq!((am[0][e], am[1][e]), (bm[0][e], bm[1][e]), "element {e} of the light groups' gather");
-    }
-    assert!(a.iter().any(|h| *h != DVec3::ZERO));
-    // Where a budget left rows out, those decoded are read decoded and the others cast again.
-    let mut half = formfactor::compute(&caster, Some(encoded.bytes / 2), None, &|_| {});
-    assert!(half.recast > 0 && half.decode(usize::MAX) && half.decoded < decoded.decoded);
-    let h = caster.gather_all(&half, &pb);
-    for e in 0..n {
-        assert_eq!(a[e], h[e], "element {e} with half the rows kept");
-    }
+    with_cornell_caster(|tx, caster| {
+        let encoded = formfactor::compute(caster, None, None, &|_| {});
+        let mut decoded = encoded.clone();
+        // It declines where the decoded rows would not fit.
+        assert!(!decoded.clone().decode(decoded.decoded_size() - 1));
+        assert!(decoded.decode(decoded.decoded_size()));
+        // 8 bytes an entry (patch and weight) and 4 an element and kind, emitter rows included.
+        let n = tx.elements.len();
+        assert_eq!(decoded.decoded, encoded.entries * 8 + 2 * (n + 1) * 4);
+        let pb = distinct_patch_radiosities(tx);
+        let (a, b) = (caster.gather_all(&encoded, &pb), caster.gather_all(&decoded, &pb));
+        let twice: Vec<DVec3> = pb.iter().map(|b| *b * 2.0).collect();
+        let sides = [pb.clone(), twice];
+        let (am, bm) = (caster.gather_all_many(&encoded, &sides), caster.gather_all_many(&decoded, &sides));
+        for e in 0..n {
+            assert_eq!(a[e], b[e], "element {e}");
+            assert_eq!((am[0][e], am[1][e]), (bm[0][e], bm[1][e]), "element {e} of the light groups' gather");
+        }
+        assert!(a.iter().any(|h| *h != DVec3::ZERO));
+        // Where a budget left rows out, those decoded are read decoded and the others cast again.
+        let mut half = formfactor::compute(caster, Some(encoded.bytes / 2), None, &|_| {});
+        assert!(half.recast > 0 && half.decode(usize::MAX) && half.decoded < decoded.decoded);
+        let h = caster.gather_all(&half, &pb);
+        for e in 0..n {
+            assert_eq!(a[e], h[e], "element {e} with half the rows kept");
+        }
+    });
 }
 
 #[test]

@@ -117,7 +117,8 @@ impl Rows {
     /// Bytes every kept row takes decoded ([`Rows::decode`]): 8 an entry, 4 an element and kind.
     pub fn decoded_size(&self) -> usize {
         let kinds = if self.emitter_rows.is_empty() { 1 } else { 2 };
-        self.entries * 8 + kinds * (self.escaped.len() + 1) * 4
+        // The entries of both kinds, and each kind's starts.
+        FlatRows::size(self.entries, self.escaped.len()) + (kinds - 1) * FlatRows::size(0, self.escaped.len())
     }
 
     /// Decodes every kept row once for the sweeps that follow, where decoded they take at most
