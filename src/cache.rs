@@ -27,26 +27,19 @@
 //! [`crate::formfactor::Estimated`]; a bake of the same judged light reads it instead of sweeping
 //! the first lattice's rows again).
 
+use crate::formfactor::memo::{Added, Kind, RowMemo};
+#[cfg(test)]
+use crate::formfactor::memo::{emitter_record, hemicube_record, read_emitter, read_hemicube};
+#[cfg(test)]
 use crate::formfactor::Seen;
 use crate::scene::{Alpha, Scene};
+pub use crate::settings::Location;
+#[cfg(test)]
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 
 /// The on-disk format; a cache of another format is rebuilt.
 pub const FORMAT: u32 = 2;
-
-/// Where the cache lives.
-#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Location {
-    /// `OUT/.cache/`, moved into place with the output.
-    #[default]
-    Beside,
-    /// A folder of its own (`--cache DIR`), replaced in one step.
-    Dir(PathBuf),
-    /// No cache (`--no-cache`).
-    Off,
-}
 
 /// The hash of what the rows depend on, in named parts so that a stale cache can say which changed.
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -99,7 +92,7 @@ impl H {
 }
 
 /// The key of `scene` baked with `settings`: everything the rows depend on and nothing else.
-pub fn key(scene: &Scene, settings: &crate::bake::Settings) -> Result<Key, String> {
+pub fn key(scene: &Scene, settings: &crate::settings::Settings) -> Result<Key, String> {
     let mut g = H::new("geometry");
     g.u64(scene.instances.len() as u64);
     g.u64(scene.materials.len() as u64);
@@ -219,21 +212,11 @@ pub struct ShardInfo {
 const MAGIC: &[u8; 8] = b"BAKEROWS";
 const HEADER: usize = 24;
 
-/// The two kinds of row.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Kind {
-    /// Hemicube rows and what else the hemicube saw.
-    Hemicube = 0,
-    /// Rows to the sampled emitters.
-    Emitters = 1,
-}
-
-impl Kind {
-    fn file(self) -> &'static str {
-        match self {
-            Kind::Hemicube => "hemicube.rows",
-            Kind::Emitters => "emitters.rows",
-        }
+/// The record file of `kind`.
+fn file(kind: Kind) -> &'static str {
+    match kind {
+        Kind::Hemicube => "hemicube.rows",
+        Kind::Emitters => "emitters.rows",
     }
 }
 
@@ -292,7 +275,7 @@ impl Records {
             r.at[e] = at as u64;
             Ok(())
         })
-        .map_err(|what| format!("{} is corrupt ({what})", kind.file()))?;
+        .map_err(|what| format!("{} is corrupt ({what})", file(kind)))?;
         r.files.push(std::sync::Arc::new(bytes));
         Ok(r)
     }
@@ -322,7 +305,7 @@ impl Records {
                     first.display(),
                     path.display()
                 ),
-                None => format!("{} is corrupt ({what})", path.join(kind.file()).display()),
+                None => format!("{} is corrupt ({what})", path.join(file(kind)).display()),
             })?;
         }
         r.files = files.into_iter().map(|(_, b)| std::sync::Arc::new(b)).collect();
@@ -415,19 +398,6 @@ fn scan(
     Ok(count)
 }
 
-/// A row this bake cast, as the cache keeps it until it is written: the row's encoding stays in the
-/// pass's rows (no second copy), with its entry count and length, and the rest of its record.
-pub struct Added {
-    /// Element.
-    pub e: u32,
-    /// Entries of its row.
-    pub entries: u32,
-    /// Bytes of its encoded row.
-    pub len: u32,
-    /// The record after the row: tinted entries and what else the hemicube saw (or the shadow rays).
-    pub tail: Box<[u8]>,
-}
-
 /// Whether rows are read in place from this file (offsets within it fit the rows' 32 bits; a
 /// larger file's rows are copied as they are read).
 fn in_place(r: &Records) -> bool {
@@ -464,33 +434,6 @@ impl Memo {
         .unwrap_or_else(|p| p.into_inner())
     }
 
-    /// `f` of element `e`'s record of `kind`, where the cache holds one.
-    pub fn with<R>(&self, kind: Kind, e: usize, f: impl FnOnce(&[u8]) -> R) -> Option<R> {
-        self.held(kind).get(e).map(f)
-    }
-
-    /// The files of `kind` the cache read, which the pass's rows share instead of copying them.
-    pub fn files(&self, kind: Kind) -> Vec<std::sync::Arc<Vec<u8>>> {
-        let r = self.held(kind);
-        if !r.is_empty() && in_place(r) {
-            r.files.clone()
-        } else {
-            Vec::new()
-        }
-    }
-
-    /// Which of [`Memo::files`] element `e`'s row of `kind` is in and where it starts, where the
-    /// cache holds it.
-    pub fn row_at(&self, kind: Kind, e: usize) -> Option<(u32, u32)> {
-        let r = self.held(kind);
-        r.row_at(e).filter(|_| in_place(r))
-    }
-
-    /// Whether the cache holds element `e`'s record of `kind`.
-    pub fn has(&self, kind: Kind, e: usize) -> bool {
-        self.held(kind).has(e)
-    }
-
     /// Records of `kind` the cache held.
     pub fn len(&self, kind: Kind) -> usize {
         self.held(kind).len()
@@ -501,11 +444,6 @@ impl Memo {
         self.added(kind).len()
     }
 
-    /// Keeps what the record of a row cast by this bake needs besides the row.
-    pub fn add(&self, kind: Kind, added: Added) {
-        self.added(kind).push(added);
-    }
-
     /// Lets go of the records this bake added (once the cache is written). The records read stay
     /// until the bake is done: they are read without a lock, and their files are the rows' own
     /// buffers; what they add is their index, 8 bytes a texel and kind.
@@ -513,6 +451,34 @@ impl Memo {
         for l in [&self.added_hemicube, &self.added_emitters] {
             *l.lock().unwrap_or_else(|p| p.into_inner()) = Vec::new();
         }
+    }
+}
+
+impl RowMemo for Memo {
+    fn record(&self, kind: Kind, e: usize) -> Option<&[u8]> {
+        self.held(kind).get(e)
+    }
+
+    fn files(&self, kind: Kind) -> Vec<std::sync::Arc<Vec<u8>>> {
+        let r = self.held(kind);
+        if !r.is_empty() && in_place(r) {
+            r.files.clone()
+        } else {
+            Vec::new()
+        }
+    }
+
+    fn row_at(&self, kind: Kind, e: usize) -> Option<(u32, u32)> {
+        let r = self.held(kind);
+        r.row_at(e).filter(|_| in_place(r))
+    }
+
+    fn has(&self, kind: Kind, e: usize) -> bool {
+        self.held(kind).has(e)
+    }
+
+    fn add(&self, kind: Kind, added: Added) {
+        self.added(kind).push(added);
     }
 }
 
@@ -611,8 +577,8 @@ pub fn peek(dir: &Path, key: &Key, input: &Path) -> Result<String, String> {
     Ok(format!(
         "the unwrap, {} texels, {} hemicube and {} emitter row(s) in {}",
         m.elements,
-        records(Kind::Hemicube.file()),
-        records(Kind::Emitters.file()),
+        records(file(Kind::Hemicube)),
+        records(file(Kind::Emitters)),
         dir.display()
     ))
 }
@@ -676,7 +642,7 @@ fn read(dir: &Path, key: &Key, input: &Path) -> Result<Read, String> {
         || -> Result<(Memo, Option<(String, crate::formfactor::Estimated)>), String> {
             let mut memo = Memo::default();
             for kind in [Kind::Hemicube, Kind::Emitters] {
-                let Some(f) = m.files.iter().find(|f| f.name == kind.file()) else { continue };
+                let Some(f) = m.files.iter().find(|f| f.name == file(kind)) else { continue };
                 let r = Records::parse(checked(dir, f)?, kind, elements)?;
                 match kind {
                     Kind::Hemicube => memo.hemicube = r,
@@ -809,7 +775,7 @@ pub fn read_shards(
                 None => lighting = Some((info.lighting.clone(), name.clone())),
             }
             for (k, kind) in [Kind::Hemicube, Kind::Emitters].into_iter().enumerate() {
-                let Some(f) = m.files.iter().find(|f| f.name == kind.file()) else { continue };
+                let Some(f) = m.files.iter().find(|f| f.name == file(kind)) else { continue };
                 files[k].push((path.clone(), checked(&path, f)?));
             }
         }
@@ -908,7 +874,7 @@ impl Writer {
             let span = (added.first().map_or(0, |a| a.e as u64), added.last().map_or(0, |a| a.e as u64));
             let records = added.len() as u64;
             let raw = |e: usize, len: usize| raw(kind, e, len);
-            self.file(kind.file(), records, elements, |w| {
+            self.file(file(kind), records, elements, |w| {
                 Records::default().write_with(kind, elements, &mut added, &raw, w)
             })?;
             if let Some(f) = self.files.last_mut() {
@@ -969,12 +935,12 @@ impl Writer {
             if old.is_empty() && added.is_empty() {
                 continue;
             }
-            if added.is_empty() && opened.state == "hit" && self.link(opened, kind.file()) {
+            if added.is_empty() && opened.state == "hit" && self.link(opened, file(kind)) {
                 continue;
             }
             let records = (old.len() + added.len()) as u64;
             let raw = |e: usize, len: usize| raw(kind, e, len);
-            self.file(kind.file(), records, elements, |w| old.write_with(kind, elements, &mut added, &raw, w))?;
+            self.file(file(kind), records, elements, |w| old.write_with(kind, elements, &mut added, &raw, w))?;
         }
         Ok(())
     }
@@ -1013,133 +979,6 @@ impl Writer {
             .map_err(|e| format!("cannot write the cache's manifest: {e}"))?;
         Ok(m.files.iter().map(|f| f.bytes).sum::<u64>() + text.len() as u64)
     }
-}
-
-/// Little-endian writer of records.
-struct Out(Vec<u8>);
-
-impl Out {
-    fn u32(&mut self, v: u32) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn f64(&mut self, v: f64) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn v3(&mut self, v: DVec3) {
-        self.f64(v.x);
-        self.f64(v.y);
-        self.f64(v.z);
-    }
-    fn tinted(&mut self, tinted: &[(u32, DVec3)]) {
-        self.u32(tinted.len() as u32);
-        for &(p, w) in tinted {
-            self.u32(p);
-            self.v3(w);
-        }
-    }
-}
-
-/// Little-endian reader of records (checked when the file was parsed; a short one reads zeros).
-struct In<'a>(&'a [u8], usize);
-
-impl<'a> In<'a> {
-    fn take(&mut self, n: usize) -> &'a [u8] {
-        let s = self.0.get(self.1..self.1 + n).unwrap_or(&[]);
-        self.1 += n;
-        s
-    }
-    fn u32(&mut self) -> u32 {
-        u32::from_le_bytes(self.take(4).try_into().unwrap_or_default())
-    }
-    fn f64(&mut self) -> f64 {
-        f64::from_le_bytes(self.take(8).try_into().unwrap_or_default())
-    }
-    fn v3(&mut self) -> DVec3 {
-        DVec3::new(self.f64(), self.f64(), self.f64())
-    }
-    fn row(&mut self) -> (&'a [u8], usize, Vec<(u32, DVec3)>) {
-        let entries = self.u32() as usize;
-        let len = self.u32() as usize;
-        let bytes = self.take(len);
-        let n = self.u32() as usize;
-        let tinted = (0..n).map(|_| (self.u32(), self.v3())).collect();
-        (bytes, entries, tinted)
-    }
-}
-
-/// A hemicube row's record: its encoding, entry count, tinted entries and what else it saw, every
-/// float at full precision (interpolation judges texels by them).
-pub fn hemicube_record(bytes: &[u8], entries: usize, seen: &Seen, tinted: &[(u32, DVec3)]) -> Box<[u8]> {
-    record(bytes, entries, &hemicube_tail(seen, tinted))
-}
-
-/// A record: the row's entry count, its length, its encoding, then `tail`.
-fn record(bytes: &[u8], entries: usize, tail: &[u8]) -> Box<[u8]> {
-    let mut o = Out(Vec::with_capacity(bytes.len() + 8 + tail.len()));
-    o.u32(entries as u32);
-    o.u32(bytes.len() as u32);
-    o.0.extend_from_slice(bytes);
-    o.0.extend_from_slice(tail);
-    o.0.into_boxed_slice()
-}
-
-/// What a hemicube record holds after its row.
-pub fn hemicube_tail(seen: &Seen, tinted: &[(u32, DVec3)]) -> Box<[u8]> {
-    let mut o = Out(Vec::with_capacity(40 + tinted.len() * 28));
-    o.tinted(tinted);
-    // Twelve floats, most of them zero (no sky map, no pane): a mask of those kept, then them.
-    let floats = seen_floats(seen);
-    let mask = floats.iter().enumerate().fold(0u16, |m, (k, v)| if v.to_bits() != 0 { m | 1 << k } else { m });
-    o.0.extend_from_slice(&mask.to_le_bytes());
-    for v in floats.into_iter().filter(|v| v.to_bits() != 0) {
-        o.f64(v);
-    }
-    o.0.into_boxed_slice()
-}
-
-/// A hemicube's [`Seen`] as twelve floats.
-fn seen_floats(s: &Seen) -> [f64; 12] {
-    let (a, b, c) = (s.sky, s.escaped_through, s.lost_through);
-    [s.escaped, s.lost, s.sampled, a.x, a.y, a.z, b.x, b.y, b.z, c.x, c.y, c.z]
-}
-
-/// The parts of a hemicube record.
-pub fn read_hemicube(rec: &[u8]) -> (&[u8], usize, Seen, Vec<(u32, DVec3)>) {
-    let mut i = In(rec, 0);
-    let (bytes, entries, tinted) = i.row();
-    let mask = u16::from_le_bytes(i.take(2).try_into().unwrap_or_default());
-    let f: [f64; 12] = std::array::from_fn(|k| if mask & 1 << k != 0 { i.f64() } else { 0.0 });
-    let v = |k: usize| DVec3::new(f[k], f[k + 1], f[k + 2]);
-    let seen = Seen {
-        escaped: f[0],
-        lost: f[1],
-        sampled: f[2],
-        sky: v(3),
-        escaped_through: v(6),
-        lost_through: v(9),
-        ..Seen::default()
-    };
-    (bytes, entries, seen, tinted)
-}
-
-/// An emitter row's record: its encoding, entry count, shadow rays and tinted entries.
-pub fn emitter_record(bytes: &[u8], entries: usize, rays: u64, tinted: &[(u32, DVec3)]) -> Box<[u8]> {
-    record(bytes, entries, &emitter_tail(rays, tinted))
-}
-
-/// What an emitter record holds after its row.
-pub fn emitter_tail(rays: u64, tinted: &[(u32, DVec3)]) -> Box<[u8]> {
-    let mut o = Out(Vec::with_capacity(12 + tinted.len() * 28));
-    o.tinted(tinted);
-    o.f64(f64::from_bits(rays));
-    o.0.into_boxed_slice()
-}
-
-/// The parts of an emitter record.
-pub fn read_emitter(rec: &[u8]) -> (&[u8], usize, u64, Vec<(u32, DVec3)>) {
-    let mut i = In(rec, 0);
-    let (bytes, entries, tinted) = i.row();
-    (bytes, entries, i.f64().to_bits(), tinted)
 }
 
 #[cfg(test)]

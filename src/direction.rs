@@ -66,23 +66,12 @@
 
 use crate::formfactor::{patch_means, Caster, RowEntries, Rows};
 use crate::lights::arriving;
-use crate::preview::{luminance, DIRECTIONAL_EPSILON};
+use crate::lightmap::luminance;
+use crate::preview::DIRECTIONAL_EPSILON;
 use crate::scene::{PunctualLight, Scene};
+pub use crate::settings::Directional;
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
-
-/// Which materials get a direction map.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Directional {
-    /// Materials with a normalTexture.
-    #[default]
-    Auto,
-    /// Every material.
-    On,
-    /// None.
-    Off,
-}
 
 /// Per scene material, whether it gets a direction map under `mode`.
 pub fn wanted(scene: &Scene, mode: Directional) -> Vec<bool> {

@@ -46,6 +46,7 @@ pub mod charts;
 pub mod compact;
 pub mod decode;
 pub mod direction;
+mod error;
 pub mod export;
 pub mod formfactor;
 pub mod groups;
@@ -59,6 +60,7 @@ pub mod raster;
 pub mod report;
 pub mod rows;
 pub mod scene;
+pub mod settings;
 pub mod shard;
 pub mod sky;
 pub mod solve;
@@ -69,50 +71,9 @@ pub mod unwrap;
 mod xatlas;
 
 mod bake;
-pub use bake::{
-    bake, bake_in_memory, bake_in_memory_with, bake_with, form_factor_settings, level_hemicube, level_interpolation,
-    level_refine_hemicube, load_scene, load_scene_with, shard, Baked, EmitterSampling, Interpolation, Knobs, Observer,
-    Quality, Settings, Units,
+pub use bake::{bake, bake_in_memory, bake_in_memory_with, bake_with, form_factor_settings, load_scene, load_scene_with, shard, Baked, Observer};
+pub use error::Error;
+pub use settings::{
+    level_hemicube, level_interpolation, level_refine_hemicube, EmitterSampling, Interpolation, Knobs, Quality, Settings,
+    Units,
 };
-
-use std::path::PathBuf;
-
-/// Why a bake did not produce output.
-#[derive(Debug, thiserror::Error)]
-pub enum Error {
-    /// The input file cannot be used.
-    #[error("{}: {message}", path.display())]
-    Input {
-        /// The input file.
-        path: PathBuf,
-        /// What is wrong with it.
-        message: String,
-    },
-    /// The scene is valid but there is nothing to bake (no light, no surfaces).
-    #[error("{}: {message}", path.display())]
-    NothingToBake {
-        /// The input file.
-        path: PathBuf,
-        /// Why.
-        message: String,
-    },
-    /// The output could not be written.
-    #[error("{}: {message}", path.display())]
-    Output {
-        /// The output folder.
-        path: PathBuf,
-        /// What failed.
-        message: String,
-    },
-}
-
-impl Error {
-    /// The process exit code for this error (documented in the README).
-    pub fn exit_code(&self) -> i32 {
-        match self {
-            Error::Input { .. } => 1,
-            Error::NothingToBake { .. } => 3,
-            Error::Output { .. } => 4,
-        }
-    }
-}

@@ -5,6 +5,12 @@ use crate::raster::Texels;
 use crate::unwrap::AtlasInfo;
 use glam::Vec3;
 
+/// Luminance of a linear RGB value (Rec. 709 weights): how the pass, the direction gather and the
+/// pictures weigh colours.
+pub fn luminance(c: Vec3) -> f32 {
+    c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
+}
+
 /// One lightmap image (row 0 at the top, like the glTF UV convention).
 #[derive(Clone, Debug)]
 pub struct Lightmap {

@@ -2,7 +2,7 @@
 //! effect is on or off with its reason in one line; the bake runs only what is on.
 
 use crate::scene::{Alpha, LightKind, Scene};
-use crate::Settings;
+use crate::settings::Settings;
 use serde::Serialize;
 
 /// One effect and the decision about it.

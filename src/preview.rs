@@ -5,6 +5,7 @@
 //! Both pictures are linear values × an exposure, clipped to [0, 1] and sRGB encoded (Blender's
 //! "Standard" view transform), so the exposure stored in `report.json` reproduces them elsewhere.
 
+pub use crate::lightmap::luminance;
 use crate::lightmap::Lightmap;
 use crate::scene::{CameraProjection, Scene};
 use crate::sky::EnvMap;
@@ -378,11 +379,6 @@ pub fn normal_mapped(ng: Vec3, p: [Vec3; 3], uv: [Vec2; 3], texel: [f32; 4], sca
     let y = (texel[1] * 2.0 - 1.0) * scale;
     let z = texel[2] * 2.0 - 1.0;
     (t * x + b * y + ng * z).normalize_or(ng)
-}
-
-/// Luminance (Rec. 709 weights).
-pub fn luminance(c: Vec3) -> f32 {
-    c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
 }
 
 /// The exposure that puts the 95th percentile of `lums` (non-emissive surfaces; NaN and zero are

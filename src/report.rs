@@ -240,7 +240,7 @@ pub struct Report {
     pub refine_hemicube_resolution: u32,
     /// The hemicube interpolation the gather used (the preset's, or in a level its level
     /// interpolation; see `Settings::interpolation_for`).
-    pub interpolation: crate::bake::Interpolation,
+    pub interpolation: crate::settings::Interpolation,
     /// Radiosity elements (covered texels).
     pub elements: usize,
     /// Patches.
@@ -266,7 +266,7 @@ pub struct Report {
     /// Energy audit.
     pub energy: Energy,
     /// What the lightmap texels hold (irradiance, or radiance = irradiance/π).
-    pub units: crate::Units,
+    pub units: crate::settings::Units,
     /// What the scene called for, and what ran.
     pub plan: crate::plan::Plan,
     /// Work done.

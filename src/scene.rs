@@ -5,7 +5,7 @@
 
 use crate::accessor::{read_raw, RawAccessor};
 use crate::texture::{texture_transform, Image, TextureRef};
-use crate::Error;
+use crate::error::Error;
 use glam::{Mat4, Vec2, Vec3};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

@@ -42,7 +42,8 @@
 //! same rows by the same code, the merged output is the bytes of a local bake (the tests check it
 //! for 1, 3 and 4 shards).
 
-use crate::cache::{Key, Kind, Memo, ShardInfo, Writer};
+use crate::cache::{Key, Memo, ShardInfo, Writer};
+use crate::formfactor::memo::Kind;
 use crate::formfactor::{Rows, Stopped};
 use crate::raster::Texels;
 use crate::report::Timings;
@@ -58,7 +59,7 @@ pub const DIR: &str = "shards";
 /// channels' mean over the brightest source's), and how this build judges (the judged reflectance,
 /// the estimate's sweeps, the version). Every shard of a bake and its merge must agree on it, and
 /// the bake cache's estimate serves a bake of the same.
-pub fn lighting(j: &crate::formfactor::Judged, settings: &crate::bake::Settings, level: bool) -> String {
+pub fn lighting(j: &crate::formfactor::Judged, settings: &crate::settings::Settings, level: bool) -> String {
     let mut h = blake3::Hasher::new();
     h.update(b"lighting");
     // How this build judges (an estimate made by another rule must not be read).

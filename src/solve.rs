@@ -19,17 +19,9 @@
 
 use crate::formfactor::patch_means;
 use crate::raster::Texels;
+pub use crate::settings::SolveSettings;
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
-
-/// Solver knobs.
-#[derive(Clone, Debug, serde::Serialize)]
-pub struct SolveSettings {
-    /// Stop when the estimated remaining relative error in radiosity power is below this.
-    pub tolerance: f64,
-    /// Give up after this many sweeps (reported as not converged).
-    pub max_sweeps: u32,
-}
 
 /// The solution.
 #[derive(Clone, Debug)]

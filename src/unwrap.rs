@@ -8,53 +8,10 @@ use crate::pack;
 use crate::scene::Scene;
 use crate::texel::for_each_covered;
 use crate::xatlas;
+pub use crate::settings::{level_density, AtlasMode, UnwrapMode, UnwrapSettings, LEVEL_DENSITY};
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 use std::collections::HashMap;
-
-/// How to decide between existing lightmap UVs and a new unwrap.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum UnwrapMode {
-    /// Keep a valid existing TEXCOORD_1, unwrap otherwise.
-    Auto,
-    /// Always compute new lightmap UVs.
-    Always,
-}
-
-/// Which materials share a lightmap image.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum AtlasMode {
-    /// One lightmap per material (the output contract's default).
-    #[default]
-    PerMaterial,
-    /// All materials' charts packed together into as few pages as `max_resolution` allows; a
-    /// material never spans two pages (its `MOZ_lightmap` names one texture). A material whose
-    /// own TEXCOORD_1 is kept keeps a page of its own.
-    Shared,
-}
-
-/// Atlas sizing knobs.
-#[derive(Clone, Debug, serde::Serialize)]
-pub struct UnwrapSettings {
-    /// Total lightmap texels to spread over the scene's surface (ignored when `texels_per_unit` is set).
-    pub texel_budget: u32,
-    /// Fixed texel density (texels per world unit); overrides the budget.
-    pub texels_per_unit: Option<f32>,
-    /// The density (texels per metre) a scene of a level's scale gets instead of the budget spread
-    /// over its surface (see [`default_density`]): the presets set [`level_density`] of their
-    /// budget; `None` (the CLI's explicit `--texel-budget`) spreads the budget over a level too.
-    pub level_density: Option<f32>,
-    /// Largest atlas side in texels.
-    pub max_resolution: u32,
-    /// Empty texels kept between charts (bilinear filtering reads one texel around a chart).
-    pub padding: u32,
-    /// Keep or replace existing TEXCOORD_1.
-    pub mode: UnwrapMode,
-    /// One lightmap per material, or shared pages.
-    pub atlas: AtlasMode,
-}
 
 /// The lightmap UVs of one instance.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
@@ -229,18 +186,6 @@ pub const LEVEL_AREA: f64 = 4096.0;
 /// the texels of this many budgets are spread over it.
 pub const LEVEL_BUDGET_FACTOR: f64 = 48.0;
 
-/// A level's density at the default budget (16,384 texels), texels per metre: 31 cm texels.
-pub const LEVEL_DENSITY: f32 = 3.2;
-
-/// The level density the presets set for their budget: [`LEVEL_DENSITY`] at 16,384 texels,
-/// scaling as the square root of the budget (draft 2,048: 1.13; high 32,768: 4.53; ultra 65,536:
-/// 6.4 texels per metre). At 3.2 texels per metre the shared level pandora's charts cover 1.27
-/// times its surface × density² and its median chart holds 42 texels, the synthetic level's 1.29
-/// and 18; at the 1.67 texels per metre that 16,384 × 12 texels gave pandora, 1.46 times and 16
-/// (tools/README.md).
-pub fn level_density(budget: u32) -> f32 {
-    LEVEL_DENSITY * (budget as f32 / 16384.0).sqrt()
-}
 
 /// The density without `--texels-per-unit` (glTF lengths are metres), and whether it is a
 /// level's. The budget is spread over the surface, except in a scene of a level's scale

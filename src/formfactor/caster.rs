@@ -1,6 +1,7 @@
 //! Hemicube casting: an element's rays, the texel each hit lands on, and the encoded row.
 
 use super::emitters::EmitterSampling;
+use super::memo::{self, Kind, RowMemo};
 use super::{hash, FormFactorSettings, Rows};
 use crate::hemicube::{frame, Hemicube};
 use crate::raster::{Element, Texels};
@@ -157,7 +158,7 @@ pub struct Caster<'a> {
     tris: Vec<HitTri>,
     /// The bake cache's rows, read instead of casting where it holds them; the pass adds the rows
     /// it casts (see [`crate::cache`]).
-    pub memo: Option<&'a crate::cache::Memo>,
+    pub memo: Option<&'a dyn RowMemo>,
 }
 
 /// Per scene triangle: its lightmap UVs in texels (corner 0 and the edges to corners 1 and 2), atlas
@@ -349,7 +350,7 @@ impl<'a> Caster<'a> {
                         if let Some(map) = sky {
                             let l = map.radiance(dir);
                             seen.sky += l.as_dvec3() * w;
-                            along *= crate::preview::luminance(l) as f64;
+                            along *= crate::lightmap::luminance(l) as f64;
                         }
                         seen.escaped_dir += dir.as_dvec3() * along;
                         escaped(w, dir);
@@ -520,13 +521,9 @@ impl<'a> Caster<'a> {
     /// encoding, its entry count, what else the hemicube saw and its tinted entries (patches seen
     /// through transmissive surfaces).
     pub fn with_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, Seen, &[(u32, DVec3)]) -> R) -> R {
-        let kind = crate::cache::Kind::Hemicube;
-        if let Some(m) = self.memo.filter(|m| m.has(kind, e)) {
-            let r = m.with(kind, e, |rec| {
-                let (bytes, entries, seen, tinted) = crate::cache::read_hemicube(rec);
-                f(bytes, entries, seen, &tinted)
-            });
-            return r.expect("the cache holds it");
+        if let Some(rec) = self.memo.and_then(|m| m.record(Kind::Hemicube, e)) {
+            let (bytes, entries, seen, tinted) = memo::read_hemicube(rec);
+            return f(bytes, entries, seen, &tinted);
         }
         self.encoded(
             HEMICUBE_MANTISSA,

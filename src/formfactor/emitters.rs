@@ -2,6 +2,7 @@
 //! point-to-polygon form factor.
 
 use super::caster::Caster;
+use super::memo::{self, Kind};
 use super::FormFactorSettings;
 use crate::raster::{Element, Texels};
 use crate::rows::EMITTER_MANTISSA;
@@ -202,13 +203,9 @@ impl Caster<'_> {
     /// row; `f` is handed the encoding, its entry count, the shadow rays cast and the tinted
     /// entries (emitter texels seen through transmissive surfaces).
     pub fn with_emitter_row<R>(&self, e: usize, f: impl FnOnce(&[u8], usize, u64, &[(u32, DVec3)]) -> R) -> R {
-        let kind = crate::cache::Kind::Emitters;
-        if let Some(m) = self.memo.filter(|m| m.has(kind, e)) {
-            let r = m.with(kind, e, |rec| {
-                let (bytes, entries, rays, tinted) = crate::cache::read_emitter(rec);
-                f(bytes, entries, rays, &tinted)
-            });
-            return r.expect("the cache holds it");
+        if let Some(rec) = self.memo.and_then(|m| m.record(Kind::Emitters, e)) {
+            let (bytes, entries, rays, tinted) = memo::read_emitter(rec);
+            return f(bytes, entries, rays, &tinted);
         }
         self.encoded(
             EMITTER_MANTISSA,

@@ -2,8 +2,9 @@
 //! delta form factor goes to the patch the ray hits ("sum the pixels per patch"). Rows are sparse:
 //! an element sees few patches compared with all of them.
 
-use crate::cache::{Added, Kind};
+use memo::{Added, Kind};
 use crate::raster::Texels;
+pub use crate::settings::Split;
 pub use crate::rows::{encode_row, FlatRows, RowEntries};
 use crate::rows::{RowStore, BLOCK_OVERHEAD};
 use glam::{DVec3, Vec3};
@@ -12,6 +13,7 @@ use rayon::prelude::*;
 mod caster;
 mod emitters;
 mod interpolate;
+pub mod memo;
 
 pub use caster::{Caster, ElementFrame, HitCell, Seen};
 pub use emitters::{point_to_polygon, EmitterSampling, MIN_SAMPLED_TEXELS};
@@ -317,23 +319,6 @@ pub fn compute(
     }
 }
 
-/// How a bake split across machines takes part in the pass (see [`mod@crate::shard`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Split {
-    /// Shard `index` (from 1) of `count`, casting its share of round `round`'s texels: every row
-    /// of the rounds before is read from the shards of those rounds (the bake cache's memo).
-    Shard {
-        /// The round (from 0).
-        round: u32,
-        /// Which shard (from 1).
-        index: u32,
-        /// Of how many.
-        count: u32,
-    },
-    /// The merge: every row of every round is read from the shards; none is cast.
-    Merge,
-}
-
 /// Where a shard's pass stopped: the round it cast its share of.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Stopped {
@@ -630,7 +615,7 @@ fn emitter_pass(
             let shared = caster.memo.and_then(|m| m.row_at(Kind::Emitters, e));
             caster.with_emitter_row(e, |bytes, entries, rays, tinted| {
                 if let (None, Some(m)) = (shared, caster.memo) {
-                    let tail = crate::cache::emitter_tail(rays, tinted);
+                    let tail = memo::emitter_tail(rays, tinted);
                     m.add(
                         Kind::Emitters,
                         Added { e: e as u32, entries: entries as u32, len: bytes.len() as u32, tail },
@@ -790,7 +775,7 @@ impl HemicubePass<'_, '_> {
                 let shared = caster.memo.and_then(|m| m.row_at(Kind::Hemicube, e));
                 let r = caster.with_row(e, |bytes, entries, seen, tinted| {
                     if let (None, Some(m)) = (shared, caster.memo) {
-                        let tail = crate::cache::hemicube_tail(&seen, tinted);
+                        let tail = memo::hemicube_tail(&seen, tinted);
                         let (entries, len) = (entries as u32, bytes.len() as u32);
                         m.add(Kind::Hemicube, Added { e: e as u32, entries, len, tail });
                     }
