@@ -27,9 +27,9 @@
 //! [`crate::formfactor::Estimated`]; a bake of the same judged light reads it instead of sweeping
 //! the first lattice's rows again).
 
-use crate::formfactor::memo::{Added, Kind, RowMemo};
 #[cfg(test)]
 use crate::formfactor::memo::{emitter_record, hemicube_record, read_emitter, read_hemicube};
+use crate::formfactor::memo::{Added, Kind, RowMemo};
 #[cfg(test)]
 use crate::formfactor::Seen;
 use crate::scene::{Alpha, Scene};

@@ -65,8 +65,8 @@
 //! uniform light): d keeps the irradiance weighting.
 
 use crate::formfactor::{patch_means, Caster, RowEntries, Rows};
-use crate::lights::arriving;
 use crate::lightmap::luminance;
+use crate::lights::arriving;
 use crate::preview::DIRECTIONAL_EPSILON;
 use crate::scene::{PunctualLight, Scene};
 pub use crate::settings::Directional;

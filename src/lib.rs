@@ -53,6 +53,7 @@ pub mod groups;
 pub mod hemicube;
 pub mod lightmap;
 pub mod lights;
+pub mod memory;
 pub mod pack;
 pub mod plan;
 pub mod preview;
@@ -71,9 +72,12 @@ pub mod unwrap;
 mod xatlas;
 
 mod bake;
-pub use bake::{bake, bake_in_memory, bake_in_memory_with, bake_with, form_factor_settings, load_scene, load_scene_with, shard, Baked, Observer};
+pub use bake::{
+    bake, bake_in_memory, bake_in_memory_with, bake_with, form_factor_settings, load_scene, load_scene_with, shard,
+    Baked, Observer,
+};
 pub use error::Error;
 pub use settings::{
-    level_hemicube, level_interpolation, level_refine_hemicube, EmitterSampling, Interpolation, Knobs, Quality, Settings,
-    Units,
+    level_hemicube, level_interpolation, level_refine_hemicube, EmitterSampling, Interpolation, Knobs, Quality,
+    Settings, Units,
 };

@@ -4,8 +4,8 @@
 //! emission reads them (our own EXR lightmaps in a re-baked file are never decoded).
 
 use crate::accessor::{read_raw, RawAccessor};
-use crate::texture::{texture_transform, Image, TextureRef};
 use crate::error::Error;
+use crate::texture::{texture_transform, Image, TextureRef};
 use glam::{Mat4, Vec2, Vec3};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

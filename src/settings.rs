@@ -423,7 +423,6 @@ pub enum Location {
     Off,
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;

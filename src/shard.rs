@@ -162,7 +162,7 @@ pub fn write(
         bytes,
         rounds: stopped.rounds,
         timings: timings.clone(),
-        peak_memory_mib: crate::report::peak_memory_mib(),
+        peak_memory_mib: crate::memory::peak_memory_mib(),
     })
 }
 

@@ -6,9 +6,9 @@
 use crate::charts::{self, Chart, ChartKind};
 use crate::pack;
 use crate::scene::Scene;
+pub use crate::settings::{level_density, AtlasMode, UnwrapMode, UnwrapSettings, LEVEL_DENSITY};
 use crate::texel::for_each_covered;
 use crate::xatlas;
-pub use crate::settings::{level_density, AtlasMode, UnwrapMode, UnwrapSettings, LEVEL_DENSITY};
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -185,7 +185,6 @@ pub const LEVEL_AREA: f64 = 4096.0;
 /// How many times the texel budget a level's surface may take at its level density; past that,
 /// the texels of this many budgets are spread over it.
 pub const LEVEL_BUDGET_FACTOR: f64 = 48.0;
-
 
 /// The density without `--texels-per-unit` (glTF lengths are metres), and whether it is a
 /// level's. The budget is spread over the surface, except in a scene of a level's scale

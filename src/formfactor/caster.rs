@@ -149,7 +149,7 @@ pub struct Caster<'a> {
     /// The hemicube of the texels interpolation's refinement casts, and per element whether it
     /// cast in the first round (with `cube`); `None`: every texel casts `cube`
     /// ([`crate::Settings::refine_hemicube_for`]).
-    pub refine: Option<(&'a Hemicube, Vec<bool>)>,
+    pub refine: Option<(&'a Hemicube, &'a [bool])>,
     /// Offset, rotation, sky.
     pub settings: &'a FormFactorSettings,
     /// How emitters are gathered.

@@ -172,4 +172,3 @@ pub fn read_emitter(rec: &[u8]) -> (&[u8], usize, u64, Vec<(u32, DVec3)>) {
     let (bytes, entries, tinted) = i.row();
     (bytes, entries, i.f64().to_bits(), tinted)
 }
-

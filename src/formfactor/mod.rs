@@ -2,12 +2,12 @@
 //! delta form factor goes to the patch the ray hits ("sum the pixels per patch"). Rows are sparse:
 //! an element sees few patches compared with all of them.
 
-use memo::{Added, Kind};
 use crate::raster::Texels;
-pub use crate::settings::Split;
 pub use crate::rows::{encode_row, FlatRows, RowEntries};
 use crate::rows::{RowStore, BLOCK_OVERHEAD};
+pub use crate::settings::Split;
 use glam::{DVec3, Vec3};
+use memo::{Added, Kind};
 use rayon::prelude::*;
 
 mod caster;
