@@ -254,135 +254,189 @@ fn components_of(t: &str) -> Option<usize> {
 /// Decodes every Draco-compressed primitive: its points and faces go to a new buffer, and in
 /// `for_gltf` (the document the gltf crate reads) its accessors get buffer views over them.
 pub fn decode_draco(for_gltf: &mut Value, buffers: &mut Vec<Vec<u8>>, record: &mut Decoded) -> Result<(), String> {
-    use draco_core::geometry_indices::PointIndex;
-    let mut blob: Vec<u8> = Vec::new();
-    let mut new_views: Vec<Value> = Vec::new();
-    let n_views = for_gltf.get("bufferViews").and_then(Value::as_array).map_or(0, Vec::len);
-    let new_buffer = for_gltf.get("buffers").and_then(Value::as_array).map_or(0, Vec::len);
-    // Accessor index → (view, count, componentType): what its new view holds.
-    let mut placed: Vec<(usize, usize, usize, u64)> = Vec::new();
+    let mut out = DracoOut {
+        blob: Vec::new(),
+        views: Vec::new(),
+        placed: Vec::new(),
+        first_view: for_gltf.get("bufferViews").and_then(Value::as_array).map_or(0, Vec::len),
+        buffer: for_gltf.get("buffers").and_then(Value::as_array).map_or(0, Vec::len),
+    };
     let meshes = for_gltf.get("meshes").and_then(Value::as_array).cloned().unwrap_or_default();
     let accessors = for_gltf.get("accessors").and_then(Value::as_array).cloned().unwrap_or_default();
-    let view_of = |bytes: &[u8], blob: &mut Vec<u8>, new_views: &mut Vec<Value>| -> usize {
-        while !blob.len().is_multiple_of(4) {
-            blob.push(0);
-        }
-        new_views.push(json!({"buffer": new_buffer, "byteOffset": blob.len(), "byteLength": bytes.len()}));
-        blob.extend_from_slice(bytes);
-        n_views + new_views.len() - 1
-    };
     for (mi, mesh) in meshes.iter().enumerate() {
         for (pi, prim) in mesh.get("primitives").and_then(Value::as_array).into_iter().flatten().enumerate() {
             let Some(d) = extension(prim, DRACO) else { continue };
             let what = |msg: String| format!("mesh {mi} primitive {pi} (Draco): {msg}");
             let view = usize_at(d, "bufferView").ok_or_else(|| what("no bufferView".into()))?;
             let stream = view_bytes(for_gltf, buffers, view).map_err(&what)?;
-            let acc = |i: Option<usize>| i.and_then(|i| accessors.get(i).map(|a| (i, a)));
-            let indices = acc(usize_at(prim, "indices"));
-            let max_points = prim
-                .get("attributes")
-                .and_then(Value::as_object)
-                .into_iter()
-                .flatten()
-                .filter_map(|(_, a)| acc(a.as_u64().map(|n| n as usize)))
-                .filter_map(|(_, a)| usize_at(a, "count"))
-                .max()
-                .unwrap_or(0);
-            let max_faces = indices.and_then(|(_, a)| usize_at(a, "count")).unwrap_or(max_points) / 3 + 1;
-            let limits = draco_core::decode_limits::DecodeLimits::default()
-                .with_max_points(max_points as u64 + 1)
-                .with_max_faces(max_faces as u64)
-                .with_max_decoded_bytes((max_points as u64 + 1) * 256);
-            let mut buf = draco_core::decoder_buffer::DecoderBuffer::new(stream).with_limits(limits);
-            let mut mesh_out = draco_core::mesh::Mesh::new();
-            draco_core::mesh_decoder::MeshDecoder::new()
-                .decode(&mut buf, &mut mesh_out)
-                .map_err(|e| what(format!("the stream does not decode: {e}")))?;
-            let n_points = mesh_out.num_points();
-            let before = blob.len();
-            if let Some((ai, a)) = indices {
-                let faces: Vec<u8> = mesh_out.faces().iter().flatten().flat_map(|p| p.0.to_le_bytes()).collect();
-                if faces.len() / 4 != usize_at(a, "count").unwrap_or(0) {
-                    return Err(what(format!(
-                        "{} faces decoded where its indices accessor {ai} counts {} indices",
-                        mesh_out.num_faces(),
-                        usize_at(a, "count").unwrap_or(0)
-                    )));
-                }
-                let v = view_of(&faces, &mut blob, &mut new_views);
-                placed.push((ai, v, faces.len() / 4, 5125));
-            }
-            let attrs = d.get("attributes").and_then(Value::as_object).cloned().unwrap_or_default();
-            for (name, id) in &attrs {
-                let Some(ai) = prim.get("attributes").and_then(|a| a.get(name)).and_then(Value::as_u64) else {
-                    continue;
-                };
-                let (ai, a) =
-                    acc(Some(ai as usize)).ok_or_else(|| what(format!("{name}: accessor {ai} does not exist")))?;
-                let id = id.as_u64().ok_or_else(|| what(format!("{name}: the Draco attribute id is not a number")))?;
-                let att = mesh_out
-                    .attribute_by_unique_id(id as u32)
-                    .ok_or_else(|| what(format!("{name}: the stream has no attribute {id}")))?;
-                let code = a.get("componentType").and_then(Value::as_u64).unwrap_or(0);
-                let (size, want) = component(code).ok_or_else(|| what(format!("{name}: componentType {code}")))?;
-                let n = a.get("type").and_then(Value::as_str).and_then(components_of);
-                let n = n.ok_or_else(|| what(format!("{name}: accessor {ai} is not a scalar or vector")))?;
-                if usize_at(a, "count") != Some(n_points) {
-                    return Err(what(format!(
-                        "{name}: {n_points} points decoded where accessor {ai} counts {}",
-                        usize_at(a, "count").unwrap_or(0)
-                    )));
-                }
-                let bytes: Vec<u8> = if att.data_type() == want && att.num_components() as usize == n {
-                    let (data, stride) = (att.buffer().data(), att.byte_stride() as usize);
-                    let mut bytes = Vec::with_capacity(n_points * n * size);
-                    for p in 0..n_points {
-                        let vi = att.mapped_index(PointIndex(p as u32)).0 as usize;
-                        let at = vi.saturating_mul(stride);
-                        let value = data
-                            .get(at..at.saturating_add(n * size))
-                            .ok_or_else(|| what(format!("{name}: point {p} has no value")))?;
-                        bytes.extend_from_slice(value);
-                    }
-                    bytes
-                } else if code == 5126 {
-                    att.read_f32s(n_points, n).iter().flat_map(|f| f.to_le_bytes()).collect()
-                } else {
-                    return Err(what(format!(
-                        "{name}: decodes as {:?} × {}, not accessor {ai}'s componentType {code} × {n}",
-                        att.data_type(),
-                        att.num_components()
-                    )));
-                };
-                let v = view_of(&bytes, &mut blob, &mut new_views);
-                placed.push((ai, v, n_points, code));
-            }
+            let before = out.blob.len();
+            decode_draco_primitive(prim, d, stream, &accessors, &mut out).map_err(&what)?;
             record.draco_primitives += 1;
             record.draco_bytes.0 += stream.len();
-            record.draco_bytes.1 += blob.len() - before;
+            record.draco_bytes.1 += out.blob.len() - before;
         }
     }
-    if placed.is_empty() {
-        return Ok(());
-    }
-    for (ai, v, count, code) in placed {
-        let a = &mut for_gltf["accessors"][ai];
-        if let Some(o) = a.as_object_mut() {
-            o.remove("byteOffset");
-            o.remove("sparse");
-        }
-        a["bufferView"] = json!(v);
-        a["count"] = json!(count);
-        a["componentType"] = json!(code);
-    }
-    let mut views = for_gltf.get("bufferViews").and_then(Value::as_array).cloned().unwrap_or_default();
-    views.extend(new_views);
-    for_gltf["bufferViews"] = json!(views);
-    let mut bufs = for_gltf.get("buffers").and_then(Value::as_array).cloned().unwrap_or_default();
-    bufs.push(json!({"byteLength": blob.len()}));
-    for_gltf["buffers"] = json!(bufs);
-    buffers.push(blob);
+    out.place(for_gltf, buffers);
     Ok(())
+}
+
+/// What the decoded Draco primitives add to the document: a buffer, its views, and per accessor
+/// (index, view, count, componentType) what its new view holds.
+struct DracoOut {
+    blob: Vec<u8>,
+    views: Vec<Value>,
+    placed: Vec<(usize, usize, usize, u64)>,
+    /// The document's view count before these.
+    first_view: usize,
+    /// The new buffer's index.
+    buffer: usize,
+}
+
+impl DracoOut {
+    /// A new view over `bytes`, 4-byte aligned in the new buffer; its index.
+    fn view_of(&mut self, bytes: &[u8]) -> usize {
+        while !self.blob.len().is_multiple_of(4) {
+            self.blob.push(0);
+        }
+        self.views.push(json!({"buffer": self.buffer, "byteOffset": self.blob.len(), "byteLength": bytes.len()}));
+        self.blob.extend_from_slice(bytes);
+        self.first_view + self.views.len() - 1
+    }
+
+    /// Points the accessors at their new views and adds the views and the buffer to the document.
+    fn place(self, for_gltf: &mut Value, buffers: &mut Vec<Vec<u8>>) {
+        if self.placed.is_empty() {
+            return;
+        }
+        for (ai, v, count, code) in self.placed {
+            let a = &mut for_gltf["accessors"][ai];
+            if let Some(o) = a.as_object_mut() {
+                o.remove("byteOffset");
+                o.remove("sparse");
+            }
+            a["bufferView"] = json!(v);
+            a["count"] = json!(count);
+            a["componentType"] = json!(code);
+        }
+        let mut views = for_gltf.get("bufferViews").and_then(Value::as_array).cloned().unwrap_or_default();
+        views.extend(self.views);
+        for_gltf["bufferViews"] = json!(views);
+        let mut bufs = for_gltf.get("buffers").and_then(Value::as_array).cloned().unwrap_or_default();
+        bufs.push(json!({"byteLength": self.blob.len()}));
+        for_gltf["buffers"] = json!(bufs);
+        buffers.push(self.blob);
+    }
+}
+
+/// Decodes one primitive's Draco `stream` (extension object `d`) into views of `out`.
+fn decode_draco_primitive(
+    prim: &Value,
+    d: &Value,
+    stream: &[u8],
+    accessors: &[Value],
+    out: &mut DracoOut,
+) -> Result<(), String> {
+    let acc = |i: Option<usize>| i.and_then(|i| accessors.get(i).map(|a| (i, a)));
+    let indices = acc(usize_at(prim, "indices"));
+    let mesh = decode_draco_mesh(prim, stream, indices.map(|(_, a)| a), &acc)?;
+    let n_points = mesh.num_points();
+    if let Some((ai, a)) = indices {
+        let faces: Vec<u8> = mesh.faces().iter().flatten().flat_map(|p| p.0.to_le_bytes()).collect();
+        if faces.len() / 4 != usize_at(a, "count").unwrap_or(0) {
+            return Err(format!(
+                "{} faces decoded where its indices accessor {ai} counts {} indices",
+                mesh.num_faces(),
+                usize_at(a, "count").unwrap_or(0)
+            ));
+        }
+        let v = out.view_of(&faces);
+        out.placed.push((ai, v, faces.len() / 4, 5125));
+    }
+    let attrs = d.get("attributes").and_then(Value::as_object).cloned().unwrap_or_default();
+    for (name, id) in &attrs {
+        let Some(ai) = prim.get("attributes").and_then(|a| a.get(name)).and_then(Value::as_u64) else {
+            continue;
+        };
+        let (ai, a) = acc(Some(ai as usize)).ok_or_else(|| format!("{name}: accessor {ai} does not exist"))?;
+        let id = id.as_u64().ok_or_else(|| format!("{name}: the Draco attribute id is not a number"))?;
+        let att = mesh
+            .attribute_by_unique_id(id as u32)
+            .ok_or_else(|| format!("{name}: the stream has no attribute {id}"))?;
+        let (bytes, code) = draco_attribute_bytes(att, a, ai, n_points).map_err(|m| format!("{name}: {m}"))?;
+        let v = out.view_of(&bytes);
+        out.placed.push((ai, v, n_points, code));
+    }
+    Ok(())
+}
+
+/// The Draco mesh in `stream`, decoded under limits from the counts of the primitive's accessors.
+fn decode_draco_mesh<'a>(
+    prim: &Value,
+    stream: &[u8],
+    indices: Option<&Value>,
+    acc: &dyn Fn(Option<usize>) -> Option<(usize, &'a Value)>,
+) -> Result<draco_core::mesh::Mesh, String> {
+    let max_points = prim
+        .get("attributes")
+        .and_then(Value::as_object)
+        .into_iter()
+        .flatten()
+        .filter_map(|(_, a)| acc(a.as_u64().map(|n| n as usize)))
+        .filter_map(|(_, a)| usize_at(a, "count"))
+        .max()
+        .unwrap_or(0);
+    let max_faces = indices.and_then(|a| usize_at(a, "count")).unwrap_or(max_points) / 3 + 1;
+    let limits = draco_core::decode_limits::DecodeLimits::default()
+        .with_max_points(max_points as u64 + 1)
+        .with_max_faces(max_faces as u64)
+        .with_max_decoded_bytes((max_points as u64 + 1) * 256);
+    let mut buf = draco_core::decoder_buffer::DecoderBuffer::new(stream).with_limits(limits);
+    let mut mesh = draco_core::mesh::Mesh::new();
+    draco_core::mesh_decoder::MeshDecoder::new()
+        .decode(&mut buf, &mut mesh)
+        .map_err(|e| format!("the stream does not decode: {e}"))?;
+    Ok(mesh)
+}
+
+/// A decoded Draco attribute's values as accessor `a` (index `ai`) lays them out, with its
+/// componentType.
+fn draco_attribute_bytes(
+    att: &draco_core::geometry_attribute::PointAttribute,
+    a: &Value,
+    ai: usize,
+    n_points: usize,
+) -> Result<(Vec<u8>, u64), String> {
+    use draco_core::geometry_indices::PointIndex;
+    let code = a.get("componentType").and_then(Value::as_u64).unwrap_or(0);
+    let (size, want) = component(code).ok_or_else(|| format!("componentType {code}"))?;
+    let n = a.get("type").and_then(Value::as_str).and_then(components_of);
+    let n = n.ok_or_else(|| format!("accessor {ai} is not a scalar or vector"))?;
+    if usize_at(a, "count") != Some(n_points) {
+        return Err(format!(
+            "{n_points} points decoded where accessor {ai} counts {}",
+            usize_at(a, "count").unwrap_or(0)
+        ));
+    }
+    let bytes: Vec<u8> = if att.data_type() == want && att.num_components() as usize == n {
+        let (data, stride) = (att.buffer().data(), att.byte_stride() as usize);
+        let mut bytes = Vec::with_capacity(n_points * n * size);
+        for p in 0..n_points {
+            let vi = att.mapped_index(PointIndex(p as u32)).0 as usize;
+            let at = vi.saturating_mul(stride);
+            let value = data.get(at..at.saturating_add(n * size)).ok_or_else(|| format!("point {p} has no value"))?;
+            bytes.extend_from_slice(value);
+        }
+        bytes
+    } else if code == 5126 {
+        att.read_f32s(n_points, n).iter().flat_map(|f| f.to_le_bytes()).collect()
+    } else {
+        return Err(format!(
+            "decodes as {:?} × {}, not accessor {ai}'s componentType {code} × {n}",
+            att.data_type(),
+            att.num_components()
+        ));
+    };
+    Ok((bytes, code))
 }
 
 /// The image a texture shows, by the extensions that give it one: a loader that reads KTX2 and

@@ -296,8 +296,7 @@ pub struct Study {
 /// bake's own error (hemicube, interpolation: a studied texel casts its own hemicube here even
 /// where the bake interpolated it).
 pub fn study(inp: &Inputs, want: &[bool], tilt: f32, max_texels: usize) -> Study {
-    let caster = inp.caster;
-    let texels = caster.texels;
+    let texels = inp.caster.texels;
     let n = texels.elements.len();
     let flat = |e: usize| {
         let el = &texels.elements[e];
@@ -307,123 +306,146 @@ pub fn study(inp: &Inputs, want: &[bool], tilt: f32, max_texels: usize) -> Study
     let step = candidates.len().div_ceil(max_texels.max(1)).max(1);
     let studied: Vec<usize> = candidates.iter().step_by(step).copied().collect();
     let b: Vec<DVec3> = inp.radiosity.iter().map(|r| r.as_dvec3()).collect();
-    let patch_b = patch_means(texels, &b);
     let positions: Vec<DVec3> = texels.elements.iter().map(|e| e.position.as_dvec3()).collect();
-    let centres = patch_means(texels, &positions);
-    let sky = inp.sky.as_dvec3();
-    let map = caster.settings.sky.as_ref();
+    let at = Patches { b: patch_means(texels, &b), centres: patch_means(texels, &positions), positions };
     let (sin, cos) = (tilt.to_radians() as f64).sin_cos();
     // Per studied texel: per encoding, per azimuth, the reconstruction; and the truth.
     let per_texel: Vec<Vec<([DVec3; 6], DVec3)>> = studied
         .par_iter()
         .with_min_len(16)
-        .map(|&e| {
-            let el = &texels.elements[e];
-            let nrm = el.normal.as_dvec3();
-            // (direction, irradiance it brings).
-            let mut parts: Vec<(DVec3, DVec3)> = Vec::new();
-            if inp.gather {
-                let mut escaping = Vec::new();
-                caster.cast_each(
-                    e,
-                    |p, w, dir| parts.push((dir.as_dvec3(), patch_b[p as usize] * w)),
-                    |_, _| {},
-                    |w, dir| {
-                        let l = map.map_or(sky, |m| m.radiance(dir).as_dvec3());
-                        escaping.push((dir.as_dvec3(), l * w));
-                    },
-                );
-                parts.extend(escaping);
-            }
-            let towards = |c: DVec3| (c - positions[e]).normalize_or_zero();
-            let mut emitters = |row: RowEntries| {
-                for (p, w) in row {
-                    parts.push((towards(centres[p as usize]), patch_b[p as usize] * w as f64));
-                }
-            };
-            match inp.rows.emitter_row(e) {
-                Some(row) => emitters(row),
-                None => caster.with_emitter_row(e, |bytes, _, _, _| emitters(RowEntries::new(bytes))),
-            }
-            for light in inp.lights {
-                if let Some((h, l)) = arriving(light, el, caster.tracer, caster.settings.offset) {
-                    parts.push((l.as_dvec3(), h.as_dvec3()));
-                }
-            }
-            // An emitter patch or light whose centre lies at or below the horizon (a patch seen
-            // edge-on from close by) still lights the texel through its visible part, just above
-            // the horizon: its direction is lifted there, to the hemicube's lowest ray row.
-            let lift = (0.5 / caster.cube.resolution as f64).max(1e-3);
-            for (dir, _) in parts.iter_mut() {
-                let up = dir.dot(nrm);
-                if up < lift {
-                    let flat = (*dir - nrm * up).normalize_or(nrm.any_orthonormal_vector());
-                    *dir = flat * (1.0 - lift * lift).sqrt() + nrm * lift;
-                }
-            }
-            let cos_of = |dir: DVec3| dir.dot(nrm);
-            let irradiance: DVec3 = parts.iter().map(|p| p.1).sum();
-            let lum = |c: DVec3| luminance(c.as_vec3()) as f64;
-            let mean_dir = |weight: &dyn Fn(DVec3) -> f64| {
-                let (mut a, mut t) = (DVec3::ZERO, 0.0);
-                for (dir, c) in &parts {
-                    a += *dir * weight(*c);
-                    t += weight(*c);
-                }
-                if t > 0.0 {
-                    a / t
-                } else {
-                    DVec3::ZERO
-                }
-            };
-            let d = mean_dir(&|c| lum(c));
-            let d_c = [mean_dir(&|c| c.x), mean_dir(&|c| c.y), mean_dir(&|c| c.z)];
-            // Radiance-weighted: each contribution's irradiance over its cosine (L dω / π).
-            let v = |ch: Option<usize>| {
-                let mut a = DVec3::ZERO;
-                for (dir, c) in &parts {
-                    a += *dir * (ch.map_or(lum(*c), |k| c[k]) / cos_of(*dir));
-                }
-                a
-            };
-            let r = v(None);
-            let r_c = [v(Some(0)), v(Some(1)), v(Some(2))];
-            // ∫L dω and ∫L ω dω per channel, with L dω = irradiance · π / (n·ω).
-            let (mut l0, mut l1) = (DVec3::ZERO, [DVec3::ZERO; 3]);
-            for (dir, c) in &parts {
-                let ld = *c * std::f64::consts::PI / cos_of(*dir);
-                l0 += ld;
-                for ch in 0..3 {
-                    l1[ch] += *dir * ld[ch];
-                }
-            }
-            let shade = |np: DVec3, d: DVec3| np.dot(d).max(0.0) / nrm.dot(d).max(DIRECTIONAL_EPSILON as f64);
-            let (t, bt) = nrm.any_orthonormal_pair();
-            (0..STUDY_AZIMUTHS)
-                .map(|k| {
-                    let phi = k as f64 * std::f64::consts::TAU / STUDY_AZIMUTHS as f64;
-                    let np = nrm * cos + (t * phi.cos() + bt * phi.sin()) * sin;
-                    let truth: DVec3 = parts.iter().map(|(dir, c)| *c * (np.dot(*dir).max(0.0) / cos_of(*dir))).sum();
-                    let one = irradiance * shade(np, d);
-                    let per = DVec3::new(
-                        irradiance.x * shade(np, d_c[0]),
-                        irradiance.y * shade(np, d_c[1]),
-                        irradiance.z * shade(np, d_c[2]),
-                    );
-                    let sh = |ch: usize| {
-                        (l0[ch] / (4.0 * std::f64::consts::PI) + np.dot(l1[ch]) / std::f64::consts::TAU).max(0.0)
-                    };
-                    let one_r = irradiance * shade(np, r);
-                    let per_r = DVec3::new(
-                        irradiance.x * shade(np, r_c[0]),
-                        irradiance.y * shade(np, r_c[1]),
-                        irradiance.z * shade(np, r_c[2]),
-                    );
-                    ([irradiance, one, per, DVec3::new(sh(0), sh(1), sh(2)), one_r, per_r], truth)
-                })
-                .collect()
-        })
+        .map(|&e| reconstructions(&contributions(inp, &at, e), texels.elements[e].normal.as_dvec3(), (sin, cos)))
         .collect();
+    let samples: Vec<&([DVec3; 6], DVec3)> = per_texel.iter().flatten().collect();
+    let encodings = encoding_errors(&samples);
+    Study { tilt_deg: tilt, texels: studied.len(), samples: samples.len(), encodings }
+}
+
+/// The patches' radiosities and centres, and the elements' positions, as the study reads them.
+struct Patches {
+    b: Vec<DVec3>,
+    centres: Vec<DVec3>,
+    positions: Vec<DVec3>,
+}
+
+/// Every contribution to element `e`'s irradiance: (direction, irradiance it brings).
+fn contributions(inp: &Inputs, at: &Patches, e: usize) -> Vec<(DVec3, DVec3)> {
+    let caster = inp.caster;
+    let el = &caster.texels.elements[e];
+    let nrm = el.normal.as_dvec3();
+    let (patch_b, centres, positions) = (&at.b, &at.centres, &at.positions);
+    let sky = inp.sky.as_dvec3();
+    let map = caster.settings.sky.as_ref();
+    // (direction, irradiance it brings).
+    let mut parts: Vec<(DVec3, DVec3)> = Vec::new();
+    if inp.gather {
+        let mut escaping = Vec::new();
+        caster.cast_each(
+            e,
+            |p, w, dir| parts.push((dir.as_dvec3(), patch_b[p as usize] * w)),
+            |_, _| {},
+            |w, dir| {
+                let l = map.map_or(sky, |m| m.radiance(dir).as_dvec3());
+                escaping.push((dir.as_dvec3(), l * w));
+            },
+        );
+        parts.extend(escaping);
+    }
+    let towards = |c: DVec3| (c - positions[e]).normalize_or_zero();
+    let mut emitters = |row: RowEntries| {
+        for (p, w) in row {
+            parts.push((towards(centres[p as usize]), patch_b[p as usize] * w as f64));
+        }
+    };
+    match inp.rows.emitter_row(e) {
+        Some(row) => emitters(row),
+        None => caster.with_emitter_row(e, |bytes, _, _, _| emitters(RowEntries::new(bytes))),
+    }
+    for light in inp.lights {
+        if let Some((h, l)) = arriving(light, el, caster.tracer, caster.settings.offset) {
+            parts.push((l.as_dvec3(), h.as_dvec3()));
+        }
+    }
+    // An emitter patch or light whose centre lies at or below the horizon (a patch seen
+    // edge-on from close by) still lights the texel through its visible part, just above
+    // the horizon: its direction is lifted there, to the hemicube's lowest ray row.
+    let lift = (0.5 / caster.cube.resolution as f64).max(1e-3);
+    for (dir, _) in parts.iter_mut() {
+        let up = dir.dot(nrm);
+        if up < lift {
+            let flat = (*dir - nrm * up).normalize_or(nrm.any_orthonormal_vector());
+            *dir = flat * (1.0 - lift * lift).sqrt() + nrm * lift;
+        }
+    }
+    parts
+}
+
+/// Per azimuth around `nrm` tilted by (sin, cos), each encoding's reconstruction of the
+/// irradiance from `parts`, and the truth.
+fn reconstructions(parts: &[(DVec3, DVec3)], nrm: DVec3, (sin, cos): (f64, f64)) -> Vec<([DVec3; 6], DVec3)> {
+    let cos_of = |dir: DVec3| dir.dot(nrm);
+    let irradiance: DVec3 = parts.iter().map(|p| p.1).sum();
+    let lum = |c: DVec3| luminance(c.as_vec3()) as f64;
+    let mean_dir = |weight: &dyn Fn(DVec3) -> f64| {
+        let (mut a, mut t) = (DVec3::ZERO, 0.0);
+        for (dir, c) in parts {
+            a += *dir * weight(*c);
+            t += weight(*c);
+        }
+        if t > 0.0 {
+            a / t
+        } else {
+            DVec3::ZERO
+        }
+    };
+    let d = mean_dir(&|c| lum(c));
+    let d_c = [mean_dir(&|c| c.x), mean_dir(&|c| c.y), mean_dir(&|c| c.z)];
+    // Radiance-weighted: each contribution's irradiance over its cosine (L dω / π).
+    let v = |ch: Option<usize>| {
+        let mut a = DVec3::ZERO;
+        for (dir, c) in parts {
+            a += *dir * (ch.map_or(lum(*c), |k| c[k]) / cos_of(*dir));
+        }
+        a
+    };
+    let r = v(None);
+    let r_c = [v(Some(0)), v(Some(1)), v(Some(2))];
+    // ∫L dω and ∫L ω dω per channel, with L dω = irradiance · π / (n·ω).
+    let (mut l0, mut l1) = (DVec3::ZERO, [DVec3::ZERO; 3]);
+    for (dir, c) in parts {
+        let ld = *c * std::f64::consts::PI / cos_of(*dir);
+        l0 += ld;
+        for ch in 0..3 {
+            l1[ch] += *dir * ld[ch];
+        }
+    }
+    let shade = |np: DVec3, d: DVec3| np.dot(d).max(0.0) / nrm.dot(d).max(DIRECTIONAL_EPSILON as f64);
+    let (t, bt) = nrm.any_orthonormal_pair();
+    (0..STUDY_AZIMUTHS)
+        .map(|k| {
+            let phi = k as f64 * std::f64::consts::TAU / STUDY_AZIMUTHS as f64;
+            let np = nrm * cos + (t * phi.cos() + bt * phi.sin()) * sin;
+            let truth: DVec3 = parts.iter().map(|(dir, c)| *c * (np.dot(*dir).max(0.0) / cos_of(*dir))).sum();
+            let one = irradiance * shade(np, d);
+            let per = DVec3::new(
+                irradiance.x * shade(np, d_c[0]),
+                irradiance.y * shade(np, d_c[1]),
+                irradiance.z * shade(np, d_c[2]),
+            );
+            let sh =
+                |ch: usize| (l0[ch] / (4.0 * std::f64::consts::PI) + np.dot(l1[ch]) / std::f64::consts::TAU).max(0.0);
+            let one_r = irradiance * shade(np, r);
+            let per_r = DVec3::new(
+                irradiance.x * shade(np, r_c[0]),
+                irradiance.y * shade(np, r_c[1]),
+                irradiance.z * shade(np, r_c[2]),
+            );
+            ([irradiance, one, per, DVec3::new(sh(0), sh(1), sh(2)), one_r, per_r], truth)
+        })
+        .collect()
+}
+
+/// Each encoding's error over the samples.
+fn encoding_errors(samples: &[&([DVec3; 6], DVec3)]) -> Vec<EncodingError> {
     let names = [
         ("irradiance only", 3),
         ("one vector (luminance)", 6),
@@ -432,7 +454,6 @@ pub fn study(inp: &Inputs, want: &[bool], tilt: f32, max_texels: usize) -> Study
         ("one vector (luminance), radiance-weighted", 6),
         ("one vector per channel, radiance-weighted", 12),
     ];
-    let samples: Vec<&([DVec3; 6], DVec3)> = per_texel.iter().flatten().collect();
     let lum = |c: DVec3| luminance(c.as_vec3()) as f64;
     let mean_lum = samples.iter().map(|s| lum(s.1)).sum::<f64>() / samples.len().max(1) as f64;
     let chroma = |c: DVec3| {
@@ -443,13 +464,13 @@ pub fn study(inp: &Inputs, want: &[bool], tilt: f32, max_texels: usize) -> Study
             glam::DVec2::splat(1.0 / 3.0)
         }
     };
-    let encodings = names
+    names
         .iter()
         .enumerate()
         .map(|(i, &(encoding, values))| {
             let (mut dl, mut tl, mut dc, mut tc) = (0.0, 0.0, 0.0, 0.0);
             let mut chromas = Vec::new();
-            for (recon, truth) in &samples {
+            for (recon, truth) in samples {
                 let r = recon[i];
                 dl += (lum(r) - lum(*truth)).abs();
                 tl += lum(*truth);
@@ -470,6 +491,5 @@ pub fn study(inp: &Inputs, want: &[bool], tilt: f32, max_texels: usize) -> Study
                 chroma_p95: p95.unwrap_or(0.0),
             }
         })
-        .collect();
-    Study { tilt_deg: tilt, texels: studied.len(), samples: samples.len(), encodings }
+        .collect()
 }

@@ -7,22 +7,46 @@
 //!
 //! ## Pipeline (one module per stage, plain data between them)
 //!
-//! `bake::bake` runs the stages in this order, each a function that takes the previous stages'
-//! output and returns its own (`src/bake.rs`); the energy audit and `report.json` are built from
-//! what they return.
+//! `bake::bake` runs the stages in this order (`bake_stages` in `src/bake/mod.rs`), each a
+//! function that takes the previous stages' output and returns its own; `src/bake/` holds their
+//! glue (`stages.rs` up to the solve, `maps.rs` after it), the cache's and the shards' use for a
+//! bake (`memo.rs`), the energy audit (`audit.rs`), `report.json`'s assembly (`summary.rs`) and the
+//! output folder (`output.rs`). Every stage reads its knobs from [`settings`].
 //!
 //! | stage | module | in → out |
 //! |---|---|---|
 //! | load | [`scene`] with [`decode`] | glTF file (meshopt, Draco, KTX2 and WebP decoded) → world-space triangles per node instance, Lambertian materials, only the textures a bake reads |
-//! | plan | [`plan`] | scene + settings → which effects to simulate, each with its reason |
+//! | plan | [`plan`], [`groups`], [`direction`] | scene + settings → which effects to simulate, each with its reason |
+//! | cache | [`cache`] | scene + settings → the key of what the rows depend on; the unwrap, texels and rows a bake of the same key kept |
 //! | unwrap | [`unwrap`] with [`charts`], [`pack`] | instances → flat, curved (xatlas), strip and point charts → one filter-safe atlas per material (or shared pages, or the input's `TEXCOORD_1`) |
 //! | texels | [`raster`] on [`texel`] | atlases → elements (exact texel/triangle clipping) and patches |
 //! | BVH | [`trace`] | triangles → obvhs CWBVH; texels partly inside geometry relocated, covered ones marked |
 //! | lights | [`lights`] | punctual lights × elements → direct irradiance, one shadow ray per texel and light |
-//! | form factors | [`formfactor`] (hemicube casting, emitter sampling, interpolation) with [`hemicube`], [`rows`] | elements × hemicube rays → sparse rows F[element → patch] |
+//! | form factors | [`formfactor`] (hemicube casting, emitter sampling, interpolation) with [`hemicube`], [`rows`] | elements × hemicube rays → sparse rows F[element → patch]; rows kept between bakes are read through [`formfactor::memo::RowMemo`], which the cache implements |
 //! | solve | [`solve`] | rows, E, ρ → radiosity B and irradiance H per element |
+//! | light groups, directions | [`groups`], [`direction`] | rows, B → each group's H, the mean direction light arrives from |
 //! | lightmap | [`lightmap`] | H per element → dilated images, EXR |
+//! | report | [`report`] | what every stage returned → `report.json` (plain data) |
 //! | write | [`export`], [`preview`] | images + document → `baked/`, written beside and moved into place at the end |
+//!
+//! A split bake's shards ([`mod@shard`]) run the stages up to the form factors and write their
+//! rows; the merge reads them through the same cache layer.
+//!
+//! ## The house: floors
+//!
+//! Every module imports only modules on its own floor or below, and no two import each other
+//! (tests/house.rs reads the source and checks both):
+//!
+//! | floor | modules | what lives there |
+//! |---|---|---|
+//! | 1 | `bake` | the orchestrator: the stages in order, the cache and shards for a bake, the audit, the report's assembly, the output folder |
+//! | 2 | `shard`, `groups`, `direction`, `report`, `export`, `preview` | split bakes, light groups, direction maps, the report's data, the written document and pictures |
+//! | 3 | `cache`, `solve` | the rows kept between bakes (implementing the form-factor pass's `RowMemo`); the radiosity solve |
+//! | 4 | `formfactor` | hemicubes, emitter sampling, interpolation, the rows' record format |
+//! | 5 | `lights`, `raster`, `trace`, `lightmap`, `sky`, `plan` | direct light, texels, the BVH, lightmap images, the sky, the plan |
+//! | 6 | `unwrap`, `charts`, `pack`, `xatlas` | lightmap UVs |
+//! | 7 | `scene`, `decode`, `accessor`, `texture`, `compact` | the glTF file read |
+//! | 8 | `settings`, `error`, `memory`, `rows`, `texel`, `hemicube` | settings and presets, errors, the process's memory, the row encoding, texel and hemicube geometry |
 //!
 //! ## Output contract
 //!
@@ -39,6 +63,7 @@
 //!
 #![doc = include_str!("method.md")]
 #![deny(missing_docs)]
+#![warn(clippy::too_many_lines)]
 
 pub mod accessor;
 pub mod cache;

@@ -1,4 +1,5 @@
 //! The `bake` command line: flags → settings → [`bake::bake`] → exit code.
+#![warn(clippy::too_many_lines)]
 
 use bake::unwrap::UnwrapMode;
 use clap::Parser;

@@ -594,6 +594,54 @@ struct ImageStore<'d> {
     decoded: &'d mut crate::decode::Decoded,
 }
 
+/// Where a material's images are read from.
+struct Decoding<'a> {
+    path: &'a Path,
+    base: &'a Path,
+    buffers: &'a [Vec<u8>],
+    /// The material's index, for errors.
+    material: usize,
+}
+
+/// A material's use of `texture` on set `tex_coord` through `uv_from_texcoord`, its image decoded
+/// once per use (colour textures are sRGB, the transmission and normal textures linear), at most
+/// `max_side` pixels across.
+fn texture_ref(
+    from: &Decoding,
+    store: &mut ImageStore,
+    texture: gltf::texture::Texture,
+    (uv_from_texcoord, tex_coord): (glam::Mat3, u32),
+    srgb: bool,
+    max_side: u32,
+) -> Result<TextureRef, Error> {
+    let (path, idx) = (from.path, from.material);
+    let source = texture.source();
+    let key = (source.index(), srgb, max_side);
+    let image = match store.slots.get(&key) {
+        Some(&s) => s,
+        None => {
+            let mut data = decode_image(&source, from.base, from.buffers, store.decoded)
+                .map_err(|e| err(path, format!("material {idx}: cannot decode image {}: {e}", source.index())))?;
+            let side = data.width().max(data.height());
+            if side > max_side {
+                let (w, h) = (data.width() * max_side / side, data.height() * max_side / side);
+                data = image::imageops::resize(&data, w.max(1), h.max(1), image::imageops::FilterType::Triangle);
+            }
+            store.images.push(Image::from_rgba8(&data, srgb));
+            store.slots.insert(key, store.images.len() - 1);
+            store.images.len() - 1
+        }
+    };
+    let sampler = texture.sampler();
+    Ok(TextureRef {
+        image,
+        tex_coord,
+        uv_from_texcoord,
+        wrap_s: sampler.wrap_s().into(),
+        wrap_t: sampler.wrap_t().into(),
+    })
+}
+
 /// The largest side, in pixels, of a normal map decoded for the preview (larger ones are resized).
 const NORMAL_MAP_SIDE: u32 = 1024;
 
@@ -629,41 +677,7 @@ fn load_material(
             return Err(err(path, format!("material {idx} has an invalid {what} {v:?}")));
         }
     }
-    // Colour textures are sRGB, the transmission and normal textures linear (one decoded image per
-    // use).
-    let tex_of = |store: &mut ImageStore,
-                  texture: gltf::texture::Texture,
-                  uv_from_texcoord: glam::Mat3,
-                  tex_coord: u32,
-                  srgb: bool,
-                  max_side: u32|
-     -> Result<TextureRef, Error> {
-        let source = texture.source();
-        let key = (source.index(), srgb, max_side);
-        let image = match store.slots.get(&key) {
-            Some(&s) => s,
-            None => {
-                let mut data = decode_image(&source, base, buffers, store.decoded)
-                    .map_err(|e| err(path, format!("material {idx}: cannot decode image {}: {e}", source.index())))?;
-                let side = data.width().max(data.height());
-                if side > max_side {
-                    let (w, h) = (data.width() * max_side / side, data.height() * max_side / side);
-                    data = image::imageops::resize(&data, w.max(1), h.max(1), image::imageops::FilterType::Triangle);
-                }
-                store.images.push(Image::from_rgba8(&data, srgb));
-                store.slots.insert(key, store.images.len() - 1);
-                store.images.len() - 1
-            }
-        };
-        let sampler = texture.sampler();
-        Ok(TextureRef {
-            image,
-            tex_coord,
-            uv_from_texcoord,
-            wrap_s: sampler.wrap_s().into(),
-            wrap_t: sampler.wrap_t().into(),
-        })
-    };
+    let from = Decoding { path, base, buffers, material: idx };
     let tex = |store: &mut ImageStore,
                info: Option<gltf::texture::Info>,
                wanted: bool,
@@ -679,14 +693,15 @@ fn load_material(
             }
             None => (glam::Mat3::IDENTITY, info.tex_coord()),
         };
-        tex_of(store, info.texture(), uv_from_texcoord, tex_coord, srgb, u32::MAX).map(Some)
+        texture_ref(&from, store, info.texture(), (uv_from_texcoord, tex_coord), srgb, u32::MAX).map(Some)
     };
     // The normal map only where the preview shades with a direction map (its KHR_texture_transform
     // is not read), at most NORMAL_MAP_SIDE pixels across: a preview picture is a few hundred
     // pixels wide, and a 2048² map would take 64 MiB as floats.
     let normal_texture = match m.normal_texture().filter(|_| normal_maps) {
         Some(n) => {
-            let t = tex_of(store, n.texture(), glam::Mat3::IDENTITY, n.tex_coord(), false, NORMAL_MAP_SIDE)?;
+            let t =
+                texture_ref(&from, store, n.texture(), (glam::Mat3::IDENTITY, n.tex_coord()), false, NORMAL_MAP_SIDE)?;
             Some((t, n.scale()))
         }
         None => None,

@@ -99,6 +99,56 @@ struct MaskTri {
     cutoff: f32,
 }
 
+/// Per BVH slot, its triangle's entry in the alpha-mask list (`u32::MAX`: opaque), and the list;
+/// both empty where no material is masked.
+fn alpha_masks(scene: &Scene, tris: &[TriRef], slot_to_tri: &[u32]) -> (Vec<u32>, Vec<MaskTri>) {
+    let mut masks = Vec::new();
+    let mut slot_mask = Vec::new();
+    if scene.materials.iter().any(|m| matches!(m.alpha, Alpha::Mask(_))) {
+        slot_mask = slot_to_tri
+            .iter()
+            .map(|&ti| {
+                let r = tris[ti as usize];
+                let inst = &scene.instances[r.instance as usize];
+                let m = &scene.materials[inst.material];
+                let Alpha::Mask(cutoff) = m.alpha else { return u32::MAX };
+                let set = m.albedo_texture.as_ref().map_or(0, |t| t.tex_coord as usize);
+                let uv = match inst.texcoords.get(set) {
+                    Some(tc) => [0, 1, 2].map(|k| tc[inst.indices[3 * r.triangle as usize + k] as usize]),
+                    None => [Vec2::ZERO; 3],
+                };
+                let texture = m.albedo_texture.clone().filter(|_| inst.texcoords.len() > set);
+                masks.push(MaskTri { uv, texture, factor: m.alpha_factor, cutoff });
+                masks.len() as u32 - 1
+            })
+            .collect();
+    }
+    (slot_mask, masks)
+}
+
+/// Per triangle, its entry in the pane list (`u32::MAX`: not transmissive), and the list; both
+/// empty where no material transmits.
+fn panes(scene: &Scene, tris: &[TriRef]) -> (Vec<u32>, Vec<PaneTri>) {
+    let mut panes = Vec::new();
+    let mut pane_of_tri = Vec::new();
+    if scene.materials.iter().any(|m| m.transmits()) {
+        pane_of_tri = tris
+            .iter()
+            .map(|r| {
+                let inst = &scene.instances[r.instance as usize];
+                if !scene.materials[inst.material].transmits() {
+                    return u32::MAX;
+                }
+                let corner = |k: usize| inst.indices[3 * r.triangle as usize + k] as usize;
+                let uv = inst.texcoords.iter().map(|tc| [0, 1, 2].map(|k| tc[corner(k)])).collect();
+                panes.push(PaneTri { uv, material: inst.material as u32 });
+                panes.len() as u32 - 1
+            })
+            .collect();
+    }
+    (pane_of_tri, panes)
+}
+
 impl Tracer {
     /// Builds the BVH over every triangle with positive area.
     pub fn build(scene: &Scene) -> Tracer {
@@ -159,44 +209,8 @@ impl Tracer {
         let bvh = build_cwbvh(&boxes, BvhBuildParams::very_slow_build(), &mut Duration::default());
         let slots = bvh.primitive_indices.iter().map(|&i| RtTriangle::from(&prims[i as usize])).collect();
         let slot_to_tri: Vec<u32> = bvh.primitive_indices.clone();
-        let mut masks = Vec::new();
-        let mut slot_mask = Vec::new();
-        if scene.materials.iter().any(|m| matches!(m.alpha, Alpha::Mask(_))) {
-            slot_mask = slot_to_tri
-                .iter()
-                .map(|&ti| {
-                    let r = tris[ti as usize];
-                    let inst = &scene.instances[r.instance as usize];
-                    let m = &scene.materials[inst.material];
-                    let Alpha::Mask(cutoff) = m.alpha else { return u32::MAX };
-                    let set = m.albedo_texture.as_ref().map_or(0, |t| t.tex_coord as usize);
-                    let uv = match inst.texcoords.get(set) {
-                        Some(tc) => [0, 1, 2].map(|k| tc[inst.indices[3 * r.triangle as usize + k] as usize]),
-                        None => [Vec2::ZERO; 3],
-                    };
-                    let texture = m.albedo_texture.clone().filter(|_| inst.texcoords.len() > set);
-                    masks.push(MaskTri { uv, texture, factor: m.alpha_factor, cutoff });
-                    masks.len() as u32 - 1
-                })
-                .collect();
-        }
-        let mut panes = Vec::new();
-        let mut pane_of_tri = Vec::new();
-        if scene.materials.iter().any(|m| m.transmits()) {
-            pane_of_tri = tris
-                .iter()
-                .map(|r| {
-                    let inst = &scene.instances[r.instance as usize];
-                    if !scene.materials[inst.material].transmits() {
-                        return u32::MAX;
-                    }
-                    let corner = |k: usize| inst.indices[3 * r.triangle as usize + k] as usize;
-                    let uv = inst.texcoords.iter().map(|tc| [0, 1, 2].map(|k| tc[corner(k)])).collect();
-                    panes.push(PaneTri { uv, material: inst.material as u32 });
-                    panes.len() as u32 - 1
-                })
-                .collect();
-        }
+        let (slot_mask, masks) = alpha_masks(scene, &tris, &slot_to_tri);
+        let (pane_of_tri, panes) = panes(scene, &tris);
         let images = if masks.is_empty() && panes.is_empty() { Vec::new() } else { scene.images.clone() };
         let mut t = empty(tris, face_normals);
         if !panes.is_empty() {

@@ -372,6 +372,20 @@ impl Rounds {
     }
 }
 
+/// Rows of every element with nothing cast yet (a sky vector `with_sky`, tinted records where
+/// the scene has panes).
+fn nothing_cast(caster: &Caster, with_sky: bool) -> Rows {
+    let n = caster.texels.elements.len();
+    Rows {
+        rows: RowStore::new(n),
+        escaped: vec![0.0; n],
+        absorbed_unmapped: vec![0.0; n],
+        sky: if with_sky { vec![Vec3::ZERO; n] } else { Vec::new() },
+        tinted: if caster.tracer.has_panes() { (0..n).map(|_| None).collect() } else { Vec::new() },
+        ..Default::default()
+    }
+}
+
 /// [`compute`] for a bake split across machines: a shard casts its share of its round and stops
 /// (returning where); the merge casts nothing. An error says which round's rows are missing.
 pub fn compute_split(
@@ -384,14 +398,7 @@ pub fn compute_split(
     let texels = caster.texels;
     let n = texels.elements.len();
     let with_sky = caster.settings.sky.is_some();
-    let mut out = Rows {
-        rows: RowStore::new(n),
-        escaped: vec![0.0; n],
-        absorbed_unmapped: vec![0.0; n],
-        sky: if with_sky { vec![Vec3::ZERO; n] } else { Vec::new() },
-        tinted: if caster.tracer.has_panes() { (0..n).map(|_| None).collect() } else { Vec::new() },
-        ..Default::default()
-    };
+    let mut out = nothing_cast(caster, with_sky);
     let step = if budget.is_some() { STEP } else { UNBOUNDED_STEP };
     // Rows to the sampled emitters first (a few shadow rays per texel), with the light each brings.
     let sampling = !caster.emitters.targets.is_empty();
