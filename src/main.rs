@@ -334,10 +334,14 @@ impl Args {
     }
 }
 
-/// The warnings, the decisions and the summary line (with --verbose, every stage).
+/// The warnings (what asks for action), the decisions and notes, and the summary line (with
+/// --verbose, every stage).
 fn print_summary(args: &Args, r: &bake::report::Report) {
     for w in &r.warnings {
         eprintln!("warning: {w}");
+    }
+    for n in &r.notes {
+        println!("  {:<18}      {n}", "texels");
     }
     if let Some(o) = &r.plan.openness {
         println!("  {:<18}      {o}", "openness");

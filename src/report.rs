@@ -286,8 +286,13 @@ pub struct Report {
     /// With `--light-groups`: each group, what it holds and its lightmap files (see
     /// [`crate::groups`]).
     pub light_groups: Vec<LightGroupReport>,
-    /// Warnings.
+    /// What the user must act on: reflectance at or above 1 (clamped), an unconverged solve, a
+    /// texture or primitive that could not be read, a cache not written, a peak over
+    /// `--max-memory`.
     pub warnings: Vec<String>,
+    /// What the bake did about conditions expected in a correct scene (texels under standing
+    /// objects, filled from their neighbours, under coplanar duplicates): information only.
+    pub notes: Vec<String>,
 }
 
 /// How emissive surfaces are gathered.

@@ -86,6 +86,25 @@ fn successful_bake_writes_gltf_bin_lightmaps_and_report_and_keeps_the_input() {
 }
 
 #[test]
+fn the_bundled_demo_prints_no_warning_and_says_its_expected_texel_conditions_on_information_lines() {
+    // The README's first command: a correct bake, whose boxes stand on the floor.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("baked");
+    let o = bake().arg(fixtures().join("cornell_box/CornellBox.glb")).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (stdout, stderr) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(!stderr.contains("warning:") && !stdout.contains("warning:"), "{stderr}{stdout}");
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["warnings"].as_array().unwrap().len(), 0, "{}", report["warnings"]);
+    // Texels under the boxes: relocated, filled from neighbours, one under a coplanar face.
+    let notes: Vec<&str> = report["notes"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    for what in ["partly inside geometry", "filled from their valid neighbours", "under another surface"] {
+        let note = notes.iter().find(|n| n.contains(what)).unwrap_or_else(|| panic!("no note of {what}: {notes:?}"));
+        assert!(stdout.lines().any(|l| l.trim_start().starts_with("texels") && l.contains(note)), "{stdout}");
+    }
+}
+
+#[test]
 fn glb_flag_writes_one_binary_gltf_with_the_exr_lightmaps_beside_it() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("baked");

@@ -313,7 +313,10 @@ fn floor_texels_under_a_standing_block_are_filled_from_their_valid_neighbours() 
         darkest > 0.2 * visible_mean,
         "a texel under the block stays dark in the image: {darkest} vs {visible_mean}"
     );
-    assert!(b.report.warnings.iter().any(|w| w.contains("inside geometry")));
+    assert!(
+        b.report.notes.iter().any(|w| w.contains("inside geometry"))
+            && !b.report.warnings.iter().any(|w| w.contains("inside geometry"))
+    );
 }
 
 /// Bilinear read of a lightmap at a glTF UV (v down, texel centres at half-integers).

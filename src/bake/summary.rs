@@ -43,7 +43,7 @@ pub(super) fn report(r: &Inputs, m: Measured) -> Report {
     let Measured { cache: (cache, cache_warning), emitters, shadow_rays, clock } = m;
     let mut warnings = r.sources.scene.warnings.clone();
     warnings.extend(cache_warning);
-    warnings.extend(solution_warnings(r.solution, r.sources.texels, &r.maps.invalid));
+    warnings.extend(solve_warning(r.solution));
     let MaterialReports { mut materials, report_of, mut pages } = material_reports(r);
     let inputs = AuditInputs {
         scene: r.sources.scene,
@@ -56,12 +56,7 @@ pub(super) fn report(r: &Inputs, m: Measured) -> Report {
         report_of: &report_of,
     };
     let audit = Audit::of(&inputs, &mut materials);
-    if audit.hidden > 0 {
-        warnings.push(format!(
-            "{} texel(s) lie under another surface (coplanar duplicates or touching faces); they are left out of the energy audit",
-            audit.hidden
-        ));
-    }
+    let notes = texel_notes(r.sources.texels, &r.maps.invalid, audit.hidden);
     let mut plan = r.sources.light.plan.clone();
     plan.note_openness(audit.escaped_fraction, r.sources.gather, r.sources.light.has_sky);
     for (page, file) in pages.iter_mut().zip(&r.maps.direction_files) {
@@ -85,7 +80,7 @@ pub(super) fn report(r: &Inputs, m: Measured) -> Report {
         r.budget,
     );
     let parts = Parts { rows, cache, emitters, shadow_rays, clock, audit, plan, materials, pages, warnings };
-    Report { light_groups, ..assemble(r, parts) }
+    Report { light_groups, notes, ..assemble(r, parts) }
 }
 
 /// What the report holds besides the stages' output.
@@ -152,36 +147,46 @@ pub(super) fn assemble(r: &Inputs, p: Parts) -> Report {
         pages: p.pages,
         light_groups: Vec::new(),
         warnings: p.warnings,
+        notes: Vec::new(),
         peak_memory_mib: crate::memory::peak_memory_mib(),
         pictures: None,
         web: None,
     }
 }
 
-/// Warnings about the solve and the texels (`invalid`: the texels that sample inside geometry,
-/// which the lightmaps fill from their neighbours).
-pub(super) fn solution_warnings(solution: &Solution, texels: &Texels, invalid: &[bool]) -> Vec<String> {
-    let mut warnings = Vec::new();
-    if !solution.converged {
-        warnings.push(format!(
+/// The warning of a solve that did not converge: its values are not final, which the user must
+/// act on (a looser tolerance, more sweeps, or reflectance below 1).
+pub(super) fn solve_warning(solution: &Solution) -> Option<String> {
+    (!solution.converged).then(|| {
+        format!(
             "the solve did not converge in {} sweeps ({}; estimated remaining error {:.3e}); values are finite but not final",
             solution.sweeps,
             solution.note.as_deref().unwrap_or("unknown reason"),
             solution.residual
-        ));
-    }
+        )
+    })
+}
+
+/// What the bake did about texels that are expected in any scene with objects standing on or
+/// touching others (`invalid`: the texels that sample inside geometry): information, not a fault.
+pub(super) fn texel_notes(texels: &Texels, invalid: &[bool], hidden: usize) -> Vec<String> {
+    let mut notes = Vec::new();
     if texels.relocated > 0 {
-        warnings.push(format!(
+        notes.push(format!(
             "{} texel(s) lie partly inside geometry (under a standing or touching object): each samples and counts only its visible part",
             texels.relocated
         ));
     }
     let n_invalid = invalid.iter().filter(|&&x| x).count();
     if n_invalid > 0 {
-        warnings
-            .push(format!("{n_invalid} texel(s) sample inside geometry; they are filled from their valid neighbours"));
+        notes.push(format!("{n_invalid} texel(s) sample inside geometry; they are filled from their valid neighbours"));
     }
-    warnings
+    if hidden > 0 {
+        notes.push(format!(
+            "{hidden} texel(s) lie under another surface (coplanar duplicates or touching faces); they are left out of the energy audit"
+        ));
+    }
+    notes
 }
 
 /// One report per baked material, with its texel sums still zero (the audit adds them), and one
