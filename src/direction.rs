@@ -43,7 +43,7 @@
 //! rebalance of the same data).
 //!
 //! **What one vector loses, and why no second encoding is baked** ([`study`], the bench's
-//! `--direction-encodings`, the README's table): at shading normals tilted 30°, against the
+//! `--direction-encodings`, the crate docs' table, "Directional lightmaps"): at shading normals tilted 30°, against the
 //! texel's own incident light re-weighted for the tilt, the one vector's luminance error is 4.4 %
 //! on the Cornell box, 7.8 % on `fixtures/bumps`, 3.4 % in the lamp room and 7.0 % on the pandora
 //! level under a uniform sky, against 12–52 % for the irradiance alone. L1 spherical harmonics per

@@ -126,7 +126,7 @@ struct Args {
     light_groups: bool,
     /// Cast shard I of N of one round of a bake split across machines, into OUT/shards/ (rows
     /// only; nothing else of OUT is touched), then stop. Every shard of a round runs the same
-    /// command with its own I; `--merge` then writes the bake. See README "Baking on a cluster".
+    /// command with its own I; `--merge` then writes the bake. See the crate docs, "Baking on a cluster".
     #[arg(long, value_name = "I/N", value_parser = parse_shard, conflicts_with_all = ["merge", "max_memory", "plan"])]
     shard: Option<(u32, u32)>,
     /// The round a --shard casts (from 0): each round's texels are decided by the rows of the rounds

@@ -73,14 +73,14 @@ fn the_viewer_in_headless_chromium_shows_the_bake_as_preview_png_does() {
     let _ = std::fs::remove_dir_all(&work);
 }
 
-fn the_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_up() {
+fn the_viewer_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_up() {
     let work = std::env::temp_dir().join(format!("bake-snippet-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
     let lamp = root().join("../shared/scenes/khronos_LightsPunctualLamp_glTF/LightsPunctualLamp.gltf");
     bake(&lamp, &work, &["--quiet", "--light-groups", "--no-preview"]);
     let o = Command::new("node")
         .arg(root().join("tools/viewer/snippet.mjs"))
-        .arg(root().join("README.md"))
+        .arg(root().join("tools/viewer/README.md"))
         .arg(work.join("LightsPunctualLamp.gltf"))
         .output()
         .unwrap();
@@ -88,7 +88,7 @@ fn the_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_up() {
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let (worst, peak) = (r["worst"].as_f64().unwrap(), r["peak"].as_f64().unwrap());
     eprintln!(
-        "README snippet: every group at 1 against the full lightmap: worst {worst} of peak {peak} ({:.1e})",
+        "tools/viewer/README.md snippet: every group at 1 against the full lightmap: worst {worst} of peak {peak} ({:.1e})",
         worst / peak
     );
     assert!(peak > 0.0);
@@ -111,9 +111,9 @@ fn main() {
             the_viewer_in_headless_chromium_shows_the_bake_as_preview_png_does,
         ),
         (
-            "the_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_up",
+            "the_viewer_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_up",
             browser,
-            the_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_up,
+            the_viewer_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_up,
         ),
     ])
 }

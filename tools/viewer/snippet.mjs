@@ -1,14 +1,14 @@
 #!/usr/bin/env node
-// Runs the README's light-group mixing snippet in headless Chromium against a `--light-groups`
+// Runs tools/viewer/README.md's light-group mixing snippet in headless Chromium against a `--light-groups`
 // bake and prints what it mixed against the full lightmap (JSON):
-//   node tools/viewer/snippet.mjs README.md baked/scene.gltf
+//   node tools/viewer/snippet.mjs tools/viewer/README.md baked/scene.gltf
 import { readFile } from 'node:fs/promises';
 import { basename, dirname } from 'node:path';
 import { pageResult } from './browser.mjs';
 
 const [readme, gltf] = process.argv.slice(2);
 if (!readme || !gltf) {
-  console.error('usage: node tools/viewer/snippet.mjs README.md BAKED.gltf');
+  console.error('usage: node tools/viewer/snippet.mjs tools/viewer/README.md BAKED.gltf');
   process.exit(2);
 }
 const text = await readFile(readme, 'utf8');
