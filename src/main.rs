@@ -124,6 +124,19 @@ struct Args {
     /// sources under one name. A material's groups sum to its full lightmap; an engine mixes them.
     #[arg(long)]
     light_groups: bool,
+    /// What the lightmaps hold of a KHR_lights_punctual light whose extras.bake (on its node or on
+    /// the light: "all", "indirect" or "none") says nothing: all its light; only the light its
+    /// surfaces bounce (indirect: the engine draws its direct light, as Godot's "Dynamic" and
+    /// Unity's "Baked Indirect" lights do); or none of it. Emissive surfaces and the sky are
+    /// always baked whole.
+    #[arg(long, value_enum, default_value = "all")]
+    lights_bake: bake::settings::LightBake,
+    /// Also write lightmaps/<material>.shadowmask.png (RGBA8, the lightmap's layout): per texel the
+    /// unoccluded share of each of the first four lights baked "indirect", one channel each, as
+    /// Unity's and Godot's shadowmask modes read it; report.json's lights say which light owns
+    /// which channel.
+    #[arg(long)]
+    shadowmask: bool,
     /// Cast shard I of N of one round of a bake split across machines, into OUT/shards/ (rows
     /// only; nothing else of OUT is touched), then stop. Every shard of a round runs the same
     /// command with its own I; `--merge` then writes the bake. See the crate docs, "Baking on a cluster".
@@ -309,6 +322,8 @@ impl Args {
         s.units = args.units;
         s.max_memory = args.max_memory;
         s.light_groups = args.light_groups;
+        s.lights_bake = args.lights_bake;
+        s.shadowmask = args.shadowmask;
         s.split = match args.shard {
             Some((index, count)) => Some(bake::formfactor::Split::Shard { round: args.round, index, count }),
             None => args.merge.then_some(bake::formfactor::Split::Merge),

@@ -136,6 +136,8 @@ pub struct MaterialReport {
     pub lightmap: String,
     /// Direction map file (see [`crate::direction`]), where the material has one.
     pub direction: Option<String>,
+    /// Shadow mask file (see [`crate::lights::shadowmask`]), where the material has one.
+    pub shadowmask: Option<String>,
     /// Image size.
     pub width: u32,
     /// Image size.
@@ -167,6 +169,8 @@ pub struct PageReport {
     pub lightmap: String,
     /// Direction map file (see [`crate::direction`]), where the material has one.
     pub direction: Option<String>,
+    /// Shadow mask file (see [`crate::lights::shadowmask`]), where the material has one.
+    pub shadowmask: Option<String>,
     /// Image size.
     pub width: u32,
     /// Image size.
@@ -286,6 +290,9 @@ pub struct Report {
     /// With `--light-groups`: each group, what it holds and its lightmap files (see
     /// [`crate::groups`]).
     pub light_groups: Vec<LightGroupReport>,
+    /// Every `KHR_lights_punctual` light as placed, how it was baked and why, and its shadow-mask
+    /// channel (see [`crate::lights::bake_modes`]).
+    pub lights: Vec<crate::lights::LightMode>,
     /// What the user must act on: reflectance at or above 1 (clamped), an unconverged solve, a
     /// texture or primitive that could not be read, a cache not written, a peak over
     /// `--max-memory`.

@@ -77,6 +77,12 @@ pub struct Settings {
     pub cache: Location,
     /// Also bake one lightmap set per light group (see [`crate::groups`]).
     pub light_groups: bool,
+    /// What a `KHR_lights_punctual` light whose `extras.bake` says nothing bakes (see
+    /// [`crate::lights::bake_modes`]).
+    pub lights_bake: LightBake,
+    /// Also write a shadow mask for up to four lights baked `indirect` (see
+    /// [`crate::lights::shadowmask`]).
+    pub shadowmask: bool,
     /// A bake split across machines: this run's part (see [`mod@crate::shard`]). Left out of the
     /// report: a merged bake's is the same as one bake's.
     #[serde(skip)]
@@ -300,6 +306,8 @@ impl Default for Settings {
             emitter_sampling: EmitterSampling::Auto,
             cache: Location::Beside,
             light_groups: false,
+            lights_bake: LightBake::All,
+            shadowmask: false,
             directional: Directional::Auto,
             direction_study: false,
             decoded_rows_max: DECODED_ROWS_MAX,
@@ -378,6 +386,31 @@ pub struct SolveSettings {
     pub tolerance: f64,
     /// Give up after this many sweeps (reported as not converged).
     pub max_sweeps: u32,
+}
+
+/// What the lightmaps hold of a punctual light: engines keep most lights realtime and want only
+/// the light they bounce baked (Godot's "Dynamic", Unity's "Baked Indirect").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum LightBake {
+    /// Its direct and its bounced light.
+    #[default]
+    All,
+    /// Only the light its surfaces bounce: the engine draws its direct light.
+    Indirect,
+    /// Nothing of it: the engine draws it alone.
+    None,
+}
+
+impl LightBake {
+    /// The word `extras.bake` and `--lights-bake` use.
+    pub fn word(self) -> &'static str {
+        match self {
+            LightBake::All => "all",
+            LightBake::Indirect => "indirect",
+            LightBake::None => "none",
+        }
+    }
 }
 
 /// Which materials get a direction map.

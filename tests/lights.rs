@@ -260,3 +260,136 @@ fn an_alpha_masked_checkerboard_casts_a_shadow_with_holes() {
     assert!(holes > 100 && shadowed > 100, "{holes} {shadowed}");
     assert!(b.report.counters.alpha_tests > 0 && b.report.plan.mask_materials == 1);
 }
+
+/// A 4×4 floor (reflectance 0.5) at y = 0, a 4-wide wall (reflectance 0.8) standing at x = 2
+/// facing −x, up to y = 3, and a point light of 100 cd at (0.5, 1.5, 0.2) whose JSON gets `extra`.
+fn floor_and_wall(dir: &std::path::Path, extra: serde_json::Value) -> std::path::PathBuf {
+    let mut sb = SceneBuilder::default();
+    let (floor, wall) = (sb.material(Mat::diffuse(0.5)), sb.material(Mat::diffuse(0.8)));
+    let v = Vec3::new;
+    sb.quad([v(-2., 0., -2.), v(-2., 0., 2.), v(2., 0., 2.), v(2., 0., -2.)], floor, 4);
+    sb.quad([v(2., 0., -2.), v(2., 0., 2.), v(2., 3., 2.), v(2., 3., -2.)], wall, 4);
+    let mut light = json!({"type": "point", "intensity": 100.0});
+    light.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
+    sb.light(light, v(0.5, 1.5, 0.2), Quat::IDENTITY);
+    sb.write(dir, "room.gltf")
+}
+
+/// The written lightmap's value at element `i`.
+fn written(b: &Baked, i: usize) -> Vec3 {
+    let e = &b.texels.elements[i];
+    let lm = &b.lightmaps[e.atlas as usize];
+    Vec3::from(lm.texels[(e.y * lm.width + e.x) as usize])
+}
+
+#[test]
+fn a_light_baked_indirect_leaves_out_exactly_its_direct_light_and_keeps_its_bounce() {
+    let dir = tempfile::tempdir().unwrap();
+    let all = bake_in_memory(&floor_and_wall(dir.path(), json!({})), &settings(8192)).unwrap();
+    // extras.bake on the light; on its node it would say the same (tested below).
+    let indirect = floor_and_wall(dir.path(), json!({"extras": {"bake": "indirect"}}));
+    let ind = bake_in_memory(&indirect, &settings(8192)).unwrap();
+    assert_eq!(all.texels.elements.len(), ind.texels.elements.len());
+    assert_eq!(ind.report.lights[0].bake, bake::settings::LightBake::Indirect);
+    assert_eq!(ind.report.lights[0].why, "extras.bake on the light");
+    let light = Vec3::new(0.5, 1.5, 0.2);
+    let (mut worst, mut floor_texels, mut least_bounce) = (0.0f32, 0, f32::INFINITY);
+    for (i, e) in all.texels.elements.iter().enumerate() {
+        // Floor texels wholly inside one triangle (a straddling texel's value mixes several).
+        if e.face_normal.y < 0.9 || e.straddles {
+            continue;
+        }
+        let d = light - e.position;
+        let direct = 100.0 * (d.y / d.length()) / d.length_squared();
+        let diff = written(&all, i) - written(&ind, i);
+        worst = worst.max((diff - Vec3::splat(direct)).abs().max_element() / direct);
+        least_bounce = least_bounce.min(written(&ind, i).x);
+        floor_texels += 1;
+    }
+    eprintln!("{floor_texels} floor texels: all − indirect off I·cosθ/d² by at most {worst:.2e}; the bounce at least {least_bounce}");
+    assert!(floor_texels > 1000 && worst < 0.01, "worst {worst}");
+    // What the floor keeps is the wall's and its own bounce: above 0 everywhere.
+    assert!(least_bounce > 0.0);
+    // The surfaces reflect the light's direct light either way: the physics is the same.
+    assert_eq!(all.solution.radiosity, ind.solution.radiosity);
+    assert!(ind.report.energy.balance_error < 0.01);
+}
+
+#[test]
+fn a_scene_whose_only_light_is_baked_none_has_nothing_to_bake() {
+    let dir = tempfile::tempdir().unwrap();
+    // extras.bake on the node wins over the light's own.
+    let extra = json!({"extras": {"bake": "all"}, "node_extras": {"bake": "none"}});
+    let path = floor_and_wall(dir.path(), extra);
+    match bake_in_memory(&path, &settings(1024)) {
+        Err(e @ bake::Error::NothingToBake { .. }) => {
+            assert_eq!(e.exit_code(), 3);
+            assert!(e.to_string().contains("baked \"none\""), "{e}");
+        }
+        other => panic!("expected nothing to bake, got {:?}", other.map(|b| b.report.lights)),
+    }
+    // The same through --lights-bake none for a light that says nothing.
+    let plain = floor_and_wall(dir.path(), json!({}));
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_bake"))
+        .arg(&plain)
+        .args(["--lights-bake", "none", "--quiet", "--out"])
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(3), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!dir.path().join("out").exists());
+    // Another word is refused, naming the light.
+    let bad = floor_and_wall(dir.path(), json!({"extras": {"bake": "sometimes"}}));
+    let e = bake_in_memory(&bad, &settings(1024)).err().expect("an unknown bake mode is refused");
+    assert_eq!(e.exit_code(), 1);
+    assert!(e.to_string().contains("light 0 (node") && e.to_string().contains("sometimes"), "{e}");
+}
+
+#[test]
+fn the_shadow_mask_is_one_in_the_open_and_zero_in_the_walls_shadow() {
+    // A floor, a wall across its middle (x = 0, up to y = 1, z in [-1, 1]) and a light left of it.
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let (floor, wall) = (sb.material(Mat::diffuse(0.5)), sb.material(Mat::diffuse(0.5)));
+    let v = Vec3::new;
+    sb.quad([v(-2., 0., -2.), v(-2., 0., 2.), v(2., 0., 2.), v(2., 0., -2.)], floor, 4);
+    sb.quad([v(0., 0., -1.), v(0., 1., -1.), v(0., 1., 1.), v(0., 0., 1.)], wall, 2);
+    sb.double_sided(wall);
+    let light = v(-1.0, 1.5, 0.0);
+    sb.light(json!({"type": "point", "intensity": 50.0, "extras": {"bake": "indirect"}}), light, Quat::IDENTITY);
+    let path = sb.write(dir.path(), "shadow.gltf");
+    let out = dir.path().join("baked");
+    let mut s = settings(8192);
+    s.shadowmask = true;
+    let report = bake::bake(&path, &out, &s).unwrap();
+    assert_eq!(report.lights[0].shadowmask_channel, Some("r"));
+    let b = bake_in_memory(&path, &s).unwrap();
+    let file = b.report.materials[floor].shadowmask.clone().expect("the floor has a shadow mask");
+    let mask = image::open(out.join(&file)).unwrap().to_rgba8();
+    // Whether the segment from a floor point to the light crosses the wall, and how far from its
+    // edges (in metres along the wall's plane).
+    let shadow = |p: Vec3| {
+        let t = (0.0 - p.x) / (light.x - p.x);
+        let hit = p + (light - p) * t;
+        let inside = t > 0.0 && t < 1.0 && hit.y < 1.0 && hit.z.abs() < 1.0;
+        let margin = (1.0 - hit.y).min(1.0 - hit.z.abs()).min(hit.y).abs();
+        (inside, if t > 0.0 && t < 1.0 { margin } else { f32::INFINITY })
+    };
+    let (mut open, mut shadowed) = (0, 0);
+    for e in b.texels.elements.iter().filter(|e| e.face_normal.y > 0.9 && !e.straddles) {
+        let (inside, margin) = shadow(e.position);
+        if margin < 0.1 || e.position.x.abs() < 0.1 {
+            continue;
+        }
+        let r = mask.get_pixel(e.x, e.y).0[0];
+        if inside {
+            assert_eq!(r, 0, "texel at {} is in the wall's shadow", e.position);
+            shadowed += 1;
+        } else {
+            assert_eq!(r, 255, "texel at {} sees the light", e.position);
+            open += 1;
+        }
+    }
+    eprintln!("{open} texels in the open, {shadowed} in the shadow");
+    assert!(open > 500 && shadowed > 100);
+}

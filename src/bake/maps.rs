@@ -24,6 +24,8 @@ pub(super) struct Sources<'a> {
     pub(super) caster: &'a formfactor::Caster<'a>,
     /// Whether the hemicube gather ran.
     pub(super) gather: bool,
+    /// The direct light.
+    pub(super) lit: &'a lights::Direct,
 }
 
 impl Sources<'_> {
@@ -31,13 +33,16 @@ impl Sources<'_> {
     /// direct light and (if it holds the sky) the sky's, through the full solve's own steps.
     fn irradiance(&self, gs: &[crate::groups::Group], schedule: &[crate::solve::Step]) -> Vec<Vec<Vec3>> {
         let (scene, texels) = (self.scene, self.texels);
-        let direct: Vec<Vec<Vec3>> = gs
+        let bake = &self.light.modes.bake;
+        let lit: Vec<lights::Direct> = gs
             .iter()
             .map(|g| {
                 let lights: Vec<_> = g.lights.iter().map(|&i| scene.lights[i].clone()).collect();
-                lights::direct(&lights, texels, self.caster.tracer, self.caster.settings.offset).0
+                let bakes: Vec<_> = g.lights.iter().map(|&i| bake[i]).collect();
+                lights::direct_by_mode(&lights, &bakes, texels, self.caster.tracer, self.caster.settings.offset)
             })
             .collect();
+        let direct: Vec<&[Vec3]> = lit.iter().map(|l| &l.total[..]).collect();
         let exitance: Vec<Box<dyn Fn(usize) -> DVec3 + Sync>> = gs
             .iter()
             .map(|g| {
@@ -66,8 +71,18 @@ impl Sources<'_> {
             .map(|(e, i)| crate::solve::Side { exitance: e.as_ref(), incident: i.as_ref() })
             .collect();
         let schedule = if self.gather { schedule } else { &[] };
-        crate::solve::replay(texels, &|pb| self.caster.gather_all_many(self.rows, pb), &sides, schedule)
+        let h = crate::solve::replay(texels, &|pb| self.caster.gather_all_many(self.rows, pb), &sides, schedule);
+        h.into_iter().zip(&lit).map(|(h, l)| written(h, &l.unwritten)).collect()
     }
+}
+
+/// The irradiance the lightmaps hold: `h` less the direct light of lights baked `indirect`
+/// (`unwritten`, empty where there is none).
+fn written(mut h: Vec<Vec3>, unwritten: &[Vec3]) -> Vec<Vec3> {
+    for (h, u) in h.iter_mut().zip(unwritten) {
+        *h = (*h - *u).max(Vec3::ZERO);
+    }
+    h
 }
 
 /// Each light group's irradiance, through the sweeps together, as many at a time as 256 MiB of
@@ -121,7 +136,7 @@ pub(super) fn directions(
         caster: sources.caster,
         rows: sources.rows,
         radiosity: &solution.radiosity,
-        lights: &scene.lights,
+        lights: &sources.light.modes.written(scene),
         sky: Vec3::from(settings.sky),
         sky_map: sources.light.sky_map.is_some(),
         gather: sources.gather,
@@ -152,6 +167,10 @@ pub(super) struct Maps {
     pub(super) directions: Vec<Option<Lightmap>>,
     /// Their files.
     pub(super) direction_files: Vec<Option<String>>,
+    /// Per atlas, its shadow mask (`--shadowmask` with lights baked `indirect`).
+    pub(super) shadowmasks: Vec<Option<image::RgbaImage>>,
+    /// Their files.
+    pub(super) shadowmask_files: Vec<Option<String>>,
 }
 
 /// The lightmaps, the light groups' and the direction maps.
@@ -165,19 +184,22 @@ pub(super) fn maps(
 ) -> Maps {
     let (scene, unwrap, texels, rows) = (sources.scene, sources.caster.unwrap, sources.texels, sources.rows);
     let invalid: Vec<bool> = rows.absorbed_unmapped.iter().zip(&rows.escaped).map(|(&f, &e)| inside(f, e)).collect();
-    let (lightmaps, lightmap_files) = self::lightmaps(scene, unwrap, texels, solution, &invalid, settings);
+    let unwritten = &sources.lit.unwritten;
+    let own = (!unwritten.is_empty()).then(|| written(solution.irradiance.clone(), unwritten));
+    let irradiance = own.as_deref().unwrap_or(&solution.irradiance);
+    let (lightmaps, lightmap_files) = self::lightmaps(scene, unwrap, texels, irradiance, &invalid, settings);
     let groups = group_irradiance
         .into_iter()
         .map(|(group, irradiance)| {
-            let s = Solution { irradiance, radiosity: Vec::new(), schedule: Vec::new(), ..solution.clone_stats() };
-            let (maps, _) = self::lightmaps(scene, unwrap, texels, &s, &invalid, settings);
+            let (maps, _) = self::lightmaps(scene, unwrap, texels, &irradiance, &invalid, settings);
             let files = lightmap_files.iter().map(|f| crate::groups::file_of(f, &group.name)).collect();
             GroupLightmaps { group, lightmaps: maps, files }
         })
         .collect();
     let d = directions.per_element.as_deref();
     let (directions, direction_files) = direction_maps(unwrap, texels, d, wanted, &invalid, &lightmap_files, settings);
-    Maps { invalid, lightmaps, lightmap_files, groups, directions, direction_files }
+    let (shadowmasks, shadowmask_files) = shadowmasks(sources, &invalid, &lightmap_files, settings);
+    Maps { invalid, lightmaps, lightmap_files, groups, directions, direction_files, shadowmasks, shadowmask_files }
 }
 
 /// What the stages before the form-factor pass made, which the bake in memory keeps.
@@ -214,6 +236,8 @@ pub(super) fn baked(
         groups: maps.groups,
         directions: maps.directions,
         direction_files: maps.direction_files,
+        shadowmasks: maps.shadowmasks,
+        shadowmask_files: maps.shadowmask_files,
         direction: directions.per_element.unwrap_or_default(),
         direction_study: directions.study,
     }
@@ -232,7 +256,7 @@ pub(super) fn lightmaps(
     scene: &Scene,
     unwrap: &Unwrap,
     texels: &Texels,
-    solution: &Solution,
+    irradiance: &[Vec3],
     invalid: &[bool],
     settings: &Settings,
 ) -> (Vec<Lightmap>, Vec<String>) {
@@ -242,7 +266,7 @@ pub(super) fn lightmaps(
         .iter()
         .enumerate()
         .map(|(ai, a)| {
-            let mut lm = lightmap::build(ai, a, texels, &solution.irradiance, invalid, settings.dilate);
+            let mut lm = lightmap::build(ai, a, texels, irradiance, invalid, settings.dilate);
             if scale != 1.0 {
                 lm.texels.iter_mut().flatten().for_each(|x| *x *= scale);
             }
@@ -290,4 +314,46 @@ pub(super) fn direction_maps(
         files.push(Some(format!("{}.dir.exr", f.strip_suffix(".exr").unwrap_or(f))));
     }
     (maps, files)
+}
+
+/// Per atlas, the shadow mask of the lights that take a channel (see [`lights::shadowmask`]),
+/// dilated as the lightmap is, as an RGBA8 image (channels no light takes hold 1), and its file
+/// beside the lightmap's (`<x>.exr` → `<x>.shadowmask.png`); none without such lights.
+fn shadowmasks(
+    sources: &Sources,
+    invalid: &[bool],
+    lightmap_files: &[String],
+    settings: &Settings,
+) -> (Vec<Option<image::RgbaImage>>, Vec<Option<String>>) {
+    let (unwrap, texels, caster) = (sources.caster.unwrap, sources.texels, sources.caster);
+    let lights = sources.light.modes.shadowmask_lights(sources.scene);
+    if lights.is_empty() {
+        return (vec![None; unwrap.atlases.len()], vec![None; unwrap.atlases.len()]);
+    }
+    let v = lights::shadowmask(&lights, texels, caster.tracer, caster.settings.offset);
+    let rgb: Vec<Vec3> = v.iter().map(|m| Vec3::new(m[0], m[1], m[2])).collect();
+    let alpha: Vec<Vec3> = v.iter().map(|m| Vec3::splat(m[3])).collect();
+    let byte = |x: f32| (x.clamp(0.0, 1.0) * 255.0).round() as u8;
+    let mut images = Vec::new();
+    let mut files = Vec::new();
+    for (ai, a) in unwrap.atlases.iter().enumerate() {
+        let (c, al) = (
+            lightmap::build(ai, a, texels, &rgb, invalid, settings.dilate),
+            lightmap::build(ai, a, texels, &alpha, invalid, settings.dilate),
+        );
+        let mut img = image::RgbaImage::new(c.width, c.height);
+        for (k, p) in img.pixels_mut().enumerate() {
+            let (t, covered) = (c.texels[k], c.covered[k] || al.covered[k]);
+            *p = if covered || t != [0.0; 3] {
+                image::Rgba([byte(t[0]), byte(t[1]), byte(t[2]), byte(al.texels[k][0])])
+            } else {
+                // No surface reads it: unshadowed.
+                image::Rgba([255; 4])
+            };
+        }
+        let f = &lightmap_files[ai];
+        images.push(Some(img));
+        files.push(Some(format!("{}.shadowmask.png", f.strip_suffix(".exr").unwrap_or(f))));
+    }
+    (images, files)
 }

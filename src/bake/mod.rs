@@ -68,6 +68,11 @@ pub struct Baked {
     pub directions: Vec<Option<Lightmap>>,
     /// Per atlas, its direction map's file, where it has one.
     pub direction_files: Vec<Option<String>>,
+    /// Per atlas, its shadow mask (RGBA8, a channel per light baked `indirect`, see
+    /// [`crate::lights::shadowmask`]), with `--shadowmask`.
+    pub shadowmasks: Vec<Option<image::RgbaImage>>,
+    /// Per atlas, its shadow mask's file, where it has one.
+    pub shadowmask_files: Vec<Option<String>>,
     /// Per element, d (zero for elements of materials without a direction map); empty when no
     /// material gets one.
     pub direction: Vec<Vec3>,
@@ -203,9 +208,9 @@ fn bake_stages(
     shards: Option<&Path>,
 ) -> Result<Stages, Error> {
     let (run, mut clock) = (Run { input, settings, obs }, Clock::start());
-    let scene = stages::load(&run)?;
+    let (scene, modes) = stages::light_modes(stages::load(&run)?, &run)?;
     clock.lap(Lap::Load);
-    let mut light = stages::lighting(&scene, &run)?;
+    let mut light = stages::lighting(&scene, &run, modes)?;
     // Reading the cache counts as the unwrap's time: on a hit it is what the unwrap becomes.
     clock.restart();
     let mut cache = memo::open(&scene, input, settings, cache_io, shards)?;
@@ -218,13 +223,14 @@ fn bake_stages(
     stages::something_emits(&light, &texels, input)?;
     let (tracer, ff) = stages::bvh(&scene, &unwrap, &mut texels, &run, &light, prepared, cache.as_mut());
     clock.lap(Lap::Bvh);
-    let (direct, shadow_rays) = stages::direct_light(&scene, &texels, &tracer, &ff, obs);
+    let lit = stages::direct_light(&scene, &light, &texels, (&tracer, &ff), obs);
+    let (direct, shadow_rays) = (&lit.total[..], lit.rays);
     clock.lap(Lap::Lights);
-    let gather = stages::gathers(&light, &texels, &direct);
+    let gather = stages::gathers(&light, &texels, direct);
     let writer = memo::writer_for_the_pass(cache.as_mut(), gather);
     let cubes = stages::Cubes::new(settings, &texels, &unwrap, gather);
     let caster = stages::caster(&texels, &unwrap, &tracer, &cubes, &ff, cache.as_ref());
-    let pass = stages::form_factors(&caster, &light, &direct, gather, cache.as_ref(), &run, shards)?;
+    let pass = stages::form_factors(&caster, &light, direct, gather, cache.as_ref(), &run, shards)?;
     let front = (&unwrap, &texels);
     if let Some(shard) = memo::write_shard(&pass, shards, cache.as_ref(), settings, front, input, &mut clock)? {
         return Ok(Stages::Shard(shard));
@@ -235,9 +241,9 @@ fn bake_stages(
     crate::memory::return_free_memory();
     let (mut rows, budget) = (pass.rows, pass.budget);
     clock.restart();
-    let solution = stages::solve(&caster, &mut rows, &light, &direct, gather, settings, obs);
+    let solution = stages::solve(&caster, &mut rows, &light, direct, gather, settings, obs);
     clock.lap(Lap::Solve);
-    let sources = maps::Sources { scene: &scene, texels: &texels, rows: &rows, light: &light, caster: &caster, gather };
+    let sources = maps::Sources { scene: &scene, texels: &texels, rows: &rows, light: &light, caster: &caster, gather, lit: &lit };
     let group_irradiance = maps::light_groups(&sources, wanted.groups, &solution, obs);
     clock.lap(Lap::LightGroups);
     let directions = maps::directions(&sources, &solution, &wanted.directions, settings, obs);
@@ -247,14 +253,14 @@ fn bake_stages(
         rows.release_rows();
         crate::memory::return_free_memory();
     }
-    let sources = maps::Sources { scene: &scene, texels: &texels, rows: &rows, light: &light, caster: &caster, gather };
+    let sources = maps::Sources { scene: &scene, texels: &texels, rows: &rows, light: &light, caster: &caster, gather, lit: &lit };
     let maps = maps::maps(&sources, &solution, group_irradiance, &directions, &wanted.directions, settings);
     let (solution_, wanted_) = (&solution, &wanted.directions);
     let inputs = summary::Inputs {
         run: &run,
         sources: &sources,
         solution: solution_,
-        direct: &direct,
+        direct,
         maps: &maps,
         directions: &directions,
         wanted: wanted_,

@@ -9,7 +9,7 @@ use crate::lights;
 use crate::plan::{self, Plan};
 use crate::raster::{self, Texels};
 use crate::scene::{self, Scene};
-use crate::settings::{EmitterSampling, Settings};
+use crate::settings::{EmitterSampling, LightBake, Settings};
 use crate::solve::{self, Solution};
 use crate::trace::Tracer;
 use crate::unwrap::{self, Unwrap};
@@ -67,10 +67,12 @@ pub(super) struct Lighting {
     pub(super) has_sky: bool,
     /// Some punctual light shines.
     pub(super) lit: bool,
+    /// How each light is baked.
+    pub(super) modes: LightModes,
 }
 
 /// The plan and the sky for `scene`, or why there is nothing to bake.
-pub(super) fn lighting(scene: &Scene, run: &Run) -> Result<Lighting, Error> {
+pub(super) fn lighting(scene: &Scene, run: &Run, modes: LightModes) -> Result<Lighting, Error> {
     let (input, settings) = (run.input, run.settings);
     if scene.instances.is_empty() {
         return Err(nothing_to_bake(input, "has no triangles to bake".into()));
@@ -92,9 +94,11 @@ pub(super) fn lighting(scene: &Scene, run: &Run) -> Result<Lighting, Error> {
     // The plan decides what emits and what runs; the stages follow it.
     let plan = plan::analyse(scene, settings);
     if !plan.emits {
-        let dark_lights = match scene.lights.len() {
-            0 => String::new(),
-            n => format!(" ({n} KHR_lights_punctual light(s) have zero intensity)"),
+        let left_out = modes.all.len() - scene.lights.len();
+        let dark_lights = match (scene.lights.len(), left_out) {
+            (0, 0) => String::new(),
+            (0, n) => format!(" ({n} KHR_lights_punctual light(s) baked \"none\": the engine draws them)"),
+            (n, _) => format!(" ({n} KHR_lights_punctual light(s) have zero intensity)"),
         };
         return Err(nothing_to_bake(
             input,
@@ -105,7 +109,40 @@ pub(super) fn lighting(scene: &Scene, run: &Run) -> Result<Lighting, Error> {
     }
     let has_sky = sky.max_element() > 0.0 || sky_map.is_some();
     let lit = plan.lights.iter().sum::<usize>() > 0;
-    Ok(Lighting { plan, sky, sky_map, has_sky, lit })
+    Ok(Lighting { plan, sky, sky_map, has_sky, lit, modes })
+}
+
+/// How each light is baked (see [`lights::bake_modes`]): the lights baked `none` leave the scene
+/// the stages see; every light keeps its line in the plan and the report.
+pub(super) struct LightModes {
+    /// Every light of the file, as placed.
+    pub(super) all: Vec<lights::LightMode>,
+    /// Per light the stages see (`scene.lights` after those baked `none` left), its bake.
+    pub(super) bake: Vec<LightBake>,
+}
+
+impl LightModes {
+    /// The lights that take a shadow-mask channel, in channel order.
+    pub(super) fn shadowmask_lights<'a>(&self, scene: &'a Scene) -> Vec<&'a scene::PunctualLight> {
+        let baked = self.all.iter().filter(|m| m.bake != LightBake::None);
+        baked.zip(&scene.lights).filter(|(m, _)| m.shadowmask_channel.is_some()).map(|(_, l)| l).collect()
+    }
+
+    /// The lights whose direct light the lightmaps hold.
+    pub(super) fn written(&self, scene: &Scene) -> Vec<scene::PunctualLight> {
+        scene.lights.iter().zip(&self.bake).filter(|(_, b)| **b == LightBake::All).map(|(l, _)| l.clone()).collect()
+    }
+}
+
+/// Each light's bake mode; the scene without the lights baked `none`.
+pub(super) fn light_modes(mut scene: Scene, run: &Run) -> Result<(Scene, LightModes), Error> {
+    let s = run.settings;
+    let all = lights::bake_modes(&scene, s.lights_bake, s.shadowmask)
+        .map_err(|message| Error::Input { path: run.input.to_path_buf(), message })?;
+    let mut kept = all.iter().map(|m| m.bake != LightBake::None);
+    scene.lights.retain(|_| kept.next().unwrap_or(true));
+    let bake = all.iter().map(|m| m.bake).filter(|b| *b != LightBake::None).collect();
+    Ok((scene, LightModes { all, bake }))
 }
 
 /// Loads the scene, decoding normal maps where the preview shades with direction maps.
@@ -131,6 +168,9 @@ pub(super) fn plan_the_rest(
     cache: Option<&CacheState>,
     io: Option<&super::memo::CacheIo>,
 ) -> Wanted {
+    if !light.modes.all.is_empty() {
+        light.plan.effects.push(lights::plan_effect(&light.modes.all));
+    }
     if let (Some(c), Some(io)) = (cache, io) {
         light.plan.effects.push(crate::cache::plan_effect(c.opened.state, &c.opened.why, &io.read));
     }
@@ -222,18 +262,18 @@ pub(super) fn bvh(
     (tracer, ff)
 }
 
-/// Direct light from the punctual lights, and the shadow rays it cast.
+/// Direct light from the punctual lights, the part of lights baked `indirect` apart.
 pub(super) fn direct_light(
     scene: &Scene,
+    light: &Lighting,
     texels: &Texels,
-    tracer: &Tracer,
-    ff: &FormFactorSettings,
+    (tracer, ff): (&Tracer, &FormFactorSettings),
     obs: &dyn Observer,
-) -> (Vec<Vec3>, u64) {
+) -> lights::Direct {
     if !scene.lights.is_empty() {
         obs.stage("lights", 0);
     }
-    lights::direct(&scene.lights, texels, tracer, ff.offset)
+    lights::direct_by_mode(&scene.lights, &light.modes.bake, texels, tracer, ff.offset)
 }
 
 /// Whether the hemicube gather runs: it carries light from emissive surfaces and the sky, and every

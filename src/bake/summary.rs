@@ -59,8 +59,9 @@ pub(super) fn report(r: &Inputs, m: Measured) -> Report {
     let notes = texel_notes(r.sources.texels, &r.maps.invalid, audit.hidden);
     let mut plan = r.sources.light.plan.clone();
     plan.note_openness(audit.escaped_fraction, r.sources.gather, r.sources.light.has_sky);
-    for (page, file) in pages.iter_mut().zip(&r.maps.direction_files) {
+    for ((page, file), mask) in pages.iter_mut().zip(&r.maps.direction_files).zip(&r.maps.shadowmask_files) {
         page.direction = file.clone();
+        page.shadowmask = mask.clone();
     }
     let light_groups = r
         .maps
@@ -148,6 +149,7 @@ pub(super) fn assemble(r: &Inputs, p: Parts) -> Report {
         light_groups: Vec::new(),
         warnings: p.warnings,
         notes: Vec::new(),
+        lights: r.sources.light.modes.all.clone(),
         peak_memory_mib: crate::memory::peak_memory_mib(),
         pictures: None,
         web: None,
@@ -206,6 +208,7 @@ pub(super) fn material_reports(r: &Inputs) -> MaterialReports {
                     gltf_index: m.gltf_index,
                     lightmap: lightmap_files[ai].clone(),
                     direction: None,
+                    shadowmask: None,
                     width: a.width,
                     height: a.height,
                     tex_coord: sets[mi],
@@ -222,6 +225,7 @@ pub(super) fn material_reports(r: &Inputs) -> MaterialReports {
         pages.push(crate::report::PageReport {
             lightmap: lightmap_files[ai].clone(),
             direction: None,
+            shadowmask: None,
             width: a.width,
             height: a.height,
             materials: a.materials.iter().map(|&mi| scene.materials[mi].name.clone()).collect(),
@@ -239,6 +243,9 @@ pub(super) fn material_reports(r: &Inputs) -> MaterialReports {
         for &mi in &a.materials {
             if let (Some(file), Some(m)) = (&r.maps.direction_files[ai], materials.get_mut(report_of[mi])) {
                 m.direction = r.wanted[mi].then(|| file.clone());
+            }
+            if let Some(m) = materials.get_mut(report_of[mi]) {
+                m.shadowmask = r.maps.shadowmask_files[ai].clone();
             }
         }
     }

@@ -162,7 +162,8 @@ impl SceneBuilder {
     }
 
     /// A KHR_lights_punctual light (its JSON, e.g. `{"type": "point", "intensity": 100}`) on a
-    /// node at `t` turned by the quaternion `r` (lights shine along their node's −Z).
+    /// node at `t` turned by the quaternion `r` (lights shine along their node's −Z); a
+    /// `"node_extras"` key in the JSON becomes the node's `extras` instead.
     pub fn light(&mut self, light: Value, t: Vec3, r: glam::Quat) {
         self.lights.push((light, t.to_array(), r.to_array()));
     }
@@ -240,9 +241,13 @@ impl SceneBuilder {
         for (k, (mesh, t)) in self.instances.iter().enumerate() {
             nodes.push(json!({"name": format!("instance{k}"), "mesh": mesh, "translation": t}));
         }
-        for (k, (_, t, r)) in self.lights.iter().enumerate() {
-            nodes.push(json!({"name": format!("light{k}"), "translation": t, "rotation": r,
-                "extensions": {"KHR_lights_punctual": {"light": k}}}));
+        for (k, (light, t, r)) in self.lights.iter().enumerate() {
+            let mut node = json!({"name": format!("light{k}"), "translation": t, "rotation": r,
+                "extensions": {"KHR_lights_punctual": {"light": k}}});
+            if let Some(extras) = light.get("node_extras") {
+                node["extras"] = extras.clone();
+            }
+            nodes.push(node);
         }
         for (k, (_, t, r)) in self.cameras.iter().enumerate() {
             nodes.push(json!({"name": format!("camera{k}"), "translation": t, "rotation": r, "camera": k}));
@@ -286,7 +291,13 @@ impl SceneBuilder {
         if !self.lights.is_empty() {
             used.push("KHR_lights_punctual");
             extensions =
-                json!({"KHR_lights_punctual": {"lights": self.lights.iter().map(|l| l.0.clone()).collect::<Vec<_>>()}});
+                json!({"KHR_lights_punctual": {"lights": self.lights.iter().map(|l| {
+                    let mut light = l.0.clone();
+                    if let Some(o) = light.as_object_mut() {
+                        o.remove("node_extras");
+                    }
+                    light
+                }).collect::<Vec<_>>()}});
         }
         let mut doc = json!({
             "asset": {"version": "2.0"},
