@@ -172,7 +172,9 @@ pub fn plan_effect(modes: &[LightMode]) -> crate::plan::Effect {
             .map(|m| {
                 let mask = match m.shadowmask_channel {
                     Some(c) => format!(", shadow mask channel {c}"),
-                    None if masked && m.bake == LightBake::Indirect => ", no shadow-mask channel left (four at most)".into(),
+                    None if masked && m.bake == LightBake::Indirect => {
+                        ", no shadow-mask channel left (four at most)".into()
+                    }
                     None => String::new(),
                 };
                 format!("{} {} ({}: {}{mask})", m.name, m.bake.word(), m.why, what(m.bake))

@@ -243,7 +243,15 @@ fn bake_stages(
     clock.restart();
     let solution = stages::solve(&caster, &mut rows, &light, direct, gather, settings, obs);
     clock.lap(Lap::Solve);
-    let sources = maps::Sources { scene: &scene, texels: &texels, rows: &rows, light: &light, caster: &caster, gather, lit: &lit };
+    let sources = maps::Sources {
+        scene: &scene,
+        texels: &texels,
+        rows: &rows,
+        light: &light,
+        caster: &caster,
+        gather,
+        lit: &lit,
+    };
     let group_irradiance = maps::light_groups(&sources, wanted.groups, &solution, obs);
     clock.lap(Lap::LightGroups);
     let directions = maps::directions(&sources, &solution, &wanted.directions, settings, obs);
@@ -253,7 +261,15 @@ fn bake_stages(
         rows.release_rows();
         crate::memory::return_free_memory();
     }
-    let sources = maps::Sources { scene: &scene, texels: &texels, rows: &rows, light: &light, caster: &caster, gather, lit: &lit };
+    let sources = maps::Sources {
+        scene: &scene,
+        texels: &texels,
+        rows: &rows,
+        light: &light,
+        caster: &caster,
+        gather,
+        lit: &lit,
+    };
     let maps = maps::maps(&sources, &solution, group_irradiance, &directions, &wanted.directions, settings);
     let (solution_, wanted_) = (&solution, &wanted.directions);
     let inputs = summary::Inputs {

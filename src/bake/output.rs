@@ -215,9 +215,9 @@ pub(super) fn write_all(baked: &mut Baked, dir: &Path, settings: &Settings, t: I
             files.par_iter().try_for_each(|(lm, file)| lightmap::write_exr(lm, &dir.join(file)))?;
             directions.par_iter().try_for_each(|(lm, file)| lightmap::write_exr_half(lm, &dir.join(file)))?;
             let masks = baked.shadowmasks.iter().zip(&baked.shadowmask_files);
-            masks.filter_map(|(m, f)| Some((m.as_ref()?, f.as_ref()?))).try_for_each(|(m, f)| {
-                m.save(dir.join(f)).map_err(|e| format!("cannot write {f}: {e}"))
-            })
+            masks
+                .filter_map(|(m, f)| Some((m.as_ref()?, f.as_ref()?)))
+                .try_for_each(|(m, f)| m.save(dir.join(f)).map_err(|e| format!("cannot write {f}: {e}")))
         },
         || {
             let tp = Instant::now();

@@ -290,8 +290,7 @@ impl SceneBuilder {
         let mut extensions = json!({});
         if !self.lights.is_empty() {
             used.push("KHR_lights_punctual");
-            extensions =
-                json!({"KHR_lights_punctual": {"lights": self.lights.iter().map(|l| {
+            extensions = json!({"KHR_lights_punctual": {"lights": self.lights.iter().map(|l| {
                     let mut light = l.0.clone();
                     if let Some(o) = light.as_object_mut() {
                         o.remove("node_extras");
