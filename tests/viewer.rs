@@ -6,6 +6,8 @@
 
 mod common;
 
+use common::{bake_cli as bake, picture_difference as difference};
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -25,24 +27,11 @@ fn ready() -> bool {
         && Command::new("node").arg("--version").output().is_ok_and(|o| o.status.success())
 }
 
-fn bake(input: &Path, out: &Path, flags: &[&str]) {
-    let o = Command::new(env!("CARGO_BIN_EXE_bake")).arg(input).arg("--out").arg(out).args(flags).output().unwrap();
-    assert!(o.status.success(), "bake {}: {}", input.display(), String::from_utf8_lossy(&o.stderr));
-}
-
 /// Renders `gltf` with the viewer; returns the picture.
 fn render(gltf: &Path, png: &Path) -> image::RgbImage {
     let o = Command::new("node").arg(root().join("tools/viewer/render.mjs")).arg(gltf).arg(png).output().unwrap();
     assert!(o.status.success(), "render.mjs {}: {}", gltf.display(), String::from_utf8_lossy(&o.stderr));
     image::open(png).unwrap().to_rgb8()
-}
-
-/// Mean of each picture, and the median and 99th percentile of |a − b| over all 8-bit values.
-fn difference(a: &image::RgbImage, b: &image::RgbImage) -> (f64, f64, u8, u8) {
-    let mean = |i: &image::RgbImage| i.as_raw().iter().map(|&c| c as f64).sum::<f64>() / i.as_raw().len() as f64;
-    let mut d: Vec<u8> = a.as_raw().iter().zip(b.as_raw()).map(|(x, y)| x.abs_diff(*y)).collect();
-    d.sort_unstable();
-    (mean(a), mean(b), d[d.len() / 2], d[d.len() * 99 / 100])
 }
 
 fn the_viewer_in_headless_chromium_shows_the_bake_as_preview_png_does() {

@@ -16,10 +16,10 @@ use crate::unwrap::{self, Unwrap};
 use glam::{DVec3, Vec3};
 
 /// What the gathers after the solve read: the scene, its texels and rows, its light, the caster.
-pub(super) struct Sources<'a> {
+pub(super) struct Sources<'a, 'r> {
     pub(super) scene: &'a Scene,
     pub(super) texels: &'a Texels,
-    pub(super) rows: &'a Rows,
+    pub(super) rows: &'r Rows,
     pub(super) light: &'a Lighting,
     pub(super) caster: &'a formfactor::Caster<'a>,
     /// Whether the hemicube gather ran.
@@ -28,7 +28,7 @@ pub(super) struct Sources<'a> {
     pub(super) lit: &'a lights::Direct,
 }
 
-impl Sources<'_> {
+impl Sources<'_, '_> {
     /// The irradiance of each group of `gs` alone: its emissive materials' exitance, its lights'
     /// direct light and (if it holds the sky) the sky's, through the full solve's own steps.
     fn irradiance(&self, gs: &[crate::groups::Group], schedule: &[crate::solve::Step]) -> Vec<Vec<Vec3>> {
@@ -83,6 +83,11 @@ fn written(mut h: Vec<Vec3>, unwritten: &[Vec3]) -> Vec<Vec3> {
         *h = (*h - *u).max(Vec3::ZERO);
     }
     h
+}
+
+/// `sources` as a function of the rows, which the bake lets go of between two uses.
+pub(super) fn with_rows<'a, F: for<'r> Fn(&'r Rows) -> Sources<'a, 'r>>(sources: F) -> F {
+    sources
 }
 
 /// Each light group's irradiance, through the sweeps together, as many at a time as 256 MiB of

@@ -243,33 +243,28 @@ fn bake_stages(
     clock.restart();
     let solution = stages::solve(&caster, &mut rows, &light, direct, gather, settings, obs);
     clock.lap(Lap::Solve);
-    let sources = maps::Sources {
+    let sources = maps::with_rows(|rows| maps::Sources {
         scene: &scene,
         texels: &texels,
-        rows: &rows,
+        rows,
         light: &light,
         caster: &caster,
         gather,
         lit: &lit,
+    });
+    let (group_irradiance, directions) = {
+        let s = sources(&rows);
+        let g = maps::light_groups(&s, wanted.groups, &solution, obs);
+        clock.lap(Lap::LightGroups);
+        (g, maps::directions(&s, &solution, &wanted.directions, settings, obs))
     };
-    let group_irradiance = maps::light_groups(&sources, wanted.groups, &solution, obs);
-    clock.lap(Lap::LightGroups);
-    let directions = maps::directions(&sources, &solution, &wanted.directions, settings, obs);
     clock.lap(Lap::Directions);
     let emitters = stages::emitters_report(&caster, gather);
     if !keep_rows {
         rows.release_rows();
         crate::memory::return_free_memory();
     }
-    let sources = maps::Sources {
-        scene: &scene,
-        texels: &texels,
-        rows: &rows,
-        light: &light,
-        caster: &caster,
-        gather,
-        lit: &lit,
-    };
+    let sources = sources(&rows);
     let maps = maps::maps(&sources, &solution, group_irradiance, &directions, &wanted.directions, settings);
     let (solution_, wanted_) = (&solution, &wanted.directions);
     let inputs = summary::Inputs {

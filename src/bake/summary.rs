@@ -14,7 +14,7 @@ use glam::Vec3;
 /// What the report is made of: the stages' output and what the bake decided.
 pub(super) struct Inputs<'a> {
     pub(super) run: &'a Run<'a>,
-    pub(super) sources: &'a Sources<'a>,
+    pub(super) sources: &'a Sources<'a, 'a>,
     pub(super) solution: &'a Solution,
     /// Direct light per element.
     pub(super) direct: &'a [Vec3],

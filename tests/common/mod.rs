@@ -417,3 +417,23 @@ pub fn output_files(dir: &Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> 
     }
     files
 }
+
+/// Runs the `bake` binary on `input` into `out` with `flags`; panics with its error otherwise.
+pub fn bake_cli(input: &Path, out: &Path, flags: &[&str]) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_bake"))
+        .arg(input)
+        .arg("--out")
+        .arg(out)
+        .args(flags)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "bake {}: {}", input.display(), String::from_utf8_lossy(&o.stderr));
+}
+
+/// Mean of each picture, and the median and 99th percentile of |a − b| over all 8-bit values.
+pub fn picture_difference(a: &image::RgbImage, b: &image::RgbImage) -> (f64, f64, u8, u8) {
+    let mean = |i: &image::RgbImage| i.as_raw().iter().map(|&c| c as f64).sum::<f64>() / i.as_raw().len() as f64;
+    let mut d: Vec<u8> = a.as_raw().iter().zip(b.as_raw()).map(|(x, y)| x.abs_diff(*y)).collect();
+    d.sort_unstable();
+    (mean(a), mean(b), d[d.len() / 2], d[d.len() * 99 / 100])
+}
