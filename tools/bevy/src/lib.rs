@@ -24,7 +24,7 @@ use bevy::asset::io::Reader;
 use bevy::asset::{AssetLoader, LoadContext, RenderAssetUsages};
 use bevy::gltf::extensions::{ErasedGltfExtensionHandler, GltfExtensionHandler, GltfExtensionHandlers};
 use bevy::gltf::gltf;
-use bevy::image::ImageSampler;
+use bevy::image::{ImageLoaderSettings, ImageSampler};
 use bevy::pbr::Lightmap;
 use bevy::prelude::*;
 use bevy::reflect::TypePath;
@@ -36,14 +36,20 @@ pub struct MozLightmapPlugin;
 
 impl Plugin for MozLightmapPlugin {
     fn build(&self, app: &mut App) {
+        app.register_type::<LightmapExposure>();
         app.register_asset_loader(LightmapExrLoader);
-        app.world_mut().resource_mut::<GltfExtensionHandlers>().0.write_blocking().push(Box::new(MozLightmap::default()));
+        app.world_mut()
+            .resource_mut::<GltfExtensionHandlers>()
+            .0
+            .write_blocking()
+            .push(Box::new(MozLightmap::default()));
         app.add_systems(Update, set_lightmap_exposure);
     }
 }
 
 /// The `lightmap_exposure` a mesh's material takes: `MOZ_lightmap.intensity / π`.
-#[derive(Component, Clone, Copy)]
+#[derive(Component, Reflect, Clone, Copy, Default)]
+#[reflect(Component, Default, Clone)]
 pub struct LightmapExposure(pub f32);
 
 /// Sets each lightmapped material's `lightmap_exposure` once its mesh is spawned.
@@ -73,8 +79,8 @@ impl GltfExtensionHandler for MozLightmap {
         self.images = gltf
             .textures()
             .filter_map(|t| match t.source().source() {
-                gltf::image::Source::Uri { uri, .. } => Some((t.index(), uri.to_string())),
-                gltf::image::Source::View { .. } => None,
+                ::gltf::image::Source::Uri { uri, .. } => Some((t.index(), uri.to_string())),
+                ::gltf::image::Source::View { .. } => None,
             })
             .collect();
     }
@@ -94,7 +100,7 @@ impl GltfExtensionHandler for MozLightmap {
         };
         let intensity = ext.get("intensity").and_then(|i| i.as_f64()).unwrap_or(1.0) as f32;
         let uri = percent_decoded(uri);
-        let path = load_context.path().resolve_embed(&uri).unwrap_or_else(|_| uri.clone().into());
+        let Ok(path) = load_context.path().resolve_embed_str(&uri) else { return };
         let image = load_context.load::<Image>(path);
         entity.insert((
             Lightmap { image, uv_rect: Rect::new(0.0, 0.0, 1.0, 1.0), bicubic_sampling: false },
@@ -130,10 +136,16 @@ pub struct LightmapExrLoader;
 
 impl AssetLoader for LightmapExrLoader {
     type Asset = Image;
-    type Settings = ();
+    // The glTF loader asks for its textures with image settings: they are taken and left unread.
+    type Settings = ImageLoaderSettings;
     type Error = std::io::Error;
 
-    async fn load(&self, reader: &mut dyn Reader, _: &(), _: &mut LoadContext<'_>) -> Result<Image, Self::Error> {
+    async fn load(
+        &self,
+        reader: &mut dyn Reader,
+        _: &ImageLoaderSettings,
+        _: &mut LoadContext<'_>,
+    ) -> Result<Image, Self::Error> {
         let mut bytes = Vec::new();
         reader.read_to_end(&mut bytes).await?;
         let (w, h, rgba) = read_exr(&bytes).map_err(std::io::Error::other)?;

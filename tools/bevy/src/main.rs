@@ -2,10 +2,11 @@
 //! at its exposure, the lightmaps alone (no ambient light, no tone curve), 2×2 samples a pixel
 //! averaged in linear light, then sRGB.
 //!
-//!   bake-bevy BAKED.gltf OUT.png [--lights]
+//!   bake-bevy BAKED.gltf OUT.png [--lights] [--exposure E]
 //!
 //! `--lights` also spawns the file's KHR_lights_punctual lights (Bevy's own direct light, with
-//! shadows): a light baked `indirect` then looks as one baked `all` does without it.
+//! shadows): a light baked `indirect` then looks as one baked `all` does without it. `--exposure`
+//! takes another exposure than the preview's (to compare two bakes at one).
 
 use bake_bevy::MozLightmapPlugin;
 use bevy::app::{AppExit, ScheduleRunnerPlugin};
@@ -19,6 +20,7 @@ use bevy::render::gpu_readback::{Readback, ReadbackComplete};
 use bevy::render::render_resource::{Extent3d, TextureDimension, TextureFormat, TextureUsages};
 use bevy::render::view::Msaa;
 use bevy::window::ExitCondition;
+use bevy::world_serialization::{WorldAsset, WorldAssetRoot};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -48,21 +50,23 @@ struct View {
 #[derive(Resource, Default)]
 struct Progress {
     target: Handle<Image>,
-    scene: Handle<Scene>,
+    scene: Handle<WorldAsset>,
     loaded_frames: u32,
     frames: u32,
     last: Option<Vec<u8>>,
+    readbacks: u32,
     done: bool,
 }
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let (Some(gltf), Some(out)) = (args.get(1), args.get(2)) else {
-        eprintln!("usage: bake-bevy BAKED.gltf OUT.png [--lights]");
+        eprintln!("usage: bake-bevy BAKED.gltf OUT.png [--lights] [--exposure E]");
         std::process::exit(2);
     };
+    let exposure = args.iter().position(|a| a == "--exposure").and_then(|i| args.get(i + 1)?.parse::<f32>().ok());
     let job = match job(Path::new(gltf), Path::new(out), args.iter().any(|a| a == "--lights")) {
-        Ok(j) => j,
+        Ok(j) => Job { exposure: exposure.unwrap_or(j.exposure), ..j },
         Err(e) => {
             eprintln!("bake-bevy: {gltf}: {e}");
             std::process::exit(1);
@@ -98,8 +102,16 @@ fn job(gltf: &Path, out: &Path, lights: bool) -> Result<Job, String> {
     let p = &r["pictures"]["preview"];
     let v = &p["view"];
     let vec3 = |x: &serde_json::Value| -> Result<Vec3, String> {
-        let a: Vec<f32> = x.as_array().ok_or("no preview view in report.json")?.iter().filter_map(|c| c.as_f64()).map(|c| c as f32).collect();
-        (a.len() == 3).then(|| Vec3::new(a[0], a[1], a[2])).ok_or_else(|| "a preview vector is not three numbers".into())
+        let a: Vec<f32> = x
+            .as_array()
+            .ok_or("no preview view in report.json")?
+            .iter()
+            .filter_map(|c| c.as_f64())
+            .map(|c| c as f32)
+            .collect();
+        (a.len() == 3)
+            .then(|| Vec3::new(a[0], a[1], a[2]))
+            .ok_or_else(|| "a preview vector is not three numbers".into())
     };
     let yfov = v["projection"]["perspective"]["yfov"].as_f64().ok_or("the preview camera is not a perspective one")?;
     let num = |x: &serde_json::Value| x.as_f64().unwrap_or(0.0) as f32;
@@ -122,11 +134,19 @@ fn job(gltf: &Path, out: &Path, lights: bool) -> Result<Job, String> {
 }
 
 /// The camera on a linear float target twice the preview's size, and the scene.
-fn setup(mut commands: Commands, job: Res<Job>, assets: Res<AssetServer>, mut images: ResMut<Assets<Image>>, mut progress: ResMut<Progress>) {
+fn setup(
+    mut commands: Commands,
+    job: Res<Job>,
+    assets: Res<AssetServer>,
+    mut images: ResMut<Assets<Image>>,
+    mut progress: ResMut<Progress>,
+) {
     let v = &job.view;
     let size = Extent3d { width: v.width * 2, height: v.height * 2, depth_or_array_layers: 1 };
-    let mut target = Image::new_fill(size, TextureDimension::D2, &[0; 8], TextureFormat::Rgba16Float, RenderAssetUsages::default());
-    target.texture_descriptor.usage |= TextureUsages::COPY_SRC | TextureUsages::RENDER_ATTACHMENT | TextureUsages::TEXTURE_BINDING;
+    let mut target =
+        Image::new_fill(size, TextureDimension::D2, &[0; 8], TextureFormat::Rgba16Float, RenderAssetUsages::default());
+    target.texture_descriptor.usage |=
+        TextureUsages::COPY_SRC | TextureUsages::RENDER_ATTACHMENT | TextureUsages::TEXTURE_BINDING;
     let target = images.add(target);
     let extent = v.position.length().max(1.0);
     commands.spawn((
@@ -142,11 +162,14 @@ fn setup(mut commands: Commands, job: Res<Job>, assets: Res<AssetServer>, mut im
         Transform::from_translation(v.position).looking_to(-v.back, v.up),
     ));
     let lights = job.lights;
-    let scene = assets.load_with_settings(GltfAssetLabel::Scene(0).from_asset(job.gltf.clone()), move |s: &mut GltfLoaderSettings| {
-        s.load_lights = lights;
-        s.load_cameras = false;
-    });
-    commands.spawn(SceneRoot(scene.clone()));
+    let scene = assets
+        .load_builder()
+        .with_settings(move |s: &mut GltfLoaderSettings| {
+            s.load_lights = lights;
+            s.load_cameras = false;
+        })
+        .load(GltfAssetLabel::Scene(0).from_asset(job.gltf.clone()));
+    commands.spawn(WorldAssetRoot(scene.clone()));
     progress.target = target;
     progress.scene = scene;
 }
@@ -179,12 +202,23 @@ fn wait_and_read(
 }
 
 /// Keeps each frame read back; writes the picture once two in a row are the same.
-fn read_back(event: On<ReadbackComplete>, mut progress: ResMut<Progress>, job: Res<Job>, mut exit: MessageWriter<AppExit>) {
+fn read_back(
+    event: On<ReadbackComplete>,
+    mut progress: ResMut<Progress>,
+    job: Res<Job>,
+    mut exit: MessageWriter<AppExit>,
+) {
     if progress.done {
         return;
     }
     let data = event.event().data.clone();
-    if progress.last.as_ref() != Some(&data) || data.iter().all(|&b| b == 0) {
+    progress.readbacks += 1;
+    // Pipelines compile while frames go on: a frame of the clear colour alone is not the picture
+    // (unless nothing else shows after many).
+    let background = clear_pixel(&job.sky);
+    let drawn = data.chunks_exact(8).any(|p| p != background && p != [0; 8]);
+    let settled = progress.last.as_ref() == Some(&data) && (drawn || progress.readbacks > 600);
+    if !settled {
         progress.last = Some(data);
         return;
     }
@@ -198,6 +232,15 @@ fn read_back(event: On<ReadbackComplete>, mut progress: ResMut<Progress>, job: R
             exit.write(AppExit::error());
         }
     }
+}
+
+/// The clear colour as the target's Rgba16Float bytes.
+fn clear_pixel(sky: &[f32; 3]) -> [u8; 8] {
+    let mut p = [0u8; 8];
+    for (k, v) in [sky[0], sky[1], sky[2], 1.0].into_iter().enumerate() {
+        p[2 * k..2 * k + 2].copy_from_slice(&half::f16::from_f32(v).to_le_bytes());
+    }
+    p
 }
 
 /// Box-filters the 2×2 samples of each pixel in linear light, applies the preview's exposure
