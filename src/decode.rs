@@ -83,6 +83,7 @@ fn meshopt_of(v: &Value) -> Option<&Value> {
 /// zeros for the decoded views to fill.
 pub fn load_buffers(json: &Value, base: &Path, mut blob: Option<Vec<u8>>) -> Result<Vec<Vec<u8>>, String> {
     use base64::Engine;
+    let read = buffers_read(json);
     let mut out = Vec::new();
     for (i, b) in json.get("buffers").and_then(Value::as_array).into_iter().flatten().enumerate() {
         let declared = usize_at(b, "byteLength").ok_or_else(|| format!("buffer {i} has no byteLength"))?;
@@ -97,9 +98,13 @@ pub fn load_buffers(json: &Value, base: &Path, mut blob: Option<Vec<u8>>) -> Res
             }
             Some(uri) => {
                 let rel = urlencoding::decode(uri).map_err(|e| format!("buffer {i}: bad URI {uri}: {e}"))?;
-                std::fs::read(base.join(&*rel)).map_err(|e| format!("cannot read buffer {i} ({rel}): {e}"))?
+                let file = base.join(&*rel);
+                crate::scene::regular_file(&file).map_err(|m| format!("buffer {i} ({rel}) {m}"))?;
+                std::fs::read(&file).map_err(|e| format!("cannot read buffer {i} ({rel}): {e}"))?
             }
             None if i == 0 && blob.is_some() => blob.take().unwrap_or_default(),
+            // A placeholder no view reads (glTF allows a buffer without data): nothing is read of it.
+            None if !read.contains(&i) => Vec::new(),
             None if fallback => {
                 // Only the decoded views' bytes will be read; the rest stays zero.
                 if declared > 1 << 31 {
@@ -109,12 +114,87 @@ pub fn load_buffers(json: &Value, base: &Path, mut blob: Option<Vec<u8>>) -> Res
             }
             None => return Err(format!("buffer {i} has no data: no URI, and it is not a .glb's BIN chunk")),
         };
-        if bytes.len() < declared {
+        if bytes.len() < declared && read.contains(&i) {
             return Err(format!("buffer {i} holds {} bytes, fewer than its byteLength {declared}", bytes.len()));
         }
         out.push(bytes);
     }
     Ok(out)
+}
+
+/// The buffers some view reads: those of every view that something names (an accessor, its sparse
+/// parts, an image, a compressed stream: any `bufferView` in the document), and those a meshopt
+/// view decompresses from.
+fn buffers_read(json: &Value) -> std::collections::BTreeSet<usize> {
+    fn views(v: &Value, out: &mut std::collections::BTreeSet<usize>) {
+        match v {
+            Value::Object(o) => {
+                for (k, x) in o {
+                    match (k.as_str(), x.as_u64()) {
+                        ("bufferView", Some(i)) => {
+                            out.insert(i as usize);
+                        }
+                        _ => views(x, out),
+                    }
+                }
+            }
+            Value::Array(a) => a.iter().for_each(|x| views(x, out)),
+            _ => {}
+        }
+    }
+    let mut named = std::collections::BTreeSet::new();
+    views(json, &mut named);
+    let all = json.get("bufferViews").and_then(Value::as_array).cloned().unwrap_or_default();
+    let mut read = std::collections::BTreeSet::new();
+    for (k, v) in all.iter().enumerate() {
+        if named.contains(&k) {
+            read.extend(usize_at(v, "buffer"));
+        }
+        // A compressed view's stream is read from its extension's buffer.
+        if let Some(m) = meshopt_of(v) {
+            read.extend(usize_at(m, "buffer"));
+        }
+    }
+    read
+}
+
+/// Gives every accessor without a `bufferView` (glTF fills it with zeros, before any sparse
+/// substitution) a view of zeros in a new buffer, in `for_gltf` (the document the gltf crate
+/// validates and reads): at most 256 MiB of zeros in all.
+pub fn zero_views_for_accessors_without_data(for_gltf: &mut Value, buffers: &mut Vec<Vec<u8>>) -> Result<(), String> {
+    let accessors = for_gltf.get("accessors").and_then(Value::as_array).cloned().unwrap_or_default();
+    let n_views = for_gltf.get("bufferViews").and_then(Value::as_array).map_or(0, Vec::len);
+    let mut placed = Vec::new();
+    let mut size = 0usize;
+    for (ai, a) in accessors.iter().enumerate() {
+        if a.get("bufferView").is_some() {
+            continue;
+        }
+        let code = a.get("componentType").and_then(Value::as_u64).unwrap_or(0);
+        let (bytes, _) = component(code).ok_or_else(|| format!("accessor {ai}: componentType {code}"))?;
+        let n = a.get("type").and_then(Value::as_str).and_then(components_of).unwrap_or(1);
+        let count = usize_at(a, "count").unwrap_or(0);
+        let len = count.checked_mul(n * bytes).filter(|l| size + l <= 256 << 20).ok_or_else(|| {
+            format!("accessor {ai}: {count} elements without a bufferView would take more than 256 MiB of zeros")
+        })?;
+        placed.push((ai, size, len));
+        size += len.div_ceil(4) * 4;
+    }
+    if placed.is_empty() {
+        return Ok(());
+    }
+    let buffer = buffers.len();
+    let mut views = for_gltf.get("bufferViews").and_then(Value::as_array).cloned().unwrap_or_default();
+    for (k, &(ai, offset, len)) in placed.iter().enumerate() {
+        views.push(json!({"buffer": buffer, "byteOffset": offset, "byteLength": len.max(1)}));
+        for_gltf["accessors"][ai]["bufferView"] = json!(n_views + k);
+    }
+    for_gltf["bufferViews"] = json!(views);
+    let mut bufs = for_gltf.get("buffers").and_then(Value::as_array).cloned().unwrap_or_default();
+    bufs.push(json!({"byteLength": size.max(1)}));
+    for_gltf["buffers"] = json!(bufs);
+    buffers.push(vec![0; size.max(1)]);
+    Ok(())
 }
 
 /// A buffer view's bytes as the JSON places them.

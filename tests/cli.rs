@@ -498,3 +498,66 @@ fn a_second_bake_into_the_same_folder_says_cache_hit_in_its_plan_and_summary_and
     assert!(off.lines().last().unwrap().contains("cache off"), "{off}");
     assert!(!out.join(".cache").exists(), "--no-cache writes none and the folder it replaced had the only one");
 }
+
+/// Runs `bake` on `input` (into a fresh folder) and returns its exit code and stderr, or fails if
+/// it has not ended in 60 s.
+fn bake_within_a_minute(input: &std::path::Path, extra: &[&str]) -> (Option<i32>, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = bake()
+        .arg(input)
+        .args(extra)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    for _ in 0..600 {
+        if let Some(status) = child.try_wait().unwrap() {
+            let mut err = String::new();
+            std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+            assert!(!dir.path().join("out").exists(), "nothing is written");
+            return (status.code(), err);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let _ = child.kill();
+    panic!("bake {} did not end: it reads forever", input.display());
+}
+
+#[test]
+fn a_path_that_is_not_a_regular_file_is_refused_at_once_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("scene.gltf");
+    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    for path in [std::path::PathBuf::from("/dev/zero"), fifo.clone(), dir.path().to_path_buf()] {
+        let (code, err) = bake_within_a_minute(&path, &[]);
+        assert_eq!(code, Some(1), "{}: {err}", path.display());
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(
+            err.contains(&path.display().to_string()) && err.contains("regular file") || err.contains("folder"),
+            "{err}"
+        );
+    }
+    // A buffer whose URI names a FIFO is refused the same way.
+    let mut doc = common::bakeable::lit_floor().json();
+    doc["buffers"][0]["uri"] = serde_json::json!("scene.gltf");
+    let gltf = dir.path().join("floor.gltf");
+    std::fs::write(&gltf, serde_json::to_string(&doc).unwrap()).unwrap();
+    let (code, err) = bake_within_a_minute(&gltf, &[]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("buffer 0") && err.contains("regular file"), "{err}");
+}
+
+#[test]
+fn a_file_without_a_scene_is_nothing_to_bake() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut doc = common::bakeable::lit_floor().json();
+    let o = doc.as_object_mut().unwrap();
+    o.remove("scene");
+    o.remove("scenes");
+    let gltf = dir.path().join("no_scene.gltf");
+    std::fs::write(&gltf, serde_json::to_string(&doc).unwrap()).unwrap();
+    let (code, err) = bake_within_a_minute(&gltf, &[]);
+    assert_eq!(code, Some(3), "{err}");
+    assert!(err.contains("has no scene"), "{err}");
+}

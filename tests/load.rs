@@ -307,3 +307,72 @@ fn a_metallic_texture_makes_only_its_metallic_texels_black_under_a_metallic_fact
     let s = load(&write(dir.path(), &doc)).unwrap();
     assert!(s.materials[0].metallic.is_none() && s.images.is_empty());
 }
+
+/// The floor scene's first primitive's attribute accessor `name`.
+fn attribute(doc: &serde_json::Value, name: &str) -> usize {
+    doc["meshes"][0]["primitives"][0]["attributes"][name].as_u64().unwrap() as usize
+}
+
+#[test]
+fn an_accessor_without_a_buffer_view_reads_as_zeros_with_and_without_sparse_values() {
+    use base64::Engine;
+    let dir = tempfile::tempdir().unwrap();
+    let plain = floor_scene();
+    let mut doc = plain.clone();
+    // Texture coordinates without a bufferView: all zero.
+    let pos = attribute(&doc, "POSITION");
+    let count = doc["accessors"][pos]["count"].as_u64().unwrap() as u32;
+    let uv = doc["accessors"].as_array().unwrap().len();
+    doc["accessors"]
+        .as_array_mut()
+        .unwrap()
+        .push(serde_json::json!({"componentType": 5126, "count": count, "type": "VEC2"}));
+    doc["meshes"][0]["primitives"][0]["attributes"]["TEXCOORD_0"] = serde_json::json!(uv);
+    // Positions without a bufferView, every one given by sparse values over the zeros.
+    let indices: Vec<u8> = (0..count).flat_map(|i| i.to_le_bytes()).collect();
+    let b64 = base64::engine::general_purpose::STANDARD.encode(&indices);
+    let buffer = doc["buffers"].as_array().unwrap().len();
+    doc["buffers"].as_array_mut().unwrap().push(serde_json::json!({
+        "byteLength": indices.len(), "uri": format!("data:application/octet-stream;base64,{b64}")}));
+    let view = doc["bufferViews"].as_array().unwrap().len();
+    doc["bufferViews"].as_array_mut().unwrap().push(serde_json::json!({"buffer": buffer, "byteLength": indices.len()}));
+    let a = doc["accessors"][pos].as_object_mut().unwrap();
+    let values = a.remove("bufferView").unwrap();
+    let offset = a.remove("byteOffset").unwrap_or(serde_json::json!(0));
+    a.insert(
+        "sparse".into(),
+        serde_json::json!({"count": count,
+        "indices": {"bufferView": view, "componentType": 5125},
+        "values": {"bufferView": values, "byteOffset": offset}}),
+    );
+    let ours = load(&write(dir.path(), &doc)).unwrap();
+    let theirs = load(&write(dir.path(), &plain)).unwrap();
+    assert_eq!(ours.instances[0].positions, theirs.instances[0].positions);
+    let uvs = &ours.instances[0].texcoords[0];
+    assert!(uvs.len() == count as usize && uvs.iter().all(|t| *t == glam::Vec2::ZERO), "{uvs:?}");
+    // And it bakes.
+    let b = bake::bake_in_memory(&write(dir.path(), &doc), &common::bakeable::quick()).unwrap();
+    assert!(b.report.energy.balance_error < 0.05);
+}
+
+#[test]
+fn a_buffer_without_data_that_nothing_reads_is_a_placeholder_and_the_file_bakes() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut doc = floor_scene();
+    let buffer = doc["buffers"].as_array().unwrap().len();
+    doc["buffers"].as_array_mut().unwrap().push(serde_json::json!({"byteLength": 4096}));
+    // A view over it that nothing names.
+    doc["bufferViews"].as_array_mut().unwrap().push(serde_json::json!({"buffer": buffer, "byteLength": 4096}));
+    let path = write(dir.path(), &doc);
+    let out = dir.path().join("baked");
+    bake::bake(&path, &out, &common::bakeable::quick()).unwrap();
+    assert!(out.join("scene.gltf").is_file());
+    // A view that an accessor reads is data the bake needs: refused, naming the buffer.
+    let mut read = floor_scene();
+    let pos = attribute(&read, "POSITION");
+    let v = read["accessors"][pos]["bufferView"].as_u64().unwrap() as usize;
+    let b = read["bufferViews"][v]["buffer"].as_u64().unwrap() as usize;
+    read["buffers"][b].as_object_mut().unwrap().remove("uri");
+    let e = load(&write(dir.path(), &read)).err().expect("its positions have no data");
+    assert!(e.to_string().contains(&format!("buffer {b} has no data")), "{e}");
+}
