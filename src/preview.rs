@@ -47,6 +47,8 @@ pub struct Picture {
     pub pixels: Vec<Vec3>,
     /// What the pixels are multiplied by before clipping and sRGB encoding.
     pub exposure: f32,
+    /// Why every surface was drawn as one grey instead of its material, where it was.
+    pub lighting_only: Option<String>,
 }
 
 /// What the renderer reads besides the scene.
@@ -70,7 +72,18 @@ pub struct Inputs<'a> {
     /// Per atlas, its direction map where it has one (empty: no directional shading): a
     /// normal-mapped material is shaded with it ([`directional_factor`]).
     pub directions: Vec<Option<&'a Lightmap>>,
+    /// A lighting-only picture: every surface reflects this grey, whatever its material (see
+    /// [`LIGHTING_ONLY_BELOW`]).
+    pub grey: Option<f32>,
 }
+
+/// Below this mean reflectance (the plan's, area-weighted, of the brightest channel) the
+/// materials reflect almost nothing (glTF's default material is metallic, so a level exported
+/// without materials is black): the preview shows the lighting on [`LIGHTING_ONLY_GREY`] instead.
+pub const LIGHTING_ONLY_BELOW: f64 = 0.02;
+
+/// The grey a lighting-only preview draws every surface in.
+pub const LIGHTING_ONLY_GREY: f32 = 0.8;
 
 /// Below this n_g·d the directional rebalance stops growing (the usual ε of directional lightmaps).
 pub const DIRECTIONAL_EPSILON: f32 = 0.05;
@@ -346,7 +359,8 @@ fn shade(inp: &Inputs, mut origin: Vec3, dir: Vec3) -> (Vec3, bool) {
             }
             _ => irradiance,
         };
-        seen += through * (s.albedo * irradiance * std::f32::consts::FRAC_1_PI + s.emission);
+        let albedo = inp.grey.map_or(s.albedo, Vec3::splat);
+        seen += through * (albedo * irradiance * std::f32::consts::FRAC_1_PI + s.emission);
         lit |= s.emission.max_element() <= 0.0;
         if !transmits || s.transmittance.max_element() <= 0.0 {
             return (seen, lit);
@@ -440,7 +454,7 @@ pub fn render(inp: &Inputs, view: &View) -> Picture {
         },
     );
     let exposure = auto_exposure(lums, pixels.iter().map(|&p| luminance(p)));
-    Picture { width: w, height: h, pixels, exposure }
+    Picture { width: w, height: h, pixels, exposure, lighting_only: None }
 }
 
 /// Linear → sRGB transfer function.

@@ -75,6 +75,8 @@ pub struct PreviewReport {
     pub exposure: f32,
     /// Mean of the picture's 8-bit values over all pixels and channels.
     pub mean_value: f64,
+    /// Where the picture shows the lighting alone (every surface one grey), why.
+    pub lighting_only: Option<String>,
 }
 
 /// The contact sheet.

@@ -264,3 +264,34 @@ fn a_pane_in_front_of_a_plate_shows_its_own_reflection_plus_the_plate_dimmed_by_
     let seen = Vec3::from(SKY) * 0.5 * (tau * f + Vec3::splat(1.0 - f));
     assert!((plate - seen).abs().max_element() < 0.02 * plate.max_element(), "plate {plate} vs {seen} (F = {f})");
 }
+
+#[test]
+fn a_scene_whose_materials_reflect_nothing_gets_a_lighting_only_preview_that_says_so() {
+    // A plate without a material: glTF's default material is metallic, so it reflects nothing.
+    let dir = tempfile::tempdir().unwrap();
+    let mut sb = SceneBuilder::default();
+    let v = Vec3::new;
+    sb.quad_with([v(0., 0., 0.), v(1., 0., 0.), v(1., 1., 0.), v(0., 1., 0.)], None, 1);
+    let cam =
+        serde_json::json!({"type": "perspective", "perspective": {"yfov": 0.5, "aspectRatio": 1.0, "znear": 0.01}});
+    sb.camera(cam, v(0.5, 0.5, 3.0), Quat::IDENTITY);
+    let path = sb.write(dir.path(), "bare.gltf");
+    let mut s = settings();
+    s.sky = SKY;
+    let b = bake_in_memory(&path, &s).unwrap();
+    assert!(b.report.plan.mean_reflectance < preview::LIGHTING_ONLY_BELOW);
+    let (_, pic) = b.preview(&s);
+    let why = pic.lighting_only.clone().expect("a lighting-only preview");
+    assert!(why.contains("reflect almost nothing"), "{why}");
+    // The plate shows its irradiance on the grey: ρ·L with ρ = the grey, instead of black.
+    let expected = Vec3::from(SKY) * preview::LIGHTING_ONLY_GREY;
+    let c = centre(&pic);
+    assert!((c - expected).abs().max_element() < 1e-4 * expected.max_element(), "centre {c} vs {expected}");
+    // report.json says so; a scene with materials keeps them.
+    let out = dir.path().join("baked");
+    bake(&path, &out, &s).unwrap();
+    let r = report(&out);
+    assert!(r["pictures"]["preview"]["lighting_only"].as_str().unwrap().contains("grey of reflectance 0.8"));
+    let plain = bake_in_memory(&plate(dir.path(), true, false), &s).unwrap();
+    assert!(plain.preview(&s).1.lighting_only.is_none());
+}

@@ -463,7 +463,8 @@ fn preview_render(out: &Path, png: &Path, extra: &[&str], what: &str) -> Output 
 
 fn blender_3_4_renders_the_wired_lightmaps_like_preview_png() {
     // Automatic camera, the file's camera (perspective with a parent, and an aspect ratio of 1),
-    // base colour and emissive textures, a fully metallic default material, a tinted pane the
+    // base colour and emissive textures, a fully metallic default material (a lighting-only
+    // preview, which the script draws in the same grey), a tinted pane the
     // camera looks through, a metallicRoughness texture under metallicFactor 1.
     let wanted = [
         "CornellBox.glb",

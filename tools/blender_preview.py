@@ -54,6 +54,10 @@ import bpy
 from mathutils import Matrix
 
 
+# preview::LIGHTING_ONLY_GREY: the grey a lighting-only preview.png draws every surface in.
+LIGHTING_ONLY_GREY = 0.8
+
+
 def parse_args(argv):
     args = argv[argv.index("--") + 1 :] if "--" in argv else argv[1:]
     opts = {"scene": None, "render": None, "save": None, "samples": 16, "groups": {}}
@@ -190,10 +194,12 @@ def drive(node, prop):
     v.targets[0].data_path = f'["{prop}"]'
 
 
-def wire(mat, moz, image, uv_name, double_sided, transmission, groups=(), direction=None):
+def wire(mat, moz, image, uv_name, double_sided, transmission, groups=(), direction=None, grey=None):
     """Wires `image` (or, with light `groups`, the sum of each group's lightmap image scaled by its
     slider: (image, scene property) pairs) into `mat` as preview.png draws it; with a `direction`
-    map image and a normal map wired into the material, the lightmap is rebalanced by it."""
+    map image and a normal map wired into the material, the lightmap is rebalanced by it. With
+    `grey` (a lighting-only preview: report.json's pictures.preview.lighting_only) every surface
+    reflects that grey, as preview.png draws it then."""
     tree = mat.node_tree
     nodes, links = tree.nodes, tree.links
     bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
@@ -211,6 +217,8 @@ def wire(mat, moz, image, uv_name, double_sided, transmission, groups=(), direct
             strength = source_of(tree, bsdf.inputs["Emission Strength"])
         else:
             strength = (None, 1.0)
+    if grey is not None:
+        base, metallic = (None, (grey, grey, grey, 1.0)), (None, 0.0)
 
     uv = nodes.new("ShaderNodeUVMap")
     uv.uv_map = uv_name
@@ -417,6 +425,9 @@ def main():
         prop = "bake_group_" + g["name"]
         bpy.context.scene[prop] = opts["groups"].get(g["name"], 1.0)
         bpy.context.scene.id_properties_ui(prop).update(min=0.0, max=10.0, soft_min=0.0, soft_max=10.0)
+    # The grey bake's preview draws every surface in where the materials reflect almost nothing.
+    lighting_only = ((report or {}).get("pictures") or {}).get("preview") or {}
+    grey = LIGHTING_ONLY_GREY if lighting_only.get("lighting_only") else None
     wired = 0
     for mat, gi in imported.items():
         gm = materials[gi]
@@ -444,7 +455,7 @@ def main():
             dir_uri = urllib.parse.unquote(doc["images"][doc["textures"][dir_ref["index"]]["source"]]["uri"])
             direction = bpy.data.images.load(os.path.join(base, dir_uri), check_existing=True)
             direction.colorspace_settings.name = "Non-Color"
-        wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, t, parts, direction)
+        wire(mat, moz, image, uv_map_name(moz.get("texCoord", 1)), sided, t, parts, direction, grey)
         wired += 1
     print(f"blender_preview: {wired} material(s) wired to their lightmaps")
     if groups:

@@ -103,8 +103,19 @@ pub(super) fn preview(baked: &Baked, settings: &Settings) -> (crate::preview::Vi
         } else {
             Vec::new()
         },
+        grey: None,
     };
-    let picture = crate::preview::render(&inputs, &view);
+    let reflectance = baked.report.plan.mean_reflectance;
+    if reflectance >= crate::preview::LIGHTING_ONLY_BELOW {
+        let picture = crate::preview::render(&inputs, &view);
+        return (view, picture);
+    }
+    let grey = crate::preview::LIGHTING_ONLY_GREY;
+    let mut picture = crate::preview::render(&crate::preview::Inputs { grey: Some(grey), ..inputs }, &view);
+    picture.lighting_only = Some(format!(
+        "the materials reflect almost nothing (mean reflectance {reflectance:.3}, under {}): every surface is drawn as a grey of reflectance {grey} to show the lighting",
+        crate::preview::LIGHTING_ONLY_BELOW
+    ));
     (view, picture)
 }
 
@@ -286,7 +297,8 @@ pub(super) fn write_pictures(
         let img = picture.to_image();
         let mean_value = img.as_raw().iter().map(|&b| b as f64).sum::<f64>() / img.as_raw().len().max(1) as f64;
         img.save(dir.join("preview.png")).map_err(|e| format!("cannot write preview.png: {e}"))?;
-        Some(PreviewReport { file: "preview.png".into(), view, exposure: picture.exposure, mean_value })
+        let lighting_only = picture.lighting_only;
+        Some(PreviewReport { file: "preview.png".into(), view, exposure: picture.exposure, mean_value, lighting_only })
     } else {
         None
     };
