@@ -99,7 +99,7 @@ pub fn load_buffers(json: &Value, base: &Path, mut blob: Option<Vec<u8>>) -> Res
             Some(uri) => {
                 let rel = urlencoding::decode(uri).map_err(|e| format!("buffer {i}: bad URI {uri}: {e}"))?;
                 let file = base.join(&*rel);
-                crate::scene::regular_file(&file).map_err(|m| format!("buffer {i} ({rel}) {m}"))?;
+                regular_file(&file).map_err(|m| format!("buffer {i} ({rel}) {m}"))?;
                 std::fs::read(&file).map_err(|e| format!("cannot read buffer {i} ({rel}): {e}"))?
             }
             None if i == 0 && blob.is_some() => blob.take().unwrap_or_default(),
@@ -120,6 +120,18 @@ pub fn load_buffers(json: &Value, base: &Path, mut blob: Option<Vec<u8>>) -> Res
         out.push(bytes);
     }
     Ok(out)
+}
+
+/// Whether `path` is a regular file (or a link to one): a device, a FIFO or a folder would be read
+/// forever or not at all.
+pub fn regular_file(path: &Path) -> Result<(), String> {
+    let meta = std::fs::metadata(path).map_err(|e| format!("cannot read: {e}"))?;
+    if meta.is_file() {
+        Ok(())
+    } else {
+        let what = if meta.is_dir() { "a folder" } else { "not a regular file (a device or a FIFO)" };
+        Err(format!("is {what}; bake reads .gltf and .glb files"))
+    }
 }
 
 /// The buffers some view reads: those of every view that something names (an accessor, its sparse

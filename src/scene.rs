@@ -334,7 +334,7 @@ type ReadDocument = (serde_json::Value, gltf::Document, Vec<Vec<u8>>, crate::dec
 /// [`crate::decode`]), its buffers, and what was decoded.
 fn read_document(path: &Path) -> Result<ReadDocument, Error> {
     use crate::decode;
-    regular_file(path).map_err(|m| err(path, m))?;
+    crate::decode::regular_file(path).map_err(|m| err(path, m))?;
     let bytes = std::fs::read(path).map_err(|e| err(path, format!("cannot read: {e}")))?;
     let (json_bytes, blob): (Vec<u8>, Option<Vec<u8>>) = if bytes.starts_with(b"glTF") {
         let glb = gltf::binary::Glb::from_slice(&bytes).map_err(|e| err(path, format!("is not a valid .glb: {e}")))?;
@@ -383,18 +383,6 @@ fn read_document(path: &Path) -> Result<ReadDocument, Error> {
         serde_json::from_value(for_gltf).map_err(|e| err(path, format!("is not valid glTF JSON: {e}")))?;
     let document = gltf::Document::from_json(root).map_err(|e| err(path, describe_gltf_error(e)))?;
     Ok((json, document, buffers, decoded))
-}
-
-/// Whether `path` is a regular file (or a link to one): a device, a FIFO or a folder would be read
-/// forever or not at all.
-pub fn regular_file(path: &Path) -> Result<(), String> {
-    let meta = std::fs::metadata(path).map_err(|e| format!("cannot read: {e}"))?;
-    if meta.is_file() {
-        Ok(())
-    } else {
-        let what = if meta.is_dir() { "a folder" } else { "not a regular file (a device or a FIFO)" };
-        Err(format!("is {what}; bake reads .gltf and .glb files"))
-    }
 }
 
 /// The bounds of what the instances' triangles use (zero without any).
