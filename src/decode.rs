@@ -103,8 +103,6 @@ pub fn load_buffers(json: &Value, base: &Path, mut blob: Option<Vec<u8>>) -> Res
                 std::fs::read(&file).map_err(|e| format!("cannot read buffer {i} ({rel}): {e}"))?
             }
             None if i == 0 && blob.is_some() => blob.take().unwrap_or_default(),
-            // A placeholder no view reads (glTF allows a buffer without data): nothing is read of it.
-            None if !read.contains(&i) => Vec::new(),
             None if fallback => {
                 // Only the decoded views' bytes will be read; the rest stays zero.
                 if declared > 1 << 31 {
@@ -112,9 +110,12 @@ pub fn load_buffers(json: &Value, base: &Path, mut blob: Option<Vec<u8>>) -> Res
                 }
                 vec![0; declared]
             }
+            // A placeholder no view reads (glTF allows a buffer without data): nothing is read of it.
+            None if !read.contains(&i) => Vec::new(),
             None => return Err(format!("buffer {i} has no data: no URI, and it is not a .glb's BIN chunk")),
         };
-        if bytes.len() < declared && read.contains(&i) {
+        let placeholder = b.get("uri").is_none() && bytes.is_empty() && !read.contains(&i);
+        if bytes.len() < declared && !placeholder {
             return Err(format!("buffer {i} holds {} bytes, fewer than its byteLength {declared}", bytes.len()));
         }
         out.push(bytes);
@@ -644,10 +645,14 @@ mod tests {
     }
 
     #[test]
-    fn a_buffer_without_data_is_an_error_unless_it_is_a_meshopt_fallback() {
-        let d = json!({"buffers": [{"byteLength": 8}]});
-        let e = load_buffers(&d, Path::new("."), None).unwrap_err();
+    fn a_buffer_without_data_is_an_error_where_a_view_is_read_unless_it_is_a_meshopt_fallback() {
+        // Read by an accessor's view: an error; read by nothing: a placeholder.
+        let read = json!({"buffers": [{"byteLength": 8}], "bufferViews": [{"buffer": 0, "byteLength": 8}],
+            "accessors": [{"bufferView": 0, "componentType": 5126, "count": 2, "type": "SCALAR"}]});
+        let e = load_buffers(&read, Path::new("."), None).unwrap_err();
         assert!(e.contains("buffer 0 has no data"), "{e}");
+        let d = json!({"buffers": [{"byteLength": 8}], "bufferViews": [{"buffer": 0, "byteLength": 8}]});
+        assert_eq!(load_buffers(&d, Path::new("."), None).unwrap(), vec![Vec::<u8>::new()]);
         let d = json!({"buffers": [{"byteLength": 8, "extensions": {"EXT_meshopt_compression": {"fallback": true}}}]});
         assert_eq!(load_buffers(&d, Path::new("."), None).unwrap(), vec![vec![0u8; 8]]);
         let d = json!({"buffers": [{"byteLength": 8, "uri": "data:application/octet-stream;base64,AAAA"}]});
