@@ -85,6 +85,45 @@ fn remap(v: &mut Value, map: &BTreeMap<u64, u64>) {
     }
 }
 
+/// The bytes of the views `view_used` keeps, packed 4-byte aligned (a meshopt view's compressed
+/// stream with it), and the views pointing into them.
+fn pack_views(root: &Value, view_used: &[bool], bin: &[u8]) -> (Vec<u8>, Vec<Value>) {
+    let mut packed = Vec::with_capacity(bin.len());
+    let mut views = Vec::new();
+    for (i, v) in root["bufferViews"].as_array().into_iter().flatten().enumerate() {
+        if !view_used[i] {
+            continue;
+        }
+        let off = v["byteOffset"].as_u64().unwrap_or(0) as usize;
+        let len = v["byteLength"].as_u64().unwrap_or(0) as usize;
+        while !packed.len().is_multiple_of(4) {
+            packed.push(0);
+        }
+        let mut nv = v.clone();
+        nv["byteOffset"] = json!(packed.len());
+        packed.extend_from_slice(bin.get(off..off + len).unwrap_or(&[]));
+        // A meshopt view keeps its compressed stream as well (in the one buffer, as the export
+        // merged it).
+        for name in crate::decode::MESHOPT {
+            if let Some(m) = nv.pointer_mut(&format!("/extensions/{name}")) {
+                let off = m["byteOffset"].as_u64().unwrap_or(0) as usize;
+                let len = m["byteLength"].as_u64().unwrap_or(0) as usize;
+                while !packed.len().is_multiple_of(4) {
+                    packed.push(0);
+                }
+                m["buffer"] = json!(0);
+                m["byteOffset"] = json!(packed.len());
+                packed.extend_from_slice(bin.get(off..off + len).unwrap_or(&[]));
+            }
+        }
+        views.push(nv);
+    }
+    while !packed.len().is_multiple_of(4) {
+        packed.push(0);
+    }
+    (packed, views)
+}
+
 /// Removes unreferenced accessors and buffer views and repacks `bin` (the document's only buffer).
 /// Returns the new buffer; the document is left unchanged when it uses an extension not followed.
 pub fn compact(root: &mut Value, bin: Vec<u8>) -> Vec<u8> {
@@ -129,40 +168,7 @@ pub fn compact(root: &mut Value, bin: Vec<u8>) -> Vec<u8> {
     let view_map: BTreeMap<u64, u64> =
         (0..n_views).filter(|&i| view_used[i]).enumerate().map(|(new, old)| (old as u64, new as u64)).collect();
 
-    // Pack the kept views' bytes.
-    let mut packed = Vec::with_capacity(bin.len());
-    let mut views = Vec::new();
-    for (i, v) in root["bufferViews"].as_array().into_iter().flatten().enumerate() {
-        if !view_used[i] {
-            continue;
-        }
-        let off = v["byteOffset"].as_u64().unwrap_or(0) as usize;
-        let len = v["byteLength"].as_u64().unwrap_or(0) as usize;
-        while !packed.len().is_multiple_of(4) {
-            packed.push(0);
-        }
-        let mut nv = v.clone();
-        nv["byteOffset"] = json!(packed.len());
-        packed.extend_from_slice(bin.get(off..off + len).unwrap_or(&[]));
-        // A meshopt view keeps its compressed stream as well (in the one buffer, as the export
-        // merged it).
-        for name in crate::decode::MESHOPT {
-            if let Some(m) = nv.pointer_mut(&format!("/extensions/{name}")) {
-                let off = m["byteOffset"].as_u64().unwrap_or(0) as usize;
-                let len = m["byteLength"].as_u64().unwrap_or(0) as usize;
-                while !packed.len().is_multiple_of(4) {
-                    packed.push(0);
-                }
-                m["buffer"] = json!(0);
-                m["byteOffset"] = json!(packed.len());
-                packed.extend_from_slice(bin.get(off..off + len).unwrap_or(&[]));
-            }
-        }
-        views.push(nv);
-    }
-    while !packed.len().is_multiple_of(4) {
-        packed.push(0);
-    }
+    let (packed, views) = pack_views(root, &view_used, &bin);
     let mut accessors = accessors;
     for a in &mut accessors {
         for p in ["/bufferView", "/sparse/indices/bufferView", "/sparse/values/bufferView"] {

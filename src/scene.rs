@@ -650,6 +650,23 @@ fn texture_ref(
 /// The largest side, in pixels, of a normal map decoded for the preview (larger ones are resized).
 const NORMAL_MAP_SIDE: u32 = 1024;
 
+/// A material's texture `info` (through its KHR_texture_transform) where `wanted`: a texture
+/// multiplied into a zero factor carries nothing and is not decoded.
+fn texture_info(
+    from: &Decoding,
+    store: &mut ImageStore,
+    info: Option<gltf::texture::Info>,
+    wanted: bool,
+    srgb: bool,
+) -> Result<Option<TextureRef>, Error> {
+    let Some(info) = info.filter(|_| wanted) else { return Ok(None) };
+    let (uv_from_texcoord, tex_coord) = match info.texture_transform() {
+        Some(t) => (texture_transform(t.offset(), t.rotation(), t.scale()), t.tex_coord().unwrap_or(info.tex_coord())),
+        None => (glam::Mat3::IDENTITY, info.tex_coord()),
+    };
+    texture_ref(from, store, info.texture(), (uv_from_texcoord, tex_coord), srgb, u32::MAX).map(Some)
+}
+
 fn load_material(
     path: &Path,
     base: &Path,
@@ -683,23 +700,7 @@ fn load_material(
         }
     }
     let from = Decoding { path, base, buffers, material: idx };
-    let tex = |store: &mut ImageStore,
-               info: Option<gltf::texture::Info>,
-               wanted: bool,
-               srgb: bool|
-     -> Result<Option<TextureRef>, Error> {
-        let Some(info) = info else { return Ok(None) };
-        if !wanted {
-            return Ok(None);
-        }
-        let (uv_from_texcoord, tex_coord) = match info.texture_transform() {
-            Some(t) => {
-                (texture_transform(t.offset(), t.rotation(), t.scale()), t.tex_coord().unwrap_or(info.tex_coord()))
-            }
-            None => (glam::Mat3::IDENTITY, info.tex_coord()),
-        };
-        texture_ref(&from, store, info.texture(), (uv_from_texcoord, tex_coord), srgb, u32::MAX).map(Some)
-    };
+    let tex = |store: &mut ImageStore, info, wanted, srgb| texture_info(&from, store, info, wanted, srgb);
     // The normal map only where the preview shades with a direction map (its KHR_texture_transform
     // is not read), at most NORMAL_MAP_SIDE pixels across: a preview picture is a few hundred
     // pixels wide, and a 2048² map would take 64 MiB as floats.
@@ -770,6 +771,36 @@ fn read_vec(buffers: &[Vec<u8>], acc: &gltf::Accessor, n: usize, what: &str) -> 
     Ok(raw.to_f32())
 }
 
+/// A primitive's indices as a triangle list: strips and fans expanded (every other strip
+/// triangle wound back as the spec says), points and lines none.
+fn triangle_list(mode: gltf::mesh::Mode, raw_indices: &[u32]) -> Vec<u32> {
+    use gltf::mesh::Mode;
+    match mode {
+        Mode::Triangles => raw_indices[..raw_indices.len() / 3 * 3].to_vec(),
+        Mode::TriangleStrip => {
+            let mut out = Vec::new();
+            for i in 2..raw_indices.len() {
+                let (a, b, c) = (raw_indices[i - 2], raw_indices[i - 1], raw_indices[i]);
+                // Every other strip triangle is wound backwards; the spec fixes the order like this.
+                if i % 2 == 0 {
+                    out.extend([a, b, c])
+                } else {
+                    out.extend([b, a, c])
+                }
+            }
+            out
+        }
+        Mode::TriangleFan => {
+            let mut out = Vec::new();
+            for i in 2..raw_indices.len() {
+                out.extend([raw_indices[i - 1], raw_indices[i], raw_indices[0]]);
+            }
+            out
+        }
+        _ => Vec::new(),
+    }
+}
+
 fn load_primitive(
     buffers: &[Vec<u8>],
     node: &gltf::Node,
@@ -828,31 +859,7 @@ fn load_primitive(
     if let Some(&bad) = raw_indices.iter().find(|&&i| i as usize >= count) {
         return Err(format!("index {bad} is out of range: the primitive has {count} vertices"));
     }
-    use gltf::mesh::Mode;
-    let indices = match prim.mode() {
-        Mode::Triangles => raw_indices[..raw_indices.len() / 3 * 3].to_vec(),
-        Mode::TriangleStrip => {
-            let mut out = Vec::new();
-            for i in 2..raw_indices.len() {
-                let (a, b, c) = (raw_indices[i - 2], raw_indices[i - 1], raw_indices[i]);
-                // Every other strip triangle is wound backwards; the spec fixes the order like this.
-                if i % 2 == 0 {
-                    out.extend([a, b, c])
-                } else {
-                    out.extend([b, a, c])
-                }
-            }
-            out
-        }
-        Mode::TriangleFan => {
-            let mut out = Vec::new();
-            for i in 2..raw_indices.len() {
-                out.extend([raw_indices[i - 1], raw_indices[i], raw_indices[0]]);
-            }
-            out
-        }
-        _ => Vec::new(),
-    };
+    let indices = triangle_list(prim.mode(), &raw_indices);
     // Each triangle starts at its lowest vertex index (winding kept): the same triangles give the
     // same bake whichever corner a file lists first (meshopt's index codec rotates them).
     let mut indices = indices;

@@ -297,6 +297,45 @@ fn floor_errors(graph: &Graph, floors: &BTreeMap<String, u32>) -> Vec<String> {
     errors
 }
 
+/// Functions of `code` (as [`code_of`] leaves it, lines kept) spanning `limit` lines or more, from
+/// their `fn` line to their closing brace: (first line, lines).
+fn long_functions(code: &str, limit: usize) -> Vec<(usize, usize)> {
+    let lines: Vec<&str> = code.lines().collect();
+    let mut long = Vec::new();
+    for (i, l) in lines.iter().enumerate() {
+        let t = l.trim_start();
+        let t = t
+            .strip_prefix("pub ")
+            .or_else(|| t.strip_prefix("pub(super) "))
+            .or_else(|| t.strip_prefix("pub(crate) "))
+            .unwrap_or(t);
+        let t = t.strip_prefix("async ").unwrap_or(t);
+        if !t.starts_with("fn ") {
+            continue;
+        }
+        let (mut depth, mut opened) = (0i32, false);
+        for (j, line) in lines.iter().enumerate().skip(i) {
+            for c in line.chars() {
+                match c {
+                    '{' => (depth, opened) = (depth + 1, true),
+                    '}' => depth -= 1,
+                    _ => {}
+                }
+            }
+            if !opened && line.trim_end().ends_with(';') {
+                break;
+            }
+            if opened && depth == 0 {
+                if j - i + 1 >= limit {
+                    long.push((i + 1, j - i + 1));
+                }
+                break;
+            }
+        }
+    }
+    long
+}
+
 fn src() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("src")
 }
@@ -317,6 +356,23 @@ fn no_module_imports_one_on_a_floor_above_its_own() {
     assert!(floors.len() > 20, "the floors table names {} modules", floors.len());
     let errors = floor_errors(&module_graph(&src()).unwrap(), &floors);
     assert!(errors.is_empty(), "{}", errors.join("\n"));
+}
+
+#[test]
+fn no_function_in_src_spans_a_hundred_lines_or_more() {
+    // clippy's too_many_lines counts code lines only; this counts every line, comments included.
+    let mut long = Vec::new();
+    for f in rust_files(&src()) {
+        let code = code_of(&std::fs::read_to_string(&f).unwrap());
+        for (line, n) in long_functions(&code, 100) {
+            long.push(format!("{}:{line}: {n} lines", f.strip_prefix(src()).unwrap_or(&f).display()));
+        }
+    }
+    assert!(long.is_empty(), "functions of 100 lines or more:\n{}", long.join("\n"));
+    // The measure itself: a 100-line function is found, a 99-line one is not.
+    let body = |n: usize| format!("fn f() {{\n{}}}\n", "    x();\n".repeat(n - 2));
+    assert_eq!(long_functions(&body(100), 100), [(1, 100)]);
+    assert!(long_functions(&body(99), 100).is_empty());
 }
 
 /// The checks above, on a crate written for them: each finds what it is there to find.

@@ -386,6 +386,17 @@ fn nothing_cast(caster: &Caster, with_sky: bool) -> Rows {
     }
 }
 
+/// The estimate of an earlier bake that interpolation may take instead of making its own: one of
+/// the same first lattice (`first`) and `patches` patches.
+fn reusable<'a>(
+    interpolate: Option<&Interpolate<'a>>,
+    first: Option<&[usize]>,
+    patches: usize,
+) -> Option<&'a Estimated> {
+    let (i, first) = (interpolate?, first?);
+    i.reuse.filter(|r| r.probe.len() == first.len() && r.pb.len() == patches)
+}
+
 /// [`compute`] for a bake split across machines: a shard casts its share of its round and stops
 /// (returning where); the merge casts nothing. An error says which round's rows are missing.
 pub fn compute_split(
@@ -404,11 +415,7 @@ pub fn compute_split(
     let sampling = !caster.emitters.targets.is_empty();
     // Interpolation's first lattice, and the estimate a bake of the same judged light made of it.
     let lattice = interpolate.map(|i| Refinement::new(texels, caster.unwrap, i.stride));
-    let np = texels.patch_area.len();
-    let reuse = match (interpolate, &lattice) {
-        (Some(i), Some((_, first))) => i.reuse.filter(|r| r.probe.len() == first.len() && r.pb.len() == np),
-        _ => None,
-    };
+    let reuse = reusable(interpolate, lattice.as_ref().map(|l| &l.1[..]), texels.patch_area.len());
     // The first bounce the estimate starts from (judged), unless the estimate is reused.
     let mut b0: Option<Vec<DVec3>> =
         interpolate.filter(|_| reuse.is_none()).map(|i| i.b0.iter().map(|b| b.as_dvec3()).collect());
@@ -417,40 +424,20 @@ pub fn compute_split(
         move |list: &[usize]| caster.memo.map_or(list.len(), |m| list.iter().filter(|&&e| !m.has(kind, e)).count())
     };
     let (emitters_held, hemicubes_held) = (held(Kind::Emitters), held(Kind::Hemicube));
-    // The rows to the sampled emitters are cast in the first round, beside the first hemicubes.
     let all: Vec<usize> = (0..n).collect();
-    let emitters_part = if sampling {
-        let mut r = Rounds { split, next: 0 };
-        Some(r.part(&all, &emitters_held)?)
-    } else {
-        None
-    };
-    match &emitters_part {
-        Some(Part::All) => emitter_pass(caster, budget, step, b0.as_mut(), &mut out, &all),
-        Some(Part::Share(r)) => emitter_pass(caster, budget, step, b0.as_mut(), &mut out, &all[r.clone()]),
-        None => {}
+    if sampling {
+        // The rows to the sampled emitters are cast in the first round, beside the first hemicubes.
+        let list = match (Rounds { split, next: 0 }).part(&all, &emitters_held)? {
+            Part::All => &all[..],
+            Part::Share(r) => &all[r],
+        };
+        emitter_pass(caster, budget, step, b0.as_mut(), &mut out, list);
     }
     // Rows the bake cache holds are read in place from its file, not copied.
     if let Some(m) = caster.memo {
         out.rows.share(m.files(Kind::Hemicube));
     }
-    let mut pass = HemicubePass {
-        rays: 0,
-        caster,
-        budget,
-        step,
-        interpolate,
-        // What the anchors' hemicubes gather first: by it they are judged until the estimate.
-        pb: b0.map(|b0| patch_means(texels, &b0)),
-        albedo: interpolate.map(|_| patch_albedo(texels)),
-        sampling,
-        with_sky,
-        full: false,
-        cast: 0,
-        probe: vec![0.0f64; if interpolate.is_some() { n } else { 0 }],
-        reflected: vec![0.0f64; if interpolate.is_some() { n } else { 0 }],
-        done,
-    };
+    let mut pass = HemicubePass::new(caster, budget, step, interpolate, b0, done);
     // Each round's list: all of it cast (or read), or a shard's share cast and the pass stopped.
     macro_rules! round {
         ($list:expr) => {{
@@ -479,8 +466,7 @@ pub fn compute_split(
                 probe: first.iter().map(|&e| pass.probe[e]).collect(),
                 pb: pass.pb.clone().unwrap_or_default(),
             });
-            // Dark texels beside bright ones are told apart by the scene's light level, not their own.
-            let level = first.iter().map(|&e| pass.probe[e]).sum::<f64>() / first.len().max(1) as f64;
+            let level = pass.light_level(&first);
             loop {
                 let next = refine.step(i, level, &pass.probe, &out.absorbed_unmapped);
                 if next.is_empty() {
@@ -698,7 +684,45 @@ struct HemicubePass<'a, 'c> {
     done: &'a (dyn Fn(u64) + Sync),
 }
 
+impl<'c, 'a> HemicubePass<'c, 'a> {
+    /// The pass over `caster`'s texels; `b0`, the first bounce interpolation's anchors are judged
+    /// by until the estimate.
+    fn new(
+        caster: &'c Caster<'a>,
+        budget: Option<usize>,
+        step: usize,
+        interpolate: Option<&'c Interpolate<'c>>,
+        b0: Option<Vec<DVec3>>,
+        done: &'c (dyn Fn(u64) + Sync),
+    ) -> Self {
+        let (texels, n) = (caster.texels, caster.texels.elements.len());
+        HemicubePass {
+            rays: 0,
+            caster,
+            budget,
+            step,
+            interpolate,
+            // What the anchors' hemicubes gather first: by it they are judged until the estimate.
+            pb: b0.map(|b0| patch_means(texels, &b0)),
+            albedo: interpolate.map(|_| patch_albedo(texels)),
+            sampling: !caster.emitters.targets.is_empty(),
+            with_sky: caster.settings.sky.is_some(),
+            full: false,
+            cast: 0,
+            probe: vec![0.0f64; if interpolate.is_some() { n } else { 0 }],
+            reflected: vec![0.0f64; if interpolate.is_some() { n } else { 0 }],
+            done,
+        }
+    }
+}
+
 impl HemicubePass<'_, '_> {
+    /// The mean estimated irradiance over the first lattice `first`: dark texels beside bright ones
+    /// are told apart by the scene's light level, not their own.
+    fn light_level(&self, first: &[usize]) -> f64 {
+        first.iter().map(|&e| self.probe[e]).sum::<f64>() / first.len().max(1) as f64
+    }
+
     /// The estimate interpolation judges texels by (see [`Interpolate`]): every patch's radiosity
     /// from the hemicubes cast so far (`cast`), `ESTIMATE_SWEEPS` sweeps of the
     /// system on their rows from a start where every patch receives the scene's mean irradiance
