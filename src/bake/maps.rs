@@ -33,7 +33,7 @@ impl Sources<'_, '_> {
     /// direct light and (if it holds the sky) the sky's, through the full solve's own steps.
     fn irradiance(&self, gs: &[crate::groups::Group], schedule: &[crate::solve::Step]) -> Vec<Vec<Vec3>> {
         let (scene, texels) = (self.scene, self.texels);
-        let bake = &self.light.modes.bake;
+        let bake = self.light.modes.bake();
         let lit: Vec<lights::Direct> = gs
             .iter()
             .map(|g| {

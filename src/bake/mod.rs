@@ -266,15 +266,14 @@ fn bake_stages(
     }
     let sources = sources(&rows);
     let maps = maps::maps(&sources, &solution, group_irradiance, &directions, &wanted.directions, settings);
-    let (solution_, wanted_) = (&solution, &wanted.directions);
+    let wanted = &wanted.directions;
     let inputs = summary::Inputs {
         run: &run,
         sources: &sources,
-        solution: solution_,
-        direct,
+        solution: &solution,
         maps: &maps,
         directions: &directions,
-        wanted: wanted_,
+        wanted,
         budget,
     };
     let measured = summary::Measured { cache: cached_rows, emitters, shadow_rays, clock };

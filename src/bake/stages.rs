@@ -117,11 +117,14 @@ pub(super) fn lighting(scene: &Scene, run: &Run, modes: LightModes) -> Result<Li
 pub(super) struct LightModes {
     /// Every light of the file, as placed.
     pub(super) all: Vec<lights::LightMode>,
-    /// Per light the stages see (`scene.lights` after those baked `none` left), its bake.
-    pub(super) bake: Vec<LightBake>,
 }
 
 impl LightModes {
+    /// Per light the stages see (`scene.lights` after those baked `none` left), its bake.
+    pub(super) fn bake(&self) -> Vec<LightBake> {
+        self.all.iter().map(|m| m.bake).filter(|b| *b != LightBake::None).collect()
+    }
+
     /// The lights that take a shadow-mask channel, in channel order.
     pub(super) fn shadowmask_lights<'a>(&self, scene: &'a Scene) -> Vec<&'a scene::PunctualLight> {
         let baked = self.all.iter().filter(|m| m.bake != LightBake::None);
@@ -130,7 +133,7 @@ impl LightModes {
 
     /// The lights whose direct light the lightmaps hold.
     pub(super) fn written(&self, scene: &Scene) -> Vec<scene::PunctualLight> {
-        scene.lights.iter().zip(&self.bake).filter(|(_, b)| **b == LightBake::All).map(|(l, _)| l.clone()).collect()
+        scene.lights.iter().zip(self.bake()).filter(|(_, b)| *b == LightBake::All).map(|(l, _)| l.clone()).collect()
     }
 }
 
@@ -141,8 +144,7 @@ pub(super) fn light_modes(mut scene: Scene, run: &Run) -> Result<(Scene, LightMo
         .map_err(|message| Error::Input { path: run.input.to_path_buf(), message })?;
     let mut kept = all.iter().map(|m| m.bake != LightBake::None);
     scene.lights.retain(|_| kept.next().unwrap_or(true));
-    let bake = all.iter().map(|m| m.bake).filter(|b| *b != LightBake::None).collect();
-    Ok((scene, LightModes { all, bake }))
+    Ok((scene, LightModes { all }))
 }
 
 /// Loads the scene, decoding normal maps where the preview shades with direction maps.
@@ -273,7 +275,7 @@ pub(super) fn direct_light(
     if !scene.lights.is_empty() {
         obs.stage("lights", 0);
     }
-    lights::direct_by_mode(&scene.lights, &light.modes.bake, texels, tracer, ff.offset)
+    lights::direct_by_mode(&scene.lights, &light.modes.bake(), texels, tracer, ff.offset)
 }
 
 /// Whether the hemicube gather runs: it carries light from emissive surfaces and the sky, and every

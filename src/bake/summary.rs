@@ -9,15 +9,12 @@ use crate::raster::Texels;
 use crate::report::{CacheReport, Counters, EmittersReport, MaterialReport, Report, RowsReport, SolverReport};
 use crate::settings::Settings;
 use crate::solve::Solution;
-use glam::Vec3;
 
 /// What the report is made of: the stages' output and what the bake decided.
 pub(super) struct Inputs<'a> {
     pub(super) run: &'a Run<'a>,
     pub(super) sources: &'a Sources<'a, 'a>,
     pub(super) solution: &'a Solution,
-    /// Direct light per element.
-    pub(super) direct: &'a [Vec3],
     pub(super) maps: &'a Maps,
     pub(super) directions: &'a Directions,
     /// Per scene material, whether it got a direction map.
@@ -52,7 +49,7 @@ pub(super) fn report(r: &Inputs, m: Measured) -> Report {
         solution: r.solution,
         lightmaps: &r.maps.lightmaps,
         light: r.sources.light,
-        direct: r.direct,
+        direct: &r.sources.lit.total,
         report_of: &report_of,
     };
     let audit = Audit::of(&inputs, &mut materials);
