@@ -41,8 +41,10 @@ use std::path::{Path, PathBuf};
 /// What a kept row means, beyond the settings: raised whenever the texels' sample points or the
 /// rows cast from them change for the same settings (a cache written before holds other rows and
 /// must miss). 2: partly buried texels probed on 8 × 8 points and sampled farthest from the
-/// buried ones; receivers near a sampled emitter take their texel's mean form factor.
-const METHOD: u32 = 2;
+/// buried ones; receivers near a sampled emitter take their texel's mean form factor. 3: emitter
+/// texels running through a surface clipped to their sample point's side of it; the near field's
+/// grid refined by the emitter's height; an emitter's partly buried texel probed on its surface.
+const METHOD: u32 = 3;
 
 /// The on-disk format; a cache of another format is rebuilt.
 pub const FORMAT: u32 = 2;

@@ -424,8 +424,83 @@ pub fn mark_visibility(
 /// an occluder or lie under a cover marked.
 pub fn prepare_for_gather(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer: &crate::trace::Tracer, offset: f32) {
     let corners_seen = relocate_buried(t, scene, unwrap, tracer, offset);
+    clip_emitter_pieces(t, scene, tracer, offset, &corners_seen);
     split_patches_by_visibility(t, tracer, offset);
     mark_visibility(t, scene, unwrap, tracer, offset, &corners_seen);
+}
+
+/// How many occluders' planes an emitter texel's pieces are clipped by at most
+/// ([`clip_emitter_pieces`]).
+const EMITTER_CLIPS: usize = 2;
+
+/// Emitter texels that run through a surface (the side of a lamp pressed half into a wall, a
+/// texel wider than the part of the side left in the room): each piece of surface the texel holds
+/// is clipped by the plane of what hides a corner of it from the sample point, keeping the sample
+/// point's side, and the element's area shrinks with its pieces. The texel then sends, and its
+/// receivers integrate ([`crate::formfactor`]'s emitter sampling), only the part its hemicube
+/// stands in. Without it the hemicube at the sample point sent the whole texel's light into the
+/// room (half of it onto the wall beside the lamp) while the wall's texels took the light of the
+/// part in the room only, and a panel pressed half into a wall lost 0.6 % of its light in the
+/// energy audit.
+fn clip_emitter_pieces(t: &mut Texels, scene: &Scene, tracer: &crate::trace::Tracer, offset: f32, seen: &[bool]) {
+    let elements = &t.elements;
+    let hider = |e: &Element, from: Vec3, poly: &[Vec3]| {
+        poly.iter().find_map(|&v| {
+            let d = v + e.face_normal * offset - from;
+            let len = d.length();
+            let hit = (len > 0.0).then(|| tracer.closest(from, d / len)).flatten()?;
+            (hit.t < len * (1.0 - 1e-4)).then_some(hit.tri)
+        })
+    };
+    let clipped: Vec<Option<(f32, f32)>> = t
+        .emitter_pieces
+        .par_iter_mut()
+        .map(|(ei, poly)| {
+            let e = &elements[*ei as usize];
+            if seen[*ei as usize] {
+                return None;
+            }
+            let from = e.position + e.face_normal * offset;
+            let before = polygon_area(poly);
+            for _ in 0..EMITTER_CLIPS {
+                let Some(tri) = hider(e, from, poly) else {
+                    break;
+                };
+                let r = tracer.tris[tri as usize];
+                let n = tracer.face_normals[tri as usize];
+                let on = scene.instances[r.instance as usize].triangle(r.triangle as usize)[0];
+                let side = (from - on).dot(n);
+                if side.abs() <= offset * 1e-3 {
+                    break;
+                }
+                *poly = crate::texel::clip(poly, |p| (p - on).dot(n) * side.signum());
+            }
+            Some((before, polygon_area(poly)))
+        })
+        .collect();
+    let mut kept: HashMap<u32, (f32, f32)> = HashMap::new();
+    for ((ei, _), c) in t.emitter_pieces.iter().zip(clipped) {
+        if let Some((before, after)) = c {
+            let k = kept.entry(*ei).or_default();
+            k.0 += before;
+            k.1 += after;
+        }
+    }
+    for (ei, (before, after)) in kept {
+        if before > 0.0 && after < before {
+            t.elements[ei as usize].area *= after / before;
+        }
+    }
+    t.emitter_pieces.retain(|(_, poly)| poly.len() >= 3);
+}
+
+/// The area of a planar world-space polygon.
+fn polygon_area(poly: &[Vec3]) -> f32 {
+    let mut n = Vec3::ZERO;
+    for i in 0..poly.len() {
+        n += poly[i].cross(poly[(i + 1) % poly.len()]);
+    }
+    0.5 * n.length()
 }
 
 /// Rays of the burial probe: the face normal and eight directions 60° from it.
@@ -476,17 +551,17 @@ fn burial(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> Option<u32> {
 /// 3.4 s.
 const VISIBILITY_GRID: [usize; 2] = [4, 8];
 
-/// Element `e`'s texel seen up close: the points of a 4 × 4 grid over the texel on its triangle
-/// (barycentric coordinates clamped onto it) that are not buried (lifted by `offset`,
+/// Element `e`'s texel seen up close: the points of a `g` × `g` grid over the texel on its
+/// triangle (barycentric coordinates clamped onto it) that are not buried (lifted by `offset`,
 /// [`is_buried`]), nearest the texel's centre first. Where a receiver's
 /// form factor changes within its texel (a lamp slab's side a texel away), the mean over these
 /// points is the texel's, where its sample point alone is not ([`crate::formfactor`]'s near field).
 pub fn texel_close_up(
     e: &Element,
-    scene: &Scene,
-    unwrap: &Unwrap,
+    (scene, unwrap): (&Scene, &Unwrap),
     tracer: &crate::trace::Tracer,
     offset: f32,
+    g: usize,
 ) -> Vec<Vec3> {
     let atlas = &unwrap.atlases[e.atlas as usize];
     let size = Vec2::new(atlas.width as f32, atlas.height as f32);
@@ -497,7 +572,31 @@ pub fn texel_close_up(
         let b = barycentric(px, q);
         corners[0] * b.x + corners[1] * b.y + corners[2] * b.z
     };
-    probe_grid(e, 4, &at, &|p| burial(tracer, p + e.face_normal * offset, e.face_normal)).0
+    probe_grid(e, g, &|q| Some(at(q)), &|p| burial(tracer, p + e.face_normal * offset, e.face_normal)).0
+}
+
+/// The pieces of `pieces` (sorted by element) that element `e`'s texel holds.
+fn emitter_pieces_of(pieces: &[(u32, Vec<Vec3>)], e: usize) -> &[(u32, Vec<Vec3>)] {
+    let lo = pieces.partition_point(|(k, _)| (*k as usize) < e);
+    let hi = pieces.partition_point(|(k, _)| (*k as usize) <= e);
+    &pieces[lo..hi]
+}
+
+/// Whether `p`, projected onto the plane of the convex world-space polygon `piece`, lies inside it
+/// (its edges included).
+fn in_piece(piece: &[Vec3], p: Vec3) -> bool {
+    if piece.len() < 3 {
+        return false;
+    }
+    let mut n = Vec3::ZERO;
+    for i in 0..piece.len() {
+        n += piece[i].cross(piece[(i + 1) % piece.len()]);
+    }
+    let scale = (piece[1] - piece[0]).length_squared().max((piece[2] - piece[0]).length_squared());
+    (0..piece.len()).all(|i| {
+        let (a, b) = (piece[i], piece[(i + 1) % piece.len()]);
+        (b - a).cross(p - a).dot(n) >= -1e-4 * scale * n.length()
+    })
 }
 
 /// The world length of a texel's side on element `e`'s triangle: the square root of the world
@@ -574,7 +673,16 @@ fn relocate_buried(
                 let r = tracer.tris[tri as usize];
                 scene.materials[scene.instances[r.instance as usize].material].emission.max_element() > 0.0
             };
-            let probe = |g| probe_grid(e, g, &at, &|p| burial(tracer, p + e.face_normal * offset, e.face_normal));
+            // An emitter's texel probes only its points on the surface it holds: a lamp's 2 cm
+            // side in a 6 cm texel half pressed into a wall otherwise counts the texel's points
+            // beyond the side (in the wall or in the room) in its open share.
+            let held = emitter_pieces_of(&t.emitter_pieces, i);
+            let on_surface = |q: Vec2| {
+                let p = at(q);
+                (held.is_empty() || held.iter().any(|(_, piece)| in_piece(piece, p))).then_some(p)
+            };
+            let probe =
+                |g| probe_grid(e, g, &on_surface, &|p| burial(tracer, p + e.face_normal * offset, e.face_normal));
             let (mut open, mut shut, by) = probe(VISIBILITY_GRID[0]);
             if !open.is_empty() && by.iter().any(|&t| emissive(t)) {
                 (open, shut, _) = probe(VISIBILITY_GRID[1]);
@@ -602,13 +710,14 @@ fn relocate_buried(
     corners_seen
 }
 
-/// Element `e`'s texel probed on `g` × `g` points mapped by `at` (texel space → world), nearest
-/// the texel's centre first: the open points, the buried ones, and what buried them (`buried`
-/// gives the triangle whose back face a buried point's probe met, `None` for an open point).
+/// Element `e`'s texel probed on `g` × `g` points mapped by `at` (texel space → world; `None`
+/// for a point off the surface the texel holds, which is skipped), nearest the texel's centre
+/// first: the open points, the buried ones, and what buried them (`buried` gives the triangle
+/// whose back face a buried point's probe met, `None` for an open point).
 fn probe_grid(
     e: &Element,
     g: usize,
-    at: &dyn Fn(Vec2) -> Vec3,
+    at: &dyn Fn(Vec2) -> Option<Vec3>,
     buried: &dyn Fn(Vec3) -> Option<u32>,
 ) -> (Vec<Vec3>, Vec<Vec3>, Vec<u32>) {
     let centre = Vec2::new(e.x as f32 + 0.5, e.y as f32 + 0.5);
@@ -621,7 +730,9 @@ fn probe_grid(
     grid.sort_by(|a, b| a.distance_squared(centre).total_cmp(&b.distance_squared(centre)));
     let (mut open, mut shut, mut by) = (Vec::new(), Vec::new(), Vec::new());
     for q in grid {
-        let p = at(q);
+        let Some(p) = at(q) else {
+            continue;
+        };
         match buried(p) {
             Some(t) => {
                 shut.push(p);

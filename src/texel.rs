@@ -6,8 +6,12 @@ use glam::{Vec2, Vec3};
 /// Overlaps smaller than this fraction of a texel are numerical noise from shared edges.
 const MIN_OVERLAP: f32 = 1e-6;
 
-fn clip(poly: &[Vec2], keep: impl Fn(Vec2) -> f32) -> Vec<Vec2> {
-    // Sutherland–Hodgman against one half-plane given by a signed distance (≥ 0 inside).
+/// `poly` clipped to the half-space where `keep` (a signed distance) is ≥ 0: Sutherland–Hodgman
+/// against one plane, in texel space or in the world.
+pub fn clip<T>(poly: &[T], keep: impl Fn(T) -> f32) -> Vec<T>
+where
+    T: Copy + std::ops::Add<Output = T> + std::ops::Sub<Output = T> + std::ops::Mul<f32, Output = T>,
+{
     let mut out = Vec::with_capacity(poly.len() + 2);
     for i in 0..poly.len() {
         let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);

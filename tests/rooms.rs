@@ -77,20 +77,42 @@ fn a_lamp_slab_flush_against_a_ceiling_keeps_the_audit_within_half_a_percent() {
     assert!(e.shading_normals.is_none(), "face normals only: {:?}", e.shading_normals);
 }
 
-#[test]
-fn a_glowing_panel_on_a_wall_keeps_the_audit_within_half_a_percent() {
-    let dir = tempfile::tempdir().unwrap();
+/// The flat room lit only by a glowing 0.02 × 0.6 × 1.2 m panel (emission 4) whose back lies at
+/// x = `back` (0: on the x = 0 wall; negative: pressed into it).
+fn panel_room(dir: &std::path::Path, back: f32) -> Baked {
     let mut sb = SceneBuilder::default();
     let wall = sb.material(Mat::diffuse(0.7));
     let panel = sb.material(Mat::emitter(4.0, 0.8));
     for f in room_faces() {
         sb.quad(f, wall, 1);
     }
-    // 2 cm deep, its back on the x = 0 wall.
-    sb.cube(Vec3::new(0.0, 1.0, 1.4), Vec3::new(0.02, 1.6, 2.6), panel, false, 1);
-    let path = sb.write(dir.path(), "panel.gltf");
-    let b = bake_in_memory(&path, &Settings::default()).unwrap();
+    sb.cube(Vec3::new(back, 1.0, 1.4), Vec3::new(back + 0.02, 1.6, 2.6), panel, false, 1);
+    let path = sb.write(dir, "panel.gltf");
+    bake_in_memory(&path, &Settings::default()).unwrap()
+}
+
+#[test]
+fn a_glowing_panel_on_a_wall_keeps_the_audit_within_half_a_percent() {
+    let dir = tempfile::tempdir().unwrap();
+    let b = panel_room(dir.path(), 0.0);
     assert!(b.report.energy.balance_error < 0.005, "balance {}", b.report.energy.balance_error);
+}
+
+#[test]
+fn a_panel_pressed_half_into_a_wall_sends_only_from_its_part_in_the_room_and_balances() {
+    let dir = tempfile::tempdir().unwrap();
+    let b = panel_room(dir.path(), -0.01);
+    let e = &b.report.energy;
+    // Its 2 cm sides' texels run through the wall's plane. Before their pieces were clipped to
+    // their sample point's side of it, their hemicubes sent the whole texel's light into the room
+    // while the wall's texels took the light of the part in the room: 0.73 %.
+    assert!(e.balance_error < 0.005, "balance {}", e.balance_error);
+    // What it emits: front and back whole (the back shines into the void behind the wall), and
+    // of its sides the half on each texel's sample point's side of the wall, the room's half or
+    // the void's: π·L·(0.72 + 0.72 + 0.036) m² with L = 4 in each channel.
+    let exact = std::f64::consts::PI * 4.0 * (0.72 + 0.72 + 0.036) * 3.0;
+    let emitted: f64 = e.emitted.iter().sum();
+    assert!((emitted / exact - 1.0).abs() < 0.01, "emitted {emitted} against {exact}");
 }
 
 #[test]

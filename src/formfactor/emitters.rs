@@ -64,6 +64,33 @@ pub fn point_to_polygon(p: Vec3, n: Vec3, polygon: &[Vec3]) -> f64 {
 /// 0.5 % past four sides.
 pub const NEAR_FIELD_TEXELS: f32 = 4.0;
 
+/// The close-up grids of the near field, finest first: (the height above the receiver's plane, in
+/// its texel sides, under which an emitter texel calls for the grid; the grid's side in points).
+/// The form factor to a piece standing `h` above the receiver's plane falls off over a length
+/// `h` across the texel, and a grid's midpoints miss the peak at the piece's foot: the side of a
+/// lamp pressed into a wall, standing 1 cm proud of it beside 6.5 cm texels, gave the straddling
+/// wall texels 56 % of their mean on 4 × 4 points (the midpoint rule over a whole texel: 85 % at
+/// h = 0.15 sides, 96 % on 8 × 8, 99 % on 16 × 16; 96 % at h = 0.3 on 4 × 4, 99 % on 8 × 8; over
+/// 99 % on 4 × 4 from h = 0.8). A piece standing half a side or more keeps the 4 × 4 grid.
+pub const CLOSE_UP_GRIDS: [(f32, usize); 3] = [(0.2, 16), (0.5, 8), (f32::INFINITY, 4)];
+
+/// Which of [`CLOSE_UP_GRIDS`] receiver `el` (texel side `side`) takes for an emitter texel of
+/// these pieces: by the height of their highest corner above its plane (the coarsest for one
+/// wholly on or under it).
+fn close_up_grid(el: &Element, pieces: &[(u32, Vec<Vec3>)], side: f32) -> usize {
+    let h = pieces
+        .iter()
+        .flat_map(|(_, q)| q.iter())
+        .map(|&v| (v - el.position).dot(el.face_normal))
+        .fold(0.0f32, f32::max);
+    let coarsest = CLOSE_UP_GRIDS.len() - 1;
+    if h <= 1e-4 * side {
+        // Wholly on or under its plane: the receiver's points see none of it.
+        return coarsest;
+    }
+    CLOSE_UP_GRIDS.iter().position(|&(below, _)| h < below * side).unwrap_or(coarsest)
+}
+
 /// The mean over `points` (with normal `n`) of Lambert's formula to the pieces of an emitter
 /// texel of normal `m`, piece by piece over the points off its plane by more than `eps`: a point
 /// behind a piece sees none of it, and a point on its very plane (a grid point on the plane of a
@@ -209,9 +236,10 @@ impl Caster<'_> {
         let origin = el.position + el.face_normal * s.offset;
         let side = crate::raster::texel_side(el, self.scene, self.unwrap);
         let near = NEAR_FIELD_TEXELS * side;
-        // The receiver's texel up close, once some target is near (see [`NEAR_FIELD_TEXELS`]);
-        // empty where every point of it is buried (it keeps its sample point and the gates below).
-        let mut close_up: Option<Vec<Vec3>> = None;
+        // The receiver's texel up close on each grid of [`CLOSE_UP_GRIDS`], once some target is
+        // near (see [`NEAR_FIELD_TEXELS`]); empty where every point of it is buried (it keeps its
+        // sample point and the gates below).
+        let mut close_ups: [Option<Vec<Vec3>>; CLOSE_UP_GRIDS.len()] = Default::default();
         let mut rays = 0;
         for t in &self.emitters.targets {
             let d = t.position + t.normal * s.offset - origin;
@@ -222,11 +250,16 @@ impl Caster<'_> {
             let r = r2.sqrt();
             let dir = d / r;
             let pieces = &texels.emitter_pieces[t.pieces.start as usize..t.pieces.end as usize];
-            let is_near = r < near
-                && !pieces.is_empty()
-                && !close_up
-                    .get_or_insert_with(|| crate::raster::texel_close_up(el, self.scene, self.unwrap, tracer, s.offset))
-                    .is_empty();
+            let close_up = (r < near && !pieces.is_empty()).then(|| {
+                let k = close_up_grid(el, pieces, side);
+                close_ups[k]
+                    .get_or_insert_with(|| {
+                        let view = (self.scene, self.unwrap);
+                        crate::raster::texel_close_up(el, view, tracer, s.offset, CLOSE_UP_GRIDS[k].1)
+                    })
+                    .as_slice()
+            });
+            let is_near = close_up.is_some_and(|c| !c.is_empty());
             let (cos_i, cos_j) = (el.normal.dot(dir), -t.normal.dot(dir));
             // Up close the texel's own points decide what it sees of the target, not the
             // direction between the two sample points (a point on the plane of a slab's side
@@ -235,7 +268,7 @@ impl Caster<'_> {
                 continue;
             }
             let f = if is_near {
-                near_field(close_up.as_deref().unwrap_or_default(), el.normal, (t.normal, 1e-4 * side), pieces)
+                near_field(close_up.unwrap_or_default(), el.normal, (t.normal, 1e-4 * side), pieces)
             } else if pieces.is_empty() {
                 // The disc approximation, bounded where r → 0.
                 t.area as f64 * cos_i as f64 * cos_j as f64 / (std::f64::consts::PI * r2 as f64 + t.area as f64)
