@@ -813,7 +813,14 @@ fn squeezed_visibility(
 /// radiosity into what the dark side gathers (light leaking through the wall).
 ///
 /// Each element joins the first group whose first element it sees along the segment between their
-/// sample points (lifted by `offset` along their face normals); at most one ray per group.
+/// sample points (lifted by `offset` along their face normals); at most one ray per group. Nor
+/// does a patch span the edge of something standing over it nearer than the patch is wide (a
+/// panel hung 3 cm in front of a wall): the elements whose normal ray meets a surface within the
+/// patch's width group apart from the rest, one ray each. The segment between two points of the
+/// wall runs under the panel, but the wall behind it holds the light bouncing between the two
+/// (there 2.3 times the panel's back's own), and a patch averaging it with the wall beside sent
+/// the panel's back too little of it and the room too much: 1.06 % in the energy audit, 0.41 %
+/// once apart.
 pub fn split_patches_by_visibility(t: &mut Texels, tracer: &crate::trace::Tracer, offset: f32) {
     use rayon::prelude::*;
     let n = t.patch_area.len();
@@ -821,11 +828,17 @@ pub fn split_patches_by_visibility(t: &mut Texels, tracer: &crate::trace::Tracer
         .into_par_iter()
         .map(|p| {
             let members = &t.patch_elements[t.patch_start[p] as usize..t.patch_start[p + 1] as usize];
-            let mut groups: Vec<Vec<u32>> = Vec::new();
+            let extent = t.patch_area[p].sqrt();
+            let covered = |el: &Element| {
+                let a = el.position + el.face_normal * offset;
+                tracer.closest(a, el.face_normal).is_some_and(|h| h.t < extent)
+            };
+            let mut groups: Vec<(bool, Vec<u32>)> = Vec::new();
             for &e in members {
                 let el = &t.elements[e as usize];
                 let a = el.position + el.face_normal * offset;
-                let joined = groups.iter_mut().find(|g| {
+                let under = members.len() > 1 && covered(el);
+                let joined = groups.iter_mut().filter(|(u, _)| *u == under).map(|(_, g)| g).find(|g| {
                     let r = &t.elements[g[0] as usize];
                     let b = r.position + r.face_normal * offset;
                     let d = b - a;
@@ -834,10 +847,10 @@ pub fn split_patches_by_visibility(t: &mut Texels, tracer: &crate::trace::Tracer
                 });
                 match joined {
                     Some(g) => g.push(e),
-                    None => groups.push(vec![e]),
+                    None => groups.push((under, vec![e])),
                 }
             }
-            groups
+            groups.into_iter().map(|(_, g)| g).collect::<Vec<_>>()
         })
         .collect();
     t.patch_area.clear();

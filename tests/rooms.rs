@@ -99,6 +99,16 @@ fn a_glowing_panel_on_a_wall_keeps_the_audit_within_half_a_percent() {
 }
 
 #[test]
+fn a_panel_hung_a_little_in_front_of_a_wall_keeps_the_audit_within_half_a_percent() {
+    let dir = tempfile::tempdir().unwrap();
+    let b = panel_room(dir.path(), 0.03);
+    // The wall behind the panel holds the light bouncing in the 3 cm between them. Before its
+    // texels formed patches apart from the wall beside the panel, those patches averaged the two
+    // and the audit was off by 1.06 %.
+    assert!(b.report.energy.balance_error < 0.005, "balance {}", b.report.energy.balance_error);
+}
+
+#[test]
 fn a_panel_pressed_half_into_a_wall_sends_only_from_its_part_in_the_room_and_balances() {
     let dir = tempfile::tempdir().unwrap();
     let b = panel_room(dir.path(), -0.01);

@@ -350,17 +350,20 @@ fn large(root: &Path) {
 }
 
 /// The rooms of tools/make_room.py (a slab flush under a ceiling, smooth-shaded and flat; a panel on
-/// a wall; the flush room with both; the glass-lit chapel; the house lit from within) and the
+/// a wall, half pressed into it, 3 cm and 1 mm off it; the flush room with both; the glass-lit chapel; the house lit from within) and the
 /// level of tools/make_level.py as one mesh of 60 k triangles without materials (under --sky 1), at
 /// the default preset: audit, what shading normals add, peak, the unwrap's peak and share.
 fn rooms(root: &Path) {
     let exe = bake_exe();
     let out = std::env::temp_dir().join(format!("bake-bench-rooms-{}", std::process::id()));
     std::fs::create_dir_all(&out).expect("temporary folder");
-    let cases: [(&str, &str, &[&str], &[&str]); 8] = [
+    let cases: [(&str, &str, &[&str], &[&str]); 11] = [
         ("smooth", "make_room.py", &["smooth"], &[]),
         ("flat", "make_room.py", &["smooth", "--flat"], &[]),
         ("panel", "make_room.py", &["panel"], &[]),
+        ("panel half in the wall", "make_room.py", &["panel", "--gap", "-0.01"], &[]),
+        ("panel 3 cm off the wall", "make_room.py", &["panel", "--gap", "0.03"], &[]),
+        ("panel 1 mm off the wall", "make_room.py", &["panel", "--gap", "0.001"], &[]),
         ("flush", "make_room.py", &["flush"], &[]),
         ("chapel", "make_room.py", &["chapel"], &[]),
         ("house", "make_room.py", &["house"], &[]),
