@@ -44,8 +44,9 @@ use std::path::{Path, PathBuf};
 /// buried ones; receivers near a sampled emitter take their texel's mean form factor. 3: emitter
 /// texels running through a surface clipped to their sample point's side of it; the near field's
 /// grid refined by the emitter's height; an emitter's partly buried texel probed on its surface.
-/// 4: elements under a surface nearer than their patch is wide form patches apart.
-const METHOD: u32 = 4;
+/// 4: elements under a surface nearer than their patch is wide form patches apart. 5: texels that a
+/// facing surface nearer than an eighth of their side touches are covered, or sample beside it.
+const METHOD: u32 = 5;
 
 /// The on-disk format; a cache of another format is rebuilt.
 pub const FORMAT: u32 = 2;

@@ -48,6 +48,11 @@ pub struct Element {
     /// lying on a floor): light arriving there lands on the cover, so this element absorbs nothing
     /// in the energy audit and sends nothing.
     pub hidden: bool,
+    /// Whether a facing surface touches every point of the texel ([`CONTACT_SHARE`]): it is then
+    /// hidden too, and the lightmap fills it from its neighbours as it does a texel inside
+    /// geometry (the light in a gap it cannot resolve is no light a viewer sees).
+    #[serde(default)]
+    pub touching: bool,
 }
 
 /// All elements and patches of a scene.
@@ -73,6 +78,9 @@ pub struct Texels {
     /// Elements whose sample point lay inside geometry and was moved to a visible part of their
     /// texel (see [`prepare_for_gather`]).
     pub relocated: u32,
+    /// Elements that a facing surface touches at every point ([`CONTACT_SHARE`]), marked hidden.
+    #[serde(default)]
+    pub touching: u32,
     /// For the elements of squeezed charts (point charts and strips), sorted by
     /// element: the faces their texel holds, each with its share of the area and the centroid of
     /// that share, which the burial probe tests one by one (a point of the texel off its centre
@@ -341,6 +349,7 @@ fn element_of(scene: &Scene, unwrap: &Unwrap, ai: usize, cl: &Claim, x: u32, y: 
         patch: 0,
         straddles: false,
         hidden: false,
+        touching: false,
     };
     (el, surface.transmittance, Sample { instance: cl.instance, triangle: cl.triangle, bary })
 }
@@ -373,8 +382,7 @@ fn straddles(
 /// not straddle, and their corners are not cast again.
 pub fn mark_visibility(
     t: &mut Texels,
-    scene: &Scene,
-    unwrap: &Unwrap,
+    (scene, unwrap): (&Scene, &Unwrap),
     tracer: &crate::trace::Tracer,
     offset: f32,
     corners_seen: &[bool],
@@ -410,7 +418,7 @@ pub fn mark_visibility(
                 None => false,
             };
             let seen = corners_seen[i];
-            (!seen && straddles(e, px, corners, from, tracer, offset), hidden)
+            (!seen && straddles(e, px, corners, from, tracer, offset), hidden || e.touching)
         })
         .collect();
     for (e, (s, h)) in t.elements.iter_mut().zip(flags) {
@@ -426,7 +434,7 @@ pub fn prepare_for_gather(t: &mut Texels, scene: &Scene, unwrap: &Unwrap, tracer
     let corners_seen = relocate_buried(t, scene, unwrap, tracer, offset);
     clip_emitter_pieces(t, scene, tracer, offset, &corners_seen);
     split_patches_by_visibility(t, tracer, offset);
-    mark_visibility(t, scene, unwrap, tracer, offset, &corners_seen);
+    mark_visibility(t, (scene, unwrap), tracer, offset, &corners_seen);
 }
 
 /// How many occluders' planes an emitter texel's pieces are clipped by at most
@@ -510,11 +518,13 @@ const PROBE_RAYS: usize = 9;
 /// floor, inside a block standing on it): more than half of the probe's rays meet a back face
 /// first. The rays stop as soon as the majority is known.
 pub fn is_buried(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> bool {
-    burial(tracer, p, n).is_some()
+    burial(tracer, p, n, 0.0).is_some()
 }
 
-/// [`is_buried`], and the triangle whose back face the first buried ray met (`None`: not buried).
-fn burial(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> Option<u32> {
+/// [`is_buried`], and the triangle whose back face the first buried ray met (`None`: not buried);
+/// a ray meeting a face turned towards `n` nearer than `contact` along `n` counts as buried too
+/// (see [`CONTACT_SHARE`]).
+fn burial(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3, contact: f32) -> Option<u32> {
     let (t1, t2) = n.any_orthonormal_pair();
     let (s, c) = (60f32.to_radians().sin(), 60f32.to_radians().cos());
     let half = PROBE_RAYS / 2;
@@ -527,7 +537,10 @@ fn burial(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3) -> Option<u32> {
             (n * c + (t1 * a.cos() + t2 * a.sin()) * s).normalize()
         };
         match tracer.closest(p, d) {
-            Some(h) if tracer.face_normals[h.tri as usize].dot(d) >= 0.0 => {
+            Some(h)
+                if tracer.face_normals[h.tri as usize].dot(d) >= 0.0
+                    || (h.t * d.dot(n) < contact && tracer.face_normals[h.tri as usize].dot(n) < -0.5) =>
+            {
                 back += 1;
                 first = first.min(h.tri);
             }
@@ -572,7 +585,7 @@ pub fn texel_close_up(
         let b = barycentric(px, q);
         corners[0] * b.x + corners[1] * b.y + corners[2] * b.z
     };
-    probe_grid(e, g, &|q| Some(at(q)), &|p| burial(tracer, p + e.face_normal * offset, e.face_normal)).0
+    probe_grid(e, g, &|q| Some(at(q)), &|p| burial(tracer, p + e.face_normal * offset, e.face_normal, 0.0)).0
 }
 
 /// The pieces of `pieces` (sorted by element) that element `e`'s texel holds.
@@ -640,64 +653,22 @@ fn relocate_buried(
 ) -> Vec<bool> {
     use rayon::prelude::*;
     let pieces = &t.squeezed_pieces;
-    let moved: Vec<(Option<Moved>, bool)> = t
-        .elements
-        .par_iter()
-        .enumerate()
-        .map(|(i, e)| {
+    let looks: Vec<Look> = (0..t.elements.len())
+        .into_par_iter()
+        .map(|i| {
             let lo = pieces.partition_point(|(k, _)| (*k as usize) < i);
             let hi = pieces.partition_point(|(k, _)| (*k as usize) <= i);
             if lo < hi {
-                return (squeezed_visibility(e, &pieces[lo..hi], scene, tracer, offset), false);
+                let moved = squeezed_visibility(&t.elements[i], &pieces[lo..hi], scene, tracer, offset);
+                return Look { moved, ..Look::default() };
             }
-            let inst = &scene.instances[e.instance as usize];
-            let atlas = &unwrap.atlases[e.atlas as usize];
-            let size = Vec2::new(atlas.width as f32, atlas.height as f32);
-            let tri = e.triangle as usize;
-            let px = unwrap.uvs[e.instance as usize].corners(tri).map(|c| c * size);
-            let corners = inst.triangle(tri);
-            // The texel's points on the plane of the element's triangle (exact on a flat chart,
-            // within a texel of the surface on a curved one).
-            let at = |q: Vec2| {
-                let b = barycentric_unclamped(px, q).unwrap_or(Vec3::splat(1.0 / 3.0));
-                corners[0] * b.x + corners[1] * b.y + corners[2] * b.z
-            };
-            let from = e.position + e.face_normal * offset;
-            let buried = is_buried(tracer, from, e.face_normal);
-            // The corner test of [`mark_visibility`], which then need not cast it again.
-            let straddles = !buried && straddles(e, px, corners, from, tracer, offset);
-            if !buried && !straddles {
-                return (None, true);
-            }
-            let emissive = |tri: u32| {
-                let r = tracer.tris[tri as usize];
-                scene.materials[scene.instances[r.instance as usize].material].emission.max_element() > 0.0
-            };
-            // An emitter's texel probes only its points on the surface it holds: a lamp's 2 cm
-            // side in a 6 cm texel half pressed into a wall otherwise counts the texel's points
-            // beyond the side (in the wall or in the room) in its open share.
-            let held = emitter_pieces_of(&t.emitter_pieces, i);
-            let on_surface = |q: Vec2| {
-                let p = at(q);
-                (held.is_empty() || held.iter().any(|(_, piece)| in_piece(piece, p))).then_some(p)
-            };
-            let probe =
-                |g| probe_grid(e, g, &on_surface, &|p| burial(tracer, p + e.face_normal * offset, e.face_normal));
-            let (mut open, mut shut, by) = probe(VISIBILITY_GRID[0]);
-            if !open.is_empty() && by.iter().any(|&t| emissive(t)) {
-                (open, shut, _) = probe(VISIBILITY_GRID[1]);
-            }
-            if open.is_empty() {
-                return (None, false);
-            }
-            let visible = open.len() as f32 / (open.len() + shut.len()) as f32;
-            let position = if buried || visible < 1.0 { deepest_open(&open, &shut) } else { e.position };
-            ((buried || visible < 1.0).then_some(Moved { position, visible, onto: None }), false)
+            look_closely(t, i, (scene, unwrap), tracer, offset)
         })
         .collect();
-    let (moved, corners_seen): (Vec<Option<Moved>>, Vec<bool>) = moved.into_iter().unzip();
-    for (e, m) in t.elements.iter_mut().zip(moved) {
-        if let Some(m) = m {
+    let mut corners_seen = Vec::with_capacity(looks.len());
+    t.touching = 0;
+    for (e, look) in t.elements.iter_mut().zip(looks) {
+        if let Some(m) = look.moved {
             e.position = m.position;
             e.area *= m.visible;
             if let Some((instance, triangle, n)) = m.onto {
@@ -705,9 +676,115 @@ fn relocate_buried(
             }
             t.relocated += 1;
         }
+        corners_seen.push(look.corners_seen);
+        e.touching = look.touching;
+        t.touching += look.touching as u32;
     }
     // Patch areas are summed again from their elements' by the split that follows.
     corners_seen
+}
+
+/// A surface facing a texel nearer than this share of the texel's side touches it. The gap
+/// between them holds light bouncing to and fro (behind a panel hung 1 mm off a wall, 2.3 times
+/// what the panel's back emits) that the lightmap cannot resolve, and the texels its edge crosses
+/// stood for their whole texel from one side of it: the panel 1 mm off the wall was 2.8 % off in
+/// the energy audit, 3 mm off 2.6 %, 1 cm off (a sixth of a texel) 0.4 %. Touching points count
+/// as buried in the burial probe, and a texel touched at every point is covered
+/// ([`Element::hidden`]), as a tile lying on a floor is.
+pub const CONTACT_SHARE: f32 = 1.0 / 8.0;
+
+/// What [`look_closely`] found of one element.
+#[derive(Default)]
+struct Look {
+    moved: Option<Moved>,
+    /// The burial probe saw every corner of the texel from its sample point.
+    corners_seen: bool,
+    /// A facing surface touches every point of the texel ([`CONTACT_SHARE`]).
+    touching: bool,
+}
+
+/// [`relocate_buried`] for element `i` of `t` (not of a squeezed chart).
+fn look_closely(
+    t: &Texels,
+    i: usize,
+    (scene, unwrap): (&Scene, &Unwrap),
+    tracer: &crate::trace::Tracer,
+    offset: f32,
+) -> Look {
+    let e = &t.elements[i];
+    let inst = &scene.instances[e.instance as usize];
+    let atlas = &unwrap.atlases[e.atlas as usize];
+    let size = Vec2::new(atlas.width as f32, atlas.height as f32);
+    let tri = e.triangle as usize;
+    let px = unwrap.uvs[e.instance as usize].corners(tri).map(|c| c * size);
+    let corners = inst.triangle(tri);
+    // The texel's points on the plane of the element's triangle (exact on a flat chart,
+    // within a texel of the surface on a curved one).
+    let at = |q: Vec2| {
+        let b = barycentric_unclamped(px, q).unwrap_or(Vec3::splat(1.0 / 3.0));
+        corners[0] * b.x + corners[1] * b.y + corners[2] * b.z
+    };
+    let from = e.position + e.face_normal * offset;
+    let contact = texel_side(e, scene, unwrap) * CONTACT_SHARE;
+    let buried = burial(tracer, from, e.face_normal, contact).is_some();
+    // The corner test of [`mark_visibility`], which then need not cast it again.
+    let straddles = !buried && straddles(e, px, corners, from, tracer, offset);
+    let corners_seen = !buried && !straddles;
+    if corners_seen && !corner_touches(e, px, corners, tracer, (offset, contact)) {
+        return Look { corners_seen, ..Look::default() };
+    }
+    let emissive = |tri: u32| {
+        let r = tracer.tris[tri as usize];
+        scene.materials[scene.instances[r.instance as usize].material].emission.max_element() > 0.0
+    };
+    // An emitter's texel probes only its points on the surface it holds: a lamp's 2 cm
+    // side in a 6 cm texel half pressed into a wall otherwise counts the texel's points
+    // beyond the side (in the wall or in the room) in its open share.
+    let held = emitter_pieces_of(&t.emitter_pieces, i);
+    let on_surface = |q: Vec2| {
+        let p = at(q);
+        (held.is_empty() || held.iter().any(|(_, piece)| in_piece(piece, p))).then_some(p)
+    };
+    let probe =
+        |g| probe_grid(e, g, &on_surface, &|p| burial(tracer, p + e.face_normal * offset, e.face_normal, contact));
+    let (mut open, mut shut, by) = probe(VISIBILITY_GRID[0]);
+    if !open.is_empty() && by.iter().any(|&t| emissive(t)) {
+        (open, shut, _) = probe(VISIBILITY_GRID[1]);
+    }
+    if open.is_empty() {
+        // Closed at every point: touched by a facing surface (covered), or inside geometry
+        // (it keeps its point and area; the lightmap fills it from its neighbours).
+        return Look { corners_seen, touching: !is_buried(tracer, from, e.face_normal), moved: None };
+    }
+    let visible = open.len() as f32 / (open.len() + shut.len()) as f32;
+    let moves = buried || visible < 1.0;
+    let position = if moves { deepest_open(&open, &shut) } else { e.position };
+    Look { moved: moves.then_some(Moved { position, visible, onto: None }), corners_seen, touching: false }
+}
+
+/// Whether a surface facing the texel touches one of its corners (clamped into the triangle and
+/// lifted by `offset`): its normal ray meets a face turned towards it within `contact`.
+fn corner_touches(
+    e: &Element,
+    px: [Vec2; 3],
+    corners: [Vec3; 3],
+    tracer: &crate::trace::Tracer,
+    (offset, contact): (f32, f32),
+) -> bool {
+    [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].iter().any(|&(dx, dy)| {
+        let b = barycentric(px, Vec2::new(e.x as f32 + dx, e.y as f32 + dy));
+        let p = corners[0] * b.x + corners[1] * b.y + corners[2] * b.z + e.face_normal * offset;
+        touches(tracer, p, e.face_normal, e.face_normal, contact)
+    })
+}
+
+/// Whether the ray from `p` along `d` meets a face turned towards `n` (more than 60° past
+/// square to it) nearer than `contact` measured along `n`.
+fn touches(tracer: &crate::trace::Tracer, p: Vec3, d: Vec3, n: Vec3, contact: f32) -> bool {
+    contact > 0.0
+        && tracer
+            .closest(p, d)
+            .is_some_and(|h| h.t * d.dot(n) < contact && tracer.face_normals[h.tri as usize].dot(n) < -0.5)
 }
 
 /// Element `e`'s texel probed on `g` × `g` points mapped by `at` (texel space → world; `None`

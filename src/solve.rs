@@ -407,6 +407,7 @@ mod tests {
             patch: k as u32,
             straddles: false,
             hidden: false,
+            touching: false,
         };
         Texels {
             elements: (0..n).map(element).collect(),

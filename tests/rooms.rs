@@ -109,6 +109,37 @@ fn a_panel_hung_a_little_in_front_of_a_wall_keeps_the_audit_within_half_a_percen
 }
 
 #[test]
+fn a_panel_hung_a_millimetre_off_a_wall_touches_it_balances_and_leaves_no_bright_print_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let b = panel_room(dir.path(), 0.001);
+    let e = &b.report.energy;
+    // The gap is a sixty-fifth of a texel: the wall behind the panel and the panel's back touch
+    // (before: 2.8 %, the wall's texels along the panel's outline standing for their whole texel
+    // from one side of the gap or the other).
+    assert!(e.balance_error < 0.005, "balance {}", e.balance_error);
+    let touching: Vec<_> = b.texels.elements.iter().filter(|e| e.touching).collect();
+    assert!(touching.iter().all(|e| e.hidden));
+    assert!(b.report.notes.iter().any(|n| n.contains("face another surface")), "{:?}", b.report.notes);
+    // Wall behind and back in front: the two 1.2 × 0.6 m faces, within a texel row around them.
+    let area: f32 = touching.iter().map(|e| e.area).sum();
+    assert!((area / (2.0 * 0.72) - 1.0).abs() < 0.1, "touching area {area}");
+    // What it emits: front and sides, not the back that faces the wall.
+    let exact = std::f64::consts::PI * 4.0 * (0.72 + 0.072) * 3.0;
+    let emitted: f64 = e.emitted.iter().sum();
+    assert!((emitted / exact - 1.0).abs() < 0.01, "emitted {emitted} against {exact}");
+    // The wall's texels behind the panel are filled from their neighbours: none holds the gap's
+    // light (ten times the wall beside the panel before), which bilinear filtering would show as
+    // a bright rim around it.
+    for (ai, lm) in b.lightmaps.iter().enumerate() {
+        let value = |e: &bake::raster::Element| lm.texels[(e.y * lm.width + e.x) as usize][0];
+        let here = b.texels.elements.iter().filter(|e| e.atlas as usize == ai);
+        let open = here.clone().filter(|e| !e.touching).map(value).fold(0.0f32, f32::max);
+        let filled = here.filter(|e| e.touching).map(value).fold(0.0f32, f32::max);
+        assert!(filled <= open, "atlas {ai}: a touching texel holds {filled}, the others at most {open}");
+    }
+}
+
+#[test]
 fn a_panel_pressed_half_into_a_wall_sends_only_from_its_part_in_the_room_and_balances() {
     let dir = tempfile::tempdir().unwrap();
     let b = panel_room(dir.path(), -0.01);

@@ -188,7 +188,10 @@ pub(super) fn maps(
     settings: &Settings,
 ) -> Maps {
     let (scene, unwrap, texels, rows) = (sources.scene, sources.caster.unwrap, sources.texels, sources.rows);
-    let invalid: Vec<bool> = rows.absorbed_unmapped.iter().zip(&rows.escaped).map(|(&f, &e)| inside(f, e)).collect();
+    let invalid: Vec<bool> = (rows.absorbed_unmapped.iter().zip(&rows.escaped))
+        .zip(&texels.elements)
+        .map(|((&f, &e), el)| el.touching || inside(f, e))
+        .collect();
     let unwritten = &sources.lit.unwritten;
     let own = (!unwritten.is_empty()).then(|| written(solution.irradiance.clone(), unwritten));
     let irradiance = own.as_deref().unwrap_or(&solution.irradiance);

@@ -181,6 +181,13 @@ pub(super) fn texel_notes(texels: &Texels, invalid: &[bool], hidden: usize) -> V
     if n_invalid > 0 {
         notes.push(format!("{n_invalid} texel(s) sample inside geometry; they are filled from their valid neighbours"));
     }
+    if texels.touching > 0 {
+        notes.push(format!(
+            "{} texel(s) face another surface nearer than 1/{:.0} of their side (a gap the lightmap cannot resolve): taken as touching it, they count as covered",
+            texels.touching,
+            1.0 / crate::raster::CONTACT_SHARE
+        ));
+    }
     if hidden > 0 {
         notes.push(format!(
             "{hidden} texel(s) lie under another surface (coplanar duplicates or touching faces); they are left out of the energy audit"
