@@ -11,7 +11,9 @@
 //! density to production density (1.25 M texels), `--directional` what direction maps add,
 //! `--direction-encodings` what each direction encoding loses at tilted normals
 //! ([`bake::direction::study`]), `--rooms` the hard rooms of tools/make_room.py and a level in one
-//! material-less mesh (audit, what shading normals add, peaks, the unwrap's share).
+//! material-less mesh (audit, what shading normals add, peaks, the unwrap's share), `--level-error`
+//! pandora and the synthetic level at the default preset against a converged bake of the same
+//! unwrap (texel error mean, p95, p99; the converged bake is kept in target/bench-reference).
 
 use bake::formfactor::{self, ElementFrame};
 use bake::hemicube::Hemicube;
@@ -64,6 +66,11 @@ fn main() {
     // `--large`: the large scenes' tables alone (stage times and peaks, the unwrap's figures).
     if std::env::args().any(|a| a == "--large") {
         large(root);
+        return;
+    }
+    // `--level-error`: levels at the default preset against a converged bake of the same unwrap.
+    if std::env::args().any(|a| a == "--level-error") {
+        level_error(root);
         return;
     }
     // `--rooms`: the hard rooms of tools/make_room.py and a level in one material-less mesh.
@@ -426,6 +433,125 @@ fn rooms(root: &Path) {
             r["peak_memory_mib"].as_f64().unwrap_or(f64::NAN),
             r["stage_peak_mib"]["unwrap"].as_f64().unwrap_or(f64::NAN),
             100.0 * t["unwrap"].as_f64().unwrap_or(0.0) / total.max(f64::MIN_POSITIVE),
+        );
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The converged gather a level's default bake is measured against: every texel casts its own
+/// hemicube of 32 (3 · 32² rays) through every round, no interpolation.
+fn converged_settings(s: &Settings) -> Settings {
+    Settings {
+        hemicube_resolution: 32,
+        level_hemicube: None,
+        refine_hemicube: None,
+        interpolate: 0.0,
+        level_interpolation: None,
+        ..s.clone()
+    }
+}
+
+/// The irradiance of `baked`'s texels under [`converged_settings`], kept in
+/// `target/bench-reference/NAME.f32` (element count, a checksum of their sample points, then RGB
+/// per element, little-endian) and baked again when the texels differ.
+fn converged(root: &Path, name: &str, path: &Path, s: &Settings, baked: &bake::Baked) -> (Vec<[f32; 3]>, f64) {
+    let file = root.join("target/bench-reference").join(format!("{name}.f32"));
+    let check: f64 = baked.texels.elements.iter().map(|e| e.position.dot(glam::Vec3::new(1.0, 2.0, 3.0)) as f64).sum();
+    let n = baked.texels.elements.len();
+    if let Ok(bytes) = std::fs::read(&file) {
+        let word = |k: usize| f64::from_le_bytes(bytes[k * 8..k * 8 + 8].try_into().unwrap());
+        if bytes.len() == 24 + n * 12 && word(0) as usize == n && word(1) == check {
+            let rgb = bytes[24..]
+                .chunks_exact(12)
+                .map(|c| [0, 1, 2].map(|k| f32::from_le_bytes(c[k * 4..k * 4 + 4].try_into().unwrap())))
+                .collect();
+            return (rgb, word(2));
+        }
+    }
+    let t = Instant::now();
+    let reference = bake_in_memory(path, &converged_settings(s)).expect("converged bake");
+    let secs = t.elapsed().as_secs_f64();
+    assert_eq!(reference.texels.elements.len(), n, "the converged bake has other texels");
+    let rgb: Vec<[f32; 3]> = reference.solution.irradiance.iter().map(|v| v.to_array()).collect();
+    let mut out = Vec::with_capacity(24 + n * 12);
+    for w in [n as f64, check, secs] {
+        out.extend_from_slice(&w.to_le_bytes());
+    }
+    for v in &rgb {
+        for c in v {
+            out.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    std::fs::create_dir_all(file.parent().unwrap()).expect("target/bench-reference");
+    std::fs::write(&file, out).expect("reference written");
+    (rgb, secs)
+}
+
+/// Per texel |t − c| / max(c, 5 % of its material's mean c) on luminance (the mean of R, G, B),
+/// over the texels not covered: mean, 95th and 99th percentiles.
+fn texel_errors(baked: &bake::Baked, reference: &[[f32; 3]]) -> (f64, f64, f64) {
+    let lum = |v: [f32; 3]| (v[0] as f64 + v[1] as f64 + v[2] as f64) / 3.0;
+    let material = |e: &raster::Element| baked.scene.instances[e.instance as usize].material;
+    let mut sums = vec![(0.0f64, 0usize); baked.scene.materials.len()];
+    for (e, c) in baked.texels.elements.iter().zip(reference) {
+        if !e.hidden {
+            let m = &mut sums[material(e)];
+            m.0 += lum(*c);
+            m.1 += 1;
+        }
+    }
+    let mut errors: Vec<f64> = baked
+        .texels
+        .elements
+        .iter()
+        .zip(reference)
+        .zip(&baked.solution.irradiance)
+        .filter(|((e, _), _)| !e.hidden)
+        .map(|((e, c), t)| {
+            let (sum, count) = sums[material(e)];
+            let floor = 0.05 * sum / count.max(1) as f64;
+            (lum(t.to_array()) - lum(*c)).abs() / lum(*c).max(floor).max(f64::MIN_POSITIVE)
+        })
+        .collect();
+    errors.sort_by(f64::total_cmp);
+    let at = |q: f64| errors[((errors.len() - 1) as f64 * q) as usize];
+    (errors.iter().sum::<f64>() / errors.len().max(1) as f64, at(0.95), at(0.99))
+}
+
+/// Pandora and the synthetic level of tools/make_level.py under `--sky 1`, at the default preset,
+/// against [`converged_settings`] of the same unwrap (kept between runs, see [`converged`]): the
+/// texels' error, the default's time and the converged bake's.
+fn level_error(root: &Path) {
+    let out = std::env::temp_dir().join(format!("bake-bench-level-{}", std::process::id()));
+    std::fs::create_dir_all(&out).expect("temporary folder");
+    let level = out.join("level.gltf");
+    let made = std::process::Command::new("python3")
+        .arg(root.join("tools/make_level.py"))
+        .arg(&level)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    let mut scenes = vec![("pandora", root.join("../shared/scenes/calinou_pandora/pandora.gltf"))];
+    if made {
+        scenes.push(("level", level));
+    } else {
+        eprintln!("tools/make_level.py did not run (python3 missing?): the synthetic level is left out");
+    }
+    println!("\n| scene (`--sky 1`) | texels | default | converged (hemicube 32, every texel) | mean | p95 | p99 |");
+    println!("|---|---|---|---|---|---|---|");
+    for (name, path) in scenes {
+        let s = Settings { sky: [1.0; 3], cache: bake::settings::Location::Off, ..Default::default() };
+        let t = Instant::now();
+        let baked = bake_in_memory(&path, &s).expect("default bake");
+        let secs = t.elapsed().as_secs_f64();
+        let (reference, ref_secs) = converged(root, name, &path, &s, &baked);
+        let (mean, p95, p99) = texel_errors(&baked, &reference);
+        println!(
+            "| {name} | {} | {secs:.1} s | {ref_secs:.0} s | {:.2} % | {:.1} % | {:.1} % |",
+            baked.texels.elements.len(),
+            100.0 * mean,
+            100.0 * p95,
+            100.0 * p99
         );
     }
     let _ = std::fs::remove_dir_all(&out);
