@@ -439,10 +439,10 @@ fn rooms(root: &Path) {
 }
 
 /// The converged gather a level's default bake is measured against: every texel casts its own
-/// hemicube of 32 (3 · 32² rays) through every round, no interpolation.
-fn converged_settings(s: &Settings) -> Settings {
+/// hemicube of `hemicube` (32: 3 · 32² rays) through every round, no interpolation.
+fn converged_settings(s: &Settings, hemicube: u32) -> Settings {
     Settings {
-        hemicube_resolution: 32,
+        hemicube_resolution: hemicube,
         level_hemicube: None,
         refine_hemicube: None,
         interpolate: 0.0,
@@ -451,11 +451,18 @@ fn converged_settings(s: &Settings) -> Settings {
     }
 }
 
-/// The irradiance of `baked`'s texels under [`converged_settings`], kept in
-/// `target/bench-reference/NAME.f32` (element count, a checksum of their sample points, then RGB
-/// per element, little-endian) and baked again when the texels differ.
-fn converged(root: &Path, name: &str, path: &Path, s: &Settings, baked: &bake::Baked) -> (Vec<[f32; 3]>, f64) {
-    let file = root.join("target/bench-reference").join(format!("{name}.f32"));
+/// The irradiance of `baked`'s texels under [`converged_settings`] at `hemicube`, and the seconds
+/// that bake took, kept in `target/bench-reference/NAME-HEMICUBE.f32` (element count, a checksum
+/// of their sample points, the seconds, then RGB per element, little-endian) and baked again when
+/// the texels differ.
+fn converged(
+    root: &Path,
+    (name, path): (&str, &Path),
+    s: &Settings,
+    baked: &bake::Baked,
+    hemicube: u32,
+) -> (Vec<[f32; 3]>, f64) {
+    let file = root.join("target/bench-reference").join(format!("{name}-{hemicube}.f32"));
     let check: f64 = baked.texels.elements.iter().map(|e| e.position.dot(glam::Vec3::new(1.0, 2.0, 3.0)) as f64).sum();
     let n = baked.texels.elements.len();
     if let Ok(bytes) = std::fs::read(&file) {
@@ -469,7 +476,7 @@ fn converged(root: &Path, name: &str, path: &Path, s: &Settings, baked: &bake::B
         }
     }
     let t = Instant::now();
-    let reference = bake_in_memory(path, &converged_settings(s)).expect("converged bake");
+    let reference = bake_in_memory(path, &converged_settings(s, hemicube)).expect("converged bake");
     let secs = t.elapsed().as_secs_f64();
     assert_eq!(reference.texels.elements.len(), n, "the converged bake has other texels");
     let rgb: Vec<[f32; 3]> = reference.solution.irradiance.iter().map(|v| v.to_array()).collect();
@@ -487,9 +494,10 @@ fn converged(root: &Path, name: &str, path: &Path, s: &Settings, baked: &bake::B
     (rgb, secs)
 }
 
-/// Per texel |t − c| / max(c, 5 % of its material's mean c) on luminance (the mean of R, G, B),
-/// over the texels not covered: mean, 95th and 99th percentiles.
-fn texel_errors(baked: &bake::Baked, reference: &[[f32; 3]]) -> (f64, f64, f64) {
+/// Per texel of `baked`, |t − c| / max(c, 5 % of its material's mean c) on luminance (the mean of
+/// R, G, B) between `test` and `reference` irradiance, over the texels not covered: mean, 95th and
+/// 99th percentiles.
+fn texel_errors(baked: &bake::Baked, test: &dyn Fn(usize) -> [f32; 3], reference: &[[f32; 3]]) -> (f64, f64, f64) {
     let lum = |v: [f32; 3]| (v[0] as f64 + v[1] as f64 + v[2] as f64) / 3.0;
     let material = |e: &raster::Element| baked.scene.instances[e.instance as usize].material;
     let mut sums = vec![(0.0f64, 0usize); baked.scene.materials.len()];
@@ -505,12 +513,12 @@ fn texel_errors(baked: &bake::Baked, reference: &[[f32; 3]]) -> (f64, f64, f64) 
         .elements
         .iter()
         .zip(reference)
-        .zip(&baked.solution.irradiance)
-        .filter(|((e, _), _)| !e.hidden)
-        .map(|((e, c), t)| {
+        .enumerate()
+        .filter(|(_, (e, _))| !e.hidden)
+        .map(|(i, (e, c))| {
             let (sum, count) = sums[material(e)];
             let floor = 0.05 * sum / count.max(1) as f64;
-            (lum(t.to_array()) - lum(*c)).abs() / lum(*c).max(floor).max(f64::MIN_POSITIVE)
+            (lum(test(i)) - lum(*c)).abs() / lum(*c).max(floor).max(f64::MIN_POSITIVE)
         })
         .collect();
     errors.sort_by(f64::total_cmp);
@@ -519,8 +527,9 @@ fn texel_errors(baked: &bake::Baked, reference: &[[f32; 3]]) -> (f64, f64, f64) 
 }
 
 /// Pandora and the synthetic level of tools/make_level.py under `--sky 1`, at the default preset,
-/// against [`converged_settings`] of the same unwrap (kept between runs, see [`converged`]): the
-/// texels' error, the default's time and the converged bake's.
+/// against [`converged_settings`] of the same unwrap at hemicube 32 (kept between runs, see
+/// [`converged`]): the texels' error, the default's time and the converged bake's; and, to show
+/// that it is converged, the same bake at hemicube 24 against it.
 fn level_error(root: &Path) {
     let out = std::env::temp_dir().join(format!("bake-bench-level-{}", std::process::id()));
     std::fs::create_dir_all(&out).expect("temporary folder");
@@ -537,21 +546,26 @@ fn level_error(root: &Path) {
     } else {
         eprintln!("tools/make_level.py did not run (python3 missing?): the synthetic level is left out");
     }
-    println!("\n| scene (`--sky 1`) | texels | default | converged (hemicube 32, every texel) | mean | p95 | p99 |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("\n| scene (`--sky 1`) | texels | default | converged (hemicube 32, every texel) | mean | p95 | p99 | hemicube 24, every texel: mean, p95, p99 |");
+    println!("|---|---|---|---|---|---|---|---|");
     for (name, path) in scenes {
         let s = Settings { sky: [1.0; 3], cache: bake::settings::Location::Off, ..Default::default() };
         let t = Instant::now();
         let baked = bake_in_memory(&path, &s).expect("default bake");
         let secs = t.elapsed().as_secs_f64();
-        let (reference, ref_secs) = converged(root, name, &path, &s, &baked);
-        let (mean, p95, p99) = texel_errors(&baked, &reference);
+        let (reference, ref_secs) = converged(root, (name, &path), &s, &baked, 32);
+        let (mean, p95, p99) = texel_errors(&baked, &|i| baked.solution.irradiance[i].to_array(), &reference);
+        let (near, near_secs) = converged(root, (name, &path), &s, &baked, 24);
+        let (m24, p95_24, p99_24) = texel_errors(&baked, &|i| near[i], &reference);
         println!(
-            "| {name} | {} | {secs:.1} s | {ref_secs:.0} s | {:.2} % | {:.1} % | {:.1} % |",
+            "| {name} | {} | {secs:.1} s | {ref_secs:.0} s | {:.2} % | {:.1} % | {:.1} % | {:.2} %, {:.1} %, {:.1} % ({near_secs:.0} s) |",
             baked.texels.elements.len(),
             100.0 * mean,
             100.0 * p95,
-            100.0 * p99
+            100.0 * p99,
+            100.0 * m24,
+            100.0 * p95_24,
+            100.0 * p99_24
         );
     }
     let _ = std::fs::remove_dir_all(&out);
