@@ -6,6 +6,7 @@
     python3 tools/make_room.py OUT.gltf panel [--gap G]
     python3 tools/make_room.py OUT.gltf chapel
     python3 tools/make_room.py OUT.gltf house
+    python3 tools/make_room.py OUT.gltf shed
 
 smooth: a 4 × 3 × 4 m box room (metres), open on its +z side, seen from inside, its walls, floor and
     ceiling one quad each that share their corner vertices with smoothed normals: Blender's "shade
@@ -24,6 +25,9 @@ chapel: a closed 8 × 6 × 16 m nave lit only by its windows: five 1.5 × 3 m pa
     camera stands outside, so the preview's camera is the bake's to choose.
 house: a 6 × 3 × 8 m house with walls 0.2 m thick, its door open, on a 16 × 17 m ground, lit by a ceiling
     slab inside: a building lit from within (bake it under a little sky, --sky 0.05).
+shed: a closed 4 × 3 × 8 m shed of 0.1 m walls and roof standing on a 12 × 12 m ground that is one
+    quad running under its walls (bake it under --sky 1): inside it is dark, outside the sky lights
+    the ground, and the ground's lightmap holds both sides of each wall in neighbouring texels.
 
 Every scene carries no camera; materials are plain (base colour factors, no textures).
 Deterministic: the same arguments give the same bytes.
@@ -213,6 +217,18 @@ def house(_args):
     return mesh, [room_material("wall"), lamp("slab", 8.0), room_material("ground")]
 
 
+def shed(_args):
+    mesh = Mesh()
+    mesh.quad(0, (0, 0, 0), (0, 0, 12), (12, 0, 12), (12, 0, 0))  # ground, one quad
+    t, h = 0.1, 3.0
+    mesh.box(1, (2, 0, 2), (2 + t, h, 10 + t))  # -x wall
+    mesh.box(1, (6, 0, 2), (6 + t, h, 10 + t))  # +x wall
+    mesh.box(1, (2 + t, 0, 2), (6, h, 2 + t))  # -z wall
+    mesh.box(1, (2 + t, 0, 10), (6, h, 10 + t))  # +z wall
+    mesh.box(1, (2, h, 2), (6 + t, h + t, 10 + t))  # roof
+    return mesh, [room_material("ground"), room_material("wall")]
+
+
 def room_material(name):
     return {"name": name, "pbrMetallicRoughness": {"baseColorFactor": [0.7, 0.7, 0.7, 1.0], "metallicFactor": 0.0}}
 
@@ -275,7 +291,7 @@ def write(out, mesh, mats):
 
 def main():
     args = sys.argv[1:]
-    kinds = {"smooth": smooth_room, "flush": flush_room, "panel": panel_room, "chapel": chapel, "house": house}
+    kinds = {"smooth": smooth_room, "flush": flush_room, "panel": panel_room, "chapel": chapel, "house": house, "shed": shed}
     if len(args) < 2 or args[1] not in kinds:
         sys.exit(__doc__)
     mesh, mats = kinds[args[1]](args[2:])
