@@ -12,8 +12,9 @@
 //! `--direction-encodings` what each direction encoding loses at tilted normals
 //! ([`bake::direction::study`]), `--rooms` the hard rooms of tools/make_room.py and a level in one
 //! material-less mesh (audit, what shading normals add, peaks, the unwrap's share), `--level-error`
-//! pandora and the synthetic level at the default preset against a converged bake of the same
-//! unwrap (texel error mean, p95, p99; the converged bake is kept in target/bench-reference).
+//! pandora and the synthetic level at the default preset against a bake of the same unwrap in
+//! which every texel casts a hemicube of 48 (texel error mean, p95, p99; and hemicube 32 against
+//! it, to show how converged it is; both kept in target/bench-reference).
 
 use bake::formfactor::{self, ElementFrame};
 use bake::hemicube::Hemicube;
@@ -439,7 +440,7 @@ fn rooms(root: &Path) {
 }
 
 /// The converged gather a level's default bake is measured against: every texel casts its own
-/// hemicube of `hemicube` (32: 3 · 32² rays) through every round, no interpolation.
+/// hemicube of `hemicube` (48: 3 · 48² rays) through every round, no interpolation.
 fn converged_settings(s: &Settings, hemicube: u32) -> Settings {
     Settings {
         hemicube_resolution: hemicube,
@@ -527,10 +528,13 @@ fn texel_errors(baked: &bake::Baked, test: &dyn Fn(usize) -> [f32; 3], reference
 }
 
 /// Pandora and the synthetic level of tools/make_level.py under `--sky 1`, at the default preset,
-/// against [`converged_settings`] of the same unwrap at hemicube 32 (kept between runs, see
+/// against [`converged_settings`] of the same unwrap at hemicube 48 (kept between runs, see
 /// [`converged`]): the texels' error, the default's time and the converged bake's; and, to show
-/// that it is converged, the same bake at hemicube 24 against it.
+/// how converged it is, the same bake at hemicube 32 against it (hemicube 24 against 32 differed
+/// by 5.2 % at the 95th percentile on pandora: 32 is no reference for a 3 % target).
 fn level_error(root: &Path) {
+    const REFERENCE: u32 = 48;
+    const CHECK: u32 = 32;
     let out = std::env::temp_dir().join(format!("bake-bench-level-{}", std::process::id()));
     std::fs::create_dir_all(&out).expect("temporary folder");
     let level = out.join("level.gltf");
@@ -546,16 +550,16 @@ fn level_error(root: &Path) {
     } else {
         eprintln!("tools/make_level.py did not run (python3 missing?): the synthetic level is left out");
     }
-    println!("\n| scene (`--sky 1`) | texels | default | converged (hemicube 32, every texel) | mean | p95 | p99 | hemicube 24, every texel: mean, p95, p99 |");
+    println!("\n| scene (`--sky 1`) | texels | default | converged (hemicube {REFERENCE}, every texel) | mean | p95 | p99 | hemicube {CHECK}, every texel: mean, p95, p99 |");
     println!("|---|---|---|---|---|---|---|---|");
     for (name, path) in scenes {
         let s = Settings { sky: [1.0; 3], cache: bake::settings::Location::Off, ..Default::default() };
         let t = Instant::now();
         let baked = bake_in_memory(&path, &s).expect("default bake");
         let secs = t.elapsed().as_secs_f64();
-        let (reference, ref_secs) = converged(root, (name, &path), &s, &baked, 32);
+        let (reference, ref_secs) = converged(root, (name, &path), &s, &baked, REFERENCE);
         let (mean, p95, p99) = texel_errors(&baked, &|i| baked.solution.irradiance[i].to_array(), &reference);
-        let (near, near_secs) = converged(root, (name, &path), &s, &baked, 24);
+        let (near, near_secs) = converged(root, (name, &path), &s, &baked, CHECK);
         let (m24, p95_24, p99_24) = texel_errors(&baked, &|i| near[i], &reference);
         println!(
             "| {name} | {} | {secs:.1} s | {ref_secs:.0} s | {:.2} % | {:.1} % | {:.1} % | {:.2} %, {:.1} %, {:.1} % ({near_secs:.0} s) |",
