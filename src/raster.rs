@@ -504,11 +504,12 @@ fn clip_emitter_pieces(t: &mut Texels, scene: &Scene, tracer: &crate::trace::Tra
 
 /// The area of a planar world-space polygon.
 fn polygon_area(poly: &[Vec3]) -> f32 {
-    let mut n = Vec3::ZERO;
-    for i in 0..poly.len() {
-        n += poly[i].cross(poly[(i + 1) % poly.len()]);
-    }
-    0.5 * n.length()
+    0.5 * twice_area_normal(poly).length()
+}
+
+/// Newell's normal of a planar world-space polygon: its unit normal × twice its area.
+fn twice_area_normal(poly: &[Vec3]) -> Vec3 {
+    (0..poly.len()).map(|i| poly[i].cross(poly[(i + 1) % poly.len()])).sum()
 }
 
 /// Rays of the burial probe: the face normal and eight directions 60° from it.
@@ -538,8 +539,7 @@ fn burial(tracer: &crate::trace::Tracer, p: Vec3, n: Vec3, contact: f32) -> Opti
         };
         match tracer.closest(p, d) {
             Some(h)
-                if tracer.face_normals[h.tri as usize].dot(d) >= 0.0
-                    || (h.t * d.dot(n) < contact && tracer.face_normals[h.tri as usize].dot(n) < -0.5) =>
+                if tracer.face_normals[h.tri as usize].dot(d) >= 0.0 || touching_hit(tracer, &h, (d, n), contact) =>
             {
                 back += 1;
                 first = first.min(h.tri);
@@ -588,8 +588,8 @@ pub fn texel_close_up(
     probe_grid(e, g, &|q| Some(at(q)), &|p| burial(tracer, p + e.face_normal * offset, e.face_normal, 0.0)).0
 }
 
-/// The pieces of `pieces` (sorted by element) that element `e`'s texel holds.
-fn emitter_pieces_of(pieces: &[(u32, Vec<Vec3>)], e: usize) -> &[(u32, Vec<Vec3>)] {
+/// The entries of `pieces` (sorted by element) that element `e`'s texel holds.
+fn pieces_of<T>(pieces: &[(u32, T)], e: usize) -> &[(u32, T)] {
     let lo = pieces.partition_point(|(k, _)| (*k as usize) < e);
     let hi = pieces.partition_point(|(k, _)| (*k as usize) <= e);
     &pieces[lo..hi]
@@ -601,10 +601,7 @@ fn in_piece(piece: &[Vec3], p: Vec3) -> bool {
     if piece.len() < 3 {
         return false;
     }
-    let mut n = Vec3::ZERO;
-    for i in 0..piece.len() {
-        n += piece[i].cross(piece[(i + 1) % piece.len()]);
-    }
+    let n = twice_area_normal(piece);
     let scale = (piece[1] - piece[0]).length_squared().max((piece[2] - piece[0]).length_squared());
     (0..piece.len()).all(|i| {
         let (a, b) = (piece[i], piece[(i + 1) % piece.len()]);
@@ -656,10 +653,9 @@ fn relocate_buried(
     let looks: Vec<Look> = (0..t.elements.len())
         .into_par_iter()
         .map(|i| {
-            let lo = pieces.partition_point(|(k, _)| (*k as usize) < i);
-            let hi = pieces.partition_point(|(k, _)| (*k as usize) <= i);
-            if lo < hi {
-                let moved = squeezed_visibility(&t.elements[i], &pieces[lo..hi], scene, tracer, offset);
+            let held = pieces_of(pieces, i);
+            if !held.is_empty() {
+                let moved = squeezed_visibility(&t.elements[i], held, scene, tracer, offset);
                 return Look { moved, ..Look::default() };
             }
             look_closely(t, i, (scene, unwrap), tracer, offset)
@@ -740,7 +736,7 @@ fn look_closely(
     // An emitter's texel probes only its points on the surface it holds: a lamp's 2 cm
     // side in a 6 cm texel half pressed into a wall otherwise counts the texel's points
     // beyond the side (in the wall or in the room) in its open share.
-    let held = emitter_pieces_of(&t.emitter_pieces, i);
+    let held = pieces_of(&t.emitter_pieces, i);
     let on_surface = |q: Vec2| {
         let p = at(q);
         (held.is_empty() || held.iter().any(|(_, piece)| in_piece(piece, p))).then_some(p)
@@ -781,10 +777,13 @@ fn corner_touches(
 /// Whether the ray from `p` along `d` meets a face turned towards `n` (more than 60° past
 /// square to it) nearer than `contact` measured along `n`.
 fn touches(tracer: &crate::trace::Tracer, p: Vec3, d: Vec3, n: Vec3, contact: f32) -> bool {
-    contact > 0.0
-        && tracer
-            .closest(p, d)
-            .is_some_and(|h| h.t * d.dot(n) < contact && tracer.face_normals[h.tri as usize].dot(n) < -0.5)
+    contact > 0.0 && tracer.closest(p, d).is_some_and(|h| touching_hit(tracer, &h, (d, n), contact))
+}
+
+/// Whether hit `h` of a ray along `d` is a face turned towards `n` (more than 60° past square to
+/// it) nearer than `contact` measured along `n`.
+fn touching_hit(tracer: &crate::trace::Tracer, h: &crate::trace::Hit, (d, n): (Vec3, Vec3), contact: f32) -> bool {
+    h.t * d.dot(n) < contact && tracer.face_normals[h.tri as usize].dot(n) < -0.5
 }
 
 /// Element `e`'s texel probed on `g` × `g` points mapped by `at` (texel space → world; `None`
@@ -906,15 +905,12 @@ pub fn split_patches_by_visibility(t: &mut Texels, tracer: &crate::trace::Tracer
         .map(|p| {
             let members = &t.patch_elements[t.patch_start[p] as usize..t.patch_start[p + 1] as usize];
             let extent = t.patch_area[p].sqrt();
-            let covered = |el: &Element| {
-                let a = el.position + el.face_normal * offset;
-                tracer.closest(a, el.face_normal).is_some_and(|h| h.t < extent)
-            };
+            let covered = |el: &Element, a: Vec3| tracer.closest(a, el.face_normal).is_some_and(|h| h.t < extent);
             let mut groups: Vec<(bool, Vec<u32>)> = Vec::new();
             for &e in members {
                 let el = &t.elements[e as usize];
                 let a = el.position + el.face_normal * offset;
-                let under = members.len() > 1 && covered(el);
+                let under = members.len() > 1 && covered(el, a);
                 let joined = groups.iter_mut().filter(|(u, _)| *u == under).map(|(_, g)| g).find(|g| {
                     let r = &t.elements[g[0] as usize];
                     let b = r.position + r.face_normal * offset;

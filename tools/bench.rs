@@ -277,12 +277,7 @@ fn large(root: &Path) {
     // The synthetic level of tools/make_level.py (64 rooms, 90,880 triangles, 195 materials).
     std::fs::create_dir_all(&out).expect("temporary folder");
     let level = out.join("level.gltf");
-    let made = std::process::Command::new("python3")
-        .arg(root.join("tools/make_level.py"))
-        .arg(&level)
-        .stdout(std::process::Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
+    let made = made_by(root, "make_level.py", &level, &[]);
     let shared = |s: &str| root.join("../shared/scenes").join(s);
     let mut inputs = vec![
         shared("khronos_MetalRoughSpheresNoTextures_glTF-Binary/MetalRoughSpheresNoTextures.glb"),
@@ -357,6 +352,17 @@ fn large(root: &Path) {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// Whether `python3 tools/TOOL OUT ARGS…` wrote its scene (false where python3 is missing).
+fn made_by(root: &Path, tool: &str, out: &Path, args: &[&str]) -> bool {
+    std::process::Command::new("python3")
+        .arg(root.join("tools").join(tool))
+        .arg(out)
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
 /// The rooms of tools/make_room.py (a slab flush under a ceiling, smooth-shaded and flat; a panel on
 /// a wall, half pressed into it, 3 cm and 1 mm off it; the flush room with both; the glass-lit chapel; the house lit from within) and the
 /// level of tools/make_level.py as one mesh of 60 k triangles without materials (under --sky 1), at
@@ -387,13 +393,7 @@ fn rooms(root: &Path) {
     println!("|---|---|---|---|---|---|---|---|---|");
     for (name, tool, args, flags) in cases {
         let input = out.join(format!("{}.gltf", name.split(',').next().unwrap_or(name)));
-        let made = std::process::Command::new("python3")
-            .arg(root.join("tools").join(tool))
-            .arg(&input)
-            .args(args)
-            .stdout(std::process::Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success());
+        let made = made_by(root, tool, &input, args);
         if !made {
             eprintln!("tools/{tool} did not run (python3 missing?): {name} is left out");
             continue;
@@ -538,12 +538,7 @@ fn level_error(root: &Path) {
     let out = std::env::temp_dir().join(format!("bake-bench-level-{}", std::process::id()));
     std::fs::create_dir_all(&out).expect("temporary folder");
     let level = out.join("level.gltf");
-    let made = std::process::Command::new("python3")
-        .arg(root.join("tools/make_level.py"))
-        .arg(&level)
-        .stdout(std::process::Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
+    let made = made_by(root, "make_level.py", &level, &[]);
     let mut scenes = vec![("pandora", root.join("../shared/scenes/calinou_pandora/pandora.gltf"))];
     if made {
         scenes.push(("level", level));
