@@ -44,6 +44,49 @@ pub struct Hemicube {
     pub weights: Vec<f32>,
     /// The raw sum of delta form factors before normalization (→ 1 as the resolution grows).
     pub raw_sum: f64,
+    /// Per pixel, where it lies on the cube (face, column, row): what its parts divide.
+    cells: Vec<(u8, u32, u32)>,
+    /// The pixels' parts, cast where the sky's outline crosses them ([`Hemicube::with_outline`]).
+    pub outline: Option<Outline>,
+}
+
+/// A hemicube's pixels divided `k × k` each, and each pixel's neighbours: the sky's outline in a
+/// hemicube is the pixels that escape beside pixels that do not, and those are cast again at the
+/// finer pixels (see the crate's method notes, "The sky through small openings").
+#[derive(Clone, Debug)]
+pub struct Outline {
+    /// Sub-pixels across a pixel.
+    pub k: u32,
+    /// Per pixel, the pixels around it (its edge and corner neighbours, across the cube's edges
+    /// too); `u32::MAX` pads.
+    pub neighbours: Vec<[u32; 8]>,
+    /// Per pixel, `k²` directions.
+    pub directions: Vec<Vec3>,
+    /// Per pixel, `k²` weights that sum to the pixel's own.
+    pub weights: Vec<f32>,
+}
+
+/// The centre direction (unnormalized) and raw delta form factor of the pixel of side `px` centred
+/// at (a, b) on `face`: face 0 is the top (x, y at z = 1), faces 1–4 the sides (lateral s, height z).
+fn pixel(face: u8, a: f32, b: f32, px: f32) -> (Vec3, f64) {
+    if face == 0 {
+        let h = 0.5 * px;
+        return (Vec3::new(a, b, 1.0), top_pixel_delta_form_factor(a - h, b - h, a + h, b + h) as f64);
+    }
+    let d = match face {
+        1 => Vec3::new(1.0, a, b),
+        2 => Vec3::new(-1.0, -a, b),
+        3 => Vec3::new(-a, 1.0, b),
+        _ => Vec3::new(a, -1.0, b),
+    };
+    (d, side_pixel_delta_form_factor(a, b, px * px) as f64)
+}
+
+/// Where on its face the centre of the part `f` (0..1, from the pixel's lower corner) of pixel
+/// (column i, row j) of side `px` lies: the top runs from −1, the sides' heights from 0.
+fn at(face: u8, i: u32, j: u32, f: (f32, f32), px: f32) -> (f32, f32) {
+    let b0 = if face == 0 { -1.0 } else { 0.0 };
+    (-1.0 + (i as f32 + f.0) * px, b0 + (j as f32 + f.1) * px)
 }
 
 impl Hemicube {
@@ -51,41 +94,80 @@ impl Hemicube {
     pub fn new(resolution: u32) -> Hemicube {
         let n = resolution.max(2).div_ceil(2) * 2;
         let px = 2.0 / n as f32;
-        let da = px * px;
-        let mut directions = Vec::with_capacity((3 * n * n) as usize);
-        let mut raw = Vec::with_capacity((3 * n * n) as usize);
-        for j in 0..n {
-            for i in 0..n {
-                let x = -1.0 + (i as f32 + 0.5) * px;
-                let y = -1.0 + (j as f32 + 0.5) * px;
-                directions.push(Vec3::new(x, y, 1.0).normalize());
-                raw.push(top_pixel_delta_form_factor(x - 0.5 * px, y - 0.5 * px, x + 0.5 * px, y + 0.5 * px) as f64);
-            }
-        }
-        for side in 0..4 {
-            for j in 0..n / 2 {
-                for i in 0..n {
-                    let s = -1.0 + (i as f32 + 0.5) * px;
-                    let z = (j as f32 + 0.5) * px;
-                    let d = match side {
-                        0 => Vec3::new(1.0, s, z),
-                        1 => Vec3::new(-1.0, -s, z),
-                        2 => Vec3::new(-s, 1.0, z),
-                        _ => Vec3::new(s, -1.0, z),
-                    };
-                    directions.push(d.normalize());
-                    raw.push(side_pixel_delta_form_factor(s, z, da) as f64);
-                }
-            }
-        }
+        let top = (0..n).flat_map(|j| (0..n).map(move |i| (0, i, j)));
+        let sides = (1..=4).flat_map(|f| (0..n / 2).flat_map(move |j| (0..n).map(move |i| (f, i, j))));
+        let cells: Vec<(u8, u32, u32)> = top.chain(sides).collect();
+        let (directions, raw): (Vec<Vec3>, Vec<f64>) = cells
+            .iter()
+            .map(|&(f, i, j)| {
+                let (a, b) = at(f, i, j, (0.5, 0.5), px);
+                let (d, w) = pixel(f, a, b, px);
+                (d.normalize(), w)
+            })
+            .unzip();
         let raw_sum: f64 = raw.iter().sum();
         let weights = raw.iter().map(|w| (w / raw_sum) as f32).collect();
-        Hemicube { resolution: n, directions, weights, raw_sum }
+        Hemicube { resolution: n, directions, weights, raw_sum, cells, outline: None }
+    }
+
+    /// This hemicube with its pixels also divided `k × k` (none below 2), for the pixels on the
+    /// sky's outline a cast sends again at their parts.
+    pub fn with_outline(mut self, k: u32) -> Hemicube {
+        if k < 2 {
+            self.outline = None;
+            return self;
+        }
+        let px = 2.0 / self.resolution as f32;
+        let sub = |q: u32| (q as f32 + 0.5) / k as f32;
+        let (mut directions, mut weights) = (Vec::new(), Vec::new());
+        for (c, &(f, i, j)) in self.cells.iter().enumerate() {
+            let parts: Vec<(Vec3, f64)> = (0..k * k)
+                .map(|q| {
+                    let (a, b) = at(f, i, j, (sub(q % k), sub(q / k)), px);
+                    pixel(f, a, b, px / k as f32)
+                })
+                .collect();
+            let total: f64 = parts.iter().map(|p| p.1).sum();
+            for (d, w) in parts {
+                directions.push(d.normalize());
+                weights.push((w / total * self.weights[c] as f64) as f32);
+            }
+        }
+        self.outline = Some(Outline { k, neighbours: self.neighbours(), directions, weights });
+        self
+    }
+
+    /// Per pixel, the pixels whose centres lie within 1.6 pixel pitches of its own (its edge and
+    /// corner neighbours on its face, and the nearest across an edge of the cube), nearest first.
+    fn neighbours(&self) -> Vec<[u32; 8]> {
+        let d = &self.directions;
+        (0..d.len())
+            .map(|p| {
+                let nearest = (0..d.len()).filter(|&q| q != p).map(|q| d[p].dot(d[q])).fold(-1.0f32, f32::max);
+                let within = (1.6 * nearest.clamp(-1.0, 1.0).acos()).cos();
+                let mut near: Vec<(f32, u32)> = (0..d.len())
+                    .filter(|&q| q != p && d[p].dot(d[q]) >= within)
+                    .map(|q| (-d[p].dot(d[q]), q as u32))
+                    .collect();
+                near.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                let mut out = [u32::MAX; 8];
+                for (slot, &(_, q)) in out.iter_mut().zip(&near) {
+                    *slot = q;
+                }
+                out
+            })
+            .collect()
     }
 
     /// Number of rays (pixels): N² on top plus 4 × N²/2 on the sides.
     pub fn len(&self) -> usize {
         self.directions.len()
+    }
+
+    /// The most rays one cast of this hemicube makes: a ray per pixel, and with an outline, a ray per
+    /// part of each pixel besides.
+    pub fn most_rays(&self) -> usize {
+        self.len() * (1 + self.outline.as_ref().map_or(0, |s| (s.k * s.k) as usize))
     }
 
     /// Whether the table is empty (never, for a built hemicube).
@@ -139,6 +221,30 @@ mod tests {
         let theta = 0.6f32;
         let f: f32 = h.directions.iter().zip(&h.weights).filter(|(d, _)| d.z > theta.cos()).map(|(_, w)| w).sum();
         assert!((f - theta.sin().powi(2)).abs() < 5e-3, "{f}");
+    }
+
+    #[test]
+    fn outline_parts_sum_to_their_cell_and_integrate_the_cone_closer_than_the_cells() {
+        let theta = 0.3f32;
+        let exact = theta.sin().powi(2);
+        for k in [2u32, 3] {
+            let h = Hemicube::new(12).with_outline(k);
+            let o = h.outline.as_ref().unwrap();
+            let kk = (k * k) as usize;
+            for (c, w) in h.weights.iter().enumerate() {
+                let parts: f32 = o.weights[c * kk..(c + 1) * kk].iter().sum();
+                assert!((parts - w).abs() < 1e-6 * w.max(1e-3), "cell {c}: parts {parts} against {w}");
+            }
+            // Every cell has its edge neighbours at least (three at a corner of the cube's top).
+            assert!(o.neighbours.iter().all(|n| n.iter().filter(|&&q| q != u32::MAX).count() >= 3));
+            let inside = |d: &Vec3| d.z > theta.cos();
+            let cells: f32 = h.directions.iter().zip(&h.weights).filter(|(d, _)| inside(d)).map(|(_, w)| w).sum();
+            let parts: f32 = o.directions.iter().zip(&o.weights).filter(|(d, _)| inside(d)).map(|(_, w)| w).sum();
+            assert!(
+                (parts - exact).abs() < (cells - exact).abs(),
+                "k {k}: parts {parts}, cells {cells}, exact {exact}"
+            );
+        }
     }
 
     #[test]

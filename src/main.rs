@@ -68,6 +68,11 @@ struct Args {
     /// pandora at 3.9 texels per metre 156 M rays instead of 186 M for 4.65 % error instead of 4.57 %.
     #[arg(long, value_name = "N")]
     refine_hemicube: Option<u32>,
+    /// Under a sky, hemicube cells beside the sky's outline (where their neighbours see both sky
+    /// and surfaces) are cast again as N × N finer rays: small openings such as skylights are
+    /// seen more evenly from texel to texel, so floors under them mottle less. 0 turns it off.
+    #[arg(long, value_name = "N", default_value_t = bake::settings::SKY_OUTLINE)]
+    sky_outline: u32,
     /// Direction maps (`lightmaps/<material>.dir.exr`: per texel the irradiance-weighted mean
     /// direction light arrives from, (d + 1) / 2): auto bakes one for materials with a
     /// normalTexture, on for every material, off for none. The irradiance lightmaps are the same
@@ -302,6 +307,7 @@ impl Args {
             s.level_hemicube = None;
         }
         s.refine_hemicube = args.refine_hemicube;
+        s.sky_outline = args.sky_outline;
         s.directional = args.directional;
         if let Some(v) = args.patch_size {
             s.patch_size = v;

@@ -142,7 +142,8 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
         openness: None,
     };
     plan.effects = source_effects(&plan, scene, settings);
-    plan.effects.extend(cost_effects(&plan, settings, reflects));
+    plan.effects.extend(cost_effects(&plan));
+    plan.effects.extend(gather_effects(&plan, settings, reflects));
     plan
 }
 
@@ -265,13 +266,10 @@ fn source_effects(plan: &Plan, scene: &Scene, settings: &Settings) -> Vec<Effect
     effects
 }
 
-/// What the rays and the solve must do: alpha tests, sides, the gather and the bounces.
-fn cost_effects(plan: &Plan, settings: &Settings, reflects: bool) -> Vec<Effect> {
-    let (emissive, shining) = (plan.emissive_materials, plan.lights.iter().sum::<usize>());
-    let has_sky = settings.sky.iter().any(|&x| x > 0.0) || settings.sky_map.is_some();
+/// What the rays must do at the surfaces they meet: alpha tests, panes, sides.
+fn cost_effects(plan: &Plan) -> Vec<Effect> {
     let (mask_materials, blend_materials, double_sided_materials, transmitting) =
         (plan.mask_materials, plan.blend_materials, plan.double_sided_materials, plan.transmitting_materials);
-    let (gather, emits, bounces, mean_reflectance) = (plan.gather, plan.emits, plan.bounces, plan.mean_reflectance);
     let mut effects = Vec::new();
     let mut effect = |name, on, reason: String| effects.push(Effect { name, on, reason });
     effect(
@@ -315,6 +313,16 @@ fn cost_effects(plan: &Plan, settings: &Settings, reflects: bool) -> Vec<Effect>
             ),
         );
     }
+    effects
+}
+
+/// What the gather and the solve must do: the hemicubes, the sky's outline, the bounces.
+fn gather_effects(plan: &Plan, settings: &Settings, reflects: bool) -> Vec<Effect> {
+    let (emissive, shining) = (plan.emissive_materials, plan.lights.iter().sum::<usize>());
+    let has_sky = settings.sky.iter().any(|&x| x > 0.0) || settings.sky_map.is_some();
+    let (gather, emits, bounces, mean_reflectance) = (plan.gather, plan.emits, plan.bounces, plan.mean_reflectance);
+    let mut effects = Vec::new();
+    let mut effect = |name, on, reason: String| effects.push(Effect { name, on, reason });
     effect(
         "hemicube gather",
         gather,
@@ -334,6 +342,19 @@ fn cost_effects(plan: &Plan, settings: &Settings, reflects: bool) -> Vec<Effect>
             "nothing emits light".into()
         } else {
             "only punctual lights on black surfaces: direct light is the whole answer".into()
+        },
+    );
+    let outline = settings.sky_outline >= 2;
+    effect(
+        "sky outline",
+        gather && has_sky && outline,
+        if !gather || !has_sky {
+            "no sky: no outline to resolve".into()
+        } else if !outline {
+            "--sky-outline 0: every hemicube cell casts one ray".into()
+        } else {
+            let k = settings.sky_outline;
+            format!("hemicube cells beside the sky's edge cast again as {k} × {k} rays: small openings are seen evenly")
         },
     );
     effect(

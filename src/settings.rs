@@ -32,6 +32,10 @@ pub struct Settings {
     pub ray_offset: f32,
     /// Per-texel hemicube rotation (see `FormFactorSettings::rotate`).
     pub rotate_hemicubes: bool,
+    /// Under a sky, the hemicube cells beside the sky's outline (their neighbours hold both
+    /// escaping and blocked rays) are cast again as this many × this many parts (0 or 1: never; see
+    /// [`crate::hemicube::Outline`]).
+    pub sky_outline: u32,
     /// Uniform sky radiance seen by rays that escape the scene (zero: no sky, glTF has none).
     pub sky: [f32; 3],
     /// An equirectangular EXR sky instead of the uniform one (see [`crate::sky`]).
@@ -291,6 +295,7 @@ impl Default for Settings {
             dilate: 4,
             ray_offset: 1e-5,
             rotate_hemicubes: true,
+            sky_outline: SKY_OUTLINE,
             glb: false,
             sky: [0.0; 3],
             sky_map: None,
@@ -315,6 +320,11 @@ impl Default for Settings {
         }
     }
 }
+
+/// The default [`Settings::sky_outline`]: 2 × 2 parts per cell. On the shared level pandora under
+/// `--sky 1` it casts 21 % more rays, takes 8 % more time and brings the texels' p95 error against
+/// a converged bake from 11.5 % to 9.9 % (3 × 3: 37 % more time for 9.6 %); see tools/curve/README.md.
+pub const SKY_OUTLINE: u32 = 2;
 
 /// The most the kept rows may take decoded for the sweeps by default ([`crate::formfactor::Rows::decode`]):
 /// a small bake's (the Cornell box's 12.5 MiB) are, a level's (pandora's 378 MiB) stay encoded.

@@ -119,3 +119,22 @@ fn plan_flag_prints_the_plan_and_bakes_nothing() {
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && stdout.contains("hemicube gather    off  nothing emits light"), "{stdout}");
 }
+
+#[test]
+fn the_sky_outline_casts_only_under_a_sky_and_its_rays_are_counted() {
+    let cornell = fixtures().join("cornell_box/CornellBox.glb");
+    let rays = |sky: f32, outline: u32| {
+        let mut s = cheap();
+        s.sky = [sky; 3];
+        s.sky_outline = outline;
+        let b = bake_in_memory(&cornell, &s).unwrap();
+        (b.report.counters.hemicube_rays, effect(&b, "sky outline").on)
+    };
+    // Without a sky nothing escapes that carries light: not one ray more, and the plan says so.
+    let (dark, dark_on) = rays(0.0, 2);
+    assert_eq!((dark, dark_on), (rays(0.0, 0).0, false));
+    // Under one the box's open front is the sky's edge: its cells cast their parts.
+    let ((lit, lit_on), (plain, plain_on)) = (rays(1.0, 2), rays(1.0, 0));
+    assert!(lit_on && !plain_on);
+    assert!(lit > plain, "{lit} rays with the outline, {plain} without");
+}

@@ -13,8 +13,9 @@
 //! ([`bake::direction::study`]), `--rooms` the hard rooms of tools/make_room.py and a level in one
 //! material-less mesh (audit, what shading normals add, peaks, the unwrap's share), `--level-error`
 //! pandora and the synthetic level at the default preset against a bake of the same unwrap in
-//! which every texel casts a hemicube of 48 (texel error mean, p95, p99; and hemicube 32 against
-//! it, to show how converged it is; both kept in target/bench-reference).
+//! which every texel casts a hemicube of 48 (texel error mean, p95, p99; the same and the time
+//! ratio for `--sky-outline 0`, baked in the same run; and hemicube 32 against it, to show how
+//! converged it is; both references kept in target/bench-reference).
 
 use bake::formfactor::{self, ElementFrame};
 use bake::hemicube::Hemicube;
@@ -529,7 +530,8 @@ fn texel_errors(baked: &bake::Baked, test: &dyn Fn(usize) -> [f32; 3], reference
 
 /// Pandora and the synthetic level of tools/make_level.py under `--sky 1`, at the default preset,
 /// against [`converged_settings`] of the same unwrap at hemicube 48 (kept between runs, see
-/// [`converged`]): the texels' error, the default's time and the converged bake's; and, to show
+/// [`converged`]): the texels' error, the default's time and the converged bake's, the same for the
+/// default without the sky's outline (`--sky-outline 0`, timed in the same run); and, to show
 /// how converged it is, the same bake at hemicube 32 against it (hemicube 24 against 32 differed
 /// by 5.2 % at the 95th percentile on pandora: 32 is no reference for a 3 % target).
 fn level_error(root: &Path) {
@@ -545,26 +547,33 @@ fn level_error(root: &Path) {
     } else {
         eprintln!("tools/make_level.py did not run (python3 missing?): the synthetic level is left out");
     }
-    println!("\n| scene (`--sky 1`) | texels | default | converged (hemicube {REFERENCE}, every texel) | mean | p95 | p99 | hemicube {CHECK}, every texel: mean, p95, p99 |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!(
+        "\n| scene (`--sky 1`) | texels | default | `--sky-outline 0` | time ratio | converged (hemicube {REFERENCE}, every texel) | default: mean, p95, p99 | `--sky-outline 0`: mean, p95, p99 | hemicube {CHECK}, every texel: mean, p95, p99 |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let errors = |e: (f64, f64, f64)| format!("{:.2} %, {:.1} %, {:.1} %", 100.0 * e.0, 100.0 * e.1, 100.0 * e.2);
     for (name, path) in scenes {
         let s = Settings { sky: [1.0; 3], cache: bake::settings::Location::Off, ..Default::default() };
-        let t = Instant::now();
-        let baked = bake_in_memory(&path, &s).expect("default bake");
-        let secs = t.elapsed().as_secs_f64();
+        let timed = |s: &Settings| {
+            let t = Instant::now();
+            let baked = bake_in_memory(&path, s).expect("default bake");
+            (baked, t.elapsed().as_secs_f64())
+        };
+        // The bake before the sky's outline, timed in the same run.
+        let (plain, plain_secs) = timed(&Settings { sky_outline: 0, ..s.clone() });
+        let (baked, secs) = timed(&s);
         let (reference, ref_secs) = converged(root, (name, &path), &s, &baked, REFERENCE);
-        let (mean, p95, p99) = texel_errors(&baked, &|i| baked.solution.irradiance[i].to_array(), &reference);
+        let own = texel_errors(&baked, &|i| baked.solution.irradiance[i].to_array(), &reference);
+        let before = texel_errors(&plain, &|i| plain.solution.irradiance[i].to_array(), &reference);
         let (near, near_secs) = converged(root, (name, &path), &s, &baked, CHECK);
-        let (m24, p95_24, p99_24) = texel_errors(&baked, &|i| near[i], &reference);
+        let check = texel_errors(&baked, &|i| near[i], &reference);
         println!(
-            "| {name} | {} | {secs:.1} s | {ref_secs:.0} s | {:.2} % | {:.1} % | {:.1} % | {:.2} %, {:.1} %, {:.1} % ({near_secs:.0} s) |",
+            "| {name} | {} | {secs:.1} s | {plain_secs:.1} s | {:.2} | {ref_secs:.0} s | {} | {} | {} ({near_secs:.0} s) |",
             baked.texels.elements.len(),
-            100.0 * mean,
-            100.0 * p95,
-            100.0 * p99,
-            100.0 * m24,
-            100.0 * p95_24,
-            100.0 * p99_24
+            secs / plain_secs,
+            errors(own),
+            errors(before),
+            errors(check)
         );
     }
     let _ = std::fs::remove_dir_all(&out);

@@ -228,7 +228,7 @@ fn bake_stages(
     clock.lap(Lap::Lights);
     let gather = stages::gathers(&light, &texels, direct);
     let writer = memo::writer_for_the_pass(cache.as_mut(), gather);
-    let cubes = stages::Cubes::new(settings, &texels, &unwrap, gather);
+    let cubes = stages::Cubes::new(settings, &texels, &unwrap, (gather, light.has_sky));
     let caster = stages::caster(&scene, &texels, &unwrap, &tracer, &cubes, &ff, cache.as_ref());
     let pass = stages::form_factors(&caster, &light, direct, gather, cache.as_ref(), &run, shards)?;
     let front = (&unwrap, &texels);

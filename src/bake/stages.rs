@@ -297,9 +297,11 @@ pub(super) struct Cubes {
 
 impl Cubes {
     /// The hemicubes of a scene's texels; a bake without a gather casts none.
-    pub(super) fn new(settings: &Settings, texels: &Texels, unwrap: &Unwrap, gather: bool) -> Cubes {
-        let cube = Hemicube::new(if gather { settings.hemicube_for(unwrap.level) } else { 2 });
-        let refine = Hemicube::new(settings.refine_hemicube_for(unwrap.level));
+    /// Under a sky (`sky`) both resolve the sky's outline ([`Settings::sky_outline`]).
+    pub(super) fn new(settings: &Settings, texels: &Texels, unwrap: &Unwrap, (gather, sky): (bool, bool)) -> Cubes {
+        let outline = if sky { settings.sky_outline } else { 0 };
+        let cube = Hemicube::new(if gather { settings.hemicube_for(unwrap.level) } else { 2 }).with_outline(outline);
+        let refine = Hemicube::new(settings.refine_hemicube_for(unwrap.level)).with_outline(outline);
         let interpolation = settings.interpolation_for(unwrap.level);
         let refine = (gather && interpolation.spread > 0.0 && refine.resolution != cube.resolution)
             .then(|| (refine, formfactor::first_round(texels, unwrap, interpolation.stride)));

@@ -71,6 +71,8 @@ pub struct Seen {
     /// Per channel, the weight that escapes the scene through transmissive surfaces (their
     /// transmittances multiplied in).
     pub escaped_through: DVec3,
+    /// Rays cast beyond a ray per pixel: the parts of the pixels on the sky's outline.
+    pub outline_rays: u32,
     /// Per channel, the weight absorbed by back faces behind transmissive surfaces, by the backs of
     /// transmissive surfaces themselves (what they do not let through) and by unmapped surface
     /// behind them.
@@ -111,6 +113,16 @@ impl HitCell {
     pub fn sampled(self) -> bool {
         self.bits & Self::SAMPLED != 0
     }
+}
+
+/// A hemicube ray: its world direction, weight and closest hit, and whether it is a pixel whose
+/// parts were cast instead (their rays follow the pixels').
+#[derive(Clone, Copy, Debug)]
+struct Traced {
+    dir: Vec3,
+    w: f32,
+    found: Option<Hit>,
+    split: bool,
 }
 
 /// Per atlas, a [`HitCell`] per texel; `sampled` tells which patches are gathered by shadow rays.
@@ -211,6 +223,8 @@ thread_local! {
     /// Per thread, a hemicube's hits and their rays (with [`PANE_HIT`] on transmissive surfaces),
     /// reused from cast to cast.
     static HITS: std::cell::RefCell<Vec<(Hit, u32)>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// Per thread, a hemicube's rays ([`Caster::traced`]), reused from cast to cast.
+    static RAYS: std::cell::RefCell<Vec<Traced>> = const { std::cell::RefCell::new(Vec::new()) };
     /// Per thread, a hemicube's hits behind transmissive surfaces, their rays and what the
     /// surfaces let through.
     static THROUGH: std::cell::RefCell<Vec<(Hit, u32, Vec3)>> = const { std::cell::RefCell::new(Vec::new()) };
@@ -372,82 +386,119 @@ impl<'a> Caster<'a> {
         let mut seen = Seen::default();
         let panes = tracer.has_panes();
         let cube = self.cube_of(e);
-        HITS.with_borrow_mut(|hits| {
-            // The rays first, then the texels they hit: the traversal runs in a loop of its own,
-            // and the lookups of a whole hemicube overlap each other's cache misses.
-            hits.clear();
-            let (weights, sky) = (&cube.weights, &s.sky);
-            let dirs = cube.directions.iter().map(|d| frame.direction(*d));
-            tracer.closest_from(origin, dirs, |k, dir, found| {
-                let w = weights[k] as f64;
-                match found {
-                    None => {
-                        seen.escaped += w;
-                        let mut along = w;
-                        if let Some(map) = sky {
-                            let l = map.radiance(dir);
-                            seen.sky += l.as_dvec3() * w;
-                            along *= crate::lightmap::luminance(l) as f64;
+        RAYS.with_borrow_mut(|rays| {
+            HITS.with_borrow_mut(|hits| {
+                seen.outline_rays = self.traced(cube, &frame, rays) as u32;
+                // The rays first, then the texels they hit: the traversal runs in a loop of its own,
+                // and the lookups of a whole hemicube overlap each other's cache misses.
+                hits.clear();
+                for (k, r) in rays.iter().enumerate().filter(|(_, r)| !r.split) {
+                    let (w, dir) = (r.w as f64, r.dir);
+                    match r.found {
+                        None => {
+                            seen.escaped += w;
+                            let mut along = w;
+                            if let Some(map) = &s.sky {
+                                let l = map.radiance(dir);
+                                seen.sky += l.as_dvec3() * w;
+                                along *= crate::lightmap::luminance(l) as f64;
+                            }
+                            seen.escaped_dir += dir.as_dvec3() * along;
+                            escaped(w, dir);
                         }
-                        seen.escaped_dir += dir.as_dvec3() * along;
-                        escaped(w, dir);
-                    }
-                    // A transmissive surface, from either side: followed through below.
-                    Some(h) if panes && tracer.transmits(h.tri) => hits.push((h, k as u32 | PANE_HIT)),
-                    // An element is one-sided: it gathers through its front hemisphere and sends
-                    // from its front face only. A back face (double-sided or not) therefore
-                    // absorbs and emits nothing; treating it as the front texel would let a
-                    // double-sided emitter light what lies behind it without paying for it.
-                    Some(h) if dir.dot(tracer.face_normals[h.tri as usize]) >= 0.0 => seen.lost += w,
-                    Some(h) => hits.push((h, k as u32)),
-                }
-            });
-            let mut landed = |h: &Hit, k: u32, seen: &mut Seen| {
-                let (dir, w) = (frame.direction(cube.directions[k as usize]), cube.weights[k as usize]);
-                let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
-                match self.element_at_hit(h, at) {
-                    // Gathered by its shadow rays ([`Caster::sample`]).
-                    Some(c) if c.sampled() => seen.sampled += w as f64,
-                    Some(c) => hit(c.patch, w as f64, dir),
-                    None => seen.lost += w as f64,
-                }
-            };
-            if !panes {
-                for (h, k) in hits.iter() {
-                    landed(h, *k, &mut seen);
-                }
-                return;
-            }
-            THROUGH.with_borrow_mut(|through| {
-                through.clear();
-                for (h, k) in hits.iter() {
-                    let (k, pane) = (*k & !PANE_HIT, *k & PANE_HIT != 0);
-                    let front = !pane
-                        || frame.direction(cube.directions[k as usize]).dot(tracer.face_normals[h.tri as usize]) < 0.0;
-                    // A transmissive surface's front face is gathered as any other's, and the ray
-                    // goes on through it.
-                    if front {
-                        landed(h, k, &mut seen);
-                    }
-                    if pane {
-                        let (dir, w) = (frame.direction(cube.directions[k as usize]), cube.weights[k as usize] as f64);
-                        self.cast_through(origin, dir, *h, w, front, k, &mut seen, through);
+                        // A transmissive surface, from either side: followed through below.
+                        Some(h) if panes && tracer.transmits(h.tri) => hits.push((h, k as u32 | PANE_HIT)),
+                        // An element is one-sided: it gathers through its front hemisphere and sends
+                        // from its front face only. A back face (double-sided or not) therefore
+                        // absorbs and emits nothing; treating it as the front texel would let a
+                        // double-sided emitter light what lies behind it without paying for it.
+                        Some(h) if dir.dot(tracer.face_normals[h.tri as usize]) >= 0.0 => seen.lost += w,
+                        Some(h) => hits.push((h, k as u32)),
                     }
                 }
-                for (h, k, tau) in through.iter() {
-                    let (dir, w) = (frame.direction(cube.directions[*k as usize]), cube.weights[*k as usize]);
+                let mut landed = |h: &Hit, k: u32, seen: &mut Seen| {
+                    let Traced { dir, w, .. } = rays[k as usize];
                     let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
-                    let w = tau.as_dvec3() * w as f64;
                     match self.element_at_hit(h, at) {
-                        // Its shadow rays pass the same surfaces ([`Caster::sample`]).
-                        Some(c) if c.sampled() => {}
-                        Some(c) => tinted(c.patch, w),
-                        None => seen.lost_through += w,
+                        // Gathered by its shadow rays ([`Caster::sample`]).
+                        Some(c) if c.sampled() => seen.sampled += w as f64,
+                        Some(c) => hit(c.patch, w as f64, dir),
+                        None => seen.lost += w as f64,
                     }
+                };
+                if !panes {
+                    for (h, k) in hits.iter() {
+                        landed(h, *k, &mut seen);
+                    }
+                    return;
                 }
+                THROUGH.with_borrow_mut(|through| {
+                    through.clear();
+                    for (h, k) in hits.iter() {
+                        let (k, pane) = (*k & !PANE_HIT, *k & PANE_HIT != 0);
+                        let Traced { dir, w, .. } = rays[k as usize];
+                        let front = !pane || dir.dot(tracer.face_normals[h.tri as usize]) < 0.0;
+                        // A transmissive surface's front face is gathered as any other's, and the ray
+                        // goes on through it.
+                        if front {
+                            landed(h, k, &mut seen);
+                        }
+                        if pane {
+                            self.cast_through(origin, dir, *h, w as f64, front, k, &mut seen, through);
+                        }
+                    }
+                    for (h, k, tau) in through.iter() {
+                        let Traced { dir, w, .. } = rays[*k as usize];
+                        let at = origin + dir * h.t + tracer.face_normals[h.tri as usize] * s.offset;
+                        let w = tau.as_dvec3() * w as f64;
+                        match self.element_at_hit(h, at) {
+                            // Its shadow rays pass the same surfaces ([`Caster::sample`]).
+                            Some(c) if c.sampled() => {}
+                            Some(c) => tinted(c.patch, w),
+                            None => seen.lost_through += w,
+                        }
+                    }
+                })
             })
         });
         seen
+    }
+
+    /// Traces `cube` from `frame` into `rays`: a ray per cell (world direction, weight, closest
+    /// hit), and where the cube has an outline ([`crate::hemicube::Outline`]), after them the parts
+    /// of every cell on the sky's outline, the cell itself marked `split`. A cell is on the
+    /// outline when its neighbours hold both escaping and blocked rays. Returns the rays cast
+    /// beyond a ray per cell.
+    fn traced(&self, cube: &Hemicube, frame: &ElementFrame, rays: &mut Vec<Traced>) -> usize {
+        rays.clear();
+        let dirs = cube.directions.iter().map(|d| frame.direction(*d));
+        self.tracer.closest_from(frame.origin, dirs, |k, dir, found| {
+            rays.push(Traced { dir, w: cube.weights[k], found, split: false })
+        });
+        let Some(outline) = &cube.outline else {
+            return 0;
+        };
+        if rays.iter().all(|r| r.found.is_some()) {
+            return 0;
+        }
+        let (n, kk) = (rays.len(), (outline.k * outline.k) as usize);
+        for p in 0..n {
+            // Decided by the neighbours alone: a cell whose own ray steered its refinement would
+            // see an opening narrower than itself only when that ray found it, and then weigh it
+            // by its parts, which loses light on average (see the method notes).
+            let mut around =
+                outline.neighbours[p].iter().take_while(|&&q| q != u32::MAX).map(|&q| rays[q as usize].found.is_none());
+            let first = around.next();
+            if !first.is_some_and(|f| around.any(|o| o != f)) {
+                continue;
+            }
+            rays[p].split = true;
+            let (dirs, weights) = (&outline.directions[p * kk..(p + 1) * kk], &outline.weights[p * kk..(p + 1) * kk]);
+            self.tracer.closest_from(frame.origin, dirs.iter().map(|d| frame.direction(*d)), |q, dir, found| {
+                rays.push(Traced { dir, w: weights[q], found, split: false })
+            });
+        }
+        rays.len() - n
     }
 
     /// Follows a hemicube ray of weight `w` through the transmissive surface it hit (`h`, from
@@ -518,7 +569,7 @@ impl<'a> Caster<'a> {
                     acc.resize(n_patches, 0.0);
                 }
                 // A hemicube adds at most a weight per ray, an emitter row one per target.
-                let rays = self.cube.len().max(self.refine.as_ref().map_or(0, |r| r.0.len()));
+                let rays = self.cube.most_rays().max(self.refine.as_ref().map_or(0, |r| r.0.most_rays()));
                 let most = rays.max(self.emitters.targets.len()) + 1;
                 if touched.len() < most {
                     touched.resize(most, 0);

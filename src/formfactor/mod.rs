@@ -858,6 +858,7 @@ impl HemicubePass<'_, '_> {
                 }
                 self.cast += elements.len();
                 for (&e, (_, _, (seen, h0, tinted, _))) in elements.iter().zip(rows) {
+                    self.rays += seen.outline_rays as u64;
                     if tinted.is_some() || seen.escaped_through != DVec3::ZERO || seen.lost_through != DVec3::ZERO {
                         let t = out.tinted_mut(e);
                         let before = t.bytes();
