@@ -98,8 +98,8 @@ mod xatlas;
 
 mod bake;
 pub use bake::{
-    bake, bake_in_memory, bake_in_memory_with, bake_with, form_factor_settings, load_scene, load_scene_with, shard,
-    Baked, Observer,
+    bake, bake_in_memory, bake_in_memory_with, bake_with, filled_texels, form_factor_settings, load_scene,
+    load_scene_with, shard, Baked, Observer,
 };
 pub use error::Error;
 pub use settings::{

@@ -354,7 +354,7 @@ fn gather_effects(plan: &Plan, settings: &Settings, reflects: bool) -> Vec<Effec
             "--sky-outline 0: every hemicube cell casts one ray".into()
         } else {
             let k = settings.sky_outline;
-            format!("hemicube cells beside the sky's edge cast again as {k} × {k} rays: small openings are seen evenly")
+            format!("hemicube cells beside the sky's edge cast again as {k} × {k} rays: small openings are seen more evenly")
         },
     );
     effect(

@@ -15,7 +15,8 @@
 //! pandora and the synthetic level at the default preset against a bake of the same unwrap in
 //! which every texel casts a hemicube of 48 (texel error mean, p95, p99; the same and the time
 //! ratio for `--sky-outline 0`, baked in the same run; and hemicube 32 against it, to show how
-//! converged it is; both references kept in target/bench-reference).
+//! converged it is; both references kept in target/bench-reference; `--pictures` also writes
+//! tools/curve/NAME_against_converged.png, the default's preview beside the converged bake's).
 
 use bake::formfactor::{self, ElementFrame};
 use bake::hemicube::Hemicube;
@@ -575,8 +576,31 @@ fn level_error(root: &Path) {
             errors(before),
             errors(check)
         );
+        if std::env::args().any(|a| a == "--pictures") {
+            let file = root.join("tools/curve").join(format!("{name}_against_converged.png"));
+            side_by_side(baked, &reference, &s, &file);
+            println!("\n{} written", file.display());
+        }
     }
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// `baked`'s preview.png beside the same view of `reference`'s irradiance (per element, written
+/// into lightmaps as the bake writes its own) at the same exposure, into `file`.
+fn side_by_side(mut baked: bake::Baked, reference: &[[f32; 3]], s: &Settings, file: &Path) {
+    let (_, own) = baked.preview(s);
+    let values: Vec<glam::Vec3> = reference.iter().map(|v| glam::Vec3::from(*v)).collect();
+    let invalid = bake::filled_texels(&baked.texels, &baked.rows);
+    let atlases = baked.unwrap.atlases.iter().enumerate();
+    baked.lightmaps =
+        atlases.map(|(ai, a)| bake::lightmap::build(ai, a, &baked.texels, &values, &invalid, s.dilate)).collect();
+    let (_, mut converged) = baked.preview(s);
+    converged.exposure = own.exposure;
+    let (a, b) = (own.to_image(), converged.to_image());
+    let mut both = image::RgbImage::new(a.width() + b.width() + 8, a.height().max(b.height()));
+    image::imageops::replace(&mut both, &a, 0, 0);
+    image::imageops::replace(&mut both, &b, (a.width() + 8) as i64, 0);
+    both.save(file).expect("side-by-side picture written");
 }
 
 /// Raw closest-hit traversal of pandora's hemicube rays (hemicube 12, the first 200k texels at

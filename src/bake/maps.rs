@@ -188,10 +188,7 @@ pub(super) fn maps(
     settings: &Settings,
 ) -> Maps {
     let (scene, unwrap, texels, rows) = (sources.scene, sources.caster.unwrap, sources.texels, sources.rows);
-    let invalid: Vec<bool> = (rows.absorbed_unmapped.iter().zip(&rows.escaped))
-        .zip(&texels.elements)
-        .map(|((&f, &e), el)| el.touching || inside(f, e))
-        .collect();
+    let invalid = filled_texels(texels, rows);
     let unwritten = &sources.lit.unwritten;
     let own = (!unwritten.is_empty()).then(|| written(solution.irradiance.clone(), unwritten));
     let irradiance = own.as_deref().unwrap_or(&solution.irradiance);
@@ -249,6 +246,16 @@ pub(super) fn baked(
         direction: directions.per_element.unwrap_or_default(),
         direction_study: directions.study,
     }
+}
+
+/// Per texel, whether the lightmap fills it from its neighbours instead of writing its own light:
+/// it samples inside geometry (most of its hemicube meets back faces and hardly any of it leaves
+/// the scene) or a facing surface touches it.
+pub fn filled_texels(texels: &Texels, rows: &Rows) -> Vec<bool> {
+    (rows.absorbed_unmapped.iter().zip(&rows.escaped))
+        .zip(&texels.elements)
+        .map(|((&f, &e), el)| el.touching || inside(f, e))
+        .collect()
 }
 
 /// Whether a texel whose hemicube lost `lost` to back faces and saw `escaped` of it leave the scene

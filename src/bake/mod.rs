@@ -35,6 +35,7 @@ use memo::CacheIo;
 use std::path::Path;
 use std::time::Instant;
 
+pub use maps::filled_texels;
 pub use stages::{form_factor_settings, load_scene, load_scene_with};
 
 /// A finished bake in memory, before anything is written.
