@@ -322,7 +322,7 @@ impl Default for Settings {
 }
 
 /// The default [`Settings::sky_outline`]: 2 × 2 parts per cell. On the shared level pandora under
-/// `--sky 1` it casts 21 % more rays, takes 8 % more time and brings the texels' p95 error against
+/// `--sky 1` it casts 24 % more rays, takes 15 % more time and brings the texels' p95 error against
 /// a converged bake from 11.5 % to 9.9 % (3 × 3: 37 % more time for 9.6 %); see tools/curve/README.md.
 pub const SKY_OUTLINE: u32 = 2;
 

@@ -14,7 +14,7 @@
 //! material-less mesh (audit, what shading normals add, peaks, the unwrap's share), `--level-error`
 //! pandora and the synthetic level at the default preset against a bake of the same unwrap in
 //! which every texel casts a hemicube of 48 (texel error mean, p95, p99; the same and the time
-//! ratio for `--sky-outline 0`, baked in the same run; and hemicube 32 against it, to show how
+//! ratio for `--sky-outline 0`, baked in the same run (medians of three, interleaved); and hemicube 32 against it, to show how
 //! converged it is; both references kept in target/bench-reference; `--pictures` also writes
 //! tools/curve/NAME_against_converged.png, the default's preview beside the converged bake's).
 
@@ -560,9 +560,20 @@ fn level_error(root: &Path) {
             let baked = bake_in_memory(&path, s).expect("default bake");
             (baked, t.elapsed().as_secs_f64())
         };
-        // The bake before the sky's outline, timed in the same run.
-        let (plain, plain_secs) = timed(&Settings { sky_outline: 0, ..s.clone() });
-        let (baked, secs) = timed(&s);
+        // The bake before the sky's outline, timed in the same run: medians of three, interleaved.
+        let plain_settings = Settings { sky_outline: 0, ..s.clone() };
+        let (mut plain_times, mut times) = (Vec::new(), Vec::new());
+        let (mut plain, mut baked) = (None, None);
+        for _ in 0..3 {
+            let (b, t) = timed(&plain_settings);
+            plain_times.push(t);
+            plain = Some(b);
+            let (b, t) = timed(&s);
+            times.push(t);
+            baked = Some(b);
+        }
+        let (plain, baked) = (plain.expect("baked"), baked.expect("baked"));
+        let (plain_secs, secs) = (median(plain_times), median(times));
         let (reference, ref_secs) = converged(root, (name, &path), &s, &baked, REFERENCE);
         let own = texel_errors(&baked, &|i| baked.solution.irradiance[i].to_array(), &reference);
         let before = texel_errors(&plain, &|i| plain.solution.irradiance[i].to_array(), &reference);
