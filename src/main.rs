@@ -228,8 +228,7 @@ fn main() {
                     (Some(d), Err(why)) => bake::cache::plan_effect("miss", &why, d),
                 };
                 plan.effects.push(cache);
-                let sky = s.sky.iter().any(|&c| c > 0.0) || s.sky_map.is_some();
-                let groups = s.light_groups.then(|| bake::groups::groups(&scene, sky));
+                let groups = s.light_groups.then(|| bake::groups::groups(&scene, s.has_sky()));
                 plan.effects.push(bake::groups::plan_effect(groups.as_deref()));
                 for line in plan.lines(&args.input.display().to_string()) {
                     println!("{line}");

@@ -119,8 +119,7 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
     } else {
         (tol.ln() / mean_reflectance.max(1e-12).ln()).ceil().max(1.0) as u32
     };
-    let sky = settings.sky;
-    let has_sky = sky.iter().any(|&x| x > 0.0) || settings.sky_map.is_some();
+    let has_sky = settings.has_sky();
     let gather = !emissive.is_empty() || has_sky || (reflects && !shining.is_empty());
     let emits = !emissive.is_empty() || !shining.is_empty() || has_sky;
 
@@ -200,7 +199,7 @@ fn source_effects(plan: &Plan, scene: &Scene, settings: &Settings) -> Vec<Effect
     let emissive = plan.emissive_materials;
     let shining = plan.lights.iter().sum::<usize>();
     let sky = settings.sky;
-    let has_sky = sky.iter().any(|&x| x > 0.0) || settings.sky_map.is_some();
+    let has_sky = settings.has_sky();
     let textures = &plan.textures;
     let (emissive_area, emitted_power, lights) = (plan.emissive_area, plan.emitted_power, plan.lights);
     let mut effects = Vec::new();
@@ -319,7 +318,7 @@ fn cost_effects(plan: &Plan) -> Vec<Effect> {
 /// What the gather and the solve must do: the hemicubes, the sky's outline, the bounces.
 fn gather_effects(plan: &Plan, settings: &Settings, reflects: bool) -> Vec<Effect> {
     let (emissive, shining) = (plan.emissive_materials, plan.lights.iter().sum::<usize>());
-    let has_sky = settings.sky.iter().any(|&x| x > 0.0) || settings.sky_map.is_some();
+    let has_sky = settings.has_sky();
     let (gather, emits, bounces, mean_reflectance) = (plan.gather, plan.emits, plan.bounces, plan.mean_reflectance);
     let mut effects = Vec::new();
     let mut effect = |name, on, reason: String| effects.push(Effect { name, on, reason });

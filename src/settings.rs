@@ -215,6 +215,11 @@ pub fn level_interpolation(spread: f32, stride: u32) -> Interpolation {
 const LEVEL_SPREAD: f32 = 2.5;
 
 impl Settings {
+    /// Whether some sky shines: a uniform radiance above zero, or a sky map.
+    pub fn has_sky(&self) -> bool {
+        self.sky.iter().any(|&x| x > 0.0) || self.sky_map.is_some()
+    }
+
     /// The interpolation a scene is gathered with: `interpolate` and `interpolate_stride`, or
     /// `level_interpolation` where the scene is a level.
     pub fn interpolation_for(&self, level: bool) -> Interpolation {

@@ -301,10 +301,11 @@ impl Cubes {
     pub(super) fn new(settings: &Settings, texels: &Texels, unwrap: &Unwrap, (gather, sky): (bool, bool)) -> Cubes {
         let outline = if sky { settings.sky_outline } else { 0 };
         let cube = Hemicube::new(if gather { settings.hemicube_for(unwrap.level) } else { 2 }).with_outline(outline);
-        let refine = Hemicube::new(settings.refine_hemicube_for(unwrap.level)).with_outline(outline);
+        let refine = Hemicube::new(settings.refine_hemicube_for(unwrap.level));
         let interpolation = settings.interpolation_for(unwrap.level);
+        // The outline's parts and neighbours only for a refinement that casts.
         let refine = (gather && interpolation.spread > 0.0 && refine.resolution != cube.resolution)
-            .then(|| (refine, formfactor::first_round(texels, unwrap, interpolation.stride)));
+            .then(|| (refine.with_outline(outline), formfactor::first_round(texels, unwrap, interpolation.stride)));
         Cubes { cube, refine }
     }
 }
