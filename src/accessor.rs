@@ -135,49 +135,43 @@ impl RawAccessor {
 
     /// All components as f32, applying normalization for integer types as the glTF spec defines it.
     pub fn to_f32(&self) -> Vec<f32> {
-        let n = self.count * self.components();
+        (0..self.count * self.components()).map(|i| self.component(i)).collect()
+    }
+
+    /// Component `i` (counting over all elements) as f32, normalized integers mapped as the glTF
+    /// spec defines it.
+    pub fn component(&self, i: usize) -> f32 {
         let d = &self.data;
-        let mut out = Vec::with_capacity(n);
-        for i in 0..n {
-            let v = match self.data_type {
-                DataType::F32 => f32::from_le_bytes(d[4 * i..4 * i + 4].try_into().unwrap()),
-                DataType::U8 => {
-                    let x = d[i] as f32;
-                    if self.normalized {
-                        x / 255.0
-                    } else {
-                        x
-                    }
-                }
-                DataType::I8 => {
-                    let x = d[i] as i8 as f32;
-                    if self.normalized {
-                        (x / 127.0).max(-1.0)
-                    } else {
-                        x
-                    }
-                }
-                DataType::U16 => {
-                    let x = u16::from_le_bytes([d[2 * i], d[2 * i + 1]]) as f32;
-                    if self.normalized {
-                        x / 65535.0
-                    } else {
-                        x
-                    }
-                }
-                DataType::I16 => {
-                    let x = i16::from_le_bytes([d[2 * i], d[2 * i + 1]]) as f32;
-                    if self.normalized {
-                        (x / 32767.0).max(-1.0)
-                    } else {
-                        x
-                    }
-                }
-                DataType::U32 => u32::from_le_bytes(d[4 * i..4 * i + 4].try_into().unwrap()) as f32,
-            };
-            out.push(v);
+        let norm = |x: f32, scale: f32, signed: bool| match (self.normalized, signed) {
+            (false, _) => x,
+            (true, false) => x / scale,
+            (true, true) => (x / scale).max(-1.0),
+        };
+        match self.data_type {
+            DataType::F32 => f32::from_le_bytes(d[4 * i..4 * i + 4].try_into().unwrap()),
+            DataType::U8 => norm(d[i] as f32, 255.0, false),
+            DataType::I8 => norm(d[i] as i8 as f32, 127.0, true),
+            DataType::U16 => norm(u16::from_le_bytes([d[2 * i], d[2 * i + 1]]) as f32, 65535.0, false),
+            DataType::I16 => norm(i16::from_le_bytes([d[2 * i], d[2 * i + 1]]) as f32, 32767.0, true),
+            DataType::U32 => u32::from_le_bytes(d[4 * i..4 * i + 4].try_into().unwrap()) as f32,
         }
-        out
+    }
+
+    /// Appends the value `x` encoded as one of this accessor's components (normalized integers
+    /// rounded to the nearest step, plain ones to the nearest integer, both clamped to range).
+    pub fn encode(&self, x: f32, out: &mut Vec<u8>) {
+        let int = |x: f32, lo: f32, hi: f32, scale: f32| {
+            let v = if self.normalized { x * scale } else { x };
+            v.round().clamp(lo, hi)
+        };
+        match self.data_type {
+            DataType::F32 => out.extend_from_slice(&x.to_le_bytes()),
+            DataType::U8 => out.push(int(x, 0.0, 255.0, 255.0) as u8),
+            DataType::I8 => out.push(int(x, -127.0, 127.0, 127.0) as i8 as u8),
+            DataType::U16 => out.extend_from_slice(&(int(x, 0.0, 65535.0, 65535.0) as u16).to_le_bytes()),
+            DataType::I16 => out.extend_from_slice(&(int(x, -32767.0, 32767.0, 32767.0) as i16).to_le_bytes()),
+            DataType::U32 => out.extend_from_slice(&(x.round().max(0.0) as u32).to_le_bytes()),
+        }
     }
 
     /// Scalar integer elements (indices).

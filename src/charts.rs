@@ -61,6 +61,11 @@ pub struct Tri {
     pub tri: u32,
     /// Corners (world space).
     pub p: [Vec3; 3],
+    /// Bit k set where the edge from corner k to corner k + 1 lies along a contact (see
+    /// [`crate::cut`]): faces on its two sides are never one chart. Bit k + 3 set where it lies
+    /// along the contact's cut further on: a barrier only where the contact's two sides would
+    /// otherwise share a chart.
+    pub barrier: u8,
 }
 
 /// Tolerances, all derived from the density and the group's size.
@@ -248,11 +253,17 @@ pub fn build(tris: &[Tri], tpu: f64, extent: f64, hard_angle_deg: f64) -> Charti
         cos_flat: cosd(5.0),
         cos_hard: cosd(hard_angle_deg),
     };
-    let mesh = Welded::new(tris, tol);
+    let mut mesh = Welded::new(tris, tol);
     let n = tris.len();
     let degenerate: Vec<u32> = (0..n as u32).filter(|&t| !mesh.live(t as usize)).collect();
     let mut flat = mesh.flat_union(texel);
-    let (regions, region_of) = mesh.regions(&mut flat);
+    let (mut regions, mut region_of) = mesh.regions(&mut flat);
+    // A contact whose two sides still meet round its end (a doorway wider than the cut's bridge)
+    // leaves a slit in one chart: its cut's extension through the triangles it crossed parts them.
+    if mesh.extend_slits(&regions, &region_of, &mut flat) {
+        let mut flat = mesh.flat_union(texel);
+        (regions, region_of) = mesh.regions(&mut flat);
+    }
     let tpu2 = tpu * tpu;
     let (flat_regions, mut curved) = mesh.classify(&regions, &region_of, tpu2);
     let (islands, in_point) = mesh.point_islands(tpu);
@@ -284,6 +295,8 @@ struct Welded<'a> {
     area: Vec<f64>,
     faces_of: Vec<Vec<u32>>,
     edges: HashMap<(u32, u32), Vec<u32>>,
+    /// Per welded vertex on a barrier edge: the barrier lines through it (a point and a direction).
+    barriers_at: HashMap<u32, Vec<(DVec3, DVec3)>>,
 }
 
 impl<'a> Welded<'a> {
@@ -315,7 +328,82 @@ impl<'a> Welded<'a> {
         for list in faces_of.iter_mut() {
             list.dedup();
         }
-        Welded { tris, tol, ids, points, normal, area, faces_of, edges }
+        let mut w = Welded { tris, tol, ids, points, normal, area, faces_of, edges, barriers_at: HashMap::new() };
+        for (t, tri) in tris.iter().enumerate().filter(|(_, tri)| tri.barrier & 7 != 0) {
+            for k in (0..3).filter(|k| tri.barrier >> k & 1 == 1) {
+                w.add_barrier(t, k);
+            }
+        }
+        w
+    }
+
+    /// Makes edge `k` of triangle `t` a barrier.
+    fn add_barrier(&mut self, t: usize, k: usize) {
+        let (a, b) = (self.ids[3 * t + k], self.ids[3 * t + (k + 1) % 3]);
+        let line = (self.points[a as usize], self.points[b as usize] - self.points[a as usize]);
+        self.barriers_at.entry(a).or_default().push(line);
+        self.barriers_at.entry(b).or_default().push(line);
+    }
+
+    /// Where a barrier edge has faces of one region on both sides (a slit), makes the cut's
+    /// extension edges along the same line in that region barriers too; returns whether any were.
+    fn extend_slits(&mut self, regions: &[Vec<u32>], region_of: &[u32], flat: &mut Dsu) -> bool {
+        let mut slits: Vec<(u32, DVec3, DVec3)> = Vec::new();
+        for t in self.lives() {
+            for k in (0..3).filter(|k| self.tris[t].barrier >> k & 1 == 1) {
+                let (a, b) = (self.ids[3 * t + k], self.ids[3 * t + (k + 1) % 3]);
+                let across = &self.edges[&(a.min(b), a.max(b))];
+                if across.iter().any(|&o| o as usize != t && flat.find(o) == flat.find(t as u32)) {
+                    let (pa, pb) = (self.points[a as usize], self.points[b as usize]);
+                    slits.push((region_of[t], pa, (pb - pa).normalize()));
+                }
+            }
+        }
+        let on = |(p, d): (DVec3, DVec3), q: DVec3| (q - p).cross(d).length() <= self.tol.plane;
+        let mut found = Vec::new();
+        for (r, p, d) in &slits {
+            for &t in &regions[*r as usize] {
+                for k in (0..3).filter(|k| self.tris[t as usize].barrier >> (k + 3) & 1 == 1) {
+                    let (a, b) = (self.corner(t as usize, k), self.corner(t as usize, (k + 1) % 3));
+                    if on((*p, *d), a) && on((*p, *d), b) {
+                        found.push((t as usize, k));
+                    }
+                }
+            }
+        }
+        found.sort_unstable();
+        found.dedup();
+        for &(t, k) in &found {
+            self.add_barrier(t, k);
+        }
+        !found.is_empty()
+    }
+
+    /// Whether faces `a` and `b`, touching at welded vertex `v` (and, for a T-junction, along
+    /// `a`'s edge `line`), lie on two sides of a barrier through it.
+    fn apart(&self, a: usize, b: usize, v: u32, line: Option<(DVec3, DVec3)>) -> bool {
+        let lines = self.barriers_at.get(&v);
+        if lines.is_none() && line.is_none() {
+            return false;
+        }
+        let centre = |t: usize| (0..3).map(|k| self.corner(t, k)).sum::<DVec3>() / 3.0;
+        let (ca, cb, n) = (centre(a), centre(b), self.normal[a]);
+        let side = |(p, d): (DVec3, DVec3), c: DVec3| d.cross(c - p).dot(n);
+        lines.into_iter().flatten().copied().chain(line).any(|l| {
+            let (sa, sb) = (side(l, ca), side(l, cb));
+            let eps = 1e-9 * l.1.length_squared().max(f64::MIN_POSITIVE);
+            (sa > eps && sb < -eps) || (sa < -eps && sb > eps)
+        })
+    }
+
+    /// Whether triangle `t`'s edge between welded vertices `a` and `b` is a barrier.
+    fn edge_is_barrier(&self, t: usize, a: u32, b: u32) -> bool {
+        let bar = self.tris[t].barrier;
+        bar != 0
+            && (0..3).any(|k| {
+                let (p, q) = (self.ids[3 * t + k], self.ids[3 * t + (k + 1) % 3]);
+                bar >> k & 1 == 1 && ((p, q) == (a, b) || (p, q) == (b, a))
+            })
     }
 
     fn live(&self, t: usize) -> bool {
@@ -348,8 +436,9 @@ impl<'a> Welded<'a> {
         let mut flat = Dsu::new(self.tris.len());
         for t in self.lives() {
             for k in 0..3 {
-                for &o in &self.faces_of[self.ids[3 * t + k] as usize] {
-                    if o as usize != t && self.coplanar(t, o as usize) {
+                let v = self.ids[3 * t + k];
+                for &o in &self.faces_of[v as usize] {
+                    if o as usize != t && self.coplanar(t, o as usize) && !self.apart(t, o as usize, v, None) {
                         flat.union(t as u32, o);
                     }
                 }
@@ -398,6 +487,7 @@ impl<'a> Welded<'a> {
             cells_seen.sort_unstable();
             cells_seen.dedup();
             let owners = &self.edges[&(a, b)];
+            let barrier = |t: u32| self.edge_is_barrier(t as usize, a, b).then_some((pa, pb - pa));
             for c in &cells_seen {
                 let Some(list) = vgrid.get(c) else { continue };
                 for &v in list {
@@ -406,7 +496,10 @@ impl<'a> Welded<'a> {
                     }
                     for &o in &self.faces_of[v as usize] {
                         for &t in owners {
-                            if t != o && self.coplanar(t as usize, o as usize) {
+                            if t != o
+                                && self.coplanar(t as usize, o as usize)
+                                && !self.apart(t as usize, o as usize, v, barrier(t))
+                            {
                                 flat.union(t, o);
                             }
                         }
@@ -739,8 +832,8 @@ mod tests {
                     Vec3::new(x + 1.0, y + 1.0, 0.0),
                     Vec3::new(x, y + 1.0, 0.0),
                 ];
-                out.push(Tri { slot: 0, tri: out.len() as u32, p: [q[0], q[1], q[2]] });
-                out.push(Tri { slot: 0, tri: out.len() as u32, p: [q[0], q[2], q[3]] });
+                out.push(Tri { slot: 0, tri: out.len() as u32, p: [q[0], q[1], q[2]], barrier: 0 });
+                out.push(Tri { slot: 0, tri: out.len() as u32, p: [q[0], q[2], q[3]], barrier: 0 });
             }
         }
         out
@@ -763,14 +856,14 @@ mod tests {
         // and 2 lie on that edge, where the rectangle has no vertex.
         let v = |x: f32, y: f32| Vec3::new(x, y, 0.0);
         let mut tris = vec![
-            Tri { slot: 0, tri: 0, p: [v(0.0, 0.0), v(3.0, 0.0), v(3.0, 1.0)] },
-            Tri { slot: 0, tri: 1, p: [v(0.0, 0.0), v(3.0, 1.0), v(0.0, 1.0)] },
+            Tri { slot: 0, tri: 0, p: [v(0.0, 0.0), v(3.0, 0.0), v(3.0, 1.0)], barrier: 0 },
+            Tri { slot: 0, tri: 1, p: [v(0.0, 0.0), v(3.0, 1.0), v(0.0, 1.0)], barrier: 0 },
         ];
         for i in 0..3 {
             let x = i as f32;
             let k = tris.len() as u32;
-            tris.push(Tri { slot: 0, tri: k, p: [v(x, 1.0), v(x + 1.0, 1.0), v(x + 1.0, 2.0)] });
-            tris.push(Tri { slot: 0, tri: k + 1, p: [v(x, 1.0), v(x + 1.0, 2.0), v(x, 2.0)] });
+            tris.push(Tri { slot: 0, tri: k, p: [v(x, 1.0), v(x + 1.0, 1.0), v(x + 1.0, 2.0)], barrier: 0 });
+            tris.push(Tri { slot: 0, tri: k + 1, p: [v(x, 1.0), v(x + 1.0, 2.0), v(x, 2.0)], barrier: 0 });
         }
         // The squares touch the rectangle at (0, 1) and (3, 1) too: shift them by a hundredth of
         // a texel so that only the T-junctions can join them.
@@ -792,10 +885,10 @@ mod tests {
         let v = Vec3::new;
         let tris = vec![
             // Floor and a wall standing on its edge (90°).
-            Tri { slot: 0, tri: 0, p: [v(0.0, 0.0, 0.0), v(4.0, 0.0, 0.0), v(4.0, 4.0, 0.0)] },
-            Tri { slot: 0, tri: 1, p: [v(0.0, 0.0, 0.0), v(4.0, 0.0, 0.0), v(4.0, 0.0, 4.0)] },
+            Tri { slot: 0, tri: 0, p: [v(0.0, 0.0, 0.0), v(4.0, 0.0, 0.0), v(4.0, 4.0, 0.0)], barrier: 0 },
+            Tri { slot: 0, tri: 1, p: [v(0.0, 0.0, 0.0), v(4.0, 0.0, 0.0), v(4.0, 0.0, 4.0)], barrier: 0 },
             // The floor's back face, the same plane facing down.
-            Tri { slot: 0, tri: 2, p: [v(0.0, 0.0, 0.0), v(4.0, 4.0, 0.0), v(4.0, 0.0, 0.0)] },
+            Tri { slot: 0, tri: 2, p: [v(0.0, 0.0, 0.0), v(4.0, 4.0, 0.0), v(4.0, 0.0, 0.0)], barrier: 0 },
         ];
         let c = build(&tris, 4.0, 8.0, 88.0);
         assert_eq!(c.charts.len(), 3);
@@ -807,10 +900,10 @@ mod tests {
         let v = |x: f32, y: f32, z: f32| Vec3::new(x, y, z) * 0.05;
         let (a, b, c, d) = (v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(0.0, 1.0, 0.0), v(0.0, 0.0, 1.0));
         let tris = vec![
-            Tri { slot: 0, tri: 0, p: [a, c, b] },
-            Tri { slot: 0, tri: 1, p: [a, b, d] },
-            Tri { slot: 0, tri: 2, p: [a, d, c] },
-            Tri { slot: 0, tri: 3, p: [b, c, d] },
+            Tri { slot: 0, tri: 0, p: [a, c, b], barrier: 0 },
+            Tri { slot: 0, tri: 1, p: [a, b, d], barrier: 0 },
+            Tri { slot: 0, tri: 2, p: [a, d, c], barrier: 0 },
+            Tri { slot: 0, tri: 3, p: [b, c, d], barrier: 0 },
         ];
         let c = build(&tris, 4.0, 1.0, 88.0);
         assert_eq!(c.charts.len(), 1);
@@ -831,8 +924,8 @@ mod tests {
         let (c, s) = (30f32.to_radians().cos(), 30f32.to_radians().sin());
         let r = |x: f32, y: f32| Vec3::new(c * x - s * y, s * x + c * y, 0.0) * 4.0;
         let tris = vec![
-            Tri { slot: 0, tri: 0, p: [r(0.0, 0.0), r(4.0, 0.0), r(4.0, 1.0)] },
-            Tri { slot: 0, tri: 1, p: [r(0.0, 0.0), r(4.0, 1.0), r(0.0, 1.0)] },
+            Tri { slot: 0, tri: 0, p: [r(0.0, 0.0), r(4.0, 0.0), r(4.0, 1.0)], barrier: 0 },
+            Tri { slot: 0, tri: 1, p: [r(0.0, 0.0), r(4.0, 1.0), r(0.0, 1.0)], barrier: 0 },
         ];
         let ch = build(&tris, 1.0, 17.0, 88.0);
         let e = ch.charts[0].extent();
@@ -846,10 +939,10 @@ mod tests {
         // in the tile's texels.
         let v = |x: f32, y: f32| Vec3::new(x, y, 0.0);
         let tris = vec![
-            Tri { slot: 0, tri: 0, p: [v(0.0, 0.0), v(4.0, 0.0), v(4.0, 4.0)] },
-            Tri { slot: 0, tri: 1, p: [v(0.0, 0.0), v(4.0, 4.0), v(0.0, 4.0)] },
-            Tri { slot: 0, tri: 2, p: [v(1.0, 1.0), v(2.0, 1.0), v(2.0, 2.0)] },
-            Tri { slot: 0, tri: 3, p: [v(1.0, 1.0), v(2.0, 2.0), v(1.0, 2.0)] },
+            Tri { slot: 0, tri: 0, p: [v(0.0, 0.0), v(4.0, 0.0), v(4.0, 4.0)], barrier: 0 },
+            Tri { slot: 0, tri: 1, p: [v(0.0, 0.0), v(4.0, 4.0), v(0.0, 4.0)], barrier: 0 },
+            Tri { slot: 0, tri: 2, p: [v(1.0, 1.0), v(2.0, 1.0), v(2.0, 2.0)], barrier: 0 },
+            Tri { slot: 0, tri: 3, p: [v(1.0, 1.0), v(2.0, 2.0), v(1.0, 2.0)], barrier: 0 },
         ];
         // The tile's corner (2, 2) lies on the floor's diagonal: they touch.
         let c = build(&tris, 4.0, 6.0, 88.0);
@@ -863,8 +956,8 @@ mod tests {
         // A 10 × 0.1 m trim at 4 texels per metre: 40 × 0.4 texels.
         let v = |x: f32, y: f32| Vec3::new(x, y, 0.0);
         let tris = vec![
-            Tri { slot: 0, tri: 0, p: [v(0.0, 0.0), v(10.0, 0.0), v(10.0, 0.1)] },
-            Tri { slot: 0, tri: 1, p: [v(0.0, 0.0), v(10.0, 0.1), v(0.0, 0.1)] },
+            Tri { slot: 0, tri: 0, p: [v(0.0, 0.0), v(10.0, 0.0), v(10.0, 0.1)], barrier: 0 },
+            Tri { slot: 0, tri: 1, p: [v(0.0, 0.0), v(10.0, 0.1), v(0.0, 0.1)], barrier: 0 },
         ];
         let mut c = build(&tris, 4.0, 10.0, 88.0).charts;
         strips_for_thin(&mut c);

@@ -5,6 +5,7 @@
 //! extensions that no Rust type knows survive byte-for-byte in meaning.
 
 use crate::accessor::{read_raw, RawAccessor};
+use crate::scene::Cut;
 use crate::scene::Scene;
 use crate::unwrap::Unwrap;
 use serde_json::{json, Value};
@@ -343,7 +344,7 @@ fn write_primitives(
             for (t, &k) in indices.chunks_exact_mut(3).zip(&inst.turned) {
                 t.rotate_right(k as usize);
             }
-            rewrite_primitive(scene, prim, (u, &indices), set, n_accessors, w, &accessors)?;
+            rewrite_primitive(scene, prim, (u, &indices, inst.cut.as_deref()), set, n_accessors, w, &accessors)?;
         }
     }
     if !new_meshes.is_empty() {
@@ -358,29 +359,32 @@ fn write_primitives(
 fn rewrite_primitive(
     scene: &Scene,
     prim: &mut Value,
-    (u, indices): (&crate::unwrap::InstanceUv, &[u32]),
+    (u, indices, cut): (&crate::unwrap::InstanceUv, &[u32], Option<&Cut>),
     set: usize,
     n_accessors: usize,
     w: &mut Writer,
     accessors: &[gltf::Accessor],
 ) -> Result<(), String> {
-    let mut regather = |acc_index: &Value, is_position: bool| -> Result<Value, String> {
+    let mut regather = |acc_index: &Value, name: &str, target: bool| -> Result<Value, String> {
         let i = acc_index.as_u64().ok_or("attribute is not an accessor index")? as usize;
         let acc = accessors.get(i).ok_or(format!("accessor {i} does not exist"))?;
         let raw = read_raw(&scene.buffers, acc)?;
-        let g = raw.gather(&u.xref);
-        Ok(json!(n_accessors + w.accessor(&g, Some(34962), is_position)))
+        let g = match cut {
+            Some(cut) => blended(&raw, &u.xref, cut, Mix::of(name, target, &raw)),
+            None => raw.gather(&u.xref),
+        };
+        Ok(json!(n_accessors + w.accessor(&g, Some(34962), name == "POSITION")))
     };
     if let Some(attrs) = prim.get_mut("attributes").and_then(Value::as_object_mut) {
         for (name, v) in attrs.iter_mut() {
-            *v = regather(v, name == "POSITION")?;
+            *v = regather(v, name, false)?;
         }
     }
     if let Some(targets) = prim.get_mut("targets").and_then(Value::as_array_mut) {
         for t in targets {
             if let Some(attrs) = t.as_object_mut() {
                 for (name, v) in attrs.iter_mut() {
-                    *v = regather(v, name == "POSITION")?;
+                    *v = regather(v, name, true)?;
                 }
             }
         }
@@ -407,6 +411,64 @@ fn rewrite_primitive(
         }
     }
     Ok(())
+}
+
+/// How a vertex a contact cut added gets an attribute from the file vertices it blends.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Mix {
+    /// Blended by weight: positions, texture coordinates, colours, morph targets' offsets.
+    Lerp,
+    /// Blended, then made unit length: normals.
+    Unit,
+    /// Blended and made unit length in x, y, z; w (the handedness) from the nearest vertex.
+    Tangent,
+    /// Taken from the vertex that weighs most: joints and their weights (which go together), and
+    /// integer attributes that are not fractions.
+    Nearest,
+}
+
+impl Mix {
+    fn of(name: &str, target: bool, raw: &RawAccessor) -> Mix {
+        let integer = raw.data_type != gltf::accessor::DataType::F32 && !raw.normalized;
+        match name {
+            _ if name.starts_with("JOINTS_") || name.starts_with("WEIGHTS_") || integer => Mix::Nearest,
+            "NORMAL" if !target => Mix::Unit,
+            "TANGENT" if !target => Mix::Tangent,
+            _ => Mix::Lerp,
+        }
+    }
+}
+
+/// `raw` gathered through `xref` (output vertex → instance vertex), the vertices past the file's
+/// made as their blends say.
+fn blended(raw: &RawAccessor, xref: &[u32], cut: &Cut, mix: Mix) -> RawAccessor {
+    let n = raw.components();
+    let mut data = Vec::with_capacity(xref.len() * raw.elem_size);
+    let copy =
+        |v: usize, data: &mut Vec<u8>| data.extend_from_slice(&raw.data[v * raw.elem_size..(v + 1) * raw.elem_size]);
+    for &r in xref {
+        let Some(b) = (r as usize).checked_sub(cut.file_vertices).and_then(|k| cut.blends.get(k)) else {
+            copy(r as usize, &mut data);
+            continue;
+        };
+        if mix == Mix::Nearest {
+            copy(b.nearest() as usize, &mut data);
+            continue;
+        }
+        let mut v: Vec<f32> =
+            (0..n).map(|c| (0..3).map(|k| b.w[k] * raw.component(b.of[k] as usize * n + c)).sum()).collect();
+        if matches!(mix, Mix::Unit | Mix::Tangent) && n >= 3 {
+            let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            if len > 0.0 {
+                v[..3].iter_mut().for_each(|x| *x /= len);
+            }
+            if mix == Mix::Tangent && n == 4 {
+                v[3] = raw.component(b.nearest() as usize * n + 3);
+            }
+        }
+        v.iter().for_each(|&x| raw.encode(x, &mut data));
+    }
+    RawAccessor { count: xref.len(), data, ..raw.clone() }
 }
 
 /// The lightmap textures and each material's `MOZ_lightmap` reference.
@@ -565,4 +627,50 @@ fn glb_bytes(root: &Value, bin: &[u8]) -> Result<Vec<u8>, String> {
     out.extend_from_slice(b"BIN\0");
     out.extend_from_slice(&bin);
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Blend;
+    use gltf::accessor::{DataType, Dimensions};
+
+    fn raw(data_type: DataType, dimensions: Dimensions, normalized: bool, values: &[f32]) -> RawAccessor {
+        let proto = RawAccessor { elem_size: 0, count: 0, data: Vec::new(), data_type, dimensions, normalized };
+        let mut data = Vec::new();
+        values.iter().for_each(|&x| proto.encode(x, &mut data));
+        let n = proto.components();
+        RawAccessor { elem_size: data.len() / (values.len() / n), count: values.len() / n, data, ..proto }
+    }
+
+    /// Two file vertices and one cut vertex a quarter of the way from the first to the second.
+    fn quarter() -> Cut {
+        let b = Blend { of: [0, 1, 0], w: [0.75, 0.25, 0.0] };
+        Cut { file_vertices: 2, file_triangles: 1, cut: 1, conformed: 0, blends: vec![b], barriers: Vec::new() }
+    }
+
+    #[test]
+    fn a_cut_vertex_blends_positions_and_colours_renormalizes_normals_and_takes_joints_whole() {
+        let cut = quarter();
+        let xref = [0, 1, 2];
+        let pos = raw(DataType::F32, Dimensions::Vec3, false, &[0.0, 0.0, 0.0, 4.0, 8.0, 0.0]);
+        let g = blended(&pos, &xref, &cut, Mix::of("POSITION", false, &pos)).to_f32();
+        assert_eq!(&g[6..9], &[1.0, 2.0, 0.0]);
+        // Normalized u8 colours blend in value and round to the nearest step.
+        let col = raw(DataType::U8, Dimensions::Vec4, true, &[0.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0]);
+        let g = blended(&col, &xref, &cut, Mix::of("COLOR_0", false, &col));
+        assert_eq!(&g.data[8..12], &[64, 191, 0, 255]);
+        // A normal between +x and +y is made unit length again.
+        let nrm = raw(DataType::F32, Dimensions::Vec3, false, &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+        let g = blended(&nrm, &xref, &cut, Mix::of("NORMAL", false, &nrm)).to_f32();
+        let len = (g[6] * g[6] + g[7] * g[7] + g[8] * g[8]).sqrt();
+        assert!((len - 1.0).abs() < 1e-6 && (g[7] / g[6] - 1.0 / 3.0).abs() < 1e-6);
+        // Joints and their weights come whole from the nearer vertex.
+        let joints = raw(DataType::U8, Dimensions::Vec4, false, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
+        let g = blended(&joints, &xref, &cut, Mix::of("JOINTS_0", false, &joints));
+        assert_eq!(&g.data[8..12], &[1, 2, 3, 4]);
+        // A morph target's normal offsets blend without renormalizing.
+        let g = blended(&nrm, &xref, &cut, Mix::of("NORMAL", true, &nrm)).to_f32();
+        assert_eq!(&g[6..9], &[0.75, 0.25, 0.0]);
+    }
 }

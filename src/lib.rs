@@ -44,7 +44,7 @@
 //! | 3 | `cache`, `solve` | the rows kept between bakes (implementing the form-factor pass's `RowMemo`); the radiosity solve |
 //! | 4 | `formfactor` | hemicubes, emitter sampling, interpolation, the rows' record format |
 //! | 5 | `lights`, `raster`, `trace`, `lightmap`, `sky`, `plan` | direct light, texels, the BVH, lightmap images, the sky, the plan |
-//! | 6 | `unwrap`, `charts`, `pack`, `xatlas` | lightmap UVs |
+//! | 6 | `unwrap`, `cut`, `charts`, `pack`, `xatlas` | lightmap UVs, and the contact cuts before them |
 //! | 7 | `scene`, `decode`, `accessor`, `texture`, `compact` | the glTF file read |
 //! | 8 | `settings`, `error`, `memory`, `rows`, `texel`, `hemicube` | settings and presets, errors, the process's memory, the row encoding, texel and hemicube geometry |
 //!
@@ -69,6 +69,7 @@ pub mod accessor;
 pub mod cache;
 pub mod charts;
 pub mod compact;
+pub mod cut;
 pub mod decode;
 pub mod direction;
 mod error;
@@ -99,7 +100,7 @@ mod xatlas;
 mod bake;
 pub use bake::{
     bake, bake_in_memory, bake_in_memory_with, bake_with, filled_texels, form_factor_settings, load_scene,
-    load_scene_with, shard, Baked, Observer,
+    load_scene_for, load_scene_with, shard, Baked, Observer,
 };
 pub use error::Error;
 pub use settings::{

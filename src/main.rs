@@ -51,6 +51,12 @@ struct Args {
     /// lists which materials use which); a material never spans two pages.
     #[arg(long, value_enum, default_value_t = bake::unwrap::AtlasMode::PerMaterial)]
     atlas: bake::unwrap::AtlasMode,
+    /// `feet`: a floor that runs under walls is cut along their feet (and across openings up to
+    /// 2 texels wide), so that the light of one side does not show as a line along the other.
+    /// `through`: the cut also runs on through the floor where a wall ends in the open (every
+    /// room its own chart; seams across the floor). `off`: no cut.
+    #[arg(long, value_enum, default_value_t = bake::settings::ContactCuts::Feet)]
+    contact_cuts: bake::settings::ContactCuts,
     /// `auto` keeps a valid TEXCOORD_1 lightmap layout from the input; `always` unwraps anew.
     #[arg(long, value_enum, default_value_t = UnwrapMode::Auto)]
     unwrap: UnwrapMode,
@@ -211,7 +217,7 @@ fn main() {
     }
     let s = args.settings();
     if args.plan {
-        match bake::load_scene_with(&args.input, s.shades_normal_maps()) {
+        match bake::load_scene_for(&args.input, &s) {
             Ok(scene) => {
                 let mut plan = bake::plan::analyse(&scene, &s);
                 let dir = match &s.cache {
@@ -319,6 +325,7 @@ impl Args {
         s.unwrap.padding = args.padding;
         s.unwrap.atlas = args.atlas;
         s.unwrap.mode = args.unwrap;
+        s.unwrap.contact_cuts = args.contact_cuts;
         s.glb = args.glb;
         if let Some(sky) = args.sky {
             s.sky = sky;

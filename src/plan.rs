@@ -143,7 +143,27 @@ pub fn analyse(scene: &Scene, settings: &Settings) -> Plan {
     plan.effects = source_effects(&plan, scene, settings);
     plan.effects.extend(cost_effects(&plan));
     plan.effects.extend(gather_effects(&plan, settings, reflects));
+    plan.effects.push(contact_effect(scene, settings));
     plan
+}
+
+/// Whether the contact cuts ([`crate::cut`]) changed the scene's triangles, and how.
+fn contact_effect(scene: &Scene, settings: &Settings) -> Effect {
+    let c = crate::cut::summary(scene);
+    let reason = if settings.unwrap.contact_cuts == crate::settings::ContactCuts::Off {
+        "--contact-cuts off: a floor's lightmap may run under the walls that stand on it".into()
+    } else if c.cut == 0 {
+        "no surface stands on or passes through a triangle that gets new lightmap UVs".into()
+    } else {
+        format!(
+            "{} cut where other surfaces stand on them ({} split to match, {} in all, {}): their lightmaps stop at the foot of each wall",
+            plural(c.cut, "triangle"),
+            c.conformed,
+            plural(c.pieces, "piece"),
+            plural(c.instances, "primitive")
+        )
+    };
+    Effect { name: "contact cuts", on: c.cut > 0, reason }
 }
 
 /// Which materials some triangle uses, and each material's area (world units²).

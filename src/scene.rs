@@ -149,6 +149,47 @@ pub struct Instance {
     /// Per triangle, how many places its corners were turned left so that it starts at its lowest
     /// vertex index (the export turns them back: the file's corner order is kept).
     pub turned: Vec<u8>,
+    /// What a contact cut ([`crate::cut`]) added to the file's triangles, if it cut any.
+    pub cut: Option<Box<Cut>>,
+}
+
+/// A contact cut's record on an instance: its triangles are no longer the file's, and its
+/// vertices past the file's are blends of file vertices.
+#[derive(Clone, Debug, Default)]
+pub struct Cut {
+    /// The file's vertex count: vertex `file_vertices + k` is `blends[k]`.
+    pub file_vertices: usize,
+    /// The file's triangle count.
+    pub file_triangles: usize,
+    /// How many of the file's triangles were cut along a contact, and how many split only where
+    /// a cut neighbour's new vertex lies on their edge.
+    pub cut: usize,
+    /// See `cut`.
+    pub conformed: usize,
+    /// The new vertices, each a blend of the file's.
+    pub blends: Vec<Blend>,
+    /// Per triangle, bit k set where its edge from corner k to corner k + 1 lies along a contact:
+    /// the chart builder keeps the faces on its two sides apart. Bit k + 3 set where it lies along
+    /// the contact's cut further on: apart only where the two sides would otherwise share a chart.
+    pub barriers: Vec<u8>,
+}
+
+/// A vertex made of file vertices `of` with weights `w` (summing to 1; unused slots weigh 0).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Blend {
+    /// File vertex indices.
+    pub of: [u32; 3],
+    /// Their weights.
+    pub w: [f32; 3],
+}
+
+impl Blend {
+    /// The file vertex this blend weighs most: what attributes that cannot blend (joints, their
+    /// weights) are taken from.
+    pub fn nearest(&self) -> u32 {
+        let k = (0..3).fold(0, |best, k| if self.w[k] > self.w[best] { k } else { best });
+        self.of[k]
+    }
 }
 
 impl Instance {
@@ -169,6 +210,16 @@ impl Instance {
     /// Number of triangles.
     pub fn triangle_count(&self) -> usize {
         self.indices.len() / 3
+    }
+
+    /// Number of triangles in the file, before any contact cut.
+    pub fn file_triangle_count(&self) -> usize {
+        self.cut.as_ref().map_or(self.triangle_count(), |c| c.file_triangles)
+    }
+
+    /// The barrier bits of triangle `t` (see [`Cut::barriers`]); 0 for an uncut instance.
+    pub fn barriers(&self, t: usize) -> u8 {
+        self.cut.as_ref().and_then(|c| c.barriers.get(t).copied()).unwrap_or(0)
     }
 }
 
@@ -876,6 +927,7 @@ fn load_primitive(
         indices,
         mirrored: world.determinant() < 0.0,
         turned,
+        cut: None,
     })
 }
 

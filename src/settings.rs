@@ -291,6 +291,7 @@ impl Default for Settings {
                 padding: 0,
                 mode: UnwrapMode::Auto,
                 atlas: AtlasMode::PerMaterial,
+                contact_cuts: ContactCuts::Feet,
             },
             hemicube_resolution,
             level_hemicube: Some(level_hemicube(hemicube_resolution)),
@@ -379,6 +380,25 @@ pub struct UnwrapSettings {
     pub mode: UnwrapMode,
     /// One lightmap per material, or shared pages.
     pub atlas: AtlasMode,
+    /// Whether triangles are cut along the lines where other surfaces stand on them before the
+    /// unwrap ([`crate::cut`]), so that a floor's lightmap does not run under a wall.
+    pub contact_cuts: ContactCuts,
+}
+
+/// How far a floor is cut where walls stand on it ([`crate::cut`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ContactCuts {
+    /// No cut: a floor's chart runs under its walls.
+    Off,
+    /// Along each wall's foot, and across openings up to [`crate::cut::BRIDGE`] texels wide: the
+    /// two sides are charts of their own wherever the walls close round them.
+    #[default]
+    Feet,
+    /// Also on along the foot's line through the floor's triangles wherever the two sides would
+    /// still meet round a wall's end (a wide doorway, a free-standing wall): every room its own
+    /// chart, at the price of seams across open floor where the line runs on.
+    Through,
 }
 
 /// A level's density at the default budget (16,384 texels), texels per metre: 31 cm texels.

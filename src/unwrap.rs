@@ -243,6 +243,12 @@ pub fn unwrap(scene: &Scene, s: &UnwrapSettings) -> Result<Unwrap, String> {
 
 /// The scene's density (texels per unit), whether materials refit theirs to the budget, and
 /// whether the scene is of a level's scale.
+/// The density (texels per unit) a scene is unwrapped at where its charts fit their share (the
+/// first try of the budget rule), and whether it is a level.
+pub fn scene_density(scene: &Scene, s: &UnwrapSettings) -> Result<(f32, bool), String> {
+    density(scene, s).map(|(tpu, _, level)| (tpu, level))
+}
+
 fn density(scene: &Scene, s: &UnwrapSettings) -> Result<(f32, bool, bool), String> {
     let total_area: f64 = scene
         .instances
@@ -253,7 +259,8 @@ fn density(scene: &Scene, s: &UnwrapSettings) -> Result<(f32, bool, bool), Strin
     if total_area.is_nan() || total_area <= 0.0 || !total_area.is_finite() {
         return Err("the scene's triangles have no surface area".into());
     }
-    let triangles: usize = scene.instances.iter().map(|i| i.triangle_count()).sum();
+    // The file's triangles: a contact cut does not make a scene a level.
+    let triangles: usize = scene.instances.iter().map(|i| i.file_triangle_count()).sum();
     let (density, level_rule) = default_density(s.texel_budget, s.level_density, total_area, triangles);
     let tpu = s.texels_per_unit.unwrap_or(density);
     // Under the budget rule a material whose charts cover far more texels than its share gets a
@@ -664,7 +671,7 @@ fn chart_unwrap(
     for (k, &ii) in insts.iter().enumerate() {
         let inst = &scene.instances[ii];
         for t in 0..inst.triangle_count() {
-            tris.push(charts::Tri { slot: k as u32, tri: t as u32, p: inst.triangle(t) });
+            tris.push(charts::Tri { slot: k as u32, tri: t as u32, p: inst.triangle(t), barrier: inst.barriers(t) });
         }
     }
     let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));

@@ -38,6 +38,41 @@ fn corner_values(s: &Scene, prim: &Value, acc: &Value) -> Vec<Vec<u8>> {
     tris.iter().map(|&i| raw.data[i as usize * raw.elem_size..(i as usize + 1) * raw.elem_size].to_vec()).collect()
 }
 
+/// A contact cut ([`bake::cut`]) primitive's attribute: every output value is one of the file's
+/// or lies within the file's range (a blend of its values), and normals stay unit length.
+fn cut_attribute_is_the_files_blended(input: &Scene, acc: &Value, output: &Scene, out_acc: &Value, sem: &str) {
+    let read = |s: &Scene, v: &Value| {
+        let a = s.document.accessors().nth(v.as_u64().unwrap() as usize).unwrap();
+        let raw = read_raw(&s.buffers, &a).unwrap();
+        let n = raw.components();
+        let f = raw.to_f32();
+        (
+            f.chunks_exact(n).map(<[f32]>::to_vec).collect::<Vec<_>>(),
+            raw.data.chunks_exact(raw.elem_size).map(<[u8]>::to_vec).collect::<Vec<_>>(),
+        )
+    };
+    let ((vin, bin), (vout, bout)) = (read(input, acc), read(output, out_acc));
+    let known: std::collections::HashSet<&Vec<u8>> = bin.iter().collect();
+    let n = vin.first().map_or(0, Vec::len);
+    let lo: Vec<f32> = (0..n).map(|c| vin.iter().map(|v| v[c]).fold(f32::INFINITY, f32::min)).collect();
+    let hi: Vec<f32> = (0..n).map(|c| vin.iter().map(|v| v[c]).fold(f32::NEG_INFINITY, f32::max)).collect();
+    for (v, b) in vout.iter().zip(&bout) {
+        if known.contains(b) {
+            continue;
+        }
+        if sem == "NORMAL" || sem == "TANGENT" {
+            let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            assert!((len - 1.0).abs() < 1e-3, "a cut vertex's {sem} has length {len}");
+        } else {
+            let slack = |c: usize| 1e-4 * (hi[c] - lo[c]).abs().max(1.0);
+            assert!(
+                (0..n).all(|c| v[c] >= lo[c] - slack(c) && v[c] <= hi[c] + slack(c)),
+                "a cut vertex's {sem} {v:?} is no blend of the file's"
+            );
+        }
+    }
+}
+
 fn without(v: &Value, keys: &[&str]) -> Value {
     let mut v = v.clone();
     if let Some(o) = v.as_object_mut() {
@@ -155,11 +190,35 @@ fn compare(input: &Scene, output: &Scene) {
             let lightmap_set = format!("TEXCOORD_{set}");
             let attrs_in = p["attributes"].as_object().unwrap();
             let attrs_out = q["attributes"].as_object().unwrap();
+            let cut = corner_values(input, p, &attrs_in["POSITION"]).len()
+                != corner_values(output, q, &attrs_out["POSITION"]).len();
             for (sem, acc) in attrs_in {
                 let out_acc = attrs_out.get(sem).unwrap_or_else(|| panic!("{sem} lost"));
+                if cut {
+                    if *sem != lightmap_set {
+                        cut_attribute_is_the_files_blended(input, acc, output, out_acc, sem);
+                    }
+                    continue;
+                }
                 let (xa, xb) = (corner_values(input, p, acc), corner_values(output, q, out_acc));
                 // Only the lightmap set may be replaced (when it was no valid layout and no texture read it).
                 assert!(xa == xb || *sem == lightmap_set, "{sem} of mesh {mx} differs at triangle corners");
+            }
+            if cut {
+                let area = |s: &Scene, prim: &Value| {
+                    let corners = corner_values(s, prim, &prim["attributes"]["POSITION"]);
+                    let p: Vec<glam::DVec3> = corners
+                        .iter()
+                        .map(|b| {
+                            glam::DVec3::from_array(
+                                [0, 1, 2].map(|k| f32::from_le_bytes(b[4 * k..4 * k + 4].try_into().unwrap()) as f64),
+                            )
+                        })
+                        .collect();
+                    p.chunks_exact(3).map(|t| 0.5 * (t[1] - t[0]).cross(t[2] - t[0]).length()).sum::<f64>()
+                };
+                let (x, y) = (area(input, p), area(output, q));
+                assert!((x - y).abs() <= 1e-5 * x, "a cut primitive of mesh {mx} has area {y}, not {x}");
             }
             for sem in attrs_out.keys() {
                 let n: u64 = sem.strip_prefix("TEXCOORD_").and_then(|n| n.parse().ok()).unwrap_or(u64::MAX);

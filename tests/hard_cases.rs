@@ -443,6 +443,10 @@ fn floor_texels_half_under_bars_sample_and_count_only_their_open_part() {
     let mut s = settings(4096, 16);
     s.unwrap.texels_per_unit = Some(28.0);
     s.sky = [1.0; 3];
+    // The rasterizer's own handling of texels under a standing object, as a floor gets it whose
+    // lightmap UVs are kept or which is not cut: cut along the bars' feet (tests/contacts.rs), the
+    // floor under them is a chart of its own and no texel straddles them.
+    s.unwrap.contact_cuts = bake::settings::ContactCuts::Off;
     let b = bake_in_memory(&path, &s).unwrap();
     assert!(b.report.energy.balance_error < 0.005, "{:?}", b.report.energy);
     let under = |p: Vec3| p.z.abs() < 0.8 && bars.iter().any(|&x| p.x > x && p.x < x + 0.07);

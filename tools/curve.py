@@ -17,7 +17,7 @@ Each knob (texel budget, hemicube resolution, patch size, solver tolerance, hemi
 interpolation, emitter sampling) is swept with the others at the medium preset, the texel budget
 once more at hemicube 24 ("texel-budget@hemicube24"), the hemicube once more without emitter
 sampling ("hemicube@emitters-off"), and every preset is baked as it is. `--scenes pandora` measures
-the shared level under `--sky 1,1,1` instead: the default preset, and the hemicube and the
+the shared level under `--sky 1,1,1` instead: every preset, and the hemicube and the
 interpolation threshold swept at production density (`--texel-budget 1048576`), into
 level_accuracy_time.csv, .md and .png.
 
@@ -30,6 +30,7 @@ The reference's own noise is printed; errors near it are not resolved.
 --cycles adds Blender Cycles bakes of the same scenes at the same lightmap resolution (DIFFUSE pass,
 DIRECT + INDIRECT, no COLOR, × π; adaptive sampling off) at increasing sample counts, with Blender 5
 (tools/.venv-bpy); its time is the bake operator's alone (Blender's start and import excluded).
+--cycles-samples sets the sample counts (default 16,64,256,1024,2048).
 --cycles-from takes those rows from an earlier run's CSV instead (Cycles does not change when bake
 does).
 """
@@ -218,14 +219,36 @@ def read_bake(gltf, probe_list, image_of=None):
     image_of = image_of or (lambda material, moz: reference.read_lightmap(doc, moz, base))
     images = {}
     out = []
-    for key, t, bary, _, _ in probe_list:
+    for key, t, bary, point, _ in probe_list:
         p = by_key[key]
         moz = gltf_lite.material_model(doc, p.material)["lightmap"]
         if p.material not in images:
             images[p.material] = image_of(p.material, moz)
+        # A primitive bake cut along its contacts has other triangles than the input's: the
+        # probe's own point is found among them.
+        t, bary = locate(p, t, bary, point)
         uv = bary @ p.texcoords[moz.get("texCoord", 1)][p.triangles[t]]
         out.append(bilinear(images[p.material], uv))
     return np.array(out)
+
+
+def locate(prim, t, bary, point):
+    """The triangle of `prim` holding `point` and its barycentrics there: triangle `t` at `bary`
+    when that is still where the point lies (an uncut primitive), else the nearest triangle whose
+    plane holds the point and whose corners enclose it."""
+    if t < len(prim.triangles) and np.abs(bary @ prim.positions[prim.triangles[t]] - point).max() <= 1e-5 * (1 + np.abs(point).max()):
+        return t, bary
+    c = prim.positions[prim.triangles].astype(np.float64)
+    e1, e2, d = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0], point - c[:, 0]
+    n = np.cross(e1, e2)
+    nn = (n * n).sum(1)
+    ok = nn > 0
+    dist = np.where(ok, np.abs((d * n).sum(1)) / np.sqrt(np.where(ok, nn, 1)), np.inf)
+    w1 = np.where(ok, (np.cross(d, e2) * n).sum(1) / np.where(ok, nn, 1), -1)
+    w2 = np.where(ok, (np.cross(e1, d) * n).sum(1) / np.where(ok, nn, 1), -1)
+    inside = (w1 >= -1e-6) & (w2 >= -1e-6) & (w1 + w2 <= 1 + 1e-6)
+    k = int(np.argmin(np.where(inside, dist, np.inf)))
+    return k, np.array([1 - w1[k] - w2[k], w1[k], w2[k]])
 
 
 def lum(c):
@@ -284,6 +307,8 @@ def main():
     ap.add_argument("--probes", type=int, default=1000)
     ap.add_argument("--spp", type=int, default=8192)
     ap.add_argument("--cycles", action="store_true", help="also bake with Blender Cycles")
+    ap.add_argument("--cycles-samples", default="16,64,256,1024,2048", metavar="LIST",
+                    help="the Cycles sample counts baked (comma-separated)")
     ap.add_argument("--scenes", default="cornell,yard,lamps")
     ap.add_argument("--binary", help="the bake executable (default: target/release/bake)")
     ap.add_argument("--point", metavar="FLAGS", help="bake each scene once with these flags and print the row")
@@ -320,7 +345,7 @@ def main():
         print(f"{name}: {len(pl)} probes ({(~visible).sum()} unlit, left out), reference {spp} spp in {ref_s:.0f} s, noise {100 * noise:.2f} %", flush=True)
         wanted = set(args.knobs.split(",")) if args.knobs else None
         level = name == "pandora"
-        presets = ["medium"] if level else PRESETS if not args.quick else ["draft", "medium"]
+        presets = PRESETS if not args.quick else ["draft", "medium"]
         configs = [("preset", p, ["--quality", p]) for p in presets]
         if args.point is not None:
             configs = [("point", args.point, args.point.split())]
@@ -364,7 +389,7 @@ def main():
         if args.cycles:
             import cycles_bake
 
-            for samples in (16, 64, 256, 1024, 2048):
+            for samples in (int(x) for x in args.cycles_samples.split(",")):
                 wall, vals = cycles_bake.bake(path, pl, samples, sky, work)
                 mean_err, p95 = error(vals, ref, visible)
                 rows.append({"scene": name, "knob": "cycles", "value": samples, "seconds": round(wall, 3), "rays": "",

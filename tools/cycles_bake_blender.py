@@ -1,6 +1,7 @@
 """Run with Blender 5's Python module (tools/.venv-bpy) by tools/cycles_bake.py: bakes Cycles' DIFFUSE pass (DIRECT + INDIRECT, no
 COLOR: irradiance / π) of a baked glTF into images of its lightmaps' sizes on its lightmap UVs,
-with every material replaced by the Lambertian model bake and tools/reference.py use.
+with every material replaced by the Lambertian model bake and tools/reference.py use (front faces
+reflect, back faces absorb).
 
     tools/.venv-bpy/bin/python tools/cycles_bake_blender.py BAKED.gltf OUT_DIR SAMPLES SKY_R SKY_G SKY_B
 
@@ -65,7 +66,15 @@ for mat, gi in index_of.items():
     # there adds under 0.1 % of that channel's light and keeps the pass defined.
     diffuse.inputs["Color"].default_value = (*[min(max(c, 1e-3), 1.0) for c in rho], 1.0)
     diffuse.inputs["Roughness"].default_value = 0.0
-    surface = diffuse.outputs["BSDF"]
+    # Back faces absorb, as in bake and the reference (Blender's surfaces are two-sided: a level's
+    # one-sided walls reflected light from behind and put Cycles 16 % above the reference on pandora).
+    black = nodes.new("ShaderNodeBsdfDiffuse")
+    black.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+    sides = nodes.new("ShaderNodeMixShader")
+    links.new(nodes.new("ShaderNodeNewGeometry").outputs["Backfacing"], sides.inputs["Fac"])
+    links.new(diffuse.outputs["BSDF"], sides.inputs[1])
+    links.new(black.outputs["BSDF"], sides.inputs[2])
+    surface = sides.outputs["Shader"]
     if max(emission) > 0:
         light = nodes.new("ShaderNodeEmission")
         light.inputs["Color"].default_value = (*emission, 1.0)

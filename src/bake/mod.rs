@@ -36,7 +36,7 @@ use std::path::Path;
 use std::time::Instant;
 
 pub use maps::filled_texels;
-pub use stages::{form_factor_settings, load_scene, load_scene_with};
+pub use stages::{form_factor_settings, load_scene, load_scene_for, load_scene_with};
 
 /// A finished bake in memory, before anything is written.
 pub struct Baked {

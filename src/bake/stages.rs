@@ -150,7 +150,15 @@ pub(super) fn light_modes(mut scene: Scene, run: &Run) -> Result<(Scene, LightMo
 /// Loads the scene, decoding normal maps where the preview shades with direction maps.
 pub(super) fn load(run: &Run) -> Result<Scene, Error> {
     run.obs.stage("load", 0);
-    load_scene_with(run.input, run.settings.shades_normal_maps())
+    load_scene_for(run.input, run.settings)
+}
+
+/// The scene as a bake with `settings` sees it: read ([`load_scene_with`]) and cut along its
+/// contacts ([`crate::cut`]).
+pub fn load_scene_for(path: &Path, settings: &Settings) -> Result<Scene, Error> {
+    let mut scene = load_scene_with(path, settings.shades_normal_maps())?;
+    crate::cut::cut_contacts(&mut scene, &settings.unwrap);
+    Ok(scene)
 }
 
 /// What the later stages make besides the lightmaps, as the plan says.

@@ -102,7 +102,7 @@ pub(super) fn assemble(r: &Inputs, p: Parts) -> Report {
         version: env!("CARGO_PKG_VERSION").into(),
         input: r.run.input.display().to_string(),
         settings: serde_json::to_value(r.run.settings).unwrap_or_default(),
-        triangles: r.sources.scene.instances.iter().map(|i| i.triangle_count()).sum(),
+        triangles: r.sources.scene.instances.iter().map(|i| i.file_triangle_count()).sum(),
         instances: r.sources.scene.instances.len(),
         texels_per_unit: r.sources.caster.unwrap.texels_per_unit,
         level: r.sources.caster.unwrap.level,
