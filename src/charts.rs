@@ -348,6 +348,7 @@ impl<'a> Welded<'a> {
     /// Where a barrier edge has faces of one region on both sides (a slit), makes the cut's
     /// extension edges along the same line in that region barriers too; returns whether any were.
     fn extend_slits(&mut self, regions: &[Vec<u32>], region_of: &[u32], flat: &mut Dsu) -> bool {
+        let on = |(p, d): (DVec3, DVec3), q: DVec3| (q - p).cross(d).length() <= self.tol.plane;
         let mut slits: Vec<(u32, DVec3, DVec3)> = Vec::new();
         for t in self.lives() {
             for k in (0..3).filter(|k| self.tris[t].barrier >> k & 1 == 1) {
@@ -355,11 +356,14 @@ impl<'a> Welded<'a> {
                 let across = &self.edges[&(a.min(b), a.max(b))];
                 if across.iter().any(|&o| o as usize != t && flat.find(o) == flat.find(t as u32)) {
                     let (pa, pb) = (self.points[a as usize], self.points[b as usize]);
-                    slits.push((region_of[t], pa, (pb - pa).normalize()));
+                    let (r, d) = (region_of[t], (pb - pa).normalize());
+                    // One entry per line and region: a wall's foot is many edges.
+                    if !slits.iter().any(|&(r2, p, d2)| r2 == r && on((p, d2), pa) && on((p, d2), pb)) {
+                        slits.push((r, pa, d));
+                    }
                 }
             }
         }
-        let on = |(p, d): (DVec3, DVec3), q: DVec3| (q - p).cross(d).length() <= self.tol.plane;
         let mut found = Vec::new();
         for (r, p, d) in &slits {
             for &t in &regions[*r as usize] {
