@@ -77,6 +77,13 @@ pub fn cut_contacts(scene: &mut Scene, s: &UnwrapSettings) -> CutSummary {
     if s.contact_cuts == ContactCuts::Off {
         return CutSummary::default();
     }
+    // Only instances that get new lightmap UVs are cut: without one, no blocker grid is built.
+    let eligible: Vec<usize> = (0..scene.instances.len())
+        .filter(|&i| s.mode == UnwrapMode::Always || scene.instances[i].texcoords.len() < 2)
+        .collect();
+    if eligible.is_empty() {
+        return CutSummary::default();
+    }
     let through = s.contact_cuts == ContactCuts::Through;
     let Ok((tpu, _)) = crate::unwrap::scene_density(scene, s) else { return CutSummary::default() };
     let texel = 1.0 / tpu as f64;
@@ -94,9 +101,6 @@ pub fn cut_contacts(scene: &mut Scene, s: &UnwrapSettings) -> CutSummary {
     });
     let tris = opaque.flat_map(|i| (0..i.triangle_count()).map(move |t| i.triangle(t).map(|p| p.as_dvec3())));
     let blockers = Blockers::new(tris, (scene.extent() as f64 / 128.0).max(2.0 * texel));
-    let eligible: Vec<usize> = (0..scene.instances.len())
-        .filter(|&i| s.mode == UnwrapMode::Always || scene.instances[i].texcoords.len() < 2)
-        .collect();
     for ii in eligible {
         let inst = &scene.instances[ii];
         let curved = curved_triangles(inst);
@@ -196,11 +200,7 @@ struct Frame {
 impl Frame {
     fn new(inst: &Instance, t: usize) -> Option<Frame> {
         let [a, b, c] = inst.triangle(t).map(|p| p.as_dvec3());
-        let ng = (b - a).cross(c - a);
-        if ng.length().partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) || !ng.is_finite() {
-            return None;
-        }
-        let ng = ng.normalize();
+        let ng = (b - a).cross(c - a).try_normalize()?;
         let e1 = (b - a).normalize();
         let e2 = ng.cross(e1);
         let to = |p: DVec3| DVec2::new((p - a).dot(e1), (p - a).dot(e2));
@@ -238,12 +238,9 @@ impl Blockers {
     fn new(tris: impl Iterator<Item = [DVec3; 3]>, cell: f64) -> Blockers {
         let mut b = Blockers { tris: Vec::new(), cell, grid: HashMap::new(), big: Vec::new() };
         for p in tris {
-            let n = (p[1] - p[0]).cross(p[2] - p[0]);
-            if n.length().partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) || !n.is_finite() {
-                continue;
-            }
+            let Some(n) = (p[1] - p[0]).cross(p[2] - p[0]).try_normalize() else { continue };
             let k = b.tris.len() as u32;
-            b.tris.push((p, n.normalize()));
+            b.tris.push((p, n));
             let (lo, hi) = b.cells(p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]));
             if (hi.0 - lo.0 + 1) * (hi.1 - lo.1 + 1) * (hi.2 - lo.2 + 1) > MAX_CELLS {
                 b.big.push(k);
