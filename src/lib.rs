@@ -40,7 +40,7 @@
 //! | floor | modules | what lives there |
 //! |---|---|---|
 //! | 1 | `bake` | the orchestrator: the stages in order, the cache and shards for a bake, the audit, the report's assembly, the output folder |
-//! | 2 | `shard`, `groups`, `direction`, `report`, `export`, `preview` | split bakes, light groups, direction maps, the report's data, the written document and pictures |
+//! | 2 | `shard`, `groups`, `direction`, `probes`, `report`, `export`, `preview` | split bakes, light groups, direction maps, irradiance probes, the report's data, the written document and pictures |
 //! | 3 | `cache`, `solve` | the rows kept between bakes (implementing the form-factor pass's `RowMemo`); the radiosity solve |
 //! | 4 | `formfactor` | hemicubes, emitter sampling, interpolation, the rows' record format |
 //! | 5 | `lights`, `raster`, `trace`, `lightmap`, `sky`, `plan` | direct light, texels, the BVH, lightmap images, the sky, the plan |
@@ -83,6 +83,7 @@ pub mod memory;
 pub mod pack;
 pub mod plan;
 pub mod preview;
+pub mod probes;
 pub mod raster;
 pub mod report;
 pub mod rows;

@@ -148,6 +148,12 @@ struct Args {
     /// which channel.
     #[arg(long)]
     shadowmask: bool,
+    /// Irradiance probes for what moves through the baked light, written to probes.json (SH L2 of
+    /// incident radiance, three.js's order): a grid over the scene's open space every SPACING
+    /// units, or at a spacing picked from the bake's size (auto: one probe per 256 texels), or
+    /// none on a grid (off). A node whose extras.bake is "probe" always gets one.
+    #[arg(long, value_name = "auto|off|SPACING", default_value = "off", value_parser = parse_probes)]
+    probes: bake::settings::ProbeSpacing,
     /// Cast shard I of N of one round of a bake split across machines, into OUT/shards/ (rows
     /// only; nothing else of OUT is touched), then stop. Every shard of a round runs the same
     /// command with its own I; `--merge` then writes the bake. See the crate docs, "Baking on a cluster".
@@ -236,6 +242,7 @@ fn main() {
                 plan.effects.push(cache);
                 let groups = s.light_groups.then(|| bake::groups::groups(&scene, s.has_sky()));
                 plan.effects.push(bake::groups::plan_effect(groups.as_deref()));
+                plan.effects.push(bake::probes::plan_effect(s.probes, bake::probes::probe_nodes(&scene).len()));
                 for line in plan.lines(&args.input.display().to_string()) {
                     println!("{line}");
                 }
@@ -336,6 +343,7 @@ impl Args {
         s.light_groups = args.light_groups;
         s.lights_bake = args.lights_bake;
         s.shadowmask = args.shadowmask;
+        s.probes = args.probes;
         s.split = match args.shard {
             Some((index, count)) => Some(bake::formfactor::Split::Shard { round: args.round, index, count }),
             None => args.merge.then_some(bake::formfactor::Split::Merge),
@@ -587,6 +595,18 @@ fn parse_spread(s: &str) -> Result<f32, String> {
     match s.parse::<f32>() {
         Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
         _ => Err("expected a non-negative number (0 turns interpolation off)".into()),
+    }
+}
+
+fn parse_probes(s: &str) -> Result<bake::settings::ProbeSpacing, String> {
+    use bake::settings::ProbeSpacing;
+    match s {
+        "off" => Ok(ProbeSpacing::Off),
+        "auto" => Ok(ProbeSpacing::Auto),
+        _ => match s.parse::<f32>() {
+            Ok(v) if v.is_finite() && v > 0.0 => Ok(ProbeSpacing::Every(v)),
+            _ => Err("expected auto, off or a positive spacing in the scene's units".into()),
+        },
     }
 }
 

@@ -332,6 +332,10 @@ pub struct Report {
     pub pictures: Option<Pictures>,
     /// The web-ready variant, with `--web`.
     pub web: Option<WebReport>,
+    /// Irradiance probes, where any were asked for (`--probes`, nodes with `extras.bake`
+    /// `"probe"`); written to `probes.json`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub probes: Option<ProbesReport>,
     /// With `--light-groups`: each group, what it holds and its lightmap files (see
     /// [`crate::groups`]).
     pub light_groups: Vec<LightGroupReport>,
@@ -399,4 +403,27 @@ pub struct RowsReport {
     pub budget_mib: Option<f64>,
     /// The decision in one line.
     pub decision: String,
+}
+
+/// What the probes stage did.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ProbesReport {
+    /// Probes written to `probes.json`.
+    pub count: usize,
+    /// The grid's spacing (world units), where there is a grid.
+    pub spacing: Option<f32>,
+    /// How the spacing was chosen.
+    pub rule: String,
+    /// Grid nodes dropped: inside geometry at every try.
+    pub dropped: usize,
+    /// Grid probes moved a quarter of the spacing off geometry.
+    pub moved: usize,
+    /// Probes asked for by nodes (`extras.bake` `"probe"`).
+    pub from_nodes: usize,
+    /// Those nodes whose probe is inside geometry (kept where they are).
+    pub nodes_inside: Vec<usize>,
+    /// Rays cast, shadow rays included.
+    pub rays: u64,
+    /// Seconds the gather took.
+    pub seconds: f64,
 }

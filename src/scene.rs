@@ -249,6 +249,8 @@ pub struct Scene {
     pub decoded: crate::decode::Decoded,
     /// The document's first camera (lowest camera index) placed in the scene, if any.
     pub camera: Option<SceneCamera>,
+    /// Every node the default scene places, with its world origin, in the walk's order.
+    pub node_origins: Vec<(usize, Vec3)>,
 }
 
 /// A glTF camera placed by a node.
@@ -352,9 +354,9 @@ pub fn load_with(path: &Path, normal_maps: bool) -> Result<Scene, Error> {
         materials.push(load_material(path, &base, &buffers, &m, &mut store, &mut used_names, normal_maps)?);
     }
     let images = store.images;
-    let mut walk = Walk { materials, used_names, warnings: &mut warnings };
+    let mut walk = Walk { materials, used_names, node_origins: Vec::new(), warnings: &mut warnings };
     let (instances, lights, camera) = walk.nodes(path, &document, &buffers)?;
-    let mut materials = walk.materials;
+    let (mut materials, node_origins) = (walk.materials, walk.node_origins);
     for m in &mut materials {
         let a = m.albedo;
         if a.max_element() > 1.0 {
@@ -375,6 +377,7 @@ pub fn load_with(path: &Path, normal_maps: bool) -> Result<Scene, Error> {
         lights,
         decoded,
         camera,
+        node_origins,
     })
 }
 
@@ -466,6 +469,7 @@ type Placed = (Vec<Instance>, Vec<PunctualLight>, Option<SceneCamera>);
 /// primitive has none) and the warnings it adds to.
 struct Walk<'w> {
     materials: Vec<Material>,
+    node_origins: Vec<(usize, Vec3)>,
     used_names: HashMap<String, usize>,
     warnings: &'w mut Vec<String>,
 }
@@ -474,6 +478,7 @@ impl Walk<'_> {
     /// The default scene's instances, lights and camera (the one of the lowest index).
     fn nodes(&mut self, path: &Path, document: &gltf::Document, buffers: &[Vec<u8>]) -> Result<Placed, Error> {
         let (materials, used_names, warnings) = (&mut self.materials, &mut self.used_names, &mut *self.warnings);
+        let node_origins = &mut self.node_origins;
         let mut default_material: Option<usize> = None;
         let scene =
             document.default_scene().or_else(|| document.scenes().next()).ok_or_else(|| Error::NothingToBake {
@@ -499,6 +504,7 @@ impl Walk<'_> {
             if !world.is_finite() {
                 return Err(err(path, format!("node {} has a transform that is not finite", node.index())));
             }
+            node_origins.push((node.index(), world.transform_point3(Vec3::ZERO)));
             if let Some(light) = node.light() {
                 lights.push(punctual_light(path, &node, &light, world)?);
             }

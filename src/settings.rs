@@ -87,6 +87,8 @@ pub struct Settings {
     /// Also write a shadow mask for up to four lights baked `indirect` (see
     /// [`crate::lights::shadowmask`]).
     pub shadowmask: bool,
+    /// Irradiance probes for what moves through the baked light (see [`crate::probes`]).
+    pub probes: ProbeSpacing,
     /// A bake split across machines: this run's part (see [`mod@crate::shard`]). Left out of the
     /// report: a merged bake's is the same as one bake's.
     #[serde(skip)]
@@ -319,6 +321,7 @@ impl Default for Settings {
             light_groups: false,
             lights_bake: LightBake::All,
             shadowmask: false,
+            probes: ProbeSpacing::Off,
             directional: Directional::Auto,
             direction_study: false,
             decoded_rows_max: DECODED_ROWS_MAX,
@@ -399,6 +402,19 @@ pub enum ContactCuts {
     /// still meet round a wall's end (a wide doorway, a free-standing wall): every room its own
     /// chart, at the price of seams across open floor where the line runs on.
     Through,
+}
+
+/// Where irradiance probes go ([`crate::probes`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ProbeSpacing {
+    /// None on the grid (nodes whose `extras.bake` is `"probe"` still get one).
+    #[default]
+    Off,
+    /// A grid at the spacing [`crate::probes::auto_spacing`] picks from the scene's size.
+    Auto,
+    /// A grid at this spacing (world units).
+    Every(f32),
 }
 
 /// A level's density at the default budget (16,384 texels), texels per metre: 31 cm texels.

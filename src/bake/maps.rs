@@ -158,6 +158,49 @@ pub(super) fn directions(
     Directions { per_element: Some(d), rays, study }
 }
 
+/// The probes the scene and `--probes` ask for (see [`crate::probes`]), and their report; none
+/// when none are asked for.
+pub(super) fn probes(
+    sources: &Sources,
+    solution: &Solution,
+    settings: &Settings,
+    obs: &dyn Observer,
+) -> Option<(crate::probes::ProbeSet, crate::report::ProbesReport)> {
+    let scene = sources.scene;
+    let nodes = crate::probes::probe_nodes(scene);
+    let spacing = crate::probes::spacing(settings.probes, scene.bounds, sources.texels.elements.len());
+    if spacing.is_none() && nodes.is_empty() {
+        return None;
+    }
+    obs.stage("probes", 0);
+    let t = std::time::Instant::now();
+    let lights = sources.light.modes.written(scene);
+    let inputs = crate::probes::Inputs {
+        caster: sources.caster,
+        radiosity: &solution.radiosity,
+        lights: &lights,
+        sky: Vec3::from(settings.sky),
+        intensity: settings.units.intensity(),
+    };
+    let units = match settings.units {
+        crate::settings::Units::Irradiance => "irradiance",
+        crate::settings::Units::Radiance => "radiance",
+    };
+    let set = crate::probes::bake(&inputs, scene, spacing, &nodes, units);
+    let report = crate::report::ProbesReport {
+        count: set.probes.len(),
+        spacing: set.grid.as_ref().map(|g| g.spacing),
+        rule: set.rule.clone(),
+        dropped: set.dropped,
+        moved: set.moved,
+        from_nodes: nodes.len(),
+        nodes_inside: set.nodes_inside.clone(),
+        rays: set.rays,
+        seconds: t.elapsed().as_secs_f64(),
+    };
+    Some((set, report))
+}
+
 /// The images a bake writes, per atlas.
 pub(super) struct Maps {
     /// Per element, whether it samples inside geometry ([`inside`]): filled from its neighbours.
@@ -225,6 +268,7 @@ pub(super) fn baked(
     maps: Maps,
     directions: Directions,
     report: Report,
+    probes: Option<crate::probes::ProbeSet>,
 ) -> Baked {
     Baked {
         scene: front.scene,
@@ -245,6 +289,7 @@ pub(super) fn baked(
         shadowmask_files: maps.shadowmask_files,
         direction: directions.per_element.unwrap_or_default(),
         direction_study: directions.study,
+        probes,
     }
 }
 

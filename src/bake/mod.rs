@@ -79,6 +79,8 @@ pub struct Baked {
     pub direction: Vec<Vec3>,
     /// With [`Settings::direction_study`], what each direction encoding loses, per tilt.
     pub direction_study: Vec<crate::direction::Study>,
+    /// The irradiance probes, where any were asked for (written to `probes.json`).
+    pub probes: Option<crate::probes::ProbeSet>,
 }
 
 /// One light group's lightmaps.
@@ -253,13 +255,14 @@ fn bake_stages(
         gather,
         lit: &lit,
     });
-    let (group_irradiance, directions) = {
+    let (group_irradiance, directions, probes) = {
         let s = sources(&rows);
         let g = maps::light_groups(&s, wanted.groups, &solution, obs);
         clock.lap(Lap::LightGroups);
-        (g, maps::directions(&s, &solution, &wanted.directions, settings, obs))
+        let d = maps::directions(&s, &solution, &wanted.directions, settings, obs);
+        clock.lap(Lap::Directions);
+        (g, d, maps::probes(&s, &solution, settings, obs))
     };
-    clock.lap(Lap::Directions);
     let emitters = stages::emitters_report(&caster, gather);
     if !keep_rows {
         rows.release_rows();
@@ -278,9 +281,13 @@ fn bake_stages(
         budget,
     };
     let measured = summary::Measured { cache: cached_rows, emitters, shadow_rays, clock };
-    let report = summary::report(&inputs, measured);
+    let mut report = summary::report(&inputs, measured);
+    let probes = probes.map(|(set, r)| {
+        report.probes = Some(r);
+        set
+    });
     let front = maps::Front { scene, unwrap, texels, tracer, light, ff };
-    Ok(Stages::Baked(Box::new(maps::baked(front, rows, solution, maps, directions, report))))
+    Ok(Stages::Baked(Box::new(maps::baked(front, rows, solution, maps, directions, report, probes))))
 }
 
 /// What [`bake_stages`] ends with: a bake, or a shard's rows written.

@@ -282,6 +282,10 @@ pub(super) fn write_all(baked: &mut Baked, dir: &Path, settings: &Settings, t: I
         },
     );
     written?;
+    if let Some(probes) = &baked.probes {
+        let text = serde_json::to_string(probes).map_err(|e| e.to_string())?;
+        std::fs::write(dir.join("probes.json"), text).map_err(|e| format!("cannot write probes.json: {e}"))?;
+    }
     let pictures = pictures?;
     if settings.web {
         baked.report.web = Some(write_web(baked, dir, &stem, settings.glb)?);

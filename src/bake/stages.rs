@@ -188,6 +188,7 @@ pub(super) fn plan_the_rest(
     light.plan.effects.push(crate::groups::plan_effect(groups.as_deref()));
     let directions = crate::direction::wanted(scene, settings.directional);
     light.plan.effects.push(crate::direction::plan_effect(scene, settings.directional, &directions));
+    light.plan.effects.push(crate::probes::plan_effect(settings.probes, crate::probes::probe_nodes(scene).len()));
     Wanted { groups, directions }
 }
 

@@ -151,6 +151,7 @@ pub(super) fn assemble(r: &Inputs, p: Parts) -> Report {
         peak_memory_mib: crate::memory::peak_memory_mib(),
         pictures: None,
         web: None,
+        probes: None,
     }
 }
 

@@ -281,6 +281,16 @@ impl<'a> Caster<'a> {
     /// otherwise the nearest visible element of the same chart is, so a texel whose sample point lies
     /// beyond a thin wall cannot carry that side's light to this one.
     pub fn element_at_hit(&self, hit: &Hit, seen_from: Vec3) -> Option<HitCell> {
+        self.texel_at_hit(hit, seen_from).map(|(ai, k)| self.cells[ai][k])
+    }
+
+    /// The element [`Caster::element_at_hit`] takes for a hit: its index.
+    pub fn element_index_at_hit(&self, hit: &Hit, seen_from: Vec3) -> Option<u32> {
+        self.texel_at_hit(hit, seen_from).map(|(ai, k)| self.texels.grids[ai][k])
+    }
+
+    /// [`Caster::element_at_hit`]'s texel: its atlas and its index in the atlas's grid.
+    fn texel_at_hit(&self, hit: &Hit, seen_from: Vec3) -> Option<(usize, usize)> {
         let (tracer, texels, offset) = (self.tracer, self.texels, self.settings.offset);
         let ht = self.tris[hit.tri as usize];
         let ai = ht.atlas as usize;
@@ -304,7 +314,7 @@ impl<'a> Caster<'a> {
         };
         let k = (y * w + x) as usize;
         if cells[k].chart() == chart && visible(k) {
-            return Some(cells[k]);
+            return Some((ai, k));
         }
         // The texel belongs to another chart's claim, is empty (a sliver), or its sample point is
         // hidden from the hit: take the nearest usable texel of the same chart.
@@ -327,7 +337,7 @@ impl<'a> Caster<'a> {
         let candidates = &mut candidates[..n];
         // Nearest first, ties by element.
         candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(grid[a.1 as usize].cmp(&grid[b.1 as usize])));
-        candidates.iter().map(|c| c.1 as usize).find(|&k| visible(k)).map(|k| cells[k])
+        candidates.iter().map(|c| c.1 as usize).find(|&k| visible(k)).map(|k| (ai, k))
     }
 
     /// Casts element `e`'s hemicube; `hit(patch, weight)` is told every ray that lands on a patch,
