@@ -178,12 +178,29 @@ pub struct Inputs<'a> {
     pub caster: &'a Caster<'a>,
     /// Per element, its solved radiosity.
     pub radiosity: &'a [Vec3],
+    /// Per patch, its elements' area-weighted mean radiosity (what a shadow ray to a sampled
+    /// emitter's texel finds: [`patch_radiosity`]).
+    pub patch_radiosity: &'a [DVec3],
     /// The punctual lights whose direct light the lightmaps hold.
     pub lights: &'a [PunctualLight],
     /// Uniform sky radiance (ignored with a sky map, [`crate::formfactor::FormFactorSettings::sky`]).
     pub sky: Vec3,
     /// Texel × this = irradiance (the lightmaps' units); the coefficients are divided by it.
     pub intensity: f64,
+}
+
+/// Per patch, the area-weighted mean of its elements' radiosity.
+pub fn patch_radiosity(texels: &crate::raster::Texels, radiosity: &[Vec3]) -> Vec<DVec3> {
+    (0..texels.patch_area.len())
+        .map(|p| {
+            let (s, t) = (texels.patch_start[p] as usize, texels.patch_start[p + 1] as usize);
+            let sum: DVec3 = texels.patch_elements[s..t]
+                .iter()
+                .map(|&e| radiosity[e as usize].as_dvec3() * texels.elements[e as usize].area as f64)
+                .sum();
+            sum / (texels.patch_area[p] as f64).max(f64::MIN_POSITIVE)
+        })
+        .collect()
 }
 
 /// One probe's gather: its coefficients and the share of its sphere meeting back faces.
@@ -204,9 +221,11 @@ fn gather(inp: &Inputs, p: Vec3, dirs: &[(Vec3, f64)]) -> ([DVec3; 9], f64) {
             }
             Some(h) => {
                 let at = p + d * h.t + tracer.face_normals[h.tri as usize] * offset;
-                caster
-                    .element_index_at_hit(&h, at)
-                    .map_or(DVec3::ZERO, |e| inp.radiosity[e as usize].as_dvec3() / std::f64::consts::PI)
+                match caster.element_index_at_hit(&h, at) {
+                    // Gathered below, by a shadow ray to each of its texels.
+                    Some((_, true)) | None => DVec3::ZERO,
+                    Some((e, false)) => inp.radiosity[e as usize].as_dvec3() / std::f64::consts::PI,
+                }
             }
         };
         let y = basis(d);
@@ -214,10 +233,42 @@ fn gather(inp: &Inputs, p: Vec3, dirs: &[(Vec3, f64)]) -> ([DVec3; 9], f64) {
             sh[k] += radiance * (y[k] * w);
         }
     }
+    add_emitters(inp, p, &mut sh);
     for light in inp.lights {
         add_light(inp, light, p, &mut sh);
     }
     (sh, back / (4.0 * std::f64::consts::PI))
+}
+
+/// The directly sampled emitters' texels ([`crate::formfactor::EmitterSampling`]) seen from `p`:
+/// each one's radiance B/π over its solid angle A·cos θ / (r² + A/π) (bounded where r → 0),
+/// towards it, behind a shadow ray. A small lamp seen through a cube of 1,536 fixed rays was off by
+/// up to a tenth in the directions facing it (the Cornell box 200 units under its light).
+fn add_emitters(inp: &Inputs, p: Vec3, sh: &mut [DVec3; 9]) {
+    let (tracer, offset) = (inp.caster.tracer, inp.caster.settings.offset);
+    for (at, n, area, patch) in inp.caster.emitters.sampled_texels() {
+        let d = at + n * offset - p;
+        let r2 = d.length_squared();
+        if r2 <= 0.0 || !r2.is_finite() {
+            continue;
+        }
+        let r = r2.sqrt();
+        let dir = d / r;
+        let cos = -n.dot(dir);
+        if cos <= 0.0 {
+            continue;
+        }
+        let omega = (area * cos) as f64 / (r2 as f64 + area as f64 / std::f64::consts::PI);
+        let through = tracer.transmittance(p, dir, r * (1.0 - 1e-4));
+        if through.max_element() <= 0.0 {
+            continue;
+        }
+        let radiance = inp.patch_radiosity[patch as usize] * through.as_dvec3() / std::f64::consts::PI;
+        let y = basis(dir);
+        for k in 0..9 {
+            sh[k] += radiance * (y[k] * omega);
+        }
+    }
 }
 
 /// A punctual light's direct light at `p`: radiance E⊥ · δ(ω − ω_l), whose coefficients are

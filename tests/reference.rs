@@ -198,6 +198,74 @@ fn curve_tool_sweeps_around_the_medium_preset_that_the_baker_uses() {
     assert_eq!(num("interpolate") as f32, k.interpolate);
 }
 
+/// Bakes `scene` with `flags` (and `--probes`), keeps the probes `pick` chooses from probes.json,
+/// runs `reference.py --probes` on them and returns its per-probe results.
+fn probes_against_mitsuba(scene: &Path, flags: &[&str], pick: impl Fn(&[Value]) -> Vec<Value>) -> Vec<Value> {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("baked");
+    common::bake_cli(scene, &out, &[&["--quiet", "--no-preview"], flags].concat());
+    let mut set: Value = serde_json::from_slice(&std::fs::read(out.join("probes.json")).unwrap()).unwrap();
+    let chosen = pick(set["probes"].as_array().unwrap());
+    assert!(!chosen.is_empty(), "no probe chosen from {}", scene.display());
+    set["probes"] = Value::Array(chosen);
+    let few = out.join("few.json");
+    std::fs::write(&few, serde_json::to_string(&set).unwrap()).unwrap();
+    let stem = scene.file_stem().unwrap().to_string_lossy().to_string();
+    let json_path = out.join("probes-reference.json");
+    let o = Command::new(python())
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/reference.py"))
+        .arg(out.join(format!("{stem}.gltf")))
+        .args(["--probes", few.to_str().unwrap(), "--directions", "400000", "--spp", "4096", "--json"])
+        .arg(&json_path)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "reference.py --probes: {}", String::from_utf8_lossy(&o.stderr));
+    eprintln!("{}", String::from_utf8_lossy(&o.stdout));
+    let v: Value = serde_json::from_slice(&std::fs::read(&json_path).unwrap()).unwrap();
+    v["probes"].as_array().unwrap().clone()
+}
+
+/// The mean over probes of one of reference.py's per-probe figures.
+fn mean_of(probes: &[Value], key: &str) -> f64 {
+    probes.iter().map(|p| p[key].as_f64().unwrap()).sum::<f64>() / probes.len() as f64
+}
+
+fn probes_in_the_cornell_box_give_mitsubas_projected_irradiance_within_3_percent() {
+    let cornell = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/cornell_box/CornellBox.glb");
+    // The eight grid nodes nearest the box's centre (the box spans about 556 × 549 × 559).
+    let probes = probes_against_mitsuba(&cornell, &["--probes", "150"], |all| {
+        let mut v = all.to_vec();
+        let d = |p: &Value| {
+            let q: [f32; 3] = serde_json::from_value(p["position"].clone()).unwrap();
+            (Vec3::from(q) - Vec3::new(-278.0, 274.0, -279.0)).length()
+        };
+        v.sort_by(|a, b| d(a).total_cmp(&d(b)));
+        v.truncate(8);
+        v
+    });
+    let (gather, truncation) =
+        (mean_of(&probes, "bake_against_projected"), mean_of(&probes, "projected_against_exact"));
+    eprintln!("Cornell box, 8 probes: bake against Mitsuba's SH projection {:.2} %, the projection against Mitsuba's irradiance {:.2} %", 100.0 * gather, 100.0 * truncation);
+    assert!(probes.iter().all(|p| p["bake_against_projected"].as_f64().unwrap() < 0.03), "{probes:?}");
+    // L2 truncation under a small ceiling light costs several per cent (about 7 % at the centre).
+    assert!((0.03..0.12).contains(&truncation), "truncation {truncation}");
+}
+
+fn probes_inside_the_level_give_mitsubas_projected_irradiance_within_3_percent() {
+    let pandora = common::shared_scenes().join("calinou_pandora/pandora.gltf");
+    // Six of the probes that see the sky only in part (c00 between 0.2 and 1.5 where the open sky
+    // gives 3.5), every so many in the file's order.
+    let probes = probes_against_mitsuba(&pandora, &["--sky", "1,1,1", "--probes", "auto"], |all| {
+        let inside: Vec<Value> =
+            all.iter().filter(|p| (0.2..1.5).contains(&p["sh"][0][0].as_f64().unwrap())).cloned().collect();
+        let step = (inside.len() / 6).max(1);
+        inside.into_iter().step_by(step).take(6).collect()
+    });
+    let gather = mean_of(&probes, "bake_against_projected");
+    eprintln!("pandora, {} probes: bake against Mitsuba's SH projection {:.2} %, the projection against Mitsuba's irradiance {:.2} %", probes.len(), 100.0 * gather, 100.0 * mean_of(&probes, "projected_against_exact"));
+    assert!(gather < 0.03, "mean {gather}: {probes:?}");
+}
+
 fn main() {
     use common::trials::{run, Tool};
     let tool = |what, found| -> &'static Tool { Box::leak(Box::new(Tool { what, found })) };
@@ -228,6 +296,16 @@ fn main() {
             "curve_tool_writes_the_csv_plot_and_table_and_sampling_the_light_directly_lowers_the_error",
             mitsuba,
             curve_tool_writes_the_csv_plot_and_table_and_sampling_the_light_directly_lowers_the_error,
+        ),
+        (
+            "probes_in_the_cornell_box_give_mitsubas_projected_irradiance_within_3_percent",
+            mitsuba,
+            probes_in_the_cornell_box_give_mitsubas_projected_irradiance_within_3_percent,
+        ),
+        (
+            "probes_inside_the_level_give_mitsubas_projected_irradiance_within_3_percent",
+            mitsuba,
+            probes_inside_the_level_give_mitsubas_projected_irradiance_within_3_percent,
         ),
         (
             "curve_tool_sweeps_around_the_medium_preset_that_the_baker_uses",

@@ -87,6 +87,43 @@ fn the_viewer_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_
     let _ = std::fs::remove_dir_all(&work);
 }
 
+fn three_js_light_probes_read_from_probes_json_give_the_bakes_own_irradiance() {
+    let work = std::env::temp_dir().join(format!("bake-probes-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&work);
+    bake(&root().join("fixtures/cornell_box/CornellBox.glb"), &work, &["--quiet", "--no-preview", "--probes", "auto"]);
+    let mut dirs = Vec::new();
+    for (x, y, z) in (0..27).map(|i| (i % 3 - 1, i / 3 % 3 - 1, i / 9 - 1)).filter(|&d| d != (0, 0, 0)) {
+        dirs.push(glam::Vec3::new(x as f32, y as f32, z as f32).normalize());
+    }
+    let list = serde_json::to_string(&dirs.iter().map(|d| d.to_array()).collect::<Vec<_>>()).unwrap();
+    let o = Command::new("node").arg(root().join("tools/viewer/probes.mjs")).arg(&work).arg(&list).output().unwrap();
+    assert!(o.status.success(), "probes.mjs: {}", String::from_utf8_lossy(&o.stderr));
+    let three: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let file: serde_json::Value = serde_json::from_slice(&std::fs::read(work.join("probes.json")).unwrap()).unwrap();
+    let probes = file["probes"].as_array().unwrap();
+    assert!(probes.len() >= 64, "{} probes", probes.len());
+    let (mut worst, mut peak) = (0.0f64, 0.0f64);
+    for (p, values) in probes.iter().zip(three["values"].as_array().unwrap()) {
+        let sh: [[f32; 3]; 9] = serde_json::from_value(p["sh"].clone()).unwrap();
+        let values: Vec<[f64; 3]> =
+            values.as_array().unwrap().iter().map(|v| serde_json::from_value(v.clone()).unwrap()).collect();
+        // Against the probe's brightest direction: where the SH sum nearly cancels (a dark side),
+        // three.js's six-digit constants leave a difference that is small only against that.
+        let scale = values.iter().flatten().fold(0.0f64, |m, t| m.max(t.abs()));
+        peak = peak.max(scale);
+        for (d, v) in dirs.iter().zip(&values) {
+            let ours = bake::probes::irradiance(&sh, *d);
+            for (c, t) in ours.to_array().iter().zip(v) {
+                worst = worst.max((*c as f64 - t).abs() / scale.max(1e-9));
+            }
+        }
+    }
+    eprintln!("three.js LightProbe against bake's E(n), {} probes × 26 directions: worst {worst:.1e} of the probe's brightest", probes.len());
+    assert!(peak > 0.1, "every probe is dark");
+    assert!(worst <= 1e-3, "three.js reads the probes otherwise: worst relative difference {worst}");
+    let _ = std::fs::remove_dir_all(&work);
+}
+
 fn main() {
     use common::trials::{run, Tool};
     let browser: &'static Tool = Box::leak(Box::new(Tool {
@@ -103,6 +140,11 @@ fn main() {
             "the_viewer_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_up",
             browser,
             the_viewer_readmes_light_group_snippet_mixes_the_full_lightmap_the_right_way_up,
+        ),
+        (
+            "three_js_light_probes_read_from_probes_json_give_the_bakes_own_irradiance",
+            browser,
+            three_js_light_probes_read_from_probes_json_give_the_bakes_own_irradiance,
         ),
     ])
 }

@@ -15,6 +15,12 @@ relative error |bake − reference| / reference of the lightmap texels, the bias
 mean reference), and the reference's own noise (its standard error, relative).
 
 --points FILE.json evaluates at given points instead ({"points": [[x,y,z],...], "normals": [...]}).
+--probes probes.json checks the bake's irradiance probes: at each probe it traces Mitsuba's
+incident radiance along --directions uniformly spread directions (a Fibonacci sphere, one path
+each), projects it onto the same SH l ≤ 2 basis, and compares E(n) = Σ Â_l c_lm Y_lm(n) over the
+26 directions of a 3 × 3 × 3 neighbourhood with the bake's (mean |difference| over the mean
+irradiance, on luminance); it also computes Mitsuba's irradiance
+itself for those 26 normals, which says what the l ≤ 2 truncation costs.
 --json writes everything (per texel: material, texel, point, bake and reference values).
 
 Not modelled (the tool says so and stops): base colour or emissive textures, alpha, spot lights,
@@ -226,6 +232,74 @@ def irradiance(mi, dr, scene, points, normals, spp, depth, seed, lanes=1 << 20):
     return mean, np.sqrt(var / max(spp - 1, 1))
 
 
+# SH l ≤ 2 in three.js's order and normalisation, and the cosine lobe's band factors (src/probes.rs).
+BANDS = np.array([math.pi] + [2 * math.pi / 3] * 3 + [math.pi / 4] * 5)
+
+
+def sh_basis(d):
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    return np.stack([np.full_like(x, 0.282095), 0.488603 * y, 0.488603 * z, 0.488603 * x, 1.092548 * x * y,
+                     1.092548 * y * z, 0.315392 * (3 * z * z - 1), 1.092548 * x * z, 0.546274 * (x * x - y * y)], axis=1)
+
+
+def sh_irradiance(sh, normals):
+    """E(n) (RGB) of nine RGB coefficients at unit normals."""
+    return (sh_basis(normals) * BANDS) @ sh
+
+
+def fibonacci_sphere(n):
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    r = np.sqrt(np.maximum(0, 1 - z * z))
+    phi = k * math.pi * (3 - math.sqrt(5))
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def neighbours26():
+    d = np.array([(x, y, z) for z in (-1, 0, 1) for y in (-1, 0, 1) for x in (-1, 0, 1) if (x, y, z) != (0, 0, 0)], float)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def incident_sh(ref, point, dirs, seed):
+    """SH projection of Mitsuba's incident radiance at a world point over uniform directions `dirs`."""
+    mi, dr = ref.mi, ref.dr
+    integrator = mi.load_dict({"type": "path", "max_depth": ref.depth, "rr_depth": ref.depth + 1, "hide_emitters": False})
+    m = len(dirs)
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, m)
+    o = (np.asarray(point, float) - ref.lo) / ref.scale
+    ray = mi.Ray3f(mi.Point3f(*(np.full(m, o[j], dtype=np.float32) for j in range(3))),
+                   mi.Vector3f(*(dirs[:, j].astype(np.float32) for j in range(3))))
+    radiance, _, _ = integrator.sample(ref.scene, sampler, ray)
+    l = np.stack([np.asarray(radiance[j]) for j in range(3)], axis=1).astype(np.float64)
+    return (sh_basis(dirs) * (4 * math.pi / m)).T @ l
+
+
+def check_probes(ref, path, n_dirs, spp, seed, intensity):
+    """Each probe of probes.json against Mitsuba: the projection's E(n) and the exact irradiance."""
+    with open(path) as f:
+        probes = json.load(f)["probes"]
+    dirs, normals = fibonacci_sphere(n_dirs), neighbours26()
+    out = []
+    for k, p in enumerate(probes):
+        bake = sh_irradiance(np.array(p["sh"], float) * intensity, normals)
+        sh_ref = incident_sh(ref, p["position"], dirs, seed * 7919 + k)
+        projected = sh_irradiance(sh_ref, normals)
+        pts = np.repeat(np.array([p["position"]], float), len(normals), axis=0)
+        exact, _ = ref.at(pts, normals, spp, seed + k)
+        # Mean |difference| over the 26 directions against their mean irradiance: SH l ≤ 2 rings to
+        # near zero (or below) on a probe's dark side, where a ratio per direction says nothing.
+        rel = lambda a, b: float(np.mean(np.abs(luminance(a) - luminance(b))) / max(np.mean(np.abs(luminance(b))), 1e-300))  # noqa: E731
+        out.append({"position": p["position"], "node": p.get("node"), "bake": bake.tolist(),
+                    "projected": projected.tolist(), "exact": exact.tolist(),
+                    "bake_against_projected": rel(bake, projected), "projected_against_exact": rel(projected, exact),
+                    "bake_against_exact": rel(bake, exact)})
+        print(f"probe {k} at {np.round(p['position'], 3).tolist()}: bake against Mitsuba's projection "
+              f"{100 * out[-1]['bake_against_projected']:.2f} %, the projection against Mitsuba's irradiance "
+              f"{100 * out[-1]['projected_against_exact']:.2f} %")
+    return out
+
+
 def luminance(c):
     return c @ np.array([0.2126, 0.7152, 0.0722])
 
@@ -236,6 +310,8 @@ def main():
     ap.add_argument("--spp", type=int, default=512, help="samples per point (each: one emitter sample and one path)")
     ap.add_argument("--points", help="evaluate at these points instead of the lightmap texels")
     ap.add_argument("--json", help="write per-point results here")
+    ap.add_argument("--probes", help="check this probes.json (the bake's) against Mitsuba's incident radiance")
+    ap.add_argument("--directions", type=int, default=400000, help="directions per probe for --probes")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--variant", default="llvm_ad_rgb", help="Mitsuba variant (scalar_rgb works without LLVM, slowly)")
     args = ap.parse_args()
@@ -262,6 +338,17 @@ def main():
     t0 = time.time()
     ref = Reference(mi, dr, doc, prims, lights, sky)
     depth = ref.depth
+
+    if args.probes:
+        units = json.load(open(report_path)).get("units", "irradiance") if os.path.exists(report_path) else "irradiance"
+        intensity = math.pi if units == "radiance" else 1.0
+        result = check_probes(ref, args.probes, args.directions, args.spp, args.seed, intensity)
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump({"probes": result, "directions": args.directions, "spp": args.spp, "depth": depth,
+                           "seconds": time.time() - t0}, f)
+        print(f"reference: {len(result)} probes, {args.directions} directions each, {time.time() - t0:.1f} s")
+        return
 
     if args.points:
         with open(args.points) as f:

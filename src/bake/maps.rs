@@ -175,9 +175,11 @@ pub(super) fn probes(
     obs.stage("probes", 0);
     let t = std::time::Instant::now();
     let lights = sources.light.modes.written(scene);
+    let patch_radiosity = crate::probes::patch_radiosity(sources.texels, &solution.radiosity);
     let inputs = crate::probes::Inputs {
         caster: sources.caster,
         radiosity: &solution.radiosity,
+        patch_radiosity: &patch_radiosity,
         lights: &lights,
         sky: Vec3::from(settings.sky),
         intensity: settings.units.intensity(),

@@ -284,9 +284,10 @@ impl<'a> Caster<'a> {
         self.texel_at_hit(hit, seen_from).map(|(ai, k)| self.cells[ai][k])
     }
 
-    /// The element [`Caster::element_at_hit`] takes for a hit: its index.
-    pub fn element_index_at_hit(&self, hit: &Hit, seen_from: Vec3) -> Option<u32> {
-        self.texel_at_hit(hit, seen_from).map(|(ai, k)| self.texels.grids[ai][k])
+    /// The element [`Caster::element_at_hit`] takes for a hit: its index, and whether its patch is
+    /// gathered by shadow rays rather than by rays that happen to hit it ([`EmitterSampling`]).
+    pub fn element_index_at_hit(&self, hit: &Hit, seen_from: Vec3) -> Option<(u32, bool)> {
+        self.texel_at_hit(hit, seen_from).map(|(ai, k)| (self.texels.grids[ai][k], self.cells[ai][k].sampled()))
     }
 
     /// [`Caster::element_at_hit`]'s texel: its atlas and its index in the atlas's grid.

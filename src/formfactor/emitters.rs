@@ -142,6 +142,11 @@ impl EmitterSampling {
         self.targets.len()
     }
 
+    /// The texels sampled: each one's sample point, face normal, area and patch.
+    pub fn sampled_texels(&self) -> impl Iterator<Item = (Vec3, Vec3, f32, u32)> + '_ {
+        self.targets.iter().map(|t| (t.position, t.normal, t.area, t.patch))
+    }
+
     /// Decides for these texels and this hemicube; `sampled[p]` is set for each sampled patch.
     pub(super) fn decide(
         texels: &Texels,
