@@ -46,7 +46,7 @@
 //! | 5 | `lights`, `raster`, `trace`, `lightmap`, `sky`, `plan` | direct light, texels, the BVH, lightmap images, the sky, the plan |
 //! | 6 | `unwrap`, `cut`, `charts`, `pack`, `xatlas` | lightmap UVs, and the contact cuts before them |
 //! | 7 | `scene`, `decode`, `accessor`, `texture`, `compact` | the glTF file read |
-//! | 8 | `settings`, `error`, `memory`, `rows`, `texel`, `hemicube` | settings and presets, errors, the process's memory, the row encoding, texel and hemicube geometry |
+//! | 8 | `settings`, `error`, `memory`, `rows`, `texel`, `hemicube`, `ktx2` | settings and presets, errors, the process's memory, the row encoding, texel and hemicube geometry, the KTX2 writer |
 //!
 //! ## Output contract
 //!
@@ -77,6 +77,7 @@ pub mod export;
 pub mod formfactor;
 pub mod groups;
 pub mod hemicube;
+pub mod ktx2;
 pub mod lightmap;
 pub mod lights;
 pub mod memory;

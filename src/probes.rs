@@ -67,6 +67,81 @@ pub struct Grid {
     /// Per node (x fastest, then y, then z), the index of its probe in `probes`, or −1 where the
     /// node was inside geometry and dropped.
     pub index: Vec<i64>,
+    /// The same grid as Bevy's `IrradianceVolume` ([`ambient_cubes`]).
+    pub bevy: BevyVolume,
+}
+
+/// Where Bevy's irradiance volume of the grid lies: its KTX2 file and the `Transform` that
+/// stretches Bevy's unit cube (centred on the origin) over the grid's cells.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct BevyVolume {
+    /// The file beside probes.json.
+    pub file: &'static str,
+    /// The grid's centre.
+    pub translation: [f32; 3],
+    /// The grid's extent: counts × spacing (a voxel per cell, its centre on the node).
+    pub scale: [f32; 3],
+}
+
+/// The volume's file name.
+pub const BEVY_VOLUME: &str = "probes.ktx2";
+
+/// The grid as Bevy's irradiance volume: a texture of (Rx, 2Ry, 3Rz) RGBA16F texels holding,
+/// per node and per side S of ±X, ±Y, ±Z, the irradiance E(S) of its probe (clamped at zero)
+/// divided by π, the light a white surface facing S sends (Bevy multiplies it by the diffuse
+/// colour, as it does its lightmaps). Side S of node (x, y, z) is texel (x, y + Ry·[S positive],
+/// z + Rz·axis(S)) (Bevy's `irradiance_volume` docs). A dropped node takes its nearest kept
+/// neighbour's values, so that Bevy's trilinear reads do not fade to black beside walls.
+/// Width, height, depth and the texels, x fastest; none without a grid or a kept probe.
+pub fn ambient_cubes(set: &ProbeSet) -> Option<([u32; 3], Vec<[f32; 4]>)> {
+    let grid = set.grid.as_ref()?;
+    let [rx, ry, rz] = grid.counts.map(|c| c as usize);
+    let kept = fill_dropped(grid);
+    let mut texels = vec![[0.0f32; 4]; rx * 2 * ry * 3 * rz];
+    for (i, k) in kept.iter().enumerate() {
+        let Some(k) = k else { continue };
+        let (x, y, z) = (i % rx, i / rx % ry, i / (rx * ry));
+        for (axis, sign) in (0..3).flat_map(|a| [(a, -1.0f32), (a, 1.0)]) {
+            let mut n = Vec3::ZERO;
+            n[axis] = sign;
+            let e = irradiance(&set.probes[*k].sh, n).max(Vec3::ZERO) / std::f32::consts::PI;
+            let (t, p) = (y + if sign > 0.0 { ry } else { 0 }, z + axis * rz);
+            texels[(p * 2 * ry + t) * rx + x] = [e.x, e.y, e.z, 1.0];
+        }
+    }
+    Some(([rx as u32, (2 * ry) as u32, (3 * rz) as u32], texels))
+}
+
+/// Per grid node, the probe it shows: its own, or for a dropped node the nearest kept one's (by
+/// steps through the grid, ties to the lower index); none when the grid kept no probe.
+fn fill_dropped(grid: &Grid) -> Vec<Option<usize>> {
+    let [rx, ry, rz] = grid.counts.map(|c| c as usize);
+    let mut shown: Vec<Option<usize>> = grid.index.iter().map(|&k| (k >= 0).then_some(k as usize)).collect();
+    let mut frontier: Vec<usize> = (0..shown.len()).filter(|&i| shown[i].is_some()).collect();
+    while !frontier.is_empty() {
+        let mut next = Vec::new();
+        for &i in &frontier {
+            let (x, y, z) = (i % rx, i / rx % ry, i / (rx * ry));
+            let steps = [
+                (x > 0, i.wrapping_sub(1)),
+                (x + 1 < rx, i + 1),
+                (y > 0, i.wrapping_sub(rx)),
+                (y + 1 < ry, i + rx),
+                (z > 0, i.wrapping_sub(rx * ry)),
+                (z + 1 < rz, i + rx * ry),
+            ];
+            for (ok, j) in steps {
+                if ok && shown[j].is_none() {
+                    shown[j] = shown[i];
+                    next.push(j);
+                }
+            }
+        }
+        next.sort_unstable();
+        next.dedup();
+        frontier = next;
+    }
+    shown
 }
 
 /// What `probes.json` holds.
@@ -392,7 +467,10 @@ pub fn bake(
                 }
             }
         }
-        set.grid = Some(Grid { origin, spacing: s, counts, index });
+        let scale = counts.map(|c| c as f32 * s);
+        let translation = (Vec3::from(origin) + (Vec3::from(scale) - Vec3::splat(s)) * 0.5).to_array();
+        let bevy = BevyVolume { file: BEVY_VOLUME, translation, scale };
+        set.grid = Some(Grid { origin, spacing: s, counts, index, bevy });
         set.rule = rule;
     }
     let from_nodes: Vec<([DVec3; 9], f64)> = nodes.par_iter().map(|&(_, p)| gather(inp, p, &dirs)).collect();
@@ -467,6 +545,48 @@ mod tests {
         let (_, counts, _) = grid_nodes(flat, s);
         assert_eq!(counts[1], 1);
         assert!(s.is_finite() && s > 0.0);
+    }
+
+    /// A probe whose radiance is `l` from the +x half-space only.
+    fn probe_lit_from_plus_x(l: f32) -> Probe {
+        let mut sh = [[0.0f32; 3]; 9];
+        for (d, w) in directions(FACE).into_iter().filter(|(d, _)| d.x > 0.0) {
+            for (k, y) in basis(d).iter().enumerate() {
+                sh[k] = (Vec3::from(sh[k]) + Vec3::new(l, 0.0, 0.0) * (y * w) as f32).to_array();
+            }
+        }
+        Probe { position: [0.0; 3], sh, node: None }
+    }
+
+    #[test]
+    fn ambient_cubes_lay_each_side_where_bevy_reads_it_and_fill_dropped_nodes() {
+        let volume = BevyVolume { file: BEVY_VOLUME, translation: [0.0; 3], scale: [3.0, 1.0, 1.0] };
+        let grid = Grid { origin: [0.0; 3], spacing: 1.0, counts: [3, 1, 1], index: vec![0, -1, 1], bevy: volume };
+        let dim = Probe { position: [2.0, 0.0, 0.0], sh: [[0.0; 3]; 9], node: None };
+        let set = ProbeSet {
+            basis: "sh2-radiance",
+            units: "irradiance",
+            probes: vec![probe_lit_from_plus_x(1.0), dim],
+            grid: Some(grid),
+            moved: 0,
+            dropped: 1,
+            nodes_inside: Vec::new(),
+            rays: 0,
+            rule: String::new(),
+        };
+        let ([w, h, d], texels) = ambient_cubes(&set).unwrap();
+        assert_eq!([w, h, d], [3, 2, 3]);
+        let at = |x: usize, t: usize, p: usize| texels[(p * 2 + t) * 3 + x];
+        // Node 0, +X (t = Ry, p = 0): a half-space of radiance 1 gives E/π = 1 (up to SH's
+        // truncation); −X (t = 0) sees little of it.
+        let (plus, minus) = (at(0, 1, 0)[0], at(0, 0, 0)[0]);
+        assert!((plus - irradiance(&set.probes[0].sh, Vec3::X).x / std::f32::consts::PI).abs() < 1e-6);
+        assert!(plus > 0.8 && minus < 0.15, "+X {plus}, −X {minus}");
+        // ±Y and ±Z (p = Rz and 2Rz) see the half-space edge-on: half of +X's.
+        assert!((at(0, 1, 1)[0] - 0.5).abs() < 0.05 && (at(0, 0, 2)[0] - 0.5).abs() < 0.05);
+        // The dropped node 1 shows its nearer kept neighbour, node 0 (ties to the lower index).
+        assert_eq!(at(1, 1, 0), at(0, 1, 0));
+        assert_eq!(at(2, 1, 0), [0.0, 0.0, 0.0, 1.0]);
     }
 
     #[test]

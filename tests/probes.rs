@@ -180,6 +180,40 @@ fn probes_json_holds_the_basis_the_grid_and_every_probe_and_is_the_same_whatever
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("out1/report.json")).unwrap()).unwrap();
     assert_eq!(report["probes"]["count"], 28);
     assert_eq!(report["probes"]["spacing"], 1.0);
+    // Bevy's volume: the room's cells, its +X side red beside the red wall.
+    assert_eq!(doc["grid"]["bevy"]["translation"], json!([1.5, 1.5, 1.5]));
+    assert_eq!(doc["grid"]["bevy"]["scale"], json!([3.0, 3.0, 3.0]));
+    let file = std::fs::read(dir.path().join("out1/probes.ktx2")).unwrap();
+    let ktx = ktx2::Reader::new(&file[..]).expect("a KTX2 file ktx2 reads");
+    let h = ktx.header();
+    assert_eq!(h.format, Some(ktx2::Format::R16G16B16A16_SFLOAT));
+    assert_eq!((h.pixel_width, h.pixel_height, h.pixel_depth, h.level_count), (3, 6, 9, 1));
+    assert_eq!(ktx.color_model(), Some(ktx2::ColorModel::RGBSDA));
+    assert_eq!(ktx.transfer_function(), Some(ktx2::TransferFunction::Linear));
+    let data = ktx.levels().next().unwrap().data;
+    let texel = |x: usize, t: usize, p: usize| {
+        let at = ((p * 6 + t) * 3 + x) * 8;
+        [0, 1, 2].map(|k| half_bits(u16::from_le_bytes([data[at + 2 * k], data[at + 2 * k + 1]])))
+    };
+    // Node (2, 1, 1), 0.5 from the red wall: +X is t = y + Ry, p = z; −X is t = y.
+    let (plus, minus) = (texel(2, 1 + 3, 1), texel(2, 1, 1));
+    assert!(plus[0] > 2.0 * plus[1], "+X {plus:?}");
+    assert!(minus[0] < 1.5 * minus[1], "−X {minus:?}");
+}
+
+/// An IEEE half float's value.
+fn half_bits(b: u16) -> f32 {
+    let (sign, exp, frac) = ((b >> 15) as i32, ((b >> 10) & 31) as i32, (b & 1023) as f32);
+    let m = match exp {
+        0 => frac / 1024.0 * 2f32.powi(-14),
+        31 => f32::INFINITY,
+        e => (1.0 + frac / 1024.0) * 2f32.powi(e - 15),
+    };
+    if sign == 1 {
+        -m
+    } else {
+        m
+    }
 }
 
 #[test]

@@ -285,6 +285,11 @@ pub(super) fn write_all(baked: &mut Baked, dir: &Path, settings: &Settings, t: I
     if let Some(probes) = &baked.probes {
         let text = serde_json::to_string(probes).map_err(|e| e.to_string())?;
         std::fs::write(dir.join("probes.json"), text).map_err(|e| format!("cannot write probes.json: {e}"))?;
+        if let Some(([w, h, d], texels)) = crate::probes::ambient_cubes(probes) {
+            let file = crate::probes::BEVY_VOLUME;
+            std::fs::write(dir.join(file), crate::ktx2::rgba16f(w, h, d, &texels))
+                .map_err(|e| format!("cannot write {file}: {e}"))?;
+        }
     }
     let pictures = pictures?;
     if settings.web {
