@@ -2,11 +2,14 @@
 // engine shows a lightmapped scene (albedo × lightmap × intensity / π + emission, what bake's
 // preview.png shows), from report.json's preview camera at its exposure, with orbit controls.
 // ?render: one frame at the preview's size and no controls; window.bakeRendered then holds the
-// PNG (a data URL) for tools/viewer/render.mjs.
+// PNG (a data URL) for tools/viewer/render.mjs. Where the bake wrote probes.json, a grey sphere
+// lit by the probes can be dragged through the scene (?sphere=x,y,z places it).
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import { TransformControls } from 'three/addons/controls/TransformControls.js';
 import { MozLightmap } from './moz-lightmap.js';
+import { probeSphere } from './probe-sphere.js';
 
 const params = new URLSearchParams(location.search);
 const gltfUrl = params.get('gltf');
@@ -139,7 +142,11 @@ async function main() {
     projection: { perspective: { yfov: 0.8, aspect: width / height } }, width, height,
   };
   const camera = cameraFrom(view ?? fallback, box);
-  say(`${materials.length} material(s), ${withLightmap} with a lightmap; exposure ${stored.toPrecision(4)}`);
+  const probed = await probeSphere(scene, base, box);
+  const at = params.get('sphere');
+  if (probed && at) probed.moveTo(at.split(',').map(Number));
+  const probes = probed ? `; a sphere lit by ${probed.count} probes (drag it)` : '';
+  say(`${materials.length} material(s), ${withLightmap} with a lightmap; exposure ${stored.toPrecision(4)}${probes}`);
 
   if (rendering) {
     renderer.render(scene, camera);
@@ -154,6 +161,13 @@ async function main() {
   const controls = new OrbitControls(camera, renderer.domElement);
   controls.target.copy(target);
   controls.update();
+  if (probed) {
+    const drag = new TransformControls(camera, renderer.domElement);
+    drag.attach(probed.sphere);
+    drag.addEventListener('dragging-changed', (e) => { controls.enabled = !e.value; });
+    drag.addEventListener('objectChange', () => probed.moveTo(probed.sphere.position.toArray()));
+    scene.add(drag.getHelper());
+  }
   if (camera.isPerspectiveCamera) {
     camera.aspect = innerWidth / innerHeight;
     camera.updateProjectionMatrix();
