@@ -15,8 +15,9 @@
 //! Rays leave the probe through the centres of a cube's faces ([`FACE`] × [`FACE`] cells each),
 //! each weighted by its cell's solid angle, the weights summing to exactly 4π. A probe whose rays
 //! meet back faces over more than [`INSIDE_SHARE`] of the sphere is inside geometry (in a wall,
-//! under a floor, inside a closed object): a grid probe there is tried again a quarter of the
-//! spacing away along each axis in turn and dropped when every try is inside too.
+//! under a floor, inside a closed object; judged on a coarser cube of [`INSIDE_FACE`]² cells a
+//! face): a grid probe there is tried again a quarter of the spacing away along each axis in turn
+//! and dropped when every try is inside too.
 //!
 //! Grid probes sit on the centres of a grid over the scene's bounds at the spacing `--probes`
 //! gives, or that [`auto_spacing`] picks. A node whose `extras.bake` is `"probe"` gets a probe at
@@ -405,16 +406,37 @@ pub fn spacing(setting: ProbeSpacing, bounds: (Vec3, Vec3), texels: usize) -> Op
     }
 }
 
+/// The cube face's cells per side of the test for inside geometry: 6 × 4² = 96 rays.
+pub const INSIDE_FACE: usize = 4;
+
+/// The share of the sphere, by solid angle, whose rays from `p` meet back faces.
+fn back_share(inp: &Inputs, p: Vec3, dirs: &[(Vec3, f64)]) -> f64 {
+    let tracer = inp.caster.tracer;
+    let back: f64 = dirs
+        .iter()
+        .filter(|(d, _)| tracer.closest(p, *d).is_some_and(|h| d.dot(tracer.face_normals[h.tri as usize]) >= 0.0))
+        .map(|(_, w)| w)
+        .sum();
+    back / (4.0 * std::f64::consts::PI)
+}
+
 /// A grid probe at `p`, or a quarter of the spacing away along an axis where `p` is inside
-/// geometry: its probe and whether it moved; none when every try is inside.
-fn placed(inp: &Inputs, p: Vec3, spacing: f32, dirs: &[(Vec3, f64)]) -> Option<(Probe, bool)> {
+/// geometry (judged on `coarse`'s 96 rays first, so that a node inside a wall costs 7 × 96 rays,
+/// not 7 gathers): its probe and the tries it took; none when every try is inside.
+fn placed(inp: &Inputs, p: Vec3, spacing: f32, (dirs, coarse): Dirs) -> Result<(Probe, usize), usize> {
     let q = spacing * 0.25;
     let tries = [Vec3::ZERO, Vec3::Y * q, -Vec3::Y * q, Vec3::X * q, -Vec3::X * q, Vec3::Z * q, -Vec3::Z * q];
-    tries.iter().enumerate().find_map(|(k, &off)| {
-        let (sh, back) = gather(inp, p + off, dirs);
-        (back <= INSIDE_SHARE).then(|| (probe(inp, p + off, sh, None), k > 0))
-    })
+    for (k, &off) in tries.iter().enumerate() {
+        if back_share(inp, p + off, coarse) <= INSIDE_SHARE {
+            let (sh, _) = gather(inp, p + off, dirs);
+            return Ok((probe(inp, p + off, sh, None), k + 1));
+        }
+    }
+    Err(tries.len())
 }
+
+/// A probe's full set of directions and the coarse set of the inside test.
+type Dirs<'a> = (&'a [(Vec3, f64)], &'a [(Vec3, f64)]);
 
 fn probe(inp: &Inputs, p: Vec3, sh: [DVec3; 9], node: Option<usize>) -> Probe {
     Probe { position: p.to_array(), sh: sh.map(|c| (c / inp.intensity).as_vec3().to_array()), node }
@@ -429,7 +451,7 @@ pub fn bake(
     nodes: &[(usize, Vec3)],
     units: &'static str,
 ) -> ProbeSet {
-    let dirs = directions(FACE);
+    let (dirs, coarse) = (directions(FACE), directions(INSIDE_FACE));
     let mut set = ProbeSet {
         basis: "sh2-radiance",
         units,
@@ -441,36 +463,9 @@ pub fn bake(
         rays: 0,
         rule: String::new(),
     };
+    let mut tries = 0;
     if let Some((s, rule)) = spacing.filter(|(s, _)| s.is_finite() && *s > 0.0) {
-        let (origin, counts, s) = grid_nodes(scene.bounds, s);
-        let at = |i: usize| {
-            let (x, y, z) = (
-                i % counts[0] as usize,
-                i / counts[0] as usize % counts[1] as usize,
-                i / (counts[0] * counts[1]) as usize,
-            );
-            Vec3::from(origin) + Vec3::new(x as f32, y as f32, z as f32) * s
-        };
-        let n = counts.iter().map(|&c| c as usize).product::<usize>();
-        let found: Vec<Option<(Probe, bool)>> = (0..n).into_par_iter().map(|i| placed(inp, at(i), s, &dirs)).collect();
-        let mut index = Vec::with_capacity(n);
-        for f in found {
-            match f {
-                Some((p, moved)) => {
-                    index.push(set.probes.len() as i64);
-                    set.moved += moved as usize;
-                    set.probes.push(p);
-                }
-                None => {
-                    index.push(-1);
-                    set.dropped += 1;
-                }
-            }
-        }
-        let scale = counts.map(|c| c as f32 * s);
-        let translation = (Vec3::from(origin) + (Vec3::from(scale) - Vec3::splat(s)) * 0.5).to_array();
-        let bevy = BevyVolume { file: BEVY_VOLUME, translation, scale };
-        set.grid = Some(Grid { origin, spacing: s, counts, index, bevy });
+        tries = grid_probes(inp, scene.bounds, s, (&dirs, &coarse), &mut set);
         set.rule = rule;
     }
     let from_nodes: Vec<([DVec3; 9], f64)> = nodes.par_iter().map(|&(_, p)| gather(inp, p, &dirs)).collect();
@@ -480,9 +475,42 @@ pub fn bake(
         }
         set.probes.push(probe(inp, p, sh, Some(node)));
     }
-    let tries = set.moved + set.dropped * 6;
-    set.rays = ((set.probes.len() + tries) * dirs.len()) as u64 + (set.probes.len() * inp.lights.len()) as u64;
+    let shadow = inp.lights.len() + inp.caster.emitters.texels();
+    set.rays = (set.probes.len() * (dirs.len() + shadow) + tries * coarse.len()) as u64;
     set
+}
+
+/// The grid's probes over `bounds` at `spacing`, into `set` (its probes, grid, moved and dropped
+/// counts); returns the inside tests cast.
+fn grid_probes(inp: &Inputs, bounds: (Vec3, Vec3), spacing: f32, dirs: Dirs, set: &mut ProbeSet) -> usize {
+    let (origin, counts, s) = grid_nodes(bounds, spacing);
+    let [cx, cy, _] = counts.map(|c| c as usize);
+    let at =
+        |i: usize| Vec3::from(origin) + Vec3::new((i % cx) as f32, (i / cx % cy) as f32, (i / (cx * cy)) as f32) * s;
+    let n = counts.iter().map(|&c| c as usize).product::<usize>();
+    let found: Vec<Result<(Probe, usize), usize>> =
+        (0..n).into_par_iter().map(|i| placed(inp, at(i), s, dirs)).collect();
+    let (mut index, mut tries) = (Vec::with_capacity(n), 0);
+    for f in found {
+        match f {
+            Ok((p, took)) => {
+                index.push(set.probes.len() as i64);
+                set.moved += (took > 1) as usize;
+                set.probes.push(p);
+                tries += took;
+            }
+            Err(took) => {
+                index.push(-1);
+                set.dropped += 1;
+                tries += took;
+            }
+        }
+    }
+    let scale = counts.map(|c| c as f32 * s);
+    let translation = (Vec3::from(origin) + (Vec3::from(scale) - Vec3::splat(s)) * 0.5).to_array();
+    let bevy = BevyVolume { file: BEVY_VOLUME, translation, scale };
+    set.grid = Some(Grid { origin, spacing: s, counts, index, bevy });
+    tries
 }
 
 /// The plan's line for probes.

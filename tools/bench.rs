@@ -16,7 +16,8 @@
 //! which every texel casts a hemicube of 48 (texel error mean, p95, p99; the same and the time
 //! ratio for `--sky-outline 0`, baked in the same run (medians of three, interleaved); and hemicube 32 against it, to show how
 //! converged it is; both references kept in target/bench-reference; `--pictures` also writes
-//! tools/curve/NAME_against_converged.png, the default's preview beside the converged bake's).
+//! tools/curve/NAME_against_converged.png, the default's preview beside the converged bake's), `--probes`
+//! what `--probes auto` and `--probes 2` add to pandora's and the synthetic level's bake.
 
 use bake::formfactor::{self, ElementFrame};
 use bake::hemicube::Hemicube;
@@ -85,6 +86,11 @@ fn main() {
     // direction's for a run of neighbouring texels at a time.
     if std::env::args().any(|a| a == "--coherence") {
         coherence(root);
+        return;
+    }
+    // `--probes`: what `--probes auto` (and 2 m) adds to a level's bake.
+    if std::env::args().any(|a| a == "--probes") {
+        probes(root);
         return;
     }
     // `--production`: pandora from the default density to production density (1.25 M texels).
@@ -666,6 +672,46 @@ fn coherence(root: &Path) {
 /// The shared level pandora under `--sky 1,1,1` from the default budget to production density
 /// (`--texel-budget 1048576`: 1.25 M texels, 3.9 texels per metre): rays per texel, the stages'
 /// times, the peak, and how the cost grows with the texels (one bake each).
+/// Pandora and the synthetic level of tools/make_level.py under `--sky 1` at the default preset,
+/// with `--probes auto` and `--probes 2`: the probes' count, rays and seconds against the bake's
+/// (the probes' own stage, timed inside the bake; the bake's total without it).
+fn probes(root: &Path) {
+    let out = std::env::temp_dir().join(format!("bake-bench-probes-{}", std::process::id()));
+    std::fs::create_dir_all(&out).expect("temporary folder");
+    let level = out.join("level.gltf");
+    let mut scenes = vec![("pandora", root.join("../shared/scenes/calinou_pandora/pandora.gltf"))];
+    if made_by(root, "make_level.py", &level, &[]) {
+        scenes.push(("synthetic level", level));
+    }
+    println!("\n| scene (`--sky 1`) | `--probes` | texels | bake rays | bake | probes (dropped) | spacing | probe rays | probes' time | share of the bake |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for (name, path) in &scenes {
+        for (word, spacing) in
+            [("auto", bake::settings::ProbeSpacing::Auto), ("2", bake::settings::ProbeSpacing::Every(2.0))]
+        {
+            let s =
+                Settings { sky: [1.0; 3], probes: spacing, cache: bake::settings::Location::Off, ..Default::default() };
+            let t = Instant::now();
+            let b = bake_in_memory(path, &s).expect("bake");
+            let total = t.elapsed().as_secs_f64();
+            let p = b.report.probes.as_ref().expect("probes");
+            println!(
+                "| {name} | {word} | {} | {:.1} M | {:.1} s | {} ({}) | {:.2} m | {:.1} M | {:.2} s | {:.1} % |",
+                b.texels.elements.len(),
+                b.report.rays as f64 / 1e6,
+                total - p.seconds,
+                p.count,
+                p.dropped,
+                p.spacing.unwrap_or(f32::NAN),
+                p.rays as f64 / 1e6,
+                p.seconds,
+                100.0 * p.seconds / (total - p.seconds)
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 fn production(root: &Path) {
     let exe = bake_exe();
     let input = root.join("../shared/scenes/calinou_pandora/pandora.gltf");
