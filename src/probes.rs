@@ -90,7 +90,7 @@ pub const BEVY_VOLUME: &str = "probes.ktx2";
 /// The grid as Bevy's irradiance volume: a texture of (Rx, 2Ry, 3Rz) RGBA16F texels holding,
 /// per node and per side S of ±X, ±Y, ±Z, the irradiance E(S) of its probe (clamped at zero)
 /// divided by π, the light a white surface facing S sends (Bevy multiplies it by the diffuse
-/// colour, as it does its lightmaps). Side S of node (x, y, z) is texel (x, y + Ry·[S positive],
+/// colour, as it does its lightmaps), whatever the lightmaps' units. Side S of node (x, y, z) is texel (x, y + Ry·[S positive],
 /// z + Rz·axis(S)) (Bevy's `irradiance_volume` docs). A dropped node takes its nearest kept
 /// neighbour's values, so that Bevy's trilinear reads do not fade to black beside walls.
 /// Width, height, depth and the texels, x fastest; none without a grid or a kept probe.
@@ -98,6 +98,8 @@ pub fn ambient_cubes(set: &ProbeSet) -> Option<([u32; 3], Vec<[f32; 4]>)> {
     let grid = set.grid.as_ref()?;
     let [rx, ry, rz] = grid.counts.map(|c| c as usize);
     let kept = fill_dropped(grid);
+    // Bevy's E/π whatever the lightmaps' units (under `radiance` the coefficients are E/π's).
+    let to_radiance = if set.units == "radiance" { 1.0 } else { 1.0 / std::f32::consts::PI };
     let mut texels = vec![[0.0f32; 4]; rx * 2 * ry * 3 * rz];
     for (i, k) in kept.iter().enumerate() {
         let Some(k) = k else { continue };
@@ -105,7 +107,7 @@ pub fn ambient_cubes(set: &ProbeSet) -> Option<([u32; 3], Vec<[f32; 4]>)> {
         for (axis, sign) in (0..3).flat_map(|a| [(a, -1.0f32), (a, 1.0)]) {
             let mut n = Vec3::ZERO;
             n[axis] = sign;
-            let e = irradiance(&set.probes[*k].sh, n).max(Vec3::ZERO) / std::f32::consts::PI;
+            let e = irradiance(&set.probes[*k].sh, n).max(Vec3::ZERO) * to_radiance;
             let (t, p) = (y + if sign > 0.0 { ry } else { 0 }, z + axis * rz);
             texels[(p * 2 * ry + t) * rx + x] = [e.x, e.y, e.z, 1.0];
         }
@@ -615,6 +617,14 @@ mod tests {
         // The dropped node 1 shows its nearer kept neighbour, node 0 (ties to the lower index).
         assert_eq!(at(1, 1, 0), at(0, 1, 0));
         assert_eq!(at(2, 1, 0), [0.0, 0.0, 0.0, 1.0]);
+        // Under --units radiance the coefficients are E/π's: the volume is the same.
+        let mut radiance = set.clone();
+        radiance.units = "radiance";
+        for p in &mut radiance.probes {
+            p.sh = p.sh.map(|c| (Vec3::from(c) / std::f32::consts::PI).to_array());
+        }
+        let (_, same) = ambient_cubes(&radiance).unwrap();
+        assert!(same.iter().zip(&texels).all(|(a, b)| (0..4).all(|c| (a[c] - b[c]).abs() < 1e-6)));
     }
 
     #[test]
