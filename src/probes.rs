@@ -90,8 +90,10 @@ pub const BEVY_VOLUME: &str = "probes.ktx2";
 /// The grid as Bevy's irradiance volume: a texture of (Rx, 2Ry, 3Rz) RGBA16F texels holding,
 /// per node and per side S of ±X, ±Y, ±Z, the irradiance E(S) of its probe (clamped at zero)
 /// divided by π, the light a white surface facing S sends (Bevy multiplies it by the diffuse
-/// colour, as it does its lightmaps), whatever the lightmaps' units. Side S of node (x, y, z) is texel (x, y + Ry·[S positive],
-/// z + Rz·axis(S)) (Bevy's `irradiance_volume` docs). A dropped node takes its nearest kept
+/// colour, as it does its lightmaps), whatever the lightmaps' units. Side S of node (x, y, z) is texel (x, y + Ry·[S negative],
+/// z + Rz·axis(S)): where Bevy 0.19's shader reads it (`irradiance_volume.wgsl` adds half the
+/// height for a normal's negative components), not where the comment in its `irradiance_volume`
+/// module puts it (positive sides in the upper half). A dropped node takes its nearest kept
 /// neighbour's values, so that Bevy's trilinear reads do not fade to black beside walls.
 /// Width, height, depth and the texels, x fastest; none without a grid or a kept probe.
 pub fn ambient_cubes(set: &ProbeSet) -> Option<([u32; 3], Vec<[f32; 4]>)> {
@@ -108,7 +110,7 @@ pub fn ambient_cubes(set: &ProbeSet) -> Option<([u32; 3], Vec<[f32; 4]>)> {
             let mut n = Vec3::ZERO;
             n[axis] = sign;
             let e = irradiance(&set.probes[*k].sh, n).max(Vec3::ZERO) * to_radiance;
-            let (t, p) = (y + if sign > 0.0 { ry } else { 0 }, z + axis * rz);
+            let (t, p) = (y + if sign > 0.0 { 0 } else { ry }, z + axis * rz);
             texels[(p * 2 * ry + t) * rx + x] = [e.x, e.y, e.z, 1.0];
         }
     }
@@ -607,16 +609,16 @@ mod tests {
         let ([w, h, d], texels) = ambient_cubes(&set).unwrap();
         assert_eq!([w, h, d], [3, 2, 3]);
         let at = |x: usize, t: usize, p: usize| texels[(p * 2 + t) * 3 + x];
-        // Node 0, +X (t = Ry, p = 0): a half-space of radiance 1 gives E/π = 1 (up to SH's
-        // truncation); −X (t = 0) sees little of it.
-        let (plus, minus) = (at(0, 1, 0)[0], at(0, 0, 0)[0]);
+        // Node 0, +X (t = 0, p = 0): a half-space of radiance 1 gives E/π = 1 (up to SH's
+        // truncation); −X (t = Ry) sees little of it.
+        let (plus, minus) = (at(0, 0, 0)[0], at(0, 1, 0)[0]);
         assert!((plus - irradiance(&set.probes[0].sh, Vec3::X).x / std::f32::consts::PI).abs() < 1e-6);
         assert!(plus > 0.8 && minus < 0.15, "+X {plus}, −X {minus}");
         // ±Y and ±Z (p = Rz and 2Rz) see the half-space edge-on: half of +X's.
-        assert!((at(0, 1, 1)[0] - 0.5).abs() < 0.05 && (at(0, 0, 2)[0] - 0.5).abs() < 0.05);
+        assert!((at(0, 0, 1)[0] - 0.5).abs() < 0.05 && (at(0, 1, 2)[0] - 0.5).abs() < 0.05);
         // The dropped node 1 shows its nearer kept neighbour, node 0 (ties to the lower index).
-        assert_eq!(at(1, 1, 0), at(0, 1, 0));
-        assert_eq!(at(2, 1, 0), [0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(at(1, 0, 0), at(0, 0, 0));
+        assert_eq!(at(2, 0, 0), [0.0, 0.0, 0.0, 1.0]);
         // Under --units radiance the coefficients are E/π's: the volume is the same.
         let mut radiance = set.clone();
         radiance.units = "radiance";

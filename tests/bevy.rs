@@ -72,6 +72,59 @@ fn bevy_renders_the_cornell_box_boxtextured_and_pandora_as_preview_png_shows_the
     let _ = std::fs::remove_dir_all(&work);
 }
 
+fn bevy_lights_a_sphere_from_probes_ktx2_as_its_ambient_cubes_say() {
+    let work = std::env::temp_dir().join(format!("bake-bevy-sphere-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&work);
+    bake(&root().join("fixtures/cornell_box/CornellBox.glb"), &work, &["--quiet", "--probes", "150"]);
+    let sphere = common::sphere::Sphere::of(&work);
+    let picture = render(&work.join("CornellBox.gltf"), &work.join("sphere.png"), &["--sphere", &sphere.at()]);
+    let (got, _) = sphere.centre_pixels(&picture);
+    // Bevy reads the volume where the fragment is: the sphere's point facing the camera (its
+    // radius is a twelfth of the volume's least side), trilinear over the nodes' ambient cubes,
+    // blended by the normal's squared components (Valve's ambient cube).
+    let set: serde_json::Value = serde_json::from_slice(&std::fs::read(work.join("probes.json")).unwrap()).unwrap();
+    let g = &set["grid"];
+    let num = |v: &serde_json::Value| v.as_f64().unwrap() as f32;
+    let (origin, spacing) =
+        (glam::Vec3::new(num(&g["origin"][0]), num(&g["origin"][1]), num(&g["origin"][2])), num(&g["spacing"]));
+    let counts: [usize; 3] = serde_json::from_value(g["counts"].clone()).unwrap();
+    let radius = counts.iter().map(|&c| c as f32 * spacing).fold(f32::INFINITY, f32::min) / 12.0;
+    let n = sphere.towards_eye;
+    let at = sphere.centre + n * radius;
+    let file = std::fs::read(work.join("probes.ktx2")).unwrap();
+    let ktx = ktx2::Reader::new(&file[..]).unwrap();
+    let data = ktx.levels().next().unwrap().data.to_vec();
+    let [rx, ry, rz] = counts;
+    let texel =
+        |x: usize, t: usize, p: usize| {
+            let i = ((p * 2 * ry + t) * rx + x) * 8;
+            glam::Vec3::from([0, 1, 2].map(|c| {
+                exr::prelude::f16::from_bits(u16::from_le_bytes([data[i + 2 * c], data[i + 2 * c + 1]])).to_f32()
+            }))
+        };
+    let f = ((at - origin) / spacing).to_array();
+    let mut radiance = glam::Vec3::ZERO;
+    for axis in 0..3 {
+        let t_off = if n[axis] < 0.0 { ry } else { 0 };
+        let mut side = glam::Vec3::ZERO;
+        for corner in 0..8 {
+            let (mut idx, mut w) = ([0usize; 3], 1.0);
+            for a in 0..3 {
+                let v = f[a].clamp(0.0, counts[a] as f32 - 1.0);
+                let i0 = (v.floor() as usize).min(counts[a].saturating_sub(2));
+                let frac = v - i0 as f32;
+                let up = (corner >> a) & 1 == 1;
+                idx[a] = (i0 + up as usize).min(counts[a] - 1);
+                w *= if up { frac } else { 1.0 - frac };
+            }
+            side += texel(idx[0], idx[1] + t_off, idx[2] + axis * rz) * w;
+        }
+        radiance += side * n[axis] * n[axis];
+    }
+    sphere.check("Bevy", got, sphere.shown(radiance));
+    let _ = std::fs::remove_dir_all(&work);
+}
+
 /// A floor (reflectance 0.5) and a wall (0.8) beside a point light of 100 cd whose JSON gets
 /// `extra`, written into `dir`.
 fn lit_room(dir: &Path, name: &str, extra: serde_json::Value) -> PathBuf {
@@ -134,6 +187,11 @@ fn main() {
             "bevy_draws_an_indirect_lights_direct_light_over_its_lightmap_as_the_all_lightmap_shows_it",
             bevy,
             bevy_draws_an_indirect_lights_direct_light_over_its_lightmap_as_the_all_lightmap_shows_it,
+        ),
+        (
+            "bevy_lights_a_sphere_from_probes_ktx2_as_its_ambient_cubes_say",
+            bevy,
+            bevy_lights_a_sphere_from_probes_ktx2_as_its_ambient_cubes_say,
         ),
     ])
 }

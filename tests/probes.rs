@@ -193,27 +193,14 @@ fn probes_json_holds_the_basis_the_grid_and_every_probe_and_is_the_same_whatever
     let data = ktx.levels().next().unwrap().data;
     let texel = |x: usize, t: usize, p: usize| {
         let at = ((p * 6 + t) * 3 + x) * 8;
-        [0, 1, 2].map(|k| half_bits(u16::from_le_bytes([data[at + 2 * k], data[at + 2 * k + 1]])))
+        [0, 1, 2].map(|k| {
+            exr::prelude::f16::from_bits(u16::from_le_bytes([data[at + 2 * k], data[at + 2 * k + 1]])).to_f32()
+        })
     };
-    // Node (2, 1, 1), 0.5 from the red wall: +X is t = y + Ry, p = z; −X is t = y.
-    let (plus, minus) = (texel(2, 1 + 3, 1), texel(2, 1, 1));
+    // Node (2, 1, 1), 0.5 from the red wall: +X is t = y, p = z; −X is t = y + Ry.
+    let (plus, minus) = (texel(2, 1, 1), texel(2, 1 + 3, 1));
     assert!(plus[0] > 2.0 * plus[1], "+X {plus:?}");
     assert!(minus[0] < 1.5 * minus[1], "−X {minus:?}");
-}
-
-/// An IEEE half float's value.
-fn half_bits(b: u16) -> f32 {
-    let (sign, exp, frac) = ((b >> 15) as i32, ((b >> 10) & 31) as i32, (b & 1023) as f32);
-    let m = match exp {
-        0 => frac / 1024.0 * 2f32.powi(-14),
-        31 => f32::INFINITY,
-        e => (1.0 + frac / 1024.0) * 2f32.powi(e - 15),
-    };
-    if sign == 1 {
-        -m
-    } else {
-        m
-    }
 }
 
 #[test]

@@ -128,61 +128,19 @@ fn the_viewer_lights_a_sphere_from_the_probes_as_three_js_light_probes_do() {
     let work = std::env::temp_dir().join(format!("bake-sphere-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
     bake(&root().join("fixtures/cornell_box/CornellBox.glb"), &work, &["--quiet", "--probes", "150"]);
-    let read =
-        |f: &str| -> serde_json::Value { serde_json::from_slice(&std::fs::read(work.join(f)).unwrap()).unwrap() };
-    let (set, report) = (read("probes.json"), read("report.json"));
-    // The sphere on grid node (2, 1, 2), in front of the short block: the node's own probe.
-    let g = &set["grid"];
-    let node = |a: usize, i: f64| g["origin"][a].as_f64().unwrap() + i * g["spacing"].as_f64().unwrap();
-    let centre = glam::DVec3::new(node(0, 2.0), node(1, 1.0), node(2, 2.0)).as_vec3();
-    let k = g["index"][2 + 4 * (1 + 4 * 2)].as_i64().unwrap();
-    assert!(k >= 0, "node (2, 1, 2) was dropped");
-    let sh: [[f32; 3]; 9] = serde_json::from_value(set["probes"][k as usize]["sh"].clone()).unwrap();
-    let query = format!("sphere={},{},{}", centre.x, centre.y, centre.z);
+    let sphere = common::sphere::Sphere::of(&work);
     let o = Command::new("node")
         .arg(root().join("tools/viewer/render.mjs"))
         .arg(work.join("CornellBox.gltf"))
         .arg(work.join("sphere.png"))
-        .arg(&query)
+        .arg(format!("sphere={}", sphere.at()))
         .output()
         .unwrap();
     assert!(o.status.success(), "render.mjs: {}", String::from_utf8_lossy(&o.stderr));
-    let picture = image::open(work.join("sphere.png")).unwrap().to_rgb8();
-    // Where the sphere's centre lands, from the preview's camera.
-    let view = &report["pictures"]["preview"]["view"];
-    let v = |k: &str| {
-        glam::Vec3::from(<[f32; 3]>::try_from(serde_json::from_value::<Vec<f32>>(view[k].clone()).unwrap()).unwrap())
-    };
-    let (eye, right, up, back) = (v("position"), v("right"), v("up"), v("back"));
-    let yfov = view["projection"]["perspective"]["yfov"].as_f64().unwrap() as f32;
-    let (w, h) = (picture.width() as f32, picture.height() as f32);
-    let d = centre - eye;
-    let (x, y, z) = (d.dot(right), d.dot(up), -d.dot(back));
-    let t = (yfov / 2.0).tan();
-    let (px, py) = ((0.5 + x / (z * t * w / h) / 2.0) * w, (0.5 - y / (z * t) / 2.0) * h);
-    // The 3 × 3 pixels there face the camera: 0.8 · E(n) / π × exposure, sRGB encoded.
-    let n = (eye - centre).normalize();
-    let exposure = report["pictures"]["preview"]["exposure"].as_f64().unwrap() as f32;
-    let linear = bake::probes::irradiance(&sh, n) * 0.8 / std::f32::consts::PI * exposure;
-    let srgb = |c: f32| {
-        let c = c.clamp(0.0, 1.0);
-        255.0 * if c <= 0.003_130_8 { 12.92 * c } else { 1.055 * c.powf(1.0 / 2.4) - 0.055 }
-    };
-    let want = linear.to_array().map(srgb);
-    let mut got = [0.0f32; 3];
-    for dy in -1..=1 {
-        for dx in -1..=1 {
-            let p = picture.get_pixel((px as i32 + dx) as u32, (py as i32 + dy) as u32);
-            for c in 0..3 {
-                got[c] += p[c] as f32 / 9.0;
-            }
-        }
-    }
-    eprintln!("the probe-lit sphere's centre at ({px:.0}, {py:.0}): {got:?} against the probe's {want:?}");
-    for c in 0..3 {
-        assert!((got[c] - want[c]).abs() <= 3.0 + 0.03 * want[c], "channel {c}: {} against {}", got[c], want[c]);
-    }
-    assert!(want.iter().all(|&c| c > 20.0), "the probe is dark: {want:?}");
+    let (got, _) = sphere.centre_pixels(&image::open(work.join("sphere.png")).unwrap().to_rgb8());
+    // Facing the camera there: E(n)/π of the node's probe.
+    let e = bake::probes::irradiance(&sphere.sh, sphere.towards_eye) / std::f32::consts::PI;
+    sphere.check("three.js", got, sphere.shown(e));
     let _ = std::fs::remove_dir_all(&work);
 }
 

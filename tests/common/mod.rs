@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod bakeable;
+pub mod sphere;
 pub mod trials;
 
 use base64::Engine;

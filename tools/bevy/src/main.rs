@@ -2,11 +2,14 @@
 //! at its exposure, the lightmaps alone (no ambient light, no tone curve), 2×2 samples a pixel
 //! averaged in linear light, then sRGB.
 //!
-//!   bake-bevy BAKED.gltf OUT.png [--lights] [--exposure E]
+//!   bake-bevy BAKED.gltf OUT.png [--lights] [--exposure E] [--sphere X,Y,Z]
 //!
 //! `--lights` also spawns the file's KHR_lights_punctual lights (Bevy's own direct light, with
 //! shadows): a light baked `indirect` then looks as one baked `all` does without it. `--exposure`
-//! takes another exposure than the preview's (to compare two bakes at one).
+//! takes another exposure than the preview's (to compare two bakes at one). `--sphere` places a
+//! grey sphere (reflectance 0.8, radius a twelfth of the volume's least side) at X,Y,Z lit by the
+//! bake's probes as Bevy's `IrradianceVolume`
+//! (probes.ktx2, placed by probes.json's `grid.bevy`).
 
 use bake_bevy::MozLightmapPlugin;
 use bevy::app::{AppExit, ScheduleRunnerPlugin};
@@ -14,7 +17,7 @@ use bevy::asset::RenderAssetUsages;
 use bevy::camera::{Exposure, Hdr, RenderTarget};
 use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping};
 use bevy::gltf::GltfLoaderSettings;
-use bevy::light::GlobalAmbientLight;
+use bevy::light::{GlobalAmbientLight, IrradianceVolume, LightProbe};
 use bevy::prelude::*;
 use bevy::render::gpu_readback::{Readback, ReadbackComplete};
 use bevy::render::render_resource::{Extent3d, TextureDimension, TextureFormat, TextureUsages};
@@ -33,6 +36,8 @@ struct Job {
     exposure: f32,
     sky: [f32; 3],
     lights: bool,
+    /// `--sphere`: where, and the volume's translation and scale from probes.json.
+    sphere: Option<(Vec3, Vec3, Vec3)>,
 }
 
 /// report.json's preview camera.
@@ -56,16 +61,24 @@ struct Progress {
     last: Option<Vec<u8>>,
     readbacks: u32,
     done: bool,
+    volume: Option<Handle<Image>>,
 }
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let (Some(gltf), Some(out)) = (args.get(1), args.get(2)) else {
-        eprintln!("usage: bake-bevy BAKED.gltf OUT.png [--lights] [--exposure E]");
+        eprintln!("usage: bake-bevy BAKED.gltf OUT.png [--lights] [--exposure E] [--sphere X,Y,Z]");
         std::process::exit(2);
     };
     let exposure = args.iter().position(|a| a == "--exposure").and_then(|i| args.get(i + 1)?.parse::<f32>().ok());
-    let job = match job(Path::new(gltf), Path::new(out), args.iter().any(|a| a == "--lights")) {
+    let sphere = args.iter().position(|a| a == "--sphere").and_then(|i| args.get(i + 1)).map(|v| {
+        let c: Vec<f32> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+        Vec3::new(c.first().copied().unwrap_or(0.0), c.get(1).copied().unwrap_or(0.0), c.get(2).copied().unwrap_or(0.0))
+    });
+    let job = match job(Path::new(gltf), Path::new(out), args.iter().any(|a| a == "--lights")).and_then(|j| {
+        let placed = sphere.map(|at| volume(Path::new(gltf)).map(|(t, s)| (at, t, s))).transpose()?;
+        Ok(Job { sphere: placed, ..j })
+    }) {
         Ok(j) => Job { exposure: exposure.unwrap_or(j.exposure), ..j },
         Err(e) => {
             eprintln!("bake-bevy: {gltf}: {e}");
@@ -130,7 +143,23 @@ fn job(gltf: &Path, out: &Path, lights: bool) -> Result<Job, String> {
         exposure: num(&p["exposure"]),
         sky: [num(&sky[0]), num(&sky[1]), num(&sky[2])],
         lights,
+        sphere: None,
     })
+}
+
+/// probes.json's `grid.bevy` beside `gltf`: the volume's translation and scale.
+fn volume(gltf: &Path) -> Result<(Vec3, Vec3), String> {
+    let file = gltf.with_file_name("probes.json");
+    let text = std::fs::read_to_string(&file).map_err(|e| format!("{}: {e} (bake with --probes)", file.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", file.display()))?;
+    let b = &v["grid"]["bevy"];
+    let vec3 = |x: &serde_json::Value| -> Option<Vec3> {
+        Some(Vec3::new(x[0].as_f64()? as f32, x[1].as_f64()? as f32, x[2].as_f64()? as f32))
+    };
+    match (vec3(&b["translation"]), vec3(&b["scale"])) {
+        (Some(t), Some(s)) => Ok((t, s)),
+        _ => Err(format!("{}: no grid (bake with --probes auto or a spacing)", file.display())),
+    }
 }
 
 /// The camera on a linear float target twice the preview's size, and the scene.
@@ -139,6 +168,7 @@ fn setup(
     job: Res<Job>,
     assets: Res<AssetServer>,
     mut images: ResMut<Assets<Image>>,
+    (mut meshes, mut materials): (ResMut<Assets<Mesh>>, ResMut<Assets<StandardMaterial>>),
     mut progress: ResMut<Progress>,
 ) {
     let v = &job.view;
@@ -170,6 +200,27 @@ fn setup(
         })
         .load(GltfAssetLabel::Scene(0).from_asset(job.gltf.clone()));
     commands.spawn(WorldAssetRoot(scene.clone()));
+    if let Some((at, translation, scale)) = job.sphere {
+        let voxels: Handle<Image> = assets.load("probes.ktx2");
+        commands.spawn((
+            LightProbe::default(),
+            IrradianceVolume { voxels: voxels.clone(), intensity: 1.0, affects_lightmapped_meshes: false },
+            Transform::from_translation(translation).with_scale(scale),
+        ));
+        let radius = scale.min_element().max(1e-3) / 12.0;
+        commands.spawn((
+            Mesh3d(meshes.add(Sphere::new(radius).mesh().uv(64, 32))),
+            MeshMaterial3d(materials.add(StandardMaterial {
+                base_color: Color::LinearRgba(LinearRgba::rgb(0.8, 0.8, 0.8)),
+                perceptual_roughness: 1.0,
+                metallic: 0.0,
+                reflectance: 0.0,
+                ..default()
+            })),
+            Transform::from_translation(at),
+        ));
+        progress.volume = Some(voxels);
+    }
     progress.target = target;
     progress.scene = scene;
 }
@@ -191,12 +242,16 @@ fn wait_and_read(
     }
     let loaded = assets.is_loaded_with_dependencies(&progress.scene)
         && !lightmaps.is_empty()
-        && lightmaps.iter().all(|l| assets.is_loaded_with_dependencies(&l.image));
+        && lightmaps.iter().all(|l| assets.is_loaded_with_dependencies(&l.image))
+        && progress.volume.as_ref().is_none_or(|v| assets.is_loaded_with_dependencies(v));
     if !loaded || progress.done {
         return;
     }
     progress.loaded_frames += 1;
-    if progress.loaded_frames == 10 {
+    // An irradiance volume reaches the GPU some frames after its image loads, and until then the
+    // frames agree with each other without it: wait longer before reading back.
+    let wait = if progress.volume.is_some() { 200 } else { 10 };
+    if progress.loaded_frames == wait {
         commands.spawn(Readback::texture(progress.target.clone())).observe(read_back);
     }
 }
