@@ -77,8 +77,13 @@ fn a_probe_in_a_white_furnace_sees_pi_l_over_one_minus_rho_in_every_direction() 
     assert!(worst < 2e-3, "worst relative error {worst}");
 }
 
-/// A closed room of white walls lit by a point light at its centre, its +x wall red.
+/// A closed room of white walls lit by a point light of 50 cd at its centre, its +x wall red.
 fn red_wall_room(dir: &Path, probes: &[Vec3]) -> PathBuf {
+    red_wall_room_lit(dir, probes, json!({"type": "point", "intensity": 50.0}))
+}
+
+/// [`red_wall_room`] with `light` (its KHR_lights_punctual JSON) at the centre.
+fn red_wall_room_lit(dir: &Path, probes: &[Vec3], light: Value) -> PathBuf {
     let mut sb = SceneBuilder::default();
     let white = sb.material(Mat::diffuse(0.7));
     let red = sb.material(Mat { albedo: [0.8, 0.05, 0.05], emission: [0.0; 3], strength: 0.0 });
@@ -90,7 +95,7 @@ fn red_wall_room(dir: &Path, probes: &[Vec3]) -> PathBuf {
     sb.quad([c(0.0, 3.0, 0.0), c(3.0, 3.0, 0.0), c(3.0, 3.0, 3.0), c(0.0, 3.0, 3.0)], white, 4);
     sb.quad([c(0.0, 0.0, 0.0), c(3.0, 0.0, 0.0), c(3.0, 3.0, 0.0), c(0.0, 3.0, 0.0)], white, 4);
     sb.quad([c(0.0, 0.0, 3.0), c(0.0, 3.0, 3.0), c(3.0, 3.0, 3.0), c(3.0, 0.0, 3.0)], white, 4);
-    sb.light(json!({"type": "point", "intensity": 50.0}), Vec3::splat(1.5), glam::Quat::IDENTITY);
+    sb.light(light, Vec3::splat(1.5), glam::Quat::IDENTITY);
     write_with_probe_nodes(&sb, dir, probes)
 }
 
@@ -108,6 +113,35 @@ fn a_probe_beside_a_red_wall_is_red_on_that_side_only() {
     assert!(towards.x > 3.0 * towards.y, "towards the red wall: {towards}");
     assert!(away.x < 1.5 * away.y, "away from it: {away}");
     assert!(towards.min_element() > 0.0 && away.min_element() > 0.0);
+}
+
+#[test]
+fn a_light_baked_indirect_leaves_its_direct_light_out_of_the_probes_and_keeps_its_bounce() {
+    let dir = tempfile::tempdir().unwrap();
+    // 0.7 under the light: E⊥ = I / d².
+    let at = Vec3::new(1.5, 0.8, 1.5);
+    let sh = |mode: &str| {
+        let d = dir.path().join(mode);
+        std::fs::create_dir_all(&d).unwrap();
+        let light = json!({"type": "point", "intensity": 50.0, "extras": {"bake": mode}});
+        let path = red_wall_room_lit(&d, &[at], light);
+        probes_of(&path, &settings(ProbeSpacing::Off)).0.probes[0].sh
+    };
+    let (all, indirect) = (sh("all"), sh("indirect"));
+    // The delta's l ≤ 2 projection read towards it: E⊥ · Σ Â_l (2l + 1) / 4π = 1.0625 E⊥.
+    let want = 50.0 / (0.7f64 * 0.7) * 1.0625;
+    let direct = irradiance(&all, Vec3::Y) - irradiance(&indirect, Vec3::Y);
+    eprintln!("the light's direct part at the probe: {direct} against {want:.3}");
+    for c in direct.to_array() {
+        assert!((c as f64 - want).abs() < 2e-3 * want, "{c} against {want}");
+    }
+    // Read facing away, the same delta gives E⊥ · Σ Â_l (2l + 1) P_l(−1) / 4π = 0.0625 E⊥ (the l ≤ 2
+    // ringing): the room's bounce is the same surfaces' light in both bakes.
+    let away = irradiance(&all, -Vec3::Y) - irradiance(&indirect, -Vec3::Y);
+    for c in away.to_array() {
+        assert!((c as f64 - want / 17.0).abs() < 2e-3 * want, "{c} against {}", want / 17.0);
+    }
+    assert!(irradiance(&indirect, -Vec3::Y).min_element() > 0.0, "no bounce left");
 }
 
 #[test]
