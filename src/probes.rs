@@ -2,9 +2,10 @@
 //!
 //! A probe is a point in the open space of the scene. It gathers, over a full sphere of rays, the
 //! radiance the solve already knows: the solved radiosity of the texel each ray lands on (over π:
-//! surfaces are Lambertian), the sky's radiance where a ray escapes, and the direct light of every
-//! punctual light whose direct light the lightmaps hold (`extras.bake` `"all"`), behind a shadow
-//! ray. No new solve runs: a probe costs one gather.
+//! surfaces are Lambertian), the sky's radiance where a ray escapes, the small emitters the bake
+//! samples directly by a shadow ray to each of their texels (their rays are left out), and the
+//! direct light of every punctual light whose direct light the lightmaps hold (`extras.bake`
+//! `"all"`), behind a shadow ray. No new solve runs: a probe costs one gather.
 //!
 //! The incident radiance is projected onto real spherical harmonics up to l = 2, in three.js's
 //! `SphericalHarmonics3` order and normalisation ([`basis`]), so that the irradiance a surface of
