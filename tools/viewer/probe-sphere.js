@@ -41,7 +41,8 @@ export async function probeSphere(scene, base, box) {
   const set = await fetch(new URL('probes.json', base)).then((r) => (r.ok ? r.json() : null)).catch(() => null);
   if (!set || !set.probes.length) return null;
   const size = box.getSize(new THREE.Vector3()).length() || 1;
-  const radius = set.grid ? set.grid.spacing / 3 : size / 40;
+  // About a person across on a level's auto grid (pandora: 6.65 m → 1.1 m).
+  const radius = set.grid ? set.grid.spacing / 6 : size / 40;
   const sphere = new THREE.Mesh(
     new THREE.SphereGeometry(radius, 64, 32),
     new THREE.MeshStandardMaterial({ color: new THREE.Color(0.8, 0.8, 0.8), roughness: 1, metalness: 0 }),
