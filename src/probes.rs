@@ -26,7 +26,7 @@
 
 use crate::formfactor::Caster;
 use crate::scene::{PunctualLight, Scene};
-use crate::settings::ProbeSpacing;
+use crate::settings::{ProbeSpacing, Units};
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -102,7 +102,7 @@ pub fn ambient_cubes(set: &ProbeSet) -> Option<([u32; 3], Vec<[f32; 4]>)> {
     let [rx, ry, rz] = grid.counts.map(|c| c as usize);
     let kept = fill_dropped(grid);
     // Bevy's E/π whatever the lightmaps' units (under `radiance` the coefficients are E/π's).
-    let to_radiance = if set.units == "radiance" { 1.0 } else { 1.0 / std::f32::consts::PI };
+    let to_radiance = (set.units.intensity() / std::f64::consts::PI) as f32;
     let mut texels = vec![[0.0f32; 4]; rx * 2 * ry * 3 * rz];
     for (i, k) in kept.iter().enumerate() {
         let Some(k) = k else { continue };
@@ -156,7 +156,7 @@ pub struct ProbeSet {
     /// `"sh2-radiance"`.
     pub basis: &'static str,
     /// The lightmaps' units (`"irradiance"` or `"radiance"`).
-    pub units: &'static str,
+    pub units: Units,
     /// The probes: the grid's first, then the nodes'.
     pub probes: Vec<Probe>,
     /// The grid, where there is one.
@@ -260,28 +260,14 @@ pub struct Inputs<'a> {
     /// Per element, its solved radiosity.
     pub radiosity: &'a [Vec3],
     /// Per patch, its elements' area-weighted mean radiosity (what a shadow ray to a sampled
-    /// emitter's texel finds: [`patch_radiosity`]).
+    /// emitter's texel finds: [`crate::formfactor::patch_means`]).
     pub patch_radiosity: &'a [DVec3],
     /// The punctual lights whose direct light the lightmaps hold.
     pub lights: &'a [PunctualLight],
     /// Uniform sky radiance (ignored with a sky map, [`crate::formfactor::FormFactorSettings::sky`]).
     pub sky: Vec3,
-    /// Texel × this = irradiance (the lightmaps' units); the coefficients are divided by it.
-    pub intensity: f64,
-}
-
-/// Per patch, the area-weighted mean of its elements' radiosity.
-pub fn patch_radiosity(texels: &crate::raster::Texels, radiosity: &[Vec3]) -> Vec<DVec3> {
-    (0..texels.patch_area.len())
-        .map(|p| {
-            let (s, t) = (texels.patch_start[p] as usize, texels.patch_start[p + 1] as usize);
-            let sum: DVec3 = texels.patch_elements[s..t]
-                .iter()
-                .map(|&e| radiosity[e as usize].as_dvec3() * texels.elements[e as usize].area as f64)
-                .sum();
-            sum / (texels.patch_area[p] as f64).max(f64::MIN_POSITIVE)
-        })
-        .collect()
+    /// The lightmaps' units: the coefficients are divided by their [`Units::intensity`].
+    pub units: Units,
 }
 
 /// One probe's gather: its coefficients and the share of its sphere meeting back faces.
@@ -444,22 +430,16 @@ fn placed(inp: &Inputs, p: Vec3, spacing: f32, (dirs, coarse): Dirs) -> Result<(
 type Dirs<'a> = (&'a [(Vec3, f64)], &'a [(Vec3, f64)]);
 
 fn probe(inp: &Inputs, p: Vec3, sh: [DVec3; 9], node: Option<usize>) -> Probe {
-    Probe { position: p.to_array(), sh: sh.map(|c| (c / inp.intensity).as_vec3().to_array()), node }
+    Probe { position: p.to_array(), sh: sh.map(|c| (c / inp.units.intensity()).as_vec3().to_array()), node }
 }
 
 /// The probes of `scene`: a grid at `spacing` (with the rule that chose it) where one is asked
 /// for, and one at each node in `nodes`.
-pub fn bake(
-    inp: &Inputs,
-    scene: &Scene,
-    spacing: Option<(f32, String)>,
-    nodes: &[(usize, Vec3)],
-    units: &'static str,
-) -> ProbeSet {
+pub fn bake(inp: &Inputs, scene: &Scene, spacing: Option<(f32, String)>, nodes: &[(usize, Vec3)]) -> ProbeSet {
     let (dirs, coarse) = (directions(FACE), directions(INSIDE_FACE));
     let mut set = ProbeSet {
         basis: "sh2-radiance",
-        units,
+        units: inp.units,
         probes: Vec::new(),
         grid: None,
         moved: 0,
@@ -598,7 +578,7 @@ mod tests {
         let dim = Probe { position: [2.0, 0.0, 0.0], sh: [[0.0; 3]; 9], node: None };
         let set = ProbeSet {
             basis: "sh2-radiance",
-            units: "irradiance",
+            units: Units::Irradiance,
             probes: vec![probe_lit_from_plus_x(1.0), dim],
             grid: Some(grid),
             moved: 0,
@@ -622,7 +602,7 @@ mod tests {
         assert_eq!(at(2, 0, 0), [0.0, 0.0, 0.0, 1.0]);
         // Under --units radiance the coefficients are E/π's: the volume is the same.
         let mut radiance = set.clone();
-        radiance.units = "radiance";
+        radiance.units = Units::Radiance;
         for p in &mut radiance.probes {
             p.sh = p.sh.map(|c| (Vec3::from(c) / std::f32::consts::PI).to_array());
         }

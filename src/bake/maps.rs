@@ -175,20 +175,17 @@ pub(super) fn probes(
     obs.stage("probes", 0);
     let t = std::time::Instant::now();
     let lights = sources.light.modes.written(scene);
-    let patch_radiosity = crate::probes::patch_radiosity(sources.texels, &solution.radiosity);
+    let radiosity: Vec<glam::DVec3> = solution.radiosity.iter().map(|b| b.as_dvec3()).collect();
+    let patch_radiosity = crate::formfactor::patch_means(sources.texels, &radiosity);
     let inputs = crate::probes::Inputs {
         caster: sources.caster,
         radiosity: &solution.radiosity,
         patch_radiosity: &patch_radiosity,
         lights: &lights,
         sky: Vec3::from(settings.sky),
-        intensity: settings.units.intensity(),
+        units: settings.units,
     };
-    let units = match settings.units {
-        crate::settings::Units::Irradiance => "irradiance",
-        crate::settings::Units::Radiance => "radiance",
-    };
-    let set = crate::probes::bake(&inputs, scene, spacing, &nodes, units);
+    let set = crate::probes::bake(&inputs, scene, spacing, &nodes);
     let report = crate::report::ProbesReport {
         count: set.probes.len(),
         spacing: set.grid.as_ref().map(|g| g.spacing),
