@@ -542,6 +542,11 @@ impl Opened {
     pub fn miss(why: String) -> Opened {
         Opened { state: "miss", ..Opened::off(&why) }
     }
+
+    /// The same, with `geometry` for the bake to take in place of its unwrap.
+    pub fn with_geometry(self, geometry: Option<Geometry>) -> Opened {
+        Opened { geometry, ..self }
+    }
 }
 
 const GEOMETRY: &str = "geometry.bin";
@@ -700,7 +705,8 @@ pub fn shard_name(round: u32, index: u32, count: u32) -> String {
     format!("round-{round}.shard-{index}-of-{count}")
 }
 
-/// The folder of the split bake's unwrap and prepared texels (written by round 0's first shard).
+/// The folder of the split bake's unwrap and prepared texels (written by `bake --shard-prepare`, or
+/// else by round 0's first shard).
 pub const SHARD_GEOMETRY: &str = "geometry";
 
 fn parse_shard_name(name: &str) -> Option<(u32, u32, u32)> {
@@ -708,6 +714,20 @@ fn parse_shard_name(name: &str) -> Option<(u32, u32, u32)> {
     let (r, rest) = rest.split_once(".shard-")?;
     let (i, n) = rest.split_once("-of-")?;
     Some((r.parse().ok()?, i.parse().ok()?, n.parse().ok()?))
+}
+
+/// The split bake's unwrap and prepared texels in `dir` (`bake --shard-prepare`'s, or round 0's
+/// first shard's), checked against `key` and its checksum; `None` where there are none.
+pub fn read_geometry(dir: &Path, key: &Key, input: &Path) -> Result<Option<Geometry>, String> {
+    let gdir = dir.join(SHARD_GEOMETRY);
+    if !gdir.join("manifest.json").exists() {
+        return Ok(None);
+    }
+    let gm = manifest(&gdir, key, input).map_err(|m| format!("{}: {m}", gdir.display()))?;
+    let g = gm.files.iter().find(|f| f.name == GEOMETRY).ok_or(format!("{} lists no {GEOMETRY}", gdir.display()))?;
+    let geometry = postcard::from_bytes(&checked(&gdir, g)?)
+        .map_err(|e| format!("{} is corrupt ({e})", gdir.join(GEOMETRY).display()))?;
+    Ok(Some(geometry))
 }
 
 /// Reads the split bake's shards in `dir` for a bake with `key`: its geometry and every shard of
@@ -721,14 +741,8 @@ pub fn read_shards(
     count: Option<u32>,
     upto: Option<u32>,
 ) -> Result<Shards, String> {
-    let gdir = dir.join(SHARD_GEOMETRY);
-    if !gdir.join("manifest.json").exists() {
-        return Err(format!("{} is missing (round 0's shard 1 writes it)", gdir.display()));
-    }
-    let gm = manifest(&gdir, key, input).map_err(|m| format!("{}: {m}", gdir.display()))?;
-    let g = gm.files.iter().find(|f| f.name == GEOMETRY).ok_or(format!("{} lists no {GEOMETRY}", gdir.display()))?;
-    let geometry: Geometry = postcard::from_bytes(&checked(&gdir, g)?)
-        .map_err(|e| format!("{} is corrupt ({e})", gdir.join(GEOMETRY).display()))?;
+    let geometry = read_geometry(dir, key, input)?
+        .ok_or(format!("{} is missing (bake --shard-prepare writes it)", dir.join(SHARD_GEOMETRY).display()))?;
     let elements = geometry.texels.elements.len();
     let mut found: Vec<(u32, u32, u32, PathBuf)> = Vec::new();
     let listing = std::fs::read_dir(dir).map_err(|e| format!("cannot read {}: {e}", dir.display()))?;

@@ -102,7 +102,7 @@ mod xatlas;
 mod bake;
 pub use bake::{
     bake, bake_in_memory, bake_in_memory_with, bake_with, filled_texels, form_factor_settings, load_scene,
-    load_scene_for, load_scene_with, shard, Baked, Observer,
+    load_scene_for, load_scene_with, prepare, shard, Baked, Observer,
 };
 pub use error::Error;
 pub use settings::{

@@ -159,6 +159,11 @@ struct Args {
     /// command with its own I; `--merge` then writes the bake. See the crate docs, "Baking on a cluster".
     #[arg(long, value_name = "I/N", value_parser = parse_shard, conflicts_with_all = ["merge", "max_memory", "plan"])]
     shard: Option<(u32, u32)>,
+    /// The split bake's first job: load, unwrap and rasterize once, write OUT/shards/geometry/
+    /// for every shard and the merge to read instead of unwrapping again, then stop. Run it before
+    /// round 0 (without it, every round-0 shard unwraps and shard 1 writes the geometry).
+    #[arg(long, conflicts_with_all = ["shard", "merge", "max_memory", "plan", "shard_rounds"])]
+    shard_prepare: bool,
     /// The round a --shard casts (from 0): each round's texels are decided by the rows of the rounds
     /// before, so round R runs once every shard of round R−1 is done. --shard-rounds says how many.
     #[arg(long, default_value_t = 0, requires = "shard")]
@@ -259,6 +264,17 @@ fn main() {
         return;
     }
     let mut bars = Bars::new(args.input.display().to_string(), args.quiet);
+    if args.shard_prepare {
+        bars.no_plan = !args.verbose;
+        let result = bake::prepare(&args.input, &args.out, &s, &bars);
+        bars.finish();
+        match result {
+            Ok(r) if !args.quiet => print_prepared(&args, &r),
+            Ok(_) => {}
+            Err(e) => fail(e),
+        }
+        return;
+    }
     if args.shard.is_some() {
         bars.no_plan = !args.verbose;
         let result = bake::shard(&args.input, &args.out, &s, &bars);
@@ -277,6 +293,18 @@ fn main() {
         Ok(_) => {}
         Err(e) => fail(e),
     }
+}
+
+fn print_prepared(args: &Args, r: &bake::shard::PrepareReport) {
+    let t = &r.timings;
+    println!(
+        "prepared {} texels of {} → {} ({:.1} MB), {:.2} s",
+        r.elements,
+        args.input.display(),
+        r.dir.display(),
+        r.bytes as f64 / 1e6,
+        t.load + t.unwrap + t.texels + t.bvh
+    );
 }
 
 fn print_shard(args: &Args, r: &bake::shard::ShardReport) {
@@ -581,6 +609,7 @@ Examples:
   bake room.gltf --out baked/ --texel-budget 65536 --hemicube 64     (finer, slower)
   bake yard.glb --out baked/ --sky 0.8,0.9,1.0 --units radiance --web
   bake room.gltf --plan                                            (what would run, and why)
+  bake level.gltf --out baked/ --shard-prepare                     (a split bake's first job)
   bake level.gltf --out baked/ --shard 2/8 --round 0               (one shard of a split bake)
 
 Exit codes:

@@ -492,6 +492,10 @@ pub enum Split {
     },
     /// The merge: every row of every round is read from the shards; none is cast.
     Merge,
+    /// The split bake's first job: the front half (load, unwrap, texels, BVH) once, its unwrap and
+    /// prepared texels written into the shards' folder for every shard and the merge to read;
+    /// nothing is cast.
+    Prepare,
 }
 
 /// Where the cache lives.

@@ -113,7 +113,7 @@ pub struct Written<'a> {
     pub input: &'a Path,
     /// [`lighting`].
     pub lighting: &'a str,
-    /// The unwrap and prepared texels (round 0: shard 1 writes them).
+    /// The unwrap and prepared texels (round 0's shard 1 writes them, unless the prepare job did).
     pub geometry: Option<(&'a Unwrap, &'a Texels)>,
     /// Which shard (from 1).
     pub index: u32,
@@ -134,10 +134,8 @@ pub fn write(
     let elements = rows.escaped.len();
     let (cast, emitter_rows) = (memo.added_len(Kind::Hemicube), memo.added_len(Kind::Emitters));
     let mut bytes = 0;
-    if let (Some((unwrap, texels)), 1) = (out.geometry, index) {
-        let mut w = Writer::new(&tmp(out.dir, crate::cache::SHARD_GEOMETRY))?;
-        w.geometry(&crate::cache::Opened::miss(String::new()), unwrap, texels)?;
-        bytes += place(w, out, elements, crate::cache::SHARD_GEOMETRY)?;
+    if let (Some(geometry), 1) = (out.geometry, index) {
+        bytes += write_geometry(out.dir, (out.key, out.input), geometry)?;
     }
     let name = crate::cache::shard_name(round, index, count);
     let info = ShardInfo {
@@ -150,7 +148,7 @@ pub fn write(
     };
     let mut w = Writer::new(&tmp(out.dir, &name))?;
     w.shard_rows(memo, elements, &|kind, e, len| rows.raw(kind, e, len), info)?;
-    bytes += place(w, out, elements, &name)?;
+    bytes += place(w, out.dir, (out.key, out.input), elements, &name)?;
     Ok(ShardReport {
         dir: out.dir.join(&name),
         round,
@@ -166,16 +164,61 @@ pub fn write(
     })
 }
 
+/// What the prepare job (`bake --shard-prepare`) wrote.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct PrepareReport {
+    /// `OUT/shards/geometry`.
+    pub dir: PathBuf,
+    /// Texels of the bake.
+    pub elements: usize,
+    /// Bytes of the folder.
+    pub bytes: u64,
+    /// Seconds per stage.
+    pub timings: Timings,
+    /// Peak memory (MiB), where known.
+    pub peak_memory_mib: Option<f64>,
+}
+
+/// The prepare job's end: the unwrap and prepared texels written into `dir/geometry/` (beside it,
+/// then renamed into place) for every shard and the merge to read instead of unwrapping.
+pub fn write_prepared(
+    dir: &Path,
+    (key, input): (&Key, &Path),
+    geometry: (&Unwrap, &Texels),
+    timings: &Timings,
+) -> Result<PrepareReport, String> {
+    let bytes = write_geometry(dir, (key, input), geometry)?;
+    Ok(PrepareReport {
+        dir: dir.join(crate::cache::SHARD_GEOMETRY),
+        elements: geometry.1.elements.len(),
+        bytes,
+        timings: timings.clone(),
+        peak_memory_mib: crate::memory::peak_memory_mib(),
+    })
+}
+
+/// Writes `dir/geometry/` whole; returns its bytes.
+fn write_geometry(
+    dir: &Path,
+    (key, input): (&Key, &Path),
+    (unwrap, texels): (&Unwrap, &Texels),
+) -> Result<u64, String> {
+    let name = crate::cache::SHARD_GEOMETRY;
+    let mut w = Writer::new(&tmp(dir, name))?;
+    w.geometry(&crate::cache::Opened::miss(String::new()), unwrap, texels)?;
+    place(w, dir, (key, input), texels.elements.len(), name)
+}
+
 /// `.NAME.tmp-PID` in `dir`.
 fn tmp(dir: &Path, name: &str) -> PathBuf {
     dir.join(format!(".{name}.tmp-{}", std::process::id()))
 }
 
 /// Finishes `w` (its manifest) and renames its folder to `dir/name`, replacing one there.
-fn place(w: Writer, out: &Written, elements: usize, name: &str) -> Result<u64, String> {
+fn place(w: Writer, dir: &Path, (key, input): (&Key, &Path), elements: usize, name: &str) -> Result<u64, String> {
     let from = w.dir().to_path_buf();
-    let bytes = w.finish(out.key, out.input, elements)?;
-    let to = out.dir.join(name);
+    let bytes = w.finish(key, input, elements)?;
+    let to = dir.join(name);
     let _ = std::fs::remove_dir_all(&to);
     std::fs::rename(&from, &to).map_err(|e| format!("cannot move {} into place: {e}", to.display()))?;
     Ok(bytes)

@@ -94,7 +94,12 @@ fn merged_shards_write_the_bytes_of_a_local_bake_for_1_3_and_4_shards() {
         ok(&[input.to_str().unwrap(), "--out", local.to_str().unwrap(), "--quiet"]);
         for n in counts {
             let out = tmp(&format!("split{n}"));
+            // Three shards after the prepare job; one and four as round 0's shard 1 writes the geometry.
+            let prepared = (n == 3).then(|| prepare(&input, &out, &[]));
             shards(&input, &out, n, &[]);
+            if let Some(inode) = prepared {
+                assert_eq!(geometry_inode(&out), inode, "round 0 read the prepared geometry, and wrote none");
+            }
             let o = merge(&input, &out, &[]);
             assert!(o.status.success(), "merge of {n}: {}", String::from_utf8_lossy(&o.stderr));
             assert_same(&local, &out);
@@ -108,6 +113,37 @@ fn merged_shards_write_the_bytes_of_a_local_bake_for_1_3_and_4_shards() {
         }
         let _ = std::fs::remove_dir_all(&local);
     }
+}
+
+/// `bake --shard-prepare` into `out`; the inode of the geometry folder it wrote.
+fn prepare(input: &Path, out: &Path, flags: &[&str]) -> u64 {
+    let mut args = vec![input.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet", "--shard-prepare"];
+    args.extend(flags);
+    ok(&args);
+    geometry_inode(out)
+}
+
+fn geometry_inode(out: &Path) -> u64 {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata(out.join("shards/geometry/manifest.json")).expect("the prepared geometry").ino()
+}
+
+#[test]
+fn a_round_0_shard_refuses_a_geometry_prepared_under_other_settings_and_names_it() {
+    let out = tmp("stale-geometry");
+    prepare(&cornell(), &out, &["--texel-budget", "4096"]);
+    let o = bake(&[cornell().to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet", "--shard", "1/2"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    assert!(err.contains("shards/geometry") && err.contains("settings changed"), "{err}");
+    let names: Vec<String> = std::fs::read_dir(out.join("shards"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into())
+        .collect();
+    assert_eq!(names, ["geometry"], "no shard written");
+    let _ = std::fs::remove_dir_all(&out);
 }
 
 /// A 3-way split of the Cornell box with every round cast, ready to merge.

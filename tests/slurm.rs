@@ -1,6 +1,7 @@
-//! A split bake through a real Slurm: tools/slurm/submit.sh submits one job array per round and
-//! the merge after them (`sbatch --array`, `--dependency=afterok`); the output it leaves is the
-//! bytes of a local bake. Needs a running Slurm (`sinfo` answers; `.ci/run` starts a one-node
+//! A split bake through a real Slurm: tools/slurm/submit.sh submits the prepare job, one job
+//! array per round and the merge after them (`sbatch --array`, `--dependency=afterok`); one
+//! shard's bake is killed (SIGKILL) and run again alone; the output it leaves is the bytes of a
+//! local bake. Needs a running Slurm (`sinfo` answers; `.ci/run` starts a one-node
 //! cluster with tools/slurm/local-cluster.sh): ignored without one, and in CI a failure.
 
 mod common;
@@ -20,7 +21,22 @@ fn slurm_up() -> bool {
         .is_ok_and(|o| o.status.success() && String::from_utf8_lossy(&o.stdout).lines().any(|l| !l.contains("down")))
 }
 
-fn a_four_shard_bake_submitted_through_sbatch_writes_the_bytes_of_a_local_bake() {
+/// A stand-in for `bake` that kills itself (SIGKILL, as the OOM killer would) the first time it
+/// runs round 1's shard 2 of 4, leaving `killed` beside it, and is `bake` otherwise.
+fn flaky_bake(work: &std::path::Path, exe: &std::path::Path) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let (script, mark) = (work.join("flaky-bake"), work.join("killed"));
+    let text = format!(
+        "#!/bin/sh\ncase \"$*\" in *\"--shard 2/4 --round 1 \"*)\n  if [ ! -e '{m}' ]; then touch '{m}'; kill -9 $$; fi ;;\nesac\nexec '{e}' \"$@\"\n",
+        m = mark.display(),
+        e = exe.display()
+    );
+    std::fs::write(&script, text).unwrap();
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    script
+}
+
+fn a_four_shard_bake_submitted_through_sbatch_writes_the_bytes_of_a_local_bake_though_one_shard_is_killed() {
     let input = root().join("../shared/scenes/khronos_LightsPunctualLamp_glTF/LightsPunctualLamp.gltf");
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_bake"));
     let work = std::env::temp_dir().join(format!("bake-slurm-{}", std::process::id()));
@@ -32,7 +48,7 @@ fn a_four_shard_bake_submitted_through_sbatch_writes_the_bytes_of_a_local_bake()
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = Command::new(root().join("tools/slurm/submit.sh"))
         .current_dir(&work)
-        .env("BAKE", &exe)
+        .env("BAKE", flaky_bake(&work, &exe))
         .arg(&input)
         .arg(&split)
         .arg("4")
@@ -65,6 +81,10 @@ fn a_four_shard_bake_submitted_through_sbatch_writes_the_bytes_of_a_local_bake()
     assert!(job.contains("JobState=COMPLETED"), "the merge job: {job}\nlogs:\n{}", logs.join("\n"));
     let rounds = logs.iter().filter(|l| l.starts_with("bake-round-")).count();
     assert!(rounds >= 4, "one log per shard and round: {logs:?}");
+    assert_eq!(logs.iter().filter(|l| l.starts_with("bake-prepare-")).count(), 1, "one prepare job: {logs:?}");
+    assert!(work.join("killed").exists(), "round 1's shard 2 was killed once");
+    let again: Vec<&String> = logs.iter().filter(|l| l.contains("bake was killed (exit 137)")).collect();
+    assert!(again.len() == 1 && again[0].starts_with("bake-round-1-"), "and run again alone: {logs:?}");
     let (a, b) = (common::output_files(&local), common::output_files(&split));
     assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
     for (name, x) in &a {
@@ -85,8 +105,8 @@ fn main() {
         found: slurm_up(),
     }));
     run(vec![(
-        "a_four_shard_bake_submitted_through_sbatch_writes_the_bytes_of_a_local_bake",
+        "a_four_shard_bake_submitted_through_sbatch_writes_the_bytes_of_a_local_bake_though_one_shard_is_killed",
         slurm,
-        a_four_shard_bake_submitted_through_sbatch_writes_the_bytes_of_a_local_bake,
+        a_four_shard_bake_submitted_through_sbatch_writes_the_bytes_of_a_local_bake_though_one_shard_is_killed,
     )])
 }

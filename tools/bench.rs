@@ -885,8 +885,8 @@ fn relight(root: &Path) {
     let _ = std::fs::remove_dir_all(&tmp);
 }
 
-/// A split bake of pandora under the sky at the default density (918k texels), with N = 1, 2, 4
-/// shards a round, the shards run one after another on this machine: per round the slowest
+/// A split bake of pandora under the sky at the default density (933k texels): the prepare job, then
+/// N = 1, 2, 4 shards a round, the shards run one after another on this machine: per round the slowest
 /// shard's time (what a round takes with one machine per shard) and its peak, the shards'
 /// bytes per texel, the merge's time and peak; and a local bake to compare.
 fn shards(root: &Path) {
@@ -919,8 +919,8 @@ fn shards(root: &Path) {
             .as_f64()
             .unwrap();
     println!("\nlocal bake: {t_local:.2} s, peak {m_local:.0} MiB, {texels} texels\n");
-    println!("| shards a round | rounds | round 0 (slowest shard) | rounds 1.. (slowest each) | shards' bytes per texel | merge | peak shard / merge | wall with a machine per shard |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("| shards a round | rounds | prepare | round 0 (slowest shard) | rounds 1.. (slowest each) | shards' bytes per texel | merge | peak prepare / shard / merge | wall with a machine per shard |");
+    println!("|---|---|---|---|---|---|---|---|---|");
     let rounds: u32 = {
         let o =
             std::process::Command::new(&exe).arg(&input).args(["--sky", "1,1,1", "--shard-rounds"]).output().unwrap();
@@ -930,6 +930,9 @@ fn shards(root: &Path) {
         let out = tmp.join(format!("split{n}"));
         let _ = std::fs::remove_dir_all(&out);
         let (mut slowest, mut peak) = (Vec::new(), 0.0f64);
+        let mut args = vec!["--shard-prepare"];
+        args.extend(flags);
+        let (t_prepare, m_prepare) = run(&args, &out);
         for r in 0..rounds {
             let mut worst = 0.0f64;
             for i in 1..=n {
@@ -952,9 +955,9 @@ fn shards(root: &Path) {
         args.extend(flags);
         let (t_merge, m_merge) = run(&args, &out);
         let later: Vec<String> = slowest[1..].iter().map(|t| format!("{t:.1}")).collect();
-        let wall = slowest.iter().sum::<f64>() + t_merge;
+        let wall = t_prepare + slowest.iter().sum::<f64>() + t_merge;
         println!(
-            "| {n} | {rounds} | {:.1} s | {} s | {:.0} B | {t_merge:.1} s | {peak:.0} / {m_merge:.0} MiB | {wall:.1} s |",
+            "| {n} | {rounds} | {t_prepare:.1} s | {:.1} s | {} s | {:.0} B | {t_merge:.1} s | {m_prepare:.0} / {peak:.0} / {m_merge:.0} MiB | {wall:.1} s |",
             slowest[0],
             later.join(" / "),
             bytes as f64 / texels

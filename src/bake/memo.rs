@@ -87,10 +87,28 @@ pub(super) fn write_shard(
     else {
         return Ok(None);
     };
-    let geometry = (stopped.round == 0).then_some((unwrap, texels));
+    let geometry = (stopped.round == 0 && !c.prepared).then_some((unwrap, texels));
     let out = crate::shard::Written { dir, key: &c.key, input, lighting: &pass.lighting, geometry, index, count };
     clock.lap(Lap::FormFactors);
     crate::shard::write(&out, &c.opened.memo, &pass.rows, stopped, &clock.timings)
+        .map(Some)
+        .map_err(|m| super::output::out_err(dir, m))
+}
+
+/// The prepare job's geometry written into the split bake's folder, where this run is the prepare
+/// job (`bake --shard-prepare`); `None` for any other bake, which goes on to the pass.
+pub(super) fn write_prepared(
+    settings: &Settings,
+    shards: Option<&Path>,
+    cache: Option<&CacheState>,
+    geometry: (&Unwrap, &Texels),
+    input: &Path,
+    clock: &Clock,
+) -> Result<Option<crate::shard::PrepareReport>, Error> {
+    let (Some(formfactor::Split::Prepare), Some(dir), Some(c)) = (settings.split, shards, cache) else {
+        return Ok(None);
+    };
+    crate::shard::write_prepared(dir, (&c.key, input), geometry, &clock.timings)
         .map(Some)
         .map_err(|m| super::output::out_err(dir, m))
 }
@@ -147,6 +165,7 @@ pub(super) fn open_cache(
             dir: io.write.clone(),
             unwritten: None,
             lighting: None,
+            prepared: false,
         }));
     }
     let opened = crate::cache::open(&io.read, &key, input);
@@ -154,7 +173,7 @@ pub(super) fn open_cache(
         Ok(w) => (Some(w), None),
         Err(m) => (None, Some(m)),
     };
-    Ok(Some(CacheState { opened, key, writer, dir: io.write.clone(), unwritten, lighting: None }))
+    Ok(Some(CacheState { opened, key, writer, dir: io.write.clone(), unwritten, lighting: None, prepared: false }))
 }
 
 /// A split bake's rows so far, in place of the cache: none for round 0's shards; the rounds
@@ -175,9 +194,17 @@ pub(super) fn open_shards(
     let (count, upto) = match split {
         formfactor::Split::Shard { round, count, .. } => (Some(count), Some(round)),
         formfactor::Split::Merge => (None, None),
+        formfactor::Split::Prepare => (None, Some(0)),
     };
-    let (opened, lighting) = if upto == Some(0) {
-        (crate::cache::Opened::miss("round 0 reads no shard".into()), None)
+    let mut prepared = false;
+    let (opened, lighting) = if split == formfactor::Split::Prepare {
+        (crate::cache::Opened::miss("the prepare job reads no shard".into()), None)
+    } else if upto == Some(0) {
+        // Round 0 unwraps, unless the prepare job did (a geometry of other settings is an error).
+        let geometry = crate::cache::read_geometry(dir, &key, input).map_err(fail)?;
+        prepared = geometry.is_some();
+        let why = if prepared { "round 0 reads the prepared geometry" } else { "round 0 reads no shard" };
+        (crate::cache::Opened::miss(why.into()).with_geometry(geometry), None)
     } else {
         let shards = crate::cache::read_shards(dir, &key, input, count, upto).map_err(fail)?;
         if shards.rounds == 0 {
@@ -193,7 +220,7 @@ pub(super) fn open_shards(
         // Nothing to write (and nothing to remove where the cache is turned off).
         _ => (None, None, PathBuf::new()),
     };
-    Ok(CacheState { opened, key, writer, dir: write_dir, unwritten, lighting })
+    Ok(CacheState { opened, key, writer, dir: write_dir, unwritten, lighting, prepared })
 }
 
 /// The cache as read, and the one being written.
@@ -210,6 +237,8 @@ pub(super) struct CacheState {
     unwritten: Option<String>,
     /// With a split bake's shards: what they were cast under, and the first shard's folder.
     pub(super) lighting: Option<(String, String)>,
+    /// A round-0 shard read the geometry `bake --shard-prepare` wrote (so it writes none).
+    prepared: bool,
 }
 
 impl CacheState {

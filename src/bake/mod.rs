@@ -184,12 +184,34 @@ pub fn shard(
     if !matches!(settings.split, Some(crate::formfactor::Split::Shard { .. })) {
         return Err(output::out_err(out, "a shard run needs --shard I/N".into()));
     }
+    match split_run(input, out, settings, obs)? {
+        Stages::Shard(r) => Ok(r),
+        _ => unreachable!("a shard run stops after its rows"),
+    }
+}
+
+/// The first job of a bake split across machines: the front half (load, unwrap, texels, BVH)
+/// once, its unwrap and prepared texels written into `out/shards/geometry/` for every shard and
+/// the merge to read instead of unwrapping again (see [`mod@crate::shard`]); nothing else of `out`
+/// is touched.
+pub fn prepare(
+    input: &Path,
+    out: &Path,
+    settings: &Settings,
+    obs: &dyn Observer,
+) -> Result<crate::shard::PrepareReport, Error> {
+    let settings = Settings { split: Some(crate::formfactor::Split::Prepare), ..settings.clone() };
+    match split_run(input, out, &settings, obs)? {
+        Stages::Prepared(r) => Ok(r),
+        _ => unreachable!("the prepare job stops after the front half"),
+    }
+}
+
+/// A shard's or the prepare job's run, into `out/shards/` (created).
+fn split_run(input: &Path, out: &Path, settings: &Settings, obs: &dyn Observer) -> Result<Stages, Error> {
     let dir = output::output_folder(input, out)?.join(crate::shard::DIR);
     std::fs::create_dir_all(&dir).map_err(|e| output::out_err(&dir, format!("cannot create: {e}")))?;
-    match bake_stages(input, settings, obs, false, None, Some(&dir))? {
-        Stages::Shard(r) => Ok(r),
-        Stages::Baked(_) => unreachable!("a shard run stops after its rows"),
-    }
+    bake_stages(input, settings, obs, false, None, Some(&dir))
 }
 
 /// What every stage is told: the input, the settings, and who watches.
@@ -226,6 +248,9 @@ fn bake_stages(
     stages::something_emits(&light, &texels, input)?;
     let (tracer, ff) = stages::bvh(&scene, &unwrap, &mut texels, &run, &light, prepared, cache.as_mut());
     clock.lap(Lap::Bvh);
+    if let Some(r) = memo::write_prepared(settings, shards, cache.as_ref(), (&unwrap, &texels), input, &clock)? {
+        return Ok(Stages::Prepared(r));
+    }
     let lit = stages::direct_light(&scene, &light, &texels, (&tracer, &ff), obs);
     let (direct, shadow_rays) = (&lit.total[..], lit.rays);
     clock.lap(Lap::Lights);
@@ -294,13 +319,14 @@ fn bake_stages(
 enum Stages {
     Baked(Box<Baked>),
     Shard(crate::shard::ShardReport),
+    Prepared(crate::shard::PrepareReport),
 }
 
 impl Stages {
     fn baked(self) -> Baked {
         match self {
             Stages::Baked(b) => *b,
-            Stages::Shard(_) => unreachable!("only a shard run stops after its rows"),
+            _ => unreachable!("only a shard run or the prepare job stops before the solve"),
         }
     }
 }

@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# Submits a bake of IN split into N shards: one job array per round of the form-factor pass, each
-# after the one before (--dependency=afterok), then the merge; prints the merge's job id.
+# Submits a bake of IN split into N shards: the prepare job (the unwrap, once), then one job array
+# per round of the form-factor pass, each after the one before (--dependency=afterok), then the
+# merge; prints the merge's job id.
 #   BAKE=/shared/bin/bake tools/slurm/submit.sh level.gltf /shared/baked/level 16 --sky 1,1,1
 # IN, OUT and $BAKE must be on storage every node sees. Extra flags go to every shard and the
 # merge alike (they must agree: the merge checks it). Extra sbatch options: $SBATCH_FLAGS. The jobs'
-# logs (round-R-JOB_I.out, merge-JOB.out) go to the folder it is run from.
+# logs (bake-prepare-JOB.out, bake-round-R-JOB_I.out, bake-merge-JOB.out) go to the folder it is
+# run from. A shard killed by a signal is run again alone (tools/slurm/bake.sbatch).
 set -euo pipefail
 if [ $# -lt 3 ]; then
   echo "usage: $0 IN OUT N [bake flags...]" >&2
@@ -17,7 +19,10 @@ bake=${BAKE:-bake}
 export BAKE=$bake
 rounds=$("$bake" "$in" --out "$out" --shard-rounds "$@")
 mkdir -p "$out"
-dep=()
+# shellcheck disable=SC2086
+id=$(sbatch --parsable ${SBATCH_FLAGS:-} --job-name=bake-prepare --output="bake-prepare-%j.out" \
+  "$here/bake.sbatch" "$in" "$out" "$n" prepare "$@")
+dep=(--dependency="afterok:${id%%;*}")
 for ((r = 0; r < rounds; r++)); do
   # shellcheck disable=SC2086
   id=$(sbatch --parsable ${SBATCH_FLAGS:-} "${dep[@]}" --array="1-$n" --job-name="bake-round-$r" \
