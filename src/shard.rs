@@ -13,9 +13,11 @@
 //! So a split bake runs round by round, each round an array of shards and each shard a process of
 //! its own (a job array's task):
 //!
-//! 1. `bake IN --out OUT --shard I/N --round R` does the deterministic front half (load, unwrap,
-//!    texels, BVH: the same bytes on every machine; from round 1 on it reads the unwrap and the
-//!    prepared texels that round 0's shard 1 wrote instead of unwrapping again), reads every row
+//! 0. `bake IN --out OUT --shard-prepare` does the deterministic front half once (load, unwrap,
+//!    texels, BVH and the texels' preparation for the gather) and writes `OUT/shards/geometry/`.
+//! 1. `bake IN --out OUT --shard I/N --round R` reads that geometry (without the prepare job,
+//!    round 0's shards unwrap, the same bytes on every machine, and shard 1 writes it; a geometry
+//!    of another scene or settings is an error naming it), reads every row
 //!    of rounds 0..R from `OUT/shards/`, replays the pass's decisions up to round R exactly as a
 //!    local bake makes them, and casts its share of round R's texels: the round's list (in
 //!    element order) cut in N runs of equal count, run I. The rows to the sampled emitters are
@@ -31,7 +33,9 @@
 //! input, the cache key, the element count, each file's bytes, records, element span and BLAKE3
 //! checksum, and the shard's round, index, count, the round's texel count, its share, and the
 //! [`lighting`] hash) and the record files `hemicube.rows` / `emitters.rows` holding only the rows
-//! it cast. `OUT/shards/geometry/` holds the unwrap and prepared texels (`geometry.bin`).
+//! it cast. `OUT/shards/geometry/` holds the unwrap and prepared texels (`geometry.bin`). Every
+//! folder is written beside its place and renamed into it ([`write()`], [`write_prepared`]): a shard
+//! killed half way leaves nothing that is read, and is simply run again.
 //!
 //! What is checked, each a one-line error naming the shard, with nothing written: a round's shard
 //! missing (`OUT/shards/round-1.shard-3-of-4 is missing`), a folder of another split mixed in
