@@ -159,13 +159,14 @@ pub fn key(scene: &Scene, settings: &crate::settings::Settings) -> Result<Key, S
     k.text(env!("CARGO_PKG_VERSION"));
     k.u64(METHOD as u64);
     k.text(&format!(
-        "{:?} patch {} hemicube {} level {:?} refine {:?} outline {} offset {} rotate {} emitters {:?}",
+        "{:?} patch {} hemicube {} level {:?} refine {:?} outline {} slivers {} offset {} rotate {} emitters {:?}",
         settings.unwrap,
         settings.patch_size,
         settings.hemicube_resolution,
         settings.level_hemicube,
         settings.refine_hemicube,
         settings.sky_outline,
+        settings.sky_slivers,
         settings.ray_offset,
         settings.rotate_hemicubes,
         settings.emitter_sampling

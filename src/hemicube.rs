@@ -159,6 +159,33 @@ impl Hemicube {
             .collect()
     }
 
+    /// The pixel a direction in the element's frame (+z the normal) passes through; `None` below
+    /// the horizon. Each pixel's own direction gives that pixel.
+    pub fn cell_of(&self, d: Vec3) -> Option<usize> {
+        if d.z <= 0.0 {
+            return None;
+        }
+        let n = self.resolution as usize;
+        let px = 2.0 / n as f32;
+        let (ax, ay) = (d.x.abs(), d.y.abs());
+        let index = |a: f32, b: f32, rows: usize, lo: f32| {
+            let i = (((a + 1.0) / px).floor().max(0.0) as usize).min(n - 1);
+            let j = (((b - lo) / px).floor().max(0.0) as usize).min(rows - 1);
+            j * n + i
+        };
+        if d.z >= ax && d.z >= ay {
+            return Some(index(d.x / d.z, d.y / d.z, n, -1.0));
+        }
+        // The sides as `pixel` lays them out: 1 at x = 1, 2 at x = −1, 3 at y = 1, 4 at y = −1.
+        let (face, a, b) = match (ax >= ay, d.x > 0.0, d.y > 0.0) {
+            (true, true, _) => (1, d.y / ax, d.z / ax),
+            (true, false, _) => (2, -d.y / ax, d.z / ax),
+            (false, _, true) => (3, -d.x / ay, d.z / ay),
+            (false, _, false) => (4, d.x / ay, d.z / ay),
+        };
+        Some(n * n + (face - 1) * (n / 2) * n + index(a, b, n / 2, 0.0))
+    }
+
     /// Number of rays (pixels): N² on top plus 4 × N²/2 on the sides.
     pub fn len(&self) -> usize {
         self.directions.len()
@@ -187,6 +214,21 @@ pub fn frame(n: Vec3) -> (Vec3, Vec3) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_pixel_direction_and_every_part_of_it_lies_in_that_pixel() {
+        for n in [2, 10, 12] {
+            let h = Hemicube::new(n).with_outline(3);
+            let o = h.outline.as_ref().unwrap();
+            for (c, d) in h.directions.iter().enumerate() {
+                assert_eq!(h.cell_of(*d), Some(c), "pixel {c} of hemicube {n}");
+                for part in &o.directions[c * 9..(c + 1) * 9] {
+                    assert_eq!(h.cell_of(*part), Some(c), "a part of pixel {c} of hemicube {n}");
+                }
+            }
+            assert_eq!(h.cell_of(Vec3::new(1.0, 0.0, -0.1)), None, "below the horizon");
+        }
+    }
 
     #[test]
     fn top_face_centre_pixel_reproduces_the_problem_break_value_0_00318() {

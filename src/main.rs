@@ -76,7 +76,7 @@ struct Args {
     refine_hemicube: Option<u32>,
     /// Under a sky, hemicube cells beside the sky's outline (where their neighbours see both sky
     /// and surfaces) are cast again as N × N finer rays: small openings such as skylights are
-    /// seen more evenly from texel to texel, so floors under them mottle less. 0 turns it off.
+    /// seen more evenly from texel to texel, so floors under them mottle less; so are the cells through which the texels beside one, of the first interpolation lattice, saw slivers of sky that its neighbouring cells hide. 0 turns both off.
     #[arg(long, value_name = "N", default_value_t = bake::settings::SKY_OUTLINE)]
     sky_outline: u32,
     /// Direction maps (`lightmaps/<material>.dir.exr`: per texel the irradiance-weighted mean

@@ -373,7 +373,13 @@ fn gather_effects(plan: &Plan, settings: &Settings, reflects: bool) -> Vec<Effec
             "--sky-outline 0: every hemicube cell casts one ray".into()
         } else {
             let k = settings.sky_outline;
-            format!("hemicube cells beside the sky's edge cast again as {k} × {k} rays: small openings are seen more evenly")
+            let rounds = [false, true].iter().any(|&level| settings.interpolation_for(level).spread > 0.0);
+            let slivers = if settings.sky_slivers && rounds {
+                ", and cells through which the first lattice's texels beside a texel saw slivers of sky,"
+            } else {
+                ""
+            };
+            format!("hemicube cells beside the sky's edge{slivers} cast again as {k} × {k} rays: small openings are seen more evenly")
         },
     );
     effect(

@@ -36,6 +36,10 @@ pub struct Settings {
     /// escaping and blocked rays) are cast again as this many × this many parts (0 or 1: never; see
     /// [`crate::hemicube::Outline`]).
     pub sky_outline: u32,
+    /// With the sky's outline and interpolation: a texel also casts at their parts the cells
+    /// through which the first lattice's texels beside it saw both the sky and a surface
+    /// (openings narrower than a cell; see the form-factor module's slivers).
+    pub sky_slivers: bool,
     /// Uniform sky radiance seen by rays that escape the scene (zero: no sky, glTF has none).
     pub sky: [f32; 3],
     /// An equirectangular EXR sky instead of the uniform one (see [`crate::sky`]).
@@ -304,6 +308,7 @@ impl Default for Settings {
             ray_offset: 1e-5,
             rotate_hemicubes: true,
             sky_outline: SKY_OUTLINE,
+            sky_slivers: true,
             glb: false,
             sky: [0.0; 3],
             sky_map: None,

@@ -387,7 +387,7 @@ impl Tracer {
         }
     }
 
-    /// Whether any triangle lies along the ray (for throughput comparisons).
+    /// Whether any triangle lies along the ray (the sky slivers' look ahead; throughput comparisons).
     #[inline]
     pub fn any_hit(&self, origin: Vec3, dir: Vec3, tmax: f32) -> bool {
         let Some(bvh) = self.bvh.as_ref() else {

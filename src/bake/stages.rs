@@ -302,6 +302,9 @@ pub(super) fn gathers(light: &Lighting, texels: &Texels, direct: &[Vec3]) -> boo
 pub(super) struct Cubes {
     cube: Hemicube,
     refine: Option<(Hemicube, Vec<bool>)>,
+    /// Where the sky's slivers are looked for (an outline to cast them with, a first lattice to
+    /// decide them by; [`Settings::sky_slivers`]): the first lattice's texels and its stride.
+    slivers: Option<(Vec<bool>, u32)>,
 }
 
 impl Cubes {
@@ -315,7 +318,9 @@ impl Cubes {
         // The outline's parts and neighbours only for a refinement that casts.
         let refine = (gather && interpolation.spread > 0.0 && refine.resolution != cube.resolution)
             .then(|| (refine.with_outline(outline), formfactor::first_round(texels, unwrap, interpolation.stride)));
-        Cubes { cube, refine }
+        let slivers = (settings.sky_slivers && cube.outline.is_some() && gather && interpolation.spread > 0.0)
+            .then(|| (formfactor::first_round(texels, unwrap, interpolation.stride), interpolation.stride));
+        Cubes { cube, refine, slivers }
     }
 }
 
@@ -334,6 +339,10 @@ pub(super) fn caster<'a>(
     if let Some(c) = cache.filter(|c| c.opened.state != "off") {
         caster.memo = Some(&c.opened.memo);
     }
+    caster.slivers = cubes
+        .slivers
+        .as_ref()
+        .map(|(first, stride)| std::sync::Arc::new(formfactor::Slivers::new(first.clone(), *stride)));
     caster
 }
 

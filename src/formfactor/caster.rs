@@ -3,7 +3,7 @@
 use super::emitters::EmitterSampling;
 use super::memo::{self, Kind, RowMemo};
 use super::{hash, FormFactorSettings, Rows};
-use crate::hemicube::{frame, Hemicube};
+use crate::hemicube::{frame, Hemicube, Outline};
 use crate::raster::{Element, Texels};
 use crate::rows::{encode_row_with, RowEntries, Scratch, HEMICUBE_MANTISSA};
 use crate::scene::Scene;
@@ -36,6 +36,12 @@ impl ElementFrame {
             (t, b) = (t * cs + b * sn, b * cs - t * sn);
         }
         ElementFrame { origin: e.position + ng * s.offset, t, b, n, ng }
+    }
+
+    /// World direction `w` in the element's frame (+z the normal), unmirrored.
+    #[inline]
+    pub fn local(&self, w: Vec3) -> Vec3 {
+        Vec3::new(w.dot(self.t), w.dot(self.b), w.dot(self.n))
     }
 
     /// World direction of hemicube direction `d` (element frame, +z = normal).
@@ -174,6 +180,9 @@ pub struct Caster<'a> {
     /// The bake cache's rows, read instead of casting where it holds them; the pass adds the rows
     /// it casts (see [`crate::cache`]).
     pub memo: Option<&'a dyn RowMemo>,
+    /// Where the sky's slivers are looked for: which pixels the first lattice's texels see the
+    /// sky through ([`super::Slivers`]).
+    pub slivers: Option<std::sync::Arc<super::Slivers>>,
 }
 
 /// Per scene triangle: its lightmap UVs in texels (corner 0 and the edges to corners 1 and 2), atlas
@@ -230,6 +239,8 @@ thread_local! {
     static THROUGH: std::cell::RefCell<Vec<(Hit, u32, Vec3)>> = const { std::cell::RefCell::new(Vec::new()) };
     /// Per thread, a row's entries behind transmissive surfaces, summed by patch.
     static TINTED: std::cell::RefCell<Vec<(u32, DVec3)>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// Per thread, the pixels a cast sends again at their parts for the sky's slivers.
+    static FORCED: std::cell::RefCell<Vec<bool>> = const { std::cell::RefCell::new(Vec::new()) };
     /// Per thread, reused from row to row.
     static ROW_SUMS: std::cell::RefCell<RowBuffers> = std::cell::RefCell::new(RowBuffers::default());
 }
@@ -262,7 +273,8 @@ impl<'a> Caster<'a> {
                 HitTri { p0, e1: p1 - p0, e2: p2 - p0, atlas: ai as u32, chart: u.chart[t] }
             })
             .collect();
-        Caster { scene, texels, unwrap, tracer, cube, refine: None, settings, emitters, cells, tris, memo: None }
+        let (refine, memo, slivers) = (None, None, None);
+        Caster { scene, texels, unwrap, tracer, cube, refine, settings, emitters, cells, tris, memo, slivers }
     }
 
     /// The hemicube element `e` casts: `cube` in the first round, the refinement's after it.
@@ -399,7 +411,7 @@ impl<'a> Caster<'a> {
         let cube = self.cube_of(e);
         RAYS.with_borrow_mut(|rays| {
             HITS.with_borrow_mut(|hits| {
-                seen.outline_rays = self.traced(cube, &frame, rays) as u32;
+                seen.outline_rays = self.traced(e, cube, &frame, rays) as u32;
                 // The rays first, then the texels they hit: the traversal runs in a loop of its own,
                 // and the lookups of a whole hemicube overlap each other's cache misses.
                 hits.clear();
@@ -477,10 +489,10 @@ impl<'a> Caster<'a> {
 
     /// Traces `cube` from `frame` into `rays`: a ray per cell (world direction, weight, closest
     /// hit), and where the cube has an outline ([`crate::hemicube::Outline`]), after them the parts
-    /// of every cell on the sky's outline, the cell itself marked `split`. A cell is on the
-    /// outline when its neighbours hold both escaping and blocked rays. Returns the rays cast
-    /// beyond a ray per cell.
-    fn traced(&self, cube: &Hemicube, frame: &ElementFrame, rays: &mut Vec<Traced>) -> usize {
+    /// of every cell on the sky's outline or on a sky sliver ([`super::slivers`]), the cell itself
+    /// marked `split`. A cell is on the outline when its neighbours hold both escaping and blocked
+    /// rays. Returns the rays cast beyond a ray per cell.
+    fn traced(&self, e: usize, cube: &Hemicube, frame: &ElementFrame, rays: &mut Vec<Traced>) -> usize {
         rays.clear();
         let dirs = cube.directions.iter().map(|d| frame.direction(*d));
         self.tracer.closest_from(frame.origin, dirs, |k, dir, found| {
@@ -489,9 +501,20 @@ impl<'a> Caster<'a> {
         let Some(outline) = &cube.outline else {
             return 0;
         };
-        if rays.iter().all(|r| r.found.is_some()) {
-            return 0;
-        }
+        FORCED.with_borrow_mut(|forced| {
+            let slivers = self.sliver_pixels(e, frame, forced);
+            let extra = if slivers || rays.iter().any(|r| r.found.is_none()) {
+                self.split_cells(outline, frame, forced, rays)
+            } else {
+                0
+            };
+            extra
+        })
+    }
+
+    /// [`Caster::traced`]'s parts: every cell on the sky's outline or `forced` cast again at its
+    /// parts, appended to `rays`.
+    fn split_cells(&self, outline: &Outline, frame: &ElementFrame, forced: &[bool], rays: &mut Vec<Traced>) -> usize {
         let (n, kk) = (rays.len(), (outline.k * outline.k) as usize);
         for p in 0..n {
             // Decided by the neighbours alone: a cell whose own ray steered its refinement would
@@ -500,7 +523,7 @@ impl<'a> Caster<'a> {
             let mut around =
                 outline.neighbours[p].iter().take_while(|&&q| q != u32::MAX).map(|&q| rays[q as usize].found.is_none());
             let first = around.next();
-            if !first.is_some_and(|f| around.any(|o| o != f)) {
+            if !forced[p] && !first.is_some_and(|f| around.any(|o| o != f)) {
                 continue;
             }
             rays[p].split = true;

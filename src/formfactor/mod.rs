@@ -14,11 +14,13 @@ mod caster;
 mod emitters;
 mod interpolate;
 pub mod memo;
+mod slivers;
 
 pub use caster::{Caster, ElementFrame, HitCell, Seen};
 pub use emitters::{point_to_polygon, EmitterSampling, MIN_SAMPLED_TEXELS};
 use interpolate::Refinement;
 pub use interpolate::{first_round, patch_means, Anchors, Interpolate};
+pub use slivers::Slivers;
 
 /// Form-factor rows F[element → patch], one per element, each encoded on its own (see
 /// [`encode_row`]): per entry an Exp-Golomb gap from the previous patch and a 10-bit weight (16 bits
@@ -793,6 +795,7 @@ impl HemicubePass<'_, '_> {
 
     fn run(&mut self, list: &[usize], out: &mut Rows) {
         let (caster, budget) = (self.caster, self.budget);
+
         self.rays += list.iter().map(|&e| caster.cube_of(e).len() as u64).sum::<u64>();
         for chunk in list.chunks(self.step) {
             // Rows of a step that would not fit, judged by the mean row so far, are not even encoded.
