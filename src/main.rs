@@ -264,32 +264,23 @@ fn main() {
         return;
     }
     let mut bars = Bars::new(args.input.display().to_string(), args.quiet);
+    // A split bake's prepare job and shards, one of many alike, print the plan with --verbose only.
+    bars.no_plan = (args.shard_prepare || args.shard.is_some()) && !args.verbose;
     if args.shard_prepare {
-        bars.no_plan = !args.verbose;
-        let result = bake::prepare(&args.input, &args.out, &s, &bars);
-        bars.finish();
-        match result {
-            Ok(r) if !args.quiet => print_prepared(&args, &r),
-            Ok(_) => {}
-            Err(e) => fail(e),
-        }
-        return;
+        return finish(&args, &bars, bake::prepare(&args.input, &args.out, &s, &bars), print_prepared);
     }
     if args.shard.is_some() {
-        bars.no_plan = !args.verbose;
-        let result = bake::shard(&args.input, &args.out, &s, &bars);
-        bars.finish();
-        match result {
-            Ok(r) if !args.quiet => print_shard(&args, &r),
-            Ok(_) => {}
-            Err(e) => fail(e),
-        }
-        return;
+        return finish(&args, &bars, bake::shard(&args.input, &args.out, &s, &bars), print_shard);
     }
     let result = bake::bake_with(&args.input, &args.out, &s, &bars);
+    finish(&args, &bars, result, print_summary);
+}
+
+/// A run's end: the bars closed, then its summary (unless --quiet) or its error.
+fn finish<R>(args: &Args, bars: &Bars, result: Result<R, bake::Error>, print: fn(&Args, &R)) {
     bars.finish();
     match result {
-        Ok(r) if !args.quiet => print_summary(&args, &r),
+        Ok(r) if !args.quiet => print(args, &r),
         Ok(_) => {}
         Err(e) => fail(e),
     }

@@ -315,11 +315,15 @@ impl Cubes {
         let cube = Hemicube::new(if gather { settings.hemicube_for(unwrap.level) } else { 2 }).with_outline(outline);
         let refine = Hemicube::new(settings.refine_hemicube_for(unwrap.level));
         let interpolation = settings.interpolation_for(unwrap.level);
+        let rounds = gather && interpolation.spread > 0.0;
+        let with_slivers = rounds && settings.sky_slivers && cube.outline.is_some();
+        // The first lattice, once: the refinement's hemicube and the slivers both read it.
+        let with_refine = rounds && refine.resolution != cube.resolution;
+        let first =
+            (with_refine || with_slivers).then(|| formfactor::first_round(texels, unwrap, interpolation.stride));
         // The outline's parts and neighbours only for a refinement that casts.
-        let refine = (gather && interpolation.spread > 0.0 && refine.resolution != cube.resolution)
-            .then(|| (refine.with_outline(outline), formfactor::first_round(texels, unwrap, interpolation.stride)));
-        let slivers = (settings.sky_slivers && cube.outline.is_some() && gather && interpolation.spread > 0.0)
-            .then(|| (formfactor::first_round(texels, unwrap, interpolation.stride), interpolation.stride));
+        let refine = with_refine.then(|| (refine.with_outline(outline), first.clone().unwrap_or_default()));
+        let slivers = with_slivers.then(|| (first.unwrap_or_default(), interpolation.stride));
         Cubes { cube, refine, slivers }
     }
 }

@@ -27,8 +27,9 @@ use std::sync::OnceLock;
 pub struct Slivers {
     /// Per element: whether it is a texel of interpolation's first lattice.
     first: Vec<bool>,
-    /// Per element of the first lattice, once asked for: its pixels that escape, a bit each.
-    seen: Vec<OnceLock<Box<[u64]>>>,
+    /// Per element of the first lattice, once asked for: its hemicube's frame and its pixels that
+    /// escape, a bit each.
+    seen: Vec<OnceLock<(ElementFrame, Box<[u64]>)>>,
     /// How far (texels, along either axis, on the same chart) a texel looks for the first
     /// lattice's texels: the lattice's stride.
     pub reach: i32,
@@ -53,8 +54,9 @@ fn get(bits: &[u64], k: usize) -> bool {
 }
 
 impl Caster<'_> {
-    /// Which pixels of first-lattice texel `o`'s hemicube escape the scene, a ray each (made once).
-    fn looked_ahead<'s>(&self, s: &'s Slivers, o: usize) -> &'s [u64] {
+    /// First-lattice texel `o`'s frame and which pixels of its hemicube escape the scene, a ray
+    /// each (made once).
+    fn looked_ahead<'s>(&self, s: &'s Slivers, o: usize) -> &'s (ElementFrame, Box<[u64]>) {
         s.seen[o].get_or_init(|| {
             let (cube, frame) = (self.cube_of(o), ElementFrame::new(&self.texels.elements[o], self.settings));
             let mut bits = vec![0u64; cube.len().div_ceil(64)];
@@ -63,7 +65,7 @@ impl Caster<'_> {
                     set(&mut bits, k);
                 }
             }
-            bits.into_boxed_slice()
+            (frame, bits.into_boxed_slice())
         })
     }
 
@@ -95,8 +97,7 @@ impl Caster<'_> {
                 if !texels.elements.get(o).is_some_and(|n| n.chart == el.chart && s.first[o]) {
                     continue;
                 }
-                let (theirs, their_frame) = (self.cube_of(o), ElementFrame::new(&texels.elements[o], self.settings));
-                let bits = self.looked_ahead(s, o);
+                let (theirs, (their_frame, bits)) = (self.cube_of(o), self.looked_ahead(s, o));
                 for (_, d) in theirs.directions.iter().enumerate().filter(|(k, _)| get(bits, *k)) {
                     if let Some(c) = cube.cell_of(frame.local(their_frame.direction(*d))) {
                         sky[c] = true;
