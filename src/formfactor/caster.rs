@@ -13,7 +13,7 @@ use glam::{DVec3, Vec2, Vec3, Vec3A};
 use rayon::prelude::*;
 
 /// An element's hemicube placement: ray origin and the frame that maps hemicube directions to world.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ElementFrame {
     /// Ray origin: the sample point lifted off the surface along the face normal.
     pub origin: Vec3,
@@ -495,12 +495,21 @@ impl<'a> Caster<'a> {
     fn traced(&self, e: usize, cube: &Hemicube, frame: &ElementFrame, rays: &mut Vec<Traced>) -> usize {
         rays.clear();
         let dirs = cube.directions.iter().map(|d| frame.direction(*d));
-        self.tracer.closest_from(frame.origin, dirs, |k, dir, found| {
-            rays.push(Traced { dir, w: cube.weights[k], found, split: false })
-        });
+        match self.pretraced(e, frame) {
+            Some(hits) => rays.extend(dirs.zip(hits.iter()).zip(&cube.weights).map(|((dir, &found), &w)| Traced {
+                dir,
+                w,
+                found,
+                split: false,
+            })),
+            None => self.tracer.closest_from(frame.origin, dirs, |k, dir, found| {
+                rays.push(Traced { dir, w: cube.weights[k], found, split: false })
+            }),
+        }
         let Some(outline) = &cube.outline else {
             return 0;
         };
+        self.saw_ahead(e, frame, rays.iter().map(|r| r.found.is_none()));
         FORCED.with_borrow_mut(|forced| {
             let slivers = self.sliver_pixels(e, frame, forced);
             let extra = if slivers || rays.iter().any(|r| r.found.is_none()) {

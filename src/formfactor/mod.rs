@@ -805,39 +805,42 @@ impl HemicubePass<'_, '_> {
             let keep = !self.full;
             let (interpolate, pb, albedo, with_sky, done) =
                 (self.interpolate, &self.pb, &self.albedo, self.with_sky, self.done);
+            let pre = caster.pretrace(chunk);
             let made = in_blocks(chunk, keep, &|e, block| {
                 let shared = caster.memo.and_then(|m| m.row_at(Kind::Hemicube, e));
-                let r = caster.with_row(e, |bytes, entries, seen, tinted| {
-                    if let (None, Some(m)) = (shared, caster.memo) {
-                        let tail = memo::hemicube_tail(&seen, tinted);
-                        let (entries, len) = (entries as u32, bytes.len() as u32);
-                        m.add(Kind::Hemicube, Added { e: e as u32, entries, len, tail });
-                    }
-                    let h0 = match (interpolate, pb, albedo) {
-                        (Some(i), Some(pb), Some(albedo)) => {
-                            let (h, a) = RowEntries::new(bytes).fold((DVec3::ZERO, 0.0), |(h, a), (p, w)| {
-                                let rho = albedo[p as usize];
-                                (h + pb[p as usize] * w as f64, a + (rho.x + rho.y + rho.z) / 3.0 * w as f64)
-                            });
-                            let (h, a) = tinted.iter().fold((h, a), |(h, a), &(p, w)| {
-                                let rho = albedo[p as usize] * w;
-                                (h + pb[p as usize] * w, a + (rho.x + rho.y + rho.z) / 3.0)
-                            });
-                            let sky = if with_sky {
-                                seen.sky * i.map_scale as f64
-                            } else {
-                                i.sky.as_dvec3() * (seen.escaped + seen.escaped_through)
-                            };
-                            let h = h + sky * std::f64::consts::PI;
-                            ((h.x + h.y + h.z) / 3.0, a)
+                let r = caster.with_pretraced(pre.as_ref(), e, || {
+                    caster.with_row(e, |bytes, entries, seen, tinted| {
+                        if let (None, Some(m)) = (shared, caster.memo) {
+                            let tail = memo::hemicube_tail(&seen, tinted);
+                            let (entries, len) = (entries as u32, bytes.len() as u32);
+                            m.add(Kind::Hemicube, Added { e: e as u32, entries, len, tail });
                         }
-                        _ => (0.0, 0.0),
-                    };
-                    if shared.is_none() {
-                        block.extend_from_slice(bytes);
-                    }
-                    let shared = shared.map(|at| (at, bytes.len()));
-                    (entries, (seen, h0, (!tinted.is_empty()).then(|| as_kept(tinted)), shared))
+                        let h0 = match (interpolate, pb, albedo) {
+                            (Some(i), Some(pb), Some(albedo)) => {
+                                let (h, a) = RowEntries::new(bytes).fold((DVec3::ZERO, 0.0), |(h, a), (p, w)| {
+                                    let rho = albedo[p as usize];
+                                    (h + pb[p as usize] * w as f64, a + (rho.x + rho.y + rho.z) / 3.0 * w as f64)
+                                });
+                                let (h, a) = tinted.iter().fold((h, a), |(h, a), &(p, w)| {
+                                    let rho = albedo[p as usize] * w;
+                                    (h + pb[p as usize] * w, a + (rho.x + rho.y + rho.z) / 3.0)
+                                });
+                                let sky = if with_sky {
+                                    seen.sky * i.map_scale as f64
+                                } else {
+                                    i.sky.as_dvec3() * (seen.escaped + seen.escaped_through)
+                                };
+                                let h = h + sky * std::f64::consts::PI;
+                                ((h.x + h.y + h.z) / 3.0, a)
+                            }
+                            _ => (0.0, 0.0),
+                        };
+                        if shared.is_none() {
+                            block.extend_from_slice(bytes);
+                        }
+                        let shared = shared.map(|at| (at, bytes.len()));
+                        (entries, (seen, h0, (!tinted.is_empty()).then(|| as_kept(tinted)), shared))
+                    })
                 });
                 done(1);
                 r

@@ -12,15 +12,23 @@
 //! texel's frame, the pixels through which one of them saw the sky while another sees a surface
 //! along the pixel's direction, and the pixels round those, are cast at their parts.
 //!
+//! A first-lattice texel's own hemicube rays answer its look ahead (a pixel escapes when its ray
+//! finds nothing): the pass traces each step's first-lattice texels before it casts them
+//! ([`Pretraced`]), so only the texels just past a step, asked about by the step's last, cast rays
+//! of their own to look ahead.
+//!
 //! The first lattice is the unwrap's alone (no light decides it), and each look ahead is made
 //! when first asked for and kept, so a texel's rays are the same whichever round, thread, shard
 //! or bake casts them: rows stay independent of the light, as the bake cache needs. On pandora
 //! under `--sky 1,1,1` the default's texels come within p95 7.4 % (p99 16.2 %) of a converged
-//! bake instead of 9.9 % (23.3 %), for 1.3–1.5 times the time; tools/curve/README.md has the
-//! measurements.
+//! bake instead of 9.9 % (23.3 %), for 1.17–1.32 times the time; the crate docs ("Slivers of
+//! sky") and tools/curve/README.md have the measurements.
 
 use super::caster::{Caster, ElementFrame};
-use std::sync::OnceLock;
+use crate::trace::Hit;
+use rayon::prelude::*;
+use std::collections::HashMap;
+use std::sync::{Mutex, OnceLock};
 
 /// Which texels look ahead, and what they saw.
 #[derive(Debug)]
@@ -43,9 +51,33 @@ impl Slivers {
     }
 }
 
+/// One texel's pretraced hits, a pixel's closest hit each.
+type Hits = Box<[Option<Hit>]>;
+
+/// A step's first-lattice texels' hemicube rays, traced before the step casts them: per texel, the
+/// closest hit of each pixel's ray from its own frame, taken by its cast ([`Caster::pretraced`]).
+#[derive(Debug, Default)]
+pub struct Pretraced {
+    hits: HashMap<usize, Mutex<Option<Hits>>>,
+}
+
+thread_local! {
+    /// Per thread, the element being cast and its pretraced hits ([`Caster::with_pretraced`]).
+    static HANDED: std::cell::RefCell<Option<(usize, Hits)>> = const { std::cell::RefCell::new(None) };
+}
+
 /// Sets bit `k` of `bits`.
 fn set(bits: &mut [u64], k: usize) {
     bits[k / 64] |= 1 << (k % 64);
+}
+
+/// `n` pixels' escapes as bits.
+fn escaping(escapes: impl Iterator<Item = bool>, n: usize) -> Box<[u64]> {
+    let mut bits = vec![0u64; n.div_ceil(64)];
+    for (k, _) in escapes.enumerate().filter(|(_, x)| *x) {
+        set(&mut bits, k);
+    }
+    bits.into_boxed_slice()
 }
 
 /// Whether bit `k` of `bits` is set.
@@ -59,14 +91,76 @@ impl Caster<'_> {
     fn looked_ahead<'s>(&self, s: &'s Slivers, o: usize) -> &'s (ElementFrame, Box<[u64]>) {
         s.seen[o].get_or_init(|| {
             let (cube, frame) = (self.cube_of(o), ElementFrame::new(&self.texels.elements[o], self.settings));
-            let mut bits = vec![0u64; cube.len().div_ceil(64)];
-            for (k, d) in cube.directions.iter().enumerate() {
-                if !self.tracer.any_hit(frame.origin, frame.direction(*d), f32::INFINITY) {
+            let escapes =
+                cube.directions.iter().map(|d| !self.tracer.any_hit(frame.origin, frame.direction(*d), f32::INFINITY));
+            (frame, escaping(escapes, cube.len()))
+        })
+    }
+
+    /// Keeps what first-lattice texel `e`'s own cast from `frame` saw (`escaped`: per ray, a ray
+    /// per pixel first, whether it found nothing) as its look ahead, when that is its own frame and it was not looked ahead at yet:
+    /// a pixel escapes when its ray found nothing, the answer `looked_ahead`'s ray gives along the
+    /// same line. Only corners asked about before they cast (in the first round, by
+    /// the corners beside them) cast rays of their own to look ahead.
+    pub(super) fn saw_ahead(&self, e: usize, frame: &ElementFrame, escaped: impl Iterator<Item = bool>) {
+        let Some(s) = self.slivers.as_ref().filter(|s| s.first[e] && s.seen[e].get().is_none()) else {
+            return;
+        };
+        let own = ElementFrame::new(&self.texels.elements[e], self.settings);
+        if own != *frame {
+            return;
+        }
+        s.seen[e].get_or_init(|| {
+            let n = self.cube_of(e).len();
+            let mut bits = vec![0u64; n.div_ceil(64)];
+            for (k, escapes) in escaped.take(n).enumerate() {
+                if escapes {
                     set(&mut bits, k);
                 }
             }
-            (frame, bits.into_boxed_slice())
-        })
+            (own, bits.into_boxed_slice())
+        });
+    }
+
+    /// Traces the hemicubes of `list`'s first-lattice texels whose rows are not in the bake cache,
+    /// a ray per pixel from each one's frame, and keeps what they saw as their look ahead (the
+    /// same answer [`Caster::looked_ahead`]'s rays give); `None` without the sliver pass.
+    pub(super) fn pretrace(&self, list: &[usize]) -> Option<Pretraced> {
+        let s = self.slivers.as_ref()?;
+        let held = |e: usize| self.memo.is_some_and(|m| m.record(super::Kind::Hemicube, e).is_some());
+        let todo: Vec<usize> = list.iter().copied().filter(|&e| s.first[e] && !held(e)).collect();
+        let traced: Vec<(usize, Hits)> = todo
+            .par_iter()
+            .with_min_len(16)
+            .map(|&e| {
+                let (cube, frame) = (self.cube_of(e), ElementFrame::new(&self.texels.elements[e], self.settings));
+                let mut hits = Vec::with_capacity(cube.len());
+                self.tracer.closest_from(
+                    frame.origin,
+                    cube.directions.iter().map(|d| frame.direction(*d)),
+                    |_, _, h| hits.push(h),
+                );
+                s.seen[e].get_or_init(|| (frame, escaping(hits.iter().map(|h| h.is_none()), cube.len())));
+                (e, hits.into_boxed_slice())
+            })
+            .collect();
+        Some(Pretraced { hits: traced.into_iter().map(|(e, h)| (e, Mutex::new(Some(h)))).collect() })
+    }
+
+    /// Runs `f` (element `e`'s cast) with `e`'s pretraced hits handed to it, if `pre` holds them.
+    pub(super) fn with_pretraced<R>(&self, pre: Option<&Pretraced>, e: usize, f: impl FnOnce() -> R) -> R {
+        let hits = pre.and_then(|p| p.hits.get(&e)).and_then(|m| m.lock().map_or(None, |mut h| h.take()));
+        HANDED.set(hits.map(|h| (e, h)));
+        let r = f();
+        HANDED.set(None);
+        r
+    }
+
+    /// The pretraced closest hits of element `e`'s pixels, if its cast from `frame` was handed them
+    /// and `frame` is its own (they were traced from that).
+    pub(super) fn pretraced(&self, e: usize, frame: &ElementFrame) -> Option<Hits> {
+        let (_, hits) = HANDED.with_borrow_mut(|h| h.take_if(|(at, _)| *at == e))?;
+        (ElementFrame::new(&self.texels.elements[e], self.settings) == *frame).then_some(hits)
     }
 
     /// Which pixels of element `e`'s hemicube (seen from `frame`) to cast at their parts because the
