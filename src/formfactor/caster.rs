@@ -509,7 +509,6 @@ impl<'a> Caster<'a> {
         let Some(outline) = &cube.outline else {
             return 0;
         };
-        self.saw_ahead(e, frame, rays.iter().map(|r| r.found.is_none()));
         FORCED.with_borrow_mut(|forced| {
             let slivers = self.sliver_pixels(e, frame, forced);
             let extra = if slivers || rays.iter().any(|r| r.found.is_none()) {

@@ -97,31 +97,6 @@ impl Caster<'_> {
         })
     }
 
-    /// Keeps what first-lattice texel `e`'s own cast from `frame` saw (`escaped`: per ray, a ray
-    /// per pixel first, whether it found nothing) as its look ahead, when that is its own frame and it was not looked ahead at yet:
-    /// a pixel escapes when its ray found nothing, the answer `looked_ahead`'s ray gives along the
-    /// same line. Only corners asked about before they cast (in the first round, by
-    /// the corners beside them) cast rays of their own to look ahead.
-    pub(super) fn saw_ahead(&self, e: usize, frame: &ElementFrame, escaped: impl Iterator<Item = bool>) {
-        let Some(s) = self.slivers.as_ref().filter(|s| s.first[e] && s.seen[e].get().is_none()) else {
-            return;
-        };
-        let own = ElementFrame::new(&self.texels.elements[e], self.settings);
-        if own != *frame {
-            return;
-        }
-        s.seen[e].get_or_init(|| {
-            let n = self.cube_of(e).len();
-            let mut bits = vec![0u64; n.div_ceil(64)];
-            for (k, escapes) in escaped.take(n).enumerate() {
-                if escapes {
-                    set(&mut bits, k);
-                }
-            }
-            (own, bits.into_boxed_slice())
-        });
-    }
-
     /// Traces the hemicubes of `list`'s first-lattice texels whose rows are not in the bake cache,
     /// a ray per pixel from each one's frame, and keeps what they saw as their look ahead (the
     /// same answer [`Caster::looked_ahead`]'s rays give); `None` without the sliver pass.
